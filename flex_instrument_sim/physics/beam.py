@@ -1,0 +1,119 @@
+"""The SPACAR planar beam element (MODEL.md §2) and the instrument made of a chain of them.
+
+Nodal coordinates of one element: q_e = (x_p, y_p, phi_p, x_q, y_q, phi_q), in m and rad, tube frame.
+Generalised deformations (m):
+
+    e2 = -n_y(phi_p) . l,   e3 = n_y(phi_q) . l,   l = x_q - x_p,   n_y(phi) = (-sin phi, cos phi)
+    e1 = |l| - l0 + (2 e2^2 + e2 e3 + 2 e3^2) / (30 l0)      (with SPACAR's second-order term)
+
+`element_deformation` gives e, D = de/dq_e (3x6) and the Hessians d2e_i/dq_e2 (3x6x6) so that the
+geometric stiffness in the Newton Jacobian is exact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .materials import WireSection
+
+#: Degrees of freedom per node (x, y, phi) of the planar model.
+DOFS_PER_NODE = 3
+
+
+@njit(cache=True)
+def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
+    """Fill e (3,), D (3, 6) and H (3, 6, 6) for one element of reference length l0 (m)."""
+    lx = xq - xp
+    ly = yq - yp
+    length = math.sqrt(lx * lx + ly * ly)
+    sp, cp = math.sin(php), math.cos(php)
+    sq, cq = math.sin(phq), math.cos(phq)
+    e2 = sp * lx - cp * ly
+    e3 = -sq * lx + cq * ly
+    ux, uy = lx / length, ly / length
+    c30 = 1.0 / (30.0 * l0)
+    e[0] = length - l0 + (2.0 * e2 * e2 + e2 * e3 + 2.0 * e3 * e3) * c30
+    e[1] = e2
+    e[2] = e3
+
+    D[1, 0], D[1, 1], D[1, 2], D[1, 3], D[1, 4], D[1, 5] = -sp, cp, cp * lx + sp * ly, sp, -cp, 0.0
+    D[2, 0], D[2, 1], D[2, 2], D[2, 3], D[2, 4], D[2, 5] = sq, -cq, 0.0, -sq, cq, -(cq * lx + sq * ly)
+    g2 = (4.0 * e2 + e3) * c30
+    g3 = (e2 + 4.0 * e3) * c30
+    for j in range(6):
+        D[0, j] = g2 * D[1, j] + g3 * D[2, j]
+    D[0, 0] -= ux
+    D[0, 1] -= uy
+    D[0, 3] += ux
+    D[0, 4] += uy
+
+    H[:, :, :] = 0.0
+    # e2 depends on phi_p and l; e3 on phi_q and l.
+    H[1, 2, 2] = -e2
+    H[1, 2, 0] = H[1, 0, 2] = -cp
+    H[1, 2, 1] = H[1, 1, 2] = -sp
+    H[1, 2, 3] = H[1, 3, 2] = cp
+    H[1, 2, 4] = H[1, 4, 2] = sp
+    H[2, 5, 5] = -e3
+    H[2, 5, 0] = H[2, 0, 5] = cq
+    H[2, 5, 1] = H[2, 1, 5] = sq
+    H[2, 5, 3] = H[2, 3, 5] = -cq
+    H[2, 5, 4] = H[2, 4, 5] = -sq
+    for i in range(6):
+        for j in range(6):
+            H[0, i, j] = (
+                c30 * (4.0 * D[1, i] * D[1, j] + D[1, i] * D[2, j] + D[2, i] * D[1, j] + 4.0 * D[2, i] * D[2, j])
+                + g2 * H[1, i, j]
+                + g3 * H[2, i, j]
+            )
+    # Hessian of |l|: (I - u u^T)/|l| on the translations, with the signs of l = x_q - x_p.
+    hxx = (1.0 - ux * ux) / length
+    hxy = -ux * uy / length
+    hyy = (1.0 - uy * uy) / length
+    for a, sa in ((0, -1.0), (3, 1.0)):
+        for b, sb in ((0, -1.0), (3, 1.0)):
+            s = sa * sb
+            H[0, a, b] += s * hxx
+            H[0, a, b + 1] += s * hxy
+            H[0, a + 1, b] += s * hxy
+            H[0, a + 1, b + 1] += s * hyy
+
+
+@dataclass(frozen=True)
+class Instrument:
+    """A uniform wire of the given length (m) divided into equal elements.
+
+    Node 0 is the proximal (driven) end, node n_elements the distal tip; the paper numbers from the
+    tip, so paper node 2k-1 is node n_elements - (k - 1) here.
+    """
+
+    length_m: float
+    n_elements: int
+    section: WireSection
+
+    @property
+    def n_nodes(self) -> int:
+        return self.n_elements + 1
+
+    @property
+    def n_dofs(self) -> int:
+        return DOFS_PER_NODE * self.n_nodes
+
+    @property
+    def element_length_m(self) -> float:
+        return self.length_m / self.n_elements
+
+    def lumped_mass(self) -> np.ndarray:
+        """Diagonal mass (kg for x, y; kg m^2 for phi), half of each element at each end node."""
+        half_element = 0.5 * self.element_length_m
+        per_node = np.full(self.n_nodes, 2.0 * half_element)
+        per_node[[0, -1]] = half_element
+        mass = np.empty(self.n_dofs)
+        mass[0::3] = per_node * self.section.mass_per_length_kg_m
+        mass[1::3] = per_node * self.section.mass_per_length_kg_m
+        mass[2::3] = per_node * self.section.rotary_inertia_kg_m
+        return mass

@@ -1,0 +1,426 @@
+"""The instrument in the tube: state, time stepping, static equilibrium and the outputs of a step.
+
+`InstrumentInTube` packs its typed parts into the flat arrays of `kernels.py` once, then each
+`step` is one compiled Newton solve (retried with halved substeps if it does not converge).
+Nodes are numbered from the proximal end (0) to the tip (n_elements); every output says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import Optional
+
+import numpy as np
+
+from . import kernels as K
+from .beam import Instrument
+from .contact import ContactLaw, FrictionLaw
+from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
+from .tube import Tube
+
+
+class StepFailure(RuntimeError):
+    """A step that did not converge even with the smallest substep; the state is unchanged."""
+
+
+class InitialShape(str, Enum):
+    STRAIGHT = "straight"  #: straight along X, tip at x = insertion
+    CENTRE_LINE = "centre_line"  #: lying on the centre line, tip at arc length = insertion
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Where the instrument starts: shape and insertion depth (m, tip from the entrance)."""
+
+    shape: InitialShape = InitialShape.STRAIGHT
+    insertion_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Time step (s), generalised-alpha spectral radius rho_inf in [0, 1] (1: no numerical
+    damping), Newton limits and residual tolerances (N for forces, N m for moments)."""
+
+    time_step_s: float = 1e-3
+    spectral_radius: float = 0.8
+    max_iterations: int = 25
+    force_tol_n: float = 1e-9
+    moment_tol_nm: float = 1e-12
+    max_substep_halvings: int = 8
+
+
+@dataclass(frozen=True)
+class GeneralizedAlpha:
+    """Chung-Hulbert coefficients for a spectral radius rho_inf (second-order accurate)."""
+
+    alpha_m: float
+    alpha_f: float
+    beta: float
+    gamma: float
+
+    @classmethod
+    def from_spectral_radius(cls, rho_inf: float) -> "GeneralizedAlpha":
+        alpha_m = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+        alpha_f = rho_inf / (rho_inf + 1.0)
+        gamma = 0.5 - alpha_m + alpha_f
+        return cls(alpha_m, alpha_f, 0.25 * (gamma + 0.5) ** 2, gamma)
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """Everything one step gives, in the tube frame, SI units; arrays are per node, proximal (0)
+    to tip (-1), with 3-vectors (z = 0 in the planar model).
+
+    contact_force_n: wall force on each node; normal_force_n (<= 0, toward the centre line) and
+    tangential_force_n are its parts along e_n and e_t; contact_region: 0 outside the tube,
+    1 free, 2 transition, 3 full contact. wall_force_n / wall_moment_nm: total wall action on the
+    instrument, moment about the origin. drive_force_n / drive_moment_nm: what the drive applies to
+    the proximal node. tip_load_force_n: force the tip exerts on its load.
+    """
+
+    time_s: float
+    insertion_m: float
+    drive_mode: DriveMode
+    node_positions_m: np.ndarray
+    node_angles_rad: np.ndarray
+    node_velocities_m_s: np.ndarray
+    node_angular_velocities_rad_s: np.ndarray
+    contact_force_n: np.ndarray
+    contact_moment_nm: np.ndarray
+    normal_force_n: np.ndarray
+    tangential_force_n: np.ndarray
+    contact_region: np.ndarray
+    wall_force_n: np.ndarray
+    wall_moment_nm: np.ndarray
+    drive_force_n: np.ndarray
+    drive_moment_nm: np.ndarray
+    tip_load_force_n: np.ndarray
+    max_bending_stress_pa: float
+    newton_iterations: int
+    substeps: int
+
+    @property
+    def tip_position_m(self) -> np.ndarray:
+        return self.node_positions_m[-1]
+
+    @property
+    def tip_angle_rad(self) -> float:
+        return float(self.node_angles_rad[-1])
+
+    @property
+    def tip_velocity_m_s(self) -> np.ndarray:
+        return self.node_velocities_m_s[-1]
+
+    @property
+    def drive_axial_force_n(self) -> float:
+        return float(self.drive_force_n[0])
+
+
+class InstrumentInTube:
+    """The planar flexible instrument driven into a rigid tube (tube=None: free space)."""
+
+    def __init__(
+        self,
+        instrument: Instrument,
+        tube: Optional[Tube],
+        contact: ContactLaw,
+        friction: FrictionLaw,
+        *,
+        tip_load: TipLoad = None,
+        solver: SolverSettings = SolverSettings(),
+        initial: InitialState = InitialState(),
+        material_damping_s: float = 0.0,
+    ):
+        self.instrument = instrument
+        self.tube = tube
+        self.contact = contact
+        self.friction = friction
+        self.solver = solver
+        self.initial = initial
+        self.material_damping_s = material_damping_s
+        self.scheme = GeneralizedAlpha.from_spectral_radius(solver.spectral_radius)
+        self._l0 = np.full(instrument.n_elements, instrument.element_length_m)
+        self._mass = instrument.lumped_mass()
+        if tube is None:
+            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, 8))
+        else:
+            self._seg_type, self._seg_par = tube.segment_types, tube.segment_params
+        self._prm = self._pack_parameters()
+        self.set_tip_load(tip_load)
+        self._ws = K.Workspace(instrument.n_dofs)
+        self._reaction = np.zeros(instrument.n_dofs)
+        self.reset()
+
+    # -- set-up ------------------------------------------------------------------------------
+
+    def _pack_parameters(self) -> np.ndarray:
+        prm = np.zeros(K.N_PARAMS)
+        section = self.instrument.section
+        prm[K.EA] = section.axial_stiffness_n
+        prm[K.EI] = section.bending_stiffness_nm2
+        prm[K.DAMPING_S] = self.material_damping_s
+        prm[K.WALL_A] = self.tube.inner_offset_m if self.tube else math.inf
+        prm[K.WALL_B] = self.tube.outer_offset_m if self.tube else math.inf
+        prm[K.WALL_K] = self.contact.stiffness_n_m
+        prm[K.WALL_C] = self.contact.damping_n_s_m
+        prm[K.FRICTION_MODEL] = int(self.friction.model)
+        prm[K.MU_C] = self.friction.kinetic_coefficient
+        prm[K.MU_S] = self.friction.static_coefficient
+        prm[K.V_S] = self.friction.stribeck_speed_m_s
+        prm[K.C_V] = self.friction.regularisation_s_m
+        prm[K.WIRE_RADIUS] = section.radius_m
+        return prm
+
+    def set_tip_load(self, tip_load: TipLoad) -> None:
+        """Change the load on the tip (takes effect from the next step)."""
+        self.tip_load = tip_load
+        prm = self._prm
+        prm[[K.TIP_TYPE, K.TIP_FX, K.TIP_FY, K.TIP_MZ, K.TIP_K, K.TIP_X, K.TIP_Y]] = 0.0
+        if isinstance(tip_load, ConstantTipForce):
+            prm[K.TIP_TYPE] = K.TIP_FORCE
+            prm[K.TIP_FX], prm[K.TIP_FY] = tip_load.force_n
+            prm[K.TIP_MZ] = tip_load.moment_nm
+        elif isinstance(tip_load, TipSpring):
+            prm[K.TIP_TYPE] = K.TIP_SPRING
+            prm[K.TIP_K] = tip_load.stiffness_n_m
+            prm[K.TIP_X], prm[K.TIP_Y] = tip_load.anchor_m
+
+    def set_friction(self, friction: FrictionLaw) -> None:
+        """Change the friction law (takes effect from the next step)."""
+        self.friction = friction
+        self._prm = self._pack_parameters()
+        self.set_tip_load(self.tip_load)
+
+    def initial_coordinates(self) -> np.ndarray:
+        """Nodal coordinates (x, y, phi per node) of the configured initial state."""
+        n = self.instrument.n_nodes
+        from_tip = self.instrument.length_m - np.arange(n) * self.instrument.element_length_m
+        arc = self.initial.insertion_m - from_tip
+        q = np.zeros(self.instrument.n_dofs)
+        if self.initial.shape is InitialShape.STRAIGHT or self.tube is None:
+            q[0::3] = arc
+            return q
+        headings = []
+        for node, s in enumerate(arc):
+            point, heading = self.tube.pose_at(float(s))
+            q[3 * node : 3 * node + 2] = point
+            headings.append(heading)
+        q[2::3] = np.unwrap(headings)
+        if abs(q[1]) > 1e-12 or abs(q[2]) > 1e-12:
+            raise ValueError(
+                f"initial insertion_m = {self.initial.insertion_m} m puts the proximal node off the "
+                "entrance straight, out of its guide (y = 0, phi = 0)"
+            )
+        return q
+
+    def reset(self) -> None:
+        """Back to the initial state, at rest, time 0, drive holding its initial position."""
+        self.q = self.initial_coordinates()
+        self._x0 = float(self.q[0]) - self.initial.insertion_m
+        self.v = np.zeros_like(self.q)
+        self.a = np.zeros_like(self.q)
+        self.abar = np.zeros_like(self.q)
+        self.time_s = 0.0
+        self.drive_mode = DriveMode.POSITION
+        self._drive_force_n = 0.0
+        self._iterations = 0
+        self._substeps = 0
+        self._reaction[:] = 0.0
+        self._evaluate()
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    @property
+    def insertion_m(self) -> float:
+        """Proximal insertion, m: 0 when the tip is at the entrance of a straight instrument."""
+        return float(self.q[0]) - self._x0
+
+    def _fixed_mask(self, mode: DriveMode) -> np.ndarray:
+        fixed = np.zeros(self.instrument.n_dofs, dtype=np.bool_)
+        fixed[1:3] = True
+        fixed[0] = mode is not DriveMode.FORCE
+        return fixed
+
+    def step(self, setpoint: DriveSetpoint, dt_s: Optional[float] = None) -> None:
+        """Advance by dt_s (default: the solver's time step) under the drive setpoint.
+
+        A position setpoint is reached at the end of the step; a velocity is held over it.
+        Raises StepFailure (state unchanged) if even the smallest substep does not converge.
+        """
+        h = self.solver.time_step_s if dt_s is None else dt_s
+        if not h > 0.0:
+            raise ValueError(f"dt_s must be > 0, got {h}")
+        start = self.insertion_m
+        if setpoint.mode is DriveMode.POSITION:
+            target = setpoint.value
+        elif setpoint.mode is DriveMode.VELOCITY:
+            target = start + setpoint.value * h
+        else:
+            target = start
+        self._prm[K.DRIVE_FORCE] = setpoint.value if setpoint.mode is DriveMode.FORCE else 0.0
+        fixed = self._fixed_mask(setpoint.mode)
+        saved = (self.q.copy(), self.v.copy(), self.a.copy(), self.abar.copy(), self.time_s)
+        try:
+            self._iterations, self._substeps = self._advance(h, target, fixed, 0)
+        except StepFailure:
+            self.q, self.v, self.a, self.abar, self.time_s = saved
+            self._evaluate()
+            raise
+        self.drive_mode = setpoint.mode
+        self._drive_force_n = self._prm[K.DRIVE_FORCE]
+
+    def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray, depth: int) -> tuple[int, int]:
+        """One piece of a step, split in halves (the drive position interpolated) until it
+        converges; returns (Newton iterations, substeps)."""
+        iterations = self._solve_dynamic(h, target_insertion_m, fixed)
+        if iterations >= 0:
+            return iterations, 1
+        if depth == self.solver.max_substep_halvings:
+            raise StepFailure(
+                f"step at t = {self.time_s:.6g} s did not converge in {self.solver.max_iterations} "
+                f"Newton iterations even with substeps of {h:.3g} s"
+            )
+        middle = self.insertion_m + 0.5 * (target_insertion_m - self.insertion_m)
+        first = self._advance(0.5 * h, middle, fixed, depth + 1)
+        second = self._advance(0.5 * h, target_insertion_m, fixed, depth + 1)
+        return first[0] + second[0], first[1] + second[1]
+
+    def _solve_dynamic(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> int:
+        ws, scheme = self._ws, self.scheme
+        ws.q_new[:] = self.q + h * self.v + 0.5 * h * h * self.a
+        ws.q_new[1:3] = 0.0
+        if fixed[0]:
+            ws.q_new[0] = self._x0 + target_insertion_m
+        iterations = self._newton(True, h, fixed)
+        if iterations >= 0:
+            self.q, ws.q_new = ws.q_new, self.q
+            self.v, ws.v_new = ws.v_new, self.v
+            self.a, ws.a_new = ws.a_new, self.a
+            self.abar, ws.abar_new = ws.abar_new, self.abar
+            self.time_s += h
+        return iterations
+
+    def _newton(self, dynamic: bool, h: float, fixed: np.ndarray) -> int:
+        ws, scheme, s = self._ws, self.scheme, self.solver
+        return K.newton_solve(
+            ws.q_new, ws.v_new, ws.a_new, ws.abar_new, self.q, self.v, self.a, self.abar,
+            fixed, self._mass, self._prm, self._l0, self._seg_type, self._seg_par,
+            dynamic, h, scheme.alpha_m, scheme.alpha_f, scheme.beta, scheme.gamma,
+            s.max_iterations, s.force_tol_n, s.moment_tol_nm,
+            self._reaction, ws.residual, ws.band, ws.delta, ws.e, ws.D, ws.H, ws.Ke, ws.Ce,
+            ws.jac, ws.quintic, ws.node_out,
+        )
+
+    def solve_static(self, load_steps: int = 1) -> int:
+        """Static equilibrium under the tip load, the drive holding its position, by load stepping
+        (the tip load ramped in load_steps, halved where Newton fails). Returns Newton iterations."""
+        full = self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]].copy()
+        fixed = self._fixed_mask(DriveMode.POSITION)
+        self.v[:] = 0.0
+        self.a[:] = 0.0
+        self.abar[:] = 0.0
+        total, reached, increment = 0, 0.0, 1.0 / load_steps
+        try:
+            while reached < 1.0:
+                level = min(1.0, reached + increment)
+                self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]] = level * full
+                self._ws.q_new[:] = self.q
+                iterations = self._newton(False, 1.0, fixed)
+                if iterations < 0:
+                    increment *= 0.5
+                    if increment < 1e-6:
+                        raise StepFailure(f"static solve did not converge beyond load level {reached:.4g}")
+                    continue
+                self.q[:] = self._ws.q_new
+                total += iterations
+                reached = level
+        finally:
+            self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]] = full
+        self._iterations, self._substeps = total, 0
+        return total
+
+    def _evaluate(self) -> None:
+        """Contact forces and reactions at the current state (after reset)."""
+        ws = self._ws
+        ws.q_new[:] = self.q
+        ws.band[:, :] = 0.0
+        K.assemble(self.q, self.v, self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
+                   ws.residual, ws.band, ws.e, ws.D, ws.H, ws.Ke, ws.Ce, ws.jac, ws.quintic, ws.node_out)
+        fixed = self._fixed_mask(self.drive_mode)
+        self._reaction[fixed] = ws.residual[fixed] + self._mass[fixed] * self.a[fixed]
+
+    # -- outputs -----------------------------------------------------------------------------
+
+    def element_deformations(self) -> np.ndarray:
+        """(n_elements, 3) generalised deformations e1, e2, e3 (m) at the current state."""
+        nodes = self.q.reshape(-1, 3)
+        p, qn = nodes[:-1], nodes[1:]
+        lx, ly = qn[:, 0] - p[:, 0], qn[:, 1] - p[:, 1]
+        e2 = np.sin(p[:, 2]) * lx - np.cos(p[:, 2]) * ly
+        e3 = -np.sin(qn[:, 2]) * lx + np.cos(qn[:, 2]) * ly
+        e1 = np.hypot(lx, ly) - self._l0 + (2 * e2**2 + e2 * e3 + 2 * e3**2) / (30 * self._l0)
+        return np.column_stack([e1, e2, e3])
+
+    def end_curvatures(self) -> np.ndarray:
+        """(n_elements, 2) bending curvature (1/m) at both ends of each element, M/EI."""
+        e = self.element_deformations()
+        l0sq = self._l0**2
+        return np.column_stack([(4 * e[:, 1] - 2 * e[:, 2]) / l0sq, (-2 * e[:, 1] + 4 * e[:, 2]) / l0sq])
+
+    def strain_energy_j(self) -> float:
+        e = self.element_deformations()
+        section = self.instrument.section
+        bend = section.bending_stiffness_nm2 / self._l0**3 * (4 * e[:, 1] ** 2 - 4 * e[:, 1] * e[:, 2] + 4 * e[:, 2] ** 2)
+        return float(0.5 * np.sum(section.axial_stiffness_n / self._l0 * e[:, 0] ** 2 + bend))
+
+    def kinetic_energy_j(self) -> float:
+        return float(0.5 * np.sum(self._mass * self.v**2))
+
+    def output(self) -> StepOutput:
+        """The outputs at the current state (allocates: call it at the rate you record)."""
+        n = self.instrument.n_nodes
+        nodes, rates, table = self.q.reshape(-1, 3), self.v.reshape(-1, 3), self._ws.node_out
+        positions = np.zeros((n, 3))
+        positions[:, :2] = nodes[:, :2]
+        velocities = np.zeros((n, 3))
+        velocities[:, :2] = rates[:, :2]
+        omega = np.zeros((n, 3))
+        omega[:, 2] = rates[:, 2]
+        force = np.zeros((n, 3))
+        force[:, :2] = table[:, [K.OUT_FX, K.OUT_FY]]
+        moment = np.zeros((n, 3))
+        moment[:, 2] = table[:, K.OUT_MZ]
+        wall_moment = np.array([0.0, 0.0, float(np.sum(positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]))])
+        drive_force = np.array([self._reaction[0] if self.drive_mode is not DriveMode.FORCE else self._drive_force_n, self._reaction[1], 0.0])
+        tip_force = np.zeros(3)
+        load = self.tip_load
+        if isinstance(load, ConstantTipForce):
+            tip_force[:2] = -np.asarray(load.force_n)
+        elif isinstance(load, TipSpring):
+            tip_force[:2] = load.stiffness_n_m * (nodes[-1, :2] - np.asarray(load.anchor_m))
+        curvature = float(np.max(np.abs(self.end_curvatures())))
+        return StepOutput(
+            time_s=self.time_s,
+            insertion_m=self.insertion_m,
+            drive_mode=self.drive_mode,
+            node_positions_m=positions,
+            node_angles_rad=nodes[:, 2].copy(),
+            node_velocities_m_s=velocities,
+            node_angular_velocities_rad_s=omega,
+            contact_force_n=force,
+            contact_moment_nm=moment,
+            normal_force_n=table[:, K.OUT_FN].copy(),
+            tangential_force_n=table[:, K.OUT_FT].copy(),
+            contact_region=table[:, K.OUT_REGION].astype(np.int8),
+            wall_force_n=force.sum(axis=0),
+            wall_moment_nm=wall_moment,
+            drive_force_n=drive_force,
+            drive_moment_nm=np.array([0.0, 0.0, self._reaction[2]]),
+            tip_load_force_n=tip_force,
+            max_bending_stress_pa=self.instrument.section.bending_stress_pa(curvature),
+            newton_iterations=self._iterations,
+            substeps=self._substeps,
+        )
+

@@ -1,0 +1,390 @@
+"""The rigid tube: a tangent-continuous chain of lines, arcs and cubic Bezier curves (MODEL.md §3).
+
+The chain starts at the tube entrance O = (0, 0) heading along +X (the tube frame of MODEL.md §1).
+Lines and arcs continue from the end of the previous segment; a Bezier segment is given by its four
+control points in the tube frame and must start where the chain is, along its tangent.
+
+The closest point on the centre line is computed by a compiled kernel (`closest_point_kernel`) that
+the contact assembly calls for every node in every Newton iteration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence, Union
+
+import numpy as np
+from numba import njit
+
+#: Segment type codes in the packed arrays.
+LINE, ARC, BEZIER = 0, 1, 2
+#: Sign-change search intervals for the Bezier quintic.
+_QUINTIC_SAMPLES = 32
+
+
+class TubeError(ValueError):
+    """A tube that cannot be used: the message names the segment and the broken condition."""
+
+
+@dataclass(frozen=True)
+class Line:
+    """A straight segment of the given length (m)."""
+
+    length_m: float
+
+
+@dataclass(frozen=True)
+class Arc:
+    """A circular arc of the given radius (m); angle_rad > 0 turns left (toward +Y), < 0 right."""
+
+    radius_m: float
+    angle_rad: float
+
+
+@dataclass(frozen=True)
+class Bezier:
+    """A cubic Bezier curve with control points P1..P4 (each (x, y) in m, tube frame), Eq. 5."""
+
+    control_points_m: tuple[tuple[float, float], ...]
+
+
+Segment = Union[Line, Arc, Bezier]
+
+
+@dataclass(frozen=True)
+class ClosestPoint:
+    """The foot of the perpendicular from a point to the centre line, in the tube frame.
+
+    inside: False before the entrance or beyond the exit (no wall there);
+    point_m: closest point P_c; tangent: unit e_t (direction of travel along the tube);
+    normal: outward unit e_n = (P0 - P_c)/|P0 - P_c| (the left normal where the offset is 0);
+    offset_m: radial offset x_n = |P0 - P_c|; curvature_1_m: signed, positive turning left.
+    """
+
+    inside: bool
+    point_m: np.ndarray
+    tangent: np.ndarray
+    normal: np.ndarray
+    offset_m: float
+    curvature_1_m: float
+
+
+def _rot(angle_rad: float) -> np.ndarray:
+    return np.array([math.cos(angle_rad), math.sin(angle_rad)])
+
+
+class Tube:
+    """A validated centre line with the clearance offsets a < b (m) of MODEL.md §4.
+
+    Raises TubeError, naming the segment, if the chain is not tangent-continuous or if a radius of
+    curvature is not larger than the outer offset b (the closest point would not be unique).
+    """
+
+    def __init__(self, segments: Sequence[Segment], inner_offset_m: float, outer_offset_m: float):
+        if not segments:
+            raise TubeError("tube: at least one segment is needed")
+        if not 0.0 < inner_offset_m < outer_offset_m:
+            raise TubeError(
+                f"tube: offsets must satisfy 0 < a < b, got a = {inner_offset_m} m, b = {outer_offset_m} m"
+            )
+        self.segments = tuple(segments)
+        self.inner_offset_m = float(inner_offset_m)
+        self.outer_offset_m = float(outer_offset_m)
+        self.segment_types, self.segment_params = self._pack()
+        self._arc_table = self._build_arc_length_table()
+        self.length_m = float(self._arc_table[0][-1])
+        self.min_radius_of_curvature_m = self._check_curvature()
+
+    # -- construction ------------------------------------------------------------------------
+
+    def _pack(self) -> tuple[np.ndarray, np.ndarray]:
+        types = np.empty(len(self.segments), dtype=np.int64)
+        params = np.zeros((len(self.segments), 8))
+        position = np.zeros(2)
+        heading = 0.0
+        for index, segment in enumerate(self.segments):
+            name = f"tube segment {index} ({type(segment).__name__.lower()})"
+            if isinstance(segment, Line):
+                if not segment.length_m > 0.0:
+                    raise TubeError(f"{name}: length_m must be > 0, got {segment.length_m}")
+                direction = _rot(heading)
+                types[index] = LINE
+                params[index, :5] = (*position, *direction, segment.length_m)
+                position = position + segment.length_m * direction
+            elif isinstance(segment, Arc):
+                if not segment.radius_m > 0.0:
+                    raise TubeError(f"{name}: radius_m must be > 0, got {segment.radius_m}")
+                if not 0.0 < abs(segment.angle_rad) < 2.0 * math.pi:
+                    raise TubeError(f"{name}: angle must be non-zero and less than a full turn, got {segment.angle_rad} rad")
+                turn = math.copysign(1.0, segment.angle_rad)
+                centre = position + turn * segment.radius_m * _rot(heading + 0.5 * math.pi)
+                start_angle = math.atan2(position[1] - centre[1], position[0] - centre[0])
+                types[index] = ARC
+                params[index, :5] = (*centre, segment.radius_m, start_angle, segment.angle_rad)
+                position = centre + segment.radius_m * _rot(start_angle + segment.angle_rad)
+                heading += segment.angle_rad
+            elif isinstance(segment, Bezier):
+                points = np.asarray(segment.control_points_m, dtype=float)
+                if points.shape != (4, 2):
+                    raise TubeError(f"{name}: needs four control points (x, y), got shape {points.shape}")
+                gap = float(np.linalg.norm(points[0] - position))
+                if gap > 1e-9:
+                    raise TubeError(
+                        f"{name}: P1 = {points[0].tolist()} must be the end of the previous segment "
+                        f"{position.tolist()} (gap {gap:.3g} m)"
+                    )
+                start_tangent, end_tangent = points[1] - points[0], points[3] - points[2]
+                if np.linalg.norm(start_tangent) < 1e-9 or np.linalg.norm(end_tangent) < 1e-9:
+                    raise TubeError(f"{name}: P2 must differ from P1 and P3 from P4 (the end tangents)")
+                kink = _angle_between(start_tangent, _rot(heading))
+                if kink > 1e-6:
+                    raise TubeError(
+                        f"{name}: not tangent-continuous, P2 - P1 turns {math.degrees(kink):.4g} deg "
+                        f"from the incoming tangent (heading {math.degrees(heading):.4g} deg)"
+                    )
+                types[index] = BEZIER
+                params[index, :] = points.ravel()
+                position = points[3].copy()
+                heading = math.atan2(end_tangent[1], end_tangent[0])
+            else:
+                raise TubeError(f"tube segment {index}: unknown segment type {type(segment).__name__}")
+        return types, params
+
+    def _build_arc_length_table(self, samples_per_segment: int = 2001):
+        """Cumulative arc length against (segment, parameter), for poses along the centre line."""
+        lengths, segs, params = [0.0], [0], [0.0]
+        total = 0.0
+        for index in range(len(self.segments)):
+            u = np.linspace(0.0, 1.0, samples_per_segment)
+            points = np.array([_segment_point(self.segment_types[index], self.segment_params[index], t) for t in u])
+            steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+            cumulative = total + np.cumsum(steps)
+            lengths.extend(cumulative.tolist())
+            segs.extend([index] * (samples_per_segment - 1))
+            params.extend(u[1:].tolist())
+            total = float(cumulative[-1])
+        return np.array(lengths), np.array(segs), np.array(params)
+
+    def _check_curvature(self) -> float:
+        smallest = math.inf
+        for index, segment in enumerate(self.segments):
+            if isinstance(segment, Line):
+                continue
+            if isinstance(segment, Arc):
+                radius = segment.radius_m
+            else:
+                kappa = max(abs(_bezier_frame(self.segment_params[index], u)[4]) for u in np.linspace(0, 1, 2001))
+                radius = math.inf if kappa == 0.0 else 1.0 / kappa
+            if radius <= self.outer_offset_m:
+                raise TubeError(
+                    f"tube segment {index} ({type(segment).__name__.lower()}): minimum radius of curvature "
+                    f"{radius:.4g} m is not larger than the outer offset b = {self.outer_offset_m:.4g} m, "
+                    "so the closest point on the centre line would not be unique"
+                )
+            smallest = min(smallest, radius)
+        return smallest
+
+    # -- queries ---------------------------------------------------------------------------
+
+    def closest_point(self, point_m: Sequence[float]) -> ClosestPoint:
+        """The closest point on the centre line to a point (x, y) in the tube frame (m)."""
+        px, py = float(point_m[0]), float(point_m[1])
+        inside, cx, cy, tx, ty, kappa = closest_point_kernel(
+            px, py, self.segment_types, self.segment_params, np.empty(6)
+        )
+        offset = math.hypot(px - cx, py - cy)
+        normal = np.array([px - cx, py - cy]) / offset if offset > 0.0 else np.array([-ty, tx])
+        return ClosestPoint(bool(inside), np.array([cx, cy]), np.array([tx, ty]), normal, offset, kappa)
+
+    def pose_at(self, arc_length_m: float) -> tuple[np.ndarray, float]:
+        """Point (m) and heading (rad) at a distance along the centre line; before the entrance
+        (s < 0) the line is extended along -X, beyond the exit along the exit tangent."""
+        lengths, segs, params = self._arc_table
+        if arc_length_m <= 0.0:
+            return np.array([arc_length_m, 0.0]), 0.0
+        if arc_length_m >= self.length_m:
+            end = len(self.segments) - 1
+            point, tangent = _segment_point_tangent(self.segment_types[end], self.segment_params[end], 1.0)
+            return point + (arc_length_m - self.length_m) * tangent, math.atan2(tangent[1], tangent[0])
+        j = int(np.searchsorted(lengths, arc_length_m))
+        fraction = (arc_length_m - lengths[j - 1]) / (lengths[j] - lengths[j - 1])
+        seg = int(segs[j])
+        u0 = params[j - 1] if segs[j - 1] == seg else 0.0
+        u = u0 + fraction * (params[j] - u0)
+        point, tangent = _segment_point_tangent(self.segment_types[seg], self.segment_params[seg], u)
+        return point, math.atan2(tangent[1], tangent[0])
+
+    def centre_line(self, spacing_m: float = 1e-3) -> np.ndarray:
+        """Points (n, 2) along the centre line, for plots and markers."""
+        count = max(2, int(math.ceil(self.length_m / spacing_m)) + 1)
+        return np.array([self.pose_at(s)[0] for s in np.linspace(0.0, self.length_m, count)])
+
+    def walls(self, offset_m: float, spacing_m: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+        """Left and right curves (n, 2) at the given offset from the centre line."""
+        count = max(2, int(math.ceil(self.length_m / spacing_m)) + 1)
+        poses = [self.pose_at(s) for s in np.linspace(0.0, self.length_m, count)]
+        points = np.array([p for p, _ in poses])
+        normals = np.array([_rot(h + 0.5 * math.pi) for _, h in poses])
+        return points + offset_m * normals, points - offset_m * normals
+
+
+def _angle_between(u: np.ndarray, v: np.ndarray) -> float:
+    return abs(math.atan2(u[0] * v[1] - u[1] * v[0], u[0] * v[0] + u[1] * v[1]))
+
+
+def _segment_point(kind: int, par: np.ndarray, u: float) -> np.ndarray:
+    return _segment_point_tangent(kind, par, u)[0]
+
+
+def _segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.ndarray, np.ndarray]:
+    """Point and unit tangent at parameter u in [0, 1] of one packed segment."""
+    if kind == LINE:
+        direction = par[2:4]
+        return par[0:2] + u * par[4] * direction, direction.copy()
+    if kind == ARC:
+        angle = par[3] + u * par[4]
+        turn = math.copysign(1.0, par[4])
+        return par[0:2] + par[2] * _rot(angle), turn * _rot(angle + 0.5 * math.pi)
+    x, y, tx, ty, _ = _bezier_frame(par, u)
+    return np.array([x, y]), np.array([tx, ty])
+
+
+@njit(cache=True)
+def _bezier_frame(par, u):
+    """Point, unit tangent and signed curvature of a packed Bezier segment at u."""
+    p1x, p1y, p2x, p2y, p3x, p3y, p4x, p4y = par[0], par[1], par[2], par[3], par[4], par[5], par[6], par[7]
+    w = 1.0 - u
+    x = w * w * w * p1x + 3.0 * u * w * w * p2x + 3.0 * u * u * w * p3x + u * u * u * p4x
+    y = w * w * w * p1y + 3.0 * u * w * w * p2y + 3.0 * u * u * w * p3y + u * u * u * p4y
+    dx = 3.0 * (w * w * (p2x - p1x) + 2.0 * u * w * (p3x - p2x) + u * u * (p4x - p3x))
+    dy = 3.0 * (w * w * (p2y - p1y) + 2.0 * u * w * (p3y - p2y) + u * u * (p4y - p3y))
+    ddx = 6.0 * (w * (p3x - 2.0 * p2x + p1x) + u * (p4x - 2.0 * p3x + p2x))
+    ddy = 6.0 * (w * (p3y - 2.0 * p2y + p1y) + u * (p4y - 2.0 * p3y + p2y))
+    speed = math.sqrt(dx * dx + dy * dy)
+    return x, y, dx / speed, dy / speed, (dx * ddy - dy * ddx) / (speed * speed * speed)
+
+
+@njit(cache=True)
+def _quintic(c, u):
+    return c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
+
+
+@njit(cache=True)
+def _quintic_slope(c, u):
+    return c[1] + u * (2.0 * c[2] + u * (3.0 * c[3] + u * (4.0 * c[4] + u * 5.0 * c[5])))
+
+
+@njit(cache=True)
+def _bezier_closest_parameter(par, px, py, c):
+    """Parameter u in [0, 1] of the nearest point: real roots of the quintic of MODEL.md §3 in
+    [0, 1] (sign changes on a fine grid, refined by safeguarded Newton) and both ends."""
+    a1x, a1y = par[0], par[1]
+    a2x, a2y = -3.0 * par[0] + 3.0 * par[2], -3.0 * par[1] + 3.0 * par[3]
+    a3x, a3y = 3.0 * par[0] - 6.0 * par[2] + 3.0 * par[4], 3.0 * par[1] - 6.0 * par[3] + 3.0 * par[5]
+    a4x = -par[0] + 3.0 * par[2] - 3.0 * par[4] + par[6]
+    a4y = -par[1] + 3.0 * par[3] - 3.0 * par[5] + par[7]
+    c[0] = a1x * a2x + a1y * a2y - (px * a2x + py * a2y)
+    c[1] = 2.0 * (a1x * a3x + a1y * a3y) + a2x * a2x + a2y * a2y - 2.0 * (px * a3x + py * a3y)
+    c[2] = 3.0 * (a1x * a4x + a1y * a4y) + 3.0 * (a2x * a3x + a2y * a3y) - 3.0 * (px * a4x + py * a4y)
+    c[3] = 4.0 * (a2x * a4x + a2y * a4y) + 2.0 * (a3x * a3x + a3y * a3y)
+    c[4] = 5.0 * (a3x * a4x + a3y * a4y)
+    c[5] = 3.0 * (a4x * a4x + a4y * a4y)
+
+    best_u = 0.0
+    best_d2 = (par[0] - px) ** 2 + (par[1] - py) ** 2
+    d2_end = (par[6] - px) ** 2 + (par[7] - py) ** 2
+    if d2_end < best_d2:
+        best_u, best_d2 = 1.0, d2_end
+    lo = 0.0
+    f_lo = _quintic(c, lo)
+    for j in range(1, _QUINTIC_SAMPLES + 1):
+        hi = j / _QUINTIC_SAMPLES
+        f_hi = _quintic(c, hi)
+        root = -1.0
+        if f_lo == 0.0:
+            root = lo
+        elif f_lo * f_hi < 0.0:
+            a, b, fa = lo, hi, f_lo
+            u = 0.5 * (a + b)
+            for _ in range(60):
+                f = _quintic(c, u)
+                if f == 0.0:
+                    break
+                if fa * f < 0.0:
+                    b = u
+                else:
+                    a, fa = u, f
+                slope = _quintic_slope(c, u)
+                step = u - f / slope if slope != 0.0 else a
+                u_next = step if a < step < b else 0.5 * (a + b)
+                if abs(u_next - u) < 1e-15:
+                    u = u_next
+                    break
+                u = u_next
+            root = u
+        if root >= 0.0:
+            x = a1x + root * (a2x + root * (a3x + root * a4x))
+            y = a1y + root * (a2y + root * (a3y + root * a4y))
+            d2 = (x - px) ** 2 + (y - py) ** 2
+            if d2 < best_d2:
+                best_u, best_d2 = root, d2
+        lo, f_lo = hi, f_hi
+    return best_u
+
+
+@njit(cache=True)
+def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
+    """(inside, cx, cy, tx, ty, curvature) of the closest centre-line point to (px, py);
+    coeffs is a scratch array of 6 for the Bezier quintic.
+
+    Behind the entrance the centre line continues along the entry tangent: the instrument is
+    guided from the drive to the channel. (MODEL.md §3 leaves nodes there free; that makes the
+    unguided wire bow out by more than the clearance under the insertion force and re-enter the
+    tube with a force jump that Newton cannot follow, so this choice is changed, see README.)
+    Beyond the exit there is no wall: inside is False and the node is free.
+    """
+    if seg_type.shape[0] == 0:
+        return False, px, py, 1.0, 0.0, 0.0
+    best_d2 = np.inf
+    bx = by = btx = bty = bk = 0.0
+    at_start = at_end = False
+    last = seg_type.shape[0] - 1
+    for i in range(seg_type.shape[0]):
+        par = seg_par[i]
+        kind = seg_type[i]
+        if kind == 0:
+            t = (px - par[0]) * par[2] + (py - par[1]) * par[3]
+            t = min(max(t, 0.0), par[4])
+            cx, cy, tx, ty, kappa = par[0] + t * par[2], par[1] + t * par[3], par[2], par[3], 0.0
+            u = t / par[4]
+        elif kind == 1:
+            radius, start, sweep = par[2], par[3], par[4]
+            turn = 1.0 if sweep > 0.0 else -1.0
+            angle = math.atan2(py - par[1], px - par[0])
+            travelled = ((angle - start) * turn) % (2.0 * math.pi)
+            if travelled <= abs(sweep):
+                u = travelled / abs(sweep)
+            else:
+                # Outside the arc's angular range: the nearer end.
+                ex0, ey0 = par[0] + radius * math.cos(start), par[1] + radius * math.sin(start)
+                ex1, ey1 = par[0] + radius * math.cos(start + sweep), par[1] + radius * math.sin(start + sweep)
+                u = 0.0 if (ex0 - px) ** 2 + (ey0 - py) ** 2 <= (ex1 - px) ** 2 + (ey1 - py) ** 2 else 1.0
+            theta = start + u * sweep
+            cx, cy = par[0] + radius * math.cos(theta), par[1] + radius * math.sin(theta)
+            tx, ty = -turn * math.sin(theta), turn * math.cos(theta)
+            kappa = turn / radius
+        else:
+            u = _bezier_closest_parameter(par, px, py, coeffs)
+            cx, cy, tx, ty, kappa = _bezier_frame(par, u)
+        d2 = (px - cx) ** 2 + (py - cy) ** 2
+        if d2 < best_d2:
+            best_d2 = d2
+            bx, by, btx, bty, bk = cx, cy, tx, ty, kappa
+            at_start = i == 0 and u == 0.0
+            at_end = i == last and u == 1.0
+    along = (px - bx) * btx + (py - by) * bty
+    if at_start and along < 0.0:
+        # Before the entrance the channel continues straight back to the drive: the entry tangent.
+        return True, bx + along * btx, by + along * bty, btx, bty, 0.0
+    return not (at_end and along > 0.0), bx, by, btx, bty, bk

@@ -1,0 +1,38 @@
+"""ament_python package: flex_instrument_sim."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "flex_instrument_sim"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    package_data={PACKAGE: ["config/*.yaml"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    python_requires=">=3.10",
+    install_requires=[
+        "numpy>=1.26,<3",
+        "scipy>=1.11,<2",
+        "numba>=0.59,<1",
+        "pyyaml>=6,<7",
+        "matplotlib>=3.8,<4",
+        "tqdm>=4.66,<5",
+    ],
+    extras_require={
+        "ros": ["ros-jazzy-rclpy[fastrtps]>=7.1,<8", "ros-jazzy-common-interfaces>=5.3,<6"],
+        "test": ["pytest>=8,<10"],
+    },
+    zip_safe=False,
+    maintainer="flex_instrument_sim maintainers",
+    maintainer_email="maintainers@users.noreply.flexinstrumentsim.example",
+    description="Virtual plant of a flexible endoscopic instrument in an access channel (ROS 2).",
+    license="Apache-2.0",
+    entry_points={"console_scripts": [f"flex-instrument-sim = {PACKAGE}.cli:main"]},
+)
