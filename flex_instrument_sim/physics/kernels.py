@@ -70,7 +70,7 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     for r in range(6):
         out[r] = 0.0
     jac[:, :] = 0.0
-    inside, cx, cy, tx, ty, kappa = closest_point_kernel(px, py, seg_type, seg_par, quintic)
+    inside, cx, cy, tx, ty, kappa, _, _ = closest_point_kernel(px, py, seg_type, seg_par, quintic)
     if not inside:
         return
     a, b = prm[WALL_A], prm[WALL_B]

@@ -351,6 +351,20 @@ class InstrumentInTube:
         fixed = self._fixed_mask(self.drive_mode)
         self._reaction[fixed] = ws.residual[fixed] + self._mass[fixed] * self.a[fixed]
 
+    def tangent_stiffness(self) -> np.ndarray:
+        """Dense static tangent stiffness d(f_int - f_ext)/dq (n_dofs x n_dofs) at the current
+        state, velocities taken as zero: for stability and buckling analysis."""
+        ws, n = self._ws, self.instrument.n_dofs
+        ws.band[:, :] = 0.0
+        K.assemble(self.q, np.zeros(n), self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
+                   ws.residual, ws.band, ws.e, ws.D, ws.H, ws.Ke, ws.Ce, ws.jac, ws.quintic, ws.node_out)
+        dense = np.zeros((n, n))
+        for i in range(n):
+            for j in range(max(0, i - K.KL), min(n, i + K.KU + 1)):
+                dense[i, j] = ws.band[i, j - i + K.KL]
+        self._evaluate()
+        return dense
+
     # -- outputs -----------------------------------------------------------------------------
 
     def element_deformations(self) -> np.ndarray:

@@ -59,7 +59,8 @@ class ClosestPoint:
     inside: False before the entrance or beyond the exit (no wall there);
     point_m: closest point P_c; tangent: unit e_t (direction of travel along the tube);
     normal: outward unit e_n = (P0 - P_c)/|P0 - P_c| (the left normal where the offset is 0);
-    offset_m: radial offset x_n = |P0 - P_c|; curvature_1_m: signed, positive turning left.
+    offset_m: radial offset x_n = |P0 - P_c|; curvature_1_m: signed, positive turning left;
+    arc_length_m: distance of P_c along the centre line from the entrance (< 0 behind it).
     """
 
     inside: bool
@@ -68,6 +69,7 @@ class ClosestPoint:
     normal: np.ndarray
     offset_m: float
     curvature_1_m: float
+    arc_length_m: float
 
 
 def _rot(angle_rad: float) -> np.ndarray:
@@ -190,12 +192,24 @@ class Tube:
     def closest_point(self, point_m: Sequence[float]) -> ClosestPoint:
         """The closest point on the centre line to a point (x, y) in the tube frame (m)."""
         px, py = float(point_m[0]), float(point_m[1])
-        inside, cx, cy, tx, ty, kappa = closest_point_kernel(
+        inside, cx, cy, tx, ty, kappa, seg, u = closest_point_kernel(
             px, py, self.segment_types, self.segment_params, np.empty(6)
         )
         offset = math.hypot(px - cx, py - cy)
         normal = np.array([px - cx, py - cy]) / offset if offset > 0.0 else np.array([-ty, tx])
-        return ClosestPoint(bool(inside), np.array([cx, cy]), np.array([tx, ty]), normal, offset, kappa)
+        return ClosestPoint(bool(inside), np.array([cx, cy]), np.array([tx, ty]), normal, offset, kappa,
+                            self._arc_length(seg, u, (px - cx) * tx + (py - cy) * ty))
+
+    def _arc_length(self, segment: int, u: float, along_m: float) -> float:
+        if segment == 0 and u < 0.0:
+            return u  # on the extension behind the entrance, u is the (negative) distance
+        lengths, segs, params = self._arc_table
+        rows = np.flatnonzero(segs == segment)
+        first = rows[0] - 1
+        s = float(np.interp(u, np.concatenate([[0.0], params[rows]]), lengths[np.concatenate([[first], rows])]))
+        if segment == len(self.segments) - 1 and u == 1.0:
+            s += max(along_m, 0.0)
+        return s
 
     def pose_at(self, arc_length_m: float) -> tuple[np.ndarray, float]:
         """Point (m) and heading (rad) at a distance along the centre line; before the entrance
@@ -335,8 +349,9 @@ def _bezier_closest_parameter(par, px, py, c):
 
 @njit(cache=True)
 def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
-    """(inside, cx, cy, tx, ty, curvature) of the closest centre-line point to (px, py);
-    coeffs is a scratch array of 6 for the Bezier quintic.
+    """(inside, cx, cy, tx, ty, curvature, segment, u) of the closest centre-line point to
+    (px, py): segment index and parameter u in [0, 1] locate it (u < 0 or > 1 on the straight
+    extensions at the ends); coeffs is a scratch array of 6 for the Bezier quintic.
 
     Behind the entrance the centre line continues along the entry tangent: the instrument is
     guided from the drive to the channel. (MODEL.md §3 leaves nodes there free; that makes the
@@ -345,10 +360,11 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     Beyond the exit there is no wall: inside is False and the node is free.
     """
     if seg_type.shape[0] == 0:
-        return False, px, py, 1.0, 0.0, 0.0
+        return False, px, py, 1.0, 0.0, 0.0, -1, 0.0
     best_d2 = np.inf
     bx = by = btx = bty = bk = 0.0
     at_start = at_end = False
+    best_seg, best_u = 0, 0.0
     last = seg_type.shape[0] - 1
     for i in range(seg_type.shape[0]):
         par = seg_par[i]
@@ -381,10 +397,11 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
         if d2 < best_d2:
             best_d2 = d2
             bx, by, btx, bty, bk = cx, cy, tx, ty, kappa
+            best_seg, best_u = i, u
             at_start = i == 0 and u == 0.0
             at_end = i == last and u == 1.0
     along = (px - bx) * btx + (py - by) * bty
     if at_start and along < 0.0:
         # Before the entrance the channel continues straight back to the drive: the entry tangent.
-        return True, bx + along * btx, by + along * bty, btx, bty, 0.0
-    return not (at_end and along > 0.0), bx, by, btx, bty, bk
+        return True, bx + along * btx, by + along * bty, btx, bty, 0.0, 0, along
+    return not (at_end and along > 0.0), bx, by, btx, bty, bk, best_seg, best_u

@@ -1,0 +1,454 @@
+"""Scenario files: YAML in, a validated `Scenario` of typed physics objects out.
+
+Validation happens once, here: an unknown key, a missing key, a wrong type or a value out of range
+raises `ConfigError` naming the file, the key, the value and what is allowed. A file may start
+from another with `extends: other.yaml` (a path relative to it); mappings are merged key by key,
+everything else is replaced.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
+
+import yaml
+
+from .physics import (
+    PAPER_MATERIALS,
+    Arc,
+    Bezier,
+    ConstantForceProfile,
+    ConstantTipForce,
+    ConstantVelocityProfile,
+    ContactLaw,
+    FrictionLaw,
+    FrictionModel,
+    HoldProfile,
+    InitialShape,
+    InitialState,
+    InsertionProfile,
+    Instrument,
+    InstrumentInTube,
+    Line,
+    ProfileSequence,
+    SineProfile,
+    SolverSettings,
+    TipSpring,
+    Tube,
+    TubeError,
+    WireSection,
+)
+from .physics.drive import TipLoad, chain_positions
+
+PACKAGE = "flex_instrument_sim"
+DEFAULT_SCENARIO = "insertion_arc_mu0.yaml"
+
+
+class ConfigError(ValueError):
+    """A scenario that cannot be used; the message names the file and the key."""
+
+
+_REQUIRED = object()
+
+
+class _Section:
+    """One mapping of the file, read key by key; `close` refuses keys nobody asked for."""
+
+    def __init__(self, data: Any, path: str, source: str):
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: {path or 'the file'} must be a mapping, got {_show(data)}")
+        self.data, self.path, self.source = data, path, source
+        self.used: set[str] = set()
+
+    def _key(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def error(self, key: str, message: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {self._key(key)} {message}")
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = _REQUIRED) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is _REQUIRED:
+                raise self.error(key, "is missing")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = _REQUIRED, *, low: float = -math.inf, high: float = math.inf,
+               low_open: bool = False, high_open: bool = False) -> float:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(key, f"= {_show(value)} must be a number")
+        value = float(value)
+        too_low = value <= low if low_open else value < low
+        too_high = value >= high if high_open else value > high
+        if not math.isfinite(value) or too_low or too_high:
+            lo = f"{'(' if low_open else '['}{low:g}"
+            hi = f"{high:g}{')' if high_open else ']'}"
+            raise self.error(key, f"= {value:g} is out of range: allowed {lo}, {hi}")
+        return value
+
+    def integer(self, key: str, default: Any = _REQUIRED, *, low: int, high: int) -> int:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"= {_show(value)} must be a whole number")
+        if not low <= value <= high:
+            raise self.error(key, f"= {value} is out of range: allowed [{low}, {high}]")
+        return value
+
+    def choice(self, key: str, options: tuple[str, ...], default: Any = _REQUIRED) -> str:
+        value = self.raw(key, default)
+        if value not in options:
+            raise self.error(key, f"= {_show(value)} is not one of {', '.join(options)}")
+        return value
+
+    def text(self, key: str, default: Any = _REQUIRED) -> str:
+        value = self.raw(key, default)
+        if not isinstance(value, str):
+            raise self.error(key, f"= {_show(value)} must be text")
+        return value
+
+    def point(self, key: str) -> tuple[float, float]:
+        value = self.raw(key)
+        if not (isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value)):
+            raise self.error(key, f"= {_show(value)} must be a point [x, y] in m")
+        return float(value[0]), float(value[1])
+
+    def section(self, key: str, default: Any = _REQUIRED) -> Optional["_Section"]:
+        value = self.raw(key, default)
+        return None if value is None else _Section(value, self._key(key), self.source)
+
+    def items(self, key: str) -> list["_Section"]:
+        value = self.raw(key)
+        if not isinstance(value, list) or not value:
+            raise self.error(key, f"= {_show(value)} must be a non-empty list")
+        return [_Section(item, f"{self._key(key)}[{i}]", self.source) for i, item in enumerate(value)]
+
+    def only_key(self, options: tuple[str, ...]) -> tuple[str, "_Section"]:
+        """A one-key mapping such as `{line: {...}}`: which key, and its body."""
+        if len(self.data) != 1 or next(iter(self.data)) not in options:
+            raise ConfigError(f"{self.source}: {self.path} must have exactly one of {', '.join(options)}, got {_show(self.data)}")
+        key = next(iter(self.data))
+        return key, self.section(key)
+
+    def close(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            allowed = ", ".join(sorted(self.used)) or "none"
+            raise ConfigError(f"{self.source}: unknown key {self._key(unknown[0])} (allowed here: {allowed})")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """Limits on the drive (for shaping commands): speed in m/s, acceleration in m/s^2,
+    insertion range in m and the largest axial force in N."""
+
+    max_speed_m_s: float = 0.1
+    max_accel_m_s2: float = 1.0
+    min_insertion_m: float = -0.1
+    max_insertion_m: float = 2.0
+    max_force_n: float = 1.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated scenario: the model's parts, its drive input and how often to record."""
+
+    name: str
+    description: str
+    source: str
+    instrument: Instrument
+    material_damping_s: float
+    tube: Tube
+    contact: ContactLaw
+    friction: FrictionLaw
+    drive: ProfileSequence
+    limits: DriveLimits
+    tip_load: TipLoad
+    initial: InitialState
+    solver: SolverSettings
+    record_every_n_steps: int = 10
+
+    @property
+    def duration_s(self) -> float:
+        return self.drive.duration_s
+
+    def build_model(self) -> InstrumentInTube:
+        return InstrumentInTube(
+            self.instrument, self.tube, self.contact, self.friction,
+            tip_load=self.tip_load, solver=self.solver, initial=self.initial,
+            material_damping_s=self.material_damping_s,
+        )
+
+
+# -- sections -------------------------------------------------------------------------------
+
+
+def _instrument(sec: _Section) -> tuple[Instrument, float]:
+    length = sec.number("length_m", low=0.0, high=100.0, low_open=True)
+    elements = sec.integer("elements", low=1, high=2000)
+    diameter = sec.number("diameter_m", low=0.0, high=0.1, low_open=True)
+    if sec.has("material"):
+        name = sec.choice("material", tuple(PAPER_MATERIALS))
+        section = WireSection.round_wire(PAPER_MATERIALS[name], diameter)
+    else:
+        props = sec.section("section")
+        section = WireSection(
+            axial_stiffness_n=props.number("axial_stiffness_n", low=0.0, low_open=True),
+            bending_stiffness_nm2=props.number("bending_stiffness_nm2", low=0.0, low_open=True),
+            mass_per_length_kg_m=props.number("mass_per_length_kg_m", low=0.0, low_open=True),
+            rotary_inertia_kg_m=props.number("rotary_inertia_kg_m", low=0.0, low_open=True),
+            diameter_m=diameter,
+        )
+        props.close()
+    section = section.scaled_stiffness(sec.number("stiffness_scale", 1.0, low=0.0, high=1e6, low_open=True))
+    damping = sec.number("material_damping_s", 1e-4, low=0.0, high=1.0)
+    sec.close()
+    return Instrument(length, elements, section), damping
+
+
+def _tube(sec: _Section) -> Tube:
+    inner = sec.number("inner_diameter_m", low=0.0, high=1.0, low_open=True)
+    outer = sec.number("outer_diameter_m", low=0.0, high=1.0, low_open=True)
+    if not outer > inner:
+        raise sec.error("outer_diameter_m", f"= {outer:g} must be larger than inner_diameter_m = {inner:g}")
+    segments = []
+    for item in sec.items("segments"):
+        kind, body = item.only_key(("line", "arc", "bezier"))
+        if kind == "line":
+            segments.append(Line(body.number("length_m", low=0.0, low_open=True)))
+        elif kind == "arc":
+            angle = body.number("angle_deg", low=-359.999, high=359.999)
+            if angle == 0.0:
+                raise body.error("angle_deg", "= 0 is not an arc")
+            segments.append(Arc(body.number("radius_m", low=0.0, low_open=True), math.radians(angle)))
+        else:
+            points = body.raw("control_points_m")
+            if not (isinstance(points, list) and len(points) == 4 and all(
+                    isinstance(p, list) and len(p) == 2 and all(_is_number(c) for c in p) for p in points)):
+                raise body.error("control_points_m", f"= {_show(points)} must be four points [x, y] in m")
+            segments.append(Bezier(tuple((float(p[0]), float(p[1])) for p in points)))
+        body.close()
+    sec.close()
+    try:
+        return Tube(segments, inner / 2.0, outer / 2.0)
+    except TubeError as error:
+        raise ConfigError(f"{sec.source}: {error}") from None
+
+
+def _contact(sec: _Section) -> ContactLaw:
+    law = ContactLaw(
+        stiffness_n_m=sec.number("stiffness_n_m", low=0.0, high=1e12, low_open=True),
+        damping_n_s_m=sec.number("damping_n_s_m", low=0.0, high=1e6),
+    )
+    sec.close()
+    return law
+
+
+def _friction(sec: _Section) -> FrictionLaw:
+    model = sec.choice("model", ("coulomb", "stribeck"))
+    regularisation = sec.number("regularisation_s_m", low=0.0, high=1e9, low_open=True)
+    if model == "coulomb":
+        mu = sec.number("mu", low=0.0, high=10.0)
+        law = FrictionLaw(FrictionModel.COULOMB, mu, mu, 1.0, regularisation)
+    else:
+        mu_c = sec.number("mu_c", low=0.0, high=10.0)
+        mu_s = sec.number("mu_s", low=mu_c, high=10.0)
+        speed = sec.number("stribeck_speed_m_s", low=0.0, high=10.0, low_open=True)
+        law = FrictionLaw(FrictionModel.STRIBECK, mu_c, mu_s, speed, regularisation)
+    sec.close()
+    return law
+
+
+_PHASES: dict[str, Callable[[_Section], Any]] = {
+    "insertion": lambda s: InsertionProfile(
+        s.number("distance_m", low=0.0, high=100.0, low_open=True),
+        s.number("speed_m_s", 0.010, low=0.0, high=10.0, low_open=True),
+        s.number("accel_m_s2", 0.010, low=0.0, high=1e3, low_open=True),
+    ),
+    "sine": lambda s: SineProfile(
+        s.number("amplitude_m", 0.010, low=0.0, high=1.0),
+        s.number("frequency_hz", 1.0, low=0.0, high=1e3, low_open=True),
+        s.number("cycles", 3.0, low=0.0, high=1e6, low_open=True),
+    ),
+    "hold": lambda s: HoldProfile(s.number("duration_s", low=0.0, high=1e6, low_open=True)),
+    "velocity": lambda s: ConstantVelocityProfile(
+        s.number("duration_s", low=0.0, high=1e6, low_open=True), s.number("speed_m_s", low=-10.0, high=10.0)
+    ),
+    "force": lambda s: ConstantForceProfile(
+        s.number("duration_s", low=0.0, high=1e6, low_open=True), s.number("force_n", low=-100.0, high=100.0)
+    ),
+}
+
+
+def _drive(sec: _Section) -> tuple[ProfileSequence, DriveLimits]:
+    phases = []
+    for item in sec.items("profile"):
+        kind, body = item.only_key(tuple(_PHASES))
+        phases.append(_PHASES[kind](body))
+        body.close()
+    limits = DriveLimits(
+        max_speed_m_s=sec.number("max_speed_m_s", DriveLimits.max_speed_m_s, low=0.0, high=10.0, low_open=True),
+        max_accel_m_s2=sec.number("max_accel_m_s2", DriveLimits.max_accel_m_s2, low=0.0, high=1e4, low_open=True),
+        min_insertion_m=sec.number("min_insertion_m", DriveLimits.min_insertion_m, low=-100.0, high=100.0),
+        max_insertion_m=sec.number("max_insertion_m", DriveLimits.max_insertion_m, low=-100.0, high=100.0),
+        max_force_n=sec.number("max_force_n", DriveLimits.max_force_n, low=0.0, high=1e4, low_open=True),
+    )
+    if limits.max_insertion_m <= limits.min_insertion_m:
+        raise sec.error("max_insertion_m", f"= {limits.max_insertion_m:g} must be larger than min_insertion_m")
+    sec.close()
+    return ProfileSequence(chain_positions(phases)), limits
+
+
+def _tip_load(sec: Optional[_Section]) -> TipLoad:
+    if sec is None:
+        return None
+    kind, body = sec.only_key(("force", "spring"))
+    if kind == "force":
+        load: TipLoad = ConstantTipForce(body.point("force_n"), body.number("moment_nm", 0.0))
+    else:
+        load = TipSpring(body.number("stiffness_n_m", low=0.0, low_open=True), body.point("anchor_m"))
+    body.close()
+    return load
+
+
+def _initial(sec: Optional[_Section]) -> InitialState:
+    if sec is None:
+        return InitialState()
+    state = InitialState(
+        InitialShape(sec.choice("shape", tuple(s.value for s in InitialShape), "straight")),
+        sec.number("insertion_m", 0.0, low=-100.0, high=100.0),
+    )
+    sec.close()
+    return state
+
+
+def _solver(sec: Optional[_Section]) -> SolverSettings:
+    if sec is None:
+        return SolverSettings()
+    d = SolverSettings()
+    settings = SolverSettings(
+        time_step_s=sec.number("time_step_s", d.time_step_s, low=1e-7, high=0.1),
+        spectral_radius=sec.number("spectral_radius", d.spectral_radius, low=0.0, high=1.0),
+        max_iterations=sec.integer("max_iterations", d.max_iterations, low=1, high=1000),
+        force_tol_n=sec.number("force_tol_n", d.force_tol_n, low=0.0, high=1.0, low_open=True),
+        moment_tol_nm=sec.number("moment_tol_nm", d.moment_tol_nm, low=0.0, high=1.0, low_open=True),
+        max_substep_halvings=sec.integer("max_substep_halvings", d.max_substep_halvings, low=0, high=20),
+    )
+    sec.close()
+    return settings
+
+
+# -- files ----------------------------------------------------------------------------------
+
+
+def _merge(base: dict, override: dict) -> dict:
+    merged = dict(base)
+    for key, value in override.items():
+        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
+    return merged
+
+
+def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    if path in chain:
+        raise ConfigError(f"{path}: 'extends' loops back to itself via {' -> '.join(map(str, chain))}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such scenario file") from None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML: {error}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a scenario must be a mapping, got {_show(data)}")
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ConfigError(f"{path}: extends = {_show(parent)} must be a file name")
+    return _merge(_read((path.parent / parent).resolve(), chain + (path,)), data)
+
+
+def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Optional[dict] = None) -> Scenario:
+    """Validate a scenario given as a mapping (for example, a parsed YAML file)."""
+    if overrides:
+        data = _merge(data, overrides)
+    root = _Section(data, "", source)
+    name = root.text("name")
+    description = root.text("description", "")
+    instrument, damping = _instrument(root.section("instrument"))
+    tube = _tube(root.section("tube"))
+    contact = _contact(root.section("contact"))
+    friction = _friction(root.section("friction"))
+    drive, limits = _drive(root.section("drive"))
+    tip_load = _tip_load(root.section("tip_load", None))
+    initial = _initial(root.section("initial", None))
+    solver = _solver(root.section("solver", None))
+    output = root.section("output", None)
+    every = 10
+    if output is not None:
+        every = output.integer("every_n_steps", 10, low=1, high=10**6)
+        output.close()
+    root.close()
+    return Scenario(name, description, source, instrument, damping, tube, contact, friction, drive, limits,
+                    tip_load, initial, solver, every)
+
+
+def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> Scenario:
+    """Read and validate a scenario file; a bare name is looked up among the packaged configs."""
+    resolved = resolve_config(path)
+    return scenario_from_dict(_read(resolved.resolve()), str(resolved), overrides)
+
+
+def parse_override(text: str) -> dict:
+    """`key.sub=value` (value parsed as YAML) as a nested mapping."""
+    if "=" not in text:
+        raise ConfigError(f"override {text!r} must look like key.sub=value")
+    key, value = text.split("=", 1)
+    nested: dict = {}
+    cursor = nested
+    parts = key.strip().split(".")
+    for part in parts[:-1]:
+        cursor = cursor.setdefault(part, {})
+    cursor[parts[-1]] = yaml.safe_load(value)
+    return nested
+
+
+def packaged_config_dir() -> Path:
+    """Where the packaged scenarios are: the install's share/ or the source tree."""
+    candidates = [Path(sys.prefix) / "share" / PACKAGE / "config", Path(__file__).resolve().parent.parent / "config"]
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            candidates.insert(1, Path(prefix) / "share" / PACKAGE / "config")
+    for candidate in candidates:
+        if (candidate / DEFAULT_SCENARIO).is_file():
+            return candidate
+    raise ConfigError(f"the packaged scenarios are not installed (looked in {', '.join(map(str, candidates))})")
+
+
+def resolve_config(path: Union[str, Path]) -> Path:
+    """A scenario path as given, or else the packaged scenario of that name."""
+    given = Path(path)
+    if given.is_file():
+        return given
+    packaged = packaged_config_dir() / given.name
+    if given.parent == Path(".") and packaged.is_file():
+        return packaged
+    if packaged.with_suffix(".yaml").is_file() and given.parent == Path("."):
+        return packaged.with_suffix(".yaml")
+    raise ConfigError(f"{path}: no such scenario file (nor a packaged one of that name)")
