@@ -37,7 +37,9 @@ drive:
 
 solver:
   time_step_s: 0.001
-  spectral_radius: 0.5          # generalised-alpha rho_inf; 0.8 and above let wall impacts grow
+  spectral_radius: 0.0          # generalised-alpha rho_inf: 0 damps the stiff wall and axial modes
+                                # most; at 0.5 a frictionless wire rattling between the walls
+                                # gained energy until the step failed (dt = 1 ms)
 
 output:
   every_n_steps: 10             # record every 10 ms of simulated time

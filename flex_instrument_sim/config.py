@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +47,17 @@ from .physics.drive import TipLoad, chain_positions
 
 PACKAGE = "flex_instrument_sim"
 DEFAULT_SCENARIO = "insertion_arc_mu0.yaml"
+
+
+class _Loader(yaml.SafeLoader):
+    """Safe YAML with YAML 1.2 floats: `1.0e6` and `1e-4` are numbers, not text."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|[0-9][0-9_]*[eE][-+]?[0-9]+|\.[0-9_]+(?:[eE][-+]?[0-9]+)?)$"),
+    list("-+0123456789."),
+)
 
 
 class ConfigError(ValueError):
@@ -297,7 +309,7 @@ _PHASES: dict[str, Callable[[_Section], Any]] = {
 }
 
 
-def _drive(sec: _Section) -> tuple[ProfileSequence, DriveLimits]:
+def _drive(sec: _Section, start_m: float) -> tuple[ProfileSequence, DriveLimits]:
     phases = []
     for item in sec.items("profile"):
         kind, body = item.only_key(tuple(_PHASES))
@@ -313,7 +325,7 @@ def _drive(sec: _Section) -> tuple[ProfileSequence, DriveLimits]:
     if limits.max_insertion_m <= limits.min_insertion_m:
         raise sec.error("max_insertion_m", f"= {limits.max_insertion_m:g} must be larger than min_insertion_m")
     sec.close()
-    return ProfileSequence(chain_positions(phases)), limits
+    return ProfileSequence(chain_positions(phases, start_m)), limits
 
 
 def _tip_load(sec: Optional[_Section]) -> TipLoad:
@@ -369,7 +381,7 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     if path in chain:
         raise ConfigError(f"{path}: 'extends' loops back to itself via {' -> '.join(map(str, chain))}")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=_Loader)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such scenario file") from None
     except yaml.YAMLError as error:
@@ -395,9 +407,9 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     tube = _tube(root.section("tube"))
     contact = _contact(root.section("contact"))
     friction = _friction(root.section("friction"))
-    drive, limits = _drive(root.section("drive"))
-    tip_load = _tip_load(root.section("tip_load", None))
     initial = _initial(root.section("initial", None))
+    drive, limits = _drive(root.section("drive"), initial.insertion_m)
+    tip_load = _tip_load(root.section("tip_load", None))
     solver = _solver(root.section("solver", None))
     output = root.section("output", None)
     every = 10
@@ -425,7 +437,7 @@ def parse_override(text: str) -> dict:
     parts = key.strip().split(".")
     for part in parts[:-1]:
         cursor = cursor.setdefault(part, {})
-    cursor[parts[-1]] = yaml.safe_load(value)
+    cursor[parts[-1]] = yaml.load(value, Loader=_Loader)
     return nested
 
 

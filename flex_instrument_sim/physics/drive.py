@@ -159,11 +159,11 @@ class ProfileSequence:
         return sum(phase.duration_s for phase in self.phases[:index])
 
 
-def chain_positions(phases: Sequence[Profile]) -> tuple[Profile, ...]:
-    """Start each position profile where the previous one ended, so that phases can be written
-    relative to each other (a sine about the insertion depth, a hold at the end)."""
+def chain_positions(phases: Sequence[Profile], start_m: float = 0.0) -> tuple[Profile, ...]:
+    """Start each position profile where the previous one ended (the first at start_m), so that
+    phases can be written relative to each other (a sine about the insertion depth, a hold)."""
     chained: list[Profile] = []
-    position = 0.0
+    position = start_m
     for phase in phases:
         if isinstance(phase, InsertionProfile):
             phase = InsertionProfile(phase.distance_m, phase.speed_m_s, phase.accel_m_s2, position)

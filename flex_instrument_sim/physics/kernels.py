@@ -259,6 +259,11 @@ def newton_solve(
         c_damp = gamma / (beta * h)
     else:
         c_acc = c_mass = c_damp = 0.0
+    # Largest translation per Newton update: half the contact transition, so that an iterate
+    # cannot jump deep into the wall and back; increments below these are round-off.
+    max_move = 0.5 * (prm[WALL_B] - prm[WALL_A])
+    tiny_move, tiny_turn = 1e-14, 1e-13
+    settled = False
     for iteration in range(max_iterations + 1):
         if dynamic:
             for i in range(n):
@@ -284,7 +289,7 @@ def newton_solve(
                 tol = moment_tol if i % 3 == 2 else force_tol
                 if not abs(residual[i]) <= tol:
                     converged = False
-        if converged:
+        if converged or settled:
             return iteration
         if iteration == max_iterations:
             return -1
@@ -292,7 +297,17 @@ def newton_solve(
             residual[i] = -residual[i]
         if not band_solve(band, residual, delta):
             return -1
+        largest_move = largest_turn = 0.0
         for i in range(n):
             if not fixed[i]:
-                q_new[i] += delta[i]
+                if i % 3 == 2:
+                    largest_turn = max(largest_turn, abs(delta[i]))
+                else:
+                    largest_move = max(largest_move, abs(delta[i]))
+        scale = min(1.0, max_move / largest_move) if largest_move > 0.0 else 1.0
+        for i in range(n):
+            if not fixed[i]:
+                q_new[i] += scale * delta[i]
+        # The solution is as good as round-off allows: accept it after one more evaluation.
+        settled = largest_move <= tiny_move * (1.0 + abs(q_new[0])) and largest_turn <= tiny_turn
     return -1

@@ -21,13 +21,17 @@ from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSprin
 from .tube import Tube
 
 
+#: Newton iterations allowed per load level of a static solve (large moves take many limited steps).
+STATIC_MAX_ITERATIONS = 500
+
+
 class StepFailure(RuntimeError):
     """A step that did not converge even with the smallest substep; the state is unchanged."""
 
 
 class InitialShape(str, Enum):
     STRAIGHT = "straight"  #: straight along X, tip at x = insertion
-    CENTRE_LINE = "centre_line"  #: lying on the centre line, tip at arc length = insertion
+    CENTRE_LINE = "centre_line"  #: placed on the centre line, tip at arc length = insertion, then settled to static equilibrium
 
 
 @dataclass(frozen=True)
@@ -44,7 +48,7 @@ class SolverSettings:
     damping), Newton limits and residual tolerances (N for forces, N m for moments)."""
 
     time_step_s: float = 1e-3
-    spectral_radius: float = 0.8
+    spectral_radius: float = 0.0
     max_iterations: int = 25
     force_tol_n: float = 1e-9
     moment_tol_nm: float = 1e-12
@@ -228,6 +232,9 @@ class InstrumentInTube:
         self._iterations = 0
         self._substeps = 0
         self._reaction[:] = 0.0
+        if self.initial.shape is InitialShape.CENTRE_LINE and self.tube is not None:
+            self.solve_static()
+            self._iterations = 0
         self._evaluate()
 
     # -- stepping ----------------------------------------------------------------------------
@@ -302,13 +309,13 @@ class InstrumentInTube:
             self.time_s += h
         return iterations
 
-    def _newton(self, dynamic: bool, h: float, fixed: np.ndarray) -> int:
+    def _newton(self, dynamic: bool, h: float, fixed: np.ndarray, max_iterations: Optional[int] = None) -> int:
         ws, scheme, s = self._ws, self.scheme, self.solver
         return K.newton_solve(
             ws.q_new, ws.v_new, ws.a_new, ws.abar_new, self.q, self.v, self.a, self.abar,
             fixed, self._mass, self._prm, self._l0, self._seg_type, self._seg_par,
             dynamic, h, scheme.alpha_m, scheme.alpha_f, scheme.beta, scheme.gamma,
-            s.max_iterations, s.force_tol_n, s.moment_tol_nm,
+            s.max_iterations if max_iterations is None else max_iterations, s.force_tol_n, s.moment_tol_nm,
             self._reaction, ws.residual, ws.band, ws.delta, ws.e, ws.D, ws.H, ws.Ke, ws.Ce,
             ws.jac, ws.quintic, ws.node_out,
         )
@@ -327,7 +334,7 @@ class InstrumentInTube:
                 level = min(1.0, reached + increment)
                 self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]] = level * full
                 self._ws.q_new[:] = self.q
-                iterations = self._newton(False, 1.0, fixed)
+                iterations = self._newton(False, 1.0, fixed, STATIC_MAX_ITERATIONS)
                 if iterations < 0:
                     increment *= 0.5
                     if increment < 1e-6:

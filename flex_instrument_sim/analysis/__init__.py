@@ -1,0 +1,1 @@
+"""Turning time series into numbers and figures (no ROS)."""
