@@ -26,7 +26,8 @@ contact:
 friction:
   model: coulomb
   mu: 0.0
-  regularisation_s_m: 1.0e4     # choice: c_v, a tanh transition of about +-0.1 mm/s
+  regularisation_s_m: 1.0e3     # choice: c_v, a tanh transition of about +-1 mm/s (at 1e4 Newton
+                                # failed in stick-slip at mu = 1)
 
 drive:
   profile:
