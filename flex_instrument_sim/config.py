@@ -370,10 +370,11 @@ def _solver(sec: Optional[_Section]) -> SolverSettings:
 # -- files ----------------------------------------------------------------------------------
 
 
-def _merge(base: dict, override: dict) -> dict:
+def merge(base: dict, override: dict) -> dict:
+    """Mappings merged key by key (override wins); anything else is replaced."""
     merged = dict(base)
     for key, value in override.items():
-        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
+        merged[key] = merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
     return merged
 
 
@@ -393,13 +394,13 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
         return data
     if not isinstance(parent, str):
         raise ConfigError(f"{path}: extends = {_show(parent)} must be a file name")
-    return _merge(_read((path.parent / parent).resolve(), chain + (path,)), data)
+    return merge(_read((path.parent / parent).resolve(), chain + (path,)), data)
 
 
 def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Optional[dict] = None) -> Scenario:
     """Validate a scenario given as a mapping (for example, a parsed YAML file)."""
     if overrides:
-        data = _merge(data, overrides)
+        data = merge(data, overrides)
     root = _Section(data, "", source)
     name = root.text("name")
     description = root.text("description", "")
