@@ -5,7 +5,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 find_python() {
   for candidate in python3.12 "$HOME"/.pyenv/versions/3.12*/bin/python3.12 /usr/bin/python3.12; do
-    if command -v "$candidate" >/dev/null 2>&1; then echo "$candidate"; return; fi
+    # a pyenv shim exists even where that version is not selected: ask it to run
+    if "$candidate" -c 'import sys; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1; then
+      echo "$candidate"; return
+    fi
   done
   echo "python3.12 not found; falling back to python3 (the ROS 2 Jazzy wheels need 3.12)" >&2
   echo python3

@@ -154,6 +154,7 @@ class InstrumentInTube:
         self._prm = self._pack_parameters()
         self.set_tip_load(tip_load)
         self._ws = K.Workspace(instrument.n_dofs)
+        self._fixed_masks = {mode: self._fixed_mask(mode) for mode in DriveMode}
         self._reaction = np.zeros(instrument.n_dofs)
         self.reset()
 
@@ -245,6 +246,7 @@ class InstrumentInTube:
         return float(self.q[0]) - self._x0
 
     def _fixed_mask(self, mode: DriveMode) -> np.ndarray:
+        """Dofs held by the guide: y and phi of the proximal node, and x unless force-driven."""
         fixed = np.zeros(self.instrument.n_dofs, dtype=np.bool_)
         fixed[1:3] = True
         fixed[0] = mode is not DriveMode.FORCE
@@ -267,32 +269,36 @@ class InstrumentInTube:
         else:
             target = start
         self._prm[K.DRIVE_FORCE] = setpoint.value if setpoint.mode is DriveMode.FORCE else 0.0
-        fixed = self._fixed_mask(setpoint.mode)
-        saved = (self.q.copy(), self.v.copy(), self.a.copy(), self.abar.copy(), self.time_s)
-        try:
-            self._iterations, self._substeps = self._advance(h, target, fixed, 0)
-        except StepFailure:
-            self.q, self.v, self.a, self.abar, self.time_s = saved
-            self._evaluate()
-            raise
+        fixed = self._fixed_masks[setpoint.mode]
+        iterations = self._solve_dynamic(h, target, fixed)
+        if iterations >= 0:  # the common case: one solve, nothing to undo
+            self._iterations, self._substeps = iterations, 1
+        else:
+            saved = (self.q.copy(), self.v.copy(), self.a.copy(), self.abar.copy(), self.time_s)
+            try:
+                self._iterations, self._substeps = self._advance(h, target, fixed, 1)
+            except StepFailure:
+                self.q, self.v, self.a, self.abar, self.time_s = saved
+                self._evaluate()
+                raise
         self.drive_mode = setpoint.mode
         self._drive_force_n = self._prm[K.DRIVE_FORCE]
 
     def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray, depth: int) -> tuple[int, int]:
-        """One piece of a step, split in halves (the drive position interpolated) until it
-        converges; returns (Newton iterations, substeps)."""
-        iterations = self._solve_dynamic(h, target_insertion_m, fixed)
-        if iterations >= 0:
-            return iterations, 1
-        if depth == self.solver.max_substep_halvings:
+        """A piece of a step that did not converge whole, split in halves (the drive position
+        interpolated) until each converges; returns (Newton iterations, substeps)."""
+        if depth > self.solver.max_substep_halvings:
             raise StepFailure(
                 f"step at t = {self.time_s:.6g} s did not converge in {self.solver.max_iterations} "
-                f"Newton iterations even with substeps of {h:.3g} s"
+                f"Newton iterations even with substeps of {h / 2:.3g} s"
             )
         middle = self.insertion_m + 0.5 * (target_insertion_m - self.insertion_m)
-        first = self._advance(0.5 * h, middle, fixed, depth + 1)
-        second = self._advance(0.5 * h, target_insertion_m, fixed, depth + 1)
-        return first[0] + second[0], first[1] + second[1]
+        iterations, substeps = 0, 0
+        for piece_target in (middle, target_insertion_m):
+            done = self._solve_dynamic(0.5 * h, piece_target, fixed)
+            piece = (done, 1) if done >= 0 else self._advance(0.5 * h, piece_target, fixed, depth + 1)
+            iterations, substeps = iterations + piece[0], substeps + piece[1]
+        return iterations, substeps
 
     def _solve_dynamic(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> int:
         ws, scheme = self._ws, self.scheme
@@ -324,7 +330,7 @@ class InstrumentInTube:
         """Static equilibrium under the tip load, the drive holding its position, by load stepping
         (the tip load ramped in load_steps, halved where Newton fails). Returns Newton iterations."""
         full = self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]].copy()
-        fixed = self._fixed_mask(DriveMode.POSITION)
+        fixed = self._fixed_masks[DriveMode.POSITION]
         self.v[:] = 0.0
         self.a[:] = 0.0
         self.abar[:] = 0.0
@@ -355,7 +361,7 @@ class InstrumentInTube:
         ws.band[:, :] = 0.0
         K.assemble(self.q, self.v, self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
                    ws.residual, ws.band, ws.e, ws.D, ws.H, ws.Ke, ws.Ce, ws.jac, ws.quintic, ws.node_out)
-        fixed = self._fixed_mask(self.drive_mode)
+        fixed = self._fixed_masks[self.drive_mode]
         self._reaction[fixed] = ws.residual[fixed] + self._mass[fixed] * self.a[fixed]
 
     def tangent_stiffness(self) -> np.ndarray:
