@@ -56,7 +56,6 @@ def test_frictionless_insertion_force_is_the_bending_energy_per_length():
     series = run_scenario(load_scenario("insertion_arc_mu0.yaml"))
     arc_start, arc_end = 0.1, 0.1 + 0.5 * ARC_THETA
     in_arc = (series["tip_arc_length_m"] > arc_start + 0.1) & (series["tip_arc_length_m"] < arc_end)
-    expected = 614e-6 * (200 / 200) / (2 * 0.5**2)
     steel_ei = WireSection.round_wire(PAPER_MATERIALS["stainless_steel"], 0.5e-3).bending_stiffness_nm2
     expected = steel_ei / (2 * 0.5**2)
     assert expected == pytest.approx(1.228e-3, rel=1e-3)

@@ -301,7 +301,7 @@ class InstrumentInTube:
         return iterations, substeps
 
     def _solve_dynamic(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> int:
-        ws, scheme = self._ws, self.scheme
+        ws = self._ws
         ws.q_new[:] = self.q + h * self.v + 0.5 * h * h * self.a
         ws.q_new[1:3] = 0.0
         if fixed[0]:
@@ -356,21 +356,22 @@ class InstrumentInTube:
 
     def _evaluate(self) -> None:
         """Contact forces and reactions at the current state (after reset)."""
-        ws = self._ws
-        ws.q_new[:] = self.q
-        ws.band[:, :] = 0.0
-        K.assemble(self.q, self.v, self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
-                   ws.residual, ws.band, ws.e, ws.D, ws.H, ws.Ke, ws.Ce, ws.jac, ws.quintic, ws.node_out)
+        self._assemble(self.v)
         fixed = self._fixed_masks[self.drive_mode]
-        self._reaction[fixed] = ws.residual[fixed] + self._mass[fixed] * self.a[fixed]
+        self._reaction[fixed] = self._ws.residual[fixed] + self._mass[fixed] * self.a[fixed]
+
+    def _assemble(self, velocities: np.ndarray) -> None:
+        """Residual and static tangent (into the workspace) at the current coordinates."""
+        ws = self._ws
+        ws.band[:, :] = 0.0
+        K.assemble(self.q, velocities, self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
+                   ws.residual, ws.band, ws.e, ws.D, ws.H, ws.Ke, ws.Ce, ws.jac, ws.quintic, ws.node_out)
 
     def tangent_stiffness(self) -> np.ndarray:
         """Dense static tangent stiffness d(f_int - f_ext)/dq (n_dofs x n_dofs) at the current
         state, velocities taken as zero: for stability and buckling analysis."""
         ws, n = self._ws, self.instrument.n_dofs
-        ws.band[:, :] = 0.0
-        K.assemble(self.q, np.zeros(n), self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
-                   ws.residual, ws.band, ws.e, ws.D, ws.H, ws.Ke, ws.Ce, ws.jac, ws.quintic, ws.node_out)
+        self._assemble(np.zeros(n))
         dense = np.zeros((n, n))
         for i in range(n):
             for j in range(max(0, i - K.KL), min(n, i + K.KU + 1)):
