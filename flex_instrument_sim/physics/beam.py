@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from .jit import kernel
 
 from .materials import WireSection
 
@@ -24,7 +24,7 @@ from .materials import WireSection
 DOFS_PER_NODE = 3
 
 
-@njit(cache=True)
+@kernel
 def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
     """Fill e (3,), D (3, 6) and H (3, 6, 6) for one element of reference length l0 (m)."""
     lx = xq - xp

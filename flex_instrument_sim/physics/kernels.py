@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .jit import kernel
 
 from .beam import element_deformation
 from .contact import friction_ratio, normal_force
@@ -36,34 +36,54 @@ OUT_FX, OUT_FY, OUT_MZ, OUT_FN, OUT_FT, OUT_REGION = 0, 1, 2, 3, 4, 5
 N_NODE_OUT = 6
 
 
+# Rows of the (4, n_dofs) state arrays: coordinates, velocities, accelerations and the
+# generalised-alpha pseudo-accelerations.
+Q, V, A, ABAR = 0, 1, 2, 3
+# Entries of the step-settings vector.
+STEP_H, ALPHA_M, ALPHA_F, BETA, GAMMA, FORCE_TOL, MOMENT_TOL, DRIVE_X = 0, 1, 2, 3, 4, 5, 6, 7
+N_STEP = 8
+# Rows of the (2, n_dofs) vector workspace.
+RESIDUAL, DELTA = 0, 1
+# Layout of the flat per-element scratch array: e (3), D (3x6), H (3x6x6), Ke, Ce (6x6),
+# contact Jacobian (3x4), Bezier quintic (6).
+_E, _D, _H, _KE, _CE, _JAC, _QUINTIC, SCRATCH_SIZE = 0, 3, 21, 129, 165, 201, 213, 219
+
+
 class Workspace:
-    """Scratch arrays for one model, allocated once so that the kernels never allocate."""
+    """Scratch arrays for one model, allocated once so that the kernels never allocate.
+    Few arrays on purpose: each argument of a compiled call costs dispatch time."""
 
     def __init__(self, n_dofs: int):
-        n_nodes = n_dofs // 3
         self.band = np.zeros((n_dofs, BAND_WIDTH))
-        self.residual = np.zeros(n_dofs)
-        self.delta = np.zeros(n_dofs)
-        self.e = np.zeros(3)
-        self.D = np.zeros((3, 6))
-        self.H = np.zeros((3, 6, 6))
-        self.Ke = np.zeros((6, 6))
-        self.Ce = np.zeros((6, 6))
-        self.jac = np.zeros((3, 4))
-        self.quintic = np.zeros(6)
-        self.node_out = np.zeros((n_nodes, N_NODE_OUT))
-        self.q_new = np.zeros(n_dofs)
-        self.v_new = np.zeros(n_dofs)
-        self.a_new = np.zeros(n_dofs)
-        self.abar_new = np.zeros(n_dofs)
+        self.vectors = np.zeros((2, n_dofs))
+        self.scratch = np.zeros(SCRATCH_SIZE)
+        self.node_out = np.zeros((n_dofs // 3, N_NODE_OUT))
+        self.trial = np.zeros((4, n_dofs))
+
+    @property
+    def residual(self) -> np.ndarray:
+        return self.vectors[RESIDUAL]
 
 
-@njit(cache=True)
+@kernel
+def _scratch_views(scratch):
+    return (
+        scratch[_E:_D],
+        scratch[_D:_H].reshape((3, 6)),
+        scratch[_H:_KE].reshape((3, 6, 6)),
+        scratch[_KE:_CE].reshape((6, 6)),
+        scratch[_CE:_JAC].reshape((6, 6)),
+        scratch[_JAC:_QUINTIC].reshape((3, 4)),
+        scratch[_QUINTIC:SCRATCH_SIZE],
+    )
+
+
+@kernel
 def _band_add(band, i, j, value):
     band[i, j - i + KL] += value
 
 
-@njit(cache=True)
+@kernel
 def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     """Wall force on one node: fills out[:6] (fx, fy, mz, F_n, F_t, region) and
     jac (3x4): d(fx, fy, mz)/d(px, py, vx, vy)."""
@@ -120,10 +140,11 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     jac[1, 1] += fn * den_y * ty + ft * scale * ny * ty
 
 
-@njit(cache=True)
-def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, ws_e, ws_D, ws_H, Ke, Ce, jac, quintic, node_out):
+@kernel
+def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, scratch, node_out):
     """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and
     band += coef_k * d(residual)/dq + coef_c * d(residual)/dv."""
+    ws_e, ws_D, ws_H, Ke, Ce, jac, quintic = _scratch_views(scratch)
     n_nodes = q.shape[0] // 3
     residual[:] = 0.0
     ea, ei, damping = prm[EA], prm[EI], prm[DAMPING_S]
@@ -198,7 +219,7 @@ def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, w
     residual[0] -= prm[DRIVE_FORCE]
 
 
-@njit(cache=True)
+@kernel
 def band_solve(band, rhs, x):
     """Solve A x = rhs in place (band and rhs are destroyed) by Gaussian elimination with partial
     pivoting inside the band; A[i, j] is stored at band[i, j - i + KL]. Returns False if singular."""
@@ -238,27 +259,37 @@ def band_solve(band, rhs, x):
     return True
 
 
-@njit(cache=True)
-def newton_solve(
-    q_new, v_new, a_new, abar_new, q, v, a, abar, fixed, mass, prm, l0, seg_type, seg_par,
-    dynamic, h, alpha_m, alpha_f, beta, gamma, max_iterations, force_tol, moment_tol,
-    reaction, residual, band, delta, ws_e, ws_D, ws_H, Ke, Ce, jac, quintic, node_out,
-):
-    """Solve one step for q_new (which holds the predictor and the prescribed values on input).
+@kernel
+def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dynamic, max_iterations,
+                 reaction, vectors, band, scratch, node_out):
+    """Solve one step from `state` (rows Q, V, A, ABAR at t_n) into `trial` (at t_n + h).
 
     dynamic: generalised-alpha in the Arnold-Bruls form, equilibrium M a + f(q, v) = 0 at t_{n+1},
-    from (q, v, a, abar) at t_n; otherwise static equilibrium f(q_new, 0) = 0.
+    starting from the predictor q + h v + h^2 a / 2 with the guide's prescribed values (y = phi = 0,
+    and x = step[DRIVE_X] if the drive holds x); otherwise static equilibrium f(q, 0) = 0 from q.
     Returns the number of Newton iterations, or -1 if it did not converge.
-    On success v_new, a_new, abar_new and reaction (residual at the fixed dofs: the force the
-    supports apply) are filled, and node_out holds the contact forces at q_new.
+    On success trial holds the new state, reaction the residual at the fixed dofs (the force the
+    supports apply), and node_out the contact forces at the new coordinates.
     """
+    q, v, a, abar = state[Q], state[V], state[A], state[ABAR]
+    q_new, v_new, a_new, abar_new = trial[Q], trial[V], trial[A], trial[ABAR]
+    residual, delta = vectors[RESIDUAL], vectors[DELTA]
     n = q.shape[0]
+    h = step[STEP_H]
+    alpha_m, alpha_f, beta, gamma = step[ALPHA_M], step[ALPHA_F], step[BETA], step[GAMMA]
     if dynamic:
         c_acc = 1.0 / (beta * h * h)
         c_mass = (1.0 - alpha_m) / ((1.0 - alpha_f) * beta * h * h)
         c_damp = gamma / (beta * h)
+        for i in range(n):
+            q_new[i] = q[i] + h * v[i] + 0.5 * h * h * a[i]
+        q_new[1] = 0.0
+        q_new[2] = 0.0
+        if fixed[0]:
+            q_new[0] = step[DRIVE_X]
     else:
         c_acc = c_mass = c_damp = 0.0
+        q_new[:] = q
     # Largest translation per Newton update: half the contact transition, so that an iterate
     # cannot jump deep into the wall and back; increments below these are round-off.
     max_move = 0.5 * (prm[WALL_B] - prm[WALL_A])
@@ -275,7 +306,7 @@ def newton_solve(
             a_new[:] = 0.0
             abar_new[:] = 0.0
         band[:, :] = 0.0
-        assemble(q_new, v_new, prm, l0, seg_type, seg_par, 1.0, c_damp, residual, band, ws_e, ws_D, ws_H, Ke, Ce, jac, quintic, node_out)
+        assemble(q_new, v_new, prm, l0, seg_type, seg_par, 1.0, c_damp, residual, band, scratch, node_out)
         converged = True
         for i in range(n):
             residual[i] += mass[i] * a_new[i]
@@ -286,7 +317,7 @@ def newton_solve(
                 band[i, KL] = 1.0
             else:
                 band[i, KL] += c_mass * mass[i]
-                tol = moment_tol if i % 3 == 2 else force_tol
+                tol = step[MOMENT_TOL] if i % 3 == 2 else step[FORCE_TOL]
                 if not abs(residual[i]) <= tol:
                     converged = False
         if converged or settled:

@@ -154,6 +154,11 @@ class InstrumentInTube:
         self._prm = self._pack_parameters()
         self.set_tip_load(tip_load)
         self._ws = K.Workspace(instrument.n_dofs)
+        self._state = np.zeros((4, instrument.n_dofs))
+        self._step = np.zeros(K.N_STEP)
+        self._step[[K.ALPHA_M, K.ALPHA_F, K.BETA, K.GAMMA]] = (
+            self.scheme.alpha_m, self.scheme.alpha_f, self.scheme.beta, self.scheme.gamma)
+        self._step[K.FORCE_TOL], self._step[K.MOMENT_TOL] = solver.force_tol_n, solver.moment_tol_nm
         self._fixed_masks = {mode: self._fixed_mask(mode) for mode in DriveMode}
         self._reaction = np.zeros(instrument.n_dofs)
         self.reset()
@@ -220,13 +225,26 @@ class InstrumentInTube:
             )
         return q
 
+    @property
+    def q(self) -> np.ndarray:
+        """Nodal coordinates (x, y, phi per node; m, rad), a view of the state."""
+        return self._state[K.Q]
+
+    @property
+    def v(self) -> np.ndarray:
+        """Nodal velocities (m/s, rad/s), a view of the state."""
+        return self._state[K.V]
+
+    @property
+    def a(self) -> np.ndarray:
+        """Nodal accelerations (m/s^2, rad/s^2), a view of the state."""
+        return self._state[K.A]
+
     def reset(self) -> None:
         """Back to the initial state, at rest, time 0, drive holding its initial position."""
-        self.q = self.initial_coordinates()
+        self._state[:] = 0.0
+        self._state[K.Q] = self.initial_coordinates()
         self._x0 = float(self.q[0]) - self.initial.insertion_m
-        self.v = np.zeros_like(self.q)
-        self.a = np.zeros_like(self.q)
-        self.abar = np.zeros_like(self.q)
         self.time_s = 0.0
         self.drive_mode = DriveMode.POSITION
         self._drive_force_n = 0.0
@@ -274,11 +292,11 @@ class InstrumentInTube:
         if iterations >= 0:  # the common case: one solve, nothing to undo
             self._iterations, self._substeps = iterations, 1
         else:
-            saved = (self.q.copy(), self.v.copy(), self.a.copy(), self.abar.copy(), self.time_s)
+            saved = (self._state.copy(), self.time_s)
             try:
                 self._iterations, self._substeps = self._advance(h, target, fixed, 1)
             except StepFailure:
-                self.q, self.v, self.a, self.abar, self.time_s = saved
+                self._state, self.time_s = saved
                 self._evaluate()
                 raise
         self.drive_mode = setpoint.mode
@@ -301,29 +319,19 @@ class InstrumentInTube:
         return iterations, substeps
 
     def _solve_dynamic(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> int:
-        ws = self._ws
-        ws.q_new[:] = self.q + h * self.v + 0.5 * h * h * self.a
-        ws.q_new[1:3] = 0.0
-        if fixed[0]:
-            ws.q_new[0] = self._x0 + target_insertion_m
-        iterations = self._newton(True, h, fixed)
+        self._step[K.STEP_H] = h
+        self._step[K.DRIVE_X] = self._x0 + target_insertion_m
+        iterations = self._newton(True, fixed, self.solver.max_iterations)
         if iterations >= 0:
-            self.q, ws.q_new = ws.q_new, self.q
-            self.v, ws.v_new = ws.v_new, self.v
-            self.a, ws.a_new = ws.a_new, self.a
-            self.abar, ws.abar_new = ws.abar_new, self.abar
+            self._state, self._ws.trial = self._ws.trial, self._state
             self.time_s += h
         return iterations
 
-    def _newton(self, dynamic: bool, h: float, fixed: np.ndarray, max_iterations: Optional[int] = None) -> int:
-        ws, scheme, s = self._ws, self.scheme, self.solver
+    def _newton(self, dynamic: bool, fixed: np.ndarray, max_iterations: int) -> int:
+        ws = self._ws
         return K.newton_solve(
-            ws.q_new, ws.v_new, ws.a_new, ws.abar_new, self.q, self.v, self.a, self.abar,
-            fixed, self._mass, self._prm, self._l0, self._seg_type, self._seg_par,
-            dynamic, h, scheme.alpha_m, scheme.alpha_f, scheme.beta, scheme.gamma,
-            s.max_iterations if max_iterations is None else max_iterations, s.force_tol_n, s.moment_tol_nm,
-            self._reaction, ws.residual, ws.band, ws.delta, ws.e, ws.D, ws.H, ws.Ke, ws.Ce,
-            ws.jac, ws.quintic, ws.node_out,
+            ws.trial, self._state, fixed, self._mass, self._prm, self._l0, self._seg_type, self._seg_par,
+            self._step, dynamic, max_iterations, self._reaction, ws.vectors, ws.band, ws.scratch, ws.node_out,
         )
 
     def solve_static(self, load_steps: int = 1) -> int:
@@ -331,22 +339,19 @@ class InstrumentInTube:
         (the tip load ramped in load_steps, halved where Newton fails). Returns Newton iterations."""
         full = self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]].copy()
         fixed = self._fixed_masks[DriveMode.POSITION]
-        self.v[:] = 0.0
-        self.a[:] = 0.0
-        self.abar[:] = 0.0
+        self._state[[K.V, K.A, K.ABAR]] = 0.0
         total, reached, increment = 0, 0.0, 1.0 / load_steps
         try:
             while reached < 1.0:
                 level = min(1.0, reached + increment)
                 self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]] = level * full
-                self._ws.q_new[:] = self.q
-                iterations = self._newton(False, 1.0, fixed, STATIC_MAX_ITERATIONS)
+                iterations = self._newton(False, fixed, STATIC_MAX_ITERATIONS)
                 if iterations < 0:
                     increment *= 0.5
                     if increment < 1e-6:
                         raise StepFailure(f"static solve did not converge beyond load level {reached:.4g}")
                     continue
-                self.q[:] = self._ws.q_new
+                self.q[:] = self._ws.trial[K.Q]
                 total += iterations
                 reached = level
         finally:
@@ -365,7 +370,7 @@ class InstrumentInTube:
         ws = self._ws
         ws.band[:, :] = 0.0
         K.assemble(self.q, velocities, self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
-                   ws.residual, ws.band, ws.e, ws.D, ws.H, ws.Ke, ws.Ce, ws.jac, ws.quintic, ws.node_out)
+                   ws.residual, ws.band, ws.scratch, ws.node_out)
 
     def tangent_stiffness(self) -> np.ndarray:
         """Dense static tangent stiffness d(f_int - f_ext)/dq (n_dofs x n_dofs) at the current

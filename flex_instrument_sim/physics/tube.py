@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Sequence, Union
 
 import numpy as np
-from numba import njit
+from .jit import kernel
 
 #: Segment type codes in the packed arrays.
 LINE, ARC, BEZIER = 0, 1, 2
@@ -264,7 +264,7 @@ def _segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.nda
     return np.array([x, y]), np.array([tx, ty])
 
 
-@njit(cache=True)
+@kernel
 def _bezier_frame(par, u):
     """Point, unit tangent and signed curvature of a packed Bezier segment at u."""
     p1x, p1y, p2x, p2y, p3x, p3y, p4x, p4y = par[0], par[1], par[2], par[3], par[4], par[5], par[6], par[7]
@@ -279,17 +279,17 @@ def _bezier_frame(par, u):
     return x, y, dx / speed, dy / speed, (dx * ddy - dy * ddx) / (speed * speed * speed)
 
 
-@njit(cache=True)
+@kernel
 def _quintic(c, u):
     return c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
 
 
-@njit(cache=True)
+@kernel
 def _quintic_slope(c, u):
     return c[1] + u * (2.0 * c[2] + u * (3.0 * c[3] + u * (4.0 * c[4] + u * 5.0 * c[5])))
 
 
-@njit(cache=True)
+@kernel
 def _bezier_closest_parameter(par, px, py, c):
     """Parameter u in [0, 1] of the nearest point: real roots of the quintic of MODEL.md §3 in
     [0, 1] (sign changes on a fine grid, refined by safeguarded Newton) and both ends."""
@@ -347,7 +347,7 @@ def _bezier_closest_parameter(par, px, py, c):
     return best_u
 
 
-@njit(cache=True)
+@kernel
 def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     """(inside, cx, cy, tx, ty, curvature, segment, u) of the closest centre-line point to
     (px, py): segment index and parameter u in [0, 1] locate it (u < 0 or > 1 on the straight
