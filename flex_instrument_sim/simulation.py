@@ -103,12 +103,15 @@ def run_scenario(
     scenario: Scenario,
     progress: Optional[Callable[[float], None]] = None,
     model: Optional[InstrumentInTube] = None,
+    until_s: Optional[float] = None,
 ) -> TimeSeries:
-    """Step through the scenario's drive profile at the solver's time step, recording every
-    `record_every_n_steps` steps; progress(simulated_time_s) is called as it goes."""
+    """Step through the scenario's drive profile at the solver's time step (up to until_s, s, if
+    given), recording every `record_every_n_steps` steps; progress(simulated_time_s) is called as
+    it goes."""
     model = model or scenario.build_model()
     dt = scenario.solver.time_step_s
-    steps = int(round(scenario.duration_s / dt))
+    duration = scenario.duration_s if until_s is None else min(until_s, scenario.duration_s)
+    steps = int(round(duration / dt))
     every = scenario.record_every_n_steps
     recorder = Recorder(model, steps // every + 2)
     recorder.add(model.output())

@@ -21,25 +21,32 @@ ARC_THETA = math.pi / 2
 @pytest.mark.parametrize("mu, ratio", [
     (0.2, 1.3691),
     (0.5, 2.1933),
-    pytest.param(1.0, 4.8105, marks=pytest.mark.xfail(strict=True, reason=(
-        "4.67 (-2.9 %): the straight guide behind the entrance turns the wire by about a/0.1 m "
-        "= 0.02 rad without friction, so the wrap angle is 1.55 rad, not pi/2; open in issue 2"))),
+    (1.0, 4.8105),
 ])
 def test_capstan_pulling_force_ratio(mu, ratio):
     """A nylon wire (EI/(T R^2) ~ 1e-3) pulled slowly back around a 90 deg arc against a tip load
-    T_out: the pulling force is T_out exp(mu theta), within 2 %."""
+    T_out: the pulling force is T_out exp(mu theta), within 2 %.
+
+    The entry straight is long (0.5 m) because the wire leaves its guide on the centre line and
+    reaches the inner wall a = 2 mm aside over that length: it turns a / 0.5 m = 0.004 rad before
+    it touches, which the wrap angle loses (with 0.05 m it lost 0.02 rad, -3 % at mu = 1). The pull
+    lasts 5 s (10 mm) because the elastic wire (EA 589 N) must stretch about 6 mm before it slides
+    over the whole arc; the force is averaged over the last second.
+    """
     nylon = WireSection.round_wire(PAPER_MATERIALS["nylon"], 0.5e-3)
-    tube = Tube([Line(0.05), Arc(0.1, -ARC_THETA), Line(0.2)], 2e-3, 2.5e-3)
+    entry_m, radius_m, exit_m = 0.5, 0.1, 0.05
+    tube = Tube([Line(entry_m), Arc(radius_m, -ARC_THETA), Line(0.2)], 2e-3, 2.5e-3)
     tension = 1.0
     model = InstrumentInTube(
-        Instrument(0.3, 60, nylon), tube, PAPER_CONTACT, coulomb(mu, 1e4),
-        tip_load=ConstantTipForce((0.0, -tension)), initial=InitialState(InitialShape.CENTRE_LINE, 0.257),
+        Instrument(0.75, 150, nylon), tube, PAPER_CONTACT, coulomb(mu, 1e4),
+        tip_load=ConstantTipForce((0.0, -tension)),
+        initial=InitialState(InitialShape.CENTRE_LINE, entry_m + radius_m * ARC_THETA + exit_m),
         material_damping_s=1e-4,
     )
     forces = []
-    for k in range(2000):
+    for k in range(5000):
         model.step(DriveSetpoint.velocity(-2e-3))
-        if k >= 1000:
+        if k >= 4000:
             forces.append(-model.output().drive_axial_force_n)
     assert np.mean(forces) / tension == pytest.approx(ratio, rel=0.02)
 

@@ -91,12 +91,15 @@ def wall_force(series: TimeSeries, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def hysteresis_loop(x_in: np.ndarray, x_out: np.ndarray, path: Path, title: str) -> None:
-    """Figs. 15, 17, 18: output (tip travel along the tube) against input displacement."""
+def hysteresis_loops(loops: list[tuple[str, np.ndarray, np.ndarray]], path: Path, title: str) -> None:
+    """Figs. 15, 17, 18: output (tip travel along the tube) against input displacement, one
+    (label, x_in_m, x_out_m) per curve."""
     fig, ax = plt.subplots(figsize=(5, 5))
-    ax.plot(x_in, x_out, lw=0.8)
-    ax.plot(x_in, x_in, "k:", lw=0.6, label="x_out = x_in")
-    ax.set(xlabel="x in, m", ylabel="x out, m", title=title, aspect="equal")
+    for label, x_in, x_out in loops:
+        ax.plot(x_in * 1e3, x_out * 1e3, lw=0.8, label=label)
+    reach = max(float(np.max(np.abs(x_in))) for _, x_in, _ in loops) * 1e3
+    ax.plot([-reach, reach], [-reach, reach], "k:", lw=0.6, label="x_out = x_in")
+    ax.set(xlabel="x in, mm", ylabel="x out, mm", title=title, aspect="equal")
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

@@ -1,0 +1,93 @@
+"""What one offline run leaves in its folder: the time series (CSV), summary.json and its figures."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import Scenario
+from ..physics import SineProfile
+from ..simulation import TimeSeries
+from . import figures
+from .metrics import Hysteresis, hysteresis, peak
+
+
+@dataclass(frozen=True)
+class SineWindow:
+    """The part of a run under a sine input: time (s from the sine's start), input and output
+    displacement (m, input about the sine's centre, output as tip travel along the tube from
+    where it started), input and output velocity (m/s), and the last cycle's hysteresis."""
+
+    time_s: np.ndarray
+    x_in_m: np.ndarray
+    x_out_m: np.ndarray
+    v_in_m_s: np.ndarray
+    v_out_m_s: np.ndarray
+    loop: Hysteresis
+
+
+def sine_window(scenario: Scenario, series: TimeSeries) -> SineWindow | None:
+    """The window of the scenario's (first) sine phase, or None if it has none or the run ended
+    before it completed a cycle."""
+    for index, phase in enumerate(scenario.drive.phases):
+        if not isinstance(phase, SineProfile):
+            continue
+        start = scenario.drive.phase_start_s(index)
+        window = (series["time_s"] >= start) & (series["time_s"] <= start + phase.duration_s + 1e-9)
+        t = series["time_s"][window]
+        if t.size < 3 or t[-1] - t[0] < 1.0 / phase.frequency_hz - 1e-9:
+            return None
+        travel = series["tip_arc_length_m"][window]
+        loop = hysteresis(t, series["insertion_m"][window], travel, 1.0 / phase.frequency_hz)
+        return SineWindow(t - start, series["insertion_m"][window] - phase.centre_m, travel - travel[0],
+                          series["drive_velocity_m_s"][window], np.gradient(travel, t), loop)
+    return None
+
+
+def summarise(scenario: Scenario, series: TimeSeries) -> dict:
+    """Peak forces (N), maximum bending stress (Pa) and, under a sine input, backlash (m)."""
+    magnitude = series.contact_force_magnitude_n()
+    summary = {
+        "scenario": scenario.name,
+        "simulated_s": float(series["time_s"][-1]),
+        "peak_drive_force_n": peak(series["drive_force_x_n"]),
+        "peak_wall_force_n": peak(np.hypot(series["wall_force_x_n"], series["wall_force_y_n"])),
+        "peak_wall_force_x_n": peak(series["wall_force_x_n"]),
+        "peak_wall_force_y_n": peak(series["wall_force_y_n"]),
+        "peak_node_force_n": {f"node_{2 * k + 1}_from_tip": peak(magnitude[:, -1 - k]) for k in range(min(4, magnitude.shape[1]))},
+        "max_bending_stress_pa": peak(series["max_bending_stress_pa"]),
+    }
+    sine = sine_window(scenario, series)
+    if sine is not None:
+        summary["backlash_m"] = sine.loop.backlash_m
+        summary["lost_motion_m"] = sine.loop.lost_motion_m
+    return summary
+
+
+def draw_run_figures(scenario: Scenario, series: TimeSeries, out: Path) -> list[Path]:
+    """The run's figures as PNG in out; returns their paths."""
+    name = scenario.name
+    written = [out / f"{stem}.png" for stem in ("node_paths", "distal_node_forces", "final_node_forces", "wall_force")]
+    figures.node_paths(series, scenario.tube, written[0], f"{name}: distal node paths and forces")
+    figures.distal_forces(series, written[1], f"{name}: force at the distal nodes")
+    figures.final_forces(series, scenario.tube, written[2], f"{name}: forces at the end")
+    figures.wall_force(series, written[3], f"{name}: total wall force")
+    sine = sine_window(scenario, series)
+    if sine is not None:
+        written += [out / "hysteresis.png", out / "velocities.png"]
+        figures.hysteresis_loops([(name, sine.x_in_m, sine.x_out_m)], written[-2], f"{name}: motion hysteresis")
+        figures.velocities(sine.time_s, sine.v_in_m_s, sine.v_out_m_s, written[-1], f"{name}: stick-slip")
+    return written
+
+
+def write_run(scenario: Scenario, series: TimeSeries, out: Path, extra: dict | None = None) -> dict:
+    """timeseries.csv, summary.json (with `extra` merged in) and the figures in out; returns the summary."""
+    out.mkdir(parents=True, exist_ok=True)
+    series.write_csv(out / "timeseries.csv")
+    summary = {**summarise(scenario, series), **(extra or {})}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    draw_run_figures(scenario, series, out)
+    return summary
