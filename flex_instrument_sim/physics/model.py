@@ -81,7 +81,7 @@ class StepOutput:
     tangential_force_n are its parts along e_n and e_t; contact_region: 0 outside the tube,
     1 free, 2 transition, 3 full contact. wall_force_n / wall_moment_nm: total wall action on the
     instrument, moment about the origin. drive_force_n / drive_moment_nm: what the drive applies to
-    the proximal node. tip_load_force_n: force the tip exerts on its load.
+    the proximal node. tip_load_force_n / tip_load_moment_nm: what the tip exerts on its load.
     """
 
     time_s: float
@@ -101,6 +101,7 @@ class StepOutput:
     drive_force_n: np.ndarray
     drive_moment_nm: np.ndarray
     tip_load_force_n: np.ndarray
+    tip_load_moment_nm: np.ndarray
     max_bending_stress_pa: float
     newton_iterations: int
     substeps: int
@@ -427,10 +428,11 @@ class InstrumentInTube:
         moment[:, 2] = table[:, K.OUT_MZ]
         wall_moment = np.array([0.0, 0.0, float(np.sum(positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]))])
         drive_force = np.array([self._reaction[0] if self.drive_mode is not DriveMode.FORCE else self._drive_force_n, self._reaction[1], 0.0])
-        tip_force = np.zeros(3)
+        tip_force, tip_moment = np.zeros(3), np.zeros(3)
         load = self.tip_load
         if isinstance(load, ConstantTipForce):
             tip_force[:2] = -np.asarray(load.force_n)
+            tip_moment[2] = -load.moment_nm
         elif isinstance(load, TipSpring):
             tip_force[:2] = load.stiffness_n_m * (nodes[-1, :2] - np.asarray(load.anchor_m))
         curvature = float(np.max(np.abs(self.end_curvatures())))
@@ -452,6 +454,7 @@ class InstrumentInTube:
             drive_force_n=drive_force,
             drive_moment_nm=np.array([0.0, 0.0, self._reaction[2]]),
             tip_load_force_n=tip_force,
+            tip_load_moment_nm=tip_moment,
             max_bending_stress_pa=self.instrument.section.bending_stress_pa(curvature),
             newton_iterations=self._iterations,
             substeps=self._substeps,

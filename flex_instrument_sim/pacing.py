@@ -1,0 +1,70 @@
+"""Pacing fixed physics steps to the wall clock (no ROS): when each step is due, deadline misses,
+and a bounded catch-up after an overrun."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+
+class RealtimePacer:
+    """Step k (from 1 after a restart) may start at origin + (k - 1) * period and must finish by
+    origin + k * period, period = step_s / real_time_factor (wall s). A step that finishes late is
+    a deadline miss; the next steps then start at once to catch up. If the loop is more than
+    max_catch_up_steps behind, the lost time is dropped (a resync) instead of being chased.
+    """
+
+    def __init__(self, step_s: float, real_time_factor: float = 1.0, max_catch_up_steps: int = 20,
+                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep):
+        if not step_s > 0.0 or not real_time_factor > 0.0:
+            raise ValueError(f"step_s and real_time_factor must be > 0, got {step_s}, {real_time_factor}")
+        self.step_s = step_s
+        self.real_time_factor = real_time_factor
+        self.max_catch_up_steps = max_catch_up_steps
+        self._clock, self._sleep = clock, sleep
+        self.steps = 0
+        self.deadline_misses = 0
+        self.resyncs = 0
+        self.lost_wall_s = 0.0
+        self.restart()
+
+    @property
+    def period_s(self) -> float:
+        return self.step_s / self.real_time_factor
+
+    def restart(self) -> None:
+        """Start pacing from now (after a pause, or a change of real_time_factor)."""
+        self._origin = self._clock()
+        self._since_origin = 0
+
+    def set_real_time_factor(self, real_time_factor: float) -> None:
+        self.real_time_factor = real_time_factor
+        self.restart()
+
+    def wait_until_due(self, stop: Callable[[], bool] = lambda: False) -> None:
+        """Sleep until the next step may start (returns early if stop() turns true)."""
+        due = self._origin + self._since_origin * self.period_s
+        while not stop():
+            left = due - self._clock()
+            if left <= 0.0:
+                return
+            self._sleep(min(left, 0.05))
+
+    def step_done(self) -> None:
+        """Account for the step just computed: a miss if late, a resync if hopelessly behind."""
+        self._since_origin += 1
+        self.steps += 1
+        now = self._clock()
+        deadline = self._origin + self._since_origin * self.period_s
+        if now > deadline:
+            self.deadline_misses += 1
+            behind = now - deadline
+            if behind > self.max_catch_up_steps * self.period_s:
+                self.resyncs += 1
+                self.lost_wall_s += behind
+                self._origin += behind
+
+    def lag_s(self) -> float:
+        """Wall time (s) by which the paced steps trail the wall clock since the last restart
+        (negative: ahead), not counting time dropped by resyncs."""
+        return (self._clock() - self._origin) - self._since_origin * self.period_s
