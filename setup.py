@@ -33,5 +33,13 @@ setup(
     maintainer_email="maintainers@users.noreply.flexinstrumentsim.example",
     description="Virtual plant of a flexible endoscopic instrument in an access channel (ROS 2).",
     license="Apache-2.0",
-    entry_points={"console_scripts": [f"flex-instrument-sim = {PACKAGE}.cli:main"]},
+    entry_points={
+        "console_scripts": [
+            f"flex-instrument-sim = {PACKAGE}.cli:main",
+            # the executables `ros2 run flex_instrument_sim <name>` finds (setup.cfg puts them in lib/<package>)
+            f"plant = {PACKAGE}.ros.plant_node:main",
+            f"drive = {PACKAGE}.ros.driver_node:main",
+        ],
+        "pytest11": [f"{PACKAGE} = {PACKAGE}.pytest_plugin"],
+    },
 )

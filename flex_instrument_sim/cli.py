@@ -55,6 +55,12 @@ def study(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_plant(args: argparse.Namespace) -> int:
+    from .ros.plant_node import main as plant_main
+
+    return plant_main(["flex-instrument-sim plant", *args.ros_args])
+
+
 def bench(args: argparse.Namespace) -> int:
     """Time the step during insertion with contact and friction (dt = 1 ms)."""
     for n_elements in args.elements:
@@ -91,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--until", type=float, metavar="SECONDS", help="cut every run short at this simulated time (a quick look)")
     paper.add_argument("--quiet", action="store_true", help="no progress bar")
     paper.set_defaults(run=study)
+    plant = commands.add_parser("plant", help="run the ROS 2 plant node: flex-instrument-sim plant [--ros-args -p name:=value ...]")
+    plant.set_defaults(run=run_plant)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
     timing.add_argument("--seconds", type=float, default=5.0, help="simulated seconds timed per size")
@@ -99,7 +107,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # ROS arguments (--ros-args -p name:=value -r __ns:=/ns ...) go to rclpy untouched.
+    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    args = build_parser().parse_args(argv[:split])
+    args.ros_args = argv[split:]
     try:
         return args.run(args)
     except (ConfigError, StepFailure) as error:

@@ -114,13 +114,12 @@ class Plant:
         self.time_step_s = time_step_s
         self.model: InstrumentInTube = scenario.build_model()
         self.shaper = CommandShaper(scenario.limits, command_timeout_s, self.model.insertion_m)
-        self._time_offset_s = 0.0
         self.steps = 0
         self.fault: Optional[str] = None
 
     @property
     def time_s(self) -> float:
-        return self._time_offset_s + self.model.time_s
+        return self.model.time_s
 
     def set_speed_limits(self, max_speed_m_s: float, max_accel_m_s2: float) -> None:
         """Change the drive's speed (m/s) and acceleration (m/s^2) limits from the next step."""
@@ -146,11 +145,10 @@ class Plant:
 
     def reset(self) -> None:
         """Back to the configured initial state and no command; the clock keeps running forward."""
-        self._time_offset_s = self.time_s
-        self.model.reset()
+        self.model.reset(self.time_s)
         self.shaper.reset(self.model.insertion_m)
         self.fault = None
 
     def output(self) -> StepOutput:
         """The outputs at the current state, stamped with the plant's clock."""
-        return replace(self.model.output(), time_s=self.time_s)
+        return self.model.output()

@@ -220,6 +220,16 @@ def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, s
 
 
 @kernel
+def element_deformations(q, l0, scratch, out):
+    """out[el] = (e1, e2, e3) (m) of every element at coordinates q."""
+    e, D, H, _, _, _, _ = _scratch_views(scratch)
+    for el in range(l0.shape[0]):
+        base = 3 * el
+        element_deformation(q[base], q[base + 1], q[base + 2], q[base + 3], q[base + 4], q[base + 5], l0[el], e, D, H)
+        out[el, 0], out[el, 1], out[el, 2] = e[0], e[1], e[2]
+
+
+@kernel
 def band_solve(band, rhs, x):
     """Solve A x = rhs in place (band and rhs are destroyed) by Gaussian elimination with partial
     pivoting inside the band; A[i, j] is stored at band[i, j - i + KL]. Returns False if singular."""

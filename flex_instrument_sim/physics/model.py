@@ -21,6 +21,9 @@ from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSprin
 from .tube import Tube
 
 
+#: End curvatures of an element from (e2, e3): kappa l0^2 = (4 e2 - 2 e3, -2 e2 + 4 e3).
+_END_CURVATURE = np.array([[4.0, -2.0], [-2.0, 4.0]])
+
 #: Newton iterations allowed per load level of a static solve (large moves take many limited steps).
 STATIC_MAX_ITERATIONS = 500
 
@@ -227,6 +230,11 @@ class InstrumentInTube:
         return q
 
     @property
+    def newton_iterations(self) -> int:
+        """Newton iterations of the last step (all its substeps)."""
+        return self._iterations
+
+    @property
     def q(self) -> np.ndarray:
         """Nodal coordinates (x, y, phi per node; m, rad), a view of the state."""
         return self._state[K.Q]
@@ -241,12 +249,12 @@ class InstrumentInTube:
         """Nodal accelerations (m/s^2, rad/s^2), a view of the state."""
         return self._state[K.A]
 
-    def reset(self) -> None:
-        """Back to the initial state, at rest, time 0, drive holding its initial position."""
+    def reset(self, time_s: float = 0.0) -> None:
+        """Back to the initial state, at rest, at time_s (s), drive holding its initial position."""
         self._state[:] = 0.0
         self._state[K.Q] = self.initial_coordinates()
         self._x0 = float(self.q[0]) - self.initial.insertion_m
-        self.time_s = 0.0
+        self.time_s = time_s
         self.drive_mode = DriveMode.POSITION
         self._drive_force_n = 0.0
         self._iterations = 0
@@ -389,19 +397,14 @@ class InstrumentInTube:
 
     def element_deformations(self) -> np.ndarray:
         """(n_elements, 3) generalised deformations e1, e2, e3 (m) at the current state."""
-        nodes = self.q.reshape(-1, 3)
-        p, qn = nodes[:-1], nodes[1:]
-        lx, ly = qn[:, 0] - p[:, 0], qn[:, 1] - p[:, 1]
-        e2 = np.sin(p[:, 2]) * lx - np.cos(p[:, 2]) * ly
-        e3 = -np.sin(qn[:, 2]) * lx + np.cos(qn[:, 2]) * ly
-        e1 = np.hypot(lx, ly) - self._l0 + (2 * e2**2 + e2 * e3 + 2 * e3**2) / (30 * self._l0)
-        return np.column_stack([e1, e2, e3])
+        deformations = np.empty((self.instrument.n_elements, 3))
+        K.element_deformations(self.q, self._l0, self._ws.scratch, deformations)
+        return deformations
 
     def end_curvatures(self) -> np.ndarray:
         """(n_elements, 2) bending curvature (1/m) at both ends of each element, M/EI."""
         e = self.element_deformations()
-        l0sq = self._l0**2
-        return np.column_stack([(4 * e[:, 1] - 2 * e[:, 2]) / l0sq, (-2 * e[:, 1] + 4 * e[:, 2]) / l0sq])
+        return (e[:, 1:] @ _END_CURVATURE) / (self._l0**2)[:, None]
 
     def strain_energy_j(self) -> float:
         e = self.element_deformations()
@@ -416,15 +419,12 @@ class InstrumentInTube:
         """The outputs at the current state (allocates: call it at the rate you record)."""
         n = self.instrument.n_nodes
         nodes, rates, table = self.q.reshape(-1, 3), self.v.reshape(-1, 3), self._ws.node_out
-        positions = np.zeros((n, 3))
+        block = np.zeros((5, n, 3))  # one allocation for the five per-node 3-vector arrays
+        positions, velocities, omega, force, moment = block
         positions[:, :2] = nodes[:, :2]
-        velocities = np.zeros((n, 3))
         velocities[:, :2] = rates[:, :2]
-        omega = np.zeros((n, 3))
         omega[:, 2] = rates[:, 2]
-        force = np.zeros((n, 3))
-        force[:, :2] = table[:, [K.OUT_FX, K.OUT_FY]]
-        moment = np.zeros((n, 3))
+        force[:, 0], force[:, 1] = table[:, K.OUT_FX], table[:, K.OUT_FY]
         moment[:, 2] = table[:, K.OUT_MZ]
         wall_moment = np.array([0.0, 0.0, float(np.sum(positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]))])
         drive_force = np.array([self._reaction[0] if self.drive_mode is not DriveMode.FORCE else self._drive_force_n, self._reaction[1], 0.0])

@@ -1,0 +1,152 @@
+"""StepOutput to ROS messages (INTERFACE.md): every stamped message in frame `tube`, SI units.
+
+`OutputMessages` keeps one instance of each message and refills it per publication: building
+fresh messages field by field costs more than the physics step at 1 kHz.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, TwistStamped, Vector3, WrenchStamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..physics import StepOutput, Tube
+
+FRAME_ID = "tube"
+CONTACT_COLUMNS = "x,y,z,fx,fy,fz,fn,ft"
+JOINT_NAME = "insertion"
+#: Length (m) of the contact-force arrow per newton in contact/markers.
+ARROW_M_PER_N = 2.0
+
+
+def stamp(time_s: float) -> Time:
+    """A builtin_interfaces/Time for a time in seconds (>= 0)."""
+    nanoseconds = int(round(time_s * 1e9))
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def time_of(message_stamp: Time) -> float:
+    return message_stamp.sec + message_stamp.nanosec * 1e-9
+
+
+def _set_pose(pose: Pose, x: float, y: float, angle_rad: float) -> None:
+    pose.position.x, pose.position.y, pose.position.z = x, y, 0.0
+    pose.orientation.x, pose.orientation.y = 0.0, 0.0
+    pose.orientation.z, pose.orientation.w = math.sin(0.5 * angle_rad), math.cos(0.5 * angle_rad)
+
+
+def _set_vector(vector: Vector3, values: np.ndarray) -> None:
+    vector.x, vector.y, vector.z = float(values[0]), float(values[1]), float(values[2])
+
+
+class OutputMessages:
+    """The plant's output messages for one StepOutput (call fill, then read the attributes)."""
+
+    def __init__(self, n_nodes: int):
+        self.n_nodes = n_nodes
+        self.tip_pose = PoseStamped()
+        self.tip_twist = TwistStamped()
+        self.tip_wrench = WrenchStamped()
+        self.proximal_wrench = WrenchStamped()
+        self.tube_wrench = WrenchStamped()
+        self.nodes = PoseArray()
+        self.nodes.poses = [Pose() for _ in range(n_nodes)]
+        self.joint_states = JointState(name=[JOINT_NAME])
+        self.contact_forces = Float64MultiArray()
+        self.contact_forces.layout.dim = [
+            MultiArrayDimension(label="node", size=n_nodes, stride=8 * n_nodes),
+            MultiArrayDimension(label=CONTACT_COLUMNS, size=8, stride=8),
+        ]
+        self.clock = Clock()
+        self.contact_markers = MarkerArray(markers=[_contact_arrow(node) for node in range(n_nodes)])
+        self._table = np.zeros((n_nodes, 8))
+        for message in (self.tip_pose, self.tip_twist, self.tip_wrench, self.proximal_wrench, self.tube_wrench,
+                        self.nodes, self.joint_states):
+            message.header.frame_id = FRAME_ID
+
+    def fill(self, out: StepOutput) -> None:
+        when = stamp(out.time_s)
+        for message in (self.tip_pose, self.tip_twist, self.tip_wrench, self.proximal_wrench, self.tube_wrench,
+                        self.nodes, self.joint_states):
+            message.header.stamp = when
+        self.clock.clock = when
+        tip = out.node_positions_m[-1]
+        _set_pose(self.tip_pose.pose, float(tip[0]), float(tip[1]), float(out.node_angles_rad[-1]))
+        _set_vector(self.tip_twist.twist.linear, out.node_velocities_m_s[-1])
+        _set_vector(self.tip_twist.twist.angular, out.node_angular_velocities_rad_s[-1])
+        _set_vector(self.tip_wrench.wrench.force, out.tip_load_force_n)
+        _set_vector(self.tip_wrench.wrench.torque, out.tip_load_moment_nm)
+        _set_vector(self.proximal_wrench.wrench.force, out.drive_force_n)
+        _set_vector(self.proximal_wrench.wrench.torque, out.drive_moment_nm)
+        _set_vector(self.tube_wrench.wrench.force, out.wall_force_n)
+        _set_vector(self.tube_wrench.wrench.torque, out.wall_moment_nm)
+        positions, angles = out.node_positions_m.tolist(), out.node_angles_rad.tolist()
+        for pose, (x, y, _), angle in zip(self.nodes.poses, positions, angles):
+            _set_pose(pose, x, y, angle)
+        self.joint_states.position = array.array("d", [out.insertion_m])
+        self.joint_states.velocity = array.array("d", [float(out.node_velocities_m_s[0, 0])])
+        self.joint_states.effort = array.array("d", [float(out.drive_force_n[0])])
+        table = self._table
+        table[:, 0:3] = out.node_positions_m
+        table[:, 3:6] = out.contact_force_n
+        table[:, 6] = out.normal_force_n
+        table[:, 7] = out.tangential_force_n
+        self.contact_forces.data = array.array("d", table.tobytes())
+
+    def fill_markers(self, out: StepOutput) -> None:
+        """contact/markers: an arrow per node from the node along its wall force
+        (ARROW_M_PER_N m per N; zero length without contact, so that ids stay stable)."""
+        when = stamp(out.time_s)
+        for marker, (x, y, _), (fx, fy, _) in zip(self.contact_markers.markers, out.node_positions_m.tolist(),
+                                                  out.contact_force_n.tolist()):
+            marker.header.stamp = when
+            start, end = marker.points
+            start.x, start.y = x, y
+            end.x, end.y = x + ARROW_M_PER_N * fx, y + ARROW_M_PER_N * fy
+
+
+def _contact_arrow(node: int) -> Marker:
+    marker = Marker(type=Marker.ARROW, action=Marker.ADD, id=node, ns="contact_force",
+                    color=ColorRGBA(r=0.9, g=0.2, b=0.1, a=1.0))
+    marker.header.frame_id = FRAME_ID
+    marker.pose.orientation.w = 1.0
+    marker.scale = Vector3(x=0.0005, y=0.001, z=0.001)
+    marker.points = [Point(), Point()]
+    return marker
+
+
+def tube_markers(tube: Tube | None) -> MarkerArray:
+    """The centre line (grey, dashed in spirit) and the walls at a and b as line strips."""
+    if tube is None:
+        return MarkerArray()
+    lines = [("centre_line", tube.centre_line(), ColorRGBA(r=0.3, g=0.3, b=0.3, a=1.0))]
+    for label, offset in (("wall_a", tube.inner_offset_m), ("wall_b", tube.outer_offset_m)):
+        for side, wall in enumerate(tube.walls(offset)):
+            lines.append((f"{label}_{side}", wall, ColorRGBA(r=0.6, g=0.6, b=0.8, a=0.8)))
+    markers = []
+    for index, (name, points, colour) in enumerate(lines):
+        marker = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, id=index, ns=name, color=colour)
+        marker.header.frame_id = FRAME_ID
+        marker.pose.orientation.w = 1.0
+        marker.scale.x = 0.0005
+        marker.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in points]
+        markers.append(marker)
+    return MarkerArray(markers=markers)
+
+
+def diagnostic_array(time_s: float, level: bytes, message: str, values: dict[str, object]) -> DiagnosticArray:
+    status = DiagnosticStatus(level=level, name="flex_instrument_plant: physics", message=message,
+                              hardware_id="flex_instrument_sim",
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    array_ = DiagnosticArray(status=[status])
+    array_.header.stamp = stamp(time_s)
+    array_.header.frame_id = FRAME_ID
+    return array_

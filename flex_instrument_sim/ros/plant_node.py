@@ -1,0 +1,361 @@
+"""The `flex_instrument_plant` node: INTERFACE.md's topics, services and parameters over `Plant`.
+
+The node wires parameters, subscriptions, publishers and services; a loop thread steps the plant
+at the physics rate (paced to the wall clock, as fast as possible, or following /clock) and
+publishes at the publish rate. All physics is in the library.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import MarkerArray
+
+from ..config import DEFAULT_SCENARIO, ConfigError, load_scenario
+from ..pacing import RealtimePacer
+from ..physics import DriveMode
+from ..plant import CommandRefused, Plant
+from .messages import OutputMessages, diagnostic_array, time_of, tube_markers
+
+NODE_NAME = "flex_instrument_plant"
+TIME_MODES = ("realtime", "fast", "external")
+COMMAND_TOPICS = {
+    "insertion/position_cmd": DriveMode.POSITION,
+    "insertion/velocity_cmd": DriveMode.VELOCITY,
+    "insertion/force_cmd": DriveMode.FORCE,
+}
+#: Parameters that take effect while running; the others are fixed when the node starts.
+RUNTIME_PARAMETERS = ("real_time_factor", "publish_rate", "marker_rate", "command_timeout", "max_speed", "max_accel")
+#: In fast mode the loop yields the interpreter this often (wall s), or other threads starve.
+FAST_YIELD_PERIOD_S = 0.002
+#: How often diagnostics are published, wall seconds.
+DIAGNOSTICS_PERIOD_S = 1.0
+
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+@dataclass
+class LoopStatistics:
+    """What the loop measured since the last diagnostics (wall seconds)."""
+
+    steps: int = 0
+    step_time_s: float = 0.0
+    max_step_time_s: float = 0.0
+    iterations: int = 0
+
+    def add(self, seconds: float, iterations: int) -> None:
+        self.steps += 1
+        self.step_time_s += seconds
+        self.max_step_time_s = max(self.max_step_time_s, seconds)
+        self.iterations += iterations
+
+
+class PlantNode(Node):
+    """The plant as a ROS 2 node. Call start() once the node is spun by an executor, close() to end."""
+
+    def __init__(self, **node_options):
+        super().__init__(NODE_NAME, **node_options)
+        self._declare_parameters()
+        self.time_mode = self.get_parameter("time_mode").value
+        if self.time_mode not in TIME_MODES:
+            raise ConfigError(f"parameter time_mode = {self.time_mode!r} is not one of {', '.join(TIME_MODES)}")
+        self.physics_rate_hz = float(self.get_parameter("physics_rate").value)
+        self.scenario = load_scenario(self.get_parameter("config").value)
+        self.plant = Plant(self.scenario, 1.0 / self.physics_rate_hz, self.get_parameter("command_timeout").value)
+        self._declare_limit_parameters()
+        self._apply_runtime(self.get_parameter(name) for name in RUNTIME_PARAMETERS)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._paused = False
+        self._clock_target_s: Optional[float] = None
+        self._clock_event = threading.Event()
+        self.refused_commands = 0
+        self.accepted_commands = 0
+        self._stats = LoopStatistics()
+        self._last_diagnostics = time.monotonic()
+        self._pacer = RealtimePacer(self.plant.time_step_s, self.real_time_factor)
+        self._messages = OutputMessages(self.scenario.instrument.n_nodes)
+        self._last_markers_s = -1e9
+        self._make_interfaces()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._thread = threading.Thread(target=self._loop, name="plant-loop", daemon=True)
+
+    # -- parameters --------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> None:
+        def declare(name, default, description, ranges=None):
+            descriptor = ParameterDescriptor(description=description)
+            if ranges is not None:
+                descriptor.floating_point_range = ranges
+            self.declare_parameter(name, default, descriptor)
+
+        declare("config", DEFAULT_SCENARIO, "scenario YAML (a path, or a packaged name); fixed at start")
+        declare("time_mode", "realtime", "realtime | fast | external; fixed at start")
+        declare("real_time_factor", 1.0, "pace in realtime mode (simulated s per wall s)", _float_range(0.01, 100.0))
+        declare("physics_rate", 1000.0, "Hz, fixed physics step; fixed at start", _float_range(10.0, 20000.0))
+        declare("publish_rate", 100.0, "Hz of simulated time, output rate (at most physics_rate)", _float_range(0.1, 20000.0))
+        declare("marker_rate", 30.0, "Hz of simulated time, contact/markers rate (at most publish_rate)", _float_range(0.1, 1000.0))
+        declare("record_path", "", "MCAP file to record inputs and outputs to (empty: no recording); fixed at start")
+        declare("command_timeout", 0.5, "s, a velocity command older than this brings the drive to rest", _float_range(0.001, 3600.0))
+
+    def _declare_limit_parameters(self) -> None:
+        limits = self.scenario.limits
+        self.declare_parameter("max_speed", limits.max_speed_m_s, ParameterDescriptor(
+            description="m/s, drive speed limit (default from the config)", floating_point_range=_float_range(1e-6, 10.0)))
+        self.declare_parameter("max_accel", limits.max_accel_m_s2, ParameterDescriptor(
+            description="m/s^2, drive acceleration limit (default from the config)", floating_point_range=_float_range(1e-6, 1000.0)))
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        fixed = [p.name for p in parameters if p.name not in RUNTIME_PARAMETERS]
+        if fixed:
+            return SetParametersResult(successful=False, reason=(
+                f"{', '.join(fixed)} cannot change while the plant runs (the model would have to be rebuilt): "
+                "restart the node with the new value"))
+        values = {p.name: p.value for p in parameters}
+        publish = float(values.get("publish_rate", self.publish_rate_hz))
+        if publish > self.physics_rate_hz:
+            return SetParametersResult(successful=False, reason=(
+                f"publish_rate = {publish:g} Hz exceeds physics_rate = {self.physics_rate_hz:g} Hz"))
+        with self._lock:
+            self._apply_runtime(parameters)
+            self._pacer.set_real_time_factor(self.real_time_factor)
+        return SetParametersResult(successful=True)
+
+    def _apply_runtime(self, parameters) -> None:
+        for parameter in parameters:
+            name, value = parameter.name, parameter.value
+            if name == "real_time_factor":
+                self.real_time_factor = float(value)
+            elif name == "publish_rate":
+                self.publish_rate_hz = min(float(value), self.physics_rate_hz)
+                self._publish_every = max(1, round(self.physics_rate_hz / self.publish_rate_hz))
+            elif name == "marker_rate":
+                self.marker_period_s = 1.0 / float(value)
+            elif name == "command_timeout":
+                self.plant.shaper.timeout_s = float(value)
+            elif name == "max_speed":
+                self.plant.set_speed_limits(float(value), self.plant.shaper.limits.max_accel_m_s2)
+            elif name == "max_accel":
+                self.plant.set_speed_limits(self.plant.shaper.limits.max_speed_m_s, float(value))
+
+    # -- interfaces --------------------------------------------------------------------------
+
+    def _make_interfaces(self) -> None:
+        for topic, mode in COMMAND_TOPICS.items():
+            self.create_subscription(Float64, topic, lambda msg, mode=mode, topic=topic: self._on_command(topic, mode, msg.data), INPUT_QOS)
+        self._pub_pose = self.create_publisher(PoseStamped, "tip/pose", OUTPUT_QOS)
+        self._pub_twist = self.create_publisher(TwistStamped, "tip/twist", OUTPUT_QOS)
+        self._pub_tip_wrench = self.create_publisher(WrenchStamped, "tip/wrench", OUTPUT_QOS)
+        self._pub_proximal_wrench = self.create_publisher(WrenchStamped, "proximal/wrench", OUTPUT_QOS)
+        self._pub_tube_wrench = self.create_publisher(WrenchStamped, "tube/wrench", OUTPUT_QOS)
+        self._pub_contact = self.create_publisher(Float64MultiArray, "contact/forces", OUTPUT_QOS)
+        self._pub_contact_markers = self.create_publisher(MarkerArray, "contact/markers", OUTPUT_QOS)
+        self._pub_nodes = self.create_publisher(PoseArray, "instrument/nodes", OUTPUT_QOS)
+        self._pub_joints = self.create_publisher(JointState, "joint_states", OUTPUT_QOS)
+        self._pub_tube_markers = self.create_publisher(MarkerArray, "tube/markers", LATCHED_QOS)
+        self._pub_diagnostics = self.create_publisher(DiagnosticArray, "diagnostics", OUTPUT_QOS)
+        self._pub_clock = None
+        if self.time_mode == "external":
+            self.create_subscription(Clock, "/clock", self._on_clock, OUTPUT_QOS)
+        else:
+            self._pub_clock = self.create_publisher(Clock, "/clock", OUTPUT_QOS)
+        self.create_service(Trigger, "reset", self._on_reset)
+        self.create_service(SetBool, "pause", self._on_pause)
+        self._pub_tube_markers.publish(tube_markers(self.scenario.tube))
+
+    def _on_command(self, topic: str, mode: DriveMode, value: float) -> None:
+        with self._lock:
+            try:
+                self.plant.command(mode, value)
+            except CommandRefused as refusal:
+                self.refused_commands += 1
+                self.get_logger().warning(f"refused on {topic}: {refusal}; keeping the last good command",
+                                          throttle_duration_sec=1.0)
+                return
+            self.accepted_commands += 1
+
+    def _on_clock(self, message: Clock) -> None:
+        self._clock_target_s = time_of(message.clock)
+        self._clock_event.set()
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._lock:
+            self.plant.reset()
+            self._pacer.restart()
+            self._publish(self.plant.output(), markers=True)
+        response.success, response.message = True, f"reset to the configured initial state at t = {self.plant.time_s:.6f} s"
+        return response
+
+    def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        with self._lock:
+            self._paused = bool(request.data)
+            self._pacer.restart()
+        response.success = True
+        response.message = "paused" if self._paused else "running"
+        return response
+
+    # -- the loop ----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Publish the initial state and start stepping."""
+        with self._lock:
+            self._publish(self.plant.output(), markers=True)
+        self._pacer.restart()
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop stepping (returns when the loop has ended)."""
+        self._stop.set()
+        self._clock_event.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+
+    def _loop(self) -> None:
+        stop = self._stop.is_set
+        last_yield = time.perf_counter()
+        while not stop():
+            if self._paused or self.plant.fault is not None:
+                self._stop.wait(0.005)
+            elif self.time_mode == "external":
+                self._follow_clock()
+            elif self.time_mode == "fast":
+                self._step_once()
+                now = time.perf_counter()
+                if now - last_yield >= FAST_YIELD_PERIOD_S:
+                    time.sleep(0)  # let the executor and logging threads in: they starve otherwise
+                    last_yield = now
+            else:
+                self._pacer.wait_until_due(stop)
+                if not stop():
+                    self._step_once()
+                    self._pacer.step_done()
+            if time.monotonic() - self._last_diagnostics >= DIAGNOSTICS_PERIOD_S:
+                self._publish_diagnostics()
+
+    def _follow_clock(self) -> None:
+        self._clock_event.wait(0.05)
+        self._clock_event.clear()
+        target = self._clock_target_s
+        half_step = 0.5 * self.plant.time_step_s
+        while target is not None and not self._stop.is_set() and not self._paused and self.plant.fault is None \
+                and self.plant.time_s + half_step <= target:
+            self._step_once()
+
+    def _step_once(self) -> None:
+        with self._lock:
+            started = time.perf_counter()
+            stepped = self.plant.step()
+            if not stepped:
+                self.get_logger().error(f"physics step failed, holding the last good state until reset: {self.plant.fault}")
+                self._publish_diagnostics()
+                return
+            self._stats.add(time.perf_counter() - started, self.plant.model.newton_iterations)
+            if self.plant.steps % self._publish_every == 0:
+                self._publish(self.plant.output())
+
+    def _publish(self, out, markers: bool = False) -> None:
+        messages = self._messages
+        messages.fill(out)
+        self._pub_pose.publish(messages.tip_pose)
+        self._pub_twist.publish(messages.tip_twist)
+        self._pub_tip_wrench.publish(messages.tip_wrench)
+        self._pub_proximal_wrench.publish(messages.proximal_wrench)
+        self._pub_tube_wrench.publish(messages.tube_wrench)
+        self._pub_contact.publish(messages.contact_forces)
+        self._pub_nodes.publish(messages.nodes)
+        self._pub_joints.publish(messages.joint_states)
+        if self._pub_clock is not None:
+            self._pub_clock.publish(messages.clock)
+        if markers or out.time_s - self._last_markers_s >= self.marker_period_s - 1e-9:
+            messages.fill_markers(out)
+            self._pub_contact_markers.publish(messages.contact_markers)
+            self._last_markers_s = out.time_s
+
+    def diagnostics_values(self) -> dict[str, object]:
+        """The numbers diagnostics reports (also for tests and the bench)."""
+        stats, pacer = self._stats, self._pacer
+        wall = max(time.monotonic() - self._last_diagnostics, 1e-9)
+        return {
+            "time_mode": self.time_mode,
+            "simulated_time_s": f"{self.plant.time_s:.6f}",
+            "real_time_factor": f"{stats.steps * self.plant.time_step_s / wall:.3f}",
+            "step_time_mean_us": f"{stats.step_time_s / max(stats.steps, 1) * 1e6:.1f}",
+            "step_time_max_us": f"{stats.max_step_time_s * 1e6:.1f}",
+            "steps": self.plant.steps,
+            "deadline_misses": pacer.deadline_misses,
+            "resyncs": pacer.resyncs,
+            "solver_iterations_mean": f"{stats.iterations / max(stats.steps, 1):.2f}",
+            "accepted_commands": self.accepted_commands,
+            "refused_commands": self.refused_commands,
+            "paused": self._paused,
+            "fault": self.plant.fault or "",
+        }
+
+    def _publish_diagnostics(self) -> None:
+        values = self.diagnostics_values()
+        if self.plant.fault is not None:
+            level, message = DiagnosticStatus.ERROR, f"physics failed, reset to recover: {self.plant.fault}"
+        elif self.refused_commands:
+            level, message = DiagnosticStatus.WARN, f"{self.refused_commands} commands refused"
+        else:
+            level, message = DiagnosticStatus.OK, "paused" if self._paused else "running"
+        self._pub_diagnostics.publish(diagnostic_array(self.plant.time_s, level, message, values))
+        self._stats = LoopStatistics()
+        self._last_diagnostics = time.monotonic()
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the plant until SIGINT or SIGTERM (ROS arguments after --ros-args)."""
+    rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    try:
+        node = PlantNode()
+    except (ConfigError, ValueError) as error:
+        print(f"flex_instrument_plant: {error}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, name="plant-executor", daemon=True)
+    spinner.start()
+    node.start()
+    node.get_logger().info(f"running {node.scenario.name} in {node.time_mode} mode at {node.physics_rate_hz:g} Hz")
+    while not stop.wait(0.1):
+        pass
+    node.close()
+    executor.shutdown(timeout_sec=1.0)
+    spinner.join(timeout=1.0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
