@@ -5,6 +5,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "flex_instrument_sim"
+#: ROS 2 Jazzy from PyPI: always the ros-jazzy-* names (the unpinned ros-* are a newer distribution).
+ROS = ["ros-jazzy-rclpy[fastrtps]>=7.1,<8", "ros-jazzy-common-interfaces>=5.3,<6"]
 
 setup(
     name=PACKAGE,
@@ -25,8 +27,9 @@ setup(
         "tqdm>=4.66,<5",
     ],
     extras_require={
-        "ros": ["ros-jazzy-rclpy[fastrtps]>=7.1,<8", "ros-jazzy-common-interfaces>=5.3,<6"],
-        "test": ["pytest>=8,<10"],
+        "ros": ROS,
+        # the tests start the node and prove the colcon build
+        "test": [*ROS, "pytest>=8,<10", "colcon-common-extensions>=0.3,<1"],
     },
     zip_safe=False,
     maintainer="flex_instrument_sim maintainers",

@@ -61,6 +61,12 @@ def run_plant(args: argparse.Namespace) -> int:
     return plant_main(["flex-instrument-sim plant", *args.ros_args])
 
 
+def run_drive(args: argparse.Namespace) -> int:
+    from .ros.driver_node import main as drive_main
+
+    return drive_main([*args.profile_args, *args.ros_args])
+
+
 def bench(args: argparse.Namespace) -> int:
     """Time the step during insertion with contact and friction (dt = 1 ms)."""
     for n_elements in args.elements:
@@ -99,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     paper.set_defaults(run=study)
     plant = commands.add_parser("plant", help="run the ROS 2 plant node: flex-instrument-sim plant [--ros-args -p name:=value ...]")
     plant.set_defaults(run=run_plant)
+    drive = commands.add_parser("drive", help="publish the paper's command profiles to a running plant: drive insertion|sine [--help]")
+    drive.add_argument("profile_args", nargs=argparse.REMAINDER, help="insertion [--distance-m --speed-m-s --accel-m-s2] | sine [--amplitude-m --frequency-hz --cycles]")
+    drive.set_defaults(run=run_drive)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
     timing.add_argument("--seconds", type=float, default=5.0, help="simulated seconds timed per size")

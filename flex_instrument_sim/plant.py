@@ -75,7 +75,7 @@ class CommandShaper:
         if command is None:
             target_speed = 0.0
         elif command.mode is DriveMode.POSITION:
-            target_speed = self._speed_toward(command.value)
+            target_speed = self._speed_toward(command.value, dt_s)
         elif now_s - command.received_s > self.timeout_s:
             target_speed = 0.0
         else:
@@ -84,7 +84,7 @@ class CommandShaper:
         speed = min(max(target_speed, self.reference_speed_m_s - change), self.reference_speed_m_s + change)
         position = self.reference_m + speed * dt_s
         if command is not None and command.mode is DriveMode.POSITION:
-            if (position - command.value) * (self.reference_m - command.value) <= 0.0 and abs(speed) <= change:
+            if (position - command.value) * (self.reference_m - command.value) <= 0.0:
                 position, speed = command.value, 0.0  # arrived: stop on the target
         low, high = self.limits.min_insertion_m, self.limits.max_insertion_m
         if not low <= position <= high:
@@ -92,11 +92,14 @@ class CommandShaper:
         self.reference_m, self.reference_speed_m_s = position, speed
         return DriveSetpoint.position(position)
 
-    def _speed_toward(self, target_m: float) -> float:
-        """Fastest speed that can still stop on target_m at max_accel, at most max_speed."""
+    def _speed_toward(self, target_m: float, dt_s: float) -> float:
+        """Fastest speed (m/s) that still stops on target_m braking at max_accel in steps of dt_s,
+        at most max_speed, and never past the target within one step."""
         error = target_m - self.reference_m
-        stopping = math.sqrt(2.0 * self.limits.max_accel_m_s2 * abs(error))
-        return math.copysign(min(self.limits.max_speed_m_s, stopping), error)
+        brake = self.limits.max_accel_m_s2 * dt_s
+        # v dt + v^2 / (2 a) + (a dt) v / (2 a) <= |error|: the discrete stopping distance from v.
+        stopping = -0.5 * brake + math.sqrt(0.25 * brake * brake + 2.0 * self.limits.max_accel_m_s2 * abs(error))
+        return math.copysign(min(self.limits.max_speed_m_s, stopping, abs(error) / dt_s), error)
 
 
 class Plant:

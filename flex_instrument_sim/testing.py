@@ -26,14 +26,14 @@ import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Callable, Generic, Iterator, Optional, TypeVar
+from typing import Any, Callable, Generic, Iterator, Optional, Sequence, TypeVar
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 T = TypeVar("T")
 
@@ -133,9 +133,14 @@ class RosClient:
         """The topic's full name in the plant's namespace (absolute names are kept)."""
         return topic if topic.startswith("/") else f"{self.namespace}/{topic}"
 
-    def subscribe(self, topic: str, message_type: type, qos: QoSProfile = RELIABLE) -> MessageLog:
+    def subscribe(self, topic: str, message_type: type, qos: QoSProfile = RELIABLE, wait_matched: bool = True,
+                  timeout_s: float = 10.0) -> MessageLog:
+        """Log every message on topic; with wait_matched, return once a publisher is matched (so that
+        nothing published from then on is missed)."""
         log: MessageLog = MessageLog(self.name(topic))
-        self.node.create_subscription(message_type, self.name(topic), log._add, qos)
+        subscription = self.node.create_subscription(message_type, self.name(topic), log._add, qos)
+        if wait_matched:
+            wait_until(lambda: subscription.get_publisher_count() > 0, timeout_s, f"a publisher matched on {log.topic}")
         return log
 
     def publisher(self, topic: str, message_type: type, qos: QoSProfile = RELIABLE, timeout_s: float = 10.0):
@@ -219,9 +224,9 @@ class InProcessPlant:
         rclpy.try_shutdown(context=self.context)
 
 
-def plant_command(parameters: dict[str, Any], namespace: str = "") -> list[str]:
+def plant_command(parameters: dict[str, Any], namespace: str = "", ros_args: Sequence[str] = ()) -> list[str]:
     """The command line that starts the plant with these parameters (as users run it)."""
-    command = [sys.executable, "-m", "flex_instrument_sim.cli", "plant", "--ros-args"]
+    command = [sys.executable, "-m", "flex_instrument_sim.cli", "plant", "--ros-args", *ros_args]
     for key, value in parameters.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)
         command += ["-p", f"{key}:={text}"]
@@ -233,9 +238,9 @@ def plant_command(parameters: dict[str, Any], namespace: str = "") -> list[str]:
 class SubprocessPlant:
     """The plant as a separate process (`flex-instrument-sim plant --ros-args ...`)."""
 
-    def __init__(self, parameters: dict[str, Any], domain_id: int, namespace: str = ""):
+    def __init__(self, parameters: dict[str, Any], domain_id: int, namespace: str = "", ros_args: Sequence[str] = ()):
         env = {**os.environ, **isolate_ros_traffic(domain_id)}
-        self.process = subprocess.Popen(plant_command(parameters, namespace), env=env, stdout=subprocess.PIPE,
+        self.process = subprocess.Popen(plant_command(parameters, namespace, ros_args), env=env, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
         self.output = ""
 
@@ -268,13 +273,20 @@ class PlantSession:
 
 @contextmanager
 def plant_session(parameters: Optional[dict[str, Any]] = None, namespace: str = "", in_process: bool = True,
-                  domain_id: Optional[int] = None, startup_timeout_s: float = 60.0) -> Iterator[PlantSession]:
-    """Start the plant (parameters as for `--ros-args -p`), wait until its outputs are discovered,
-    yield the session, and tear everything down however the test ends."""
+                  domain_id: Optional[int] = None, startup_timeout_s: float = 60.0,
+                  ros_args: Sequence[str] = ()) -> Iterator[PlantSession]:
+    """Start the plant (parameters as for `--ros-args -p`; a subprocess also takes further ROS
+    arguments such as `--params-file F`), wait until its outputs are discovered, yield the session,
+    and tear everything down however the test ends."""
     domain = isolated_domain_id() if domain_id is None else domain_id
     isolate_ros_traffic(domain)
     parameters = dict(parameters or {})
-    plant = InProcessPlant(parameters, domain, namespace) if in_process else SubprocessPlant(parameters, domain, namespace)
+    if in_process:
+        if ros_args:
+            raise ValueError("ros_args are for a subprocess plant (in_process=False)")
+        plant = InProcessPlant(parameters, domain, namespace)
+    else:
+        plant = SubprocessPlant(parameters, domain, namespace, ros_args)
     client = None
     try:
         client = RosClient(domain, namespace, name=f"flex_plant_test_client_{next(_sessions)}")

@@ -7,6 +7,7 @@ publishes at the publish rate. All physics is in the library.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -330,7 +331,12 @@ class PlantNode(Node):
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run the plant until SIGINT or SIGTERM (ROS arguments after --ros-args)."""
+    """Run the plant until SIGINT or SIGTERM (ROS arguments after --ros-args), then end the process.
+
+    The process ends with os._exit once everything is closed and flushed: the interpreter's own
+    teardown of the compiled kernels and the ROS libraries takes another 0.3 to 1 s, and the plant
+    must be gone within a second of the signal. Embed PlantNode, not main, in other programs.
+    """
     rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -345,8 +351,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, name="plant-executor", daemon=True)
     spinner.start()
-    node.start()
+    # Logged before the loop starts: in fast mode the loop leaves other threads little room.
     node.get_logger().info(f"running {node.scenario.name} in {node.time_mode} mode at {node.physics_rate_hz:g} Hz")
+    node.start()
     while not stop.wait(0.1):
         pass
     node.close()
@@ -354,7 +361,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     spinner.join(timeout=1.0)
     node.destroy_node()
     rclpy.try_shutdown()
-    return 0
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,126 @@
+"""The scenario driver: a separate node that publishes the paper's command profiles on the plant's
+command topics, as a controller would (`flex-instrument-sim drive insertion|sine [...]`).
+
+It follows the plant's clock (/clock): on each tick it publishes the profile's position for the
+time since it started, relative to where the instrument was (joint_states) when it started, and it
+ends when the profile has run its course.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from typing import Optional, Sequence
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from ..physics import InsertionProfile, SineProfile
+from ..physics.drive import Profile
+from .messages import time_of
+
+NODE_NAME = "flex_instrument_driver"
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class DriverNode(Node):
+    """Publishes profile.setpoint(t - t_start) + start position on insertion/position_cmd per
+    /clock tick (position profiles: insertion, sine)."""
+
+    def __init__(self, profile: Profile, **node_options):
+        super().__init__(NODE_NAME, **node_options)
+        self.profile = profile
+        self.start_position_m: Optional[float] = None
+        self.start_time_s: Optional[float] = None
+        self.finished = threading.Event()
+        self.commands_sent = 0
+        self._position = self.create_publisher(Float64, "insertion/position_cmd", COMMAND_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joints, COMMAND_QOS)
+        self.create_subscription(Clock, "/clock", self._on_clock, COMMAND_QOS)
+
+    def _on_joints(self, message: JointState) -> None:
+        if self.start_position_m is None and message.position:
+            self.start_position_m = float(message.position[0])
+
+    def _on_clock(self, message: Clock) -> None:
+        if self.start_position_m is None or self.finished.is_set():
+            return
+        now = time_of(message.clock)
+        if self.start_time_s is None:
+            self.start_time_s = now
+            self.get_logger().info(f"driving from {self.start_position_m:.4f} m at t = {now:.3f} s, "
+                                   f"{self.profile.duration_s:.2f} s of profile")
+        elapsed = now - self.start_time_s
+        setpoint = self.profile.setpoint(min(elapsed, self.profile.duration_s))
+        self._position.publish(Float64(data=self.start_position_m + setpoint.value))
+        self.commands_sent += 1
+        if elapsed >= self.profile.duration_s:
+            self.get_logger().info(f"profile done at t = {now:.3f} s after {self.commands_sent} commands")
+            self.finished.set()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="flex-instrument-sim drive", description=__doc__.split("\n\n")[0])
+    profiles = parser.add_subparsers(dest="profile", required=True)
+    insertion = profiles.add_parser("insertion", help="the paper's insertion: accelerate, cruise, stop")
+    insertion.add_argument("--distance-m", type=float, default=1.0)
+    insertion.add_argument("--speed-m-s", type=float, default=0.010)
+    insertion.add_argument("--accel-m-s2", type=float, default=0.010)
+    sine = profiles.add_parser("sine", help="the paper's fine manipulation: a sine about the current position")
+    sine.add_argument("--amplitude-m", type=float, default=0.010)
+    sine.add_argument("--frequency-hz", type=float, default=1.0)
+    sine.add_argument("--cycles", type=float, default=3.0)
+    return parser
+
+
+def profile_from_args(args: argparse.Namespace) -> Profile:
+    """The profile the command line asks for (positions relative to the start), validated."""
+    if args.profile == "insertion":
+        if not (args.distance_m > 0 and args.speed_m_s > 0 and args.accel_m_s2 > 0):
+            raise ValueError(f"insertion needs distance, speed and acceleration > 0, got "
+                             f"{args.distance_m}, {args.speed_m_s}, {args.accel_m_s2}")
+        return InsertionProfile(args.distance_m, args.speed_m_s, args.accel_m_s2)
+    if not (args.amplitude_m > 0 and args.frequency_hz > 0 and args.cycles > 0):
+        raise ValueError(f"sine needs amplitude, frequency and cycles > 0, got "
+                         f"{args.amplitude_m}, {args.frequency_hz}, {args.cycles}")
+    return SineProfile(args.amplitude_m, args.frequency_hz, args.cycles)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Drive the plant through one profile, then exit (ROS arguments after --ros-args)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    args = build_parser().parse_args(argv[:split])
+    try:
+        profile = profile_from_args(args)
+    except ValueError as error:
+        print(f"flex-instrument-sim drive: {error}", file=sys.stderr)
+        return 2
+    rclpy.init(args=["drive", *argv[split:]], signal_handler_options=SignalHandlerOptions.NO)
+    node = DriverNode(profile)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    while not stop.is_set() and not node.finished.wait(0.1):
+        pass
+    executor.shutdown(timeout_sec=1.0)
+    spinner.join(timeout=1.0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0 if node.finished.is_set() else 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
