@@ -68,7 +68,11 @@ def run_drive(args: argparse.Namespace) -> int:
 
 
 def bench(args: argparse.Namespace) -> int:
-    """Time the step during insertion with contact and friction (dt = 1 ms)."""
+    """Time the step during insertion with contact and friction (dt = 1 ms), or the ROS node."""
+    if args.ros:
+        from .ros.bench import run
+
+        return run(args.seconds or 60.0)
     for n_elements in args.elements:
         scenario = load_scenario(DEFAULT_SCENARIO, {"instrument": {"elements": n_elements}, "friction": {"mu": 0.5}})
         model = scenario.build_model()
@@ -77,7 +81,7 @@ def bench(args: argparse.Namespace) -> int:
         steps_to_arc = int(25.0 / dt)
         for k in range(1, steps_to_arc + 1):
             model.step(scenario.drive.setpoint(k * dt), dt)
-        count = int(args.seconds / dt)
+        count = int((args.seconds or 5.0) / dt)
         setpoints = [scenario.drive.setpoint(k * dt) for k in range(steps_to_arc + 1, steps_to_arc + count + 1)]
         started = time.perf_counter()
         for setpoint in setpoints:  # the step alone: the profile is evaluated beforehand
@@ -110,7 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     drive.set_defaults(run=run_drive)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
-    timing.add_argument("--seconds", type=float, default=5.0, help="simulated seconds timed per size")
+    timing.add_argument("--seconds", type=float, help="simulated seconds timed per size (default 5), or with --ros "
+                        "the wall seconds of the realtime run (default 60)")
+    timing.add_argument("--ros", action="store_true", help="time the plant node: realtime deadline misses, "
+                        "command latency, fast-mode real-time factor")
     timing.set_defaults(run=bench)
     return parser
 

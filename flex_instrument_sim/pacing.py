@@ -3,6 +3,7 @@ and a bounded catch-up after an overrun."""
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Callable
 
@@ -36,19 +37,29 @@ class RealtimePacer:
         """Start pacing from now (after a pause, or a change of real_time_factor)."""
         self._origin = self._clock()
         self._since_origin = 0
+        self._dropped_since_restart_s = 0.0
 
     def set_real_time_factor(self, real_time_factor: float) -> None:
         self.real_time_factor = real_time_factor
         self.restart()
 
-    def wait_until_due(self, stop: Callable[[], bool] = lambda: False) -> None:
-        """Sleep until the next step may start (returns early if stop() turns true)."""
+    def wait_until_due(self, stop: Callable[[], bool] = lambda: False, spin: bool = False) -> None:
+        """Wait until the next step may start (returns early if stop() turns true).
+
+        spin: yield the processor in a loop instead of sleeping. A core that idles between steps
+        wakes up slowly on virtual machines (a step then took 3 to 4 times longer here), so
+        spinning keeps the step time steady at the cost of a busy core. Other threads still run:
+        each yield releases the interpreter.
+        """
         due = self._origin + self._since_origin * self.period_s
         while not stop():
             left = due - self._clock()
             if left <= 0.0:
                 return
-            self._sleep(min(left, 0.05))
+            if spin:
+                os.sched_yield()
+            else:
+                self._sleep(min(left, 0.05))
 
     def step_done(self) -> None:
         """Account for the step just computed: a miss if late, a resync if hopelessly behind."""
@@ -62,9 +73,15 @@ class RealtimePacer:
             if behind > self.max_catch_up_steps * self.period_s:
                 self.resyncs += 1
                 self.lost_wall_s += behind
+                self._dropped_since_restart_s += behind
                 self._origin += behind
 
     def lag_s(self) -> float:
         """Wall time (s) by which the paced steps trail the wall clock since the last restart
         (negative: ahead), not counting time dropped by resyncs."""
         return (self._clock() - self._origin) - self._since_origin * self.period_s
+
+    def simulated_behind_s(self) -> float:
+        """Simulated time (s) by which the plant trails wall clock x real_time_factor since the last
+        restart, time dropped by resyncs included (negative: ahead)."""
+        return (self.lag_s() + self._dropped_since_restart_s) * self.real_time_factor

@@ -116,6 +116,9 @@ class Plant:
         self.scenario = scenario
         self.time_step_s = time_step_s
         self.model: InstrumentInTube = scenario.build_model()
+        # One step and back: the compiled kernels load now, not in the first real-time step.
+        self.model.step(DriveSetpoint.position(self.model.insertion_m), time_step_s)
+        self.model.reset()
         self.shaper = CommandShaper(scenario.limits, command_timeout_s, self.model.insertion_m)
         self.steps = 0
         self.fault: Optional[str] = None

@@ -134,11 +134,12 @@ class RosClient:
         return topic if topic.startswith("/") else f"{self.namespace}/{topic}"
 
     def subscribe(self, topic: str, message_type: type, qos: QoSProfile = RELIABLE, wait_matched: bool = True,
-                  timeout_s: float = 10.0) -> MessageLog:
-        """Log every message on topic; with wait_matched, return once a publisher is matched (so that
-        nothing published from then on is missed)."""
+                  timeout_s: float = 10.0, raw: bool = False) -> MessageLog:
+        """Log every message on topic (raw: the serialized bytes, not deserialized); with
+        wait_matched, return once a publisher is matched (so that nothing published from then on
+        is missed)."""
         log: MessageLog = MessageLog(self.name(topic))
-        subscription = self.node.create_subscription(message_type, self.name(topic), log._add, qos)
+        subscription = self.node.create_subscription(message_type, self.name(topic), log._add, qos, raw=raw)
         if wait_matched:
             wait_until(lambda: subscription.get_publisher_count() > 0, timeout_s, f"a publisher matched on {log.topic}")
         return log
@@ -197,7 +198,7 @@ def _named(name: str, value: Any):
 
 
 class InProcessPlant:
-    """The plant node in this process: its own context and executor thread."""
+    """The plant node in this process: its own context; its loop thread does the rest."""
 
     def __init__(self, parameters: dict[str, Any], domain_id: int, namespace: str = ""):
         from .ros.plant_node import PlantNode
@@ -210,16 +211,10 @@ class InProcessPlant:
         except Exception:
             rclpy.try_shutdown(context=self.context)
             raise
-        self._executor = SingleThreadedExecutor(context=self.context)
-        self._executor.add_node(self.node)
-        self._spinner = threading.Thread(target=self._executor.spin, name="plant-executor", daemon=True)
-        self._spinner.start()
-        self.node.start()
+        self.node.start()  # the node's loop thread also serves its services and parameters
 
     def stop(self) -> None:
         self.node.close()
-        self._executor.shutdown(timeout_sec=2.0)
-        self._spinner.join(timeout=2.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 

@@ -105,6 +105,7 @@ def test_pacer_counts_misses_catches_up_and_resyncs_when_hopelessly_behind():
     clock.now += 50e-3                       # 50 ms stall: dropped, not chased
     pacer.step_done()
     assert pacer.resyncs == 1 and pacer.lost_wall_s == pytest.approx(50e-3, rel=0.1)
+    assert pacer.simulated_behind_s() == pytest.approx(50e-3, rel=0.1)  # the dropped time stays visible
     misses = pacer.deadline_misses
     for _ in range(10):
         pacer.wait_until_due()

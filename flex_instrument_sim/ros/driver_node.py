@@ -1,8 +1,8 @@
 """The scenario driver: a separate node that publishes the paper's command profiles on the plant's
 command topics, as a controller would (`flex-instrument-sim drive insertion|sine [...]`).
 
-It follows the plant's clock (/clock): on each tick it publishes the profile's position for the
-time since it started, relative to where the instrument was (joint_states) when it started, and it
+It follows the plant's clock (/clock): at --rate-hz of that clock it publishes the profile's
+position for the time since it started, relative to where the instrument was (joint_states) when it started, and it
 ends when the profile has run its course.
 """
 
@@ -32,23 +32,26 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=
 
 
 class DriverNode(Node):
-    """Publishes profile.setpoint(t - t_start) + start position on insertion/position_cmd per
-    /clock tick (position profiles: insertion, sine)."""
+    """Publishes profile.setpoint(t - t_start) + start position on insertion/position_cmd at
+    rate_hz of the plant's clock (position profiles: insertion, sine)."""
 
-    def __init__(self, profile: Profile, **node_options):
+    def __init__(self, profile: Profile, rate_hz: float = 100.0, **node_options):
         super().__init__(NODE_NAME, **node_options)
         self.profile = profile
+        self.period_s = 1.0 / rate_hz
+        self._next_command_s = -float("inf")
         self.start_position_m: Optional[float] = None
         self.start_time_s: Optional[float] = None
         self.finished = threading.Event()
         self.commands_sent = 0
         self._position = self.create_publisher(Float64, "insertion/position_cmd", COMMAND_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joints, COMMAND_QOS)
+        self._joints = self.create_subscription(JointState, "joint_states", self._on_joints, COMMAND_QOS)
         self.create_subscription(Clock, "/clock", self._on_clock, COMMAND_QOS)
 
     def _on_joints(self, message: JointState) -> None:
         if self.start_position_m is None and message.position:
             self.start_position_m = float(message.position[0])
+            self.destroy_subscription(self._joints)  # only the start was needed
 
     def _on_clock(self, message: Clock) -> None:
         if self.start_position_m is None or self.finished.is_set():
@@ -59,6 +62,9 @@ class DriverNode(Node):
             self.get_logger().info(f"driving from {self.start_position_m:.4f} m at t = {now:.3f} s, "
                                    f"{self.profile.duration_s:.2f} s of profile")
         elapsed = now - self.start_time_s
+        if now < self._next_command_s and elapsed < self.profile.duration_s:
+            return
+        self._next_command_s = now + self.period_s - 1e-9
         setpoint = self.profile.setpoint(min(elapsed, self.profile.duration_s))
         self._position.publish(Float64(data=self.start_position_m + setpoint.value))
         self.commands_sent += 1
@@ -69,6 +75,7 @@ class DriverNode(Node):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flex-instrument-sim drive", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rate-hz", type=float, default=100.0, help="commands per second of simulated time")
     profiles = parser.add_subparsers(dest="profile", required=True)
     insertion = profiles.add_parser("insertion", help="the paper's insertion: accelerate, cruise, stop")
     insertion.add_argument("--distance-m", type=float, default=1.0)
@@ -105,7 +112,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"flex-instrument-sim drive: {error}", file=sys.stderr)
         return 2
     rclpy.init(args=["drive", *argv[split:]], signal_handler_options=SignalHandlerOptions.NO)
-    node = DriverNode(profile)
+    if not args.rate_hz > 0:
+        print(f"flex-instrument-sim drive: --rate-hz must be > 0, got {args.rate_hz}", file=sys.stderr)
+        return 2
+    node = DriverNode(profile, args.rate_hz)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())

@@ -47,8 +47,13 @@ def _set_vector(vector: Vector3, values: np.ndarray) -> None:
     vector.x, vector.y, vector.z = float(values[0]), float(values[1]), float(values[2])
 
 
+#: The messages published at publish_rate, by OutputMessages attribute.
+OUTPUTS = ("tip_pose", "tip_twist", "tip_wrench", "proximal_wrench", "tube_wrench", "contact_forces", "nodes",
+           "joint_states", "clock")
+
+
 class OutputMessages:
-    """The plant's output messages for one StepOutput (call fill, then read the attributes)."""
+    """The plant's output messages, one instance each, refilled from a StepOutput by `filled`."""
 
     def __init__(self, n_nodes: int):
         self.n_nodes = n_nodes
@@ -72,34 +77,63 @@ class OutputMessages:
                         self.nodes, self.joint_states):
             message.header.frame_id = FRAME_ID
 
-    def fill(self, out: StepOutput) -> None:
-        when = stamp(out.time_s)
-        for message in (self.tip_pose, self.tip_twist, self.tip_wrench, self.proximal_wrench, self.tube_wrench,
-                        self.nodes, self.joint_states):
-            message.header.stamp = when
-        self.clock.clock = when
+    def filled(self, name: str, out: StepOutput):
+        """The output message `name` (one of OUTPUTS) refilled from out."""
+        message = getattr(self, name)
+        getattr(self, f"_fill_{name}")(message, out)
+        return message
+
+    @staticmethod
+    def _fill_tip_pose(message: PoseStamped, out: StepOutput) -> None:
+        message.header.stamp = stamp(out.time_s)
         tip = out.node_positions_m[-1]
-        _set_pose(self.tip_pose.pose, float(tip[0]), float(tip[1]), float(out.node_angles_rad[-1]))
-        _set_vector(self.tip_twist.twist.linear, out.node_velocities_m_s[-1])
-        _set_vector(self.tip_twist.twist.angular, out.node_angular_velocities_rad_s[-1])
-        _set_vector(self.tip_wrench.wrench.force, out.tip_load_force_n)
-        _set_vector(self.tip_wrench.wrench.torque, out.tip_load_moment_nm)
-        _set_vector(self.proximal_wrench.wrench.force, out.drive_force_n)
-        _set_vector(self.proximal_wrench.wrench.torque, out.drive_moment_nm)
-        _set_vector(self.tube_wrench.wrench.force, out.wall_force_n)
-        _set_vector(self.tube_wrench.wrench.torque, out.wall_moment_nm)
-        positions, angles = out.node_positions_m.tolist(), out.node_angles_rad.tolist()
-        for pose, (x, y, _), angle in zip(self.nodes.poses, positions, angles):
+        _set_pose(message.pose, float(tip[0]), float(tip[1]), float(out.node_angles_rad[-1]))
+
+    @staticmethod
+    def _fill_tip_twist(message: TwistStamped, out: StepOutput) -> None:
+        message.header.stamp = stamp(out.time_s)
+        _set_vector(message.twist.linear, out.node_velocities_m_s[-1])
+        _set_vector(message.twist.angular, out.node_angular_velocities_rad_s[-1])
+
+    @staticmethod
+    def _set_wrench(message: WrenchStamped, time_s: float, force: np.ndarray, torque: np.ndarray) -> None:
+        message.header.stamp = stamp(time_s)
+        _set_vector(message.wrench.force, force)
+        _set_vector(message.wrench.torque, torque)
+
+    def _fill_tip_wrench(self, message: WrenchStamped, out: StepOutput) -> None:
+        self._set_wrench(message, out.time_s, out.tip_load_force_n, out.tip_load_moment_nm)
+
+    def _fill_proximal_wrench(self, message: WrenchStamped, out: StepOutput) -> None:
+        self._set_wrench(message, out.time_s, out.drive_force_n, out.drive_moment_nm)
+
+    def _fill_tube_wrench(self, message: WrenchStamped, out: StepOutput) -> None:
+        self._set_wrench(message, out.time_s, out.wall_force_n, out.wall_moment_nm)
+
+    @staticmethod
+    def _fill_nodes(message: PoseArray, out: StepOutput) -> None:
+        message.header.stamp = stamp(out.time_s)
+        for pose, (x, y, _), angle in zip(message.poses, out.node_positions_m.tolist(), out.node_angles_rad.tolist()):
             _set_pose(pose, x, y, angle)
-        self.joint_states.position = array.array("d", [out.insertion_m])
-        self.joint_states.velocity = array.array("d", [float(out.node_velocities_m_s[0, 0])])
-        self.joint_states.effort = array.array("d", [float(out.drive_force_n[0])])
+
+    @staticmethod
+    def _fill_joint_states(message: JointState, out: StepOutput) -> None:
+        message.header.stamp = stamp(out.time_s)
+        message.position = array.array("d", [out.insertion_m])
+        message.velocity = array.array("d", [float(out.node_velocities_m_s[0, 0])])
+        message.effort = array.array("d", [float(out.drive_force_n[0])])
+
+    def _fill_contact_forces(self, message: Float64MultiArray, out: StepOutput) -> None:
         table = self._table
         table[:, 0:3] = out.node_positions_m
         table[:, 3:6] = out.contact_force_n
         table[:, 6] = out.normal_force_n
         table[:, 7] = out.tangential_force_n
-        self.contact_forces.data = array.array("d", table.tobytes())
+        message.data = array.array("d", table.tobytes())
+
+    @staticmethod
+    def _fill_clock(message: Clock, out: StepOutput) -> None:
+        message.clock = stamp(out.time_s)
 
     def fill_markers(self, out: StepOutput) -> None:
         """contact/markers: an arrow per node from the node along its wall force

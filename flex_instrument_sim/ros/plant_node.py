@@ -1,8 +1,11 @@
 """The `flex_instrument_plant` node: INTERFACE.md's topics, services and parameters over `Plant`.
 
-The node wires parameters, subscriptions, publishers and services; a loop thread steps the plant
-at the physics rate (paced to the wall clock, as fast as possible, or following /clock) and
-publishes at the publish rate. All physics is in the library.
+The node wires parameters, subscriptions, publishers and services; one loop thread does all the
+work: it steps the plant at the physics rate (paced to the wall clock, as fast as possible, or
+following /clock), takes the commands (and /clock) itself at every step, publishes at the publish
+rate, and serves services and parameters between steps with its own executor. One thread, because
+a second one (an executor spinning beside the loop) held the interpreter long enough to make most
+1 kHz steps late. All physics is in the library.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -45,8 +49,9 @@ COMMAND_TOPICS = {
 }
 #: Parameters that take effect while running; the others are fixed when the node starts.
 RUNTIME_PARAMETERS = ("real_time_factor", "publish_rate", "marker_rate", "command_timeout", "max_speed", "max_accel")
-#: In fast mode the loop yields the interpreter this often (wall s), or other threads starve.
-FAST_YIELD_PERIOD_S = 0.002
+#: How often the loop serves services and parameter requests, wall s, and how many per turn.
+SERVICE_PERIOD_S = 0.02
+SERVICE_CALLBACKS_PER_TURN = 1
 #: How often diagnostics are published, wall seconds.
 DIAGNOSTICS_PERIOD_S = 1.0
 
@@ -54,6 +59,10 @@ INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _taken_by_the_loop(message) -> None:
+    raise AssertionError("command and clock subscriptions are read by the plant's loop, not by an executor")
 
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
@@ -86,15 +95,14 @@ class PlantNode(Node):
         if self.time_mode not in TIME_MODES:
             raise ConfigError(f"parameter time_mode = {self.time_mode!r} is not one of {', '.join(TIME_MODES)}")
         self.physics_rate_hz = float(self.get_parameter("physics_rate").value)
+        self._spin_wait = bool(self.get_parameter("spin_wait").value)
         self.scenario = load_scenario(self.get_parameter("config").value)
         self.plant = Plant(self.scenario, 1.0 / self.physics_rate_hz, self.get_parameter("command_timeout").value)
         self._declare_limit_parameters()
         self._apply_runtime(self.get_parameter(name) for name in RUNTIME_PARAMETERS)
-        self._lock = threading.Lock()
         self._stop = threading.Event()
         self._paused = False
         self._clock_target_s: Optional[float] = None
-        self._clock_event = threading.Event()
         self.refused_commands = 0
         self.accepted_commands = 0
         self._stats = LoopStatistics()
@@ -104,6 +112,9 @@ class PlantNode(Node):
         self._last_markers_s = -1e9
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(self)
+        self._last_service_s = 0.0
         self._thread = threading.Thread(target=self._loop, name="plant-loop", daemon=True)
 
     # -- parameters --------------------------------------------------------------------------
@@ -122,6 +133,8 @@ class PlantNode(Node):
         declare("publish_rate", 100.0, "Hz of simulated time, output rate (at most physics_rate)", _float_range(0.1, 20000.0))
         declare("marker_rate", 30.0, "Hz of simulated time, contact/markers rate (at most publish_rate)", _float_range(0.1, 1000.0))
         declare("record_path", "", "MCAP file to record inputs and outputs to (empty: no recording); fixed at start")
+        declare("spin_wait", True, "realtime mode: keep the loop's core busy between steps instead of sleeping "
+                "(steadier step times, costs one core); fixed at start")
         declare("command_timeout", 0.5, "s, a velocity command older than this brings the drive to rest", _float_range(0.001, 3600.0))
 
     def _declare_limit_parameters(self) -> None:
@@ -142,9 +155,8 @@ class PlantNode(Node):
         if publish > self.physics_rate_hz:
             return SetParametersResult(successful=False, reason=(
                 f"publish_rate = {publish:g} Hz exceeds physics_rate = {self.physics_rate_hz:g} Hz"))
-        with self._lock:
-            self._apply_runtime(parameters)
-            self._pacer.set_real_time_factor(self.real_time_factor)
+        self._apply_runtime(parameters)
+        self._pacer.set_real_time_factor(self.real_time_factor)
         return SetParametersResult(successful=True)
 
     def _apply_runtime(self, parameters) -> None:
@@ -167,55 +179,84 @@ class PlantNode(Node):
     # -- interfaces --------------------------------------------------------------------------
 
     def _make_interfaces(self) -> None:
-        for topic, mode in COMMAND_TOPICS.items():
-            self.create_subscription(Float64, topic, lambda msg, mode=mode, topic=topic: self._on_command(topic, mode, msg.data), INPUT_QOS)
-        self._pub_pose = self.create_publisher(PoseStamped, "tip/pose", OUTPUT_QOS)
-        self._pub_twist = self.create_publisher(TwistStamped, "tip/twist", OUTPUT_QOS)
-        self._pub_tip_wrench = self.create_publisher(WrenchStamped, "tip/wrench", OUTPUT_QOS)
-        self._pub_proximal_wrench = self.create_publisher(WrenchStamped, "proximal/wrench", OUTPUT_QOS)
-        self._pub_tube_wrench = self.create_publisher(WrenchStamped, "tube/wrench", OUTPUT_QOS)
-        self._pub_contact = self.create_publisher(Float64MultiArray, "contact/forces", OUTPUT_QOS)
-        self._pub_contact_markers = self.create_publisher(MarkerArray, "contact/markers", OUTPUT_QOS)
-        self._pub_nodes = self.create_publisher(PoseArray, "instrument/nodes", OUTPUT_QOS)
-        self._pub_joints = self.create_publisher(JointState, "joint_states", OUTPUT_QOS)
-        self._pub_tube_markers = self.create_publisher(MarkerArray, "tube/markers", LATCHED_QOS)
-        self._pub_diagnostics = self.create_publisher(DiagnosticArray, "diagnostics", OUTPUT_QOS)
+        # The loop takes commands (and /clock) itself at every step: they act at a step boundary,
+        # in order, and waking the executor a thousand times a second costs more than a step.
+        self._command_subscriptions = [(self._loop_subscription(Float64, topic, INPUT_QOS), topic, mode)
+                                       for topic, mode in COMMAND_TOPICS.items()]
+        self._pub_pose = self._publisher(PoseStamped, "tip/pose", OUTPUT_QOS)
+        self._pub_twist = self._publisher(TwistStamped, "tip/twist", OUTPUT_QOS)
+        self._pub_tip_wrench = self._publisher(WrenchStamped, "tip/wrench", OUTPUT_QOS)
+        self._pub_proximal_wrench = self._publisher(WrenchStamped, "proximal/wrench", OUTPUT_QOS)
+        self._pub_tube_wrench = self._publisher(WrenchStamped, "tube/wrench", OUTPUT_QOS)
+        self._pub_contact = self._publisher(Float64MultiArray, "contact/forces", OUTPUT_QOS)
+        self._pub_contact_markers = self._publisher(MarkerArray, "contact/markers", OUTPUT_QOS)
+        self._pub_nodes = self._publisher(PoseArray, "instrument/nodes", OUTPUT_QOS)
+        self._pub_joints = self._publisher(JointState, "joint_states", OUTPUT_QOS)
+        self._pub_tube_markers = self._publisher(MarkerArray, "tube/markers", LATCHED_QOS)
+        self._pub_diagnostics = self._publisher(DiagnosticArray, "diagnostics", OUTPUT_QOS)
         self._pub_clock = None
+        self._clock_subscription = None
         if self.time_mode == "external":
-            self.create_subscription(Clock, "/clock", self._on_clock, OUTPUT_QOS)
+            self._clock_subscription = self._loop_subscription(Clock, "/clock", OUTPUT_QOS)
         else:
-            self._pub_clock = self.create_publisher(Clock, "/clock", OUTPUT_QOS)
+            self._pub_clock = self._publisher(Clock, "/clock", OUTPUT_QOS)
+        #: (publisher, OutputMessages attribute) of the outputs published at publish_rate.
+        self._outputs = [
+            (self._pub_pose, "tip_pose"), (self._pub_twist, "tip_twist"), (self._pub_tip_wrench, "tip_wrench"),
+            (self._pub_proximal_wrench, "proximal_wrench"), (self._pub_tube_wrench, "tube_wrench"),
+            (self._pub_contact, "contact_forces"), (self._pub_nodes, "nodes"), (self._pub_joints, "joint_states"),
+        ] + ([(self._pub_clock, "clock")] if self._pub_clock is not None else [])
         self.create_service(Trigger, "reset", self._on_reset)
         self.create_service(SetBool, "pause", self._on_pause)
         self._pub_tube_markers.publish(tube_markers(self.scenario.tube))
 
-    def _on_command(self, topic: str, mode: DriveMode, value: float) -> None:
-        with self._lock:
-            try:
-                self.plant.command(mode, value)
-            except CommandRefused as refusal:
-                self.refused_commands += 1
-                self.get_logger().warning(f"refused on {topic}: {refusal}; keeping the last good command",
-                                          throttle_duration_sec=1.0)
-                return
-            self.accepted_commands += 1
+    def _publisher(self, message_type: type, topic: str, qos: QoSProfile):
+        """A publisher without QoS event handlers: each handler is one more entity for the loop's
+        executor to check every turn (a subscriber with incompatible QoS still warns on its side)."""
+        return self.create_publisher(message_type, topic, qos,
+                                     event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
-    def _on_clock(self, message: Clock) -> None:
-        self._clock_target_s = time_of(message.clock)
-        self._clock_event.set()
+    def _loop_subscription(self, message_type: type, topic: str, qos: QoSProfile):
+        """A subscription that the loop reads with _take, kept out of the executor's wait set."""
+        subscription = self.create_subscription(message_type, topic, _taken_by_the_loop, qos,
+                                                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        self._subscriptions.remove(subscription)
+        return subscription
+
+    @staticmethod
+    def _take(subscription) -> list:
+        """Every message waiting on a loop subscription, oldest first."""
+        messages = []
+        while True:
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type, False)
+            if taken is None:
+                return messages
+            messages.append(taken[0])
+
+    def _take_commands(self) -> None:
+        """Apply every command that has arrived, in order."""
+        for subscription, topic, mode in self._command_subscriptions:
+            for message in self._take(subscription):
+                try:
+                    self.plant.command(mode, message.data)
+                except CommandRefused as refusal:
+                    self.refused_commands += 1
+                    self.get_logger().warning(f"refused on {topic}: {refusal}; keeping the last good command",
+                                              throttle_duration_sec=1.0)
+                    continue
+                self.accepted_commands += 1
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        with self._lock:
-            self.plant.reset()
-            self._pacer.restart()
-            self._publish(self.plant.output(), markers=True)
+        self.plant.reset()
+        self._pacer.restart()
+        self._publish(markers=True)
         response.success, response.message = True, f"reset to the configured initial state at t = {self.plant.time_s:.6f} s"
         return response
 
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        with self._lock:
-            self._paused = bool(request.data)
-            self._pacer.restart()
+        self._paused = bool(request.data)
+        self._pacer.restart()
         response.success = True
         response.message = "paused" if self._paused else "running"
         return response
@@ -223,79 +264,95 @@ class PlantNode(Node):
     # -- the loop ----------------------------------------------------------------------------
 
     def start(self) -> None:
-        """Publish the initial state and start stepping."""
-        with self._lock:
-            self._publish(self.plant.output(), markers=True)
+        """Publish the initial state and start the loop (which also serves this node's services
+        and parameters: do not add the node to another executor)."""
+        self._publish(markers=True)
         self._pacer.restart()
         self._thread.start()
 
     def close(self) -> None:
-        """Stop stepping (returns when the loop has ended)."""
+        """Stop the loop (returns when it has ended) and release the loop's own subscriptions."""
         self._stop.set()
-        self._clock_event.set()
         if self._thread.is_alive():
-            self._thread.join(timeout=5.0)
+            self._thread.join()  # a turn of the loop is at most a few steps
+        self._executor.shutdown(timeout_sec=1.0)
+        for subscription in [s for s, _, _ in self._command_subscriptions] + [self._clock_subscription]:
+            if subscription is not None:
+                subscription.destroy()
+        self._command_subscriptions, self._clock_subscription = [], None
 
     def _loop(self) -> None:
         stop = self._stop.is_set
-        last_yield = time.perf_counter()
         while not stop():
             if self._paused or self.plant.fault is not None:
-                self._stop.wait(0.005)
+                self._take_commands()
+                self._stop.wait(0.002)
             elif self.time_mode == "external":
                 self._follow_clock()
             elif self.time_mode == "fast":
                 self._step_once()
-                now = time.perf_counter()
-                if now - last_yield >= FAST_YIELD_PERIOD_S:
-                    time.sleep(0)  # let the executor and logging threads in: they starve otherwise
-                    last_yield = now
             else:
-                self._pacer.wait_until_due(stop)
+                self._pacer.wait_until_due(stop, self._spin_wait)
                 if not stop():
                     self._step_once()
                     self._pacer.step_done()
-            if time.monotonic() - self._last_diagnostics >= DIAGNOSTICS_PERIOD_S:
+            now = time.monotonic()
+            if now - self._last_service_s >= SERVICE_PERIOD_S:
+                self._serve_ros()
+                self._last_service_s = now
+            if now - self._last_diagnostics >= DIAGNOSTICS_PERIOD_S:
                 self._publish_diagnostics()
 
+    def _serve_ros(self) -> None:
+        """Services and parameter requests that have arrived (a few per turn, never waiting)."""
+        for _ in range(SERVICE_CALLBACKS_PER_TURN):
+            self._executor.spin_once(timeout_sec=0.0)
+
     def _follow_clock(self) -> None:
-        self._clock_event.wait(0.05)
-        self._clock_event.clear()
+        """Step up to the latest /clock time; wait briefly when there is nothing to do."""
+        self._take_commands()
+        for message in self._take(self._clock_subscription):
+            self._clock_target_s = time_of(message.clock)
         target = self._clock_target_s
         half_step = 0.5 * self.plant.time_step_s
-        while target is not None and not self._stop.is_set() and not self._paused and self.plant.fault is None \
+        if target is None or self.plant.time_s + half_step > target:
+            time.sleep(0.0002)
+            return
+        while not self._stop.is_set() and not self._paused and self.plant.fault is None \
                 and self.plant.time_s + half_step <= target:
             self._step_once()
 
     def _step_once(self) -> None:
-        with self._lock:
-            started = time.perf_counter()
-            stepped = self.plant.step()
-            if not stepped:
-                self.get_logger().error(f"physics step failed, holding the last good state until reset: {self.plant.fault}")
-                self._publish_diagnostics()
-                return
-            self._stats.add(time.perf_counter() - started, self.plant.model.newton_iterations)
-            if self.plant.steps % self._publish_every == 0:
-                self._publish(self.plant.output())
+        # Commands are taken before every step; in fast mode before every published step (the
+        # rate at which a controller sees the plant), which spares the loop a third of its work.
+        if self.time_mode != "fast" or self.plant.steps % self._publish_every == 0:
+            self._take_commands()
+        started = time.perf_counter()
+        if not self.plant.step():
+            self.get_logger().error(f"physics step failed, holding the last good state until reset: {self.plant.fault}")
+            self._publish_diagnostics()
+            return
+        self._stats.add(time.perf_counter() - started, self.plant.model.newton_iterations)
+        if self.plant.steps % self._publish_every == 0:
+            self._publish()
 
-    def _publish(self, out, markers: bool = False) -> None:
+    def _publish(self, markers: bool = False) -> None:
+        """Publish the outputs that someone listens to (the rest cost time and reach nobody);
+        contact/markers at most at marker_rate, or now if `markers`."""
+        time_s = self.plant.time_s
+        markers = markers or time_s - self._last_markers_s >= self.marker_period_s - 1e-9
+        wanted = [(publisher, name) for publisher, name in self._outputs if publisher.get_subscription_count() > 0]
+        wanted_markers = markers and self._pub_contact_markers.get_subscription_count() > 0
+        if not wanted and not wanted_markers:
+            return
+        out = self.plant.output()
         messages = self._messages
-        messages.fill(out)
-        self._pub_pose.publish(messages.tip_pose)
-        self._pub_twist.publish(messages.tip_twist)
-        self._pub_tip_wrench.publish(messages.tip_wrench)
-        self._pub_proximal_wrench.publish(messages.proximal_wrench)
-        self._pub_tube_wrench.publish(messages.tube_wrench)
-        self._pub_contact.publish(messages.contact_forces)
-        self._pub_nodes.publish(messages.nodes)
-        self._pub_joints.publish(messages.joint_states)
-        if self._pub_clock is not None:
-            self._pub_clock.publish(messages.clock)
-        if markers or out.time_s - self._last_markers_s >= self.marker_period_s - 1e-9:
+        for publisher, name in wanted:
+            publisher.publish(messages.filled(name, out))
+        if wanted_markers:
             messages.fill_markers(out)
             self._pub_contact_markers.publish(messages.contact_markers)
-            self._last_markers_s = out.time_s
+            self._last_markers_s = time_s
 
     def diagnostics_values(self) -> dict[str, object]:
         """The numbers diagnostics reports (also for tests and the bench)."""
@@ -309,6 +366,7 @@ class PlantNode(Node):
             "step_time_max_us": f"{stats.max_step_time_s * 1e6:.1f}",
             "steps": self.plant.steps,
             "deadline_misses": pacer.deadline_misses,
+            "simulated_behind_wall_ms": f"{pacer.simulated_behind_s() * 1e3:.3f}" if self.time_mode == "realtime" else "",
             "resyncs": pacer.resyncs,
             "solver_iterations_mean": f"{stats.iterations / max(stats.steps, 1):.2f}",
             "accepted_commands": self.accepted_commands,
@@ -347,18 +405,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"flex_instrument_plant: {error}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, name="plant-executor", daemon=True)
-    spinner.start()
-    # Logged before the loop starts: in fast mode the loop leaves other threads little room.
     node.get_logger().info(f"running {node.scenario.name} in {node.time_mode} mode at {node.physics_rate_hz:g} Hz")
     node.start()
     while not stop.wait(0.1):
         pass
     node.close()
-    executor.shutdown(timeout_sec=1.0)
-    spinner.join(timeout=1.0)
     node.destroy_node()
     rclpy.try_shutdown()
     sys.stdout.flush()

@@ -1,0 +1,190 @@
+"""`flex-instrument-sim bench --ros`: the plant node's numbers, measured on this machine.
+
+Each part starts the plant as a separate process (as users run it) in an isolated ROS domain:
+
+- realtime: physics 1 kHz, publishing 1 kHz, a haptic controller in this process (joint_states and
+  proximal/wrench in, the paper's insertion as position commands at 1 kHz out) for the given wall
+  seconds: deadline misses (from the plant's diagnostics) and how far simulated time trails the
+  wall clock at the end;
+- latency: position commands published by this process at rest, to the first joint_states that
+  moves: median and 99th percentile;
+- fast: the paper's insertion (1 m at 10 mm/s) in fast mode, publishing at 100 Hz of simulated
+  time: simulated time over wall time.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import MarkerArray
+
+from ..physics import InsertionProfile
+from ..testing import RosClient, SubprocessPlant, isolate_ros_traffic, isolated_domain_id, wait_until
+from .messages import time_of
+
+
+#: The plant's outputs published at publish_rate (and the markers at marker_rate).
+OUTPUT_TYPES = {
+    "tip/pose": PoseStamped, "tip/twist": TwistStamped, "tip/wrench": WrenchStamped, "proximal/wrench": WrenchStamped,
+    "tube/wrench": WrenchStamped, "contact/forces": Float64MultiArray, "contact/markers": MarkerArray,
+    "instrument/nodes": PoseArray, "joint_states": JointState, "/clock": Clock,
+}
+
+
+@dataclass
+class RealtimeResult:
+    steps: int
+    deadline_misses: int
+    simulated_behind_wall_ms: float
+
+    def line(self) -> str:
+        share = 100.0 * self.deadline_misses / max(self.steps, 1)
+        return (f"realtime physics_hz=1000 publish_hz=1000 commands_hz=1000 steps={self.steps} deadline_misses={self.deadline_misses} "
+                f"({share:.3f} %) simulated_behind_wall_ms={self.simulated_behind_wall_ms:.3f}")
+
+
+def _sink(client: RosClient, topics: list[str]) -> Node:
+    """Subscriptions that no executor takes from: the plant really publishes (and DDS delivers)
+    every message, while this process spends nothing on them. Returns the node to destroy."""
+    sink = Node("flex_plant_bench_sink", context=client.context)
+    for topic in topics:
+        subscription = sink.create_subscription(OUTPUT_TYPES[topic], client.name(topic), lambda _: None,
+                                                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        wait_until(lambda: subscription.get_publisher_count() > 0, 30.0, f"a publisher matched on {topic}")
+    return sink
+
+
+def _driver(domain: int, *profile: str) -> subprocess.Popen:
+    env = {**os.environ, **isolate_ros_traffic(domain)}
+    return subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.cli", "drive", *profile], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _diagnostics(message: DiagnosticArray) -> dict[str, str]:
+    return {kv.key: kv.value for kv in message.status[0].values}
+
+
+def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> RealtimeResult:
+    """Realtime plant at 1 kHz, publishing at 1 kHz, with a haptic controller in this process: it
+    listens to joint_states and proximal/wrench and sends the paper's insertion as position
+    commands at 1 kHz of wall time."""
+    domain = isolated_domain_id()
+    plant = SubprocessPlant({"time_mode": "realtime", "physics_rate": 1000.0, "publish_rate": 1000.0,
+                             **(extra_parameters or {})}, domain)
+    client = RosClient(domain)
+    stop = threading.Event()
+    controller = threading.Thread(target=_haptic_controller, args=(client, stop), daemon=True)
+    try:
+        diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
+        for topic in ("joint_states", "proximal/wrench"):
+            client.subscribe(topic, OUTPUT_TYPES[topic], raw=True)
+        diagnostics.wait_for(timeout_s=10.0)
+        controller.start()
+        first = _diagnostics(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
+        started = time.monotonic()
+        while time.monotonic() - started < seconds:
+            time.sleep(0.5)
+        last = _diagnostics(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
+    finally:
+        stop.set()
+        if controller.is_alive():
+            controller.join()
+        client.close()
+        plant.stop()
+    return RealtimeResult(int(last["steps"]) - int(first["steps"]),
+                          int(last["deadline_misses"]) - int(first["deadline_misses"]),
+                          float(last["simulated_behind_wall_ms"]))
+
+
+def _haptic_controller(client: RosClient, stop: threading.Event) -> None:
+    """Position commands at 1 kHz of wall time following the paper's insertion profile."""
+    publisher = client.publisher("insertion/position_cmd", Float64)
+    profile = InsertionProfile(1.0)
+    started = time.monotonic()
+    tick = 0
+    while not stop.is_set():
+        tick += 1
+        due = started + tick * 1e-3
+        while time.monotonic() < due:
+            time.sleep(0.0002)
+        publisher.publish(Float64(data=profile.setpoint(time.monotonic() - started).value))
+
+
+def bench_latency(trials: int = 200) -> tuple[float, float]:
+    """(median, 99th percentile) in ms from a position command to the first joint_states that moves."""
+    domain = isolated_domain_id()
+    plant = SubprocessPlant({"time_mode": "realtime", "physics_rate": 1000.0, "publish_rate": 1000.0}, domain)
+    client = RosClient(domain)
+    latencies: list[float] = []
+    try:
+        joints = client.subscribe("joint_states", JointState, timeout_s=60.0)
+        command = client.publisher("insertion/position_cmd", Float64)
+        joints.wait_for(timeout_s=10.0)
+        target = 0.0
+        for trial in range(trials):
+            rest = joints.wait_for(lambda m: abs(m.position[0] - target) < 1e-12 and abs(m.velocity[0]) < 1e-12,
+                                   after=max(len(joints) - 1, 0), timeout_s=10.0)
+            # At rest the prescribed position is exact: the first sample that differs reflects the command.
+            seen = len(joints)
+            target = 0.001 if trial % 2 == 0 else 0.0
+            sent = time.monotonic()
+            command.publish(Float64(data=target))
+            moved = joints.wait_for(lambda m: m.position[0] != rest.position[0], after=seen, timeout_s=5.0)
+            latencies.append((joints.arrivals_s[joints.messages.index(moved, seen)] - sent) * 1e3)
+    finally:
+        client.close()
+        plant.stop()
+    latencies.sort()
+    return statistics.median(latencies), latencies[min(len(latencies) - 1, int(0.99 * len(latencies)))]
+
+
+def bench_fast() -> float:
+    """Simulated over wall time for the paper's insertion (the scenario driver) in fast mode,
+    publishing every output at 100 Hz of simulated time (each has a subscriber)."""
+    domain = isolated_domain_id()
+    plant = SubprocessPlant({"time_mode": "fast", "publish_rate": 100.0}, domain)
+    client = RosClient(domain)
+    driver = None
+    sink = None
+    try:
+        diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
+        sink = _sink(client, list(OUTPUT_TYPES))
+        diagnostics.wait_for(timeout_s=10.0)
+        driver = _driver(domain, "insertion")
+        seen = len(diagnostics)
+        diagnostics.wait_for(lambda m: int(_diagnostics(m)["accepted_commands"]) > 0, after=seen, timeout_s=60.0)
+        first = diagnostics.last
+        last = diagnostics.wait_for(lambda m: int(_diagnostics(m)["accepted_commands"]) > 0 and driver.poll() is not None,
+                                    after=diagnostics.messages.index(first) + 1, timeout_s=600.0)
+    finally:
+        if driver is not None and driver.poll() is None:
+            driver.terminate()
+        if sink is not None:
+            sink.destroy_node()
+        client.close()
+        plant.stop()
+    simulated = float(_diagnostics(last)["simulated_time_s"]) - float(_diagnostics(first)["simulated_time_s"])
+    wall = diagnostics.arrivals_s[diagnostics.messages.index(last)] - diagnostics.arrivals_s[diagnostics.messages.index(first)]
+    return simulated / wall
+
+
+def run(seconds: float) -> int:
+    print(bench_realtime(seconds).line(), flush=True)
+    median_ms, p99_ms = bench_latency()
+    print(f"latency position_cmd->joint_states median_ms={median_ms:.2f} p99_ms={p99_ms:.2f} n=200", flush=True)
+    print(f"fast publish_hz=100 rtf={bench_fast():.1f}", flush=True)
+    return 0
