@@ -12,7 +12,7 @@ import math
 import os
 import re
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
@@ -196,6 +196,8 @@ class Scenario:
     initial: InitialState
     solver: SolverSettings
     record_every_n_steps: int = 10
+    #: The validated mapping it was built from (after `extends` and overrides), for provenance.
+    data: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def duration_s(self) -> float:
@@ -419,7 +421,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
         output.close()
     root.close()
     return Scenario(name, description, source, instrument, damping, tube, contact, friction, drive, limits,
-                    tip_load, initial, solver, every)
+                    tip_load, initial, solver, every, data)
 
 
 def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> Scenario:

@@ -52,6 +52,8 @@ RUNTIME_PARAMETERS = ("real_time_factor", "publish_rate", "marker_rate", "comman
 #: How often the loop serves services and parameter requests, wall s, and how many per turn.
 SERVICE_PERIOD_S = 0.02
 SERVICE_CALLBACKS_PER_TURN = 1
+#: Interpreter hand-over interval between threads while recording, s (Python's default: 5 ms).
+SWITCH_INTERVAL_S = 1e-4
 #: How often diagnostics are published, wall seconds.
 DIAGNOSTICS_PERIOD_S = 1.0
 
@@ -109,6 +111,13 @@ class PlantNode(Node):
         self._last_diagnostics = time.monotonic()
         self._pacer = RealtimePacer(self.plant.time_step_s, self.real_time_factor)
         self._messages = OutputMessages(self.scenario.instrument.n_nodes)
+        self.recorder = None
+        record_path = self.get_parameter("record_path").value
+        if record_path:
+            from ..recording.plant_recorder import PlantRecorder
+
+            self.recorder = PlantRecorder(record_path, self.scenario, self.physics_rate_hz, self.publish_rate_hz,
+                                          self.time_mode, self.get_namespace())
         self._last_markers_s = -1e9
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -208,7 +217,10 @@ class PlantNode(Node):
         ] + ([(self._pub_clock, "clock")] if self._pub_clock is not None else [])
         self.create_service(Trigger, "reset", self._on_reset)
         self.create_service(SetBool, "pause", self._on_pause)
-        self._pub_tube_markers.publish(tube_markers(self.scenario.tube))
+        markers = tube_markers(self.scenario.tube)
+        self._pub_tube_markers.publish(markers)
+        if self.recorder is not None:
+            self.recorder.message("tube/markers", markers, 0.0)
 
     def _publisher(self, message_type: type, topic: str, qos: QoSProfile):
         """A publisher without QoS event handlers: each handler is one more entity for the loop's
@@ -238,6 +250,8 @@ class PlantNode(Node):
         """Apply every command that has arrived, in order."""
         for subscription, topic, mode in self._command_subscriptions:
             for message in self._take(subscription):
+                if self.recorder is not None:
+                    self.recorder.message(topic, message, self.plant.time_s)
                 try:
                     self.plant.command(mode, message.data)
                 except CommandRefused as refusal:
@@ -280,6 +294,10 @@ class PlantNode(Node):
             if subscription is not None:
                 subscription.destroy()
         self._command_subscriptions, self._clock_subscription = [], None
+        if self.recorder is not None:
+            self.recorder.close()  # the summary and indexes: a complete file
+            self.get_logger().info(f"recorded {self.recorder.writer.messages_written} messages to {self.recorder.writer.path}")
+            self.recorder = None
 
     def _loop(self) -> None:
         stop = self._stop.is_set
@@ -341,17 +359,24 @@ class PlantNode(Node):
         contact/markers at most at marker_rate, or now if `markers`."""
         time_s = self.plant.time_s
         markers = markers or time_s - self._last_markers_s >= self.marker_period_s - 1e-9
-        wanted = [(publisher, name) for publisher, name in self._outputs if publisher.get_subscription_count() > 0]
-        wanted_markers = markers and self._pub_contact_markers.get_subscription_count() > 0
+        recorder = self.recorder
+        wanted = [(publisher, name) for publisher, name in self._outputs
+                  if recorder is not None or publisher.get_subscription_count() > 0]
+        wanted_markers = markers and (recorder is not None or self._pub_contact_markers.get_subscription_count() > 0)
         if not wanted and not wanted_markers:
             return
         out = self.plant.output()
         messages = self._messages
         for publisher, name in wanted:
-            publisher.publish(messages.filled(name, out))
+            message = messages.filled(name, out)
+            publisher.publish(message)
+            if recorder is not None:
+                recorder.output(name, message, time_s)
         if wanted_markers:
             messages.fill_markers(out)
             self._pub_contact_markers.publish(messages.contact_markers)
+            if recorder is not None:
+                recorder.message("contact/markers", messages.contact_markers, time_s)
             self._last_markers_s = time_s
 
     def diagnostics_values(self) -> dict[str, object]:
@@ -383,7 +408,10 @@ class PlantNode(Node):
             level, message = DiagnosticStatus.WARN, f"{self.refused_commands} commands refused"
         else:
             level, message = DiagnosticStatus.OK, "paused" if self._paused else "running"
-        self._pub_diagnostics.publish(diagnostic_array(self.plant.time_s, level, message, values))
+        diagnostics = diagnostic_array(self.plant.time_s, level, message, values)
+        self._pub_diagnostics.publish(diagnostics)
+        if self.recorder is not None:
+            self.recorder.message("diagnostics", diagnostics, self.plant.time_s)
         self._stats = LoopStatistics()
         self._last_diagnostics = time.monotonic()
 
@@ -405,6 +433,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"flex_instrument_plant: {error}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    if node.recorder is not None:
+        # The writer thread must hand the interpreter back within a fraction of a step.
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
     node.get_logger().info(f"running {node.scenario.name} in {node.time_mode} mode at {node.physics_rate_hz:g} Hz")
     node.start()
     while not stop.wait(0.1):
