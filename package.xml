@@ -25,6 +25,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <!-- mcap (the Python reader/writer) has no rosdep key: it comes from PyPI (setup.py) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -25,11 +25,14 @@ setup(
         "pyyaml>=6,<7",
         "matplotlib>=3.8,<4",
         "tqdm>=4.66,<5",
+        "mcap>=1.1,<2",
+        "zstandard>=0.22,<1",  # mcap's zstd chunk compression
     ],
     extras_require={
         "ros": ROS,
         # the tests start the node and prove the colcon build
-        "test": [*ROS, "pytest>=8,<10", "colcon-common-extensions>=0.3,<1"],
+        # rosbags reads the recordings back with independent code
+        "test": [*ROS, "pytest>=8,<10", "colcon-common-extensions>=0.3,<1", "rosbags>=0.10,<1"],
     },
     zip_safe=False,
     maintainer="flex_instrument_sim maintainers",

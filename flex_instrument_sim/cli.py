@@ -1,4 +1,5 @@
-"""The `flex-instrument-sim` command: simulate a scenario offline, run the paper's study, time the physics step."""
+"""The `flex-instrument-sim` command: offline simulation and the paper's study, the ROS 2 plant and
+driver, recording, replay, re-simulation and reports, and the benchmarks."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from typing import Optional, Sequence
 
 from .config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, parse_override
 from .physics import StepFailure
+from .recording.reader import RecordingError
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -61,10 +63,49 @@ def run_plant(args: argparse.Namespace) -> int:
     return plant_main(["flex-instrument-sim plant", *args.ros_args])
 
 
-def run_drive(args: argparse.Namespace) -> int:
-    from .ros.driver_node import main as drive_main
+def _forward(name: str, args: argparse.Namespace) -> int:
+    from importlib import import_module
 
-    return drive_main([*args.profile_args, *args.ros_args])
+    return import_module(f".ros.{name}", __package__).main([*args.forwarded, *args.ros_args])
+
+
+def run_resim(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .recording.reader import open_recording
+    from .recording.resim import resimulate
+
+    overrides: dict = {}
+    for text in args.set or []:
+        overrides = merge(overrides, parse_override(text))
+    source = open_recording(args.recording)
+    total = (source.end_ns - source.start_ns) * 1e-9
+    with tqdm(total=round(total, 3), unit="sim s", disable=args.quiet, desc="resim",
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
+        applied = resimulate(source, Path(args.out), args.config, overrides or None,
+                             progress=lambda t: bar.update(round(min(t, total) - bar.n, 3)))
+    print(f"re-simulated {total:.3f} s with {applied} commands into {args.out}")
+    return 0
+
+
+def run_doctor(args: argparse.Namespace) -> int:
+    from .recording.doctor import diagnose, rewrite
+
+    found = diagnose(Path(args.recording))
+    print(found.describe())
+    if args.rewrite:
+        print(f"wrote {rewrite(found, Path(args.rewrite))} messages to {args.rewrite} (complete and indexed)")
+    return 0 if found.complete or args.rewrite else 1
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from .analysis.recording_report import report
+    from .recording.reader import open_recording
+
+    summary = report(open_recording(args.recording), Path(args.out), args.shape_times)
+    print(json.dumps({k: v for k, v in summary.items() if k != "messages"}, indent=2))
+    print(f"wrote {len(summary['figures'])} figures, {len(summary['csv'])} CSV files and summary.json to {args.out}")
+    return 0
 
 
 def bench(args: argparse.Namespace) -> int:
@@ -111,7 +152,29 @@ def build_parser() -> argparse.ArgumentParser:
     plant.set_defaults(run=run_plant)
     drive = commands.add_parser("drive", help="publish the paper's command profiles to a running plant: drive insertion|sine [--help]")
     drive.add_argument("profile_args", nargs=argparse.REMAINDER, help="insertion [--distance-m --speed-m-s --accel-m-s2] | sine [--amplitude-m --frequency-hz --cycles]")
-    drive.set_defaults(run=run_drive)
+    drive.set_defaults(run=lambda args: _forward("driver_node", argparse.Namespace(forwarded=args.profile_args, ros_args=args.ros_args)))
+    for name, summary in (("record", "record topics of a running ROS graph to MCAP: record OUT.mcap [TOPIC ...] [--all]"),
+                          ("replay", "publish a recording on its topics: replay IN.mcap [--rate R] [--loop] [--topics ...] "
+                                     "[--start S] [--end S] [--clock]")):
+        forwarded = commands.add_parser(name, help=summary, add_help=False)
+        forwarded.add_argument("forwarded", nargs=argparse.REMAINDER, help="see `flex-instrument-sim %s --help`" % name)
+        forwarded.set_defaults(run=lambda args, name=name: _forward(name, args))
+    resim = commands.add_parser("resim", help="feed a recording's commands into a fresh plant and record the result")
+    resim.add_argument("recording", help="an MCAP file the plant recorded")
+    resim.add_argument("--config", help="scenario YAML (default: the one recorded)")
+    resim.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key, e.g. friction.mu=0.5")
+    resim.add_argument("--out", required=True, help="the MCAP file to write")
+    resim.add_argument("--quiet", action="store_true", help="no progress bar")
+    resim.set_defaults(run=run_resim)
+    doctor = commands.add_parser("doctor", help="say what is readable in a cut-off MCAP file; --rewrite a complete copy")
+    doctor.add_argument("recording")
+    doctor.add_argument("--rewrite", metavar="OUT.mcap", help="write the readable part as a complete, indexed file")
+    doctor.set_defaults(run=run_doctor)
+    report = commands.add_parser("report", help="figures, one CSV per topic and summary.json from a recording")
+    report.add_argument("recording")
+    report.add_argument("--out", required=True, help="output folder")
+    report.add_argument("--shape-times", type=float, nargs="+", metavar="S", help="times (s) of the shape figure")
+    report.set_defaults(run=run_report)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
     timing.add_argument("--seconds", type=float, help="simulated seconds timed per size (default 5), or with --ros "
@@ -130,7 +193,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args.ros_args = argv[split:]
     try:
         return args.run(args)
-    except (ConfigError, StepFailure) as error:
+    except (ConfigError, StepFailure, RecordingError) as error:
         print(f"flex-instrument-sim: {error}", file=sys.stderr)
         return 2
 

@@ -9,10 +9,9 @@ from rclpy.serialization import serialize_message
 
 from ..physics import StepOutput
 from ..ros.messages import OutputMessages
+from .reader import METADATA_NAME
 from .writer import BagWriter, QosProfile
 
-#: The metadata record's name.
-METADATA_NAME = "flex_instrument_sim"
 #: Relative topic and type of every recorded stream; the command topics are the inputs.
 OUTPUT_TYPES = {
     "tip_pose": ("tip/pose", "geometry_msgs/msg/PoseStamped"),
@@ -49,12 +48,17 @@ class PlantRecorder:
     """Records one plant run into an MCAP file (see module doc)."""
 
     def __init__(self, path: str, scenario, physics_rate_hz: float, publish_rate_hz: float, time_mode: str,
-                 namespace: str = ""):
+                 namespace: str = "", command_timeout_s: float = 0.5, max_speed_m_s: float | None = None,
+                 max_accel_m_s2: float | None = None):
+        limits = scenario.limits
         metadata = {METADATA_NAME: {
             "scenario_yaml": yaml.safe_dump(scenario.data, sort_keys=False),
             "physics_rate_hz": repr(float(physics_rate_hz)),
             "publish_rate_hz": repr(float(publish_rate_hz)),
             "time_mode": time_mode,
+            "command_timeout_s": repr(float(command_timeout_s)),
+            "max_speed_m_s": repr(float(limits.max_speed_m_s if max_speed_m_s is None else max_speed_m_s)),
+            "max_accel_m_s2": repr(float(limits.max_accel_m_s2 if max_accel_m_s2 is None else max_accel_m_s2)),
         }}
         self.writer = BagWriter(path, metadata)
         self.namespace = namespace

@@ -116,8 +116,10 @@ class PlantNode(Node):
         if record_path:
             from ..recording.plant_recorder import PlantRecorder
 
+            limits = self.plant.shaper.limits
             self.recorder = PlantRecorder(record_path, self.scenario, self.physics_rate_hz, self.publish_rate_hz,
-                                          self.time_mode, self.get_namespace())
+                                          self.time_mode, self.get_namespace(), self.plant.shaper.timeout_s,
+                                          limits.max_speed_m_s, limits.max_accel_m_s2)
         self._last_markers_s = -1e9
         self._make_interfaces()
         self.add_on_set_parameters_callback(self._on_set_parameters)

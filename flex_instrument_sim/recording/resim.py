@@ -1,0 +1,80 @@
+"""`flex-instrument-sim resim`: the recorded input commands fed into a fresh plant, step for step,
+and the result recorded ("the same hand motion, with friction 0.5"). With the recording's own
+config and no changes, the outputs are the recorded ones, bit for bit. Resets and pauses made
+through the services are not in the recording and are not replayed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Optional
+
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64
+
+from ..config import load_scenario, merge, scenario_from_dict
+from ..physics import DriveMode
+from ..plant import CommandRefused, Plant
+from .plant_recorder import COMMAND_TOPICS, PlantRecorder
+from .reader import Recording, RecordingError
+
+_MODES = dict(zip(COMMAND_TOPICS, (DriveMode.POSITION, DriveMode.VELOCITY, DriveMode.FORCE)))
+
+
+def _ns(time_s: float) -> int:
+    return int(round(time_s * 1e9))
+
+
+def resimulate(source: Recording, out: Path, config: Optional[str] = None, overrides: Optional[dict] = None,
+               progress: Optional[Callable[[float], None]] = None) -> int:
+    """Re-run source's commands through a fresh plant into out; returns the commands applied."""
+    plant_meta = source.plant
+    if plant_meta is None:
+        raise RecordingError(f"{source.path}: not a recording of the plant (no flex_instrument_sim metadata): "
+                             "resim needs its rates and commands")
+    if config is not None:
+        scenario = load_scenario(config, overrides)
+    else:
+        data = source.scenario_data()
+        scenario = scenario_from_dict(merge(data, overrides or {}), f"{source.path} (recorded scenario)")
+    physics_rate = float(plant_meta["physics_rate_hz"])
+    publish_rate = float(plant_meta["publish_rate_hz"])
+    plant = Plant(scenario, 1.0 / physics_rate, float(plant_meta["command_timeout_s"]))
+    plant.set_speed_limits(float(plant_meta["max_speed_m_s"]), float(plant_meta["max_accel_m_s2"]))
+    commands = []
+    namespace = ""
+    for topic in source.topics:
+        for relative in COMMAND_TOPICS:
+            if topic.endswith("/" + relative):
+                namespace = topic[: -len(relative) - 1]
+                times, payloads = source.payloads(topic)
+                commands += [(_ns(t), relative, deserialize_message(p, Float64).data) for t, p in zip(times, payloads)]
+    commands.sort(key=lambda c: c[0])
+    end_ns = source.end_ns
+    every = max(1, round(physics_rate / publish_rate))
+    recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
+                             plant.shaper.timeout_s, plant.shaper.limits.max_speed_m_s, plant.shaper.limits.max_accel_m_s2)
+    applied = 0
+    try:
+        recorder.outputs(plant.output())
+        next_command = 0
+        while _ns(plant.time_s) < end_ns:
+            now = _ns(plant.time_s)
+            while next_command < len(commands) and commands[next_command][0] <= now:
+                _, topic, value = commands[next_command]
+                recorder.message(topic, Float64(data=value), plant.time_s)
+                try:
+                    plant.command(_MODES[topic], value)
+                    applied += 1
+                except CommandRefused:
+                    pass  # refused then, refused now: the same shaper
+                next_command += 1
+            if not plant.step():
+                raise RecordingError(f"the re-simulation failed at t = {plant.time_s:.6f} s: {plant.fault}")
+            if plant.steps % every == 0:
+                recorder.outputs(plant.output())
+                if progress is not None:
+                    progress(plant.time_s)
+    finally:
+        recorder.close()
+    return applied
+

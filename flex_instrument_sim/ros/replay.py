@@ -1,0 +1,120 @@
+"""`flex-instrument-sim replay`: a recording's messages published again on their topics with their
+original timing (as `ros2 bag play` does), optionally with /clock so that nodes using sim time
+follow the recording. Needs no plant."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from typing import Optional, Sequence
+
+import rclpy
+import yaml
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
+from ..recording.reader import RecordingError, open_recording
+from ..recording.schema import SchemaError, message_class
+from ..testing import wait_until
+from .messages import stamp
+
+#: /clock is published at most this often while replaying (wall s).
+CLOCK_PERIOD_S = 0.01
+
+
+def _qos(offered_yaml: str) -> QoSProfile:
+    """The QoS to republish with: the first offered profile's reliability and durability."""
+    try:
+        offered = yaml.safe_load(offered_yaml) or []
+    except yaml.YAMLError:
+        offered = []
+    first = offered[0] if offered else {}
+    reliability = ReliabilityPolicy.BEST_EFFORT if str(first.get("reliability")) in ("best_effort", "2") else ReliabilityPolicy.RELIABLE
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if str(first.get("durability")) in ("transient_local", "1") else DurabilityPolicy.VOLATILE
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(int(first.get("depth", 10) or 10), 10),
+                      reliability=reliability, durability=durability)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="flex-instrument-sim replay", description=__doc__.split("\n\n")[0])
+    parser.add_argument("recording", help="an MCAP file")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed (2: twice as fast)")
+    parser.add_argument("--loop", action="store_true", help="start again at the end")
+    parser.add_argument("--topics", nargs="+", help="only these topics")
+    parser.add_argument("--start", type=float, default=0.0, help="s from the recording's start")
+    parser.add_argument("--end", type=float, help="s from the recording's start")
+    parser.add_argument("--clock", action="store_true", help="publish /clock with the recorded time")
+    parser.add_argument("--wait-for-subscribers", type=float, metavar="SECONDS", default=0.0,
+                        help="before playing, wait up to this long for a subscriber on every topic")
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    args = build_parser().parse_args(argv[:split])
+    if not args.rate > 0:
+        print(f"flex-instrument-sim replay: --rate must be > 0, got {args.rate}", file=sys.stderr)
+        return 2
+    try:
+        recording = open_recording(args.recording)
+    except RecordingError as error:
+        print(f"flex-instrument-sim replay: {error}", file=sys.stderr)
+        return 2
+    topics = [t for t in recording.topics if not args.topics or t in args.topics]
+    if args.clock:
+        topics = [t for t in topics if t != "/clock"]  # the replay's own clock replaces the recorded one
+    missing = sorted(set(args.topics or []) - set(recording.topics))
+    if missing:
+        print(f"flex-instrument-sim replay: not in {args.recording}: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    rclpy.init(args=["replay", *argv[split:]], signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    node = Node("flex_instrument_replay")
+    publishers = {}
+    for topic in topics:
+        offered = recording.channel_metadata[topic].get("offered_qos_profiles", "")
+        try:
+            publishers[topic] = node.create_publisher(message_class(recording.topics[topic]), topic, _qos(offered))
+        except SchemaError as error:
+            node.get_logger().warning(f"skipping {topic}: {error}")
+    clock = node.create_publisher(Clock, "/clock", QoSProfile(depth=10)) if args.clock else None
+    try:
+        if args.wait_for_subscribers > 0:
+            wait_until(lambda: all(p.get_subscription_count() > 0 for p in publishers.values()) or stop.is_set(),
+                       args.wait_for_subscribers, "a subscriber on every replayed topic")
+        start_ns = recording.start_ns + int(args.start * 1e9)
+        end_ns = None if args.end is None else recording.start_ns + int(args.end * 1e9)
+        while not stop.is_set():
+            _play(recording, publishers, clock, start_ns, end_ns, args.rate, stop)
+            if not args.loop:
+                break
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _play(recording, publishers, clock, start_ns: int, end_ns: Optional[int], rate: float, stop: threading.Event) -> None:
+    wall_start = time.monotonic()
+    last_clock = -1.0
+    for message in recording.messages(list(publishers), start_ns, end_ns):
+        due = wall_start + (message.time_ns - start_ns) * 1e-9 / rate
+        while not stop.is_set():
+            left = due - time.monotonic()
+            if left <= 0:
+                break
+            time.sleep(min(left, 0.05))
+        if stop.is_set():
+            return
+        if clock is not None and time.monotonic() - last_clock >= CLOCK_PERIOD_S:
+            clock.publish(Clock(clock=stamp(message.time_ns * 1e-9)))
+            last_clock = time.monotonic()
+        publishers[message.topic].publish(message.data)

@@ -1,0 +1,211 @@
+"""Recordings read back with independent code (rosbags, the mcap reader with CRCs), replay, resim,
+interruption and recovery, and reports."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message
+from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from flex_instrument_sim.recording.reader import RecordingError, open_recording
+from flex_instrument_sim.recording.schema import SEPARATOR
+from flex_instrument_sim.ros.messages import time_of
+from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, plant_session
+
+PLANT_TYPES = {
+    "/tip/pose": "geometry_msgs/msg/PoseStamped", "/tip/twist": "geometry_msgs/msg/TwistStamped",
+    "/tip/wrench": "geometry_msgs/msg/WrenchStamped", "/proximal/wrench": "geometry_msgs/msg/WrenchStamped",
+    "/tube/wrench": "geometry_msgs/msg/WrenchStamped", "/contact/forces": "std_msgs/msg/Float64MultiArray",
+    "/contact/markers": "visualization_msgs/msg/MarkerArray", "/instrument/nodes": "geometry_msgs/msg/PoseArray",
+    "/joint_states": "sensor_msgs/msg/JointState", "/tube/markers": "visualization_msgs/msg/MarkerArray",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
+    "/insertion/position_cmd": "std_msgs/msg/Float64", "/insertion/velocity_cmd": "std_msgs/msg/Float64",
+    "/insertion/force_cmd": "std_msgs/msg/Float64",
+}
+
+
+def _cli(*args: str, env=None, timeout=120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+@pytest.fixture(scope="module")
+def plant_recording(tmp_path_factory) -> Path:
+    """About 2 s of a plant recording (realtime at 5x): a position command, then at rest."""
+    path = tmp_path_factory.mktemp("rec") / "plant.mcap"
+    with plant_session({"time_mode": "realtime", "real_time_factor": 5.0, "record_path": str(path)}) as session:
+        joints = session.client.subscribe("joint_states", JointState)
+        session.client.publish("insertion/position_cmd", Float64(data=0.005))
+        joints.wait_for(lambda m: time_of(m.header.stamp) >= 2.0, timeout_s=30.0)
+    return path
+
+
+def test_rosbags_reads_every_message_with_the_recorded_topics_and_types(plant_recording):
+    with AnyReader([plant_recording]) as reader:
+        assert {c.topic: c.msgtype for c in reader.connections} == PLANT_TYPES
+        count = 0
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            count += 1
+    summary = open_recording(plant_recording)
+    assert count == sum(summary.counts.values()) > 1000
+
+
+def test_the_file_is_rosbag2_mcap_with_crcs_schemas_statistics_and_qos(plant_recording):
+    with open(plant_recording, "rb") as stream:
+        reader = make_reader(stream, validate_crcs=True)
+        header, summary = reader.get_header(), reader.get_summary()
+        assert header.profile == "ros2"
+        assert summary.statistics.message_count == sum(1 for _ in reader.iter_messages())
+        assert summary.chunk_indexes and all(c.compression == "zstd" for c in summary.chunk_indexes)
+        for channel in summary.channels.values():
+            schema = summary.schemas[channel.schema_id]
+            assert channel.message_encoding == "cdr" and schema.encoding == "ros2msg"
+            assert schema.name == PLANT_TYPES[channel.topic]
+            qos = yaml.safe_load(channel.metadata["offered_qos_profiles"])
+            assert isinstance(qos, list) and qos[0]["reliability"] in ("reliable", "best_effort")
+            assert channel.metadata["topic_type_hash"].startswith("RIHS01_")
+        pose = next(s for s in summary.schemas.values() if s.name == "geometry_msgs/msg/PoseStamped").data.decode()
+        assert pose.startswith("# A Pose with reference coordinate frame and timestamp")
+        assert f"\n{SEPARATOR}\nMSG: std_msgs/Header\n" in pose and f"\n{SEPARATOR}\nMSG: geometry_msgs/Point\n" in pose
+    plant = open_recording(plant_recording).plant
+    assert plant["physics_rate_hz"] == "1000.0" and yaml.safe_load(plant["scenario_yaml"])["name"] == "insertion_arc_mu0"
+
+
+def _values(path: Path, topic: str, kind) -> list:
+    times, payloads = open_recording(path).payloads(topic)
+    return [(round(t, 9), repr(deserialize_message(p, kind))) for t, p in zip(times, payloads)]
+
+
+def test_resim_with_the_same_config_reproduces_the_outputs_and_a_change_changes_them(plant_recording, tmp_path):
+    same, changed = tmp_path / "same.mcap", tmp_path / "changed.mcap"
+    run = _cli("resim", str(plant_recording), "--out", str(same), "--quiet")
+    assert run.returncode == 0, run.stderr
+    assert _values(same, "/joint_states", JointState) == _values(plant_recording, "/joint_states", JointState)
+    from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import Float64MultiArray
+
+    assert _values(same, "/tip/pose", PoseStamped) == _values(plant_recording, "/tip/pose", PoseStamped)
+    assert _values(same, "/contact/forces", Float64MultiArray) == _values(plant_recording, "/contact/forces", Float64MultiArray)
+    run = _cli("resim", str(plant_recording), "--out", str(changed), "--set", "instrument.material_damping_s=0.01", "--quiet")
+    assert run.returncode == 0, run.stderr
+    assert _values(changed, "/joint_states", JointState) != _values(plant_recording, "/joint_states", JointState)
+
+
+def test_report_writes_the_figures_a_csv_per_topic_and_a_summary(plant_recording, tmp_path):
+    run = _cli("report", str(plant_recording), "--out", str(tmp_path))
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["figures"] == ["motion.png", "hysteresis.png", "velocities.png", "forces.png", "node_forces.png", "shape.png"]
+    assert all((tmp_path / f).stat().st_size > 10_000 for f in summary["figures"])
+    assert "joint_states.csv" in summary["csv"] and "contact__forces.csv" in summary["csv"]
+    header = (tmp_path / "joint_states.csv").read_text().splitlines()[0]
+    assert header == "time_s,position_m,velocity_m_s,effort_n"
+    assert summary["insertion_range_m"] == pytest.approx([0.0, 0.005])
+
+
+def _plant_process(domain: int, record: Path) -> subprocess.Popen:
+    env = {**os.environ, **isolate_ros_traffic(domain)}
+    return subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.cli", "plant", "--ros-args", "-p", "time_mode:=fast",
+                             "-p", f"record_path:={record}"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _wait_running(domain: int, simulated_s: float) -> None:
+    client = RosClient(domain)
+    try:
+        client.subscribe("joint_states", JointState, timeout_s=60.0).wait_for(
+            lambda m: time_of(m.header.stamp) > simulated_s, timeout_s=60.0)
+    finally:
+        client.close()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_plant_leaves_a_complete_file(tmp_path, signum):
+    record, domain = tmp_path / "run.mcap", isolated_domain_id()
+    process = _plant_process(domain, record)
+    _wait_running(domain, 3.0)
+    process.send_signal(signum)
+    output, _ = process.communicate(timeout=10)
+    assert process.returncode == 0, output
+    recording = open_recording(record)
+    assert recording.counts["/joint_states"] > 300
+    with AnyReader([record]) as reader:
+        assert sum(1 for _ in reader.messages()) == sum(recording.counts.values())
+
+
+def test_a_killed_recording_is_recovered_by_doctor(tmp_path):
+    record, domain = tmp_path / "killed.mcap", isolated_domain_id()
+    process = _plant_process(domain, record)
+    _wait_running(domain, 40.0)  # 40 s at 100 Hz: several full 1 MB chunks are on disk by now
+    process.kill()
+    process.wait(timeout=10)
+    with pytest.raises(RecordingError, match="doctor"):
+        open_recording(record)
+    report = _cli("doctor", str(record))
+    assert report.returncode == 1 and "cut off" in report.stdout and "/joint_states" in report.stdout
+    fixed = tmp_path / "fixed.mcap"
+    run = _cli("doctor", str(record), "--rewrite", str(fixed))
+    assert run.returncode == 0, run.stderr
+    recovered = open_recording(fixed)
+    assert recovered.counts["/joint_states"] > 0 and recovered.plant is not None
+    with AnyReader([fixed]) as reader:
+        assert sum(1 for _ in reader.messages()) == sum(recovered.counts.values())
+
+
+def test_record_takes_topics_of_a_running_graph_and_finishes_on_sigint(tmp_path):
+    out = tmp_path / "graph.mcap"
+    with plant_session({"time_mode": "fast"}, in_process=False) as session:
+        env = {**os.environ, **isolate_ros_traffic(session.domain_id)}
+        recorder = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.cli", "record", str(out), "/joint_states",
+                                     "/tip/pose"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # Wait until the recorder's subscriptions are matched on the plant's side.
+        from flex_instrument_sim.testing import wait_until
+
+        wait_until(lambda: session.client.node.count_subscribers("/tip/pose") > 0, 60.0, "the recorder to subscribe")
+        joints = session.client.subscribe("joint_states", JointState)
+        joints.wait_for_count(100, timeout_s=30.0)
+        recorder.send_signal(signal.SIGINT)
+        output, _ = recorder.communicate(timeout=10)
+    assert recorder.returncode == 0, output
+    recording = open_recording(out)
+    assert set(recording.topics) == {"/joint_states", "/tip/pose"}
+    assert recording.counts["/joint_states"] > 10
+    with AnyReader([out]) as reader:
+        assert sum(1 for _ in reader.messages()) == sum(recording.counts.values())
+
+
+def _replay_and_listen(recording: Path, rate: float) -> tuple[list, list[float]]:
+    domain = isolated_domain_id()
+    client = RosClient(domain)
+    try:
+        log = client.subscribe("/joint_states", JointState, wait_matched=False)
+        env = {**os.environ, **isolate_ros_traffic(domain)}
+        run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", "replay", str(recording), "--topics",
+                              "/joint_states", "--rate", str(rate), "--wait-for-subscribers", "30"],
+                             env=env, capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        log.wait_for_count(open_recording(recording).counts["/joint_states"], timeout_s=10.0)
+        return log.messages, log.arrivals_s
+    finally:
+        client.close()
+
+
+def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(plant_recording):
+    recorded = [deserialize_message(p, JointState) for p in open_recording(plant_recording).payloads("/joint_states")[1]]
+    messages, arrivals = _replay_and_listen(plant_recording, 1.0)
+    assert [repr(m) for m in messages] == [repr(m) for m in recorded]
+    recorded_duration = time_of(recorded[-1].header.stamp) - time_of(recorded[0].header.stamp)
+    assert arrivals[-1] - arrivals[0] == pytest.approx(recorded_duration, rel=0.10)
+    gaps = sorted(b - a for a, b in zip(arrivals, arrivals[1:]))
+    assert gaps[len(gaps) // 2] == pytest.approx(0.01, rel=0.10)    # the recorded 100 Hz
+    _, fast = _replay_and_listen(plant_recording, 2.0)
+    assert (fast[-1] - fast[0]) / (arrivals[-1] - arrivals[0]) == pytest.approx(0.5, rel=0.10)
