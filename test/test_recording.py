@@ -183,8 +183,10 @@ def test_record_takes_topics_of_a_running_graph_and_finishes_on_sigint(tmp_path)
         assert sum(1 for _ in reader.messages()) == sum(recording.counts.values())
 
 
-def _replay_and_listen(recording: Path, rate: float) -> tuple[list, list[float]]:
-    domain = isolated_domain_id()
+def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tuple[list, list[float]]:
+    # A domain of its own per replay: a new replay could otherwise match a previous one's
+    # subscriber that discovery has not forgotten yet, and start before this one is matched.
+    domain = 1 + (isolated_domain_id() + domain_offset) % 100
     client = RosClient(domain)
     try:
         log = client.subscribe("/joint_states", JointState, wait_matched=False)
@@ -201,11 +203,11 @@ def _replay_and_listen(recording: Path, rate: float) -> tuple[list, list[float]]
 
 def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(plant_recording):
     recorded = [deserialize_message(p, JointState) for p in open_recording(plant_recording).payloads("/joint_states")[1]]
-    messages, arrivals = _replay_and_listen(plant_recording, 1.0)
+    messages, arrivals = _replay_and_listen(plant_recording, 1.0, 50)
     assert [repr(m) for m in messages] == [repr(m) for m in recorded]
     recorded_duration = time_of(recorded[-1].header.stamp) - time_of(recorded[0].header.stamp)
     assert arrivals[-1] - arrivals[0] == pytest.approx(recorded_duration, rel=0.10)
     gaps = sorted(b - a for a, b in zip(arrivals, arrivals[1:]))
     assert gaps[len(gaps) // 2] == pytest.approx(0.01, rel=0.10)    # the recorded 100 Hz
-    _, fast = _replay_and_listen(plant_recording, 2.0)
+    _, fast = _replay_and_listen(plant_recording, 2.0, 51)
     assert (fast[-1] - fast[0]) / (arrivals[-1] - arrivals[0]) == pytest.approx(0.5, rel=0.10)

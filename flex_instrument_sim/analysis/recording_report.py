@@ -4,8 +4,10 @@ recording itself (its metadata record, else its tube/markers)."""
 
 from __future__ import annotations
 
-import csv
 import json
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
@@ -75,14 +77,67 @@ def _flatten(message, prefix: str = "") -> list[tuple[str, float]]:
     return items
 
 
+_CDR_PRIMITIVES = {"double": "<f8", "float": "<f4", "int64": "<i8", "uint64": "<u8", "int32": "<i4", "uint32": "<u4",
+                   "int16": "<i2", "uint16": "<u2", "int8": "i1", "uint8": "u1", "octet": "u1", "boolean": "u1"}
+
+
+def _fixed_layout(message, prefix: str = "") -> Optional[list[tuple[str, str]]]:
+    """(name, numpy type) of every field of a message made only of numeric primitives and
+    nested messages of them (a fixed CDR layout), or None."""
+    fields = []
+    for field, kind in message.get_fields_and_field_types().items():
+        value = getattr(message, field)
+        if kind in _CDR_PRIMITIVES:
+            fields.append((prefix + field, _CDR_PRIMITIVES[kind]))
+        elif hasattr(value, "get_fields_and_field_types"):
+            nested = _fixed_layout(value, f"{prefix}{field}.")
+            if nested is None:
+                return None
+            fields += nested
+        else:
+            return None
+    return fields
+
+
+def _fixed_stream(topic: str, times: np.ndarray, payloads: list[bytes], kind) -> Optional[Stream]:
+    """Decode a fixed-layout topic with numpy (CDR: little-endian, each field aligned to its size
+    after the 4-byte encapsulation header), checked against the reference decoder."""
+    first = deserialize_message(payloads[0], kind)
+    layout = _fixed_layout(first)
+    if not layout or len({len(p) for p in payloads}) != 1 or payloads[0][1] != 1:  # 1: little-endian CDR
+        return None
+    offsets, position = [], 0
+    for _, dtype in layout:
+        size = np.dtype(dtype).itemsize
+        position = -(-position // size) * size
+        offsets.append(4 + position)
+        position += size
+    block = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(len(payloads), -1)
+    if 4 + position > block.shape[1]:
+        return None
+    values = np.column_stack([block[:, o:o + np.dtype(t).itemsize].copy().view(t)[:, 0].astype(float)
+                              for o, (_, t) in zip(offsets, layout)])
+    for index in (0, len(payloads) - 1):
+        reference = [v for _, v in _flatten(deserialize_message(payloads[index], kind))]
+        if reference != values[index].tolist():
+            return None
+    return Stream(topic, times, [name for name, _ in layout], values)
+
+
 def generic_stream(recording: Recording, topic: str) -> Optional[Stream]:
-    """Any topic of an installed type, deserialized and flattened to its numeric fields (the
-    first message fixes the columns; later messages with other shapes are skipped)."""
+    """Any topic of an installed type, flattened to its numeric fields: decoded with numpy when
+    its layout is fixed, else deserialized message by message (the first message fixes the
+    columns; later messages with other shapes are skipped)."""
     try:
         kind = message_class(recording.topics[topic])
     except SchemaError:
         return None
     times, payloads = _payloads(recording, topic)
+    if not payloads:
+        return None
+    fixed = _fixed_stream(topic, times, payloads, kind)
+    if fixed is not None:
+        return fixed
     rows, kept, columns = [], [], None
     for time_s, data in zip(times, payloads):
         items = _flatten(deserialize_message(data, kind))
@@ -157,11 +212,30 @@ def _tube_from(recording: Recording) -> Optional[Tube]:
         return None
 
 
-def _write_csv(path: Path, stream: Stream) -> None:
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["time_s", *stream.columns])
-        writer.writerows(np.column_stack([stream.time_s, stream.values]).tolist())
+def _save_csv(path: Path, header: str, table: np.ndarray) -> None:
+    np.savetxt(path, table, fmt="%.10g", delimiter=",", header=header, comments="")
+
+
+class _CsvWriters:
+    """CSV files written by worker processes while the figures are drawn: formatting a million
+    numbers is the slowest part of a report. close() waits for them and re-raises their errors."""
+
+    def __init__(self):
+        context = multiprocessing.get_context("fork")
+        self._pool = ProcessPoolExecutor(max_workers=max(1, os.cpu_count() or 1), mp_context=context)
+        self._jobs = []
+
+    def write(self, path: Path, stream: Stream) -> None:
+        """time_s and the columns, 10 significant digits."""
+        table = np.column_stack([stream.time_s, stream.values])
+        self._jobs.append(self._pool.submit(_save_csv, path, ",".join(["time_s", *stream.columns]), table))
+
+    def close(self) -> None:
+        try:
+            for job in self._jobs:
+                job.result()
+        finally:
+            self._pool.shutdown()
 
 
 def _figure(path: Path, title: str, xlabel: str, ylabel: str, curves, aspect: Optional[str] = None) -> None:
@@ -199,26 +273,27 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
     handled = {s.topic for s in streams.values()} | {t for t in (contact_topic, nodes_topic) if t}
 
     written_csv = []
+    csv_writers = _CsvWriters()
     for stream in streams.values():
         path = out / f"{_safe_name(stream.topic)}.csv"
-        _write_csv(path, stream)
+        csv_writers.write(path, stream)
         written_csv.append(path.name)
     if contact is not None:
         times, _ = _payloads(recording, contact_topic)
         columns = [f"node{n}_{c}" for n in range(contact.shape[1]) for c in CONTACT_COLUMNS]
-        _write_csv(out / f"{_safe_name(contact_topic)}.csv", Stream(contact_topic, times, columns, contact.reshape(len(times), -1)))
+        csv_writers.write(out / f"{_safe_name(contact_topic)}.csv", Stream(contact_topic, times, columns, contact.reshape(len(times), -1)))
         written_csv.append(f"{_safe_name(contact_topic)}.csv")
     if nodes is not None:
         times, _ = _payloads(recording, nodes_topic)
         columns = [f"node{n}_{c}" for n in range(nodes.shape[1]) for c in ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")]
-        _write_csv(out / f"{_safe_name(nodes_topic)}.csv", Stream(nodes_topic, times, columns, nodes.reshape(len(times), -1)))
+        csv_writers.write(out / f"{_safe_name(nodes_topic)}.csv", Stream(nodes_topic, times, columns, nodes.reshape(len(times), -1)))
         written_csv.append(f"{_safe_name(nodes_topic)}.csv")
     for topic in recording.topics:
         if topic in handled or not recording.counts.get(topic):
             continue
         stream = generic_stream(recording, topic)
         if stream is not None:
-            _write_csv(out / f"{_safe_name(topic)}.csv", stream)
+            csv_writers.write(out / f"{_safe_name(topic)}.csv", stream)
             written_csv.append(f"{_safe_name(topic)}.csv")
 
     summary: dict = {"recording": str(recording.path), "duration_s": (recording.end_ns - recording.start_ns) * 1e-9,
@@ -230,7 +305,7 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
         t, x_in = joints.time_s, joints.values[:, 0]
         tip_xy = np.interp(t, tip.time_s, tip.values[:, 0]), np.interp(t, tip.time_s, tip.values[:, 1])
         if tube is not None:
-            x_out = np.array([tube.closest_point(np.array(p)).arc_length_m for p in zip(*tip_xy)])
+            x_out = tube.arc_lengths(np.column_stack(tip_xy))
             x_out -= x_out[0] - x_in[0]
             out_label = "tip travel along the tube (from the input's start)"
         else:
@@ -284,6 +359,7 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
         fig.savefig(out / "shape.png", dpi=120, bbox_inches="tight")
         plt.close(fig)
         figures.append("shape.png")
+    csv_writers.close()
     summary["figures"] = figures
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

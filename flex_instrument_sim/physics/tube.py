@@ -201,15 +201,31 @@ class Tube:
                             self._arc_length(seg, u, (px - cx) * tx + (py - cy) * ty))
 
     def _arc_length(self, segment: int, u: float, along_m: float) -> float:
-        if segment == 0 and u < 0.0:
-            return u  # on the extension behind the entrance, u is the (negative) distance
+        return float(self._arc_lengths(np.array([segment]), np.array([u]), np.array([along_m]))[0])
+
+    def _arc_lengths(self, segments: np.ndarray, us: np.ndarray, alongs_m: np.ndarray) -> np.ndarray:
+        """Arc length (m) of closest points given as (segment, parameter u, distance along the
+        tangent); behind the entrance u is the (negative) distance itself."""
         lengths, segs, params = self._arc_table
-        rows = np.flatnonzero(segs == segment)
-        first = rows[0] - 1
-        s = float(np.interp(u, np.concatenate([[0.0], params[rows]]), lengths[np.concatenate([[first], rows])]))
-        if segment == len(self.segments) - 1 and u == 1.0:
-            s += max(along_m, 0.0)
-        return s
+        result = np.empty(len(us))
+        for segment in np.unique(segments):
+            chosen = segments == segment
+            rows = np.flatnonzero(segs == segment)
+            result[chosen] = np.interp(us[chosen], np.concatenate([[0.0], params[rows]]),
+                                       lengths[np.concatenate([[rows[0] - 1], rows])])
+            if segment == len(self.segments) - 1:
+                beyond = chosen & (us == 1.0)
+                result[beyond] += np.maximum(alongs_m[beyond], 0.0)
+        behind = (segments == 0) & (us < 0.0)
+        result[behind] = us[behind]
+        return result
+
+    def arc_lengths(self, points_m: np.ndarray) -> np.ndarray:
+        """Arc length (m) along the centre line of the closest point to each of (n, 2) points."""
+        points = np.ascontiguousarray(points_m, dtype=float).reshape(-1, 2)
+        found = np.empty((len(points), 3))
+        _closest_parameters(points, self.segment_types, self.segment_params, found)
+        return self._arc_lengths(found[:, 0].astype(np.int64), found[:, 1], found[:, 2])
 
     def pose_at(self, arc_length_m: float) -> tuple[np.ndarray, float]:
         """Point (m) and heading (rad) at a distance along the centre line; before the entrance
@@ -405,3 +421,14 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
         # Before the entrance the channel continues straight back to the drive: the entry tangent.
         return True, bx + along * btx, by + along * bty, btx, bty, 0.0, 0, along
     return not (at_end and along > 0.0), bx, by, btx, bty, bk, best_seg, best_u
+
+
+@kernel
+def _closest_parameters(points, seg_type, seg_par, out):
+    """out[i] = (segment, u, distance along the tangent) of the closest point to points[i]."""
+    coeffs = np.empty(6)
+    for i in range(points.shape[0]):
+        _, cx, cy, tx, ty, _, segment, u = closest_point_kernel(points[i, 0], points[i, 1], seg_type, seg_par, coeffs)
+        out[i, 0] = segment
+        out[i, 1] = u
+        out[i, 2] = (points[i, 0] - cx) * tx + (points[i, 1] - cy) * ty

@@ -3,12 +3,15 @@ columns for the plant's fixed-layout messages."""
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, Optional, Sequence, Union
 
+import lz4.frame
 import numpy as np
 import yaml
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
@@ -51,11 +54,14 @@ class Recording:
         file once and keeps every topic in memory (analysis reads them all anyway)."""
         if self._payloads is None:
             collected: dict[str, tuple[list[int], list[bytes]]] = {t: ([], []) for t in self.topics}
-            for message in self.messages():
-                times, data = collected.setdefault(message.topic, ([], []))
-                times.append(message.time_ns)
-                data.append(message.data)
-            self._payloads = {t: (np.asarray(times, dtype=np.int64) * 1e-9, data) for t, (times, data) in collected.items()}
+            for name, time_ns, data in _all_messages(self.path):
+                times, payloads = collected.setdefault(name, ([], []))
+                times.append(time_ns)
+                payloads.append(data)
+            self._payloads = {}
+            for name, (times, payloads) in collected.items():
+                order = np.argsort(np.asarray(times, dtype=np.int64), kind="stable")
+                self._payloads[name] = (np.asarray(times, dtype=np.int64)[order] * 1e-9, [payloads[i] for i in order])
         return self._payloads.get(topic, (np.zeros(0), []))
 
     def scenario_data(self) -> Optional[dict]:
@@ -107,3 +113,38 @@ def tail_doubles(payloads: list[bytes], count: int) -> np.ndarray:
         raise RecordingError("messages of one topic differ in length: not a fixed layout")
     block = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(len(payloads), length)
     return block[:, length - 8 * count:].copy().view("<f8")
+
+
+_MESSAGE_OPCODE = 0x05
+_DECOMPRESS = {
+    "": lambda data, size: data,
+    "zstd": lambda data, size: zstandard.ZstdDecompressor().decompress(data, max_output_size=size),
+    "lz4": lambda data, size: lz4.frame.decompress(data),
+}
+
+
+def _all_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log time ns, data) of every message, chunk by chunk in file order. Reads the chunk
+    records straight from their indexes: the general reader's per-message overhead made a report
+    of 100 s of 1 kHz data take half a minute."""
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+        topics = {cid: c.topic for cid, c in summary.channels.items()}
+        for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            stream.seek(index.chunk_start_offset + 9)  # opcode (1) and record length (8)
+            body = stream.read(index.chunk_length - 9)
+            _, _, uncompressed_size, _, name_length = struct.unpack_from("<QQQIi", body, 0)
+            compression = body[32:32 + name_length].decode()
+            offset = 32 + name_length
+            (records_length,) = struct.unpack_from("<Q", body, offset)
+            records = _DECOMPRESS[compression](body[offset + 8:offset + 8 + records_length], uncompressed_size)
+            position, end = 0, len(records)
+            unpack = struct.unpack_from
+            while position < end:
+                opcode = records[position]
+                (length,) = unpack("<Q", records, position + 1)
+                start = position + 9
+                if opcode == _MESSAGE_OPCODE:
+                    channel_id, _, log_time = unpack("<HIQ", records, start)
+                    yield topics[channel_id], log_time, records[start + 22:start + length]
+                position = start + length

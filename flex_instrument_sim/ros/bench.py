@@ -8,8 +8,10 @@ Each part starts the plant as a separate process (as users run it) in an isolate
   wall clock at the end;
 - latency: position commands published by this process at rest, to the first joint_states that
   moves: median and 99th percentile;
+- realtime_recording: the same with record_path set (recording must not slow the plant);
 - fast: the paper's insertion (1 m at 10 mm/s) in fast mode, publishing at 100 Hz of simulated
-  time: simulated time over wall time.
+  time: simulated time over wall time;
+- report: `report` on 100 s of 1 kHz plant data (made offline): wall seconds.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Optional
 
@@ -182,9 +186,55 @@ def bench_fast() -> float:
     return simulated / wall
 
 
+def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1000.0) -> None:
+    """A recording as the plant writes it, made offline: the paper's insertion for `seconds`,
+    every output at rate_hz, one position command per output."""
+    from ..config import DEFAULT_SCENARIO, load_scenario
+    from ..plant import Plant
+    from ..physics import DriveMode
+    from ..recording.plant_recorder import PlantRecorder
+
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    plant = Plant(scenario, 1e-3)
+    recorder = PlantRecorder(str(path), scenario, 1000.0, rate_hz, "fast")
+    every = max(1, round(1000.0 / rate_hz))
+    profile = InsertionProfile(1.0)
+    try:
+        recorder.outputs(plant.output())
+        while plant.time_s < seconds - 1e-9:
+            if plant.steps % every == 0:
+                target = profile.setpoint(plant.time_s).value
+                recorder.message("insertion/position_cmd", Float64(data=target), plant.time_s)
+                plant.command(DriveMode.POSITION, target)
+            plant.step()
+            if plant.steps % every == 0:
+                recorder.outputs(plant.output())
+    finally:
+        recorder.close()
+
+
+def bench_report(seconds: float = 100.0) -> tuple[int, float]:
+    """(messages, wall s) of `report` on `seconds` of 1 kHz plant data."""
+    from ..analysis.recording_report import report
+    from ..recording.reader import open_recording
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "paper_1khz.mcap"
+        write_paper_recording(path, seconds)
+        started = time.perf_counter()
+        recording = open_recording(path)
+        report(recording, Path(folder) / "report")
+        return sum(recording.counts.values()), time.perf_counter() - started
+
+
 def run(seconds: float) -> int:
     print(bench_realtime(seconds).line(), flush=True)
+    with tempfile.TemporaryDirectory() as folder:
+        recorded = bench_realtime(seconds, {"record_path": str(Path(folder) / "bench.mcap")})
+        print(recorded.line().replace("realtime ", "realtime_recording "), flush=True)
     median_ms, p99_ms = bench_latency()
     print(f"latency position_cmd->joint_states median_ms={median_ms:.2f} p99_ms={p99_ms:.2f} n=200", flush=True)
     print(f"fast publish_hz=100 rtf={bench_fast():.1f}", flush=True)
+    messages, wall = bench_report()
+    print(f"report simulated_s=100 rate_hz=1000 messages={messages} wall_s={wall:.1f}", flush=True)
     return 0

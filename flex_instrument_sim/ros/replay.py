@@ -23,6 +23,8 @@ from ..recording.schema import SchemaError, message_class
 from ..testing import wait_until
 from .messages import stamp
 
+#: History depth of the replay's publishers (at least).
+REPLAY_DEPTH = 1000
 #: /clock is published at most this often while replaying (wall s).
 CLOCK_PERIOD_S = 0.01
 
@@ -36,7 +38,8 @@ def _qos(offered_yaml: str) -> QoSProfile:
     first = offered[0] if offered else {}
     reliability = ReliabilityPolicy.BEST_EFFORT if str(first.get("reliability")) in ("best_effort", "2") else ReliabilityPolicy.RELIABLE
     durability = DurabilityPolicy.TRANSIENT_LOCAL if str(first.get("durability")) in ("transient_local", "1") else DurabilityPolicy.VOLATILE
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(int(first.get("depth", 10) or 10), 10),
+    # A deep history: a reliable subscriber that falls behind for a moment still gets everything.
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(int(first.get("depth", 10) or 10), REPLAY_DEPTH),
                       reliability=reliability, durability=durability)
 
 
