@@ -175,6 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--out", required=True, help="output folder")
     report.add_argument("--shape-times", type=float, nargs="+", metavar="S", help="times (s) of the shape figure")
     report.set_defaults(run=run_report)
+    demo = commands.add_parser("demo", help="plant and driver together on the packaged default, recorded and reported")
+    demo.add_argument("--out", required=True, help="output folder (run.mcap, report/)")
+    demo.add_argument("--time-mode", choices=["fast", "realtime"], default="fast",
+                      help="fast: about 10 s; realtime: the insertion's 101 s")
+    demo.set_defaults(run=lambda args: __import__("flex_instrument_sim.ros.demo", fromlist=["run"]).run(Path(args.out), args.time_mode))
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
     timing.add_argument("--seconds", type=float, help="simulated seconds timed per size (default 5), or with --ros "
