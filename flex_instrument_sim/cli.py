@@ -14,6 +14,7 @@ from typing import Optional, Sequence
 from .config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, parse_override
 from .physics import StepFailure
 from .recording.reader import RecordingError
+from .process import split_ros_args
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -191,11 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
     # ROS arguments (--ros-args -p name:=value -r __ns:=/ns ...) go to rclpy untouched.
-    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    args = build_parser().parse_args(argv[:split])
-    args.ros_args = argv[split:]
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(own)
+    args.ros_args = ros_args
     try:
         return args.run(args)
     except (ConfigError, StepFailure, RecordingError) as error:

@@ -35,6 +35,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .process import HarnessTimeout, wait_until
+
 T = TypeVar("T")
 
 #: The environment variable that fixes the harness's ROS domain id (else one is derived from the pid).
@@ -46,8 +48,6 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-class HarnessTimeout(AssertionError):
-    """A wait that ran out; the message says what was waited for and what was seen."""
 
 
 def isolated_domain_id() -> int:
@@ -61,15 +61,6 @@ def isolate_ros_traffic(domain_id: int) -> dict[str, str]:
     env = {"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     os.environ.update(env)
     return env
-
-
-def wait_until(condition: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.002) -> None:
-    """Poll condition until it holds; HarnessTimeout naming `what` after timeout_s."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise HarnessTimeout(f"timed out after {timeout_s:g} s waiting for {what}")
-        time.sleep(poll_s)
 
 
 class MessageLog(Generic[T]):

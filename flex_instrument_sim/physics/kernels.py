@@ -10,8 +10,6 @@ Parameter vector `prm` (SI units), indices below.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from .jit import kernel
 

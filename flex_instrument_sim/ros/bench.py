@@ -37,8 +37,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
 from ..physics import InsertionProfile
-from ..testing import RosClient, SubprocessPlant, isolate_ros_traffic, isolated_domain_id, wait_until
-from .messages import time_of
+from ..process import wait_until
+from ..testing import RosClient, SubprocessPlant, isolate_ros_traffic, isolated_domain_id
 
 
 #: The plant's outputs published at publish_rate (and the markers at marker_rate).

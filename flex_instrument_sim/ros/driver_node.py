@@ -9,7 +9,6 @@ ends when the profile has run its course.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 from typing import Optional, Sequence
@@ -23,6 +22,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from ..process import split_ros_args, stop_on_signals
 from ..physics import InsertionProfile, SineProfile
 from ..physics.drive import Profile
 from .messages import time_of
@@ -103,22 +103,19 @@ def profile_from_args(args: argparse.Namespace) -> Profile:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Drive the plant through one profile, then exit (ROS arguments after --ros-args)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    args = build_parser().parse_args(argv[:split])
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(own)
     try:
         profile = profile_from_args(args)
     except ValueError as error:
         print(f"flex-instrument-sim drive: {error}", file=sys.stderr)
         return 2
-    rclpy.init(args=["drive", *argv[split:]], signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=["drive", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     if not args.rate_hz > 0:
         print(f"flex-instrument-sim drive: --rate-hz must be > 0, got {args.rate_hz}", file=sys.stderr)
         return 2
     node = DriverNode(profile, args.rate_hz)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)

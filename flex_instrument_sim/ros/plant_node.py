@@ -11,7 +11,6 @@ a second one (an executor spinning beside the loop) held the interpreter long en
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import threading
 import time
@@ -34,6 +33,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
+from ..process import stop_on_signals
 from ..config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..pacing import RealtimePacer
 from ..physics import DriveMode
@@ -426,9 +426,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     must be gone within a second of the signal. Embed PlantNode, not main, in other programs.
     """
     rclpy.init(args=list(argv) if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     try:
         node = PlantNode()
     except (ConfigError, ValueError) as error:

@@ -6,9 +6,7 @@ topic whose message type is installed. SIGINT or SIGTERM finish the file."""
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 import time
 from typing import Optional, Sequence
 
@@ -18,6 +16,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from ..process import split_ros_args, stop_on_signals
 from ..recording.schema import SchemaError, message_class, message_definition
 from ..recording.writer import BagWriter, QosProfile
 
@@ -76,17 +75,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    args = build_parser().parse_args(argv[:split])
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(own)
     if not args.topics and not args.all:
         print("flex-instrument-sim record: name the topics to record, or --all", file=sys.stderr)
         return 2
     topics = [t if t.startswith("/") else "/" + t for t in args.topics]
-    rclpy.init(args=["record", *argv[split:]], signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    rclpy.init(args=["record", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop_on_signals()
     writer = BagWriter(args.output)
     node = RecorderNode(writer, topics, args.all)
     executor = SingleThreadedExecutor()

@@ -5,7 +5,6 @@ follow the recording. Needs no plant."""
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
@@ -18,9 +17,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
+from ..process import split_ros_args, stop_on_signals, wait_until
 from ..recording.reader import RecordingError, open_recording
 from ..recording.schema import SchemaError, message_class
-from ..testing import wait_until
 from .messages import stamp
 
 #: History depth of the replay's publishers (at least).
@@ -58,9 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
-    args = build_parser().parse_args(argv[:split])
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(own)
     if not args.rate > 0:
         print(f"flex-instrument-sim replay: --rate must be > 0, got {args.rate}", file=sys.stderr)
         return 2
@@ -76,10 +74,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if missing:
         print(f"flex-instrument-sim replay: not in {args.recording}: {', '.join(missing)}", file=sys.stderr)
         return 2
-    rclpy.init(args=["replay", *argv[split:]], signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    rclpy.init(args=["replay", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop_on_signals()
     node = Node("flex_instrument_replay")
     publishers = {}
     for topic in topics:
