@@ -2,9 +2,9 @@
 
 Each part starts the plant as a separate process (as users run it) in an isolated ROS domain:
 
-- realtime: physics 1 kHz, publishing 1 kHz, a haptic controller in this process (joint_states and
-  proximal/wrench in, the paper's insertion as position commands at 1 kHz out) for the given wall
-  seconds: deadline misses (from the plant's diagnostics) and how far simulated time trails the
+- realtime: physics 1 kHz, publishing 1 kHz, a haptic controller in this process (subscribed to
+  joint_states and proximal/wrench, sending the paper's insertion as position commands at 1 kHz)
+  for the given wall seconds: deadline misses (from the plant's diagnostics) and how far simulated time trails the
   wall clock at the end;
 - latency: position commands published by this process at rest, to the first joint_states that
   moves: median and 99th percentile;
@@ -92,10 +92,12 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
     client = RosClient(domain)
     stop = threading.Event()
     controller = threading.Thread(target=_haptic_controller, args=(client, stop), daemon=True)
+    sink = None
     try:
         diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
-        for topic in ("joint_states", "proximal/wrench"):
-            client.subscribe(topic, OUTPUT_TYPES[topic], raw=True)
+        # The device's side of the loop: the plant really publishes both at 1 kHz; this process,
+        # sharing the two cores with the plant, spends nothing on them.
+        sink = _sink(client, ["joint_states", "proximal/wrench"])
         diagnostics.wait_for(timeout_s=10.0)
         controller.start()
         first = _diagnostics(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
@@ -107,6 +109,8 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
         stop.set()
         if controller.is_alive():
             controller.join()
+        if sink is not None:
+            sink.destroy_node()
         client.close()
         plant.stop()
     return RealtimeResult(int(last["steps"]) - int(first["steps"]),
@@ -122,9 +126,9 @@ def _haptic_controller(client: RosClient, stop: threading.Event) -> None:
     tick = 0
     while not stop.is_set():
         tick += 1
-        due = started + tick * 1e-3
-        while time.monotonic() < due:
-            time.sleep(0.0002)
+        left = started + tick * 1e-3 - time.monotonic()
+        if left > 0:
+            time.sleep(left)
         publisher.publish(Float64(data=profile.setpoint(time.monotonic() - started).value))
 
 
