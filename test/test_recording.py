@@ -13,12 +13,15 @@ import yaml
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
+from diagnostic_msgs.msg import DiagnosticArray
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from flex_instrument_sim.recording.reader import RecordingError, open_recording
 from flex_instrument_sim.recording.schema import SEPARATOR
 from flex_instrument_sim.ros.messages import time_of
+from flex_instrument_sim.process import wait_until
 from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, plant_session
 
 PLANT_TYPES = {
@@ -162,25 +165,31 @@ def test_a_killed_recording_is_recovered_by_doctor(tmp_path):
 
 
 def test_record_takes_topics_of_a_running_graph_and_finishes_on_sigint(tmp_path):
-    out = tmp_path / "graph.mcap"
+    chosen, everything = tmp_path / "graph.mcap", tmp_path / "all.mcap"
     with plant_session({"time_mode": "fast"}, in_process=False) as session:
         env = {**os.environ, **isolate_ros_traffic(session.domain_id)}
-        recorder = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.cli", "record", str(out), "/joint_states",
-                                     "/tip/pose"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        # Wait until the recorder's subscriptions are matched on the plant's side.
-        from flex_instrument_sim.testing import wait_until
-
-        wait_until(lambda: session.client.node.count_subscribers("/tip/pose") > 0, 60.0, "the recorder to subscribe")
-        joints = session.client.subscribe("joint_states", JointState)
-        joints.wait_for_count(100, timeout_s=30.0)
-        recorder.send_signal(signal.SIGINT)
-        output, _ = recorder.communicate(timeout=10)
-    assert recorder.returncode == 0, output
-    recording = open_recording(out)
+        recorders = [subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.cli", "record", *arguments], env=env,
+                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                     for arguments in ([str(chosen), "/joint_states", "/tip/pose"], [str(everything), "--all"])]
+        # Both recorders subscribed, seen from the plant's side.
+        wait_until(lambda: session.client.node.count_subscribers("/tip/pose") >= 2, 60.0, "the recorders to subscribe")
+        wait_until(lambda: session.client.node.count_subscribers("/diagnostics") >= 1, 60.0, "--all to subscribe")
+        diagnostics = session.client.subscribe("diagnostics", DiagnosticArray)
+        diagnostics.wait_for_count(2, timeout_s=30.0)
+        for recorder in recorders:
+            recorder.send_signal(signal.SIGINT)
+        outputs = [recorder.communicate(timeout=10)[0] for recorder in recorders]
+    assert [r.returncode for r in recorders] == [0, 0], outputs
+    recording = open_recording(chosen)
     assert set(recording.topics) == {"/joint_states", "/tip/pose"}
     assert recording.counts["/joint_states"] > 10
-    with AnyReader([out]) as reader:
-        assert sum(1 for _ in reader.messages()) == sum(recording.counts.values())
+    for path in (chosen, everything):
+        with AnyReader([path]) as reader:
+            assert sum(1 for _ in reader.messages()) == sum(open_recording(path).counts.values())
+    recorded_all = open_recording(everything)
+    assert {"/joint_states", "/contact/forces", "/diagnostics", "/tube/markers", "/clock"} <= set(recorded_all.topics)
+    assert recorded_all.counts["/tube/markers"] == 1   # latched: received although published before
+    assert recorded_all.channel_metadata["/tube/markers"]["offered_qos_profiles"].count("transient_local") == 1
 
 
 def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tuple[list, list[float]]:
@@ -211,3 +220,21 @@ def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(pl
     assert gaps[len(gaps) // 2] == pytest.approx(0.01, rel=0.10)    # the recorded 100 Hz
     _, fast = _replay_and_listen(plant_recording, 2.0, 51)
     assert (fast[-1] - fast[0]) / (arrivals[-1] - arrivals[0]) == pytest.approx(0.5, rel=0.10)
+
+
+def test_replay_with_clock_publishes_the_recorded_time(plant_recording):
+    domain = 1 + (isolated_domain_id() + 52) % 100
+    client = RosClient(domain)
+    try:
+        clock = client.subscribe("/clock", Clock, wait_matched=False)
+        env = {**os.environ, **isolate_ros_traffic(domain)}
+        run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", "replay", str(plant_recording), "--topics",
+                              "/joint_states", "--clock", "--start", "0.5", "--end", "1.5"], env=env,
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        wait_until(lambda: len(clock) > 20, 10.0, "clock messages")
+    finally:
+        client.close()
+    times = [time_of(m.clock) for m in clock.messages]
+    start = open_recording(plant_recording).start_ns * 1e-9
+    assert times == sorted(times) and start + 0.5 - 0.02 <= times[0] and times[-1] <= start + 1.5 + 1e-9
