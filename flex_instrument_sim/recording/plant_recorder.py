@@ -8,7 +8,7 @@ import yaml
 from rclpy.serialization import serialize_message
 
 from ..physics import StepOutput
-from ..ros.messages import OutputMessages
+from ..ros.messages import OutputMessages, SerializedOutputs
 from .reader import METADATA_NAME
 from .writer import BagWriter, QosProfile
 
@@ -62,7 +62,7 @@ class PlantRecorder:
         }}
         self.writer = BagWriter(path, metadata)
         self.namespace = namespace
-        self.messages = OutputMessages(scenario.instrument.n_nodes)
+        self._serialized = None  # for outputs(), made from the first StepOutput
         self._channels: dict[str, int] = {}
         for name, (topic, type_name) in OUTPUT_TYPES.items():
             if name == "clock" and time_mode == "external":
@@ -74,16 +74,18 @@ class PlantRecorder:
             qos = LATCHED_QOS if topic == "tube/markers" else None
             self._channels[topic] = self.writer.add_topic(full_name(namespace, topic), type_name, qos)
 
-    def output(self, name: str, message, time_s: float) -> None:
-        """Record the filled output message `name` (an OutputMessages attribute) at time_s."""
+    def output(self, name: str, data: bytes, time_s: float) -> None:
+        """Record the serialized output `name` (an OutputMessages attribute) at time_s."""
         channel = self._channels.get(OUTPUT_TYPES[name][0])
         if channel is not None:
-            self.writer.write(channel, _ns(time_s), serialize_message(message))
+            self.writer.write(channel, _ns(time_s), data)
 
     def outputs(self, out: StepOutput) -> None:
-        """Record every output at out.time_s (filling this recorder's own messages from out)."""
+        """Record every output at out.time_s (serialized by this recorder)."""
+        if self._serialized is None:
+            self._serialized = SerializedOutputs(OutputMessages(len(out.node_angles_rad)), out)
         for name in OUTPUT_TYPES:
-            self.output(name, self.messages.filled(name, out), out.time_s)
+            self.output(name, self._serialized.serialized(name, out), out.time_s)
 
     def message(self, topic: str, message, time_s: float) -> None:
         """Record a message on one of the plant's topics (relative name) at time_s."""

@@ -2,10 +2,11 @@
 type built from the installed .msg files, cdr channels with offered_qos_profiles and
 topic_type_hash, zstd chunks, indexes and statistics in the summary.
 
-`BagWriter` writes serialized messages. Writing happens in a background thread that takes
-(channel, time, bytes) from a queue, so that a real-time loop only pays for serialising; close()
-drains the queue and finishes the file (summary, indexes), which is what SIGINT/SIGTERM handlers
-call: an interrupted run leaves a complete file.
+`BagWriter` writes serialized messages. Writing happens in a background thread that takes batches
+of (channel, time, bytes) from a queue, so that a real-time loop only pays for serialising (one
+hand-over per message between two threads cost more than the step itself); close() drains the
+queue and finishes the file (summary, indexes), which is what SIGINT/SIGTERM handlers call: an
+interrupted run leaves a complete file.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from .schema import share_dirs, message_definition, split_type
 LIBRARY = "flex_instrument_sim"
 #: Chunks of this size are compressed and indexed as they fill (bytes).
 CHUNK_SIZE = 1 << 20
+#: Messages handed to the writer thread at once.
+BATCH_SIZE = 256
 
 
 @lru_cache(maxsize=None)
@@ -82,7 +85,8 @@ class BagWriter:
             self._writer.add_metadata(name, values)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._queue: "queue.SimpleQueue[Optional[tuple[int, int, bytes]]]" = queue.SimpleQueue()
+        self._queue: "queue.SimpleQueue[Optional[list[tuple[int, int, bytes]]]]" = queue.SimpleQueue()
+        self._batch: list[tuple[int, int, bytes]] = []
         self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
         self._thread.start()
         self._lock = threading.Lock()
@@ -107,19 +111,22 @@ class BagWriter:
             return self._channels[topic]
 
     def write(self, channel_id: int, time_ns: int, data: bytes) -> None:
-        """Queue one serialized message (log and publish time in ns)."""
-        self._queue.put((channel_id, time_ns, data))
+        """Queue one serialized message (log and publish time in ns); one thread writes."""
+        self._batch.append((channel_id, time_ns, data))
+        if len(self._batch) >= BATCH_SIZE:
+            self._queue.put(self._batch)
+            self._batch = []
 
     def _drain(self) -> None:
         while True:
-            item = self._queue.get()
-            if item is None:
+            batch = self._queue.get()
+            if batch is None:
                 return
-            channel, time_ns, data = item
             try:
                 with self._lock:
-                    self._writer.add_message(channel, log_time=time_ns, data=data, publish_time=time_ns)
-                self.messages_written += 1
+                    for channel, time_ns, data in batch:
+                        self._writer.add_message(channel, log_time=time_ns, data=data, publish_time=time_ns)
+                self.messages_written += len(batch)
             except Exception as error:  # kept, and raised by close(): a writer thread cannot raise
                 self.error = error
 
@@ -128,6 +135,8 @@ class BagWriter:
         if self.closed:
             return
         self.closed = True
+        if self._batch:
+            self._queue.put(self._batch)
         self._queue.put(None)
         self._thread.join()
         self._writer.finish()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import array
 import math
+import struct
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -184,3 +185,86 @@ def diagnostic_array(time_s: float, level: bytes, message: str, values: dict[str
     array_.header.stamp = stamp(time_s)
     array_.header.frame_id = FRAME_ID
     return array_
+
+
+def _tail_numbers(name: str, out: StepOutput) -> np.ndarray:
+    """The numbers that end the CDR bytes of output `name` (all after its header), in order."""
+    if name == "tip_pose":
+        x, y, _ = out.node_positions_m[-1]
+        half = 0.5 * float(out.node_angles_rad[-1])
+        return np.array([x, y, 0.0, 0.0, 0.0, math.sin(half), math.cos(half)])
+    if name == "tip_twist":
+        return np.concatenate([out.node_velocities_m_s[-1], out.node_angular_velocities_rad_s[-1]])
+    if name == "tip_wrench":
+        return np.concatenate([out.tip_load_force_n, out.tip_load_moment_nm])
+    if name == "proximal_wrench":
+        return np.concatenate([out.drive_force_n, out.drive_moment_nm])
+    if name == "tube_wrench":
+        return np.concatenate([out.wall_force_n, out.wall_moment_nm])
+    if name == "contact_forces":
+        return np.column_stack([out.node_positions_m, out.contact_force_n, out.normal_force_n,
+                                out.tangential_force_n]).ravel()
+    if name == "nodes":
+        half = 0.5 * out.node_angles_rad
+        zeros = np.zeros_like(half)
+        return np.column_stack([out.node_positions_m[:, :2], zeros, zeros, zeros, np.sin(half), np.cos(half)]).ravel()
+    if name == "joint_states":  # position, velocity, effort: each a 1-long sequence (count, pad, value)
+        return np.array([out.insertion_m, float(out.node_velocities_m_s[0, 0]), float(out.drive_force_n[0])])
+    return np.zeros(0)
+
+
+#: Where the numbers go, from the end of the bytes: one contiguous block, or (for joint_states)
+#: one double per 16-byte sequence.
+_SPREAD = {"joint_states": (40, 24, 8)}
+_STAMPED = {"tip_pose", "tip_twist", "tip_wrench", "proximal_wrench", "tube_wrench", "nodes", "joint_states", "clock"}
+
+
+class SerializedOutputs:
+    """The output messages as CDR bytes built directly: the stamp and the numbers packed into a
+    template that rclpy serialized once (rclpy's own serialization cost 10 to 40 us per message,
+    more than a physics step). Each layout is checked against rclpy at start with made-up numbers;
+    a message whose check fails is serialized by rclpy instead. The alignment padding comes from
+    the template, so equal outputs give equal bytes."""
+
+    def __init__(self, messages: OutputMessages, sample: StepOutput):
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        self._serialize = serialize_message
+        self.messages = messages
+        self._templates: dict[str, bytes] = {}
+        generator = np.random.default_rng(7)
+        made_up = sample.__class__(**{
+            field: (generator.normal(size=np.shape(value)) if isinstance(value, np.ndarray) and value.dtype.kind == "f"
+                    else value)
+            for field, value in vars(sample).items()})
+        made_up = made_up.__class__(**{**vars(made_up), "time_s": 12.345678901, "insertion_m": 0.123})
+        for name in OUTPUTS:
+            template = serialize_message(messages.filled(name, sample))
+            self._templates[name] = template
+            # Compared as messages: rclpy leaves whatever was in memory in the alignment padding.
+            expected = messages.filled(name, made_up)
+            if deserialize_message(self._fast(name, made_up), type(expected)) != expected:
+                del self._templates[name]
+
+    @property
+    def fast(self) -> list[str]:
+        """The outputs built directly (the rest go through rclpy)."""
+        return list(self._templates)
+
+    def _fast(self, name: str, out: StepOutput) -> bytes:
+        data = bytearray(self._templates[name])
+        if name in _STAMPED:
+            nanoseconds = int(round(out.time_s * 1e9))
+            struct.pack_into("<iI", data, 4, nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000)
+        numbers = _tail_numbers(name, out)
+        if name in _SPREAD:
+            for offset, value in zip(_SPREAD[name], numbers):
+                struct.pack_into("<d", data, len(data) - offset, value)
+        elif numbers.size:
+            data[len(data) - 8 * numbers.size:] = numbers.astype("<f8").tobytes()
+        return bytes(data)
+
+    def serialized(self, name: str, out: StepOutput) -> bytes:
+        if name in self._templates:
+            return self._fast(name, out)
+        return self._serialize(self.messages.filled(name, out))

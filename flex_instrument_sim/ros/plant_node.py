@@ -38,7 +38,7 @@ from ..config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..pacing import RealtimePacer
 from ..physics import DriveMode
 from ..plant import CommandRefused, Plant
-from .messages import OutputMessages, diagnostic_array, time_of, tube_markers
+from .messages import OutputMessages, SerializedOutputs, diagnostic_array, time_of, tube_markers
 
 NODE_NAME = "flex_instrument_plant"
 TIME_MODES = ("realtime", "fast", "external")
@@ -111,6 +111,7 @@ class PlantNode(Node):
         self._last_diagnostics = time.monotonic()
         self._pacer = RealtimePacer(self.plant.time_step_s, self.real_time_factor)
         self._messages = OutputMessages(self.scenario.instrument.n_nodes)
+        self._serialized = SerializedOutputs(self._messages, self.plant.output())
         self.recorder = None
         record_path = self.get_parameter("record_path").value
         if record_path:
@@ -362,21 +363,23 @@ class PlantNode(Node):
         time_s = self.plant.time_s
         markers = markers or time_s - self._last_markers_s >= self.marker_period_s - 1e-9
         recorder = self.recorder
-        wanted = [(publisher, name) for publisher, name in self._outputs
-                  if recorder is not None or publisher.get_subscription_count() > 0]
-        wanted_markers = markers and (recorder is not None or self._pub_contact_markers.get_subscription_count() > 0)
-        if not wanted and not wanted_markers:
+        listened = [(publisher, name, publisher.get_subscription_count() > 0) for publisher, name in self._outputs]
+        markers_listened = markers and self._pub_contact_markers.get_subscription_count() > 0
+        if recorder is None and not markers_listened and not any(heard for _, _, heard in listened):
             return
         out = self.plant.output()
         messages = self._messages
-        for publisher, name in wanted:
-            message = messages.filled(name, out)
-            publisher.publish(message)
-            if recorder is not None:
-                recorder.output(name, message, time_s)
-        if wanted_markers:
+        for publisher, name, heard in listened:
+            if heard or recorder is not None:
+                data = self._serialized.serialized(name, out)
+                if heard:
+                    publisher.publish(data)  # serialized bytes: rclpy publishes them as they are
+                if recorder is not None:
+                    recorder.output(name, data, time_s)
+        if markers and (markers_listened or recorder is not None):
             messages.fill_markers(out)
-            self._pub_contact_markers.publish(messages.contact_markers)
+            if markers_listened:
+                self._pub_contact_markers.publish(messages.contact_markers)
             if recorder is not None:
                 recorder.message("contact/markers", messages.contact_markers, time_s)
             self._last_markers_s = time_s
