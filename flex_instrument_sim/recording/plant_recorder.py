@@ -89,7 +89,11 @@ class PlantRecorder:
 
     def message(self, topic: str, message, time_s: float) -> None:
         """Record a message on one of the plant's topics (relative name) at time_s."""
-        self.writer.write(self._channels[topic], _ns(time_s), serialize_message(message))
+        self.serialized(topic, serialize_message(message), time_s)
+
+    def serialized(self, topic: str, data: bytes, time_s: float) -> None:
+        """Record serialized bytes on one of the plant's topics (relative name) at time_s."""
+        self.writer.write(self._channels[topic], _ns(time_s), data)
 
     def close(self) -> None:
         self.writer.close()

@@ -16,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, TwistStamped, Vector3, WrenchStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import ColorRGBA, Float64, Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..physics import StepOutput, Tube
@@ -36,6 +36,15 @@ def stamp(time_s: float) -> Time:
 
 def time_of(message_stamp: Time) -> float:
     return message_stamp.sec + message_stamp.nanosec * 1e-9
+
+
+def float64_value(data: bytes) -> float:
+    """The value of a serialized std_msgs/Float64 (little-endian CDR: 4-byte header, the double)."""
+    if len(data) == 12 and data[1] == 1:
+        return struct.unpack_from("<d", data, 4)[0]
+    from rclpy.serialization import deserialize_message
+
+    return deserialize_message(data, Float64).data
 
 
 def _set_pose(pose: Pose, x: float, y: float, angle_rad: float) -> None:

@@ -38,7 +38,7 @@ from ..config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..pacing import RealtimePacer
 from ..physics import DriveMode
 from ..plant import CommandRefused, Plant
-from .messages import OutputMessages, SerializedOutputs, diagnostic_array, time_of, tube_markers
+from .messages import OutputMessages, SerializedOutputs, diagnostic_array, float64_value, time_of, tube_markers
 
 NODE_NAME = "flex_instrument_plant"
 TIME_MODES = ("realtime", "fast", "external")
@@ -239,12 +239,12 @@ class PlantNode(Node):
         return subscription
 
     @staticmethod
-    def _take(subscription) -> list:
-        """Every message waiting on a loop subscription, oldest first."""
+    def _take(subscription, raw: bool = False) -> list:
+        """Every message waiting on a loop subscription, oldest first (raw: serialized bytes)."""
         messages = []
         while True:
             with subscription.handle:
-                taken = subscription.handle.take_message(subscription.msg_type, False)
+                taken = subscription.handle.take_message(subscription.msg_type, raw)
             if taken is None:
                 return messages
             messages.append(taken[0])
@@ -252,11 +252,11 @@ class PlantNode(Node):
     def _take_commands(self) -> None:
         """Apply every command that has arrived, in order."""
         for subscription, topic, mode in self._command_subscriptions:
-            for message in self._take(subscription):
+            for data in self._take(subscription, raw=True):
                 if self.recorder is not None:
-                    self.recorder.message(topic, message, self.plant.time_s)
+                    self.recorder.serialized(topic, data, self.plant.time_s)
                 try:
-                    self.plant.command(mode, message.data)
+                    self.plant.command(mode, float64_value(data))
                 except CommandRefused as refusal:
                     self.refused_commands += 1
                     self.get_logger().warning(f"refused on {topic}: {refusal}; keeping the last good command",
