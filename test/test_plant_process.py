@@ -35,7 +35,7 @@ def test_namespace_remap_and_params_file_are_honoured(tmp_path):
     with plant_session(namespace="/left", in_process=False, ros_args=["--params-file", str(params)]) as session:
         joints = session.client.subscribe("joint_states", JointState)
         assert joints.topic == "/left/joint_states"
-        joints.wait_for(lambda m: time_of(m.header.stamp) > 0.2)
+        joints.wait_for_count(10, timeout_s=30.0)
         # 50 Hz from the file: stamps 20 ms apart (a fast-mode plant may outrun the client, which
         # then misses some messages, so count the gaps in 20 ms steps).
         stamps = [time_of(m.header.stamp) for m in joints.messages]

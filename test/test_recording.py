@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from mcap.reader import make_reader
@@ -214,12 +215,15 @@ def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(pl
     recorded = [deserialize_message(p, JointState) for p in open_recording(plant_recording).payloads("/joint_states")[1]]
     messages, arrivals = _replay_and_listen(plant_recording, 1.0, 50)
     assert [repr(m) for m in messages] == [repr(m) for m in recorded]
-    recorded_duration = time_of(recorded[-1].header.stamp) - time_of(recorded[0].header.stamp)
-    assert arrivals[-1] - arrivals[0] == pytest.approx(recorded_duration, rel=0.10)
-    gaps = sorted(b - a for a, b in zip(arrivals, arrivals[1:]))
-    assert gaps[len(gaps) // 2] == pytest.approx(0.01, rel=0.10)    # the recorded 100 Hz
+    stamps = np.array([time_of(m.header.stamp) for m in recorded])
+    # Timing over the second half: the first messages may arrive together while discovery settles.
+    half = len(recorded) // 2
+    slope = np.polyfit(stamps[half:], np.array(arrivals[half:]), 1)[0]
+    assert slope == pytest.approx(1.0, rel=0.10)                      # wall seconds per recorded second
+    gaps = np.diff(arrivals[half:])
+    assert np.median(gaps) == pytest.approx(np.median(np.diff(stamps[half:])), rel=0.10)
     _, fast = _replay_and_listen(plant_recording, 2.0, 51)
-    assert (fast[-1] - fast[0]) / (arrivals[-1] - arrivals[0]) == pytest.approx(0.5, rel=0.10)
+    assert np.polyfit(stamps[half:], np.array(fast[half:]), 1)[0] == pytest.approx(0.5, rel=0.10)   # --rate 2
 
 
 def test_replay_with_clock_publishes_the_recorded_time(plant_recording):
@@ -227,9 +231,10 @@ def test_replay_with_clock_publishes_the_recorded_time(plant_recording):
     client = RosClient(domain)
     try:
         clock = client.subscribe("/clock", Clock, wait_matched=False)
+        client.subscribe("/joint_states", JointState, wait_matched=False)
         env = {**os.environ, **isolate_ros_traffic(domain)}
         run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", "replay", str(plant_recording), "--topics",
-                              "/joint_states", "--clock", "--start", "0.5", "--end", "1.5"], env=env,
+                              "/joint_states", "--clock", "--start", "0.5", "--end", "1.5", "--wait-for-subscribers", "30"], env=env,
                              capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
         wait_until(lambda: len(clock) > 20, 10.0, "clock messages")

@@ -12,6 +12,7 @@ from typing import Optional, Sequence
 
 import rclpy
 import yaml
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -87,7 +88,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     clock = node.create_publisher(Clock, "/clock", QoSProfile(depth=10)) if args.clock else None
     try:
         if args.wait_for_subscribers > 0:
-            wait_until(lambda: all(p.get_subscription_count() > 0 for p in publishers.values()) or stop.is_set(),
+            waited = list(publishers.values()) + ([clock] if clock is not None else [])
+            wait_until(lambda: all(p.get_subscription_count() > 0 for p in waited) or stop.is_set(),
                        args.wait_for_subscribers, "a subscriber on every replayed topic")
         start_ns = recording.start_ns + int(args.start * 1e9)
         end_ns = None if args.end is None else recording.start_ns + int(args.end * 1e9)
@@ -96,6 +98,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if not args.loop:
                 break
     finally:
+        # Reliable subscribers get the last messages only if the publishers live until acked.
+        for publisher in publishers.values():
+            publisher.wait_for_all_acked(Duration(seconds=2.0))
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
