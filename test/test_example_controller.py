@@ -22,7 +22,9 @@ class InsertionController:
         self._command.publish(Float64(data=max(-self.max_speed_m_s, min(self.max_speed_m_s, speed))))
 
 
-@pytest.mark.flex_plant(parameters={"time_mode": "fast", "config": "insertion_arc_mu05.yaml"})
+# realtime: a closed loop through ROS needs the plant paced to the controller (in fast mode the
+# plant outruns it and the loop overshoots; for lock-step co-simulation use time_mode external).
+@pytest.mark.flex_plant(parameters={"time_mode": "realtime", "config": "insertion_arc_mu05.yaml"})
 def test_controller_reaches_10_mm_without_overshoot(flex_plant):
     client = flex_plant.client                      # the test's node, spun in the background
     joints = client.subscribe("joint_states", JointState)
