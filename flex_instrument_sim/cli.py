@@ -70,6 +70,12 @@ def _forward(name: str, args: argparse.Namespace) -> int:
     return import_module(f".ros.{name}", __package__).main([*args.forwarded, *args.ros_args])
 
 
+def run_demo(args: argparse.Namespace) -> int:
+    from .ros.demo import run
+
+    return run(Path(args.out), args.time_mode)
+
+
 def run_resim(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -180,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", required=True, help="output folder (run.mcap, report/)")
     demo.add_argument("--time-mode", choices=["fast", "realtime"], default="fast",
                       help="fast: about 10 s; realtime: the insertion's 101 s")
-    demo.set_defaults(run=lambda args: __import__("flex_instrument_sim.ros.demo", fromlist=["run"]).run(Path(args.out), args.time_mode))
+    demo.set_defaults(run=run_demo)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
     timing.add_argument("--seconds", type=float, help="simulated seconds timed per size (default 5), or with --ros "

@@ -210,9 +210,14 @@ class InProcessPlant:
         rclpy.try_shutdown(context=self.context)
 
 
+def cli_command(*arguments: str) -> list[str]:
+    """`flex-instrument-sim ARGUMENTS` run by this interpreter (as users run it)."""
+    return [sys.executable, "-m", "flex_instrument_sim.cli", *arguments]
+
+
 def plant_command(parameters: dict[str, Any], namespace: str = "", ros_args: Sequence[str] = ()) -> list[str]:
-    """The command line that starts the plant with these parameters (as users run it)."""
-    command = [sys.executable, "-m", "flex_instrument_sim.cli", "plant", "--ros-args", *ros_args]
+    """The command line that starts the plant with these parameters."""
+    command = cli_command("plant", "--ros-args", *ros_args)
     for key, value in parameters.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)
         command += ["-p", f"{key}:={text}"]

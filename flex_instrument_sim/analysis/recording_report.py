@@ -22,6 +22,7 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from ..config import ConfigError, scenario_from_dict  # noqa: E402
 from ..physics import Tube  # noqa: E402
 from ..recording.reader import Recording, RecordingError, tail_doubles  # noqa: E402
+from ..ros.messages import JOINT_STATE_OFFSETS  # noqa: E402
 from ..recording.schema import SchemaError, message_class  # noqa: E402
 from .metrics import peak  # noqa: E402
 
@@ -52,10 +53,6 @@ def _find_topic(recording: Recording, relative: str) -> Optional[str]:
         if topic == relative or topic.endswith("/" + relative.lstrip("/")):
             return topic
     return None
-
-
-def _payloads(recording: Recording, topic: str) -> tuple[np.ndarray, list[bytes]]:
-    return recording.payloads(topic)
 
 
 def _flatten(message, prefix: str = "") -> list[tuple[str, float]]:
@@ -132,7 +129,7 @@ def generic_stream(recording: Recording, topic: str) -> Optional[Stream]:
         kind = message_class(recording.topics[topic])
     except SchemaError:
         return None
-    times, payloads = _payloads(recording, topic)
+    times, payloads = recording.payloads(topic)
     if not payloads:
         return None
     fixed = _fixed_stream(topic, times, payloads, kind)
@@ -155,7 +152,7 @@ def generic_stream(recording: Recording, topic: str) -> Optional[Stream]:
 def _verified_tail(recording: Recording, topic: str, columns: list[str]) -> Optional[Stream]:
     """The fast path for a fixed-layout plant message, checked against the reference decoder on
     its first and last message; None if the layout is not what it assumes."""
-    times, payloads = _payloads(recording, topic)
+    times, payloads = recording.payloads(topic)
     if not payloads:
         return None
     try:
@@ -171,15 +168,14 @@ def _verified_tail(recording: Recording, topic: str, columns: list[str]) -> Opti
 
 
 def _joint_states(recording: Recording, topic: str) -> Stream:
-    times, payloads = _payloads(recording, topic)
+    times, payloads = recording.payloads(topic)
     kind = message_class(recording.topics[topic])
-    # Fixed layout for the plant's single joint: position, velocity, effort each a 1-long
-    # sequence (count, padding, double) at the end of the message.
+    # Fixed layout for the plant's single joint (the one its direct serializer writes).
     if payloads and len({len(p) for p in payloads}) == 1:
         block = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(len(payloads), -1)
         length = block.shape[1]
         values = np.stack([block[:, length - offset: length - offset + 8].copy().view("<f8")[:, 0]
-                           for offset in (40, 24, 8)], axis=1)
+                           for offset in JOINT_STATE_OFFSETS], axis=1)
         first, last = (deserialize_message(payloads[i], kind) for i in (0, -1))
         if all(np.array_equal([m.position[0], m.velocity[0], m.effort[0]], values[i]) for m, i in ((first, 0), (last, -1))):
             return Stream(topic, times, ["position_m", "velocity_m_s", "effort_n"], values)
@@ -189,7 +185,7 @@ def _joint_states(recording: Recording, topic: str) -> Stream:
 
 def _per_node(recording: Recording, topic: str, width: int) -> Optional[np.ndarray]:
     """(samples, nodes, width) from a Float64MultiArray or PoseArray of the plant."""
-    times, payloads = _payloads(recording, topic)
+    times, payloads = recording.payloads(topic)
     if not payloads:
         return None
     kind = message_class(recording.topics[topic])
@@ -279,12 +275,12 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
         csv_writers.write(path, stream)
         written_csv.append(path.name)
     if contact is not None:
-        times, _ = _payloads(recording, contact_topic)
+        times, _ = recording.payloads(contact_topic)
         columns = [f"node{n}_{c}" for n in range(contact.shape[1]) for c in CONTACT_COLUMNS]
         csv_writers.write(out / f"{_safe_name(contact_topic)}.csv", Stream(contact_topic, times, columns, contact.reshape(len(times), -1)))
         written_csv.append(f"{_safe_name(contact_topic)}.csv")
     if nodes is not None:
-        times, _ = _payloads(recording, nodes_topic)
+        times, _ = recording.payloads(nodes_topic)
         columns = [f"node{n}_{c}" for n in range(nodes.shape[1]) for c in ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")]
         csv_writers.write(out / f"{_safe_name(nodes_topic)}.csv", Stream(nodes_topic, times, columns, nodes.reshape(len(times), -1)))
         written_csv.append(f"{_safe_name(nodes_topic)}.csv")
@@ -330,7 +326,7 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
         summary["peak_drive_force_n"] = peak(proximal.values[:, 0])
         summary["peak_wall_force_n"] = peak(np.hypot(wall.values[:, 0], wall.values[:, 1]))
     if contact is not None:
-        times, _ = _payloads(recording, contact_topic)
+        times, _ = recording.payloads(contact_topic)
         magnitude = np.hypot(contact[:, :, 3], contact[:, :, 4])
         fig, ax = plt.subplots(figsize=(7, 4))
         for k in range(magnitude.shape[1]):
@@ -342,7 +338,7 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
         figures.append("node_forces.png")
         summary["peak_node_force_n"] = float(np.max(magnitude)) if magnitude.size else 0.0
     if nodes is not None:
-        times, _ = _payloads(recording, nodes_topic)
+        times, _ = recording.payloads(nodes_topic)
         chosen = shape_times_s if shape_times_s else np.linspace(times[0], times[-1], 5)
         fig, ax = plt.subplots(figsize=(6, 6))
         if tube is not None:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import os
 import statistics
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -38,7 +37,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..physics import InsertionProfile
 from ..process import wait_until
-from ..testing import RosClient, SubprocessPlant, isolate_ros_traffic, isolated_domain_id
+from ..testing import RosClient, SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
 
 
 #: The plant's outputs published at publish_rate (and the markers at marker_rate).
@@ -74,7 +73,7 @@ def _sink(client: RosClient, topics: list[str]) -> Node:
 
 def _driver(domain: int, *profile: str) -> subprocess.Popen:
     env = {**os.environ, **isolate_ros_traffic(domain)}
-    return subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.cli", "drive", *profile], env=env,
+    return subprocess.Popen(cli_command("drive", *profile), env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 

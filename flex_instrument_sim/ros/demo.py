@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..testing import SubprocessPlant, isolate_ros_traffic, isolated_domain_id
+from ..testing import SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
 
 
 def run(out: Path, time_mode: str = "fast", profile: tuple[str, ...] = ("insertion",)) -> int:
@@ -23,7 +23,7 @@ def run(out: Path, time_mode: str = "fast", profile: tuple[str, ...] = ("inserti
     plant = SubprocessPlant({"time_mode": time_mode, "record_path": str(recording)}, domain)
     env = {**os.environ, **isolate_ros_traffic(domain)}
     try:
-        driver = subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", "drive", *profile], env=env)
+        driver = subprocess.run(cli_command("drive", *profile), env=env)
     finally:
         code = plant.stop()
     if driver.returncode != 0 or code != 0:

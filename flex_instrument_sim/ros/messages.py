@@ -28,10 +28,16 @@ JOINT_NAME = "insertion"
 ARROW_M_PER_N = 2.0
 
 
+def stamp_parts(time_s: float) -> tuple[int, int]:
+    """(sec, nanosec) of a time in seconds (>= 0)."""
+    nanoseconds = int(round(time_s * 1e9))
+    return nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000
+
+
 def stamp(time_s: float) -> Time:
     """A builtin_interfaces/Time for a time in seconds (>= 0)."""
-    nanoseconds = int(round(time_s * 1e9))
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    sec, nanosec = stamp_parts(time_s)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def time_of(message_stamp: Time) -> float:
@@ -222,9 +228,12 @@ def _tail_numbers(name: str, out: StepOutput) -> np.ndarray:
     return np.zeros(0)
 
 
+#: Bytes from the end of a one-joint JointState's CDR to its position, velocity and effort (each
+#: a 1-long sequence: count, padding, the double).
+JOINT_STATE_OFFSETS = (40, 24, 8)
 #: Where the numbers go, from the end of the bytes: one contiguous block, or (for joint_states)
 #: one double per 16-byte sequence.
-_SPREAD = {"joint_states": (40, 24, 8)}
+_SPREAD = {"joint_states": JOINT_STATE_OFFSETS}
 _STAMPED = {"tip_pose", "tip_twist", "tip_wrench", "proximal_wrench", "tube_wrench", "nodes", "joint_states", "clock"}
 
 
@@ -263,8 +272,7 @@ class SerializedOutputs:
     def _fast(self, name: str, out: StepOutput) -> bytes:
         data = bytearray(self._templates[name])
         if name in _STAMPED:
-            nanoseconds = int(round(out.time_s * 1e9))
-            struct.pack_into("<iI", data, 4, nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000)
+            struct.pack_into("<iI", data, 4, *stamp_parts(out.time_s))
         numbers = _tail_numbers(name, out)
         if name in _SPREAD:
             for offset, value in zip(_SPREAD[name], numbers):
