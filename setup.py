@@ -41,7 +41,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            f"flex-instrument-sim = {PACKAGE}.cli:main",
+            f"flex-instrument-sim = {PACKAGE}.apps.cli:main",
             # the executables `ros2 run flex_instrument_sim <name>` finds (setup.cfg puts them in lib/<package>)
             f"plant = {PACKAGE}.ros.plant_node:main",
             f"drive = {PACKAGE}.ros.driver_node:main",

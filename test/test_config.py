@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from flex_instrument_sim.config import ConfigError, load_scenario, packaged_config_dir, parse_override
+from flex_instrument_sim.core.config import ConfigError, load_scenario, packaged_config_dir, parse_override
 from flex_instrument_sim.physics import FrictionModel
-from flex_instrument_sim.study import PAPER_CASES
+from flex_instrument_sim.apps.study import PAPER_CASES
 
 
 def test_every_paper_case_is_packaged_and_loads():

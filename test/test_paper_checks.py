@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from flex_instrument_sim.analysis.metrics import hysteresis
-from flex_instrument_sim.config import load_scenario
+from flex_instrument_sim.core.config import load_scenario
 from flex_instrument_sim.physics import (
     PAPER_MATERIALS, Arc, ConstantTipForce, DriveSetpoint, InitialShape, InitialState, Instrument,
     InstrumentInTube, Line, SolverSettings, Tube, WireSection,
 )
-from flex_instrument_sim.simulation import run_scenario
+from flex_instrument_sim.core.simulation import run_scenario
 
 from support import PAPER_CONTACT, coulomb
 

@@ -5,10 +5,10 @@ import re
 
 import pytest
 
-from flex_instrument_sim.config import DriveLimits, load_scenario
-from flex_instrument_sim.pacing import RealtimePacer
+from flex_instrument_sim.core.config import DriveLimits, load_scenario
+from flex_instrument_sim.core.pacing import RealtimePacer
 from flex_instrument_sim.physics import DriveMode
-from flex_instrument_sim.plant import CommandRefused, CommandShaper, Plant
+from flex_instrument_sim.core.plant import CommandRefused, CommandShaper, Plant
 
 LIMITS = DriveLimits(max_speed_m_s=0.1, max_accel_m_s2=1.0, min_insertion_m=-0.1, max_insertion_m=2.0, max_force_n=1.0)
 

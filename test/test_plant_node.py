@@ -12,7 +12,7 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
 from flex_instrument_sim.ros.messages import stamp, time_of
-from flex_instrument_sim.config import packaged_config_dir
+from flex_instrument_sim.core.config import packaged_config_dir
 from flex_instrument_sim.testing import LATCHED, plant_session, wait_until
 
 FAST = {"time_mode": "fast"}

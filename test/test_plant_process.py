@@ -47,7 +47,7 @@ def test_namespace_remap_and_params_file_are_honoured(tmp_path):
 
 def test_a_bad_parameter_stops_the_start_with_a_message_naming_it():
     env = {**os.environ, **isolate_ros_traffic(isolated_domain_id())}
-    run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", "plant", "--ros-args", "-p", "time_mode:=warp"],
+    run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "plant", "--ros-args", "-p", "time_mode:=warp"],
                          env=env, capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
     assert "time_mode = 'warp' is not one of realtime, fast, external" in run.stderr

@@ -19,10 +19,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from flex_instrument_sim.recording.reader import RecordingError, open_recording
-from flex_instrument_sim.recording.schema import SEPARATOR
+from flex_instrument_sim.bag.reader import RecordingError, open_recording
+from flex_instrument_sim.bag.schema import SEPARATOR
 from flex_instrument_sim.ros.messages import time_of
-from flex_instrument_sim.process import wait_until
+from flex_instrument_sim.core.process import wait_until
 from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, plant_session
 
 PLANT_TYPES = {
@@ -38,7 +38,7 @@ PLANT_TYPES = {
 
 
 def _cli(*args: str, env=None, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", *args], capture_output=True, text=True,
                           timeout=timeout, env=env)
 
 
@@ -119,7 +119,7 @@ def test_report_writes_the_figures_a_csv_per_topic_and_a_summary(plant_recording
 
 def _plant_process(domain: int, record: Path) -> subprocess.Popen:
     env = {**os.environ, **isolate_ros_traffic(domain)}
-    return subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.cli", "plant", "--ros-args", "-p", "time_mode:=fast",
+    return subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.cli", "plant", "--ros-args", "-p", "time_mode:=fast",
                              "-p", f"record_path:={record}"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -169,7 +169,7 @@ def test_record_takes_topics_of_a_running_graph_and_finishes_on_sigint(tmp_path)
     chosen, everything = tmp_path / "graph.mcap", tmp_path / "all.mcap"
     with plant_session({"time_mode": "fast"}, in_process=False) as session:
         env = {**os.environ, **isolate_ros_traffic(session.domain_id)}
-        recorders = [subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.cli", "record", *arguments], env=env,
+        recorders = [subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.cli", "record", *arguments], env=env,
                                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
                      for arguments in ([str(chosen), "/joint_states", "/tip/pose"], [str(everything), "--all"])]
         # Both recorders subscribed, seen from the plant's side.
@@ -201,7 +201,7 @@ def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tupl
     try:
         log = client.subscribe("/joint_states", JointState, wait_matched=False)
         env = {**os.environ, **isolate_ros_traffic(domain)}
-        run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", "replay", str(recording), "--topics",
+        run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "replay", str(recording), "--topics",
                               "/joint_states", "--rate", str(rate), "--wait-for-subscribers", "30"],
                              env=env, capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
@@ -233,7 +233,7 @@ def test_replay_with_clock_publishes_the_recorded_time(plant_recording):
         clock = client.subscribe("/clock", Clock, wait_matched=False)
         client.subscribe("/joint_states", JointState, wait_matched=False)
         env = {**os.environ, **isolate_ros_traffic(domain)}
-        run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.cli", "replay", str(plant_recording), "--topics",
+        run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "replay", str(plant_recording), "--topics",
                               "/joint_states", "--clock", "--start", "0.5", "--end", "1.5", "--wait-for-subscribers", "30"], env=env,
                              capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr

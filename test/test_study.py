@@ -3,7 +3,7 @@
 import json
 import re
 
-from flex_instrument_sim.study import PAPER_CASES, run_cases, write_report
+from flex_instrument_sim.apps.study import PAPER_CASES, run_cases, write_report
 
 
 def test_study_cut_short_writes_every_case_and_a_report(tmp_path):

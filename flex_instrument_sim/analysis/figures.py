@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..physics import Tube  # noqa: E402
-from ..simulation import TimeSeries  # noqa: E402
+from ..core.simulation import TimeSeries  # noqa: E402
 
 #: Paper node numbers (1 = tip, odd numbers only) of the distal nodes the figures show.
 DISTAL_NODES = (1, 3, 5, 7)

@@ -19,11 +19,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
-from ..config import ConfigError, scenario_from_dict  # noqa: E402
+from ..core.config import ConfigError, scenario_from_dict  # noqa: E402
 from ..physics import Tube  # noqa: E402
-from ..recording.reader import Recording, RecordingError, tail_doubles  # noqa: E402
+from ..bag.reader import Recording, RecordingError, tail_doubles  # noqa: E402
 from ..ros.messages import JOINT_STATE_OFFSETS  # noqa: E402
-from ..recording.schema import SchemaError, message_class  # noqa: E402
+from ..bag.schema import SchemaError, message_class  # noqa: E402
 from .metrics import peak  # noqa: E402
 
 #: Numbers at the end of each plant message: name -> (relative topic, column names).

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Scenario
+from ..core.config import Scenario
 from ..physics import SineProfile
-from ..simulation import TimeSeries
+from ..core.simulation import TimeSeries
 from . import figures
 from .metrics import Hysteresis, hysteresis, peak
 

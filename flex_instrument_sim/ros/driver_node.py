@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from ..process import split_ros_args, stop_on_signals
+from ..core.process import split_ros_args, stop_on_signals
 from ..physics import InsertionProfile, SineProfile
 from ..physics.drive import Profile
 from .messages import time_of

@@ -33,11 +33,11 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
-from ..process import stop_on_signals
-from ..config import DEFAULT_SCENARIO, ConfigError, load_scenario
-from ..pacing import RealtimePacer
+from ..core.process import stop_on_signals
+from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
+from ..core.pacing import RealtimePacer
 from ..physics import DriveMode
-from ..plant import CommandRefused, Plant
+from ..core.plant import CommandRefused, Plant
 from .messages import OutputMessages, SerializedOutputs, diagnostic_array, float64_value, time_of, tube_markers
 
 NODE_NAME = "flex_instrument_plant"
@@ -115,7 +115,7 @@ class PlantNode(Node):
         self.recorder = None
         record_path = self.get_parameter("record_path").value
         if record_path:
-            from ..recording.plant_recorder import PlantRecorder
+            from ..bag.plant_recorder import PlantRecorder
 
             limits = self.plant.shaper.limits
             self.recorder = PlantRecorder(record_path, self.scenario, self.physics_rate_hz, self.publish_rate_hz,

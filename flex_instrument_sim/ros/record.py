@@ -16,9 +16,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from ..process import split_ros_args, stop_on_signals
-from ..recording.schema import SchemaError, message_class, message_definition
-from ..recording.writer import BagWriter, QosProfile
+from ..core.process import split_ros_args, stop_on_signals
+from ..bag.schema import SchemaError, message_class, message_definition
+from ..bag.writer import BagWriter, QosProfile
 
 #: How often new topics are looked for, s.
 DISCOVERY_PERIOD_S = 0.2

@@ -18,9 +18,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from ..process import split_ros_args, stop_on_signals, wait_until
-from ..recording.reader import RecordingError, open_recording
-from ..recording.schema import SchemaError, message_class
+from ..core.process import split_ros_args, stop_on_signals, wait_until
+from ..bag.reader import RecordingError, open_recording
+from ..bag.schema import SchemaError, message_class
 from .messages import stamp
 
 #: History depth of the replay's publishers (at least).

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 from typing import Optional
 
 from .config import DriveLimits, Scenario
-from .physics import DriveMode, DriveSetpoint, InstrumentInTube, StepFailure, StepOutput
+from ..physics import DriveMode, DriveSetpoint, InstrumentInTube, StepFailure, StepOutput
 
 
 class CommandRefused(ValueError):

@@ -11,10 +11,10 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .analysis import figures
-from .analysis.run_outputs import sine_window, write_run
-from .config import Scenario, load_scenario
-from .simulation import TimeSeries, run_scenario
+from ..analysis import figures
+from ..analysis.run_outputs import sine_window, write_run
+from ..core.config import Scenario, load_scenario
+from ..core.simulation import TimeSeries, run_scenario
 
 #: The paper's cases (packaged configs), in the order the report uses them.
 PAPER_CASES = (

@@ -18,7 +18,7 @@ from typing import Any, Callable, Optional, Union
 
 import yaml
 
-from .physics import (
+from ..physics import (
     PAPER_MATERIALS,
     Arc,
     Bezier,
@@ -43,7 +43,7 @@ from .physics import (
     TubeError,
     WireSection,
 )
-from .physics.drive import TipLoad, chain_positions
+from ..physics.drive import TipLoad, chain_positions
 
 PACKAGE = "flex_instrument_sim"
 DEFAULT_SCENARIO = "insertion_arc_mu0.yaml"
@@ -446,7 +446,7 @@ def parse_override(text: str) -> dict:
 
 def packaged_config_dir() -> Path:
     """Where the packaged scenarios are: the install's share/ or the source tree."""
-    candidates = [Path(sys.prefix) / "share" / PACKAGE / "config", Path(__file__).resolve().parent.parent / "config"]
+    candidates = [Path(sys.prefix) / "share" / PACKAGE / "config", Path(__file__).resolve().parents[2] / "config"]
     for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
         if prefix:
             candidates.insert(1, Path(prefix) / "share" / PACKAGE / "config")

@@ -11,17 +11,17 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from .config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, parse_override
-from .physics import StepFailure
-from .recording.reader import RecordingError
-from .process import split_ros_args
+from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, parse_override
+from ..physics import StepFailure
+from ..bag.reader import RecordingError
+from ..core.process import split_ros_args
 
 
 def simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .analysis.run_outputs import write_run
-    from .simulation import run_scenario
+    from ..analysis.run_outputs import write_run
+    from ..core.simulation import run_scenario
 
     overrides: dict = {}
     for text in args.set or []:
@@ -59,7 +59,7 @@ def study(args: argparse.Namespace) -> int:
 
 
 def run_plant(args: argparse.Namespace) -> int:
-    from .ros.plant_node import main as plant_main
+    from ..ros.plant_node import main as plant_main
 
     return plant_main(["flex-instrument-sim plant", *args.ros_args])
 
@@ -67,11 +67,11 @@ def run_plant(args: argparse.Namespace) -> int:
 def _forward(name: str, args: argparse.Namespace) -> int:
     from importlib import import_module
 
-    return import_module(f".ros.{name}", __package__).main([*args.forwarded, *args.ros_args])
+    return import_module(f"flex_instrument_sim.ros.{name}").main([*args.forwarded, *args.ros_args])
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    from .ros.demo import run
+    from .demo import run
 
     return run(Path(args.out), args.time_mode)
 
@@ -79,8 +79,8 @@ def run_demo(args: argparse.Namespace) -> int:
 def run_resim(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from .recording.reader import open_recording
-    from .recording.resim import resimulate
+    from ..bag.reader import open_recording
+    from ..bag.resim import resimulate
 
     overrides: dict = {}
     for text in args.set or []:
@@ -96,7 +96,7 @@ def run_resim(args: argparse.Namespace) -> int:
 
 
 def run_doctor(args: argparse.Namespace) -> int:
-    from .recording.doctor import diagnose, rewrite
+    from ..bag.doctor import diagnose, rewrite
 
     found = diagnose(Path(args.recording))
     print(found.describe())
@@ -106,8 +106,8 @@ def run_doctor(args: argparse.Namespace) -> int:
 
 
 def run_report(args: argparse.Namespace) -> int:
-    from .analysis.recording_report import report
-    from .recording.reader import open_recording
+    from ..analysis.recording_report import report
+    from ..bag.reader import open_recording
 
     summary = report(open_recording(args.recording), Path(args.out), args.shape_times)
     print(json.dumps({k: v for k, v in summary.items() if k != "messages"}, indent=2))
@@ -118,7 +118,7 @@ def run_report(args: argparse.Namespace) -> int:
 def bench(args: argparse.Namespace) -> int:
     """Time the step during insertion with contact and friction (dt = 1 ms), or the ROS node."""
     if args.ros:
-        from .ros.bench import run
+        from .bench import run
 
         return run(args.seconds or 60.0)
     for n_elements in args.elements:

@@ -11,9 +11,9 @@ from typing import Callable, Optional
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64
 
-from ..config import load_scenario, merge, scenario_from_dict
+from ..core.config import load_scenario, merge, scenario_from_dict
 from ..physics import DriveMode
-from ..plant import CommandRefused, Plant
+from ..core.plant import CommandRefused, Plant
 from .plant_recorder import COMMAND_TOPICS, PlantRecorder
 from .reader import Recording, RecordingError
 

@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..testing import SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
+from ..ros.graph import SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
 
 
 def run(out: Path, time_mode: str = "fast", profile: tuple[str, ...] = ("insertion",)) -> int:
@@ -31,7 +31,7 @@ def run(out: Path, time_mode: str = "fast", profile: tuple[str, ...] = ("inserti
               file=sys.stderr)
         return 1
     from ..analysis.recording_report import report
-    from ..recording.reader import open_recording
+    from ..bag.reader import open_recording
 
     summary = report(open_recording(recording), out / "report")
     print(json.dumps({k: v for k, v in summary.items() if k not in ("messages", "csv")}, indent=2))

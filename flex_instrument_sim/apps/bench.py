@@ -36,8 +36,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
 from ..physics import InsertionProfile
-from ..process import wait_until
-from ..testing import RosClient, SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
+from ..core.process import wait_until
+from ..ros.graph import RosClient, SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
 
 
 #: The plant's outputs published at publish_rate (and the markers at marker_rate).
@@ -192,10 +192,10 @@ def bench_fast() -> float:
 def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1000.0) -> None:
     """A recording as the plant writes it, made offline: the paper's insertion for `seconds`,
     every output at rate_hz, one position command per output."""
-    from ..config import DEFAULT_SCENARIO, load_scenario
-    from ..plant import Plant
+    from ..core.config import DEFAULT_SCENARIO, load_scenario
+    from ..core.plant import Plant
     from ..physics import DriveMode
-    from ..recording.plant_recorder import PlantRecorder
+    from ..bag.plant_recorder import PlantRecorder
 
     scenario = load_scenario(DEFAULT_SCENARIO)
     plant = Plant(scenario, 1e-3)
@@ -219,7 +219,7 @@ def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1
 def bench_report(seconds: float = 100.0) -> tuple[int, float]:
     """(messages, wall s) of `report` on `seconds` of 1 kHz plant data."""
     from ..analysis.recording_report import report
-    from ..recording.reader import open_recording
+    from ..bag.reader import open_recording
 
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "paper_1khz.mcap"

@@ -10,7 +10,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .config import Scenario
-from .physics import InstrumentInTube, StepOutput
+from ..physics import InstrumentInTube, StepOutput
 
 #: Scalar columns of the time series, with units in the name.
 SCALAR_COLUMNS = (

@@ -1,1 +1,0 @@
-"""Recording runs to rosbag2-compatible MCAP, reading them back, replay and re-simulation."""
