@@ -27,12 +27,13 @@ setup(
         "tqdm>=4.66,<5",
         "mcap>=1.1,<2",
         "zstandard>=0.22,<1",  # mcap's zstd chunk compression
+        # message definitions, type hashes and CDR decoding of any recorded type without ROS
+        "rosbags>=0.10,<1",
     ],
     extras_require={
         "ros": ROS,
-        # the tests start the node and prove the colcon build
-        # rosbags reads the recordings back with independent code
-        "test": [*ROS, "pytest>=8,<10", "colcon-common-extensions>=0.3,<1", "rosbags>=0.10,<1"],
+        # the tests start the node, prove the colcon build, check the layers and lint
+        "test": [*ROS, "pytest>=8,<10", "colcon-common-extensions>=0.3,<1", "import-linter>=2,<3", "ruff>=0.6,<1"],
     },
     zip_safe=False,
     maintainer="flex_instrument_sim maintainers",

@@ -27,6 +27,7 @@ from rclpy.context import Context
 from rclpy.parameter import Parameter
 
 from .core.process import HarnessTimeout, wait_until
+from .interface.table import port
 from .ros.graph import (
     DOMAIN_ENV, LATCHED, RELIABLE, MessageLog, RosClient, SubprocessPlant, isolate_ros_traffic, isolated_domain_id,
 )
@@ -94,7 +95,7 @@ def plant_session(parameters: Optional[dict[str, Any]] = None, namespace: str = 
     client = None
     try:
         client = RosClient(domain, namespace, name=f"flex_plant_test_client_{next(_sessions)}")
-        client.wait_for_publisher("joint_states", startup_timeout_s)
+        client.wait_for_publisher(port("joint_states").topic, startup_timeout_s)
         yield PlantSession(client, plant, domain)
     finally:
         if client is not None:

@@ -27,25 +27,20 @@ from dataclasses import dataclass
 from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from visualization_msgs.msg import MarkerArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 
+from ..interface.table import Direction, Port, port, ports
 from ..physics import InsertionProfile
 from ..core.process import wait_until
+from ..ros.messages import message_class
 from ..ros.graph import RosClient, SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
 
 
-#: The plant's outputs published at publish_rate (and the markers at marker_rate).
-OUTPUT_TYPES = {
-    "tip/pose": PoseStamped, "tip/twist": TwistStamped, "tip/wrench": WrenchStamped, "proximal/wrench": WrenchStamped,
-    "tube/wrench": WrenchStamped, "contact/forces": Float64MultiArray, "contact/markers": MarkerArray,
-    "instrument/nodes": PoseArray, "joint_states": JointState, "/clock": Clock,
-}
+#: The plant's outputs at publish_rate and marker_rate (each gets a subscriber in the fast bench).
+STREAMED = ports(Direction.OUTPUT, Direction.MARKERS)
 
 
 @dataclass
@@ -60,14 +55,14 @@ class RealtimeResult:
                 f"({share:.3f} %) simulated_behind_wall_ms={self.simulated_behind_wall_ms:.3f}")
 
 
-def _sink(client: RosClient, topics: list[str]) -> Node:
+def _sink(client: RosClient, streamed: list[Port]) -> Node:
     """Subscriptions that no executor takes from: the plant really publishes (and DDS delivers)
     every message, while this process spends nothing on them. Returns the node to destroy."""
     sink = Node("flex_plant_bench_sink", context=client.context)
-    for topic in topics:
-        subscription = sink.create_subscription(OUTPUT_TYPES[topic], client.name(topic), lambda _: None,
+    for port_ in streamed:
+        subscription = sink.create_subscription(message_class(port_.type_name), client.name(port_.topic), lambda _: None,
                                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-        wait_until(lambda: subscription.get_publisher_count() > 0, 30.0, f"a publisher matched on {topic}")
+        wait_until(lambda: subscription.get_publisher_count() > 0, 30.0, f"a publisher matched on {port_.topic}")
     return sink
 
 
@@ -96,7 +91,7 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
         diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
         # The device's side of the loop: the plant really publishes both at 1 kHz; this process,
         # sharing the two cores with the plant, spends nothing on them.
-        sink = _sink(client, ["joint_states", "proximal/wrench"])
+        sink = _sink(client, [port("joint_states"), port("proximal_wrench")])
         diagnostics.wait_for(timeout_s=10.0)
         controller.start()
         first = _diagnostics(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
@@ -119,7 +114,7 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
 
 def _haptic_controller(client: RosClient, stop: threading.Event) -> None:
     """Position commands at 1 kHz of wall time following the paper's insertion profile."""
-    publisher = client.publisher("insertion/position_cmd", Float64)
+    publisher = client.publisher(port("position_cmd").topic, Float64)
     profile = InsertionProfile(1.0)
     started = time.monotonic()
     tick = 0
@@ -138,8 +133,8 @@ def bench_latency(trials: int = 200) -> tuple[float, float]:
     client = RosClient(domain)
     latencies: list[float] = []
     try:
-        joints = client.subscribe("joint_states", JointState, timeout_s=60.0)
-        command = client.publisher("insertion/position_cmd", Float64)
+        joints = client.subscribe(port("joint_states").topic, JointState, timeout_s=60.0)
+        command = client.publisher(port("position_cmd").topic, Float64)
         joints.wait_for(timeout_s=10.0)
         target = 0.0
         for trial in range(trials):
@@ -169,7 +164,7 @@ def bench_fast() -> float:
     sink = None
     try:
         diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
-        sink = _sink(client, list(OUTPUT_TYPES))
+        sink = _sink(client, list(STREAMED))
         diagnostics.wait_for(timeout_s=10.0)
         driver = _driver(domain, "insertion")
         seen = len(diagnostics)
@@ -202,12 +197,13 @@ def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1
     recorder = PlantRecorder(str(path), scenario, 1000.0, rate_hz, "fast")
     every = max(1, round(1000.0 / rate_hz))
     profile = InsertionProfile(1.0)
+    position_cmd = port("position_cmd")
     try:
         recorder.outputs(plant.output())
         while plant.time_s < seconds - 1e-9:
             if plant.steps % every == 0:
                 target = profile.setpoint(plant.time_s).value
-                recorder.message("insertion/position_cmd", Float64(data=target), plant.time_s)
+                recorder.write(position_cmd, position_cmd.layout(0).encode([target]), plant.time_s)
                 plant.command(DriveMode.POSITION, target)
             plant.step()
             if plant.steps % every == 0:

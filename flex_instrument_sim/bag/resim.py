@@ -1,27 +1,39 @@
 """`flex-instrument-sim resim`: the recorded input commands fed into a fresh plant, step for step,
 and the result recorded ("the same hand motion, with friction 0.5"). With the recording's own
 config and no changes, the outputs are the recorded ones, bit for bit. Resets and pauses made
-through the services are not in the recording and are not replayed."""
+through the services are not in the recording and are not replayed. Needs no ROS."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Callable, Optional
 
-from rclpy.serialization import deserialize_message
-from std_msgs.msg import Float64
-
 from ..core.config import load_scenario, merge, scenario_from_dict
-from ..physics import DriveMode
 from ..core.plant import CommandRefused, Plant
-from .plant_recorder import COMMAND_TOPICS, PlantRecorder
+from ..interface.table import Direction, Port, ports, relative_topic
+from .plant_recorder import PlantRecorder
 from .reader import Recording, RecordingError
-
-_MODES = dict(zip(COMMAND_TOPICS, (DriveMode.POSITION, DriveMode.VELOCITY, DriveMode.FORCE)))
 
 
 def _ns(time_s: float) -> int:
     return int(round(time_s * 1e9))
+
+
+def recorded_commands(source: Recording) -> tuple[str, list[tuple[int, Port, float]]]:
+    """(the plant's namespace, every recorded command as (log time ns, port, value) in time order)."""
+    commands: list[tuple[int, Port, float]] = []
+    namespace = ""
+    for topic in source.topics:
+        for port in ports(Direction.COMMAND):
+            found = relative_topic(topic, port)
+            if found is None:
+                continue
+            namespace = found
+            times, payloads = source.payloads(topic)
+            values = port.layout(0).decode(payloads).values[:, 0]
+            commands += [(_ns(t), port, float(v)) for t, v in zip(times, values)]
+    commands.sort(key=lambda c: c[0])
+    return namespace, commands
 
 
 def resimulate(source: Recording, out: Path, config: Optional[str] = None, overrides: Optional[dict] = None,
@@ -40,15 +52,7 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     publish_rate = float(plant_meta["publish_rate_hz"])
     plant = Plant(scenario, 1.0 / physics_rate, float(plant_meta["command_timeout_s"]))
     plant.set_speed_limits(float(plant_meta["max_speed_m_s"]), float(plant_meta["max_accel_m_s2"]))
-    commands = []
-    namespace = ""
-    for topic in source.topics:
-        for relative in COMMAND_TOPICS:
-            if topic.endswith("/" + relative):
-                namespace = topic[: -len(relative) - 1]
-                times, payloads = source.payloads(topic)
-                commands += [(_ns(t), relative, deserialize_message(p, Float64).data) for t, p in zip(times, payloads)]
-    commands.sort(key=lambda c: c[0])
+    namespace, commands = recorded_commands(source)
     end_ns = source.end_ns
     every = max(1, round(physics_rate / publish_rate))
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
@@ -60,10 +64,10 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
         while _ns(plant.time_s) < end_ns:
             now = _ns(plant.time_s)
             while next_command < len(commands) and commands[next_command][0] <= now:
-                _, topic, value = commands[next_command]
-                recorder.message(topic, Float64(data=value), plant.time_s)
+                _, port, value = commands[next_command]
+                recorder.write(port, port.layout(0).encode([value]), plant.time_s)
                 try:
-                    plant.command(_MODES[topic], value)
+                    plant.command(port.drive_mode, value)
                     applied += 1
                 except CommandRefused:
                     pass  # refused then, refused now: the same shaper
@@ -77,4 +81,3 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     finally:
         recorder.close()
     return applied
-

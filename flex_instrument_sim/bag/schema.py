@@ -1,9 +1,13 @@
-"""Message definitions for MCAP schemas, built from the installed `.msg` files as rosbag2 does:
-the root definition, then every type it uses (depth first, each once) under a line of 80 `=` and
-`MSG: pkg/Type`."""
+"""Message definitions and type hashes for MCAP schemas and channels.
+
+Definitions are built from the installed `.msg` files as rosbag2 does: the root definition, then
+every type it uses (depth first, each once) under a line of 80 `=` and `MSG: pkg/Type`. Where ROS
+is not installed (`pip install .` without the ros extra), the same text without comments comes
+from rosbags' ROS 2 Jazzy typestore, and so do type hashes."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import sys
@@ -61,10 +65,28 @@ def _dependencies(package: str, text: str) -> list[tuple[str, str]]:
 
 
 @lru_cache(maxsize=None)
+def _jazzy_typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _typestore_name(type_name: str) -> str:
+    package, name = split_type(type_name)
+    full = f"{package}/msg/{name}"
+    if full not in _jazzy_typestore().fielddefs:
+        raise SchemaError(f"no definition of {full}: not installed and not a ROS 2 Jazzy standard type")
+    return full
+
+
+@lru_cache(maxsize=None)
 def message_definition(type_name: str) -> str:
     """The full ros2msg schema text of type_name ('pkg/msg/Type')."""
     package, name = split_type(type_name)
-    root = message_text(package, name)
+    try:
+        root = message_text(package, name)
+    except SchemaError:
+        return _jazzy_typestore().generate_msgdef(_typestore_name(type_name), ros_version=2)[0]
     parts = [root.rstrip("\n")]
     seen = {(package, name)}
 
@@ -81,12 +103,15 @@ def message_definition(type_name: str) -> str:
     return "\n".join(parts) + "\n"
 
 
-def message_class(type_name: str):
-    """The Python class of an installed message type ('pkg/msg/Type')."""
-    import importlib
-
+@lru_cache(maxsize=None)
+def type_hash(type_name: str) -> str:
+    """The RIHS01 type hash of a message type: from its installed .json type description, else
+    from rosbags' Jazzy typestore."""
     package, name = split_type(type_name)
-    try:
-        return getattr(importlib.import_module(f"{package}.msg"), name)
-    except (ImportError, AttributeError):
-        raise SchemaError(f"message type {type_name} is not installed (no {package}.msg.{name})") from None
+    for share in share_dirs():
+        path = share / package / "msg" / f"{name}.json"
+        if path.is_file():
+            for entry in json.loads(path.read_text())["type_hashes"]:
+                if entry["type_name"] == f"{package}/msg/{name}":
+                    return entry["hash_string"]
+    return _jazzy_typestore().hash_rihs01(_typestore_name(type_name))

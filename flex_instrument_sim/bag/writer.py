@@ -11,18 +11,16 @@ interrupted run leaves a complete file.
 
 from __future__ import annotations
 
-import json
 import queue
 import threading
-from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import Optional, Union
 
 import yaml
 from mcap.writer import CompressionType, Writer
 
-from .schema import share_dirs, message_definition, split_type
+from ..interface.table import Qos
+from .schema import message_definition, type_hash
 
 LIBRARY = "flex_instrument_sim"
 #: Chunks of this size are compressed and indexed as they fill (bytes).
@@ -31,44 +29,7 @@ CHUNK_SIZE = 1 << 20
 BATCH_SIZE = 256
 
 
-@lru_cache(maxsize=None)
-def type_hash(type_name: str) -> str:
-    """The RIHS01 type hash of an installed message type (from its .json type description), or
-    '' if the installation has none."""
-    package, name = split_type(type_name)
-    for share in share_dirs():
-        path = share / package / "msg" / f"{name}.json"
-        if path.is_file():
-            for entry in json.loads(path.read_text())["type_hashes"]:
-                if entry["type_name"] == f"{package}/msg/{name}":
-                    return entry["hash_string"]
-    return ""
-
-
-@dataclass(frozen=True)
-class QosProfile:
-    """The part of a QoS profile that rosbag2 records (v9 metadata names)."""
-
-    reliability: str = "reliable"
-    durability: str = "volatile"
-    history: str = "keep_last"
-    depth: int = 10
-
-    def as_dict(self) -> dict:
-        unset = {"sec": 0, "nsec": 0}
-        return {
-            "history": self.history, "depth": self.depth, "reliability": self.reliability,
-            "durability": self.durability, "deadline": unset, "lifespan": unset, "liveliness": "automatic",
-            "liveliness_lease_duration": unset, "avoid_ros_namespace_conventions": False,
-        }
-
-    @classmethod
-    def from_rclpy(cls, qos) -> "QosProfile":
-        """From an rclpy QoSProfile (or a TopicEndpointInfo's qos_profile)."""
-        return cls(qos.reliability.name.lower(), qos.durability.name.lower(), qos.history.name.lower(), int(qos.depth))
-
-
-def offered_qos_yaml(profiles: list[QosProfile]) -> str:
+def offered_qos_yaml(profiles: list[Qos]) -> str:
     return yaml.safe_dump([p.as_dict() for p in profiles], sort_keys=False)
 
 
@@ -94,7 +55,7 @@ class BagWriter:
         self.error: Optional[BaseException] = None
         self.closed = False
 
-    def add_topic(self, topic: str, type_name: str, qos: Optional[list[QosProfile]] = None,
+    def add_topic(self, topic: str, type_name: str, qos: Optional[list[Qos]] = None,
                   type_hash_string: Optional[str] = None) -> int:
         """Register a channel for topic (type 'pkg/msg/Type'); returns its id (idempotent)."""
         with self._lock:
@@ -104,7 +65,7 @@ class BagWriter:
                 self._schemas[type_name] = self._writer.register_schema(
                     name=type_name, encoding="ros2msg", data=message_definition(type_name).encode())
             metadata = {
-                "offered_qos_profiles": offered_qos_yaml(qos or [QosProfile()]),
+                "offered_qos_profiles": offered_qos_yaml(qos or [Qos()]),
                 "topic_type_hash": type_hash(type_name) if type_hash_string is None else type_hash_string,
             }
             self._channels[topic] = self._writer.register_channel(topic, "cdr", self._schemas[type_name], metadata)

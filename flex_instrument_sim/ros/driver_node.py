@@ -23,6 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from ..core.process import split_ros_args, stop_on_signals
+from ..interface.table import port
 from ..physics import InsertionProfile, SineProfile
 from ..physics.drive import Profile
 from .messages import time_of
@@ -44,9 +45,9 @@ class DriverNode(Node):
         self.start_time_s: Optional[float] = None
         self.finished = threading.Event()
         self.commands_sent = 0
-        self._position = self.create_publisher(Float64, "insertion/position_cmd", COMMAND_QOS)
-        self._joints = self.create_subscription(JointState, "joint_states", self._on_joints, COMMAND_QOS)
-        self.create_subscription(Clock, "/clock", self._on_clock, COMMAND_QOS)
+        self._position = self.create_publisher(Float64, port("position_cmd").topic, COMMAND_QOS)
+        self._joints = self.create_subscription(JointState, port("joint_states").topic, self._on_joints, COMMAND_QOS)
+        self.create_subscription(Clock, port("clock").topic, self._on_clock, COMMAND_QOS)
 
     def _on_joints(self, message: JointState) -> None:
         if self.start_position_m is None and message.position:

@@ -17,8 +17,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from ..core.process import split_ros_args, stop_on_signals
-from ..bag.schema import SchemaError, message_class, message_definition
-from ..bag.writer import BagWriter, QosProfile
+from ..bag.schema import SchemaError, message_definition
+from ..bag.writer import BagWriter
+from .messages import message_class, table_qos
 
 #: How often new topics are looked for, s.
 DISCOVERY_PERIOD_S = 0.2
@@ -53,7 +54,7 @@ class RecorderNode(Node):
             publishers = self.get_publishers_info_by_topic(topic)
             if not publishers:
                 continue
-            offered = [QosProfile.from_rclpy(info.qos_profile) for info in publishers]
+            offered = [table_qos(info.qos_profile) for info in publishers]
             best_effort = any(p.reliability == "best_effort" for p in offered)
             latched = all(p.durability == "transient_local" for p in offered)
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,

@@ -20,8 +20,8 @@ from rosgraph_msgs.msg import Clock
 
 from ..core.process import split_ros_args, stop_on_signals, wait_until
 from ..bag.reader import RecordingError, open_recording
-from ..bag.schema import SchemaError, message_class
-from .messages import stamp
+from ..bag.schema import SchemaError
+from .messages import message_class, stamp
 
 #: History depth of the replay's publishers (at least).
 REPLAY_DEPTH = 1000

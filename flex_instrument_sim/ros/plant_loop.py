@@ -1,0 +1,296 @@
+"""The plant's loop: one thread that takes the commands (and /clock), steps the plant, publishes
+and records, and serves the node's services and parameters between steps.
+
+One thread, because a second one (an executor spinning beside the loop) held the interpreter long
+enough to make most 1 kHz steps late. The loop reads its subscriptions itself (`take`) at step
+boundaries, so commands act in order and between steps, and waking an executor per message is
+never paid.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Optional
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import serialize_message
+
+from ..core.pacing import RealtimePacer
+from ..core.plant import CommandRefused, Plant
+from ..interface.table import OutputEncoder, Port, port
+from .messages import ContactMarkers, diagnostic_array, float64_value, time_of
+
+if TYPE_CHECKING:
+    from .plant_node import PlantNode
+
+#: How often the loop serves services and parameter requests, wall s.
+SERVICE_PERIOD_S = 0.02
+#: How often diagnostics are published, wall s.
+DIAGNOSTICS_PERIOD_S = 1.0
+#: Diagnostics warn above this share of late steps within one diagnostics period.
+WARN_MISS_SHARE = 0.01
+#: Diagnostics warn when simulated time trails the wall clock by more than this, s.
+WARN_BEHIND_S = 0.010
+_CONTACT_MARKERS = port("contact_markers")
+_TUBE_MARKERS = port("tube_markers")
+_DIAGNOSTICS = port("diagnostics")
+
+
+def take(subscription, raw: bool = False) -> list:
+    """Every message waiting on a subscription, oldest first (raw: the serialized bytes).
+
+    The one use of an rclpy internal in this package: rclpy has no public call that takes a
+    message outside an executor's callback; `Subscription.handle` is public, its `take_message`
+    is the C binding the executor itself calls.
+    """
+    messages = []
+    while True:
+        with subscription.handle:
+            taken = subscription.handle.take_message(subscription.msg_type, raw)
+        if taken is None:
+            return messages
+        messages.append(taken[0])
+
+
+@dataclass
+class LoopStatistics:
+    """What the loop measured since the last diagnostics (wall seconds)."""
+
+    steps: int = 0
+    step_time_s: float = 0.0
+    max_step_time_s: float = 0.0
+    iterations: int = 0
+    deadline_misses_at_start: int = 0
+    started_s: float = field(default_factory=time.monotonic)
+
+    def add(self, seconds: float, iterations: int) -> None:
+        self.steps += 1
+        self.step_time_s += seconds
+        self.max_step_time_s = max(self.max_step_time_s, seconds)
+        self.iterations += iterations
+
+
+class PlantLoop:
+    """Runs a PlantNode's plant in its time mode (see module doc). start() once, close() to end."""
+
+    def __init__(self, node: "PlantNode", plant: Plant, recorder=None):
+        self.node = node
+        self.plant = plant
+        self.recorder = recorder
+        self.time_mode = node.settings.time_mode
+        self.paused = False
+        self.refused_commands = 0
+        self.accepted_commands = 0
+        self.publish_every = 1
+        self.marker_period_s = 1.0
+        self.spin_wait = node.settings.spin_wait
+        self._pacer = RealtimePacer(plant.time_step_s)
+        self._stats = LoopStatistics()
+        self._encoder = OutputEncoder(node.scenario.instrument.n_nodes)
+        self._markers = ContactMarkers(node.scenario.instrument.n_nodes)
+        self._clock_target_s: Optional[float] = None
+        self._last_markers_s = -1e9
+        self._last_service_s = 0.0
+        self._stop = threading.Event()
+        self._executor = SingleThreadedExecutor(context=node.context)
+        self._executor.add_node(node)
+        self._thread = threading.Thread(target=self._run, name="plant-loop", daemon=True)
+
+    # -- settings applied from the node's parameters ---------------------------------------------
+
+    def set_publish_rate(self, publish_rate_hz: float) -> None:
+        self.publish_every = max(1, round(1.0 / (self.plant.time_step_s * publish_rate_hz)))
+
+    def set_real_time_factor(self, real_time_factor: float) -> None:
+        self._pacer.set_real_time_factor(real_time_factor)
+
+    # -- services ------------------------------------------------------------------------------------
+
+    def reset(self) -> str:
+        """Back to the configured initial state (time keeps running forward)."""
+        self.plant.reset()
+        self._pacer.restart()
+        self._publish(markers=True)
+        return f"reset to the configured initial state at t = {self.plant.time_s:.6f} s"
+
+    def pause(self, paused: bool) -> None:
+        self.paused = paused
+        self._pacer.restart()
+
+    # -- running ---------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Publish the latched tube and the initial state, then start the thread (which also serves
+        the node's services and parameters: do not add the node to another executor)."""
+        markers = self.node.tube_markers_message()
+        self.node.output_publishers[_TUBE_MARKERS.name].publish(markers)
+        self._record_message(_TUBE_MARKERS, markers, 0.0)
+        self._publish(markers=True)
+        self._pacer.restart()
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the thread (returns when it has ended) and finish the recording."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()  # a turn of the loop is at most a few steps
+        self._executor.shutdown(timeout_sec=1.0)
+        if self.recorder is not None:
+            self.recorder.close()  # the summary and indexes: a complete file
+            writer = self.recorder.writer
+            self.node.get_logger().info(f"recorded {writer.messages_written} messages to {writer.path}")
+            self.recorder = None
+
+    def _run(self) -> None:
+        stop = self._stop.is_set
+        while not stop():
+            if self.paused or self.plant.fault is not None:
+                self._take_commands()
+                self._stop.wait(0.002)
+            elif self.time_mode == "external":
+                self._follow_clock()
+            elif self.time_mode == "fast":
+                self._step_once()
+            else:
+                self._pacer.wait_until_due(stop, self.spin_wait)
+                if not stop():
+                    self._step_once()
+                    self._pacer.step_done()
+            now = time.monotonic()
+            if now - self._last_service_s >= SERVICE_PERIOD_S:
+                self._executor.spin_once(timeout_sec=0.0)  # services and parameters, never waiting
+                self._last_service_s = now
+            if now - self._stats.started_s >= DIAGNOSTICS_PERIOD_S:
+                self._publish_diagnostics()
+
+    def _take_commands(self) -> None:
+        """Apply every command that has arrived, in order of topic then arrival."""
+        for subscription, command in self.node.command_subscriptions:
+            for data in take(subscription, raw=True):
+                self._record(command, data)
+                try:
+                    self.plant.command(command.drive_mode, float64_value(data))
+                except CommandRefused as refusal:
+                    self.refused_commands += 1
+                    self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "
+                                                   "command", throttle_duration_sec=1.0)
+                    continue
+                self.accepted_commands += 1
+
+    def _follow_clock(self) -> None:
+        """Step up to the latest /clock time; wait briefly when there is nothing to do."""
+        self._take_commands()
+        for message in take(self.node.clock_subscription):
+            self._clock_target_s = time_of(message.clock)
+        target = self._clock_target_s
+        half_step = 0.5 * self.plant.time_step_s
+        if target is None or self.plant.time_s + half_step > target:
+            time.sleep(0.0002)
+            return
+        while not self._stop.is_set() and not self.paused and self.plant.fault is None \
+                and self.plant.time_s + half_step <= target:
+            self._step_once()
+
+    def _step_once(self) -> None:
+        # In fast mode commands are taken before every published step (the rate at which a
+        # controller sees the plant): taking them every step cost a third of the loop's time.
+        if self.time_mode != "fast" or self.plant.steps % self.publish_every == 0:
+            self._take_commands()
+        started = time.perf_counter()
+        if not self.plant.step():
+            self.node.get_logger().error(f"physics step failed, holding the last good state until reset: "
+                                         f"{self.plant.fault}")
+            self._publish_diagnostics()
+            return
+        self._stats.add(time.perf_counter() - started, self.plant.model.newton_iterations)
+        if self.plant.steps % self.publish_every == 0:
+            self._publish()
+
+    def _publish(self, markers: bool = False) -> None:
+        """Publish the outputs that someone listens to (the rest cost time and reach nobody) and
+        record them all; contact/markers at most at marker_rate, or now if `markers`."""
+        time_s = self.plant.time_s
+        recording = self.recorder is not None
+        publishers = self.node.output_publishers
+        heard = [(p, publishers[p.name], publishers[p.name].get_subscription_count() > 0) for p in self.node.outputs]
+        markers = markers or time_s - self._last_markers_s >= self.marker_period_s - 1e-9
+        markers_publisher = publishers[_CONTACT_MARKERS.name]
+        markers_heard = markers and markers_publisher.get_subscription_count() > 0
+        if not recording and not markers_heard and not any(listened for _, _, listened in heard):
+            return
+        out = self.plant.output()
+        for output, publisher, listened in heard:
+            if listened or recording:
+                data = self._encoder.encode(output, out)
+                if listened:
+                    publisher.publish(data)  # serialized bytes: rclpy publishes them as they are
+                self._record(output, data)
+        if markers and (markers_heard or recording):
+            message = self._markers.filled(out)
+            if markers_heard:
+                markers_publisher.publish(message)
+            self._record_message(_CONTACT_MARKERS, message, time_s)
+            self._last_markers_s = time_s
+
+    def _record(self, port_: Port, data: bytes) -> None:
+        if self.recorder is not None:
+            self.recorder.write(port_, data, self.plant.time_s)
+
+    def _record_message(self, port_: Port, message, time_s: float) -> None:
+        if self.recorder is not None:
+            self.recorder.write(port_, serialize_message(message), time_s)
+
+    # -- diagnostics -----------------------------------------------------------------------------
+
+    def diagnostics_values(self) -> dict[str, object]:
+        """The numbers diagnostics reports (also for tests and the bench)."""
+        stats, pacer = self._stats, self._pacer
+        wall = max(time.monotonic() - stats.started_s, 1e-9)
+        realtime = self.time_mode == "realtime"
+        return {
+            "time_mode": self.time_mode,
+            "simulated_time_s": f"{self.plant.time_s:.6f}",
+            "real_time_factor": f"{stats.steps * self.plant.time_step_s / wall:.3f}",
+            "step_time_mean_us": f"{stats.step_time_s / max(stats.steps, 1) * 1e6:.1f}",
+            "step_time_max_us": f"{stats.max_step_time_s * 1e6:.1f}",
+            "steps": self.plant.steps,
+            "deadline_misses": pacer.deadline_misses,
+            "deadline_misses_last_period": pacer.deadline_misses - stats.deadline_misses_at_start,
+            "simulated_behind_wall_ms": f"{pacer.simulated_behind_s() * 1e3:.3f}" if realtime else "",
+            "resyncs": pacer.resyncs,
+            "solver_iterations_mean": f"{stats.iterations / max(stats.steps, 1):.2f}",
+            "accepted_commands": self.accepted_commands,
+            "refused_commands": self.refused_commands,
+            "paused": self.paused,
+            "fault": self.plant.fault or "",
+        }
+
+    def _level(self) -> tuple[bytes, str]:
+        """ERROR on a fault; WARN when the last period had too many late steps, simulated time
+        trails the wall clock, or commands were refused; else OK."""
+        if self.plant.fault is not None:
+            return DiagnosticStatus.ERROR, f"physics failed, reset to recover: {self.plant.fault}"
+        warnings = []
+        if self.time_mode == "realtime" and not self.paused:
+            misses = self._pacer.deadline_misses - self._stats.deadline_misses_at_start
+            if misses > WARN_MISS_SHARE * max(self._stats.steps, 1):
+                warnings.append(f"{misses} of {self._stats.steps} steps late in the last period")
+            behind_s = self._pacer.simulated_behind_s()
+            if behind_s > WARN_BEHIND_S:
+                warnings.append(f"simulated time {behind_s * 1e3:.1f} ms behind the wall clock")
+        if self.refused_commands:
+            warnings.append(f"{self.refused_commands} commands refused")
+        if warnings:
+            return DiagnosticStatus.WARN, "; ".join(warnings)
+        return DiagnosticStatus.OK, "paused" if self.paused else "running"
+
+    def _publish_diagnostics(self) -> None:
+        level, message = self._level()
+        diagnostics = diagnostic_array(self.plant.time_s, level, message, self.diagnostics_values())
+        self.node.output_publishers[_DIAGNOSTICS.name].publish(diagnostics)
+        self._record_message(_DIAGNOSTICS, diagnostics, self.plant.time_s)
+        self._stats = LoopStatistics(deadline_misses_at_start=self._pacer.deadline_misses)
+
