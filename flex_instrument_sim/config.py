@@ -2,8 +2,8 @@
 
 Validation happens once, here: an unknown key, a missing key, a wrong type or a value out of range
 raises `ConfigError` naming the file, the key, the value and what is allowed. A file may start
-from another with `extends: other.yaml` (a path relative to it); mappings are merged key by key,
-everything else is replaced.
+from another with `extends: other.yaml` (a path relative to it, else a packaged scenario's name);
+mappings are merged key by key, everything else is replaced.
 """
 
 from __future__ import annotations
@@ -169,12 +169,13 @@ def _show(value: Any) -> str:
 @dataclass(frozen=True)
 class DriveLimits:
     """Limits on the drive (for shaping commands): speed in m/s, acceleration in m/s^2,
-    insertion range in m and the largest axial force in N."""
+    insertion range in m and the largest axial force in N. The loader's default for
+    max_insertion_m is the guided reach of the instrument in its tube (`_drive`)."""
 
+    max_insertion_m: float
     max_speed_m_s: float = 0.1
     max_accel_m_s2: float = 1.0
     min_insertion_m: float = -0.1
-    max_insertion_m: float = 2.0
     max_force_n: float = 1.0
 
 
@@ -311,23 +312,59 @@ _PHASES: dict[str, Callable[[_Section], Any]] = {
 }
 
 
-def _drive(sec: _Section, start_m: float) -> tuple[ProfileSequence, DriveLimits]:
-    phases = []
+def _entrance_straight_m(tube: Tube) -> float:
+    """Length of the straight the tube starts with (its leading line segments)."""
+    length = 0.0
+    for segment in tube.segments:
+        if not isinstance(segment, Line):
+            break
+        length += segment.length_m
+    return length
+
+
+def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube) -> tuple[ProfileSequence, DriveLimits]:
+    kinds: list[str] = []
+    phases: list[Any] = []
     for item in sec.items("profile"):
         kind, body = item.only_key(tuple(_PHASES))
+        kinds.append(kind)
         phases.append(_PHASES[kind](body))
         body.close()
+    # The guided proximal node (y = 0, phi = 0) must stay on the entrance straight.
+    straight = _entrance_straight_m(tube)
+    note = "" if sec.has("max_insertion_m") else (
+        f"; max_insertion_m not given: the instrument's length {instrument.length_m:g} m plus the tube's "
+        f"{straight:g} m entrance straight, the farthest the guided proximal end can go")
     limits = DriveLimits(
         max_speed_m_s=sec.number("max_speed_m_s", DriveLimits.max_speed_m_s, low=0.0, high=10.0, low_open=True),
         max_accel_m_s2=sec.number("max_accel_m_s2", DriveLimits.max_accel_m_s2, low=0.0, high=1e4, low_open=True),
         min_insertion_m=sec.number("min_insertion_m", DriveLimits.min_insertion_m, low=-100.0, high=100.0),
-        max_insertion_m=sec.number("max_insertion_m", DriveLimits.max_insertion_m, low=-100.0, high=100.0),
+        max_insertion_m=sec.number("max_insertion_m", instrument.length_m + straight, low=-100.0, high=100.0),
         max_force_n=sec.number("max_force_n", DriveLimits.max_force_n, low=0.0, high=1e4, low_open=True),
     )
-    if limits.max_insertion_m <= limits.min_insertion_m:
-        raise sec.error("max_insertion_m", f"= {limits.max_insertion_m:g} must be larger than min_insertion_m")
+    low, high = limits.min_insertion_m, limits.max_insertion_m
+    if high <= low:
+        raise sec.error("max_insertion_m", f"= {high:g} must be larger than min_insertion_m = {low:g}{note}")
     sec.close()
-    return ProfileSequence(chain_positions(phases, start_m)), limits
+    allowed = f"allowed [{low:g}, {high:g}] m (drive.min_insertion_m .. drive.max_insertion_m{note})"
+    if not low <= start_m <= high:
+        raise ConfigError(f"{sec.source}: initial.insertion_m = {start_m:g} is outside the insertion range: {allowed}")
+    chained = chain_positions(phases, start_m)
+    position = start_m
+    for index, (kind, phase) in enumerate(zip(kinds, chained)):
+        if isinstance(phase, ConstantForceProfile):
+            continue  # where a force takes the drive is not known beforehand (chain_positions: it stays)
+        if isinstance(phase, ConstantVelocityProfile):
+            end = position + phase.speed_m_s * phase.duration_s
+        else:
+            end = phase.setpoint(phase.duration_s).value
+        swing = (position - phase.amplitude_m, position + phase.amplitude_m) if isinstance(phase, SineProfile) else ()
+        for reached in (end, *swing):  # the others move one way: their start was checked already
+            if not low - 1e-9 <= reached <= high + 1e-9:  # 1 nm for the rounding of sums of phases
+                raise ConfigError(f"{sec.source}: drive.profile[{index}] ({kind}) reaches {reached:g} m, outside the "
+                                  f"insertion range: {allowed}")
+        position = end
+    return ProfileSequence(chained), limits
 
 
 def _tip_load(sec: Optional[_Section]) -> TipLoad:
@@ -380,23 +417,64 @@ def merge(base: dict, override: dict) -> dict:
     return merged
 
 
+def _parse(path: Path) -> dict:
+    """The file's top-level mapping; anything else is refused naming the file and the line."""
+    try:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot be read ({error.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as error:
+        line = raw.count(b"\n", 0, error.start) + 1
+        raise ConfigError(f"{path}: is not a text YAML file (byte 0x{raw[error.start]:02x} at offset {error.start}, "
+                          f"line {line}, is not UTF-8)") from None
+    try:
+        loader = _Loader(text)  # checks every character first
+    except yaml.reader.ReaderError as error:
+        line = text.count("\n", 0, error.position) + 1
+        raise ConfigError(f"{path}: is not a text YAML file (character U+{error.character:04X} at offset "
+                          f"{error.position}, line {line}, is a control character YAML does not allow)") from None
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            raise ConfigError(f"{path}: is empty; a scenario is a mapping of keys (name:, instrument:, tube:, ...)")
+        if not isinstance(node, yaml.MappingNode):
+            what = "a list" if isinstance(node, yaml.SequenceNode) else f"the single value {_show(node.value)}"
+            raise ConfigError(f"{path}: line {node.start_mark.line + 1}: the top level is {what}; a scenario is a "
+                              "mapping of keys (name:, instrument:, tube:, ...)")
+        return loader.construct_document(node)
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark
+        context = f" ({error.context} at line {error.context_mark.line + 1})" if error.context_mark else ""
+        raise ConfigError(f"{path}: not valid YAML at line {mark.line + 1}, column {mark.column + 1}: "
+                          f"{error.problem}{context}") from None
+    finally:
+        loader.dispose()
+
+
+def _extended(path: Path, parent: str) -> Path:
+    """The file `extends: parent` in path names: one relative to path, else a packaged scenario."""
+    relative = path.parent / parent
+    if relative.is_file():
+        return relative.resolve()
+    packaged = _packaged(parent)
+    if packaged is None:
+        raise ConfigError(f"{path}: extends = {parent!r} is neither a file relative to it ({relative}) nor a packaged "
+                          f"scenario (in {packaged_config_dir()})")
+    return packaged.resolve()
+
+
 def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     if path in chain:
         raise ConfigError(f"{path}: 'extends' loops back to itself via {' -> '.join(map(str, chain))}")
-    try:
-        data = yaml.load(path.read_text(), Loader=_Loader)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such scenario file") from None
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: not valid YAML: {error}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: a scenario must be a mapping, got {_show(data)}")
+    data = _parse(path)
     parent = data.pop("extends", None)
     if parent is None:
         return data
     if not isinstance(parent, str):
         raise ConfigError(f"{path}: extends = {_show(parent)} must be a file name")
-    return merge(_read((path.parent / parent).resolve(), chain + (path,)), data)
+    return merge(_read(_extended(path, parent), chain + (path,)), data)
 
 
 def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Optional[dict] = None) -> Scenario:
@@ -408,10 +486,13 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     description = root.text("description", "")
     instrument, damping = _instrument(root.section("instrument"))
     tube = _tube(root.section("tube"))
+    if not instrument.section.diameter_m < 2.0 * tube.inner_offset_m:
+        raise ConfigError(f"{source}: instrument.diameter_m = {instrument.section.diameter_m:g} must be smaller than "
+                          f"tube.inner_diameter_m = {2.0 * tube.inner_offset_m:g}: the instrument must fit in the tube")
     contact = _contact(root.section("contact"))
     friction = _friction(root.section("friction"))
     initial = _initial(root.section("initial", None))
-    drive, limits = _drive(root.section("drive"), initial.insertion_m)
+    drive, limits = _drive(root.section("drive"), initial.insertion_m, instrument, tube)
     tip_load = _tip_load(root.section("tip_load", None))
     solver = _solver(root.section("solver", None))
     output = root.section("output", None)
@@ -440,7 +521,10 @@ def parse_override(text: str) -> dict:
     parts = key.strip().split(".")
     for part in parts[:-1]:
         cursor = cursor.setdefault(part, {})
-    cursor[parts[-1]] = yaml.load(value, Loader=_Loader)
+    try:
+        cursor[parts[-1]] = yaml.load(value, Loader=_Loader)
+    except yaml.YAMLError:
+        raise ConfigError(f"override {text!r}: {value!r} is not a valid YAML value") from None
     return nested
 
 
@@ -456,14 +540,20 @@ def packaged_config_dir() -> Path:
     raise ConfigError(f"the packaged scenarios are not installed (looked in {', '.join(map(str, candidates))})")
 
 
+def _packaged(name: str) -> Optional[Path]:
+    """The packaged scenario of a bare name, with or without .yaml, if there is one."""
+    if Path(name).parent != Path("."):
+        return None
+    folder = packaged_config_dir()
+    return next((c for c in (folder / name, folder / f"{name}.yaml") if c.is_file()), None)
+
+
 def resolve_config(path: Union[str, Path]) -> Path:
     """A scenario path as given, or else the packaged scenario of that name."""
     given = Path(path)
     if given.is_file():
         return given
-    packaged = packaged_config_dir() / given.name
-    if given.parent == Path(".") and packaged.is_file():
-        return packaged
-    if packaged.with_suffix(".yaml").is_file() and given.parent == Path("."):
-        return packaged.with_suffix(".yaml")
-    raise ConfigError(f"{path}: no such scenario file (nor a packaged one of that name)")
+    packaged = _packaged(str(path))
+    if packaged is None:
+        raise ConfigError(f"{path}: no such scenario file (nor a packaged one of that name)")
+    return packaged

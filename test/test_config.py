@@ -86,3 +86,94 @@ def test_missing_file_and_bad_override():
         load_scenario("does_not_exist.yaml")
     with pytest.raises(ConfigError, match="key.sub=value"):
         parse_override("friction.mu")
+
+
+def _load_error(path: Path) -> str:
+    with pytest.raises(ConfigError) as caught:
+        load_scenario(path)
+    return str(caught.value)
+
+
+def test_file_that_is_not_text_is_refused_naming_the_byte(tmp_path):
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"name: x\n\xff\xfe\x00")
+    assert _load_error(path) == f"{path}: is not a text YAML file (byte 0xff at offset 8, line 2, is not UTF-8)"
+    path.write_bytes(b"name: x\x00\n")
+    assert "is not a text YAML file (character U+0000 at offset 7, line 1" in _load_error(path)
+
+
+def test_yaml_that_is_not_a_scenario_mapping_is_refused_naming_the_line(tmp_path):
+    message = _load_error(_write(tmp_path, "name: x\n bad: 2\n"))
+    assert message.startswith(f"{tmp_path / 'case.yaml'}: not valid YAML at line 2, column 5: mapping values")
+    assert "line 3: the top level is a list" in _load_error(_write(tmp_path, "# a list\n\n- name: x\n"))
+    assert "line 1: the top level is the single value 'hello'" in _load_error(_write(tmp_path, "hello\n"))
+    assert _load_error(_write(tmp_path, "# nothing\n")).startswith(f"{tmp_path / 'case.yaml'}: is empty")
+
+
+def test_instrument_must_fit_in_the_tube(tmp_path):
+    message = _refusal(tmp_path, "instrument: {diameter_m: 0.010}")
+    assert message.endswith("instrument.diameter_m = 0.01 must be smaller than tube.inner_diameter_m = 0.004: "
+                            "the instrument must fit in the tube")
+    message = _refusal(tmp_path, "tube: {outer_diameter_m: 0.003}")
+    assert "tube.outer_diameter_m = 0.003 must be larger than inner_diameter_m = 0.004" in message
+
+
+def test_drive_profile_must_stay_in_the_insertion_range(tmp_path):
+    assert load_scenario("insertion_arc_mu0").limits.max_insertion_m == pytest.approx(1.1)  # 1 m wire + 0.1 m line
+    message = _refusal(tmp_path, "drive: {profile: [{insertion: {distance_m: 50.0}}]}")
+    assert message.endswith("drive.profile[0] (insertion) reaches 50 m, outside the insertion range: allowed "
+                            "[-0.1, 1.1] m (drive.min_insertion_m .. drive.max_insertion_m; max_insertion_m not "
+                            "given: the instrument's length 1 m plus the tube's 0.1 m entrance straight, the farthest "
+                            "the guided proximal end can go)")
+    message = _refusal(tmp_path, "drive: {profile: [{insertion: {distance_m: 1.0}}, {hold: {duration_s: 1.0}}, "
+                                 "{sine: {amplitude_m: 0.2}}]}")
+    assert "drive.profile[2] (sine) reaches 1.2 m" in message
+    message = _refusal(tmp_path, "drive: {max_insertion_m: 1.5, profile: [{insertion: {distance_m: 1.0}}, "
+                                 "{force: {duration_s: 1.0, force_n: 0.5}}, "  # not bounded: skipped
+                                 "{velocity: {duration_s: 20.0, speed_m_s: -0.1}}]}")
+    assert message.endswith("drive.profile[2] (velocity) reaches -1 m, outside the insertion range: allowed "
+                            "[-0.1, 1.5] m (drive.min_insertion_m .. drive.max_insertion_m)")
+    message = _refusal(tmp_path, "initial: {insertion_m: 1.5}")
+    assert "initial.insertion_m = 1.5 is outside the insertion range" in message
+
+
+def test_extends_finds_a_file_next_to_it_first_then_a_packaged_name(tmp_path):
+    packaged = load_scenario("insertion_arc_mu0")
+    for parent in ("insertion_arc_mu0.yaml", "insertion_arc_mu0"):
+        mine = load_scenario(_write(tmp_path, f"extends: {parent}\nname: mine\n"))
+        assert mine.name == "mine" and mine.tube.segments == packaged.tube.segments
+    base = packaged_config_dir() / "insertion_arc_mu0.yaml"
+    _write(tmp_path, f"extends: {base}\nname: local\nfriction: {{mu: 0.3}}\n", "insertion_arc_mu0.yaml")
+    mine = load_scenario(_write(tmp_path, "extends: insertion_arc_mu0.yaml\nname: mine\n"))
+    assert mine.friction.kinetic_coefficient == 0.3  # the file next to it, not the packaged one
+    message = _load_error(_write(tmp_path, "extends: nope.yaml\nname: mine\n"))
+    assert message == (f"{tmp_path / 'case.yaml'}: extends = 'nope.yaml' is neither a file relative to it "
+                       f"({tmp_path / 'nope.yaml'}) nor a packaged scenario (in {packaged_config_dir()})")
+
+
+@pytest.mark.parametrize("content, expected", [
+    (b"\x89PNG\r\n\x1a\n\x00\x00", "is not a text YAML file (byte 0x89 at offset 0"),
+    (b"name: [x\n", "not valid YAML at line 2, column 1"),
+    (b"- name: x\n", "line 1: the top level is a list"),
+    (b"", "is empty"),
+    (b"extends: insertion_arc_mu0\ninstrument: {diameter_m: 0.010}\n", "instrument.diameter_m = 0.01 must be smaller"),
+    (b"extends: insertion_arc_mu0\ndrive: {profile: [{insertion: {distance_m: 50.0}}]}\n", "reaches 50 m"),
+    (b"extends: nope\n", "extends = 'nope' is neither a file relative to it"),
+])
+def test_cli_answers_bad_input_with_one_line_and_exit_2(tmp_path, capsys, content, expected):
+    from flex_instrument_sim.cli import main
+
+    path = tmp_path / "bad.yaml"
+    path.write_bytes(content)
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1
+    assert captured.err.startswith(f"flex-instrument-sim: {path}: ") and expected in captured.err
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_refuses_an_override_that_is_not_yaml(capsys, tmp_path):
+    from flex_instrument_sim.cli import main
+
+    assert main(["simulate", "insertion_arc_mu0", "--out", str(tmp_path), "--set", "friction.mu=["]) == 2
+    assert capsys.readouterr().err == "flex-instrument-sim: override 'friction.mu=[': '[' is not a valid YAML value\n"
