@@ -9,9 +9,6 @@ from scipy.optimize import brentq
 from flex_instrument_sim.physics import ConstantTipForce, DriveSetpoint, SolverSettings
 from flex_instrument_sim.physics.beam import element_deformation
 
-from support import STEEL, free_beam
-
-EI = STEEL.bending_stiffness_nm2
 
 
 def _deformation(q, l0=0.1):
@@ -49,7 +46,8 @@ def test_constant_curvature_deformations_and_second_order_elongation():
     assert abs(e[0]) < 1e-2 * (kappa**2 * l0**3 / 24)
 
 
-def test_linear_cantilever_tip_deflection_and_angle():
+def test_linear_cantilever_tip_deflection_and_angle(free_beam, steel):
+    EI = steel.bending_stiffness_nm2
     length, load = 1.0, 1e-7
     beam = free_beam(4, length, tip_load=ConstantTipForce((0.0, load)))
     beam.solve_static()
@@ -67,7 +65,8 @@ ELASTICA = {  # alpha = P L^2 / EI: (u/L, w/L, tip angle) of the clamped elastic
 }
 
 
-def _elastica(alpha, n_elements):
+def _elastica(free_beam, alpha, n_elements):
+    EI = free_beam(1).instrument.section.bending_stiffness_nm2
     beam = free_beam(n_elements, 1.0, tip_load=ConstantTipForce((0.0, alpha * EI)))
     beam.solve_static(load_steps=10)
     out = beam.output()
@@ -76,18 +75,19 @@ def _elastica(alpha, n_elements):
 
 
 @pytest.mark.parametrize("alpha", sorted(ELASTICA))
-def test_elastica_within_half_a_percent_with_20_elements(alpha):
-    np.testing.assert_allclose(_elastica(alpha, 20), ELASTICA[alpha], rtol=5e-3)
+def test_elastica_within_half_a_percent_with_20_elements(alpha, free_beam):
+    np.testing.assert_allclose(_elastica(free_beam, alpha, 20), ELASTICA[alpha], rtol=5e-3)
 
 
-def test_elastica_error_falls_as_h_squared():
+def test_elastica_error_falls_as_h_squared(free_beam):
     exact = np.array(ELASTICA[5.0])
-    errors = [np.max(np.abs(_elastica(5.0, n) - exact) / exact) for n in (5, 10, 20)]
+    errors = [np.max(np.abs(_elastica(free_beam, 5.0, n) - exact) / exact) for n in (5, 10, 20)]
     orders = [math.log2(errors[i] / errors[i + 1]) for i in range(2)]
     assert all(1.7 < order < 2.5 for order in orders), (errors, orders)
 
 
-def _end_moment(phi, n_elements, length=1.0):
+def _end_moment(free_beam, phi, n_elements, length=1.0):
+    EI = free_beam(1).instrument.section.bending_stiffness_nm2
     beam = free_beam(n_elements, length, tip_load=ConstantTipForce((0.0, 0.0), moment_nm=phi * EI / length))
     beam.solve_static(load_steps=8)
     out = beam.output()
@@ -95,12 +95,12 @@ def _end_moment(phi, n_elements, length=1.0):
 
 
 @pytest.mark.parametrize("phi", [math.pi / 4, math.pi / 2, math.pi])
-def test_pure_end_moment_bends_into_a_circle(phi):
+def test_pure_end_moment_bends_into_a_circle(phi, free_beam):
     """A tip moment M = phi EI/L bends the wire into a circle of radius EI/M. The element is exact
     to second order in the rotation per element: the error bound 0.2 phi^3/n^2 (tip position, L)
     and 0.6 phi^3/n^2 (tip angle, rad) is what that order allows at n = 20."""
     n, length = 20, 1.0
-    out, nodes = _end_moment(phi, n, length)
+    out, nodes = _end_moment(free_beam, phi, n, length)
     radius = length / phi
     expected_tip = [radius * math.sin(phi), radius * (1 - math.cos(phi))]
     np.testing.assert_allclose(nodes[-1], expected_tip, atol=0.2 * phi**3 / n**2 * length)
@@ -108,22 +108,23 @@ def test_pure_end_moment_bends_into_a_circle(phi):
     np.testing.assert_allclose(np.linalg.norm(nodes - [0.0, radius], axis=1), radius, atol=0.2 * phi**3 / n**2 * length)
 
 
-def test_pure_end_moment_error_falls_as_h_squared_and_gives_the_bending_stress():
+def test_pure_end_moment_error_falls_as_h_squared_and_gives_the_bending_stress(free_beam):
     phi = math.pi
     errors = []
     for n in (20, 40):
-        out, nodes = _end_moment(phi, n)
+        out, nodes = _end_moment(free_beam, phi, n)
         errors.append(np.max(np.abs(nodes[-1] - [0.0, 2.0 / phi])))
     assert 3.5 < errors[0] / errors[1] < 4.5
     # sigma = E (d/2) / R for the circle of radius R = L/phi, within the same second-order error.
-    out, _ = _end_moment(math.pi / 2, 40)
+    out, _ = _end_moment(free_beam, math.pi / 2, 40)
     assert out.max_bending_stress_pa == pytest.approx(200e9 * 0.25e-3 * (math.pi / 2), rel=2e-3)
 
 
-def _critical_load_factor(n_elements):
+def _critical_load_factor(free_beam, n_elements):
     """Smallest P L^2/EI at which the tangent stiffness of the axially loaded cantilever loses
     positive definiteness (geometric stiffness included)."""
     length = 1.0
+    EI = free_beam(1).instrument.section.bending_stiffness_nm2
 
     def smallest_eigenvalue(factor):
         beam = free_beam(n_elements, length, tip_load=ConstantTipForce((-factor * EI / length**2, 0.0)))
@@ -134,13 +135,14 @@ def _critical_load_factor(n_elements):
     return brentq(smallest_eigenvalue, 1.0, 4.0, xtol=1e-10)
 
 
-def test_buckling_load_one_and_four_elements():
-    assert _critical_load_factor(1) == pytest.approx(2.486, abs=1e-3)
-    assert _critical_load_factor(4) == pytest.approx(2.4675, abs=2e-4)
-    assert _critical_load_factor(4) == pytest.approx(math.pi**2 / 4, rel=1e-4)
+def test_buckling_load_one_and_four_elements(free_beam):
+    assert _critical_load_factor(free_beam, 1) == pytest.approx(2.486, abs=1e-3)
+    assert _critical_load_factor(free_beam, 4) == pytest.approx(2.4675, abs=2e-4)
+    assert _critical_load_factor(free_beam, 4) == pytest.approx(math.pi**2 / 4, rel=1e-4)
 
 
-def test_free_vibration_conserves_energy_without_numerical_damping():
+def test_free_vibration_conserves_energy_without_numerical_damping(free_beam, steel):
+    EI = steel.bending_stiffness_nm2
     beam = free_beam(10, 1.0, tip_load=ConstantTipForce((0.0, 0.5 * EI)),
                      solver=SolverSettings(time_step_s=1e-3, spectral_radius=1.0, force_tol_n=1e-10, moment_tol_nm=1e-13))
     beam.solve_static()
@@ -155,7 +157,8 @@ def test_free_vibration_conserves_energy_without_numerical_damping():
     assert max(kinetic) > 0.5 * start  # it really vibrated: strain turned into motion
 
 
-def test_free_vibration_energy_decays_with_numerical_damping():
+def test_free_vibration_energy_decays_with_numerical_damping(free_beam, steel):
+    EI = steel.bending_stiffness_nm2
     beam = free_beam(10, 1.0, tip_load=ConstantTipForce((0.0, 0.5 * EI)),
                      solver=SolverSettings(time_step_s=1e-3, spectral_radius=0.5, force_tol_n=1e-10, moment_tol_nm=1e-13))
     beam.solve_static()

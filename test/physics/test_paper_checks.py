@@ -13,7 +13,6 @@ from flex_instrument_sim.physics import (
 )
 from flex_instrument_sim.core.simulation import run_scenario
 
-from support import PAPER_CONTACT, coulomb
 
 ARC_THETA = math.pi / 2
 
@@ -23,7 +22,7 @@ ARC_THETA = math.pi / 2
     (0.5, 2.1933),
     (1.0, 4.8105),
 ])
-def test_capstan_pulling_force_ratio(mu, ratio):
+def test_capstan_pulling_force_ratio(mu, ratio, paper_contact, coulomb):
     """A nylon wire (EI/(T R^2) ~ 1e-3) pulled slowly back around a 90 deg arc against a tip load
     T_out: the pulling force is T_out exp(mu theta), within 2 %.
 
@@ -38,7 +37,7 @@ def test_capstan_pulling_force_ratio(mu, ratio):
     tube = Tube([Line(entry_m), Arc(radius_m, -ARC_THETA), Line(0.2)], 2e-3, 2.5e-3)
     tension = 1.0
     model = InstrumentInTube(
-        Instrument(0.75, 150, nylon), tube, PAPER_CONTACT, coulomb(mu, 1e4),
+        Instrument(0.75, 150, nylon), tube, paper_contact, coulomb(mu, 1e4),
         tip_load=ConstantTipForce((0.0, -tension)),
         initial=InitialState(InitialShape.CENTRE_LINE, entry_m + radius_m * ARC_THETA + exit_m),
         material_damping_s=1e-4,
@@ -129,12 +128,12 @@ def test_backlash_nearly_independent_of_the_material(arc_backlash):
     assert stiffer == pytest.approx(steel, rel=0.10)
 
 
-def test_a_step_that_does_not_converge_is_retried_in_substeps_and_never_accepted():
+def test_a_step_that_does_not_converge_is_retried_in_substeps_and_never_accepted(paper_contact, coulomb):
     tube = Tube([Line(0.1), Arc(0.5, -ARC_THETA), Line(0.3)], 2e-3, 2.5e-3)
     steel = WireSection.round_wire(PAPER_MATERIALS["stainless_steel"], 0.5e-3)
 
     def model(**solver):
-        return InstrumentInTube(Instrument(1.0, 10, steel), tube, PAPER_CONTACT, coulomb(0.5, 1e3),
+        return InstrumentInTube(Instrument(1.0, 10, steel), tube, paper_contact, coulomb(0.5, 1e3),
                                 solver=SolverSettings(**solver), initial=InitialState(InitialShape.CENTRE_LINE, 0.5))
 
     strict = model(max_iterations=6)

@@ -161,7 +161,7 @@ def test_extends_finds_a_file_next_to_it_first_then_a_packaged_name(tmp_path):
     (b"extends: nope\n", "extends = 'nope' is neither a file relative to it"),
 ])
 def test_cli_answers_bad_input_with_one_line_and_exit_2(tmp_path, capsys, content, expected):
-    from flex_instrument_sim.cli import main
+    from flex_instrument_sim.apps.cli import main
 
     path = tmp_path / "bad.yaml"
     path.write_bytes(content)
@@ -173,7 +173,7 @@ def test_cli_answers_bad_input_with_one_line_and_exit_2(tmp_path, capsys, conten
 
 
 def test_cli_refuses_an_override_that_is_not_yaml(capsys, tmp_path):
-    from flex_instrument_sim.cli import main
+    from flex_instrument_sim.apps.cli import main
 
     assert main(["simulate", "insertion_arc_mu0", "--out", str(tmp_path), "--set", "friction.mu=["]) == 2
     assert capsys.readouterr().err == "flex-instrument-sim: override 'friction.mu=[': '[' is not a valid YAML value\n"
