@@ -47,9 +47,9 @@ class RealtimePacer:
         """Wait until the next step may start (returns early if stop() turns true).
 
         spin: yield the processor in a loop instead of sleeping. A core that idles between steps
-        wakes up slowly on virtual machines (a step then took 3 to 4 times longer here), so
-        spinning keeps the step time steady at the cost of a busy core. Other threads still run:
-        each yield releases the interpreter.
+        wakes up slowly on virtual machines (README, Speed), so spinning keeps the step time
+        steady at the cost of a busy core. Other threads still run: each yield releases the
+        interpreter.
         """
         due = self._origin + self._since_origin * self.period_s
         while not stop():

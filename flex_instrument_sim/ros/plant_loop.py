@@ -1,8 +1,8 @@
 """The plant's loop: one thread that takes the commands (and /clock), steps the plant, publishes
 and records, and serves the node's services and parameters between steps.
 
-One thread, because a second one (an executor spinning beside the loop) held the interpreter long
-enough to make most 1 kHz steps late. The loop reads its subscriptions itself (`take`) at step
+One thread, because a second one (an executor spinning beside the loop) holds the interpreter
+between steps and makes them late (README, Speed). The loop reads its subscriptions itself (`take`) at step
 boundaries, so commands act in order and between steps, and waking an executor per message is
 never paid.
 """
@@ -195,8 +195,8 @@ class PlantLoop:
             self._step_once()
 
     def _step_once(self) -> None:
-        # In fast mode commands are taken before every published step (the rate at which a
-        # controller sees the plant): taking them every step cost a third of the loop's time.
+        # In fast mode commands are taken before every published step: a controller cannot answer
+        # between outputs it has not seen, and each take costs the loop time.
         if self.time_mode != "fast" or self.plant.steps % self.publish_every == 0:
             self._take_commands()
         started = time.perf_counter()
