@@ -64,10 +64,14 @@ def run_plant(args: argparse.Namespace) -> int:
     return plant_main(["flex-instrument-sim plant", *args.ros_args])
 
 
-def _forward(name: str, args: argparse.Namespace) -> int:
+def _forward(name: str, arguments: Sequence[str], ros_args: Sequence[str]) -> int:
     from importlib import import_module
 
-    return import_module(f"flex_instrument_sim.ros.{name}").main([*args.forwarded, *args.ros_args])
+    return import_module(f"flex_instrument_sim.ros.{FORWARDED[name]}").main([*arguments, *ros_args])
+
+
+#: Commands whose arguments go to their own module's parser untouched.
+FORWARDED = {"drive": "driver_node", "record": "record", "replay": "replay"}
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -157,15 +161,14 @@ def build_parser() -> argparse.ArgumentParser:
     paper.set_defaults(run=study)
     plant = commands.add_parser("plant", help="run the ROS 2 plant node: flex-instrument-sim plant [--ros-args -p name:=value ...]")
     plant.set_defaults(run=run_plant)
-    drive = commands.add_parser("drive", help="publish the paper's command profiles to a running plant: drive insertion|sine [--help]")
-    drive.add_argument("profile_args", nargs=argparse.REMAINDER, help="insertion [--distance-m --speed-m-s --accel-m-s2] | sine [--amplitude-m --frequency-hz --cycles]")
-    drive.set_defaults(run=lambda args: _forward("driver_node", argparse.Namespace(forwarded=args.profile_args, ros_args=args.ros_args)))
-    for name, summary in (("record", "record topics of a running ROS graph to MCAP: record OUT.mcap [TOPIC ...] [--all]"),
-                          ("replay", "publish a recording on its topics: replay IN.mcap [--rate R] [--loop] [--topics ...] "
-                                     "[--start S] [--end S] [--clock]")):
-        forwarded = commands.add_parser(name, help=summary, add_help=False)
-        forwarded.add_argument("forwarded", nargs=argparse.REMAINDER, help="see `flex-instrument-sim %s --help`" % name)
-        forwarded.set_defaults(run=lambda args, name=name: _forward(name, args))
+    # Listed for --help only: main() hands their arguments to their own parsers.
+    for name, summary in (
+            ("drive", "publish the paper's command profiles to a running plant: drive [--rate-hz HZ] insertion|sine "
+                      "[--help]"),
+            ("record", "record topics of a running ROS graph to MCAP: record OUT.mcap [TOPIC ...] [--all]"),
+            ("replay", "publish a recording on its topics: replay IN.mcap [--rate R] [--loop] [--topics ...] "
+                       "[--start S] [--end S] [--clock]")):
+        commands.add_parser(name, help=summary, add_help=False)
     resim = commands.add_parser("resim", help="feed a recording's commands into a fresh plant and record the result")
     resim.add_argument("recording", help="an MCAP file the plant recorded")
     resim.add_argument("--config", help="scenario YAML (default: the one recorded)")
@@ -200,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     # ROS arguments (--ros-args -p name:=value -r __ns:=/ns ...) go to rclpy untouched.
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    if own and own[0] in FORWARDED:  # their own parsers read every option, wherever it stands
+        return _forward(own[0], own[1:], ros_args)
     args = build_parser().parse_args(own)
     args.ros_args = ros_args
     try:

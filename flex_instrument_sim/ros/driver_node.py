@@ -77,12 +77,15 @@ class DriverNode(Node):
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flex-instrument-sim drive", description=__doc__.split("\n\n")[0])
     parser.add_argument("--rate-hz", type=float, default=100.0, help="commands per second of simulated time")
+    # --rate-hz also after the profile's name: the subcommand's copy only overrides when given.
+    rate = argparse.ArgumentParser(add_help=False)
+    rate.add_argument("--rate-hz", type=float, default=argparse.SUPPRESS, help="commands per second of simulated time")
     profiles = parser.add_subparsers(dest="profile", required=True)
-    insertion = profiles.add_parser("insertion", help="the paper's insertion: accelerate, cruise, stop")
+    insertion = profiles.add_parser("insertion", parents=[rate], help="the paper's insertion: accelerate, cruise, stop")
     insertion.add_argument("--distance-m", type=float, default=1.0)
     insertion.add_argument("--speed-m-s", type=float, default=0.010)
     insertion.add_argument("--accel-m-s2", type=float, default=0.010)
-    sine = profiles.add_parser("sine", help="the paper's fine manipulation: a sine about the current position")
+    sine = profiles.add_parser("sine", parents=[rate], help="the paper's fine manipulation: a sine about the current position")
     sine.add_argument("--amplitude-m", type=float, default=0.010)
     sine.add_argument("--frequency-hz", type=float, default=1.0)
     sine.add_argument("--cycles", type=float, default=3.0)
@@ -111,10 +114,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except ValueError as error:
         print(f"flex-instrument-sim drive: {error}", file=sys.stderr)
         return 2
-    rclpy.init(args=["drive", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     if not args.rate_hz > 0:
         print(f"flex-instrument-sim drive: --rate-hz must be > 0, got {args.rate_hz}", file=sys.stderr)
         return 2
+    rclpy.init(args=["drive", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     node = DriverNode(profile, args.rate_hz)
     stop = stop_on_signals()
     executor = SingleThreadedExecutor()

@@ -1,0 +1,28 @@
+"""The scenario driver from the command line: its rate wherever --rate-hz stands."""
+
+import os
+import subprocess
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+
+from flex_instrument_sim.ros.graph import cli_command
+from flex_instrument_sim.testing import plant_session
+
+
+def _accepted(message: DiagnosticArray) -> int:
+    return int({kv.key: kv.value for kv in message.status[0].values}["accepted_commands"])
+
+
+@pytest.mark.parametrize("arguments", [("--rate-hz", "1000", "sine"), ("sine", "--rate-hz", "1000")])
+def test_drive_rate_hz_is_taken_before_or_after_the_profile(arguments):
+    """A 0.2 s sine at 1000 commands per simulated second: up to 200 commands reach the plant, far
+    more than the 20 of the default 100 Hz (a Python driver at 1 kHz misses some clock ticks)."""
+    with plant_session({"time_mode": "realtime", "publish_rate": 1000.0}) as session:
+        diagnostics = session.client.subscribe("diagnostics", DiagnosticArray)
+        driver = subprocess.run(cli_command("drive", *arguments, "--frequency-hz", "5", "--cycles", "1"),
+                                env=dict(os.environ), capture_output=True, text=True, timeout=60)
+        assert driver.returncode == 0, driver.stderr
+        seen = len(diagnostics)
+        last = diagnostics.wait_for(after=seen, timeout_s=5.0)
+        assert 100 < _accepted(last) <= 201
