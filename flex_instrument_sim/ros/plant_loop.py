@@ -9,6 +9,7 @@ never paid.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -86,6 +87,8 @@ class PlantLoop:
         self.accepted_commands = 0
         self.publish_every = 1
         self.marker_period_s = 1.0
+        self.lockstep_timeout_s = 1.0
+        self.lockstep_timeouts = 0
         self.spin_wait = node.settings.spin_wait
         self._pacer = RealtimePacer(plant.time_step_s)
         self._stats = LoopStatistics()
@@ -154,6 +157,8 @@ class PlantLoop:
                 self._follow_clock()
             elif self.time_mode == "fast":
                 self._step_once()
+            elif self.time_mode == "lockstep":
+                self._lockstep_period()
             else:
                 self._pacer.wait_until_due(stop, self.spin_wait)
                 if not stop():
@@ -166,10 +171,13 @@ class PlantLoop:
             if now - self._stats.started_s >= DIAGNOSTICS_PERIOD_S:
                 self._publish_diagnostics()
 
-    def _take_commands(self) -> None:
-        """Apply every command that has arrived, in order of topic then arrival."""
+    def _take_commands(self) -> int:
+        """Apply every command that has arrived, in order of topic then arrival; returns how many
+        arrived (refused ones included)."""
+        arrived = 0
         for subscription, command in self.node.command_subscriptions:
             for data in take(subscription, raw=True):
+                arrived += 1
                 self._record(command, data)
                 try:
                     self.plant.command(command.drive_mode, float64_value(data))
@@ -179,6 +187,28 @@ class PlantLoop:
                                                    "command", throttle_duration_sec=1.0)
                     continue
                 self.accepted_commands += 1
+        return arrived
+
+    def _lockstep_period(self) -> None:
+        """Wait until a command arrives after the last outputs were published, or lockstep_timeout_s
+        passes (counted; the last command is kept), then simulate one publish period, which ends by
+        publishing its outputs."""
+        deadline = time.monotonic() + self.lockstep_timeout_s
+        while not self._take_commands():
+            now = time.monotonic()
+            if self._stop.is_set() or self.paused:
+                return
+            if now >= deadline:
+                self.lockstep_timeouts += 1
+                break
+            if now - self._last_service_s >= SERVICE_PERIOD_S:
+                self._executor.spin_once(timeout_sec=0.0)
+                self._last_service_s = now
+            os.sched_yield()
+        for _ in range(self.publish_every):
+            if self._stop.is_set() or self.paused or self.plant.fault is not None:
+                return
+            self._step_once()
 
     def _follow_clock(self) -> None:
         """Step up to the latest /clock time; wait briefly when there is nothing to do."""
@@ -196,8 +226,10 @@ class PlantLoop:
 
     def _step_once(self) -> None:
         # In fast mode commands are taken before every published step: a controller cannot answer
-        # between outputs it has not seen, and each take costs the loop time.
-        if self.time_mode != "fast" or self.plant.steps % self.publish_every == 0:
+        # between outputs it has not seen, and each take costs the loop time. In lockstep mode the
+        # period's wait takes them, so that they act at the same step in every run.
+        if self.time_mode == "realtime" or self.time_mode == "external" or (
+                self.time_mode == "fast" and self.plant.steps % self.publish_every == 0):
             self._take_commands()
         started = time.perf_counter()
         if not self.plant.step():
@@ -264,6 +296,7 @@ class PlantLoop:
             "solver_iterations_mean": f"{stats.iterations / max(stats.steps, 1):.2f}",
             "accepted_commands": self.accepted_commands,
             "refused_commands": self.refused_commands,
+            "lockstep_timeouts": self.lockstep_timeouts,
             "paused": self.paused,
             "fault": self.plant.fault or "",
         }
@@ -283,6 +316,8 @@ class PlantLoop:
                 warnings.append(f"simulated time {behind_s * 1e3:.1f} ms behind the wall clock")
         if self.refused_commands:
             warnings.append(f"{self.refused_commands} commands refused")
+        if self.lockstep_timeouts:
+            warnings.append(f"{self.lockstep_timeouts} lockstep periods went on without a command")
         if warnings:
             return DiagnosticStatus.WARN, "; ".join(warnings)
         return DiagnosticStatus.OK, "paused" if self.paused else "running"

@@ -30,7 +30,7 @@ from ..interface.table import NODE_NAME, Direction, Port, ports_for
 from .messages import message_class, qos_profile, tube_markers
 from .plant_loop import PlantLoop
 
-TIME_MODES = ("realtime", "fast", "external")
+TIME_MODES = ("realtime", "fast", "external", "lockstep")
 #: Interpreter hand-over interval between threads while recording, s (Python's default: 5 ms): the
 #: writer thread must hand the interpreter back within a fraction of a step.
 SWITCH_INTERVAL_S = 1e-4
@@ -80,7 +80,7 @@ class ParameterSpec:
 #: The node's parameters (the drive limits' defaults come from the config: see _declare_parameters).
 PARAMETERS = (
     ParameterSpec("config", DEFAULT_SCENARIO, "scenario YAML (a path, or a packaged name); fixed at start"),
-    ParameterSpec("time_mode", "realtime", "realtime | fast | external; fixed at start"),
+    ParameterSpec("time_mode", "realtime", "realtime | fast | external | lockstep; fixed at start"),
     ParameterSpec("real_time_factor", 1.0, "pace in realtime mode (simulated s per wall s)", 0.01, 100.0, True),
     ParameterSpec("physics_rate", 1000.0, "Hz, fixed physics step; fixed at start", 10.0, 20000.0),
     ParameterSpec("publish_rate", 100.0, "Hz of simulated time, output rate (at most physics_rate)", 0.1, 20000.0, True),
@@ -91,6 +91,8 @@ PARAMETERS = (
                   "(steadier step times, costs one core); fixed at start"),
     ParameterSpec("command_timeout", 0.5, "s, a velocity command older than this brings the drive to rest", 0.001,
                   3600.0, True),
+    ParameterSpec("lockstep_timeout", 1.0, "wall s, lockstep mode: how long a publish period waits for a command "
+                  "before going on with the last one", 0.001, 3600.0, True),
     ParameterSpec("max_speed", None, "m/s, drive speed limit (default from the config)", 1e-6, 10.0, True),
     ParameterSpec("max_accel", None, "m/s^2, drive acceleration limit (default from the config)", 1e-6, 1000.0, True),
 )
@@ -175,6 +177,8 @@ class PlantNode(Node):
                 loop.set_publish_rate(min(float(value), self.settings.physics_rate_hz))
             elif name == "marker_rate":
                 loop.marker_period_s = 1.0 / float(value)
+            elif name == "lockstep_timeout":
+                loop.lockstep_timeout_s = float(value)
             elif name == "command_timeout":
                 plant.shaper.timeout_s = float(value)
             elif name == "max_speed":

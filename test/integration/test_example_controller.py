@@ -22,9 +22,10 @@ class InsertionController:
         self._command.publish(Float64(data=max(-self.max_speed_m_s, min(self.max_speed_m_s, speed))))
 
 
-# realtime: a closed loop through ROS needs the plant paced to the controller (in fast mode the
-# plant outruns it and the loop overshoots; for lock-step co-simulation use time_mode external).
-@pytest.mark.flex_plant(parameters={"time_mode": "realtime", "config": "insertion_arc_mu05.yaml"})
+# lockstep: the plant simulates each publish period once the controller has answered the last one,
+# so the loop runs as fast as both sides can and every run is the same (in fast mode the plant
+# would outrun the controller).
+@pytest.mark.flex_plant(parameters={"time_mode": "lockstep", "config": "insertion_arc_mu05.yaml"})
 def test_controller_reaches_10_mm_without_overshoot(flex_plant):
     client = flex_plant.client                      # the test's node, spun in the background
     joints = client.subscribe("joint_states", JointState)

@@ -1,0 +1,62 @@
+"""time_mode lockstep: a publish period is simulated only once a command has answered the last
+outputs (or after lockstep_timeout), so a closed loop runs as fast as both sides can and two runs
+are identical bit for bit."""
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from flex_instrument_sim.ros.messages import time_of
+from flex_instrument_sim.testing import plant_session
+
+LOCKSTEP = {"time_mode": "lockstep", "publish_rate": 100.0, "config": "insertion_arc_mu05.yaml"}
+
+
+class VelocityLoop:
+    """v = gain (target - x), limited: one velocity command per joint_states message."""
+
+    def __init__(self, node, target_m: float = 0.010, gain_1_s: float = 5.0, max_speed_m_s: float = 0.05):
+        self.target_m, self.gain_1_s, self.max_speed_m_s = target_m, gain_1_s, max_speed_m_s
+        self.command = node.create_publisher(Float64, "insertion/velocity_cmd", 10)
+        node.create_subscription(JointState, "joint_states", self._on_joints, 10)
+
+    def _on_joints(self, message: JointState) -> None:
+        speed = self.gain_1_s * (self.target_m - message.position[0])
+        self.command.publish(Float64(data=max(-self.max_speed_m_s, min(self.max_speed_m_s, speed))))
+
+
+def _closed_loop_run() -> list[tuple]:
+    """1 s of simulated time of the velocity loop against a lockstep plant."""
+    with plant_session({**LOCKSTEP, "lockstep_timeout": 30.0}) as session:
+        client = session.client
+        joints = client.subscribe("joint_states", JointState)
+        loop = VelocityLoop(client.node)
+        client.publish("insertion/velocity_cmd", Float64(data=0.0))  # answers the initial outputs
+        joints.wait_for(lambda m: time_of(m.header.stamp) >= 1.0, timeout_s=60.0)
+        del loop
+        assert session.node.loop.lockstep_timeouts == 0
+        return [(time_of(m.header.stamp), m.position[0], m.velocity[0], m.effort[0]) for m in joints.messages
+                if time_of(m.header.stamp) <= 1.0]
+
+
+def test_a_closed_loop_in_lockstep_is_identical_bit_for_bit_and_moves_every_period():
+    first, second = _closed_loop_run(), _closed_loop_run()
+    assert first == second
+    times = [t for t, *_ in first]
+    assert len(times) >= 100 and all(abs(b - a - 0.01) < 1e-9 for a, b in zip(times, times[1:]))
+    assert first[-1][1] > 0.001  # the controller's commands moved the drive
+
+
+def test_without_a_command_each_period_waits_for_the_timeout_counts_it_and_warns():
+    with plant_session({**LOCKSTEP, "lockstep_timeout": 0.05}) as session:
+        client = session.client
+        diagnostics = client.subscribe("diagnostics", DiagnosticArray)
+        clock = client.subscribe("/clock", Clock)
+        report = diagnostics.wait_for(lambda m: m.status[0].level == DiagnosticStatus.WARN, timeout_s=10.0)
+        values = {kv.key: kv.value for kv in report.status[0].values}
+        assert int(values["lockstep_timeouts"]) >= 5
+        assert "lockstep" in report.status[0].message
+        # Each period of 10 ms of simulated time waited 50 ms of wall time: about 0.2x real time.
+        assert float(values["real_time_factor"]) < 0.3
+        clock.wait_for(lambda m: time_of(m.clock) > 0.0, timeout_s=5.0)
