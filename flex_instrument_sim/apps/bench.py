@@ -184,6 +184,36 @@ def bench_fast() -> float:
     return simulated / wall
 
 
+def bench_lockstep(seconds: float) -> float:
+    """Simulated over wall time in lockstep mode on the paper's arc case (publishing at 100 Hz)
+    with a Python controller in this process answering every joint_states with the paper's
+    insertion as a position command."""
+    domain = isolated_domain_id()
+    plant = SubprocessPlant({"time_mode": "lockstep", "publish_rate": 100.0}, domain)
+    client = RosClient(domain)
+    profile = InsertionProfile(1.0)
+    try:
+        command = client.publisher(port("position_cmd").topic, Float64)
+        joints = client.node.create_subscription(
+            JointState, client.name(port("joint_states").topic),
+            lambda m: command.publish(Float64(data=profile.setpoint(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9).value)),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        wait_until(lambda: joints.get_publisher_count() > 0, 60.0, "the plant's joint_states")
+        diagnostics = client.subscribe(port("diagnostics").topic, DiagnosticArray, timeout_s=60.0)
+        command.publish(Float64(data=0.0))  # answers the outputs published before the controller was there
+        first = diagnostics.wait_for(after=len(diagnostics), timeout_s=10.0)
+        started = time.monotonic()
+        while time.monotonic() - started < seconds:
+            time.sleep(0.5)
+        last = diagnostics.wait_for(after=len(diagnostics), timeout_s=10.0)
+    finally:
+        client.close()
+        plant.stop()
+    simulated = float(_diagnostics(last)["simulated_time_s"]) - float(_diagnostics(first)["simulated_time_s"])
+    wall = diagnostics.arrivals_s[diagnostics.messages.index(last)] - diagnostics.arrivals_s[diagnostics.messages.index(first)]
+    return simulated / wall
+
+
 def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1000.0) -> None:
     """A recording as the plant writes it, made offline: the paper's insertion for `seconds`,
     every output at rate_hz, one position command per output."""
@@ -234,6 +264,7 @@ def run(seconds: float) -> int:
     median_ms, p99_ms = bench_latency()
     print(f"latency position_cmd->joint_states median_ms={median_ms:.2f} p99_ms={p99_ms:.2f} n=200", flush=True)
     print(f"fast publish_hz=100 rtf={bench_fast():.1f}", flush=True)
+    print(f"lockstep publish_hz=100 controller=python rtf={bench_lockstep(min(seconds, 20.0)):.1f}", flush=True)
     messages, wall = bench_report()
     print(f"report simulated_s=100 rate_hz=1000 messages={messages} wall_s={wall:.1f}", flush=True)
     return 0
