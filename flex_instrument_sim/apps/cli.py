@@ -187,8 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     report.set_defaults(run=run_report)
     demo = commands.add_parser("demo", help="plant and driver together on the packaged default, recorded and reported")
     demo.add_argument("--out", required=True, help="output folder (run.mcap, report/)")
-    demo.add_argument("--time-mode", choices=["fast", "realtime"], default="fast",
-                      help="fast: about 10 s; realtime: the insertion's 101 s")
+    demo.add_argument("--time-mode", choices=["lockstep", "fast", "realtime"], default="lockstep",
+                      help="lockstep: the plant waits for the driver's command each period (as fast as both go); "
+                           "fast: the plant runs ahead of the driver; realtime: the insertion's 101 s")
     demo.set_defaults(run=run_demo)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])

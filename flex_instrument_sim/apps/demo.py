@@ -13,7 +13,7 @@ from pathlib import Path
 from ..ros.graph import SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
 
 
-def run(out: Path, time_mode: str = "fast", profile: tuple[str, ...] = ("insertion",)) -> int:
+def run(out: Path, time_mode: str = "lockstep", profile: tuple[str, ...] = ("insertion",)) -> int:
     out.mkdir(parents=True, exist_ok=True)
     recording = out / "run.mcap"
     recording.unlink(missing_ok=True)
