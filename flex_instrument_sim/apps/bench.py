@@ -51,8 +51,9 @@ class RealtimeResult:
 
     def line(self) -> str:
         share = 100.0 * self.deadline_misses / max(self.steps, 1)
-        return (f"realtime physics_hz=1000 publish_hz=1000 commands_hz=1000 steps={self.steps} deadline_misses={self.deadline_misses} "
-                f"({share:.3f} %) simulated_behind_wall_ms={self.simulated_behind_wall_ms:.3f}")
+        return (f"realtime physics_hz=1000 publish_hz=1000 commands_hz=1000 steps={self.steps} "
+                f"deadline_misses={self.deadline_misses} ({share:.3f} %) "
+                f"simulated_behind_wall_ms={self.simulated_behind_wall_ms:.3f}")
 
 
 def _sink(client: RosClient, streamed: list[Port]) -> Node:
@@ -62,7 +63,7 @@ def _sink(client: RosClient, streamed: list[Port]) -> Node:
     for port_ in streamed:
         subscription = sink.create_subscription(message_class(port_.type_name), client.name(port_.topic), lambda _: None,
                                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-        wait_until(lambda: subscription.get_publisher_count() > 0, 30.0, f"a publisher matched on {port_.topic}")
+        wait_until(subscription.get_publisher_count, 30.0, f"a publisher matched on {port_.topic}")
     return sink
 
 
@@ -138,14 +139,15 @@ def bench_latency(trials: int = 200) -> tuple[float, float]:
         joints.wait_for(timeout_s=10.0)
         target = 0.0
         for trial in range(trials):
-            rest = joints.wait_for(lambda m: abs(m.position[0] - target) < 1e-12 and abs(m.velocity[0]) < 1e-12,
+            rest = joints.wait_for(lambda m, target=target: abs(m.position[0] - target) < 1e-12
+                                   and abs(m.velocity[0]) < 1e-12,
                                    after=max(len(joints) - 1, 0), timeout_s=10.0)
             # At rest the prescribed position is exact: the first sample that differs reflects the command.
             seen = len(joints)
             target = 0.001 if trial % 2 == 0 else 0.0
             sent = time.monotonic()
             command.publish(Float64(data=target))
-            moved = joints.wait_for(lambda m: m.position[0] != rest.position[0], after=seen, timeout_s=5.0)
+            moved = joints.wait_for(lambda m, rest=rest: m.position[0] != rest.position[0], after=seen, timeout_s=5.0)
             latencies.append((joints.arrivals_s[joints.messages.index(moved, seen)] - sent) * 1e3)
     finally:
         client.close()

@@ -18,8 +18,16 @@ from ..core.simulation import TimeSeries, run_scenario
 
 #: The paper's cases (packaged configs), in the order the report uses them.
 PAPER_CASES = (
-    "insertion_arc_mu0", "insertion_arc_mu05", "insertion_bezier_mu0", "fine_arc_mu02",
-    "fine_bezier_mu02", "fine_bezier_mu05", "fine_bezier_mu10", "fine_ss_mu05", "fine_kevlar_mu05", "fine_nylon_mu05",
+    "insertion_arc_mu0",
+    "insertion_arc_mu05",
+    "insertion_bezier_mu0",
+    "fine_arc_mu02",
+    "fine_bezier_mu02",
+    "fine_bezier_mu05",
+    "fine_bezier_mu10",
+    "fine_ss_mu05",
+    "fine_kevlar_mu05",
+    "fine_nylon_mu05",
 )
 
 
@@ -40,8 +48,9 @@ def _run_case(name: str, out: Path, until_s: Optional[float]) -> CaseResult:
     return CaseResult(scenario, series, summary)
 
 
-def run_cases(out: Path, jobs: int = 1, until_s: Optional[float] = None,
-              progress: Optional[Callable[[str, dict], None]] = None) -> dict[str, CaseResult]:
+def run_cases(
+    out: Path, jobs: int = 1, until_s: Optional[float] = None, progress: Optional[Callable[[str, dict], None]] = None
+) -> dict[str, CaseResult]:
     """Run every paper case into out/<case>/ (jobs in parallel processes); until_s cuts each run
     short (for a quick look; the report then says so). progress(case, summary) after each."""
     results: dict[str, CaseResult] = {}
@@ -73,23 +82,74 @@ def _paper_figures(results: dict[str, CaseResult], out: Path) -> list[tuple[str,
         return out / file
 
     arc, arc_mu05, bezier = case("insertion_arc_mu0"), case("insertion_arc_mu05"), case("insertion_bezier_mu0")
-    figures.node_paths(arc.series, arc.scenario.tube, add("fig07_arc_node_paths.png", "Fig. 7: paths of the two distal nodes and their wall forces, 90 deg arc, mu = 0"), "Fig. 7: arc, mu = 0")
-    figures.distal_forces(arc.series, add("fig08_arc_distal_forces.png", "Fig. 8: force magnitude at the four distal nodes, arc, mu = 0"), "Fig. 8: arc, mu = 0")
-    figures.node_paths(bezier.series, bezier.scenario.tube, add("fig09_bezier_node_paths.png", "Fig. 9: distal node paths and forces, Bezier tube, mu = 0"), "Fig. 9: Bezier, mu = 0")
-    figures.distal_forces(bezier.series, add("fig10_bezier_distal_forces.png", "Fig. 10: force at the four distal nodes, Bezier tube, mu = 0"), "Fig. 10: Bezier, mu = 0")
-    figures.final_forces(bezier.series, bezier.scenario.tube, add("fig11_bezier_final_forces.png", "Fig. 11: force at every node after full insertion, Bezier tube"), "Fig. 11: Bezier, full insertion")
-    figures.wall_force(arc.series, add("fig12_arc_wall_force_mu0.png", "Fig. 12: total wall force, arc, mu = 0"), "Fig. 12: arc, mu = 0")
-    figures.wall_force(arc_mu05.series, add("fig13_arc_wall_force_mu05.png", "Fig. 13: total wall force, arc, mu = 0.5"), "Fig. 13: arc, mu = 0.5")
-    figures.wall_force(bezier.series, add("fig14_bezier_wall_force_mu0.png", "Fig. 14: total wall force, Bezier tube, mu = 0"), "Fig. 14: Bezier, mu = 0")
+    figures.node_paths(
+        arc.series,
+        arc.scenario.tube,
+        add("fig07_arc_node_paths.png", "Fig. 7: paths of the two distal nodes and their wall forces, 90 deg arc, mu = 0"),
+        "Fig. 7: arc, mu = 0",
+    )
+    figures.distal_forces(
+        arc.series,
+        add("fig08_arc_distal_forces.png", "Fig. 8: force magnitude at the four distal nodes, arc, mu = 0"),
+        "Fig. 8: arc, mu = 0",
+    )
+    figures.node_paths(
+        bezier.series,
+        bezier.scenario.tube,
+        add("fig09_bezier_node_paths.png", "Fig. 9: distal node paths and forces, Bezier tube, mu = 0"),
+        "Fig. 9: Bezier, mu = 0",
+    )
+    figures.distal_forces(
+        bezier.series,
+        add("fig10_bezier_distal_forces.png", "Fig. 10: force at the four distal nodes, Bezier tube, mu = 0"),
+        "Fig. 10: Bezier, mu = 0",
+    )
+    figures.final_forces(
+        bezier.series,
+        bezier.scenario.tube,
+        add("fig11_bezier_final_forces.png", "Fig. 11: force at every node after full insertion, Bezier tube"),
+        "Fig. 11: Bezier, full insertion",
+    )
+    figures.wall_force(
+        arc.series, add("fig12_arc_wall_force_mu0.png", "Fig. 12: total wall force, arc, mu = 0"), "Fig. 12: arc, mu = 0"
+    )
+    figures.wall_force(
+        arc_mu05.series,
+        add("fig13_arc_wall_force_mu05.png", "Fig. 13: total wall force, arc, mu = 0.5"),
+        "Fig. 13: arc, mu = 0.5",
+    )
+    figures.wall_force(
+        bezier.series,
+        add("fig14_bezier_wall_force_mu0.png", "Fig. 14: total wall force, Bezier tube, mu = 0"),
+        "Fig. 14: Bezier, mu = 0",
+    )
     fine = sine_window(case("fine_arc_mu02").scenario, case("fine_arc_mu02").series)
     if fine is not None:
-        figures.hysteresis_loops([("mu = 0.2", fine.x_in_m, fine.x_out_m)], add("fig15_arc_hysteresis.png", "Fig. 15: tip travel against input displacement, arc, mu = 0.2"), "Fig. 15: arc, mu = 0.2")
-        figures.velocities(fine.time_s, fine.v_in_m_s, fine.v_out_m_s, add("fig16_arc_velocities.png", "Fig. 16: input and output velocity (stick-slip), arc, mu = 0.2"), "Fig. 16: arc, mu = 0.2")
+        figures.hysteresis_loops(
+            [("mu = 0.2", fine.x_in_m, fine.x_out_m)],
+            add("fig15_arc_hysteresis.png", "Fig. 15: tip travel against input displacement, arc, mu = 0.2"),
+            "Fig. 15: arc, mu = 0.2",
+        )
+        figures.velocities(
+            fine.time_s,
+            fine.v_in_m_s,
+            fine.v_out_m_s,
+            add("fig16_arc_velocities.png", "Fig. 16: input and output velocity (stick-slip), arc, mu = 0.2"),
+            "Fig. 16: arc, mu = 0.2",
+        )
     for file, caption, title, members in (
-        ("fig17_bezier_hysteresis_mu.png", "Fig. 17: hysteresis in the Bezier tube for mu = 0.2, 0.5, 1.0", "Fig. 17: Bezier, effect of mu",
-         (("mu = 0.2", "fine_bezier_mu02"), ("mu = 0.5", "fine_bezier_mu05"), ("mu = 1.0", "fine_bezier_mu10"))),
-        ("fig18_arc_hysteresis_materials.png", "Fig. 18: hysteresis for SS, Kevlar and nylon, arc, mu = 0.5", "Fig. 18: arc, mu = 0.5, materials",
-         (("stainless steel", "fine_ss_mu05"), ("Kevlar", "fine_kevlar_mu05"), ("nylon", "fine_nylon_mu05"))),
+        (
+            "fig17_bezier_hysteresis_mu.png",
+            "Fig. 17: hysteresis in the Bezier tube for mu = 0.2, 0.5, 1.0",
+            "Fig. 17: Bezier, effect of mu",
+            (("mu = 0.2", "fine_bezier_mu02"), ("mu = 0.5", "fine_bezier_mu05"), ("mu = 1.0", "fine_bezier_mu10")),
+        ),
+        (
+            "fig18_arc_hysteresis_materials.png",
+            "Fig. 18: hysteresis for SS, Kevlar and nylon, arc, mu = 0.5",
+            "Fig. 18: arc, mu = 0.5, materials",
+            (("stainless steel", "fine_ss_mu05"), ("Kevlar", "fine_kevlar_mu05"), ("nylon", "fine_nylon_mu05")),
+        ),
     ):
         windows = [(label, sine_window(case(name).scenario, case(name).series)) for label, name in members]
         loops = [(label, w.x_in_m, w.x_out_m) for label, w in windows if w is not None]
@@ -121,21 +181,47 @@ def _comparison_rows(results: dict[str, CaseResult]) -> list[tuple[str, str, str
     materials = [backlash(n) for n in ("fine_ss_mu05", "fine_kevlar_mu05", "fine_nylon_mu05")]
     rows = [
         ("Fig. 8: peak force, four distal nodes, arc, mu = 0", "about 3.5e-4 N", _fmt(distal_peak("insertion_arc_mu0"), "N")),
-        ("Fig. 10: peak force, four distal nodes, Bezier, mu = 0", "about 8e-3 N", _fmt(distal_peak("insertion_bezier_mu0"), "N")),
-        ("Fig. 12: peak wall force Fx, Fy (absolute), arc, mu = 0", "a few 1e-3 N",
-         f"{s['insertion_arc_mu0']['peak_wall_force_x_n']:.3g} N, {s['insertion_arc_mu0']['peak_wall_force_y_n']:.3g} N"),
-        ("Fig. 13: peak wall force Fx, Fy (absolute), arc, mu = 0.5", "up to about 2e-2 N",
-         f"{s['insertion_arc_mu05']['peak_wall_force_x_n']:.3g} N, {s['insertion_arc_mu05']['peak_wall_force_y_n']:.3g} N"),
-        ("Fig. 14: peak wall force Fx, Fy (absolute), Bezier, mu = 0", "up to about 3e-2 N",
-         f"{s['insertion_bezier_mu0']['peak_wall_force_x_n']:.3g} N, {s['insertion_bezier_mu0']['peak_wall_force_y_n']:.3g} N"),
-        ("Maximum bending stress, arc (SS, R = 0.5 m)", f"E d / (2R) = {bent_stress / 1e6:.0f} MPa (bent wire)",
-         _fmt(s["insertion_arc_mu0"]["max_bending_stress_pa"] / 1e6, "MPa")),
-        ("Maximum bending stress, Bezier tube", "not given", _fmt(s["insertion_bezier_mu0"]["max_bending_stress_pa"] / 1e6, "MPa")),
-        ("Fig. 15: backlash, arc, mu = 0.2", f"a dead band below 2 a theta = {clearance_bound_mm:.1f} mm", _fmt(backlash("fine_arc_mu02"), "mm")),
-        ("Fig. 17: backlash, Bezier, mu = 0.2 / 0.5 / 1.0", "wider as mu grows",
-         " / ".join(_fmt(b, "mm") for b in mu_loops)),
-        ("Fig. 18: backlash, SS / Kevlar / nylon, arc, mu = 0.5", "nearly the same",
-         " / ".join(_fmt(b, "mm") for b in materials)),
+        (
+            "Fig. 10: peak force, four distal nodes, Bezier, mu = 0",
+            "about 8e-3 N",
+            _fmt(distal_peak("insertion_bezier_mu0"), "N"),
+        ),
+        (
+            "Fig. 12: peak wall force Fx, Fy (absolute), arc, mu = 0",
+            "a few 1e-3 N",
+            f"{s['insertion_arc_mu0']['peak_wall_force_x_n']:.3g} N, {s['insertion_arc_mu0']['peak_wall_force_y_n']:.3g} N",
+        ),
+        (
+            "Fig. 13: peak wall force Fx, Fy (absolute), arc, mu = 0.5",
+            "up to about 2e-2 N",
+            f"{s['insertion_arc_mu05']['peak_wall_force_x_n']:.3g} N, {s['insertion_arc_mu05']['peak_wall_force_y_n']:.3g} N",
+        ),
+        (
+            "Fig. 14: peak wall force Fx, Fy (absolute), Bezier, mu = 0",
+            "up to about 3e-2 N",
+            f"{s['insertion_bezier_mu0']['peak_wall_force_x_n']:.3g} N, {s['insertion_bezier_mu0']['peak_wall_force_y_n']:.3g} N",
+        ),
+        (
+            "Maximum bending stress, arc (SS, R = 0.5 m)",
+            f"E d / (2R) = {bent_stress / 1e6:.0f} MPa (bent wire)",
+            _fmt(s["insertion_arc_mu0"]["max_bending_stress_pa"] / 1e6, "MPa"),
+        ),
+        (
+            "Maximum bending stress, Bezier tube",
+            "not given",
+            _fmt(s["insertion_bezier_mu0"]["max_bending_stress_pa"] / 1e6, "MPa"),
+        ),
+        (
+            "Fig. 15: backlash, arc, mu = 0.2",
+            f"a dead band below 2 a theta = {clearance_bound_mm:.1f} mm",
+            _fmt(backlash("fine_arc_mu02"), "mm"),
+        ),
+        ("Fig. 17: backlash, Bezier, mu = 0.2 / 0.5 / 1.0", "wider as mu grows", " / ".join(_fmt(b, "mm") for b in mu_loops)),
+        (
+            "Fig. 18: backlash, SS / Kevlar / nylon, arc, mu = 0.5",
+            "nearly the same",
+            " / ".join(_fmt(b, "mm") for b in materials),
+        ),
     ]
     return rows
 
@@ -166,16 +252,27 @@ def write_report(results: dict[str, CaseResult], out: Path, cut_short_s: Optiona
     lines += [
         "Khatait et al., IMECE 2011: insertion of a flexible instrument into a rigid tube (90 deg arc and",
         "a two-bend Bezier tube) and fine manipulation with a sine input. Each case's own folder holds its",
-        "time series (CSV), summary.json and figures.", "",
-        "## This model beside the paper", "",
-        "| quantity | paper | this model |", "| --- | --- | --- |",
+        "time series (CSV), summary.json and figures.",
+        "",
+        "## This model beside the paper",
+        "",
+        "| quantity | paper | this model |",
+        "| --- | --- | --- |",
     ]
     lines += [f"| {q} | {p} | {m} |" for q, p, m in _comparison_rows(results)]
     lines += ["", _distal_force_note(results)]
-    lines += ["", "## Cases", "", "| case | description | simulated s | wall s | real-time factor |", "| --- | --- | --- | --- | --- |"]
+    lines += [
+        "",
+        "## Cases",
+        "",
+        "| case | description | simulated s | wall s | real-time factor |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for name, r in results.items():
-        lines.append(f"| [{name}]({name}/summary.json) | {r.scenario.description} | {r.summary['simulated_s']:.1f} | "
-                     f"{r.summary['wall_time_s']:.1f} | {r.summary['real_time_factor']:.1f} |")
+        lines.append(
+            f"| [{name}]({name}/summary.json) | {r.scenario.description} | {r.summary['simulated_s']:.1f} | "
+            f"{r.summary['wall_time_s']:.1f} | {r.summary['real_time_factor']:.1f} |"
+        )
     lines += ["", "## Figures", ""]
     for file, caption in drawn:
         lines += [f"### {caption}", "", f"![{caption}]({file})", ""]

@@ -203,7 +203,7 @@ class SubprocessPlant:
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.output, _ = self.process.communicate()
-            raise HarnessTimeout(f"the plant did not end within {timeout_s:g} s of signal {signum}")
+            raise HarnessTimeout(f"the plant did not end within {timeout_s:g} s of signal {signum}") from None
         return self.process.returncode
 
 

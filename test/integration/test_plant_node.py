@@ -176,10 +176,10 @@ def _external_run() -> list[tuple]:
             if tick == 5:
                 accepted = node.accepted_commands
                 client.publish("insertion/position_cmd", Float64(data=0.003))
-                wait_until(lambda: node.accepted_commands > accepted, 5.0, "the command to arrive")
+                wait_until(lambda accepted=accepted: node.accepted_commands > accepted, 5.0, "the command to arrive")
             target = tick * 0.01
 
-            def at_target(message):
+            def at_target(message, target=target):
                 return abs(time_of(message.header.stamp) - target) < 1e-9
 
             clock.publish(Clock(clock=stamp(target)))

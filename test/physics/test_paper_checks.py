@@ -8,8 +8,18 @@ import pytest
 from flex_instrument_sim.analysis.metrics import hysteresis
 from flex_instrument_sim.core.config import load_scenario
 from flex_instrument_sim.physics import (
-    PAPER_MATERIALS, Arc, ConstantTipForce, DriveSetpoint, InitialShape, InitialState, Instrument,
-    InstrumentInTube, Line, SolverSettings, Tube, WireSection,
+    PAPER_MATERIALS,
+    Arc,
+    ConstantTipForce,
+    DriveSetpoint,
+    InitialShape,
+    InitialState,
+    Instrument,
+    InstrumentInTube,
+    Line,
+    SolverSettings,
+    Tube,
+    WireSection,
 )
 from flex_instrument_sim.core.simulation import run_scenario
 
@@ -17,11 +27,14 @@ from flex_instrument_sim.core.simulation import run_scenario
 ARC_THETA = math.pi / 2
 
 
-@pytest.mark.parametrize("mu, ratio", [
-    (0.2, 1.3691),
-    (0.5, 2.1933),
-    (1.0, 4.8105),
-])
+@pytest.mark.parametrize(
+    "mu, ratio",
+    [
+        (0.2, 1.3691),
+        (0.5, 2.1933),
+        (1.0, 4.8105),
+    ],
+)
 def test_capstan_pulling_force_ratio(mu, ratio, paper_contact, coulomb):
     """A nylon wire (EI/(T R^2) ~ 1e-3) pulled slowly back around a 90 deg arc against a tip load
     T_out: the pulling force is T_out exp(mu theta), within 2 %.
@@ -37,7 +50,10 @@ def test_capstan_pulling_force_ratio(mu, ratio, paper_contact, coulomb):
     tube = Tube([Line(entry_m), Arc(radius_m, -ARC_THETA), Line(0.2)], 2e-3, 2.5e-3)
     tension = 1.0
     model = InstrumentInTube(
-        Instrument(0.75, 150, nylon), tube, paper_contact, coulomb(mu, 1e4),
+        Instrument(0.75, 150, nylon),
+        tube,
+        paper_contact,
+        coulomb(mu, 1e4),
         tip_load=ConstantTipForce((0.0, -tension)),
         initial=InitialState(InitialShape.CENTRE_LINE, entry_m + radius_m * ARC_THETA + exit_m),
         material_damping_s=1e-4,
@@ -53,8 +69,10 @@ def test_capstan_pulling_force_ratio(mu, ratio, paper_contact, coulomb):
 @pytest.fixture(scope="module")
 def arc_insertion():
     """The paper's frictionless insertion into the 90 deg arc at dt = 1 ms and 0.25 ms (mu 0.5)."""
-    return {dt: run_scenario(load_scenario("insertion_arc_mu05.yaml", overrides={"solver": {"time_step_s": dt}}))
-            for dt in (1e-3, 2.5e-4)}
+    return {
+        dt: run_scenario(load_scenario("insertion_arc_mu05.yaml", overrides={"solver": {"time_step_s": dt}}))
+        for dt in (1e-3, 2.5e-4)
+    }
 
 
 def test_frictionless_insertion_force_is_the_bending_energy_per_length():
@@ -123,7 +141,9 @@ def test_backlash_nearly_independent_of_the_material(arc_backlash):
     """Paper Fig. 18: SS, Kevlar and nylon within 20 % at mu = 0.5; E scaled by 10 changes nothing."""
     steel = arc_backlash[0.5]
     for material in ("kevlar", "nylon"):
-        assert _backlash("fine_arc_mu02.yaml", friction={"mu": 0.5}, instrument={"material": material}) == pytest.approx(steel, rel=0.20)
+        assert _backlash("fine_arc_mu02.yaml", friction={"mu": 0.5}, instrument={"material": material}) == pytest.approx(
+            steel, rel=0.20
+        )
     stiffer = _backlash("fine_arc_mu02.yaml", friction={"mu": 0.5}, instrument={"stiffness_scale": 10.0})
     assert stiffer == pytest.approx(steel, rel=0.10)
 
@@ -133,8 +153,14 @@ def test_a_step_that_does_not_converge_is_retried_in_substeps_and_never_accepted
     steel = WireSection.round_wire(PAPER_MATERIALS["stainless_steel"], 0.5e-3)
 
     def model(**solver):
-        return InstrumentInTube(Instrument(1.0, 10, steel), tube, paper_contact, coulomb(0.5, 1e3),
-                                solver=SolverSettings(**solver), initial=InitialState(InitialShape.CENTRE_LINE, 0.5))
+        return InstrumentInTube(
+            Instrument(1.0, 10, steel),
+            tube,
+            paper_contact,
+            coulomb(0.5, 1e3),
+            solver=SolverSettings(**solver),
+            initial=InitialState(InitialShape.CENTRE_LINE, 0.5),
+        )
 
     strict = model(max_iterations=6)
     strict.step(DriveSetpoint.position(0.502), 1e-3)  # a 2 mm jump in one millisecond

@@ -69,7 +69,8 @@ def test_unknown_material_lists_the_known_ones(tmp_path):
 
 
 def test_tube_that_is_not_tangent_continuous_is_refused_naming_the_segment(tmp_path):
-    text = "tube: {segments: [{line: {length_m: 0.1}}, {bezier: {control_points_m: [[0.1, 0.0], [0.1, 0.1], [0.2, 0.1], [0.3, 0.1]]}}]}"
+    text = ("tube: {segments: [{line: {length_m: 0.1}}, "
+            "{bezier: {control_points_m: [[0.1, 0.0], [0.1, 0.1], [0.2, 0.1], [0.3, 0.1]]}}]}")
     message = _refusal(tmp_path, text)
     assert "tube segment 1 (bezier): not tangent-continuous" in message and "90 deg" in message
 
@@ -112,8 +113,9 @@ def test_yaml_that_is_not_a_scenario_mapping_is_refused_naming_the_line(tmp_path
 
 def test_instrument_must_fit_in_the_tube(tmp_path):
     message = _refusal(tmp_path, "instrument: {diameter_m: 0.010}")
-    assert message.endswith("instrument.diameter_m = 0.01 must be smaller than tube.inner_diameter_m = 0.004: "
-                            "the instrument must fit in the tube")
+    assert message.endswith(
+        "instrument.diameter_m = 0.01 must be smaller than tube.inner_diameter_m = 0.004: the instrument must fit in the tube"
+    )
     message = _refusal(tmp_path, "tube: {outer_diameter_m: 0.003}")
     assert "tube.outer_diameter_m = 0.003 must be larger than inner_diameter_m = 0.004" in message
 
@@ -121,18 +123,26 @@ def test_instrument_must_fit_in_the_tube(tmp_path):
 def test_drive_profile_must_stay_in_the_insertion_range(tmp_path):
     assert load_scenario("insertion_arc_mu0").limits.max_insertion_m == pytest.approx(1.1)  # 1 m wire + 0.1 m line
     message = _refusal(tmp_path, "drive: {profile: [{insertion: {distance_m: 50.0}}]}")
-    assert message.endswith("drive.profile[0] (insertion) reaches 50 m, outside the insertion range: allowed "
-                            "[-0.1, 1.1] m (drive.min_insertion_m .. drive.max_insertion_m; max_insertion_m not "
-                            "given: the instrument's length 1 m plus the tube's 0.1 m entrance straight, the farthest "
-                            "the guided proximal end can go)")
-    message = _refusal(tmp_path, "drive: {profile: [{insertion: {distance_m: 1.0}}, {hold: {duration_s: 1.0}}, "
-                                 "{sine: {amplitude_m: 0.2}}]}")
+    assert message.endswith(
+        "drive.profile[0] (insertion) reaches 50 m, outside the insertion range: allowed "
+        "[-0.1, 1.1] m (drive.min_insertion_m .. drive.max_insertion_m; max_insertion_m not "
+        "given: the instrument's length 1 m plus the tube's 0.1 m entrance straight, the farthest "
+        "the guided proximal end can go)"
+    )
+    message = _refusal(
+        tmp_path, "drive: {profile: [{insertion: {distance_m: 1.0}}, {hold: {duration_s: 1.0}}, {sine: {amplitude_m: 0.2}}]}"
+    )
     assert "drive.profile[2] (sine) reaches 1.2 m" in message
-    message = _refusal(tmp_path, "drive: {max_insertion_m: 1.5, profile: [{insertion: {distance_m: 1.0}}, "
-                                 "{force: {duration_s: 1.0, force_n: 0.5}}, "  # not bounded: skipped
-                                 "{velocity: {duration_s: 20.0, speed_m_s: -0.1}}]}")
-    assert message.endswith("drive.profile[2] (velocity) reaches -1 m, outside the insertion range: allowed "
-                            "[-0.1, 1.5] m (drive.min_insertion_m .. drive.max_insertion_m)")
+    message = _refusal(
+        tmp_path,
+        "drive: {max_insertion_m: 1.5, profile: [{insertion: {distance_m: 1.0}}, "
+        "{force: {duration_s: 1.0, force_n: 0.5}}, "  # not bounded: skipped
+        "{velocity: {duration_s: 20.0, speed_m_s: -0.1}}]}",
+    )
+    assert message.endswith(
+        "drive.profile[2] (velocity) reaches -1 m, outside the insertion range: allowed "
+        "[-0.1, 1.5] m (drive.min_insertion_m .. drive.max_insertion_m)"
+    )
     message = _refusal(tmp_path, "initial: {insertion_m: 1.5}")
     assert "initial.insertion_m = 1.5 is outside the insertion range" in message
 
@@ -147,19 +157,24 @@ def test_extends_finds_a_file_next_to_it_first_then_a_packaged_name(tmp_path):
     mine = load_scenario(_write(tmp_path, "extends: insertion_arc_mu0.yaml\nname: mine\n"))
     assert mine.friction.kinetic_coefficient == 0.3  # the file next to it, not the packaged one
     message = _load_error(_write(tmp_path, "extends: nope.yaml\nname: mine\n"))
-    assert message == (f"{tmp_path / 'case.yaml'}: extends = 'nope.yaml' is neither a file relative to it "
-                       f"({tmp_path / 'nope.yaml'}) nor a packaged scenario (in {packaged_config_dir()})")
+    assert message == (
+        f"{tmp_path / 'case.yaml'}: extends = 'nope.yaml' is neither a file relative to it "
+        f"({tmp_path / 'nope.yaml'}) nor a packaged scenario (in {packaged_config_dir()})"
+    )
 
 
-@pytest.mark.parametrize("content, expected", [
-    (b"\x89PNG\r\n\x1a\n\x00\x00", "is not a text YAML file (byte 0x89 at offset 0"),
-    (b"name: [x\n", "not valid YAML at line 2, column 1"),
-    (b"- name: x\n", "line 1: the top level is a list"),
-    (b"", "is empty"),
-    (b"extends: insertion_arc_mu0\ninstrument: {diameter_m: 0.010}\n", "instrument.diameter_m = 0.01 must be smaller"),
-    (b"extends: insertion_arc_mu0\ndrive: {profile: [{insertion: {distance_m: 50.0}}]}\n", "reaches 50 m"),
-    (b"extends: nope\n", "extends = 'nope' is neither a file relative to it"),
-])
+@pytest.mark.parametrize(
+    "content, expected",
+    [
+        (b"\x89PNG\r\n\x1a\n\x00\x00", "is not a text YAML file (byte 0x89 at offset 0"),
+        (b"name: [x\n", "not valid YAML at line 2, column 1"),
+        (b"- name: x\n", "line 1: the top level is a list"),
+        (b"", "is empty"),
+        (b"extends: insertion_arc_mu0\ninstrument: {diameter_m: 0.010}\n", "instrument.diameter_m = 0.01 must be smaller"),
+        (b"extends: insertion_arc_mu0\ndrive: {profile: [{insertion: {distance_m: 50.0}}]}\n", "reaches 50 m"),
+        (b"extends: nope\n", "extends = 'nope' is neither a file relative to it"),
+    ],
+)
 def test_cli_answers_bad_input_with_one_line_and_exit_2(tmp_path, capsys, content, expected):
     from flex_instrument_sim.apps.cli import main
 

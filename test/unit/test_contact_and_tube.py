@@ -31,8 +31,16 @@ def test_contact_law_derivatives_match_finite_differences():
         for speed in (-0.01, 0.0, 0.02):
             f, dfdx, dfdv = normal_force(offset, speed, A, B, K, C)
             h = 1e-9
-            assert dfdx == pytest.approx((normal_force(offset + h, speed, A, B, K, C)[0] - normal_force(offset - h, speed, A, B, K, C)[0]) / (2 * h), rel=1e-5, abs=1e-3)
-            assert dfdv == pytest.approx((normal_force(offset, speed + 1e-6, A, B, K, C)[0] - normal_force(offset, speed - 1e-6, A, B, K, C)[0]) / 2e-6, rel=1e-6, abs=1e-9)
+            assert dfdx == pytest.approx(
+                (normal_force(offset + h, speed, A, B, K, C)[0] - normal_force(offset - h, speed, A, B, K, C)[0]) / (2 * h),
+                rel=1e-5,
+                abs=1e-3,
+            )
+            assert dfdv == pytest.approx(
+                (normal_force(offset, speed + 1e-6, A, B, K, C)[0] - normal_force(offset, speed - 1e-6, A, B, K, C)[0]) / 2e-6,
+                rel=1e-6,
+                abs=1e-9,
+            )
 
 
 def test_coulomb_friction_opposes_sliding_and_saturates():
@@ -51,7 +59,9 @@ def test_stribeck_law():
         g, dg = friction_ratio(speed, 1, mu_c, mu_s, v_s, 1e9)
         assert g == pytest.approx(0.074 + 0.020 * math.exp(-((speed / v_s) ** 2)), rel=1e-9)
         h = 1e-9
-        fd = (friction_ratio(speed + h, 1, mu_c, mu_s, v_s, 1e9)[0] - friction_ratio(speed - h, 1, mu_c, mu_s, v_s, 1e9)[0]) / (2 * h)
+        fd = (friction_ratio(speed + h, 1, mu_c, mu_s, v_s, 1e9)[0] - friction_ratio(speed - h, 1, mu_c, mu_s, v_s, 1e9)[0]) / (
+            2 * h
+        )
         assert dg == pytest.approx(fd, rel=1e-5, abs=1e-6)
 
 

@@ -112,7 +112,7 @@ def test_layouts_encode_what_rosbags_serializes_and_decode_it_back():
     for name, (layout, count, type_name, build) in cases.items():
         values = rng.normal(size=count)
         encoded = layout.encode(values, time_s)
-        assert encoded == _reference(type_name, lambda types: build(types, values)), name
+        assert encoded == _reference(type_name, lambda types, build=build, values=values: build(types, values)), name
         decoded = layout.decode([encoded, encoded])
         np.testing.assert_array_equal(decoded.values, [values, values])
         if layout.stamp_offset is not None:
