@@ -14,14 +14,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import auto
 
 import numpy as np
 from .jit import kernel
 
+from .layout import Indices
 from .materials import WireSection
 
-#: Degrees of freedom per node (x, y, phi) of the planar model.
-DOFS_PER_NODE = 3
+
+class NodeDof(Indices):
+    """The coordinates of one node, in this order in every nodal vector: x, y (m) and phi (rad)."""
+
+    X = auto()
+    Y = auto()
+    PHI = auto()
+
+
+#: Degrees of freedom per node of the planar model, and of one element (its two nodes).
+DOFS_PER_NODE = len(NodeDof)
+ELEMENT_DOFS = 2 * DOFS_PER_NODE
+#: Generalised deformations of one element: e1 (elongation), e2, e3 (bending).
+N_DEFORMATIONS = 3
 
 
 @kernel
@@ -113,7 +127,7 @@ class Instrument:
         per_node = np.full(self.n_nodes, 2.0 * half_element)
         per_node[[0, -1]] = half_element
         mass = np.empty(self.n_dofs)
-        mass[0::3] = per_node * self.section.mass_per_length_kg_m
-        mass[1::3] = per_node * self.section.mass_per_length_kg_m
-        mass[2::3] = per_node * self.section.rotary_inertia_kg_m
+        mass[NodeDof.X :: DOFS_PER_NODE] = per_node * self.section.mass_per_length_kg_m
+        mass[NodeDof.Y :: DOFS_PER_NODE] = per_node * self.section.mass_per_length_kg_m
+        mass[NodeDof.PHI :: DOFS_PER_NODE] = per_node * self.section.rotary_inertia_kg_m
         return mass

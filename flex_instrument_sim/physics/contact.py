@@ -20,6 +20,15 @@ class FrictionModel(IntEnum):
     STRIBECK = 1  #: mu(v) = mu_c + (mu_s - mu_c) exp(-(v/v_s)^2), same regularisation
 
 
+class ContactRegion(IntEnum):
+    """Where a node is relative to the wall (the regions of Eq. 12 by radial offset x_n)."""
+
+    OUTSIDE = 0  #: not inside the tube (beyond the exit, or no tube): no wall
+    FREE = 1  #: x_n < a
+    TRANSITION = 2  #: a <= x_n <= b
+    FULL = 3  #: x_n > b
+
+
 @dataclass(frozen=True)
 class ContactLaw:
     """Three-region normal law between the offsets a < b of the tube: wall stiffness k (N/m) and
@@ -64,7 +73,7 @@ def friction_ratio(sliding_speed_m_s, model, mu_c, mu_s, v_s, c_v):
     """g(v_t) with F_t = g(v_t) F_n (F_n <= 0), i.e. g = mu(|v_t|) tanh(c_v v_t); returns (g, dg/dv_t)."""
     t = math.tanh(c_v * sliding_speed_m_s)
     dt = c_v * (1.0 - t * t)
-    if model == 1:
+    if model == FrictionModel.STRIBECK:
         decay = math.exp(-((sliding_speed_m_s / v_s) ** 2))
         mu = mu_c + (mu_s - mu_c) * decay
         dmu = (mu_s - mu_c) * decay * (-2.0 * sliding_speed_m_s / (v_s * v_s))

@@ -1,50 +1,153 @@
 """The hot path: residual and exact Jacobian of the whole instrument, banded solve, Newton loop.
 
 Everything here is compiled with numba and works on flat arrays; the typed classes in `model.py`
-pack their data into these arrays once. Degrees of freedom are ordered node by node
+pack their data into these arrays once, by the layouts below (numba reads their members and the
+module-level offsets as compile-time constants). Degrees of freedom are ordered node by node
 (x0, y0, phi0, x1, ...), so one element couples six consecutive unknowns and the Jacobian is banded
 with 5 sub- and 5 super-diagonals: the solve costs O(n) in the number of elements.
-
-Parameter vector `prm` (SI units), indices below.
 """
 
 from __future__ import annotations
 
+from enum import auto
+
 import numpy as np
 from .jit import kernel
 
-from .beam import element_deformation
-from .contact import friction_ratio, normal_force
-from .tube import closest_point_kernel
+from .beam import DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, NodeDof, element_deformation
+from .contact import ContactRegion, friction_ratio, normal_force
+from .layout import Indices, pack_blocks
+from .tube import QUINTIC_COEFFS, closest_point_kernel
 
-# Indices into the parameter vector.
-EA, EI, DAMPING_S, WALL_A, WALL_B, WALL_K, WALL_C = 0, 1, 2, 3, 4, 5, 6
-FRICTION_MODEL, MU_C, MU_S, V_S, C_V, WIRE_RADIUS = 7, 8, 9, 10, 11, 12
-TIP_TYPE, TIP_FX, TIP_FY, TIP_MZ, TIP_K, TIP_X, TIP_Y, DRIVE_FORCE = 13, 14, 15, 16, 17, 18, 19, 20
-N_PARAMS = 21
-#: Tip-load types.
-TIP_NONE, TIP_FORCE, TIP_SPRING = 0, 1, 2
 
-#: Half bandwidth of the Jacobian and the width of its pivoting band storage.
-KL = KU = 5
+class Param(Indices):
+    """Entries of the parameter vector `prm` (SI units)."""
+
+    EA = auto()  #: axial stiffness (N)
+    EI = auto()  #: bending stiffness (N m^2)
+    DAMPING_S = auto()  #: material damping time (s)
+    WALL_A = auto()  #: inner contact offset a (m)
+    WALL_B = auto()  #: outer contact offset b (m)
+    WALL_K = auto()  #: wall stiffness (N/m)
+    WALL_C = auto()  #: wall damping (N s/m)
+    FRICTION_MODEL = auto()  #: a FrictionModel code
+    MU_C = auto()  #: kinetic friction coefficient
+    MU_S = auto()  #: static friction coefficient
+    V_S = auto()  #: Stribeck speed (m/s)
+    C_V = auto()  #: friction regularisation (s/m)
+    WIRE_RADIUS = auto()  #: lever arm of the friction force about the node (m)
+    TIP_TYPE = auto()  #: a TipType code
+    TIP_FX = auto()  #: tip force (N)
+    TIP_FY = auto()
+    TIP_MZ = auto()  #: tip moment (N m)
+    TIP_K = auto()  #: tip spring stiffness (N/m)
+    TIP_X = auto()  #: tip spring anchor (m)
+    TIP_Y = auto()
+    DRIVE_FORCE = auto()  #: axial force on the proximal node when force-driven (N)
+
+
+N_PARAMS = len(Param)
+
+
+class TipType(Indices):
+    """The load on the tip, as coded in prm[Param.TIP_TYPE]."""
+
+    NONE = auto()
+    FORCE = auto()
+    SPRING = auto()
+
+
+class StepSetting(Indices):
+    """Entries of the step-settings vector: time step (s), generalised-alpha coefficients,
+    residual tolerances (N, N m) and the drive position at the end of the step (m)."""
+
+    H = auto()
+    ALPHA_M = auto()
+    ALPHA_F = auto()
+    BETA = auto()
+    GAMMA = auto()
+    FORCE_TOL = auto()
+    MOMENT_TOL = auto()
+    DRIVE_X = auto()
+
+
+N_STEP = len(StepSetting)
+
+
+class StateRow(Indices):
+    """Rows of the state arrays: coordinates, velocities, accelerations and the generalised-alpha
+    pseudo-accelerations."""
+
+    Q = auto()
+    V = auto()
+    A = auto()
+    ABAR = auto()
+
+
+class VectorRow(Indices):
+    """Rows of the vector workspace: the residual and the Newton update."""
+
+    RESIDUAL = auto()
+    DELTA = auto()
+
+
+class NodeOut(Indices):
+    """Columns of the per-node output table: wall force (N) and moment (N m) on the node, its
+    normal and tangential parts (N), and the ContactRegion code."""
+
+    FX = auto()
+    FY = auto()
+    MZ = auto()
+    FN = auto()
+    FT = auto()
+    REGION = auto()
+
+
+N_NODE_OUT = len(NodeOut)
+# The ContactRegion codes as the floats of the table (numba does not cast an IntEnum to float).
+_OUTSIDE, _FREE = float(ContactRegion.OUTSIDE), float(ContactRegion.FREE)
+_TRANSITION, _FULL = float(ContactRegion.TRANSITION), float(ContactRegion.FULL)
+
+
+class ContactWrt(Indices):
+    """Columns of the nodal contact Jacobian: d/d(px, py, vx, vy). Its rows are the node's
+    dofs (NodeDof): the wall force (fx, fy) and moment mz."""
+
+    PX = auto()
+    PY = auto()
+    VX = auto()
+    VY = auto()
+
+
+N_CONTACT_WRT = len(ContactWrt)
+
+#: The proximal node (node 0, so its dofs come first) sits in the guide: y and phi are held at 0,
+#: and the drive sets x unless it applies a force.
+GUIDE_Y_DOF = NodeDof.Y
+GUIDE_PHI_DOF = NodeDof.PHI
+GUIDED_DOFS = (GUIDE_Y_DOF, GUIDE_PHI_DOF)
+DRIVE_DOF = NodeDof.X
+
+#: Half bandwidth of the Jacobian (an element couples ELEMENT_DOFS consecutive dofs) and the
+#: width of its pivoting band storage.
+KL = KU = ELEMENT_DOFS - 1
 BAND_WIDTH = 2 * KL + KU + 1
 
-# Columns of the per-node output table.
-OUT_FX, OUT_FY, OUT_MZ, OUT_FN, OUT_FT, OUT_REGION = 0, 1, 2, 3, 4, 5
-N_NODE_OUT = 6
-
-
-# Rows of the (4, n_dofs) state arrays: coordinates, velocities, accelerations and the
-# generalised-alpha pseudo-accelerations.
-Q, V, A, ABAR = 0, 1, 2, 3
-# Entries of the step-settings vector.
-STEP_H, ALPHA_M, ALPHA_F, BETA, GAMMA, FORCE_TOL, MOMENT_TOL, DRIVE_X = 0, 1, 2, 3, 4, 5, 6, 7
-N_STEP = 8
-# Rows of the (2, n_dofs) vector workspace.
-RESIDUAL, DELTA = 0, 1
-# Layout of the flat per-element scratch array: e (3), D (3x6), H (3x6x6), Ke, Ce (6x6),
-# contact Jacobian (3x4), Bezier quintic (6).
-_E, _D, _H, _KE, _CE, _JAC, _QUINTIC, SCRATCH_SIZE = 0, 3, 21, 129, 165, 201, 213, 219
+#: Shapes of the blocks of the flat scratch array: e, D = de/dq_e and H = d2e/dq_e2 of one element,
+#: its stiffness Ke and damping Ce, the nodal contact Jacobian and the Bezier quintic.
+_E_SHAPE = (N_DEFORMATIONS,)
+_D_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
+_H_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)
+_KE_SHAPE = _CE_SHAPE = (ELEMENT_DOFS, ELEMENT_DOFS)
+_JAC_SHAPE = (DOFS_PER_NODE, N_CONTACT_WRT)
+_QUINTIC_SHAPE = (QUINTIC_COEFFS,)
+SCRATCH = pack_blocks((
+    ("e", _E_SHAPE), ("D", _D_SHAPE), ("H", _H_SHAPE), ("Ke", _KE_SHAPE), ("Ce", _CE_SHAPE),
+    ("jac", _JAC_SHAPE), ("quintic", _QUINTIC_SHAPE),
+))
+# Offsets as plain module integers for the kernels; each block ends where the next begins.
+_E, _D, _H, _KE, _CE, _JAC, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "H", "Ke", "Ce", "jac", "quintic"))
+SCRATCH_SIZE = SCRATCH.size
 
 
 class Workspace:
@@ -53,27 +156,35 @@ class Workspace:
 
     def __init__(self, n_dofs: int):
         self.band = np.zeros((n_dofs, BAND_WIDTH))
-        self.vectors = np.zeros((2, n_dofs))
+        self.vectors = np.zeros((len(VectorRow), n_dofs))
         self.scratch = np.zeros(SCRATCH_SIZE)
-        self.node_out = np.zeros((n_dofs // 3, N_NODE_OUT))
-        self.trial = np.zeros((4, n_dofs))
+        self.node_out = np.zeros((n_dofs // DOFS_PER_NODE, N_NODE_OUT))
+        self.trial = np.zeros((len(StateRow), n_dofs))
 
     @property
     def residual(self) -> np.ndarray:
-        return self.vectors[RESIDUAL]
+        return self.vectors[VectorRow.RESIDUAL]
 
 
 @kernel
 def _scratch_views(scratch):
     return (
         scratch[_E:_D],
-        scratch[_D:_H].reshape((3, 6)),
-        scratch[_H:_KE].reshape((3, 6, 6)),
-        scratch[_KE:_CE].reshape((6, 6)),
-        scratch[_CE:_JAC].reshape((6, 6)),
-        scratch[_JAC:_QUINTIC].reshape((3, 4)),
+        scratch[_D:_H].reshape(_D_SHAPE),
+        scratch[_H:_KE].reshape(_H_SHAPE),
+        scratch[_KE:_CE].reshape(_KE_SHAPE),
+        scratch[_CE:_JAC].reshape(_CE_SHAPE),
+        scratch[_JAC:_QUINTIC].reshape(_JAC_SHAPE),
         scratch[_QUINTIC:SCRATCH_SIZE],
     )
+
+
+@kernel
+def _element_at(q, base, l0, e, D, H):
+    """element_deformation of the element whose first node's dofs start at q[base]."""
+    p, r = base, base + DOFS_PER_NODE
+    element_deformation(q[p + NodeDof.X], q[p + NodeDof.Y], q[p + NodeDof.PHI],
+                        q[r + NodeDof.X], q[r + NodeDof.Y], q[r + NodeDof.PHI], l0, e, D, H)
 
 
 @kernel
@@ -83,41 +194,43 @@ def _band_add(band, i, j, value):
 
 @kernel
 def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
-    """Wall force on one node: fills out[:6] (fx, fy, mz, F_n, F_t, region) and
-    jac (3x4): d(fx, fy, mz)/d(px, py, vx, vy)."""
-    for r in range(6):
+    """Wall force on one node: fills the row out (NodeOut: fx, fy, mz, F_n, F_t, region) and
+    jac (NodeDof x ContactWrt): d(fx, fy, mz)/d(px, py, vx, vy)."""
+    for r in range(N_NODE_OUT):
         out[r] = 0.0
+    out[NodeOut.REGION] = _OUTSIDE
     jac[:, :] = 0.0
     inside, cx, cy, tx, ty, kappa, _, _ = closest_point_kernel(px, py, seg_type, seg_par, quintic)
     if not inside:
         return
-    a, b = prm[WALL_A], prm[WALL_B]
+    a, b = prm[Param.WALL_A], prm[Param.WALL_B]
     nx, ny = -ty, tx
     w = (px - cx) * nx + (py - cy) * ny
     offset = abs(w)
-    out[OUT_REGION] = 1.0 if offset < a else (2.0 if offset <= b else 3.0)
     if offset < a:
+        out[NodeOut.REGION] = _FREE
         return
+    out[NodeOut.REGION] = _TRANSITION if offset <= b else _FULL
     sg = 1.0 if w >= 0.0 else -1.0
     enx, eny = sg * nx, sg * ny
     vn = enx * vx + eny * vy
     vt = tx * vx + ty * vy
-    fn, dfn_dx, dfn_dv = normal_force(offset, vn, a, b, prm[WALL_K], prm[WALL_C])
+    fn, dfn_dx, dfn_dv = normal_force(offset, vn, a, b, prm[Param.WALL_K], prm[Param.WALL_C])
     if fn >= 0.0:
         return  # wall damping would pull the node into the wall: clipped (MODEL.md §4)
-    g, dg = friction_ratio(vt, int(prm[FRICTION_MODEL]), prm[MU_C], prm[MU_S], prm[V_S], prm[C_V])
+    g, dg = friction_ratio(vt, int(prm[Param.FRICTION_MODEL]), prm[Param.MU_C], prm[Param.MU_S], prm[Param.V_S], prm[Param.C_V])
     ft = fn * g
-    ro = prm[WIRE_RADIUS]
-    out[OUT_FX] = fn * enx + ft * tx
-    out[OUT_FY] = fn * eny + ft * ty
-    out[OUT_MZ] = -sg * ro * ft
-    out[OUT_FN] = fn
-    out[OUT_FT] = ft
+    ro = prm[Param.WIRE_RADIUS]
+    out[NodeOut.FX] = fn * enx + ft * tx
+    out[NodeOut.FY] = fn * eny + ft * ty
+    out[NodeOut.MZ] = -sg * ro * ft
+    out[NodeOut.FN] = fn
+    out[NodeOut.FT] = ft
 
     # Moving the node moves its foot point: ds = T.dP / (1 - kappa w).
     scale = kappa / (1.0 - kappa * w)
     vnor = nx * vx + ny * vy
-    # Rows over (px, py, vx, vy).
+    # Gradients over the columns ContactWrt (px, py, vx, vy).
     dfn = (
         dfn_dx * enx - dfn_dv * sg * scale * vt * tx,
         dfn_dx * eny - dfn_dv * sg * scale * vt * ty,
@@ -125,17 +238,17 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
         dfn_dv * eny,
     )
     dvt = (scale * vnor * tx, scale * vnor * ty, tx, ty)
-    for c in range(4):
+    for c in range(N_CONTACT_WRT):
         dft = g * dfn[c] + fn * dg * dvt[c]
-        jac[0, c] = enx * dfn[c] + tx * dft
-        jac[1, c] = eny * dfn[c] + ty * dft
-        jac[2, c] = -sg * ro * dft
+        jac[NodeDof.X, c] = enx * dfn[c] + tx * dft
+        jac[NodeDof.Y, c] = eny * dfn[c] + ty * dft
+        jac[NodeDof.PHI, c] = -sg * ro * dft
     # Rotation of e_n and e_t with the foot point (position columns only).
     den_x, den_y = -sg * scale * tx, -sg * scale * ty  # d e_n = (den_x, den_y) * (T.dP) * T-direction
-    jac[0, 0] += fn * den_x * tx + ft * scale * nx * tx
-    jac[0, 1] += fn * den_x * ty + ft * scale * nx * ty
-    jac[1, 0] += fn * den_y * tx + ft * scale * ny * tx
-    jac[1, 1] += fn * den_y * ty + ft * scale * ny * ty
+    jac[NodeDof.X, ContactWrt.PX] += fn * den_x * tx + ft * scale * nx * tx
+    jac[NodeDof.X, ContactWrt.PY] += fn * den_x * ty + ft * scale * nx * ty
+    jac[NodeDof.Y, ContactWrt.PX] += fn * den_y * tx + ft * scale * ny * tx
+    jac[NodeDof.Y, ContactWrt.PY] += fn * den_y * ty + ft * scale * ny * ty
 
 
 @kernel
@@ -143,18 +256,18 @@ def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, s
     """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and
     band += coef_k * d(residual)/dq + coef_c * d(residual)/dv."""
     ws_e, ws_D, ws_H, Ke, Ce, jac, quintic = _scratch_views(scratch)
-    n_nodes = q.shape[0] // 3
+    n_nodes = q.shape[0] // DOFS_PER_NODE
     residual[:] = 0.0
-    ea, ei, damping = prm[EA], prm[EI], prm[DAMPING_S]
+    ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
     for el in range(n_nodes - 1):
-        base = 3 * el
+        base = DOFS_PER_NODE * el
         l0e = l0[el]
-        element_deformation(q[base], q[base + 1], q[base + 2], q[base + 3], q[base + 4], q[base + 5], l0e, ws_e, ws_D, ws_H)
+        _element_at(q, base, l0e, ws_e, ws_D, ws_H)
         s11 = ea / l0e
         sb = ei / (l0e * l0e * l0e)
         # Deformation rates, then stresses s = S (e + damping * de/dt).
         r0 = r1 = r2 = 0.0
-        for j in range(6):
+        for j in range(ELEMENT_DOFS):
             r0 += ws_D[0, j] * v[base + j]
             r1 += ws_D[1, j] * v[base + j]
             r2 += ws_D[2, j] * v[base + j]
@@ -164,57 +277,60 @@ def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, s
         s0 = s11 * t0
         s1 = sb * (4.0 * t1 - 2.0 * t2)
         s2 = sb * (-2.0 * t1 + 4.0 * t2)
-        for i in range(6):
+        for i in range(ELEMENT_DOFS):
             residual[base + i] += ws_D[0, i] * s0 + ws_D[1, i] * s1 + ws_D[2, i] * s2
         # Material stiffness D^T S D, geometric sum s_i H_i, and the damping term's dependence on q
         # through de/dt = D(q) v: D^T S damping [H_k v]_k.
-        for i in range(6):
+        for i in range(ELEMENT_DOFS):
             sd0 = s11 * ws_D[0, i]
             sd1 = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
             sd2 = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
-            for j in range(6):
+            for j in range(ELEMENT_DOFS):
                 dsd = sd0 * ws_D[0, j] + sd1 * ws_D[1, j] + sd2 * ws_D[2, j]
                 Ce[i, j] = damping * dsd
                 Ke[i, j] = dsd + s0 * ws_H[0, i, j] + s1 * ws_H[1, i, j] + s2 * ws_H[2, i, j]
         if damping != 0.0:
-            for j in range(6):
+            for j in range(ELEMENT_DOFS):
                 h0 = h1 = h2 = 0.0
-                for k in range(6):
+                for k in range(ELEMENT_DOFS):
                     h0 += ws_H[0, j, k] * v[base + k]
                     h1 += ws_H[1, j, k] * v[base + k]
                     h2 += ws_H[2, j, k] * v[base + k]
-                for i in range(6):
+                for i in range(ELEMENT_DOFS):
                     sd0 = s11 * ws_D[0, i]
                     sd1 = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
                     sd2 = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
                     Ke[i, j] += damping * (sd0 * h0 + sd1 * h1 + sd2 * h2)
-        for i in range(6):
-            for j in range(6):
+        for i in range(ELEMENT_DOFS):
+            for j in range(ELEMENT_DOFS):
                 _band_add(band, base + i, base + j, coef_k * Ke[i, j] + coef_c * Ce[i, j])
 
     for node in range(n_nodes):
-        base = 3 * node
-        node_contact(q[base], q[base + 1], v[base], v[base + 1], prm, seg_type, seg_par, quintic, jac, node_out[node])
-        if node_out[node, OUT_FN] != 0.0:
-            residual[base] -= node_out[node, OUT_FX]
-            residual[base + 1] -= node_out[node, OUT_FY]
-            residual[base + 2] -= node_out[node, OUT_MZ]
-            for r in range(3):
-                for c in range(2):
-                    _band_add(band, base + r, base + c, -(coef_k * jac[r, c] + coef_c * jac[r, 2 + c]))
+        base = DOFS_PER_NODE * node
+        x, y, phi = base + NodeDof.X, base + NodeDof.Y, base + NodeDof.PHI
+        out = node_out[node]
+        node_contact(q[x], q[y], v[x], v[y], prm, seg_type, seg_par, quintic, jac, out)
+        if out[NodeOut.FN] != 0.0:
+            residual[x] -= out[NodeOut.FX]
+            residual[y] -= out[NodeOut.FY]
+            residual[phi] -= out[NodeOut.MZ]
+            for r in range(DOFS_PER_NODE):  # the rows of jac are the node's dofs
+                _band_add(band, base + r, x, -(coef_k * jac[r, ContactWrt.PX] + coef_c * jac[r, ContactWrt.VX]))
+                _band_add(band, base + r, y, -(coef_k * jac[r, ContactWrt.PY] + coef_c * jac[r, ContactWrt.VY]))
 
-    tip = 3 * (n_nodes - 1)
-    tip_type = int(prm[TIP_TYPE])
-    if tip_type == TIP_FORCE:
-        residual[tip] -= prm[TIP_FX]
-        residual[tip + 1] -= prm[TIP_FY]
-        residual[tip + 2] -= prm[TIP_MZ]
-    elif tip_type == TIP_SPRING:
-        residual[tip] += prm[TIP_K] * (q[tip] - prm[TIP_X])
-        residual[tip + 1] += prm[TIP_K] * (q[tip + 1] - prm[TIP_Y])
-        _band_add(band, tip, tip, coef_k * prm[TIP_K])
-        _band_add(band, tip + 1, tip + 1, coef_k * prm[TIP_K])
-    residual[0] -= prm[DRIVE_FORCE]
+    tip = DOFS_PER_NODE * (n_nodes - 1)
+    tip_x, tip_y, tip_phi = tip + NodeDof.X, tip + NodeDof.Y, tip + NodeDof.PHI
+    tip_type = int(prm[Param.TIP_TYPE])
+    if tip_type == TipType.FORCE:
+        residual[tip_x] -= prm[Param.TIP_FX]
+        residual[tip_y] -= prm[Param.TIP_FY]
+        residual[tip_phi] -= prm[Param.TIP_MZ]
+    elif tip_type == TipType.SPRING:
+        residual[tip_x] += prm[Param.TIP_K] * (q[tip_x] - prm[Param.TIP_X])
+        residual[tip_y] += prm[Param.TIP_K] * (q[tip_y] - prm[Param.TIP_Y])
+        _band_add(band, tip_x, tip_x, coef_k * prm[Param.TIP_K])
+        _band_add(band, tip_y, tip_y, coef_k * prm[Param.TIP_K])
+    residual[DRIVE_DOF] -= prm[Param.DRIVE_FORCE]
 
 
 @kernel
@@ -222,9 +338,9 @@ def element_deformations(q, l0, scratch, out):
     """out[el] = (e1, e2, e3) (m) of every element at coordinates q."""
     e, D, H, _, _, _, _ = _scratch_views(scratch)
     for el in range(l0.shape[0]):
-        base = 3 * el
-        element_deformation(q[base], q[base + 1], q[base + 2], q[base + 3], q[base + 4], q[base + 5], l0[el], e, D, H)
-        out[el, 0], out[el, 1], out[el, 2] = e[0], e[1], e[2]
+        _element_at(q, DOFS_PER_NODE * el, l0[el], e, D, H)
+        for i in range(N_DEFORMATIONS):
+            out[el, i] = e[i]
 
 
 @kernel
@@ -273,34 +389,36 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
     """Solve one step from `state` (rows Q, V, A, ABAR at t_n) into `trial` (at t_n + h).
 
     dynamic: generalised-alpha in the Arnold-Bruls form, equilibrium M a + f(q, v) = 0 at t_{n+1},
-    starting from the predictor q + h v + h^2 a / 2 with the guide's prescribed values (y = phi = 0,
-    and x = step[DRIVE_X] if the drive holds x); otherwise static equilibrium f(q, 0) = 0 from q.
+    starting from the predictor q + h v + h^2 a / 2 with the guide's prescribed values (GUIDED_DOFS
+    at 0, and x = step[StepSetting.DRIVE_X] if the drive holds x); otherwise static equilibrium
+    f(q, 0) = 0 from q.
     Returns the number of Newton iterations, or -1 if it did not converge.
     On success trial holds the new state, reaction the residual at the fixed dofs (the force the
     supports apply), and node_out the contact forces at the new coordinates.
     """
-    q, v, a, abar = state[Q], state[V], state[A], state[ABAR]
-    q_new, v_new, a_new, abar_new = trial[Q], trial[V], trial[A], trial[ABAR]
-    residual, delta = vectors[RESIDUAL], vectors[DELTA]
+    q, v, a, abar = state[StateRow.Q], state[StateRow.V], state[StateRow.A], state[StateRow.ABAR]
+    q_new, v_new, a_new, abar_new = trial[StateRow.Q], trial[StateRow.V], trial[StateRow.A], trial[StateRow.ABAR]
+    residual, delta = vectors[VectorRow.RESIDUAL], vectors[VectorRow.DELTA]
     n = q.shape[0]
-    h = step[STEP_H]
-    alpha_m, alpha_f, beta, gamma = step[ALPHA_M], step[ALPHA_F], step[BETA], step[GAMMA]
+    h = step[StepSetting.H]
+    alpha_m, alpha_f = step[StepSetting.ALPHA_M], step[StepSetting.ALPHA_F]
+    beta, gamma = step[StepSetting.BETA], step[StepSetting.GAMMA]
     if dynamic:
         c_acc = 1.0 / (beta * h * h)
         c_mass = (1.0 - alpha_m) / ((1.0 - alpha_f) * beta * h * h)
         c_damp = gamma / (beta * h)
         for i in range(n):
             q_new[i] = q[i] + h * v[i] + 0.5 * h * h * a[i]
-        q_new[1] = 0.0
-        q_new[2] = 0.0
-        if fixed[0]:
-            q_new[0] = step[DRIVE_X]
+        for dof in GUIDED_DOFS:
+            q_new[dof] = 0.0
+        if fixed[DRIVE_DOF]:
+            q_new[DRIVE_DOF] = step[StepSetting.DRIVE_X]
     else:
         c_acc = c_mass = c_damp = 0.0
         q_new[:] = q
     # Largest translation per Newton update: half the contact transition, so that an iterate
     # cannot jump deep into the wall and back; increments below these are round-off.
-    max_move = 0.5 * (prm[WALL_B] - prm[WALL_A])
+    max_move = 0.5 * (prm[Param.WALL_B] - prm[Param.WALL_A])
     tiny_move, tiny_turn = 1e-14, 1e-13
     settled = False
     for iteration in range(max_iterations + 1):
@@ -325,7 +443,7 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
                 band[i, KL] = 1.0
             else:
                 band[i, KL] += c_mass * mass[i]
-                tol = step[MOMENT_TOL] if i % 3 == 2 else step[FORCE_TOL]
+                tol = step[StepSetting.MOMENT_TOL] if i % DOFS_PER_NODE == NodeDof.PHI else step[StepSetting.FORCE_TOL]
                 if not abs(residual[i]) <= tol:
                     converged = False
         if converged or settled:
@@ -339,7 +457,7 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
         largest_move = largest_turn = 0.0
         for i in range(n):
             if not fixed[i]:
-                if i % 3 == 2:
+                if i % DOFS_PER_NODE == NodeDof.PHI:
                     largest_turn = max(largest_turn, abs(delta[i]))
                 else:
                     largest_move = max(largest_move, abs(delta[i]))
@@ -348,5 +466,5 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
             if not fixed[i]:
                 q_new[i] += scale * delta[i]
         # The solution is as good as round-off allows: accept it after one more evaluation.
-        settled = largest_move <= tiny_move * (1.0 + abs(q_new[0])) and largest_turn <= tiny_turn
+        settled = largest_move <= tiny_move * (1.0 + abs(q_new[DRIVE_DOF])) and largest_turn <= tiny_turn
     return -1

@@ -15,7 +15,7 @@ from typing import Optional
 import numpy as np
 
 from . import kernels as K
-from .beam import Instrument
+from .beam import DOFS_PER_NODE, Instrument, NodeDof
 from .contact import ContactLaw, FrictionLaw
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
 from .tube import Tube
@@ -81,8 +81,8 @@ class StepOutput:
     to tip (-1), with 3-vectors (z = 0 in the planar model).
 
     contact_force_n: wall force on each node; normal_force_n (<= 0, toward the centre line) and
-    tangential_force_n are its parts along e_n and e_t; contact_region: 0 outside the tube,
-    1 free, 2 transition, 3 full contact. wall_force_n / wall_moment_nm: total wall action on the
+    tangential_force_n are its parts along e_n and e_t; contact_region: a ContactRegion code
+    (0 outside the tube, 1 free, 2 transition, 3 full contact). wall_force_n / wall_moment_nm: total wall action on the
     instrument, moment about the origin. drive_force_n / drive_moment_nm: what the drive applies to
     the proximal node. tip_load_force_n / tip_load_moment_nm: what the tip exerts on its load.
     """
@@ -158,11 +158,12 @@ class InstrumentInTube:
         self._prm = self._pack_parameters()
         self.set_tip_load(tip_load)
         self._ws = K.Workspace(instrument.n_dofs)
-        self._state = np.zeros((4, instrument.n_dofs))
+        self._state = np.zeros((len(K.StateRow), instrument.n_dofs))
         self._step = np.zeros(K.N_STEP)
-        self._step[[K.ALPHA_M, K.ALPHA_F, K.BETA, K.GAMMA]] = (
+        S = K.StepSetting
+        self._step[[S.ALPHA_M, S.ALPHA_F, S.BETA, S.GAMMA]] = (
             self.scheme.alpha_m, self.scheme.alpha_f, self.scheme.beta, self.scheme.gamma)
-        self._step[K.FORCE_TOL], self._step[K.MOMENT_TOL] = solver.force_tol_n, solver.moment_tol_nm
+        self._step[S.FORCE_TOL], self._step[S.MOMENT_TOL] = solver.force_tol_n, solver.moment_tol_nm
         self._fixed_masks = {mode: self._fixed_mask(mode) for mode in DriveMode}
         self._reaction = np.zeros(instrument.n_dofs)
         self.reset()
@@ -170,36 +171,37 @@ class InstrumentInTube:
     # -- set-up ------------------------------------------------------------------------------
 
     def _pack_parameters(self) -> np.ndarray:
-        prm = np.zeros(K.N_PARAMS)
+        prm, P = np.zeros(K.N_PARAMS), K.Param
         section = self.instrument.section
-        prm[K.EA] = section.axial_stiffness_n
-        prm[K.EI] = section.bending_stiffness_nm2
-        prm[K.DAMPING_S] = self.material_damping_s
-        prm[K.WALL_A] = self.tube.inner_offset_m if self.tube else math.inf
-        prm[K.WALL_B] = self.tube.outer_offset_m if self.tube else math.inf
-        prm[K.WALL_K] = self.contact.stiffness_n_m
-        prm[K.WALL_C] = self.contact.damping_n_s_m
-        prm[K.FRICTION_MODEL] = int(self.friction.model)
-        prm[K.MU_C] = self.friction.kinetic_coefficient
-        prm[K.MU_S] = self.friction.static_coefficient
-        prm[K.V_S] = self.friction.stribeck_speed_m_s
-        prm[K.C_V] = self.friction.regularisation_s_m
-        prm[K.WIRE_RADIUS] = section.radius_m
+        prm[P.EA] = section.axial_stiffness_n
+        prm[P.EI] = section.bending_stiffness_nm2
+        prm[P.DAMPING_S] = self.material_damping_s
+        prm[P.WALL_A] = self.tube.inner_offset_m if self.tube else math.inf
+        prm[P.WALL_B] = self.tube.outer_offset_m if self.tube else math.inf
+        prm[P.WALL_K] = self.contact.stiffness_n_m
+        prm[P.WALL_C] = self.contact.damping_n_s_m
+        prm[P.FRICTION_MODEL] = int(self.friction.model)
+        prm[P.MU_C] = self.friction.kinetic_coefficient
+        prm[P.MU_S] = self.friction.static_coefficient
+        prm[P.V_S] = self.friction.stribeck_speed_m_s
+        prm[P.C_V] = self.friction.regularisation_s_m
+        prm[P.WIRE_RADIUS] = section.radius_m
         return prm
 
     def set_tip_load(self, tip_load: TipLoad) -> None:
         """Change the load on the tip (takes effect from the next step)."""
         self.tip_load = tip_load
-        prm = self._prm
-        prm[[K.TIP_TYPE, K.TIP_FX, K.TIP_FY, K.TIP_MZ, K.TIP_K, K.TIP_X, K.TIP_Y]] = 0.0
+        prm, P = self._prm, K.Param
+        prm[[P.TIP_FX, P.TIP_FY, P.TIP_MZ, P.TIP_K, P.TIP_X, P.TIP_Y]] = 0.0
+        prm[P.TIP_TYPE] = K.TipType.NONE
         if isinstance(tip_load, ConstantTipForce):
-            prm[K.TIP_TYPE] = K.TIP_FORCE
-            prm[K.TIP_FX], prm[K.TIP_FY] = tip_load.force_n
-            prm[K.TIP_MZ] = tip_load.moment_nm
+            prm[P.TIP_TYPE] = K.TipType.FORCE
+            prm[P.TIP_FX], prm[P.TIP_FY] = tip_load.force_n
+            prm[P.TIP_MZ] = tip_load.moment_nm
         elif isinstance(tip_load, TipSpring):
-            prm[K.TIP_TYPE] = K.TIP_SPRING
-            prm[K.TIP_K] = tip_load.stiffness_n_m
-            prm[K.TIP_X], prm[K.TIP_Y] = tip_load.anchor_m
+            prm[P.TIP_TYPE] = K.TipType.SPRING
+            prm[P.TIP_K] = tip_load.stiffness_n_m
+            prm[P.TIP_X], prm[P.TIP_Y] = tip_load.anchor_m
 
     def set_friction(self, friction: FrictionLaw) -> None:
         """Change the friction law (takes effect from the next step)."""
@@ -214,15 +216,16 @@ class InstrumentInTube:
         arc = self.initial.insertion_m - from_tip
         q = np.zeros(self.instrument.n_dofs)
         if self.initial.shape is InitialShape.STRAIGHT or self.tube is None:
-            q[0::3] = arc
+            q[NodeDof.X :: DOFS_PER_NODE] = arc
             return q
         headings = []
         for node, s in enumerate(arc):
             point, heading = self.tube.pose_at(float(s))
-            q[3 * node : 3 * node + 2] = point
+            base = DOFS_PER_NODE * node
+            q[base + NodeDof.X], q[base + NodeDof.Y] = point
             headings.append(heading)
-        q[2::3] = np.unwrap(headings)
-        if abs(q[1]) > 1e-12 or abs(q[2]) > 1e-12:
+        q[NodeDof.PHI :: DOFS_PER_NODE] = np.unwrap(headings)
+        if np.any(np.abs(q[list(K.GUIDED_DOFS)]) > 1e-12):
             raise ValueError(
                 f"initial insertion_m = {self.initial.insertion_m} m puts the proximal node off the "
                 "entrance straight, out of its guide (y = 0, phi = 0)"
@@ -237,23 +240,23 @@ class InstrumentInTube:
     @property
     def q(self) -> np.ndarray:
         """Nodal coordinates (x, y, phi per node; m, rad), a view of the state."""
-        return self._state[K.Q]
+        return self._state[K.StateRow.Q]
 
     @property
     def v(self) -> np.ndarray:
         """Nodal velocities (m/s, rad/s), a view of the state."""
-        return self._state[K.V]
+        return self._state[K.StateRow.V]
 
     @property
     def a(self) -> np.ndarray:
         """Nodal accelerations (m/s^2, rad/s^2), a view of the state."""
-        return self._state[K.A]
+        return self._state[K.StateRow.A]
 
     def reset(self, time_s: float = 0.0) -> None:
         """Back to the initial state, at rest, at time_s (s), drive holding its initial position."""
         self._state[:] = 0.0
-        self._state[K.Q] = self.initial_coordinates()
-        self._x0 = float(self.q[0]) - self.initial.insertion_m
+        self._state[K.StateRow.Q] = self.initial_coordinates()
+        self._x0 = float(self.q[K.DRIVE_DOF]) - self.initial.insertion_m
         self.time_s = time_s
         self.drive_mode = DriveMode.POSITION
         self._drive_force_n = 0.0
@@ -270,13 +273,13 @@ class InstrumentInTube:
     @property
     def insertion_m(self) -> float:
         """Proximal insertion, m: 0 when the tip is at the entrance of a straight instrument."""
-        return float(self.q[0]) - self._x0
+        return float(self.q[K.DRIVE_DOF]) - self._x0
 
     def _fixed_mask(self, mode: DriveMode) -> np.ndarray:
         """Dofs held by the guide: y and phi of the proximal node, and x unless force-driven."""
         fixed = np.zeros(self.instrument.n_dofs, dtype=np.bool_)
-        fixed[1:3] = True
-        fixed[0] = mode is not DriveMode.FORCE
+        fixed[list(K.GUIDED_DOFS)] = True
+        fixed[K.DRIVE_DOF] = mode is not DriveMode.FORCE
         return fixed
 
     def step(self, setpoint: DriveSetpoint, dt_s: Optional[float] = None) -> None:
@@ -295,7 +298,7 @@ class InstrumentInTube:
             target = start + setpoint.value * h
         else:
             target = start
-        self._prm[K.DRIVE_FORCE] = setpoint.value if setpoint.mode is DriveMode.FORCE else 0.0
+        self._prm[K.Param.DRIVE_FORCE] = setpoint.value if setpoint.mode is DriveMode.FORCE else 0.0
         fixed = self._fixed_masks[setpoint.mode]
         iterations = self._solve_dynamic(h, target, fixed)
         if iterations >= 0:  # the common case: one solve, nothing to undo
@@ -309,7 +312,7 @@ class InstrumentInTube:
                 self._evaluate()
                 raise
         self.drive_mode = setpoint.mode
-        self._drive_force_n = self._prm[K.DRIVE_FORCE]
+        self._drive_force_n = self._prm[K.Param.DRIVE_FORCE]
 
     def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray, depth: int) -> tuple[int, int]:
         """A piece of a step that did not converge whole, split in halves (the drive position
@@ -328,8 +331,8 @@ class InstrumentInTube:
         return iterations, substeps
 
     def _solve_dynamic(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> int:
-        self._step[K.STEP_H] = h
-        self._step[K.DRIVE_X] = self._x0 + target_insertion_m
+        self._step[K.StepSetting.H] = h
+        self._step[K.StepSetting.DRIVE_X] = self._x0 + target_insertion_m
         iterations = self._newton(True, fixed, self.solver.max_iterations)
         if iterations >= 0:
             self._state, self._ws.trial = self._ws.trial, self._state
@@ -346,25 +349,26 @@ class InstrumentInTube:
     def solve_static(self, load_steps: int = 1) -> int:
         """Static equilibrium under the tip load, the drive holding its position, by load stepping
         (the tip load ramped in load_steps, halved where Newton fails). Returns Newton iterations."""
-        full = self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]].copy()
+        tip_entries = [K.Param.TIP_FX, K.Param.TIP_FY, K.Param.TIP_MZ]
+        full = self._prm[tip_entries].copy()
         fixed = self._fixed_masks[DriveMode.POSITION]
-        self._state[[K.V, K.A, K.ABAR]] = 0.0
+        self._state[[K.StateRow.V, K.StateRow.A, K.StateRow.ABAR]] = 0.0
         total, reached, increment = 0, 0.0, 1.0 / load_steps
         try:
             while reached < 1.0:
                 level = min(1.0, reached + increment)
-                self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]] = level * full
+                self._prm[tip_entries] = level * full
                 iterations = self._newton(False, fixed, STATIC_MAX_ITERATIONS)
                 if iterations < 0:
                     increment *= 0.5
                     if increment < 1e-6:
                         raise StepFailure(f"static solve did not converge beyond load level {reached:.4g}")
                     continue
-                self.q[:] = self._ws.trial[K.Q]
+                self.q[:] = self._ws.trial[K.StateRow.Q]
                 total += iterations
                 reached = level
         finally:
-            self._prm[[K.TIP_FX, K.TIP_FY, K.TIP_MZ]] = full
+            self._prm[tip_entries] = full
         self._iterations, self._substeps = total, 0
         return total
 
@@ -418,16 +422,18 @@ class InstrumentInTube:
     def output(self) -> StepOutput:
         """The outputs at the current state (allocates: call it at the rate you record)."""
         n = self.instrument.n_nodes
-        nodes, rates, table = self.q.reshape(-1, 3), self.v.reshape(-1, 3), self._ws.node_out
-        block = np.zeros((5, n, 3))  # one allocation for the five per-node 3-vector arrays
+        nodes, rates = self.q.reshape(-1, DOFS_PER_NODE), self.v.reshape(-1, DOFS_PER_NODE)
+        table, out = self._ws.node_out, K.NodeOut
+        block = np.zeros((5, n, 3))  # one allocation for the five per-node 3-vector arrays (x, y, z)
         positions, velocities, omega, force, moment = block
-        positions[:, :2] = nodes[:, :2]
-        velocities[:, :2] = rates[:, :2]
-        omega[:, 2] = rates[:, 2]
-        force[:, 0], force[:, 1] = table[:, K.OUT_FX], table[:, K.OUT_FY]
-        moment[:, 2] = table[:, K.OUT_MZ]
+        positions[:, 0], positions[:, 1] = nodes[:, NodeDof.X], nodes[:, NodeDof.Y]
+        velocities[:, 0], velocities[:, 1] = rates[:, NodeDof.X], rates[:, NodeDof.Y]
+        omega[:, 2] = rates[:, NodeDof.PHI]
+        force[:, 0], force[:, 1] = table[:, out.FX], table[:, out.FY]
+        moment[:, 2] = table[:, out.MZ]
         wall_moment = np.array([0.0, 0.0, float(np.sum(positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]))])
-        drive_force = np.array([self._reaction[0] if self.drive_mode is not DriveMode.FORCE else self._drive_force_n, self._reaction[1], 0.0])
+        axial = self._reaction[K.DRIVE_DOF] if self.drive_mode is not DriveMode.FORCE else self._drive_force_n
+        drive_force = np.array([axial, self._reaction[K.GUIDE_Y_DOF], 0.0])
         tip_force, tip_moment = np.zeros(3), np.zeros(3)
         load = self.tip_load
         if isinstance(load, ConstantTipForce):
@@ -441,18 +447,18 @@ class InstrumentInTube:
             insertion_m=self.insertion_m,
             drive_mode=self.drive_mode,
             node_positions_m=positions,
-            node_angles_rad=nodes[:, 2].copy(),
+            node_angles_rad=nodes[:, NodeDof.PHI].copy(),
             node_velocities_m_s=velocities,
             node_angular_velocities_rad_s=omega,
             contact_force_n=force,
             contact_moment_nm=moment,
-            normal_force_n=table[:, K.OUT_FN].copy(),
-            tangential_force_n=table[:, K.OUT_FT].copy(),
-            contact_region=table[:, K.OUT_REGION].astype(np.int8),
+            normal_force_n=table[:, out.FN].copy(),
+            tangential_force_n=table[:, out.FT].copy(),
+            contact_region=table[:, out.REGION].astype(np.int8),
             wall_force_n=force.sum(axis=0),
             wall_moment_nm=wall_moment,
             drive_force_n=drive_force,
-            drive_moment_nm=np.array([0.0, 0.0, self._reaction[2]]),
+            drive_moment_nm=np.array([0.0, 0.0, self._reaction[K.GUIDE_PHI_DOF]]),
             tip_load_force_n=tip_force,
             tip_load_moment_nm=tip_moment,
             max_bending_stress_pa=self.instrument.section.bending_stress_pa(curvature),

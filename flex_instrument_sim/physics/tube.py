@@ -12,14 +12,72 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import auto
 from typing import Sequence, Union
 
 import numpy as np
 from .jit import kernel
+from .layout import Indices
 
-#: Segment type codes in the packed arrays.
-LINE, ARC, BEZIER = 0, 1, 2
-#: Sign-change search intervals for the Bezier quintic.
+
+class SegmentKind(Indices):
+    """Segment type codes in the packed arrays."""
+
+    LINE = auto()
+    ARC = auto()
+    BEZIER = auto()
+
+
+class LinePar(Indices):
+    """Packed parameters of a line: start point (m), unit direction, length (m)."""
+
+    X = auto()
+    Y = auto()
+    TX = auto()
+    TY = auto()
+    LENGTH = auto()
+
+
+class ArcPar(Indices):
+    """Packed parameters of an arc: centre (m), radius (m), angle of the radius to the start
+    point and swept angle (rad, > 0 turning left)."""
+
+    CX = auto()
+    CY = auto()
+    RADIUS = auto()
+    START = auto()
+    SWEEP = auto()
+
+
+class BezierPar(Indices):
+    """Packed parameters of a cubic Bezier curve: control points P1..P4 (m), x then y of each
+    (the order of the (4, 2) point array ravelled)."""
+
+    P1X = auto()
+    P1Y = auto()
+    P2X = auto()
+    P2Y = auto()
+    P3X = auto()
+    P3Y = auto()
+    P4X = auto()
+    P4Y = auto()
+
+
+#: Columns of the packed segment-parameter table: room for the longest layout.
+SEGMENT_PARAMS = max(len(LinePar), len(ArcPar), len(BezierPar))
+
+
+class _Foot(Indices):
+    """Columns of the table `_closest_parameters` fills: segment, parameter u, distance (m) along
+    the tangent."""
+
+    SEGMENT = auto()
+    U = auto()
+    ALONG = auto()
+
+
+#: Coefficients of the Bezier closest-point quintic (degree 5), and its sign-change search intervals.
+QUINTIC_COEFFS = 6
 _QUINTIC_SAMPLES = 32
 
 
@@ -102,17 +160,20 @@ class Tube:
 
     def _pack(self) -> tuple[np.ndarray, np.ndarray]:
         types = np.empty(len(self.segments), dtype=np.int64)
-        params = np.zeros((len(self.segments), 8))
+        params = np.zeros((len(self.segments), SEGMENT_PARAMS))
         position = np.zeros(2)
         heading = 0.0
         for index, segment in enumerate(self.segments):
             name = f"tube segment {index} ({type(segment).__name__.lower()})"
+            row = params[index]
             if isinstance(segment, Line):
                 if not segment.length_m > 0.0:
                     raise TubeError(f"{name}: length_m must be > 0, got {segment.length_m}")
                 direction = _rot(heading)
-                types[index] = LINE
-                params[index, :5] = (*position, *direction, segment.length_m)
+                types[index] = SegmentKind.LINE
+                row[LinePar.X], row[LinePar.Y] = position
+                row[LinePar.TX], row[LinePar.TY] = direction
+                row[LinePar.LENGTH] = segment.length_m
                 position = position + segment.length_m * direction
             elif isinstance(segment, Arc):
                 if not segment.radius_m > 0.0:
@@ -122,8 +183,9 @@ class Tube:
                 turn = math.copysign(1.0, segment.angle_rad)
                 centre = position + turn * segment.radius_m * _rot(heading + 0.5 * math.pi)
                 start_angle = math.atan2(position[1] - centre[1], position[0] - centre[0])
-                types[index] = ARC
-                params[index, :5] = (*centre, segment.radius_m, start_angle, segment.angle_rad)
+                types[index] = SegmentKind.ARC
+                row[ArcPar.CX], row[ArcPar.CY] = centre
+                row[ArcPar.RADIUS], row[ArcPar.START], row[ArcPar.SWEEP] = segment.radius_m, start_angle, segment.angle_rad
                 position = centre + segment.radius_m * _rot(start_angle + segment.angle_rad)
                 heading += segment.angle_rad
             elif isinstance(segment, Bezier):
@@ -145,8 +207,8 @@ class Tube:
                         f"{name}: not tangent-continuous, P2 - P1 turns {math.degrees(kink):.4g} deg "
                         f"from the incoming tangent (heading {math.degrees(heading):.4g} deg)"
                     )
-                types[index] = BEZIER
-                params[index, :] = points.ravel()
+                types[index] = SegmentKind.BEZIER
+                row[BezierPar.P1X : BezierPar.P4Y + 1] = points.ravel()
                 position = points[3].copy()
                 heading = math.atan2(end_tangent[1], end_tangent[0])
             else:
@@ -193,7 +255,7 @@ class Tube:
         """The closest point on the centre line to a point (x, y) in the tube frame (m)."""
         px, py = float(point_m[0]), float(point_m[1])
         inside, cx, cy, tx, ty, kappa, seg, u = closest_point_kernel(
-            px, py, self.segment_types, self.segment_params, np.empty(6)
+            px, py, self.segment_types, self.segment_params, np.empty(QUINTIC_COEFFS)
         )
         offset = math.hypot(px - cx, py - cy)
         normal = np.array([px - cx, py - cy]) / offset if offset > 0.0 else np.array([-ty, tx])
@@ -223,9 +285,9 @@ class Tube:
     def arc_lengths(self, points_m: np.ndarray) -> np.ndarray:
         """Arc length (m) along the centre line of the closest point to each of (n, 2) points."""
         points = np.ascontiguousarray(points_m, dtype=float).reshape(-1, 2)
-        found = np.empty((len(points), 3))
+        found = np.empty((len(points), len(_Foot)))
         _closest_parameters(points, self.segment_types, self.segment_params, found)
-        return self._arc_lengths(found[:, 0].astype(np.int64), found[:, 1], found[:, 2])
+        return self._arc_lengths(found[:, _Foot.SEGMENT].astype(np.int64), found[:, _Foot.U], found[:, _Foot.ALONG])
 
     def pose_at(self, arc_length_m: float) -> tuple[np.ndarray, float]:
         """Point (m) and heading (rad) at a distance along the centre line; before the entrance
@@ -269,13 +331,15 @@ def _segment_point(kind: int, par: np.ndarray, u: float) -> np.ndarray:
 
 def _segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.ndarray, np.ndarray]:
     """Point and unit tangent at parameter u in [0, 1] of one packed segment."""
-    if kind == LINE:
-        direction = par[2:4]
-        return par[0:2] + u * par[4] * direction, direction.copy()
-    if kind == ARC:
-        angle = par[3] + u * par[4]
-        turn = math.copysign(1.0, par[4])
-        return par[0:2] + par[2] * _rot(angle), turn * _rot(angle + 0.5 * math.pi)
+    if kind == SegmentKind.LINE:
+        start = np.array([par[LinePar.X], par[LinePar.Y]])
+        direction = np.array([par[LinePar.TX], par[LinePar.TY]])
+        return start + u * par[LinePar.LENGTH] * direction, direction
+    if kind == SegmentKind.ARC:
+        centre = np.array([par[ArcPar.CX], par[ArcPar.CY]])
+        angle = par[ArcPar.START] + u * par[ArcPar.SWEEP]
+        turn = math.copysign(1.0, par[ArcPar.SWEEP])
+        return centre + par[ArcPar.RADIUS] * _rot(angle), turn * _rot(angle + 0.5 * math.pi)
     x, y, tx, ty, _ = _bezier_frame(par, u)
     return np.array([x, y]), np.array([tx, ty])
 
@@ -283,7 +347,8 @@ def _segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.nda
 @kernel
 def _bezier_frame(par, u):
     """Point, unit tangent and signed curvature of a packed Bezier segment at u."""
-    p1x, p1y, p2x, p2y, p3x, p3y, p4x, p4y = par[0], par[1], par[2], par[3], par[4], par[5], par[6], par[7]
+    p1x, p1y, p2x, p2y = par[BezierPar.P1X], par[BezierPar.P1Y], par[BezierPar.P2X], par[BezierPar.P2Y]
+    p3x, p3y, p4x, p4y = par[BezierPar.P3X], par[BezierPar.P3Y], par[BezierPar.P4X], par[BezierPar.P4Y]
     w = 1.0 - u
     x = w * w * w * p1x + 3.0 * u * w * w * p2x + 3.0 * u * u * w * p3x + u * u * u * p4x
     y = w * w * w * p1y + 3.0 * u * w * w * p2y + 3.0 * u * u * w * p3y + u * u * u * p4y
@@ -309,11 +374,13 @@ def _quintic_slope(c, u):
 def _bezier_closest_parameter(par, px, py, c):
     """Parameter u in [0, 1] of the nearest point: real roots of the quintic of MODEL.md §3 in
     [0, 1] (sign changes on a fine grid, refined by safeguarded Newton) and both ends."""
-    a1x, a1y = par[0], par[1]
-    a2x, a2y = -3.0 * par[0] + 3.0 * par[2], -3.0 * par[1] + 3.0 * par[3]
-    a3x, a3y = 3.0 * par[0] - 6.0 * par[2] + 3.0 * par[4], 3.0 * par[1] - 6.0 * par[3] + 3.0 * par[5]
-    a4x = -par[0] + 3.0 * par[2] - 3.0 * par[4] + par[6]
-    a4y = -par[1] + 3.0 * par[3] - 3.0 * par[5] + par[7]
+    p1x, p1y, p2x, p2y = par[BezierPar.P1X], par[BezierPar.P1Y], par[BezierPar.P2X], par[BezierPar.P2Y]
+    p3x, p3y, p4x, p4y = par[BezierPar.P3X], par[BezierPar.P3Y], par[BezierPar.P4X], par[BezierPar.P4Y]
+    a1x, a1y = p1x, p1y
+    a2x, a2y = -3.0 * p1x + 3.0 * p2x, -3.0 * p1y + 3.0 * p2y
+    a3x, a3y = 3.0 * p1x - 6.0 * p2x + 3.0 * p3x, 3.0 * p1y - 6.0 * p2y + 3.0 * p3y
+    a4x = -p1x + 3.0 * p2x - 3.0 * p3x + p4x
+    a4y = -p1y + 3.0 * p2y - 3.0 * p3y + p4y
     c[0] = a1x * a2x + a1y * a2y - (px * a2x + py * a2y)
     c[1] = 2.0 * (a1x * a3x + a1y * a3y) + a2x * a2x + a2y * a2y - 2.0 * (px * a3x + py * a3y)
     c[2] = 3.0 * (a1x * a4x + a1y * a4y) + 3.0 * (a2x * a3x + a2y * a3y) - 3.0 * (px * a4x + py * a4y)
@@ -322,8 +389,8 @@ def _bezier_closest_parameter(par, px, py, c):
     c[5] = 3.0 * (a4x * a4x + a4y * a4y)
 
     best_u = 0.0
-    best_d2 = (par[0] - px) ** 2 + (par[1] - py) ** 2
-    d2_end = (par[6] - px) ** 2 + (par[7] - py) ** 2
+    best_d2 = (p1x - px) ** 2 + (p1y - py) ** 2
+    d2_end = (p4x - px) ** 2 + (p4y - py) ** 2
     if d2_end < best_d2:
         best_u, best_d2 = 1.0, d2_end
     lo = 0.0
@@ -367,7 +434,7 @@ def _bezier_closest_parameter(par, px, py, c):
 def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     """(inside, cx, cy, tx, ty, curvature, segment, u) of the closest centre-line point to
     (px, py): segment index and parameter u in [0, 1] locate it (u < 0 or > 1 on the straight
-    extensions at the ends); coeffs is a scratch array of 6 for the Bezier quintic.
+    extensions at the ends); coeffs is a scratch array of QUINTIC_COEFFS for the Bezier quintic.
 
     Behind the entrance the centre line continues along the entry tangent: the instrument is
     guided from the drive to the channel. (MODEL.md §3 leaves nodes there free; that makes the
@@ -385,25 +452,27 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     for i in range(seg_type.shape[0]):
         par = seg_par[i]
         kind = seg_type[i]
-        if kind == 0:
-            t = (px - par[0]) * par[2] + (py - par[1]) * par[3]
-            t = min(max(t, 0.0), par[4])
-            cx, cy, tx, ty, kappa = par[0] + t * par[2], par[1] + t * par[3], par[2], par[3], 0.0
-            u = t / par[4]
-        elif kind == 1:
-            radius, start, sweep = par[2], par[3], par[4]
+        if kind == SegmentKind.LINE:
+            x0, y0, tx, ty, length = par[LinePar.X], par[LinePar.Y], par[LinePar.TX], par[LinePar.TY], par[LinePar.LENGTH]
+            t = (px - x0) * tx + (py - y0) * ty
+            t = min(max(t, 0.0), length)
+            cx, cy, kappa = x0 + t * tx, y0 + t * ty, 0.0
+            u = t / length
+        elif kind == SegmentKind.ARC:
+            mx, my = par[ArcPar.CX], par[ArcPar.CY]
+            radius, start, sweep = par[ArcPar.RADIUS], par[ArcPar.START], par[ArcPar.SWEEP]
             turn = 1.0 if sweep > 0.0 else -1.0
-            angle = math.atan2(py - par[1], px - par[0])
+            angle = math.atan2(py - my, px - mx)
             travelled = ((angle - start) * turn) % (2.0 * math.pi)
             if travelled <= abs(sweep):
                 u = travelled / abs(sweep)
             else:
                 # Outside the arc's angular range: the nearer end.
-                ex0, ey0 = par[0] + radius * math.cos(start), par[1] + radius * math.sin(start)
-                ex1, ey1 = par[0] + radius * math.cos(start + sweep), par[1] + radius * math.sin(start + sweep)
+                ex0, ey0 = mx + radius * math.cos(start), my + radius * math.sin(start)
+                ex1, ey1 = mx + radius * math.cos(start + sweep), my + radius * math.sin(start + sweep)
                 u = 0.0 if (ex0 - px) ** 2 + (ey0 - py) ** 2 <= (ex1 - px) ** 2 + (ey1 - py) ** 2 else 1.0
             theta = start + u * sweep
-            cx, cy = par[0] + radius * math.cos(theta), par[1] + radius * math.sin(theta)
+            cx, cy = mx + radius * math.cos(theta), my + radius * math.sin(theta)
             tx, ty = -turn * math.sin(theta), turn * math.cos(theta)
             kappa = turn / radius
         else:
@@ -426,9 +495,9 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
 @kernel
 def _closest_parameters(points, seg_type, seg_par, out):
     """out[i] = (segment, u, distance along the tangent) of the closest point to points[i]."""
-    coeffs = np.empty(6)
+    coeffs = np.empty(QUINTIC_COEFFS)
     for i in range(points.shape[0]):
         _, cx, cy, tx, ty, _, segment, u = closest_point_kernel(points[i, 0], points[i, 1], seg_type, seg_par, coeffs)
-        out[i, 0] = segment
-        out[i, 1] = u
-        out[i, 2] = (points[i, 0] - cx) * tx + (points[i, 1] - cy) * ty
+        out[i, _Foot.SEGMENT] = segment
+        out[i, _Foot.U] = u
+        out[i, _Foot.ALONG] = (points[i, 0] - cx) * tx + (points[i, 1] - cy) * ty
