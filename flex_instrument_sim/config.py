@@ -44,6 +44,7 @@ from .physics import (
     WireSection,
 )
 from .physics.drive import TipLoad, chain_positions
+from .physics.model import DEFAULT_MATERIAL_DAMPING_S
 
 PACKAGE = "flex_instrument_sim"
 DEFAULT_SCENARIO = "insertion_arc_mu0.yaml"
@@ -232,7 +233,7 @@ def _instrument(sec: _Section) -> tuple[Instrument, float]:
         )
         props.close()
     section = section.scaled_stiffness(sec.number("stiffness_scale", 1.0, low=0.0, high=1e6, low_open=True))
-    damping = sec.number("material_damping_s", 1e-4, low=0.0, high=1.0)
+    damping = sec.number("material_damping_s", DEFAULT_MATERIAL_DAMPING_S, low=0.0, high=1.0)
     sec.close()
     return Instrument(length, elements, section), damping
 
@@ -293,13 +294,13 @@ def _friction(sec: _Section) -> FrictionLaw:
 _PHASES: dict[str, Callable[[_Section], Any]] = {
     "insertion": lambda s: InsertionProfile(
         s.number("distance_m", low=0.0, high=100.0, low_open=True),
-        s.number("speed_m_s", 0.010, low=0.0, high=10.0, low_open=True),
-        s.number("accel_m_s2", 0.010, low=0.0, high=1e3, low_open=True),
+        s.number("speed_m_s", InsertionProfile.speed_m_s, low=0.0, high=10.0, low_open=True),
+        s.number("accel_m_s2", InsertionProfile.accel_m_s2, low=0.0, high=1e3, low_open=True),
     ),
     "sine": lambda s: SineProfile(
-        s.number("amplitude_m", 0.010, low=0.0, high=1.0),
-        s.number("frequency_hz", 1.0, low=0.0, high=1e3, low_open=True),
-        s.number("cycles", 3.0, low=0.0, high=1e6, low_open=True),
+        s.number("amplitude_m", SineProfile.amplitude_m, low=0.0, high=1.0),
+        s.number("frequency_hz", SineProfile.frequency_hz, low=0.0, high=1e3, low_open=True),
+        s.number("cycles", SineProfile.cycles, low=0.0, high=1e6, low_open=True),
     ),
     "hold": lambda s: HoldProfile(s.number("duration_s", low=0.0, high=1e6, low_open=True)),
     "velocity": lambda s: ConstantVelocityProfile(
@@ -335,7 +336,7 @@ def _tip_load(sec: Optional[_Section]) -> TipLoad:
         return None
     kind, body = sec.only_key(("force", "spring"))
     if kind == "force":
-        load: TipLoad = ConstantTipForce(body.point("force_n"), body.number("moment_nm", 0.0))
+        load: TipLoad = ConstantTipForce(body.point("force_n"), body.number("moment_nm", ConstantTipForce.moment_nm))
     else:
         load = TipSpring(body.number("stiffness_n_m", low=0.0, low_open=True), body.point("anchor_m"))
     body.close()
@@ -346,8 +347,8 @@ def _initial(sec: Optional[_Section]) -> InitialState:
     if sec is None:
         return InitialState()
     state = InitialState(
-        InitialShape(sec.choice("shape", tuple(s.value for s in InitialShape), "straight")),
-        sec.number("insertion_m", 0.0, low=-100.0, high=100.0),
+        InitialShape(sec.choice("shape", tuple(s.value for s in InitialShape), InitialState.shape.value)),
+        sec.number("insertion_m", InitialState.insertion_m, low=-100.0, high=100.0),
     )
     sec.close()
     return state

@@ -15,6 +15,8 @@ def coulomb(mu: float, regularisation_s_m: float = 1e4) -> FrictionLaw:
 
 
 def free_beam(n_elements: int, length_m: float = 1.0, section: WireSection = STEEL, **kwargs) -> InstrumentInTube:
-    """A cantilever in free space: clamped at the proximal node (the drive), free tip."""
+    """A cantilever in free space: clamped at the proximal node (the drive), free tip, undamped
+    unless material_damping_s is given."""
+    kwargs.setdefault("material_damping_s", 0.0)  # the energy-conservation checks need an undamped beam
     return InstrumentInTube(Instrument(length_m, n_elements, section), None, PAPER_CONTACT, NO_FRICTION, **kwargs)
 

@@ -27,6 +27,10 @@ _END_CURVATURE = np.array([[4.0, -2.0], [-2.0, 4.0]])
 #: Newton iterations allowed per load level of a static solve (large moves take many limited steps).
 STATIC_MAX_ITERATIONS = 500
 
+#: Material damping time c (s) of the deformation-rate damping s_d = c S de/dt (MODEL.md §2), when
+#: none is given (here and in scenario files).
+DEFAULT_MATERIAL_DAMPING_S = 1e-4
+
 
 class StepFailure(RuntimeError):
     """A step that did not converge even with the smallest substep; the state is unchanged."""
@@ -139,7 +143,7 @@ class InstrumentInTube:
         tip_load: TipLoad = None,
         solver: SolverSettings = SolverSettings(),
         initial: InitialState = InitialState(),
-        material_damping_s: float = 0.0,
+        material_damping_s: float = DEFAULT_MATERIAL_DAMPING_S,
     ):
         self.instrument = instrument
         self.tube = tube
