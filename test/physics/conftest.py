@@ -32,7 +32,8 @@ def coulomb() -> Callable[..., FrictionLaw]:
 @pytest.fixture(scope="session")
 def free_beam(steel, paper_contact, coulomb) -> Callable[..., InstrumentInTube]:
     """free_beam(n_elements, length_m=1.0, **model_options): a cantilever in free space, clamped at
-    the proximal node (the drive), free tip."""
+    the proximal node (the drive), free tip; undamped unless material_damping_s is given."""
     def build(n_elements: int, length_m: float = 1.0, **kwargs) -> InstrumentInTube:
+        kwargs.setdefault("material_damping_s", 0.0)  # the energy-conservation checks need an undamped beam
         return InstrumentInTube(Instrument(length_m, n_elements, steel), None, paper_contact, coulomb(0.0), **kwargs)
     return build
