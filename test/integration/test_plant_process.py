@@ -14,7 +14,7 @@ from sensor_msgs.msg import JointState
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, plant_session
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
@@ -50,7 +50,7 @@ def test_a_bad_parameter_stops_the_start_with_a_message_naming_it():
     run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "plant", "--ros-args", "-p", "time_mode:=warp"],
                          env=env, capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
-    assert "time_mode = 'warp' is not one of realtime, fast, external" in run.stderr
+    assert "time_mode = 'warp' is not one of realtime, fast, external, lockstep" in run.stderr
 
 
 @pytest.mark.skipif(shutil.which("colcon", path=str(Path(sys.executable).parent)) is None,
