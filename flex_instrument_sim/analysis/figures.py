@@ -12,14 +12,7 @@ import numpy as np  # noqa: E402
 
 from ..physics import Tube  # noqa: E402
 from ..core.simulation import TimeSeries  # noqa: E402
-
-#: Paper node numbers (1 = tip, odd numbers only) of the distal nodes the figures show.
-DISTAL_NODES = (1, 3, 5, 7)
-
-
-def paper_node(index_from_tip: int) -> str:
-    """'Node 2k-1' as the paper labels the k-th node from the tip (k = 0 is the tip)."""
-    return f"node {2 * index_from_tip + 1}"
+from .numbering import DISTAL_NODES, node_index, node_label, paper_number  # noqa: E402
 
 
 def _tube_outline(ax, tube: Tube) -> None:
@@ -37,12 +30,13 @@ def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str) -> None:
     forces = series.contact_force_n
     scale = 0.05 / max(np.max(np.abs(forces[:, -2:])), 1e-12)
     every = max(1, len(series) // 40)
-    for k, colour in ((0, "tab:blue"), (1, "tab:red")):
-        node = -1 - k
+    n_nodes = forces.shape[1]
+    for number, colour in zip(DISTAL_NODES[:2], ("tab:blue", "tab:red")):
+        node = node_index(number, n_nodes)
         xy = series.node_positions_m[:, node]
-        ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.0, label=f"X{2 * k + 1} path")
+        ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.0, label=f"X{number} path")
         ax.quiver(xy[::every, 0], xy[::every, 1], forces[::every, node, 0] * scale, forces[::every, node, 1] * scale,
-                  color=colour, angles="xy", scale_units="xy", scale=1, width=0.003, label=f"F{2 * k + 1}")
+                  color=colour, angles="xy", scale_units="xy", scale=1, width=0.003, label=f"F{number}")
     ax.set(xlabel="x-axis, m", ylabel="y-axis, m", title=title, aspect="equal")
     ax.legend(loc="best", fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
@@ -53,8 +47,8 @@ def distal_forces(series: TimeSeries, path: Path, title: str) -> None:
     """Figs. 8 and 10: force magnitude at the four distal nodes over time."""
     fig, ax = plt.subplots(figsize=(7, 4))
     magnitude = series.contact_force_magnitude_n()
-    for k in range(len(DISTAL_NODES)):
-        ax.plot(series["time_s"], magnitude[:, -1 - k], lw=0.8, label=paper_node(k))
+    for number in DISTAL_NODES:
+        ax.plot(series["time_s"], magnitude[:, node_index(number, magnitude.shape[1])], lw=0.8, label=node_label(number))
     ax.set(xlabel="Time, s", ylabel="Force, N", title=title)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
@@ -70,8 +64,8 @@ def final_forces(series: TimeSeries, tube: Tube, path: Path, title: str) -> None
     scale = 0.05 / max(np.max(np.abs(force)), 1e-12)
     ax.quiver(xy[:, 0], xy[:, 1], force[:, 0] * scale, force[:, 1] * scale, color="tab:red", angles="xy",
               scale_units="xy", scale=1, width=0.004, label="wall force")
-    for k in range(len(xy)):
-        ax.annotate(str(2 * k + 1), xy[-1 - k], fontsize=7, xytext=(3, 3), textcoords="offset points")
+    for index in range(len(xy)):
+        ax.annotate(str(paper_number(index, len(xy))), xy[index], fontsize=7, xytext=(3, 3), textcoords="offset points")
     ax.set(xlabel="x-axis, m", ylabel="y-axis, m", title=title, aspect="equal")
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")

@@ -13,6 +13,7 @@ from ..physics import SineProfile
 from ..core.simulation import TimeSeries
 from . import figures
 from .metrics import Hysteresis, hysteresis, peak
+from .numbering import DISTAL_NODES, node_index
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,8 @@ def summarise(scenario: Scenario, series: TimeSeries) -> dict:
         "peak_wall_force_n": peak(np.hypot(series["wall_force_x_n"], series["wall_force_y_n"])),
         "peak_wall_force_x_n": peak(series["wall_force_x_n"]),
         "peak_wall_force_y_n": peak(series["wall_force_y_n"]),
-        "peak_node_force_n": {f"node_{2 * k + 1}_from_tip": peak(magnitude[:, -1 - k]) for k in range(min(4, magnitude.shape[1]))},
+        "peak_node_force_n": {f"node_{number}_from_tip": peak(magnitude[:, node_index(number, magnitude.shape[1])])
+                              for number in DISTAL_NODES[:magnitude.shape[1]]},
         "max_bending_stress_pa": peak(series["max_bending_stress_pa"]),
     }
     sine = sine_window(scenario, series)

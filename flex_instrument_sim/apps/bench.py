@@ -184,37 +184,10 @@ def bench_fast() -> float:
     return simulated / wall
 
 
-def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1000.0) -> None:
-    """A recording as the plant writes it, made offline: the paper's insertion for `seconds`,
-    every output at rate_hz, one position command per output."""
-    from ..core.config import DEFAULT_SCENARIO, load_scenario
-    from ..core.plant import Plant
-    from ..physics import DriveMode
-    from ..bag.plant_recorder import PlantRecorder
-
-    scenario = load_scenario(DEFAULT_SCENARIO)
-    plant = Plant(scenario, 1e-3)
-    recorder = PlantRecorder(str(path), scenario, 1000.0, rate_hz, "fast")
-    every = max(1, round(1000.0 / rate_hz))
-    profile = InsertionProfile(1.0)
-    position_cmd = port("position_cmd")
-    try:
-        recorder.outputs(plant.output())
-        while plant.time_s < seconds - 1e-9:
-            if plant.steps % every == 0:
-                target = profile.setpoint(plant.time_s).value
-                recorder.write(position_cmd, position_cmd.layout(0).encode([target]), plant.time_s)
-                plant.command(DriveMode.POSITION, target)
-            plant.step()
-            if plant.steps % every == 0:
-                recorder.outputs(plant.output())
-    finally:
-        recorder.close()
-
-
 def bench_report(seconds: float = 100.0) -> tuple[int, float]:
     """(messages, wall s) of `report` on `seconds` of 1 kHz plant data."""
-    from ..analysis.recording_report import report
+    from ..analysis.report import report
+    from ..bag.plant_recorder import write_paper_recording
     from ..bag.reader import open_recording
 
     with tempfile.TemporaryDirectory() as folder:

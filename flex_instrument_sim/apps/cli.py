@@ -102,17 +102,27 @@ def run_doctor(args: argparse.Namespace) -> int:
     print(found.describe())
     if args.rewrite:
         print(f"wrote {rewrite(found, Path(args.rewrite))} messages to {args.rewrite} (complete and indexed)")
-    return 0 if found.complete or args.rewrite else 1
+        return 0
+    if not found.complete:
+        print(f"flex-instrument-sim: {args.recording} is cut off; `flex-instrument-sim doctor {args.recording} "
+              "--rewrite FIXED.mcap` writes its readable part as a complete file", file=sys.stderr)
+        return 1
+    return 0
 
 
 def run_report(args: argparse.Namespace) -> int:
-    from ..analysis.recording_report import report
+    from ..analysis.report import report
     from ..bag.reader import open_recording
 
-    summary = report(open_recording(args.recording), Path(args.out), args.shape_times)
-    print(json.dumps({k: v for k, v in summary.items() if k != "messages"}, indent=2))
-    print(f"wrote {len(summary['figures'])} figures, {len(summary['csv'])} CSV files and summary.json to {args.out}")
-    return 0
+    done = report(open_recording(args.recording), Path(args.out), args.shape_times)
+    summary, lines = done.summary, list(done.lines)
+    if done.wrote_anything:
+        print(json.dumps({k: v for k, v in summary.items() if k not in ("messages", "skipped")}, indent=2))
+        lines.append(f"wrote {len(summary['figures'])} figures, {len(summary['csv'])} CSV files and summary.json to {args.out}")
+    print("\n".join(lines))
+    if done.problem is not None:
+        print(f"flex-instrument-sim: {done.problem}", file=sys.stderr)
+    return 0 if done.wrote_anything else 2
 
 
 def bench(args: argparse.Namespace) -> int:

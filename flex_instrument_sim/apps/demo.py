@@ -30,10 +30,10 @@ def run(out: Path, time_mode: str = "fast", profile: tuple[str, ...] = ("inserti
         print(f"flex-instrument-sim demo: driver exited with {driver.returncode}, plant with {code}:\n{plant.output}",
               file=sys.stderr)
         return 1
-    from ..analysis.recording_report import report
+    from ..analysis.report import report
     from ..bag.reader import open_recording
 
-    summary = report(open_recording(recording), out / "report")
-    print(json.dumps({k: v for k, v in summary.items() if k not in ("messages", "csv")}, indent=2))
+    summary = report(open_recording(recording), out / "report").summary
+    print(json.dumps({k: v for k, v in summary.items() if k not in ("messages", "csv", "skipped")}, indent=2))
     print(f"recording: {recording}\nfigures: {', '.join(str(out / 'report' / f) for f in summary['figures'])}")
     return 0

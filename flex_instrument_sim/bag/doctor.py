@@ -7,10 +7,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
+from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from .reader import require_mcap
 from .writer import CHUNK_SIZE, LIBRARY
 
 
@@ -19,6 +20,7 @@ class Diagnosis:
     """What a linear read of the file found."""
 
     path: Path
+    profile: str = "ros2"
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
     messages: list[Message] = field(default_factory=list)
@@ -45,12 +47,15 @@ class Diagnosis:
 
 
 def diagnose(path: Path) -> Diagnosis:
-    """Read records one by one until the file ends or breaks."""
+    """Read records one by one until the file ends or breaks (RecordingError if it is no MCAP file)."""
+    require_mcap(path)
     found = Diagnosis(path)
     with open(path, "rb") as stream:
         try:
             for record in StreamReader(stream, emit_chunks=False).records:
-                if isinstance(record, Schema):
+                if isinstance(record, Header):
+                    found.profile = record.profile
+                elif isinstance(record, Schema):
                     found.schemas[record.id] = record
                 elif isinstance(record, Channel):
                     found.channels[record.id] = record
@@ -68,11 +73,11 @@ def diagnose(path: Path) -> Diagnosis:
 
 
 def rewrite(found: Diagnosis, out: Path) -> int:
-    """Write the readable part as a complete file (same schemas, channels and metadata); returns
+    """Write the readable part as a complete file (same profile, schemas, channels and metadata); returns
     the messages written."""
     with open(out, "wb") as stream:
         writer = Writer(stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
-        writer.start(profile="ros2", library=f"{LIBRARY} doctor")
+        writer.start(profile=found.profile, library=f"{LIBRARY} doctor")
         for record in found.metadata:
             writer.add_metadata(record.name, dict(record.metadata))
         schema_ids = {old: writer.register_schema(s.name, s.encoding, s.data) for old, s in found.schemas.items()}

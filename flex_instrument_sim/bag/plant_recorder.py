@@ -1,17 +1,19 @@
 """What the plant records: its inputs (every command, as the loop took it) and its outputs (at the
 publish rate, whoever listens), stamped with simulated time, plus a `flex_instrument_sim`
 metadata record (the scenario and the rates) from which `resim` rebuilds the plant. The channels
-are the interface table's ports."""
+are the interface table's ports. `write_paper_recording` makes such a recording offline."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Optional
 
 import yaml
 
-from ..core.config import Scenario
-from ..interface.table import Direction, OutputEncoder, Port, ports, ports_for
-from ..physics import StepOutput
+from ..core.config import DEFAULT_SCENARIO, Scenario, load_scenario
+from ..core.plant import Plant
+from ..interface.table import Direction, OutputEncoder, Port, port, ports, ports_for
+from ..physics import DriveMode, InsertionProfile, StepOutput
 from .reader import METADATA_NAME
 from .writer import BagWriter
 
@@ -49,8 +51,32 @@ class PlantRecorder:
 
     def outputs(self, out: StepOutput) -> None:
         """Record every fixed-shape output at out.time_s."""
-        for port in self._outputs:
-            self.write(port, self._encoder.encode(port, out), out.time_s)
+        for output in self._outputs:
+            self.write(output, self._encoder.encode(output, out), out.time_s)
 
     def close(self) -> None:
         self.writer.close()
+
+
+def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1000.0) -> None:
+    """A recording as the plant writes it, made offline (no ROS): the paper's insertion on the
+    packaged default for `seconds` of simulated time, every output at rate_hz (Hz, physics at
+    1 kHz), one position command per output."""
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    plant = Plant(scenario, 1e-3)
+    recorder = PlantRecorder(str(path), scenario, 1000.0, rate_hz, "fast")
+    every = max(1, round(1000.0 / rate_hz))
+    profile = InsertionProfile(1.0)
+    position_cmd = port("position_cmd")
+    try:
+        recorder.outputs(plant.output())
+        while plant.time_s < seconds - 1e-9:
+            if plant.steps % every == 0:
+                target = profile.setpoint(plant.time_s).value
+                recorder.write(position_cmd, position_cmd.layout(0).encode([target]), plant.time_s)
+                plant.command(DriveMode.POSITION, target)
+            plant.step()
+            if plant.steps % every == 0:
+                recorder.outputs(plant.output())
+    finally:
+        recorder.close()

@@ -10,6 +10,7 @@ from typing import Callable, Optional
 
 from ..core.config import load_scenario, merge, scenario_from_dict
 from ..core.plant import CommandRefused, Plant
+from ..interface.cdr import LayoutMismatch
 from ..interface.table import Direction, Port, ports, relative_topic
 from .plant_recorder import PlantRecorder
 from .reader import Recording, RecordingError
@@ -30,7 +31,10 @@ def recorded_commands(source: Recording) -> tuple[str, list[tuple[int, Port, flo
                 continue
             namespace = found
             times, payloads = source.payloads(topic)
-            values = port.layout(0).decode(payloads).values[:, 0]
+            try:
+                values = port.layout(0).decode(payloads).values[:, 0]
+            except LayoutMismatch as error:
+                raise RecordingError(f"{source.path}: {topic} is not the plant's {port.type_name} command: {error}") from None
             commands += [(_ns(t), port, float(v)) for t, v in zip(times, values)]
     commands.sort(key=lambda c: c[0])
     return namespace, commands

@@ -59,17 +59,29 @@ RELIABLE = Qos()
 BEST_EFFORT = Qos(reliability="best_effort")
 LATCHED = Qos(durability="transient_local", depth=1)
 
-Columns = Callable[[int], tuple[str, ...]]
+
+@dataclass(frozen=True)
+class Columns:
+    """The CSV columns of a port's numbers: `names` once, or (per_node) node{i}_{name} for every
+    node, proximal (0) to tip, the names varying fastest."""
+
+    names: tuple[str, ...]
+    per_node: bool = False
+
+    def __call__(self, n_nodes: int) -> tuple[str, ...]:
+        if not self.per_node:
+            return self.names
+        return tuple(f"node{i}_{name}" for i in range(n_nodes) for name in self.names)
 
 
 def fixed(*names: str) -> Columns:
     """The same CSV columns whatever the node count."""
-    return lambda n_nodes: names
+    return Columns(names)
 
 
 def per_node(*names: str) -> Columns:
     """CSV columns node{i}_{name} for every node, proximal (0) to tip."""
-    return lambda n_nodes: tuple(f"node{i}_{name}" for i in range(n_nodes) for name in names)
+    return Columns(names, per_node=True)
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from ..core.process import split_ros_args, stop_on_signals, wait_until
-from ..bag.reader import RecordingError, open_recording
+from ..core.process import HarnessTimeout, split_ros_args, stop_on_signals, wait_until
+from ..bag.reader import Recording, RecordingError, open_recording
 from ..bag.schema import SchemaError
 from .messages import message_class, stamp
 
@@ -75,22 +75,23 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if missing:
         print(f"flex-instrument-sim replay: not in {args.recording}: {', '.join(missing)}", file=sys.stderr)
         return 2
+    classes = _message_classes(recording, topics)
+    if not classes:
+        print(f"flex-instrument-sim replay: nothing to replay in {args.recording}: no topic of an installed "
+              "ROS 2 message type in cdr", file=sys.stderr)
+        return 2
     rclpy.init(args=["replay", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     stop = stop_on_signals()
     node = Node("flex_instrument_replay")
     publishers = {}
-    for topic in topics:
+    for topic, kind in classes.items():
         offered = recording.channel_metadata[topic].get("offered_qos_profiles", "")
-        try:
-            publishers[topic] = node.create_publisher(message_class(recording.topics[topic]), topic, _qos(offered))
-        except SchemaError as error:
-            node.get_logger().warning(f"skipping {topic}: {error}")
+        publishers[topic] = node.create_publisher(kind, topic, _qos(offered))
     clock = node.create_publisher(Clock, "/clock", QoSProfile(depth=10)) if args.clock else None
     try:
         if args.wait_for_subscribers > 0:
-            waited = list(publishers.values()) + ([clock] if clock is not None else [])
-            wait_until(lambda: all(p.get_subscription_count() > 0 for p in waited) or stop.is_set(),
-                       args.wait_for_subscribers, "a subscriber on every replayed topic")
+            waited = {**publishers, **({"/clock": clock} if clock is not None else {})}
+            _wait_for_subscribers(waited, args.wait_for_subscribers, stop)
         start_ns = recording.start_ns + int(args.start * 1e9)
         end_ns = None if args.end is None else recording.start_ns + int(args.end * 1e9)
         while not stop.is_set():
@@ -104,6 +105,35 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _message_classes(recording: Recording, topics: Sequence[str]) -> dict[str, type]:
+    """The message class of each topic that can be republished (cdr of an installed type); the
+    others are named on stderr."""
+    classes = {}
+    for topic in topics:
+        encoding = recording.encodings.get(topic, "")
+        if encoding != "cdr":
+            print(f"flex-instrument-sim replay: skipping {topic}: message encoding {encoding!r}, not cdr", file=sys.stderr)
+            continue
+        try:
+            classes[topic] = message_class(recording.topics[topic])
+        except SchemaError as error:
+            print(f"flex-instrument-sim replay: skipping {topic}: {error}", file=sys.stderr)
+    return classes
+
+
+def _wait_for_subscribers(publishers: dict, timeout_s: float, stop: threading.Event) -> None:
+    """Wait up to timeout_s (wall s) for a subscriber on every topic; then name on stderr those
+    still without one (playing goes on: a recording often has topics nobody listens to)."""
+    def unsubscribed() -> list[str]:
+        return [topic for topic, publisher in publishers.items() if publisher.get_subscription_count() == 0]
+
+    try:
+        wait_until(lambda: not unsubscribed() or stop.is_set(), timeout_s, "a subscriber on every replayed topic")
+    except HarnessTimeout:
+        print(f"flex-instrument-sim replay: no subscriber after {timeout_s:g} s on {', '.join(unsubscribed())}; "
+              "playing anyway", file=sys.stderr)
 
 
 def _play(recording, publishers, clock, start_ns: int, end_ns: Optional[int], rate: float, stop: threading.Event) -> None:

@@ -1,0 +1,157 @@
+"""The report's figures, one function each, drawn from the plant's streams (PNG, matplotlib's Agg
+backend: no display needed). `figures()` lists them with the streams each needs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .numbering import node_label, paper_number  # noqa: E402
+from .streams import PlantStreams  # noqa: E402
+
+#: node_forces.png names the nodes up to this paper number in its legend.
+LAST_LABELLED_NODE = 11
+
+
+@dataclass(frozen=True)
+class Travel:
+    """Input and tip motion on the input's (joint_states') times (s): insertion (m), the tip's
+    travel (m) along the tube (along x without a tube) counted from the insertion's start, the
+    input velocity (m/s), and what the travel is."""
+
+    time_s: np.ndarray
+    x_in_m: np.ndarray
+    x_out_m: np.ndarray
+    v_in_m_s: np.ndarray
+    out_label: str
+
+
+def travel(plant: PlantStreams) -> Travel:
+    """The Travel of joint_states and tip_pose (both needed)."""
+    joints, tip = plant.joint_states, plant.tip_pose
+    t, x_in = joints.time_s, joints.values[:, 0]
+    tip_xy = np.column_stack([np.interp(t, tip.time_s, tip.values[:, 0]), np.interp(t, tip.time_s, tip.values[:, 1])])
+    if plant.tube is not None:
+        along = plant.tube.arc_lengths(tip_xy)
+        return Travel(t, x_in, along - along[0] + x_in[0], joints.values[:, 1],
+                      "tip travel along the tube (from the input's start)")
+    return Travel(t, x_in, tip_xy[:, 0] - tip_xy[0, 0] + x_in[0], joints.values[:, 1], "tip x (from the input's start)")
+
+
+def _figure(path: Path, title: str, xlabel: str, ylabel: str, curves, aspect: Optional[str] = None) -> None:
+    fig, ax = plt.subplots(figsize=(7, 4) if aspect is None else (5, 5))
+    for x, y, name, style in curves:
+        ax.plot(x, y, style, lw=0.8, label=name)
+    ax.set(title=title, xlabel=xlabel, ylabel=ylabel)
+    if aspect:
+        ax.set_aspect(aspect)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def motion(plant: PlantStreams, path: Path) -> None:
+    """Insertion and tip travel (m) over time (s)."""
+    moved = travel(plant)
+    _figure(path, "input and tip motion", "time, s", "m",
+            [(moved.time_s, moved.x_in_m, "insertion (input)", "-"), (moved.time_s, moved.x_out_m, moved.out_label, "-")])
+
+
+def hysteresis(plant: PlantStreams, path: Path) -> None:
+    """Tip travel against insertion (m)."""
+    moved = travel(plant)
+    _figure(path, "tip against input (hysteresis)", "x in, m", "x out, m",
+            [(moved.x_in_m, moved.x_out_m, "x out", "-"), (moved.x_in_m, moved.x_in_m, "x out = x in", "k:")],
+            aspect="equal")
+
+
+def velocities(plant: PlantStreams, path: Path) -> None:
+    """Input and tip velocity (m/s) over time (s): stick-slip."""
+    moved = travel(plant)
+    v_out = np.gradient(moved.x_out_m, moved.time_s) if len(moved.time_s) > 1 else np.zeros_like(moved.time_s)
+    _figure(path, "input and tip velocity (stick-slip)", "time, s", "m/s",
+            [(moved.time_s, moved.v_in_m_s, "v in", "-"), (moved.time_s, v_out, "v out", "-")])
+
+
+def forces(plant: PlantStreams, path: Path) -> None:
+    """The proximal (drive) force and the wall force on the instrument (N) over time (s)."""
+    proximal, wall = plant.proximal_wrench, plant.tube_wrench
+    _figure(path, "proximal (drive) and wall force", "time, s", "N",
+            [(proximal.time_s, proximal.values[:, 0], "proximal Fx (drive)", "-"),
+             (wall.time_s, wall.values[:, 0], "wall Fx", "-"), (wall.time_s, wall.values[:, 1], "wall Fy", "-")])
+
+
+def node_force_magnitudes(plant: PlantStreams) -> np.ndarray:
+    """(samples, nodes): the in-plane wall force on each node (N), proximal (0) to tip."""
+    contact = plant.contact_forces.values
+    return np.hypot(contact[:, :, 3], contact[:, :, 4])
+
+
+def node_forces(plant: PlantStreams, path: Path) -> None:
+    """The wall force on every node (N) over time (s), by the paper's numbering."""
+    magnitude = node_force_magnitudes(plant)
+    n_nodes = magnitude.shape[1]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for index in reversed(range(n_nodes)):
+        number = paper_number(index, n_nodes)
+        ax.plot(plant.contact_forces.time_s, magnitude[:, index], lw=0.7,
+                label=node_label(number) if number <= LAST_LABELLED_NODE else None)
+    ax.set(title="contact force at every node (paper numbering: 1 = tip)", xlabel="time, s", ylabel="N")
+    ax.legend(fontsize=7)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = None) -> None:
+    """The instrument (node positions, m) in the tube at times_s (s; default five across the
+    recording), each drawn at the recorded sample nearest to it."""
+    times, nodes = plant.nodes.time_s, plant.nodes.values
+    chosen = times_s if times_s else np.linspace(times[0], times[-1], 5)
+    fig, ax = plt.subplots(figsize=(6, 6))
+    tube = plant.tube
+    if tube is not None:
+        centre = tube.centre_line()
+        ax.plot(centre[:, 0], centre[:, 1], "k-.", lw=0.6, label="centre line")
+        for offset in (tube.inner_offset_m, tube.outer_offset_m):
+            for wall_line in tube.walls(offset):
+                ax.plot(wall_line[:, 0], wall_line[:, 1], color="0.7", lw=0.5)
+    for when in chosen:
+        index = int(np.argmin(np.abs(times - when)))
+        ax.plot(nodes[index, :, 0], nodes[index, :, 1], "o-", ms=2, lw=0.8, label=f"t = {times[index]:.2f} s")
+    ax.set(title="instrument in the tube", xlabel="x, m", ylabel="y, m", aspect="equal")
+    ax.legend(fontsize=7)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure of the report: its file name, how it is drawn, and the PlantStreams fields it needs."""
+
+    file: str
+    draw: Callable[[PlantStreams, Path], None]
+    needs: tuple[str, ...]
+
+    def drawable(self, plant: PlantStreams) -> bool:
+        return all(getattr(plant, name) is not None for name in self.needs)
+
+
+def figures(shape_times_s: Optional[Sequence[float]] = None) -> tuple[Figure, ...]:
+    """The report's figures in order (shape.png at shape_times_s)."""
+    motion_needs = ("joint_states", "tip_pose")
+    return (
+        Figure("motion.png", motion, motion_needs),
+        Figure("hysteresis.png", hysteresis, motion_needs),
+        Figure("velocities.png", velocities, motion_needs),
+        Figure("forces.png", forces, ("proximal_wrench", "tube_wrench")),
+        Figure("node_forces.png", node_forces, ("contact_forces",)),
+        Figure("shape.png", partial(shape, times_s=shape_times_s), ("nodes",)),
+    )

@@ -1,0 +1,61 @@
+"""MCAP files for the recording tests, made without ROS: copies of a recording written another
+way (no summary, unchunked, uncompressed, renamed topics) and files of made-up topics whose CDR
+data rosbags serializes from a ros2msg schema."""
+
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, IndexType, Writer
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+#: Writer options for a file without a summary section (no indexes, statistics or repeats).
+NO_SUMMARY = {"index_types": IndexType.NONE, "repeat_channels": False, "repeat_schemas": False,
+              "use_statistics": False, "use_summary_offsets": False}
+
+
+def copy_recording(source: Path, out: Path, rename: Callable[[str], str] = lambda topic: topic,
+                   metadata: bool = True, **writer_options) -> None:
+    """Write source's channels, messages (and metadata) again into out with these mcap Writer options."""
+    options = {"compression": CompressionType.ZSTD, **writer_options}
+    with open(source, "rb") as stream, open(out, "wb") as sink:
+        reader = make_reader(stream)
+        writer = Writer(sink, **options)
+        writer.start(profile=reader.get_header().profile, library="test copy")
+        if metadata:
+            for record in reader.iter_metadata():
+                writer.add_metadata(record.name, dict(record.metadata))
+        summary = reader.get_summary()
+        schemas = {i: writer.register_schema(s.name, s.encoding, s.data) for i, s in summary.schemas.items()}
+        channels = {i: writer.register_channel(rename(c.topic), c.message_encoding, schemas.get(c.schema_id, 0),
+                                               dict(c.metadata)) for i, c in summary.channels.items()}
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            writer.add_message(channels[channel.id], log_time=message.log_time, data=message.data,
+                               publish_time=message.publish_time)
+        writer.finish()
+
+
+def typestore(schema_text: str, type_name: str):
+    """A rosbags typestore that knows type_name (and the types it uses) from its ros2msg schema
+    text; messages are built from store.types[name] and serialized with store.serialize_cdr."""
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(schema_text, type_name))
+    return store
+
+
+def write_mcap(path: Path, channels: Sequence[tuple[str, str, str, bytes, str, Sequence[bytes]]],
+               profile: str = "ros2", metadata: Optional[dict[str, dict[str, str]]] = None, **writer_options) -> Path:
+    """An MCAP file of channels (topic, schema name, schema encoding, schema data, message
+    encoding, messages); message i of each channel is logged at i ms."""
+    with open(path, "wb") as sink:
+        writer = Writer(sink, **writer_options)
+        writer.start(profile=profile, library="test")
+        for name, values in (metadata or {}).items():
+            writer.add_metadata(name, values)
+        for topic, schema_name, schema_encoding, schema_data, message_encoding, messages in channels:
+            schema_id = writer.register_schema(schema_name, schema_encoding, schema_data) if schema_name else 0
+            channel_id = writer.register_channel(topic, message_encoding, schema_id)
+            for index, data in enumerate(messages):
+                writer.add_message(channel_id, log_time=index * 1_000_000, data=data, publish_time=index * 1_000_000)
+        writer.finish()
+    return path
