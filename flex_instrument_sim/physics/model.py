@@ -435,7 +435,8 @@ class InstrumentInTube:
         omega[:, 2] = rates[:, NodeDof.PHI]
         force[:, 0], force[:, 1] = table[:, out.FX], table[:, out.FY]
         moment[:, 2] = table[:, out.MZ]
-        wall_moment = np.array([0.0, 0.0, float(np.sum(positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]))])
+        moment_z = positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]
+        wall_moment = np.array([0.0, 0.0, float(np.sum(moment_z))])
         axial = self._reaction[K.DRIVE_DOF] if self.drive_mode is not DriveMode.FORCE else self._drive_force_n
         drive_force = np.array([axial, self._reaction[K.GUIDE_Y_DOF], 0.0])
         tip_force, tip_moment = np.zeros(3), np.zeros(3)

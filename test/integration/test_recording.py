@@ -120,7 +120,8 @@ def test_report_writes_the_figures_a_csv_per_topic_and_a_summary(plant_recording
 def _plant_process(domain: int, record: Path) -> subprocess.Popen:
     env = {**os.environ, **isolate_ros_traffic(domain)}
     return subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.cli", "plant", "--ros-args", "-p", "time_mode:=fast",
-                             "-p", f"record_path:={record}"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                             "-p", f"record_path:={record}"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
 
 
 def _wait_running(domain: int, simulated_s: float) -> None:
@@ -234,7 +235,8 @@ def test_replay_with_clock_publishes_the_recorded_time(plant_recording):
         client.subscribe("/joint_states", JointState, wait_matched=False)
         env = {**os.environ, **isolate_ros_traffic(domain)}
         run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "replay", str(plant_recording), "--topics",
-                              "/joint_states", "--clock", "--start", "0.5", "--end", "1.5", "--wait-for-subscribers", "30"], env=env,
+                              "/joint_states", "--clock", "--start", "0.5", "--end", "1.5",
+                              "--wait-for-subscribers", "30"], env=env,
                              capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
         wait_until(lambda: len(clock) > 20, 10.0, "clock messages")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from flex_instrument_sim.apps.bench import write_paper_recording
+from flex_instrument_sim.bag.plant_recorder import write_paper_recording
 
 ROOT = Path(__file__).resolve().parents[2]
 
