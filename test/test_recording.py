@@ -44,12 +44,14 @@ def _cli(*args: str, env=None, timeout=120) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def plant_recording(tmp_path_factory) -> Path:
-    """About 2 s of a plant recording (realtime at 5x): a position command, then at rest."""
+    """A plant recording (realtime at 5x): a position command, then 2 s more at rest."""
     path = tmp_path_factory.mktemp("rec") / "plant.mcap"
     with plant_session({"time_mode": "realtime", "real_time_factor": 5.0, "record_path": str(path)}) as session:
         joints = session.client.subscribe("joint_states", JointState)
         session.client.publish("insertion/position_cmd", Float64(data=0.005))
-        joints.wait_for(lambda m: time_of(m.header.stamp) >= 2.0, timeout_s=30.0)
+        # Counted from the command's effect: discovery on a loaded machine can take seconds of plant time.
+        moving = joints.wait_for(lambda m: m.position[0] > 0.0, timeout_s=30.0)
+        joints.wait_for(lambda m: time_of(m.header.stamp) >= time_of(moving.header.stamp) + 2.0, timeout_s=30.0)
     return path
 
 
