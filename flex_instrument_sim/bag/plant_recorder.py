@@ -6,7 +6,7 @@ are the interface table's ports. `write_paper_recording` makes such a recording 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 import yaml
 
@@ -27,7 +27,8 @@ class PlantRecorder:
 
     def __init__(self, path: str, scenario: Scenario, physics_rate_hz: float, publish_rate_hz: float, time_mode: str,
                  namespace: str = "", command_timeout_s: float = 0.5, max_speed_m_s: Optional[float] = None,
-                 max_accel_m_s2: Optional[float] = None):
+                 max_accel_m_s2: Optional[float] = None, plant_ports: Optional[Sequence[Port]] = None):
+        """plant_ports: the plant's ports (default: those of time_mode), whose QoS is recorded."""
         limits = scenario.limits
         metadata = {METADATA_NAME: {
             "scenario_yaml": yaml.safe_dump(scenario.data, sort_keys=False),
@@ -41,7 +42,8 @@ class PlantRecorder:
         self.writer = BagWriter(path, metadata)
         self._encoder = OutputEncoder(scenario.instrument.n_nodes)
         # The clock the plant follows in external mode is another node's: not recorded.
-        recorded = [p for p in ports_for(time_mode) if p.direction is not Direction.CLOCK_IN]
+        chosen = ports_for(time_mode) if plant_ports is None else plant_ports
+        recorded = [p for p in chosen if p.direction is not Direction.CLOCK_IN]
         self._channels = {p.name: self.writer.add_topic(p.full_topic(namespace), p.type_name, [p.qos]) for p in recorded}
         self._outputs = [p for p in ports(Direction.OUTPUT) if p.name in self._channels]
 

@@ -10,7 +10,6 @@ from typing import Callable, Optional
 
 from ..core.config import load_scenario, merge, scenario_from_dict
 from ..core.plant import CommandRefused, Plant
-from ..interface.cdr import LayoutMismatch
 from ..interface.table import Direction, Port, ports, relative_topic
 from .plant_recorder import PlantRecorder
 from .reader import Recording, RecordingError
@@ -20,9 +19,10 @@ def _ns(time_s: float) -> int:
     return int(round(time_s * 1e9))
 
 
-def recorded_commands(source: Recording) -> tuple[str, list[tuple[int, Port, float]]]:
-    """(the plant's namespace, every recorded command as (log time ns, port, value) in time order)."""
-    commands: list[tuple[int, Port, float]] = []
+def recorded_commands(source: Recording) -> tuple[str, list[tuple[int, Port, bytes]]]:
+    """(the plant's namespace, every recorded command as (log time ns, port, serialized bytes) in
+    time order)."""
+    commands: list[tuple[int, Port, bytes]] = []
     namespace = ""
     for topic in source.topics:
         for port in ports(Direction.COMMAND):
@@ -31,11 +31,7 @@ def recorded_commands(source: Recording) -> tuple[str, list[tuple[int, Port, flo
                 continue
             namespace = found
             times, payloads = source.payloads(topic)
-            try:
-                values = port.layout(0).decode(payloads).values[:, 0]
-            except LayoutMismatch as error:
-                raise RecordingError(f"{source.path}: {topic} is not the plant's {port.type_name} command: {error}") from None
-            commands += [(_ns(t), port, float(v)) for t, v in zip(times, values)]
+            commands += [(_ns(t), port, data) for t, data in zip(times, payloads)]
     commands.sort(key=lambda c: c[0])
     return namespace, commands
 
@@ -68,13 +64,13 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
         while _ns(plant.time_s) < end_ns:
             now = _ns(plant.time_s)
             while next_command < len(commands) and commands[next_command][0] <= now:
-                _, port, value = commands[next_command]
-                recorder.write(port, port.layout(0).encode([value]), plant.time_s)
+                _, port, data = commands[next_command]
+                recorder.write(port, data, plant.time_s)
                 try:
-                    plant.command(port.drive_mode, value)
+                    plant.command(*port.command(data))
                     applied += 1
                 except CommandRefused:
-                    pass  # refused then, refused now: the same shaper
+                    pass  # refused then, refused now: the same reading and the same shaper
                 next_command += 1
             if not plant.step():
                 raise RecordingError(f"the re-simulation failed at t = {plant.time_s:.6f} s: {plant.fault}")

@@ -73,6 +73,17 @@ class Layout:
             start += 8 * count
         return bytes(data)
 
+    def values_of(self, data: bytes) -> tuple[float, ...]:
+        """The float64 values of one serialized message of this layout (LayoutMismatch if its
+        length or encapsulation differs); the constant bytes are not compared."""
+        if len(data) != len(self.template) or data[:2] != ENCAPSULATION[:2]:
+            raise LayoutMismatch(f"a message of {len(data)} bytes starting {bytes(data[:4]).hex()}: the layout has "
+                                 f"{len(self.template)} bytes of little-endian plain CDR")
+        values: tuple[float, ...] = ()
+        for offset, count in self.runs:
+            values += struct.unpack_from(f"<{count}d", data, offset)
+        return values
+
     def _variable_mask(self) -> np.ndarray:
         mask = np.zeros(len(self.template), dtype=bool)
         if self.stamp_offset is not None:
@@ -198,3 +209,58 @@ def float64_multi_array(dimensions: Sequence[tuple[str, int, int]]) -> Layout:
         builder.string(label).uint32(size).uint32(stride)
     count = int(np.prod([size for _, size, _ in dimensions])) if dimensions else 0
     return builder.uint32(0).uint32(count).doubles(count).build()
+
+
+@dataclass(frozen=True)
+class JointStateFields:
+    """The joint names and the position, velocity and effort arrays of a sensor_msgs/JointState
+    (each array may be empty or as long as the names)."""
+
+    names: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+class _Reader:
+    """Reads plain little-endian CDR field by field."""
+
+    def __init__(self, data: bytes):
+        if data[:2] != ENCAPSULATION[:2]:
+            raise LayoutMismatch(f"encapsulation {data[:4].hex()} is not little-endian plain CDR")
+        self._data, self._at = data, _HEADER_BYTES
+
+    def _align(self, size: int) -> None:
+        self._at += -(self._at - _HEADER_BYTES) % size
+
+    def uint32(self) -> int:
+        self._align(4)
+        (value,) = _UINT32.unpack_from(self._data, self._at)
+        self._at += 4
+        return value
+
+    def string(self) -> str:
+        length = self.uint32()
+        text = self._data[self._at:self._at + length - 1].decode()
+        self._at += length
+        return text
+
+    def doubles(self) -> tuple[float, ...]:
+        count = self.uint32()
+        if count == 0:
+            return ()  # no alignment: an empty sequence may end the message
+        self._align(8)
+        values = struct.unpack_from(f"<{count}d", self._data, self._at)
+        self._at += 8 * count
+        return values
+
+
+def read_joint_state(data: bytes) -> JointStateFields:
+    """The fields of a serialized sensor_msgs/JointState (LayoutMismatch if it is not one)."""
+    try:
+        reader = _Reader(data)
+        reader.uint32(), reader.uint32(), reader.string()  # header: stamp, frame_id
+        names = tuple(reader.string() for _ in range(reader.uint32()))
+        return JointStateFields(names, reader.doubles(), reader.doubles(), reader.doubles())
+    except (struct.error, UnicodeDecodeError) as error:
+        raise LayoutMismatch(f"not a sensor_msgs/JointState ({error})") from None

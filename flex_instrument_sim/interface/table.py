@@ -10,11 +10,12 @@ type not used yet, its layout in `cdr.py`).
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Optional
 
 import numpy as np
 
+from ..core.plant import CommandRefused
 from ..physics import DriveMode, StepOutput
 from . import cdr
 
@@ -58,6 +59,8 @@ class Qos:
 RELIABLE = Qos()
 BEST_EFFORT = Qos(reliability="best_effort")
 LATCHED = Qos(durability="transient_local", depth=1)
+#: rclpy's qos_profile_sensor_data, for joint_states when a controller subscribes that way.
+SENSOR_DATA = Qos(reliability="best_effort", depth=5)
 
 
 @dataclass(frozen=True)
@@ -89,8 +92,10 @@ class Port:
     """One topic of the plant.
 
     topic: relative (a namespace moves it) unless it starts with '/'. layout: the CDR layout for a
-    plant of n nodes (None: a message the ROS layer builds, such as markers). values: an output's
-    numbers from a StepOutput, in layout order. columns: the CSV columns of those numbers.
+    plant of n nodes (None: a message the ROS layer builds, such as markers, or one of varying
+    shape). values: an output's numbers from a StepOutput, in layout order. columns: the CSV
+    columns of those numbers. command: an input's drive mode and value from its serialized bytes
+    (raises CommandRefused saying why there is none).
     """
 
     name: str
@@ -101,7 +106,7 @@ class Port:
     layout: Optional[Callable[[int], cdr.Layout]] = None
     values: Optional[Callable[[StepOutput], np.ndarray]] = None
     columns: Optional[Columns] = None
-    drive_mode: Optional[DriveMode] = None
+    command: Optional[Callable[[bytes], tuple[DriveMode, float]]] = None
 
     def full_topic(self, namespace: str) -> str:
         """The absolute topic name in namespace ('' or '/left')."""
@@ -155,6 +160,39 @@ def _no_values(out: StepOutput) -> np.ndarray:
     return np.zeros(0)
 
 
+# -- the command of each input, from its serialized bytes ----------------------------------------
+
+_FLOAT64 = cdr.float64()
+
+
+def _float64_command(mode: DriveMode) -> Callable[[bytes], tuple[DriveMode, float]]:
+    def command(data: bytes) -> tuple[DriveMode, float]:
+        try:
+            return mode, _FLOAT64.values_of(data)[0]
+        except cdr.LayoutMismatch as error:
+            raise CommandRefused(f"not a std_msgs/Float64 the plant can read: {error}") from None
+    return command
+
+
+def joint_command(data: bytes) -> tuple[DriveMode, float]:
+    """The insertion joint's command in a ros2_control-style JointState: its position if the
+    position array is filled, else its velocity, else its effort (as topic_based_ros2_control
+    sends the command interface it has)."""
+    try:
+        fields = cdr.read_joint_state(data)
+    except cdr.LayoutMismatch as error:
+        raise CommandRefused(str(error)) from None
+    joint = JOINT_NAMES[0]
+    if joint not in fields.names:
+        raise CommandRefused(f"joint_commands names {list(fields.names)}, not the joint {joint!r}")
+    index = fields.names.index(joint)
+    for mode, values in ((DriveMode.POSITION, fields.position), (DriveMode.VELOCITY, fields.velocity),
+                         (DriveMode.FORCE, fields.effort)):
+        if len(values) > index:
+            return mode, values[index]
+    raise CommandRefused(f"joint_commands fills none of position, velocity, effort for {joint!r}")
+
+
 #: Columns of contact/forces per node (INTERFACE.md: x, y, z, fx, fy, fz, fn, ft).
 CONTACT_COLUMNS = ("x_m", "y_m", "z_m", "fx_n", "fy_n", "fz_n", "fn_n", "ft_n")
 POSE_COLUMNS = ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
@@ -170,11 +208,13 @@ def _contact_layout(n_nodes: int) -> cdr.Layout:
 
 PORTS: tuple[Port, ...] = (
     Port("position_cmd", "insertion/position_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: cdr.float64(), columns=fixed("position_m"), drive_mode=DriveMode.POSITION),
+         lambda n: _FLOAT64, columns=fixed("position_m"), command=_float64_command(DriveMode.POSITION)),
     Port("velocity_cmd", "insertion/velocity_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: cdr.float64(), columns=fixed("velocity_m_s"), drive_mode=DriveMode.VELOCITY),
+         lambda n: _FLOAT64, columns=fixed("velocity_m_s"), command=_float64_command(DriveMode.VELOCITY)),
     Port("force_cmd", "insertion/force_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: cdr.float64(), columns=fixed("force_n"), drive_mode=DriveMode.FORCE),
+         lambda n: _FLOAT64, columns=fixed("force_n"), command=_float64_command(DriveMode.FORCE)),
+    Port("joint_commands", "joint_commands", "sensor_msgs/msg/JointState", Direction.COMMAND, BEST_EFFORT,
+         command=joint_command),
     Port("external_clock", "/clock", "rosgraph_msgs/msg/Clock", Direction.CLOCK_IN, RELIABLE,
          lambda n: cdr.clock(), columns=fixed()),
     Port("tip_pose", "tip/pose", "geometry_msgs/msg/PoseStamped", Direction.OUTPUT, RELIABLE,
@@ -223,10 +263,14 @@ def owns_clock(time_mode: str) -> bool:
     return time_mode != "external"
 
 
-def ports_for(time_mode: str) -> tuple[Port, ...]:
-    """The ports a plant in this time mode has: the clock either out or in."""
+def ports_for(time_mode: str, joint_states_sensor_data: bool = False) -> tuple[Port, ...]:
+    """The ports a plant in this time mode has: the clock either out or in; joint_states with
+    SENSOR_DATA QoS if asked."""
     excluded = "external_clock" if owns_clock(time_mode) else "clock"
-    return tuple(p for p in PORTS if p.name != excluded)
+    chosen = tuple(p for p in PORTS if p.name != excluded)
+    if joint_states_sensor_data:
+        chosen = tuple(replace(p, qos=SENSOR_DATA) if p.name == "joint_states" else p for p in chosen)
+    return chosen
 
 
 def relative_topic(recorded: str, port_: Port) -> Optional[str]:

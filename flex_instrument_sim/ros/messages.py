@@ -8,8 +8,7 @@ import importlib
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.serialization import deserialize_message
-from std_msgs.msg import ColorRGBA, Float64
+from std_msgs.msg import ColorRGBA
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
 from geometry_msgs.msg import Point, Vector3
@@ -21,7 +20,6 @@ from ..physics import StepOutput, Tube
 
 #: Length (m) of the contact-force arrow per newton in contact/markers.
 ARROW_M_PER_N = 2.0
-_FLOAT64 = cdr.float64()
 
 
 def message_class(type_name: str):
@@ -55,15 +53,6 @@ def stamp(time_s: float) -> Time:
 def time_of(message_stamp: Time) -> float:
     """Seconds of a builtin_interfaces/Time."""
     return message_stamp.sec + message_stamp.nanosec * 1e-9
-
-
-def float64_value(data: bytes) -> float:
-    """The value of a serialized std_msgs/Float64 (read by its layout; a big-endian publisher's
-    bytes through rclpy)."""
-    try:
-        return float(_FLOAT64.decode([data]).values[0, 0])
-    except cdr.LayoutMismatch:
-        return deserialize_message(data, Float64).data
 
 
 class ContactMarkers:

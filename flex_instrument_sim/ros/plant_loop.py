@@ -22,7 +22,7 @@ from rclpy.serialization import serialize_message
 from ..core.pacing import RealtimePacer
 from ..core.plant import CommandRefused, Plant
 from ..interface.table import OutputEncoder, Port, port
-from .messages import ContactMarkers, diagnostic_array, float64_value, time_of
+from .messages import ContactMarkers, diagnostic_array, time_of
 
 if TYPE_CHECKING:
     from .plant_node import PlantNode
@@ -180,7 +180,7 @@ class PlantLoop:
                 arrived += 1
                 self._record(command, data)
                 try:
-                    self.plant.command(command.drive_mode, float64_value(data))
+                    self.plant.command(*command.command(data))
                 except CommandRefused as refusal:
                     self.refused_commands += 1
                     self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "

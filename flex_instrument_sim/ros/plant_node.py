@@ -31,6 +31,7 @@ from .messages import message_class, qos_profile, tube_markers
 from .plant_loop import PlantLoop
 
 TIME_MODES = ("realtime", "fast", "external", "lockstep")
+JOINT_STATES_QOS = ("reliable", "sensor_data")
 #: Interpreter hand-over interval between threads while recording, s (Python's default: 5 ms): the
 #: writer thread must hand the interpreter back within a fraction of a step.
 SWITCH_INTERVAL_S = 1e-4
@@ -59,6 +60,7 @@ class StartSettings:
     physics_rate_hz: float
     record_path: str
     spin_wait: bool
+    joint_states_sensor_data: bool
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,8 @@ PARAMETERS = (
     ParameterSpec("marker_rate", 30.0, "Hz of simulated time, contact/markers rate (at most publish_rate)", 0.1, 1000.0,
                   True),
     ParameterSpec("record_path", "", "MCAP file to record inputs and outputs to (empty: no recording); fixed at start"),
+    ParameterSpec("joint_states_qos", "reliable", "reliable | sensor_data: joint_states reliable (keep last 10) or "
+                  "best effort (keep last 5, as rclpy's qos_profile_sensor_data); fixed at start"),
     ParameterSpec("spin_wait", True, "realtime mode: keep the loop's core busy between steps instead of sleeping "
                   "(steadier step times, costs one core); fixed at start"),
     ParameterSpec("command_timeout", 0.5, "s, a velocity command older than this brings the drive to rest", 0.001,
@@ -108,12 +112,14 @@ class PlantNode(Node):
         self.scenario = load_scenario(self.settings.config)
         plant = Plant(self.scenario, 1.0 / self.settings.physics_rate_hz, self.get_parameter("command_timeout").value)
         self._declare_limit_parameters()
+        self.ports = ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data)
         recorder = None
         if self.settings.record_path:
             recorder = PlantRecorder(self.settings.record_path, self.scenario, self.settings.physics_rate_hz,
                                      self.get_parameter("publish_rate").value, self.settings.time_mode,
                                      self.get_namespace(), self.get_parameter("command_timeout").value,
-                                     self.get_parameter("max_speed").value, self.get_parameter("max_accel").value)
+                                     self.get_parameter("max_speed").value, self.get_parameter("max_accel").value,
+                                     self.ports)
         self.loop = PlantLoop(self, plant, recorder)
         self._make_interfaces()
         self._apply_parameters([self.get_parameter(name) for name in RUNTIME_PARAMETERS])
@@ -139,9 +145,13 @@ class PlantNode(Node):
         time_mode = self.get_parameter("time_mode").value
         if time_mode not in TIME_MODES:
             raise ConfigError(f"parameter time_mode = {time_mode!r} is not one of {', '.join(TIME_MODES)}")
+        joint_states_qos = self.get_parameter("joint_states_qos").value
+        if joint_states_qos not in JOINT_STATES_QOS:
+            raise ConfigError(f"parameter joint_states_qos = {joint_states_qos!r} is not one of "
+                              f"{', '.join(JOINT_STATES_QOS)}")
         return StartSettings(self.get_parameter("config").value, time_mode,
                              float(self.get_parameter("physics_rate").value), self.get_parameter("record_path").value,
-                             bool(self.get_parameter("spin_wait").value))
+                             bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data")
 
     def _declare_limit_parameters(self) -> None:
         """max_speed and max_accel, whose defaults are the config's drive limits."""
@@ -190,7 +200,7 @@ class PlantNode(Node):
 
     def _make_interfaces(self) -> None:
         """Publishers, the loop's subscriptions and the services, all from the interface table."""
-        table = ports_for(self.settings.time_mode)
+        table = self.ports
         taken = TakenByTheLoop()
         self.output_publishers = {p.name: self._publisher(p) for p in table
                                   if p.direction not in (Direction.COMMAND, Direction.CLOCK_IN)}

@@ -7,13 +7,16 @@ from rosbags.typesys import Stores, get_typestore
 
 from flex_instrument_sim.core.config import DEFAULT_SCENARIO, load_scenario
 from flex_instrument_sim.interface import cdr
-from flex_instrument_sim.interface.table import PORTS, Direction, port, ports_for
+from flex_instrument_sim.core.plant import CommandRefused
+from flex_instrument_sim.interface.table import PORTS, SENSOR_DATA, Direction, joint_command, port, ports_for
+from flex_instrument_sim.physics import DriveMode
 
 #: INTERFACE.md, written out again by hand: (relative topic, type, direction, reliability, durability, depth).
 CONTRACT = {
     ("insertion/position_cmd", "std_msgs/msg/Float64", "command", "best_effort", "volatile", 10),
     ("insertion/velocity_cmd", "std_msgs/msg/Float64", "command", "best_effort", "volatile", 10),
     ("insertion/force_cmd", "std_msgs/msg/Float64", "command", "best_effort", "volatile", 10),
+    ("joint_commands", "sensor_msgs/msg/JointState", "command", "best_effort", "volatile", 10),
     ("/clock", "rosgraph_msgs/msg/Clock", "clock_in", "reliable", "volatile", 10),
     ("tip/pose", "geometry_msgs/msg/PoseStamped", "output", "reliable", "volatile", 10),
     ("tip/twist", "geometry_msgs/msg/TwistStamped", "output", "reliable", "volatile", 10),
@@ -41,6 +44,35 @@ def test_the_table_is_the_contract():
 def test_the_plant_owns_the_clock_except_in_external_mode():
     assert port("clock") in ports_for("realtime") and port("external_clock") not in ports_for("fast")
     assert port("external_clock") in ports_for("external") and port("clock") not in ports_for("external")
+
+
+def test_joint_states_can_be_published_as_sensor_data():
+    assert port("joint_states").qos.reliability == "reliable"
+    chosen = {p.name: p for p in ports_for("lockstep", joint_states_sensor_data=True)}
+    assert chosen["joint_states"].qos == SENSOR_DATA and chosen["tip_pose"].qos == port("tip_pose").qos
+
+
+def _joint_state_bytes(names, position=(), velocity=(), effort=()) -> bytes:
+    t = TYPESTORE.types
+    message = t["sensor_msgs/msg/JointState"](header=_header(t, 3, 4), name=list(names),
+                                              position=np.array(position, dtype=float),
+                                              velocity=np.array(velocity, dtype=float),
+                                              effort=np.array(effort, dtype=float))
+    return bytes(TYPESTORE.serialize_cdr(message, "sensor_msgs/msg/JointState"))
+
+
+def test_a_ros2_control_joint_command_gives_the_filled_interface_of_the_insertion_joint():
+    fields = cdr.read_joint_state(_joint_state_bytes(["rotation", "insertion"], [0.1, 0.2], [1.0, 2.0]))
+    assert fields.names == ("rotation", "insertion") and fields.position == (0.1, 0.2) and fields.effort == ()
+    assert joint_command(_joint_state_bytes(["insertion"], [0.25])) == (DriveMode.POSITION, 0.25)
+    assert joint_command(_joint_state_bytes(["insertion"], [], [0.01])) == (DriveMode.VELOCITY, 0.01)
+    assert joint_command(_joint_state_bytes(["rotation", "insertion"], [], [], [0.0, 0.3])) == (DriveMode.FORCE, 0.3)
+    with pytest.raises(CommandRefused, match="not the joint 'insertion'"):
+        joint_command(_joint_state_bytes(["elbow"], [0.1]))
+    with pytest.raises(CommandRefused, match="fills none"):
+        joint_command(_joint_state_bytes(["insertion"]))
+    with pytest.raises(CommandRefused, match="JointState"):
+        joint_command(b"\x00\x01\x00\x00\xff")
 
 
 def test_every_output_has_a_layout_values_and_columns_that_agree():
