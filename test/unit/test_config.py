@@ -173,7 +173,13 @@ def test_extends_finds_a_file_next_to_it_first_then_a_packaged_name(tmp_path):
         (b"extends: insertion_arc_mu0\ninstrument: {diameter_m: 0.010}\n", "instrument.diameter_m = 0.01 must be smaller"),
         (b"extends: insertion_arc_mu0\ndrive: {profile: [{insertion: {distance_m: 50.0}}]}\n", "reaches 50 m"),
         (b"extends: nope\n", "extends = 'nope' is neither a file relative to it"),
+        ((packaged_config_dir() / "insertion_arc_mu0.yaml").read_bytes()[:300], "instrument is missing"),
+        (b"name: x\ninstrument: {length_m: 1.0, elements: 10, diameter_m: 0.0005, material: unobtanium}\n",
+         "unobtanium"),
+        (b"\xef\xbb\xbfname: [\x00]\n", "is not a text YAML file"),
     ],
+    ids=["binary", "bad yaml", "list", "empty", "too thick", "too far", "extends nowhere", "truncated",
+         "unknown material", "control character"],
 )
 def test_cli_answers_bad_input_with_one_line_and_exit_2(tmp_path, capsys, content, expected):
     from flex_instrument_sim.apps.cli import main
