@@ -7,6 +7,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from flex_instrument_sim.bag.reader import open_recording
+from flex_instrument_sim.bag.resim import resimulate
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.testing import plant_session
 
@@ -60,3 +62,23 @@ def test_without_a_command_each_period_waits_for_the_timeout_counts_it_and_warns
         # Each period of 10 ms of simulated time waited 50 ms of wall time: about 0.2x real time.
         assert float(values["real_time_factor"]) < 0.3
         clock.wait_for(lambda m: time_of(m.clock) > 0.0, timeout_s=5.0)
+
+
+def test_resim_of_a_closed_loop_lockstep_recording_gives_its_outputs_bit_for_bit(tmp_path):
+    """The commands act at the period boundary they were taken at, so re-simulation reproduces a
+    closed-loop run (which a realtime run with its arrival jitter would not be)."""
+    recorded, again = tmp_path / "loop.mcap", tmp_path / "again.mcap"
+    with plant_session({**LOCKSTEP, "lockstep_timeout": 30.0, "record_path": str(recorded)}) as session:
+        client = session.client
+        joints = client.subscribe("joint_states", JointState)
+        VelocityLoop(client.node)
+        client.publish("insertion/velocity_cmd", Float64(data=0.0))
+        joints.wait_for(lambda m: time_of(m.header.stamp) >= 0.5, timeout_s=60.0)
+    source = open_recording(recorded)
+    assert source.counts["/insertion/velocity_cmd"] >= 50
+    resimulate(source, again)
+    resimulated = open_recording(again)
+    for topic in ("/joint_states", "/tip/pose", "/contact/forces"):
+        times, payloads = source.payloads(topic)
+        resim_times, resim_payloads = resimulated.payloads(topic)
+        assert list(resim_times) == list(times) and resim_payloads == payloads, topic
