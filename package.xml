@@ -27,6 +27,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <!-- mcap (the Python reader/writer) has no rosdep key: it comes from PyPI (setup.py) -->
+  <!-- nor has ruckig's Python module (ros-jazzy-ruckig is the C++ library): PyPI (setup.py) -->
 
   <test_depend>python3-pytest</test_depend>
 

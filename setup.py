@@ -29,6 +29,9 @@ setup(
         "zstandard>=0.22,<1",  # mcap's zstd chunk compression
         # message definitions, type hashes and CDR decoding of any recorded type without ROS
         "rosbags>=0.10,<1",
+        # the drive's jerk-limited moves (core/plant.py): a well-kept online trajectory generator
+        # instead of a hand-written jerk-limited planner
+        "ruckig>=0.12,<1",
     ],
     extras_require={
         "ros": ROS,

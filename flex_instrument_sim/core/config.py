@@ -168,15 +168,27 @@ def _show(value: Any) -> str:
 
 @dataclass(frozen=True)
 class DriveLimits:
-    """Limits on the drive (for shaping commands): speed in m/s, acceleration in m/s^2,
-    insertion range in m and the largest axial force in N. The loader's default for
-    max_insertion_m is the guided reach of the instrument in its tube (`_drive`)."""
+    """Limits on the drive and how it follows commands (`core.plant.CommandShaper`): speed in
+    m/s, acceleration in m/s^2, jerk in m/s^3, insertion range in m, the largest axial force in N
+    and how fast a commanded force is reached in N/s; stream_smoothing_s (s) is the time constant
+    of the weights of the parabola fitted to streamed position commands (a stream stands still
+    once its value has not changed for twice that), response_time_s (s) the shortest move to a new
+    goal. The loader's default for max_insertion_m is the guided reach of the instrument in its
+    tube (`_drive`)."""
 
     max_insertion_m: float
     max_speed_m_s: float = 0.1
     max_accel_m_s2: float = 1.0
+    #: full acceleration within 10 ms, one period of a 100 Hz stream
+    max_jerk_m_s3: float = 100.0
     min_insertion_m: float = -0.1
     max_force_n: float = 1.0
+    #: max_force within 0.1 s
+    max_force_rate_n_s: float = 10.0
+    #: two commands of a 100 Hz stream, twenty of a 1 kHz one: a 1 Hz, 10 mm sine followed within 0.14 mm
+    stream_smoothing_s: float = 0.02
+    #: corrections spread over three 100 Hz periods: 0.12 mN of ripple on a streamed ramp, 0.31 as fast as can be
+    response_time_s: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -338,9 +350,15 @@ def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube) ->
     limits = DriveLimits(
         max_speed_m_s=sec.number("max_speed_m_s", DriveLimits.max_speed_m_s, low=0.0, high=10.0, low_open=True),
         max_accel_m_s2=sec.number("max_accel_m_s2", DriveLimits.max_accel_m_s2, low=0.0, high=1e4, low_open=True),
+        max_jerk_m_s3=sec.number("max_jerk_m_s3", DriveLimits.max_jerk_m_s3, low=0.0, high=1e7, low_open=True),
         min_insertion_m=sec.number("min_insertion_m", DriveLimits.min_insertion_m, low=-100.0, high=100.0),
         max_insertion_m=sec.number("max_insertion_m", instrument.length_m + straight, low=-100.0, high=100.0),
         max_force_n=sec.number("max_force_n", DriveLimits.max_force_n, low=0.0, high=1e4, low_open=True),
+        max_force_rate_n_s=sec.number("max_force_rate_n_s", DriveLimits.max_force_rate_n_s, low=0.0, high=1e7,
+                                      low_open=True),
+        stream_smoothing_s=sec.number("stream_smoothing_s", DriveLimits.stream_smoothing_s, low=0.0, high=10.0,
+                                      low_open=True),
+        response_time_s=sec.number("response_time_s", DriveLimits.response_time_s, low=0.0, high=10.0),
     )
     low, high = limits.min_insertion_m, limits.max_insertion_m
     if high <= low:

@@ -1,11 +1,12 @@
 """The plant without ROS: commands in, shaped drive setpoints, physics steps, outputs out.
 
 `CommandShaper` turns the latest insertion command (position, velocity or force) into one drive
-setpoint per physics step: positions are approached within the speed and acceleration limits, a
-velocity command that goes stale brings the drive to rest, and a command that is not finite or out
-of the limits is refused with `CommandRefused`. `Plant` owns the model, keeps the plant's clock
-monotonic across resets and holds the last good state when the physics fails. The ROS node
-(`ros/plant_node.py`) and re-simulation drive this class; it knows nothing about ROS.
+setpoint per physics step, as a motor drive follows a controller's stream of commands: smoothly,
+within the speed, acceleration and jerk limits (ruckig's online trajectory generation, one step at
+a time), never leaving the insertion range; a command that is not finite or out of the limits is
+refused with `CommandRefused`. `Plant` owns the model, keeps the plant's clock monotonic across
+resets and holds the last good state when the physics fails. The ROS node (`ros/plant_node.py`)
+and re-simulation drive this class; it knows nothing about ROS.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from typing import Optional
+
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
 
 from .config import DriveLimits, Scenario
 from ..physics import DriveMode, DriveSetpoint, InstrumentInTube, StepFailure, StepOutput
@@ -31,18 +34,114 @@ class Command:
     received_s: float
 
 
-class CommandShaper:
-    """Drive setpoints from commands, within the limits (m/s, m/s^2, m, N).
+class _StreamFit:
+    """A parabola fitted by least squares to a stream of position commands, each weighted by
+    exp(-age / smoothing_s): where the stream's setpoint is (m), how fast it moves (m/s) and
+    how that changes (m/s^2), as of its latest command.
 
-    The drive's reference (position and speed) starts where the instrument is; in position mode it
-    moves toward the command with a trapezoidal speed profile that stops on the target; in velocity
-    mode its speed ramps to the command, and back to 0 once the command is older than timeout_s;
-    the insertion range is never left.
+    A parabola, not a line: a line fitted over the last tens of ms lags at every turn of the hand
+    (it overshot a 10 mm, 1 Hz sine by 0.5 mm). Until three commands have arrived at different
+    instants the fit is a line, until two a point. A stream stands still once its value has not
+    changed for 2 smoothing_s (no command, or the same again): its setpoint is then its latest
+    value, at rest; after 2 smoothing_s without any command the next one starts a new stream. The
+    weighted sums are kept about the latest command (time in units of smoothing_s, value in m from
+    it), so that they stay of order one.
+    """
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        self.time_s = -math.inf
+        self.value_m = 0.0
+        self.moved_s = -math.inf  # when the value last changed
+        self.fit = (0.0, 0.0, 0.0)  # offset from the latest value (m), speed (m/s), acceleration (m/s^2)
+        self._smoothing_s = 0.0  # taken from the stream's first command
+        self._moments = (0.0, 0.0, 0.0, 0.0, 0.0)  # sum of w u^k, k = 0..4
+        self._values = (0.0, 0.0, 0.0)  # sum of w u^k x, k = 0..2
+
+    def add(self, time_s: float, value_m: float, smoothing_s: float) -> None:
+        """A command of value_m (m) arriving at time_s (s, not before the last one)."""
+        age = time_s - self.time_s
+        new = age > 2.0 * self._smoothing_s
+        if new:
+            self.clear()
+            self._smoothing_s = smoothing_s
+            age = 0.0
+        tau = self._smoothing_s
+        d = -age / tau  # the old points' times, u, become u + d; their values x become x - shift
+        d2 = d * d
+        shift = value_m - self.value_m
+        m0, m1, m2, m3, m4 = self._moments
+        c0, c1, c2 = self._values
+        c0, c1, c2 = c0 - shift * m0, c1 - shift * m1, c2 - shift * m2
+        decay = math.exp(d)
+        m0, m1, m2, m3, m4 = (
+            decay * m0 + 1.0,
+            decay * (m1 + d * m0),
+            decay * (m2 + 2.0 * d * m1 + d2 * m0),
+            decay * (m3 + 3.0 * d * m2 + 3.0 * d2 * m1 + d2 * d * m0),
+            decay * (m4 + 4.0 * d * m3 + 6.0 * d2 * m2 + 4.0 * d2 * d * m1 + d2 * d2 * m0),
+        )
+        c0, c1, c2 = decay * c0, decay * (c1 + d * c0), decay * (c2 + 2.0 * d * c1 + d2 * c0)
+        self._moments, self._values = (m0, m1, m2, m3, m4), (c0, c1, c2)
+        if new or value_m != self.value_m:
+            self.moved_s = time_s
+        self.time_s, self.value_m = time_s, value_m
+        # the normal equations [[m0 m1 m2] [m1 m2 m3] [m2 m3 m4]] (a, b, c) = (c0, c1, c2), by cofactors
+        k11, k12, k13 = m2 * m4 - m3 * m3, m2 * m3 - m1 * m4, m1 * m3 - m2 * m2
+        det = m0 * k11 + m1 * k12 + m2 * k13
+        if det > 1e-9 * m0 * m2 * m4:
+            k22, k23, k33 = m0 * m4 - m2 * m2, m1 * m2 - m0 * m3, m0 * m2 - m1 * m1
+            a = (k11 * c0 + k12 * c1 + k13 * c2) / det
+            b = (k12 * c0 + k22 * c1 + k23 * c2) / det
+            c = (k13 * c0 + k23 * c1 + k33 * c2) / det
+        elif m0 * m2 - m1 * m1 > 1e-9 * m0 * m2:  # commands at two instants: a line
+            b = (m0 * c1 - m1 * c0) / (m0 * m2 - m1 * m1)
+            a, c = (c0 - b * m1) / m0, 0.0
+        else:  # at one instant: a point
+            a, b, c = c0 / m0, 0.0, 0.0
+        self.fit = (a, b / tau, 2.0 * c / (tau * tau))
+
+    def line(self, now_s: float) -> tuple[float, float, float]:
+        """The stream's setpoint as of now_s: at m at time s, moving at m/s (a tangent of the
+        parabola, the same line until the next command if there is no curvature)."""
+        offset, speed, accel = self.fit
+        if now_s - self.moved_s > 2.0 * self._smoothing_s:
+            return self.moved_s, self.value_m, 0.0
+        age = now_s - self.time_s
+        if accel == 0.0:
+            return self.time_s, self.value_m + offset, speed
+        return now_s, self.value_m + offset + (speed + 0.5 * accel * age) * age, speed + accel * age
+
+
+class CommandShaper:
+    """Drive setpoints from commands, as a motor drive follows them (m, m/s, m/s^2, m/s^3, N).
+
+    The drive's reference (position, speed, acceleration) starts where the instrument is, at rest,
+    and moves along jerk-limited moves (ruckig, stepped once per physics step) within max_speed,
+    max_accel and max_jerk; a move toward a new goal takes at least response_time_s, so that the
+    small corrections a stream asks for all the time are made smoothly, not as fast as possible:
+    - position: toward the stream's setpoint, a parabola fitted to the recent commands
+      (`_StreamFit`), planned in the frame that moves with it, so that a steady stream is followed
+      without stopping on each command; a lone command, or the last of a stream that stopped, is
+      reached exactly and without overshoot;
+    - velocity: the speed ramps to the command, and to 0 once the command is older than timeout_s;
+    - force: the force ramps from the drive's force to the command at max_force_rate.
+    The insertion range is never left: where the drive could no longer stop inside it, it brakes
+    to its end as hard as it may (a force-driven drive is then held there until the next command).
     """
 
     def __init__(self, limits: DriveLimits, timeout_s: float, position_m: float):
         self.limits = limits
         self.timeout_s = timeout_s
+        self._ruckig = Ruckig(1, 1e-3)
+        self._plan = InputParameter(1)  # the move under way, relative to the frame of its goal
+        self._out = OutputParameter(1)
+        self._brake = InputParameter(1)
+        self._brake.control_interface = ControlInterface.Velocity
+        self._stop = Trajectory(1)
+        self._stream = _StreamFit()
         self.reset(position_m)
 
     def reset(self, position_m: float) -> None:
@@ -50,6 +149,14 @@ class CommandShaper:
         self.command: Optional[Command] = None
         self.reference_m = position_m
         self.reference_speed_m_s = 0.0
+        self.reference_accel_m_s2 = 0.0
+        #: The force setpoint (N) while force-driven, else None.
+        self.force_n: Optional[float] = None
+        self._held_at_m: Optional[float] = None
+        self._goal: Optional[tuple] = None  # what the move under way is for; another goal re-plans
+        self._setup: Optional[tuple] = None  # the plan's interface, response and limits
+        self._frame = (0.0, 0.0, 0.0)  # (s, m, m/s): the goal frame is at m at time s, moving at m/s
+        self._stream.clear()
 
     def accept(self, mode: DriveMode, value: float, now_s: float) -> Command:
         """Take a new command, or raise CommandRefused naming the value and the limit."""
@@ -63,43 +170,138 @@ class CommandShaper:
             raise CommandRefused(f"velocity command {value:g} m/s exceeds max_speed {limits.max_speed_m_s:g} m/s")
         if mode is DriveMode.FORCE and abs(value) > limits.max_force_n:
             raise CommandRefused(f"force command {value:g} N exceeds max_force {limits.max_force_n:g} N")
+        if mode is DriveMode.POSITION:
+            if self.command is None or self.command.mode is not DriveMode.POSITION:
+                self._stream.clear()
+            self._stream.add(now_s, value, limits.stream_smoothing_s)
+        self._held_at_m = None
         self.command = Command(mode, value, now_s)
         return self.command
 
-    def setpoint(self, now_s: float, dt_s: float, insertion_m: float, speed_m_s: float) -> DriveSetpoint:
-        """The setpoint for the step from now_s to now_s + dt_s, given where the drive is."""
-        command = self.command
-        if command is not None and command.mode is DriveMode.FORCE:
-            self.reference_m, self.reference_speed_m_s = insertion_m, speed_m_s
-            return DriveSetpoint.force(command.value)
+    def setpoint(self, now_s: float, dt_s: float, insertion_m: float, speed_m_s: float,
+                 drive_force_n: float = 0.0) -> DriveSetpoint:
+        """The setpoint for the step from now_s to now_s + dt_s, given where the drive is and the
+        axial force it applies (N; a force command ramps from it)."""
+        command, limits = self.command, self.limits
+        if self._ruckig.delta_time != dt_s:
+            self._ruckig.delta_time = dt_s
+            self._goal = None
+        if command is not None and command.mode is DriveMode.FORCE and self._held_at_m is None:
+            # moving freely: where the drive will be after this step, if its speed changes as in the last
+            accel = 0.0 if self.force_n is None else (speed_m_s - self.reference_speed_m_s) / dt_s
+            self.reference_m, self.reference_speed_m_s, self.reference_accel_m_s2 = insertion_m, speed_m_s, 0.0
+            self._goal = None
+            end = self._end_passed(insertion_m + (speed_m_s + 0.5 * accel * dt_s) * dt_s, speed_m_s + accel * dt_s, 0.0)
+            if end is None:
+                start = drive_force_n if self.force_n is None else self.force_n
+                change = limits.max_force_rate_n_s * dt_s
+                self.force_n = min(max(command.value, start - change), start + change)
+                return DriveSetpoint.force(self.force_n)
+            self._held_at_m = end
+        self.force_n = None
         if command is None:
-            target_speed = 0.0
+            return DriveSetpoint.position(self.reference_m)
+        if self._held_at_m is not None:
+            state = self._move((0.0, self._held_at_m, 0.0), now_s, None)
         elif command.mode is DriveMode.POSITION:
-            target_speed = self._speed_toward(command.value, dt_s)
-        elif now_s - command.received_s > self.timeout_s:
-            target_speed = 0.0
+            state = self._move(self._stream.line(now_s), now_s, limits.response_time_s)
         else:
-            target_speed = command.value
-        change = self.limits.max_accel_m_s2 * dt_s
-        speed = min(max(target_speed, self.reference_speed_m_s - change), self.reference_speed_m_s + change)
-        position = self.reference_m + speed * dt_s
-        if command is not None and command.mode is DriveMode.POSITION:
-            if (position - command.value) * (self.reference_m - command.value) <= 0.0:
-                position, speed = command.value, 0.0  # arrived: stop on the target
-        low, high = self.limits.min_insertion_m, self.limits.max_insertion_m
-        if not low <= position <= high:
-            position, speed = min(max(position, low), high), 0.0
-        self.reference_m, self.reference_speed_m_s = position, speed
+            fresh = now_s - command.received_s <= self.timeout_s
+            state = self._change_speed(command.value if fresh else 0.0)
+        end = self._end_passed(*state)
+        if end is not None:
+            state = self._move((0.0, end, 0.0), now_s, None)
+        position = min(max(state[0], limits.min_insertion_m), limits.max_insertion_m)  # the brake keeps inside
+        self.reference_m, self.reference_speed_m_s, self.reference_accel_m_s2 = position, state[1], state[2]
         return DriveSetpoint.position(position)
 
-    def _speed_toward(self, target_m: float, dt_s: float) -> float:
-        """Fastest speed (m/s) that still stops on target_m braking at max_accel in steps of dt_s,
-        at most max_speed, and never past the target within one step."""
-        error = target_m - self.reference_m
-        brake = self.limits.max_accel_m_s2 * dt_s
-        # v dt + v^2 / (2 a) + (a dt) v / (2 a) <= |error|: the discrete stopping distance from v.
-        stopping = -0.5 * brake + math.sqrt(0.25 * brake * brake + 2.0 * self.limits.max_accel_m_s2 * abs(error))
-        return math.copysign(min(self.limits.max_speed_m_s, stopping, abs(error) / dt_s), error)
+    def _start(self, goal: tuple, interface: ControlInterface, position_m: float, speed_m_s: float,
+               response_s: Optional[float]) -> InputParameter:
+        """A new move from the reference, given in the goal's frame (position_m, speed_m_s: the
+        reference's there), lasting at least response_s (None: as short as the limits allow)."""
+        plan, limits = self._plan, self.limits
+        setup = (interface, response_s, limits)
+        if setup != self._setup:  # only what changed: each value handed to ruckig costs 0.2 us
+            plan.control_interface = interface
+            plan.target_position = [0.0]
+            plan.target_velocity = [0.0]
+            plan.max_acceleration = [limits.max_accel_m_s2]
+            plan.max_jerk = [limits.max_jerk_m_s3]
+            plan.minimum_duration = response_s
+            self._setup = setup
+        plan.current_position = [position_m]
+        plan.current_velocity = [speed_m_s]
+        plan.current_acceleration = [self.reference_accel_m_s2]
+        self._goal = goal
+        return plan
+
+    def _step(self) -> Result:
+        result = self._ruckig.update(self._plan, self._out)
+        self._out.pass_to_input(self._plan)  # unchanged input: ruckig goes on along the same move
+        return result
+
+    def _move(self, line: tuple[float, float, float], now_s: float,
+              response_s: Optional[float]) -> tuple[float, float, float]:
+        """One step toward a goal on the line (s, m, m/s: at m at time s, moving at m/s), planned in
+        the frame moving with it, where the goal stands still, so that the drive settles on a
+        moving goal rather than arriving where it was (m, m/s, m/s^2 at the step's end)."""
+        limits = self.limits
+        max_speed = limits.max_speed_m_s
+        goal = (line, response_s, limits)
+        if goal != self._goal:
+            # a goal faster than the drive is chased at max_speed: the frame leaves ruckig room to move
+            speed = min(max(line[2], -0.99 * max_speed), 0.99 * max_speed)
+            at = line[1] + speed * (now_s - line[0])
+            self._frame = (now_s, at, speed)
+            plan = self._start(goal, ControlInterface.Position, self.reference_m - at, self.reference_speed_m_s - speed,
+                               response_s)
+            plan.max_velocity = [max_speed - speed]
+            plan.min_velocity = [-max_speed - speed]
+        since, at, speed = self._frame
+        at += speed * (now_s + self._ruckig.delta_time - since)
+        if self._step() == Result.Finished:
+            return at, speed, 0.0
+        out = self._out
+        return out.new_position[0] + at, out.new_velocity[0] + speed, out.new_acceleration[0]
+
+    def _change_speed(self, target_speed_m_s: float) -> tuple[float, float, float]:
+        """One step of changing speed to target_speed_m_s (m, m/s, m/s^2 at the step's end)."""
+        goal = (target_speed_m_s, self.limits)
+        if goal != self._goal:
+            plan = self._start(goal, ControlInterface.Velocity, self.reference_m, self.reference_speed_m_s,
+                               self.limits.response_time_s)
+            plan.target_velocity = [target_speed_m_s]
+        finished = self._step() == Result.Finished
+        out = self._out
+        if finished:
+            return out.new_position[0], target_speed_m_s, 0.0
+        return out.new_position[0], out.new_velocity[0], out.new_acceleration[0]
+
+    def _end_passed(self, position_m: float, speed_m_s: float, accel_m_s2: float) -> Optional[float]:
+        """The end of the insertion range a drive in this state would pass braking as hard as it
+        may (m), or None if it can stop inside."""
+        limits = self.limits
+        low, high = limits.min_insertion_m, limits.max_insertion_m
+        accel, jerk = limits.max_accel_m_s2, limits.max_jerk_m_s3
+        # at most this fast, for at most this long, while braking (|accel| <= max_accel)
+        fastest = abs(speed_m_s) + 0.5 * accel_m_s2 * accel_m_s2 / jerk
+        longest = (abs(accel_m_s2) + 2.0 * accel) / jerk + fastest / accel
+        if low + fastest * longest < position_m < high - fastest * longest:
+            return None
+        brake = self._brake
+        brake.current_position = [position_m]
+        brake.current_velocity = [speed_m_s]
+        brake.current_acceleration = [min(max(accel_m_s2, -accel), accel)]
+        brake.target_velocity = [0.0]
+        brake.max_acceleration = [accel]
+        brake.max_jerk = [jerk]
+        self._ruckig.calculate(brake, self._stop)
+        reach = self._stop.position_extrema[0]
+        if reach.max > high:
+            return high
+        if reach.min < low:
+            return low
+        return None
 
 
 class Plant:
@@ -140,7 +342,8 @@ class Plant:
         if self.fault is not None:
             return False
         model = self.model
-        setpoint = self.shaper.setpoint(self.time_s, self.time_step_s, model.insertion_m, float(model.v[0]))
+        setpoint = self.shaper.setpoint(self.time_s, self.time_step_s, model.insertion_m, float(model.v[0]),
+                                        model.drive_axial_force_n)
         try:
             model.step(setpoint, self.time_step_s)
         except StepFailure as failure:

@@ -272,6 +272,11 @@ class InstrumentInTube:
         """Proximal insertion, m: 0 when the tip is at the entrance of a straight instrument."""
         return float(self.q[0]) - self._x0
 
+    @property
+    def drive_axial_force_n(self) -> float:
+        """Axial force the drive applies to the proximal end, N (the reaction, or the commanded force)."""
+        return float(self._reaction[0]) if self.drive_mode is not DriveMode.FORCE else self._drive_force_n
+
     def _fixed_mask(self, mode: DriveMode) -> np.ndarray:
         """Dofs held by the guide: y and phi of the proximal node, and x unless force-driven."""
         fixed = np.zeros(self.instrument.n_dofs, dtype=np.bool_)
@@ -427,7 +432,7 @@ class InstrumentInTube:
         force[:, 0], force[:, 1] = table[:, K.OUT_FX], table[:, K.OUT_FY]
         moment[:, 2] = table[:, K.OUT_MZ]
         wall_moment = np.array([0.0, 0.0, float(np.sum(positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]))])
-        drive_force = np.array([self._reaction[0] if self.drive_mode is not DriveMode.FORCE else self._drive_force_n, self._reaction[1], 0.0])
+        drive_force = np.array([self.drive_axial_force_n, self._reaction[1], 0.0])
         tip_force, tip_moment = np.zeros(3), np.zeros(3)
         load = self.tip_load
         if isinstance(load, ConstantTipForce):

@@ -177,3 +177,17 @@ def test_cli_refuses_an_override_that_is_not_yaml(capsys, tmp_path):
 
     assert main(["simulate", "insertion_arc_mu0", "--out", str(tmp_path), "--set", "friction.mu=["]) == 2
     assert capsys.readouterr().err == "flex-instrument-sim: override 'friction.mu=[': '[' is not a valid YAML value\n"
+
+
+def test_drive_following_keys_have_defaults_and_are_checked(tmp_path):
+    limits = load_scenario("insertion_arc_mu0.yaml").limits
+    assert (limits.max_jerk_m_s3, limits.max_force_rate_n_s, limits.stream_smoothing_s, limits.response_time_s) == \
+        (100.0, 10.0, 0.02, 0.03)
+    tuned = load_scenario("insertion_arc_mu0.yaml", parse_override("drive.max_jerk_m_s3=50")).limits
+    assert tuned.max_jerk_m_s3 == 50.0
+    assert "drive.max_jerk_m_s3 = 0 is out of range: allowed (0, 1e+07]" in _refusal(tmp_path, "drive: {max_jerk_m_s3: 0}")
+    assert "drive.max_force_rate_n_s = -1 is out of range: allowed (0, 1e+07]" in \
+        _refusal(tmp_path, "drive: {max_force_rate_n_s: -1}")
+    assert "drive.stream_smoothing_s = 0 is out of range: allowed (0, 10]" in \
+        _refusal(tmp_path, "drive: {stream_smoothing_s: 0}")
+    assert "drive.response_time_s" in _refusal(tmp_path, "drive: {response_time_s: fast}")

@@ -1,13 +1,17 @@
-"""The ROS-free plant: command shaping, refusals, reset, faults, and the real-time pacer."""
+"""The ROS-free plant: how commands are followed (lone, streamed, velocity, force, the insertion range),
+refusals, reset, faults, and the real-time pacer."""
 
 import math
 import re
 
+import numpy as np
 import pytest
 
+from flex_instrument_sim.analysis.run_outputs import summarise
 from flex_instrument_sim.core.config import DriveLimits, load_scenario
 from flex_instrument_sim.core.pacing import RealtimePacer
-from flex_instrument_sim.physics import DriveMode
+from flex_instrument_sim.core.simulation import Recorder, run_scenario
+from flex_instrument_sim.physics import PAPER_MATERIALS, DriveMode, WireSection
 from flex_instrument_sim.core.plant import CommandRefused, CommandShaper, Plant
 
 LIMITS = DriveLimits(max_speed_m_s=0.1, max_accel_m_s2=1.0, min_insertion_m=-0.1, max_insertion_m=2.0, max_force_n=1.0)
@@ -33,6 +37,7 @@ def test_position_jump_is_shaped_by_speed_and_acceleration_and_stops_on_target()
     assert x[-1] == 0.05
     assert x[int(0.5 / 1e-3)] < 0.05
     assert x[int(0.62 / 1e-3)] == 0.05
+    assert max(x) == 0.05  # no overshoot
 
 
 def test_velocity_command_times_out_to_rest():
@@ -42,6 +47,158 @@ def test_velocity_command_times_out_to_rest():
     assert x[150] - x[149] == pytest.approx(0.05e-3)        # cruising at the command at 0.15 s
     assert x[-1] - x[-2] == 0.0                              # at rest after 0.2 s + 0.05 s of braking
     assert x[-1] == pytest.approx(0.05 * 0.2, rel=0.05)     # about 10 mm travelled
+
+
+def _derivatives(x: list[float], start_m: float, dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Speed, acceleration and jerk of a drive at rest at start_m before x, by finite differences."""
+    path = np.concatenate([[start_m] * 3, x])
+    return np.diff(path)[2:] / dt, np.diff(path, 2)[1:] / dt**2, np.diff(path, 3) / dt**3
+
+
+def test_velocity_step_ramps_within_accel_and_jerk_and_back_to_rest_when_stale():
+    shaper = CommandShaper(LIMITS, 0.2, 0.0)
+    shaper.accept(DriveMode.VELOCITY, 0.05, 0.0)
+    x = _follow(shaper, 0.6)
+    speed, accel, jerk = _derivatives(x, 0.0)
+    assert np.max(np.abs(accel)) <= LIMITS.max_accel_m_s2 + 1e-6
+    assert np.max(np.abs(jerk)) <= LIMITS.max_jerk_m_s3 + 1e-3
+    # up in 0.05 s at max_accel plus 0.01 s of jerk; then cruising exactly, without chatter
+    assert np.all(speed[:59] < 0.05) and np.all(np.abs(speed[61:200] - 0.05) < 1e-12)
+    assert np.all(speed[-100:] == 0.0)  # stale after 0.2 s: at rest 0.06 s later
+
+
+def test_force_step_ramps_at_the_rate_from_the_drive_force():
+    shaper = CommandShaper(LIMITS, 0.5, 0.0)
+    shaper.accept(DriveMode.FORCE, 0.5, 0.0)
+    forces = [shaper.setpoint(k * 1e-3, 1e-3, 0.0, 0.0, drive_force_n=0.1).value for k in range(60)]
+    step = LIMITS.max_force_rate_n_s * 1e-3  # 10 mN a step: 0.1 N to 0.5 N in 40 ms
+    assert forces[0] == pytest.approx(0.1 + step)
+    assert np.allclose(np.diff(forces[:40]), step) and forces[39] == pytest.approx(0.5)
+    assert forces[40:] == [0.5] * 20
+
+
+def _stream(rate_hz: float, seconds: float, jitter: float = 0.3, seed: int = 1) -> np.ndarray:
+    """Send times of a controller at rate_hz, each jittered by up to +-jitter of its period."""
+    period = 1.0 / rate_hz
+    count = int(seconds * rate_hz) + 1
+    sends = (np.arange(count) + np.random.default_rng(seed).uniform(-jitter, jitter, count)) * period
+    return np.maximum(sends, 0.0)
+
+
+def test_a_stream_that_stops_arriving_stops_smoothly_on_its_last_command():
+    shaper = CommandShaper(LIMITS, 0.5, 0.0)
+    sends, x = iter(_stream(100.0, 0.5)), []
+    send, last = next(sends), None
+    for k in range(1000):
+        t = k * 1e-3
+        while send is not None and send <= t:
+            last = 0.010 * send  # 10 mm/s, then nothing after 0.5 s
+            shaper.accept(DriveMode.POSITION, last, t)
+            send = next(sends, None)
+        x.append(shaper.setpoint(t, 1e-3, shaper.reference_m, shaper.reference_speed_m_s).value)
+    speed, accel, jerk = _derivatives(x, 0.0)
+    assert np.max(np.abs(accel)) <= LIMITS.max_accel_m_s2 + 1e-6
+    assert np.max(np.abs(jerk)) <= LIMITS.max_jerk_m_s3 + 1e-3
+    # on for 2 stream_smoothing_s (40 ms) before the stream counts as stopped, then braking within
+    # response_time_s (30 ms): 0.49 mm past the last command at most, and back onto it
+    assert max(x) - last < 0.010 * (2 * LIMITS.stream_smoothing_s + LIMITS.response_time_s)
+    assert x[-1] == last and np.all(speed[-200:] == 0.0)
+
+
+def test_the_insertion_range_is_never_left_by_a_stream_a_velocity_or_a_force():
+    high = LIMITS.max_insertion_m
+    shaper = CommandShaper(LIMITS, 0.5, high - 0.02)
+    for k in range(1000):  # 50 mm/s at 1 kHz, up to the end of the range (at 0.4 s) and held there
+        t = k * 1e-3
+        shaper.accept(DriveMode.POSITION, min(high - 0.02 + 0.05 * t, high), t)
+        assert shaper.setpoint(t, 1e-3, shaper.reference_m, shaper.reference_speed_m_s).value <= high
+    assert shaper.reference_m == high
+    shaper.reset(high - 0.01)
+    shaper.accept(DriveMode.VELOCITY, LIMITS.max_speed_m_s, 0.0)
+    x = _follow(shaper, 0.5)
+    assert max(x) <= high and x[-1] == high
+    _, accel, jerk = _derivatives(x, high - 0.01)
+    assert np.max(np.abs(accel)) <= LIMITS.max_accel_m_s2 + 1e-6 and np.max(np.abs(jerk)) <= LIMITS.max_jerk_m_s3 + 1e-3
+    # a force drives the wire freely (31 m/s^2 here): the drive takes over in time and holds at the end
+    scenario = load_scenario("insertion_arc_mu0", {"initial": {"shape": "centre_line", "insertion_m": 0.3},
+                                                   "drive": {"profile": [{"hold": {"duration_s": 1.0}}],
+                                                             "max_insertion_m": 0.35}})
+    plant = Plant(scenario, 1e-3)
+    plant.command(DriveMode.FORCE, 0.05)
+    reached = []
+    for _ in range(500):
+        assert plant.step()
+        reached.append(plant.model.insertion_m)
+    assert max(reached) <= 0.35 and reached[-1] == 0.35
+
+
+EI_OVER_2R2_N = WireSection.round_wire(PAPER_MATERIALS["stainless_steel"], 0.5e-3).bending_stiffness_nm2 / (2 * 0.5**2)
+
+
+def _streamed(plant: Plant, sends: np.ndarray, position_m, seconds: float, record=None) -> None:
+    """Step the plant for seconds, sending position_m(send time) at each send time as it comes."""
+    pending = iter(sends)
+    send = next(pending, None)
+    for _ in range(int(round(seconds / plant.time_step_s))):
+        while send is not None and send <= plant.time_s + 1e-12:
+            plant.command(DriveMode.POSITION, position_m(send))
+            send = next(pending, None)
+        assert plant.step(), plant.fault
+        if record is not None:
+            record(plant.output())
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 1000.0])
+def test_a_streamed_ramp_is_pushed_with_the_bending_force_and_no_ripple(rate_hz):
+    """A controller streams a steady 10 mm/s ramp at rate_hz (send times jittered +-30 %) while the
+    tip is 0.2 m into the frictionless arc: after a settling second the drive force is EI/(2R^2)
+    (1.228 mN) within 10 %, its ripple (std) below 0.25 mN (offline, with the ramp set every step:
+    1.175 mN, 0.005 mN; a drive stopping on each command: 2.2 and 2.5 mN of ripple), and the drive
+    trails the ramp by less than one command period of it."""
+    assert EI_OVER_2R2_N == pytest.approx(1.228e-3, rel=1e-3)
+    start_m, speed_m_s, seconds = 0.3, 0.010, 4.0
+    scenario = load_scenario("insertion_arc_mu0", {"initial": {"shape": "centre_line", "insertion_m": start_m},
+                                                   "drive": {"profile": [{"hold": {"duration_s": seconds}}]}})
+    plant = Plant(scenario, scenario.solver.time_step_s)
+    force, lag = [], []
+
+    def record(out):
+        if out.time_s > 1.0:
+            force.append(out.drive_force_n[0])
+            lag.append(start_m + speed_m_s * out.time_s - out.insertion_m)
+
+    _streamed(plant, _stream(rate_hz, seconds), lambda t: start_m + speed_m_s * t, seconds, record)
+    assert np.mean(force) == pytest.approx(EI_OVER_2R2_N, rel=0.10)
+    assert np.std(force) < 0.25e-3
+    assert np.max(np.abs(lag)) < speed_m_s / rate_hz
+
+
+def test_the_fine_sine_streamed_at_100_hz_is_followed_with_the_offline_backlash_and_peak_force():
+    """The paper's fine manipulation in the Bezier tube, mu = 0.5 (fine_bezier_mu05: a 10 mm, 1 Hz
+    sine), settled fully inserted as in test/physics/test_paper_checks.py, sent as position
+    commands at 100 Hz (+-30 % jitter): backlash and peak drive force within 5 % of the offline
+    run that sets the sine every step (2.945 mm, 0.271 N), and, past the sine's first second, the
+    drive within 0.3 mm of the commanded sine (5 ms at its peak speed; a drive stopping on each
+    command trailed it by 2.3 mm with the same backlash and peak). About 2 s of CPU."""
+    scenario = load_scenario("fine_bezier_mu05", {
+        "initial": {"shape": "centre_line", "insertion_m": 1.0},
+        "drive": {"profile": [{"hold": {"duration_s": 0.5}}, {"sine": {"amplitude_m": 0.01, "frequency_hz": 1.0, "cycles": 3}}]},
+        "output": {"every_n_steps": 1},
+    })
+    offline = summarise(scenario, run_scenario(scenario))
+    plant = Plant(scenario, scenario.solver.time_step_s)
+    recorder = Recorder(plant.model, int(scenario.duration_s / plant.time_step_s) + 2)
+    recorder.add(plant.output())
+    _streamed(plant, _stream(100.0, scenario.duration_s), lambda t: scenario.drive.setpoint(t).value,
+              scenario.duration_s, recorder.add)
+    series = recorder.series()
+    streamed = summarise(scenario, series)
+    past = series["time_s"] >= 1.5
+    commanded = [scenario.drive.setpoint(t).value for t in series["time_s"][past]]
+    assert np.max(np.abs(series["insertion_m"][past] - commanded)) < 0.3e-3
+    assert offline["backlash_m"] == pytest.approx(2.945e-3, rel=0.01)
+    assert streamed["backlash_m"] == pytest.approx(offline["backlash_m"], rel=0.05)
+    assert streamed["peak_drive_force_n"] == pytest.approx(offline["peak_drive_force_n"], rel=0.05)
 
 
 @pytest.mark.parametrize("mode, value, words", [
@@ -112,3 +269,4 @@ def test_pacer_counts_misses_catches_up_and_resyncs_when_hopelessly_behind():
         clock.now += 0.2e-3
         pacer.step_done()
     assert pacer.deadline_misses == misses
+
