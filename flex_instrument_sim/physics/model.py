@@ -279,6 +279,11 @@ class InstrumentInTube:
         """Proximal insertion, m: 0 when the tip is at the entrance of a straight instrument."""
         return float(self.q[K.DRIVE_DOF]) - self._x0
 
+    @property
+    def drive_axial_force_n(self) -> float:
+        """Axial force the drive applies to the proximal end, N (the reaction, or the commanded force)."""
+        return float(self._reaction[K.DRIVE_DOF]) if self.drive_mode is not DriveMode.FORCE else self._drive_force_n
+
     def _fixed_mask(self, mode: DriveMode) -> np.ndarray:
         """Dofs held by the guide: y and phi of the proximal node, and x unless force-driven."""
         fixed = np.zeros(self.instrument.n_dofs, dtype=np.bool_)
@@ -437,8 +442,7 @@ class InstrumentInTube:
         moment[:, 2] = table[:, out.MZ]
         moment_z = positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]
         wall_moment = np.array([0.0, 0.0, float(np.sum(moment_z))])
-        axial = self._reaction[K.DRIVE_DOF] if self.drive_mode is not DriveMode.FORCE else self._drive_force_n
-        drive_force = np.array([axial, self._reaction[K.GUIDE_Y_DOF], 0.0])
+        drive_force = np.array([self.drive_axial_force_n, self._reaction[K.GUIDE_Y_DOF], 0.0])
         tip_force, tip_moment = np.zeros(3), np.zeros(3)
         load = self.tip_load
         if isinstance(load, ConstantTipForce):
