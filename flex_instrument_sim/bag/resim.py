@@ -67,7 +67,7 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
                 _, port, data = commands[next_command]
                 recorder.write(port, data, plant.time_s)
                 try:
-                    plant.command(*port.command(data))
+                    plant.command(*port.command(data), expires=not port.held)
                     applied += 1
                 except CommandRefused:
                     pass  # refused then, refused now: the same reading and the same shaper

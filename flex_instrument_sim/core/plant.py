@@ -27,11 +27,14 @@ class CommandRefused(ValueError):
 
 @dataclass(frozen=True)
 class Command:
-    """An accepted insertion command: mode, value (m, m/s or N) and when it arrived (plant time, s)."""
+    """An accepted insertion command: mode, value (m, m/s or N), when it arrived (plant time, s)
+    and whether a velocity command expires after the shaper's timeout (else it holds until the
+    next command, as a stream that is sent only when it changes needs)."""
 
     mode: DriveMode
     value: float
     received_s: float
+    expires: bool = True
 
 
 class _StreamFit:
@@ -158,7 +161,7 @@ class CommandShaper:
         self._frame = (0.0, 0.0, 0.0)  # (s, m, m/s): the goal frame is at m at time s, moving at m/s
         self._stream.clear()
 
-    def accept(self, mode: DriveMode, value: float, now_s: float) -> Command:
+    def accept(self, mode: DriveMode, value: float, now_s: float, expires: bool = True) -> Command:
         """Take a new command, or raise CommandRefused naming the value and the limit."""
         limits = self.limits
         if not math.isfinite(value):
@@ -175,7 +178,7 @@ class CommandShaper:
                 self._stream.clear()
             self._stream.add(now_s, value, limits.stream_smoothing_s)
         self._held_at_m = None
-        self.command = Command(mode, value, now_s)
+        self.command = Command(mode, value, now_s, expires)
         return self.command
 
     def setpoint(self, now_s: float, dt_s: float, insertion_m: float, speed_m_s: float,
@@ -206,7 +209,7 @@ class CommandShaper:
         elif command.mode is DriveMode.POSITION:
             state = self._move(self._stream.line(now_s), now_s, limits.response_time_s)
         else:
-            fresh = now_s - command.received_s <= self.timeout_s
+            fresh = not command.expires or now_s - command.received_s <= self.timeout_s
             state = self._change_speed(command.value if fresh else 0.0)
         end = self._end_passed(*state)
         if end is not None:
@@ -333,9 +336,10 @@ class Plant:
         """Change the drive's speed (m/s) and acceleration (m/s^2) limits from the next step."""
         self.shaper.limits = replace(self.shaper.limits, max_speed_m_s=max_speed_m_s, max_accel_m_s2=max_accel_m_s2)
 
-    def command(self, mode: DriveMode, value: float) -> Command:
-        """Apply an insertion command from the next step on (raises CommandRefused)."""
-        return self.shaper.accept(mode, value, self.time_s)
+    def command(self, mode: DriveMode, value: float, expires: bool = True) -> Command:
+        """Apply an insertion command from the next step on (raises CommandRefused); expires=False:
+        a velocity command holds until the next one instead of timing out."""
+        return self.shaper.accept(mode, value, self.time_s, expires)
 
     def step(self) -> bool:
         """One physics step; False (and nothing changes) if the plant is faulted or the step fails."""

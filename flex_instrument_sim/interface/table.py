@@ -95,7 +95,8 @@ class Port:
     plant of n nodes (None: a message the ROS layer builds, such as markers, or one of varying
     shape). values: an output's numbers from a StepOutput, in layout order. columns: the CSV
     columns of those numbers. command: an input's drive mode and value from its serialized bytes
-    (raises CommandRefused saying why there is none).
+    (raises CommandRefused saying why there is none). held: its velocity commands hold until the
+    next command instead of expiring after command_timeout (a stream sent only on change).
     """
 
     name: str
@@ -107,6 +108,7 @@ class Port:
     values: Optional[Callable[[StepOutput], np.ndarray]] = None
     columns: Optional[Columns] = None
     command: Optional[Callable[[bytes], tuple[DriveMode, float]]] = None
+    held: bool = False
 
     def full_topic(self, namespace: str) -> str:
         """The absolute topic name in namespace ('' or '/left')."""
@@ -214,7 +216,7 @@ PORTS: tuple[Port, ...] = (
     Port("force_cmd", "insertion/force_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
          lambda n: _FLOAT64, columns=fixed("force_n"), command=_float64_command(DriveMode.FORCE)),
     Port("joint_commands", "joint_commands", "sensor_msgs/msg/JointState", Direction.COMMAND, BEST_EFFORT,
-         command=joint_command),
+         command=joint_command, held=True),
     Port("external_clock", "/clock", "rosgraph_msgs/msg/Clock", Direction.CLOCK_IN, RELIABLE,
          lambda n: cdr.clock(), columns=fixed()),
     Port("tip_pose", "tip/pose", "geometry_msgs/msg/PoseStamped", Direction.OUTPUT, RELIABLE,

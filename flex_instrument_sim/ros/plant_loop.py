@@ -180,7 +180,7 @@ class PlantLoop:
                 arrived += 1
                 self._record(command, data)
                 try:
-                    self.plant.command(*command.command(data))
+                    self.plant.command(*command.command(data), expires=not command.held)
                 except CommandRefused as refusal:
                     self.refused_commands += 1
                     self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "

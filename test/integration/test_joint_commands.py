@@ -5,6 +5,7 @@ and reads joint_states with SensorDataQoS."""
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.testing import plant_session
@@ -60,3 +61,21 @@ def test_a_joint_command_for_another_joint_is_refused_and_counted():
         report = diagnostics.wait_for(lambda m: {kv.key: kv.value for kv in m.status[0].values}["refused_commands"] == "1",
                                       timeout_s=10.0)
         assert "refused" in report.status[0].message
+
+
+def test_a_velocity_sent_once_on_joint_commands_holds_where_insertion_velocity_cmd_times_out():
+    """ros2_control sends a velocity only when it changes: on joint_commands it holds, on
+    insertion/velocity_cmd it expires after command_timeout."""
+    parameters = {"time_mode": "realtime", "publish_rate": 100.0, "command_timeout": 0.2}
+    with plant_session(parameters) as session:
+        client = session.client
+        joints = client.subscribe("joint_states", JointState)
+        client.publish("joint_commands", JointState(name=["insertion"], velocity=[0.005]))
+        sent_s = time_of(joints.wait_for(lambda m: m.velocity[0] > 0.0).header.stamp)
+        late = joints.wait_for(lambda m: time_of(m.header.stamp) > sent_s + 0.6, timeout_s=10.0)
+        assert abs(late.velocity[0] - 0.005) < 1e-9  # still moving 0.6 s later (timeout 0.2 s)
+        client.publish("insertion/velocity_cmd", Float64(data=0.005))
+        seen = len(joints)
+        rest = joints.wait_for(lambda m: time_of(m.header.stamp) > time_of(late.header.stamp) + 0.8, after=seen,
+                               timeout_s=10.0)
+        assert rest.velocity[0] == 0.0  # the Float64 velocity timed out and the drive came to rest
