@@ -24,19 +24,22 @@ import threading
 import time
 from pathlib import Path
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+import numpy as np
+
 from ..interface.table import Direction, Port, port, ports
 from ..physics import InsertionProfile
-from ..core.process import wait_until
-from ..ros.messages import message_class
-from ..ros.graph import RosClient, SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
+from ..core.process import HarnessTimeout, wait_until
+from ..ros.messages import message_class, time_of
+from ..ros.graph import RosClient, SubprocessPlant, cli_command, fresh_domain_id, isolate_ros_traffic
 
 
 #: The plant's outputs at publish_rate and marker_rate (each gets a subscriber in the fast bench).
@@ -81,7 +84,7 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
     """Realtime plant at 1 kHz, publishing at 1 kHz, with a haptic controller in this process: it
     listens to joint_states and proximal/wrench and sends the paper's insertion as position
     commands at 1 kHz of wall time."""
-    domain = isolated_domain_id()
+    domain = fresh_domain_id()
     plant = SubprocessPlant({"time_mode": "realtime", "physics_rate": 1000.0, "publish_rate": 1000.0,
                              **(extra_parameters or {})}, domain)
     client = RosClient(domain)
@@ -129,7 +132,7 @@ def _haptic_controller(client: RosClient, stop: threading.Event) -> None:
 
 def bench_latency(trials: int = 200) -> tuple[float, float]:
     """(median, 99th percentile) in ms from a position command to the first joint_states that moves."""
-    domain = isolated_domain_id()
+    domain = fresh_domain_id()
     plant = SubprocessPlant({"time_mode": "realtime", "physics_rate": 1000.0, "publish_rate": 1000.0}, domain)
     client = RosClient(domain)
     latencies: list[float] = []
@@ -159,7 +162,7 @@ def bench_latency(trials: int = 200) -> tuple[float, float]:
 def bench_fast() -> float:
     """Simulated over wall time for the paper's insertion (the scenario driver) in fast mode,
     publishing every output at 100 Hz of simulated time (each has a subscriber)."""
-    domain = isolated_domain_id()
+    domain = fresh_domain_id()
     plant = SubprocessPlant({"time_mode": "fast", "publish_rate": 100.0}, domain)
     client = RosClient(domain)
     driver = None
@@ -186,11 +189,178 @@ def bench_fast() -> float:
     return simulated / wall
 
 
+@dataclass(frozen=True)
+class StreamedRun:
+    """What a controller saw of a plant while streaming position commands: joint_states and
+    tip/pose messages, and the plant time (s) at which the stream's time 0 was."""
+
+    joints: list
+    tips: list
+    start_s: float
+
+
+def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float, target_m: Callable[[float], float],
+                     duration_s: float, publish_rate_hz: Optional[float] = None, jitter: float = 0.3,
+                     seed: int = 1) -> StreamedRun:
+    """A controller in this process streams target_m(t) as position commands into a plant process
+    running scenario_yaml, for duration_s of plant time. realtime: at command_rate_hz of wall time
+    with send times jittered by +-jitter of a period, t the wall time since the stream began, the
+    plant publishing at publish_rate_hz (default command_rate_hz); lockstep: one command answering
+    each joint_states (published at command_rate_hz), t its stamp, so the stream begins at the
+    plant's time 0 as an offline run does."""
+    import random
+
+    domain = fresh_domain_id()
+    with tempfile.TemporaryDirectory() as folder:
+        config = Path(folder) / "streamed.yaml"
+        config.write_text(scenario_yaml)
+        lockstep = time_mode == "lockstep"
+        publish_rate_hz = command_rate_hz if lockstep or publish_rate_hz is None else publish_rate_hz
+        plant = SubprocessPlant({"time_mode": time_mode, "publish_rate": publish_rate_hz, "config": str(config),
+                                 "lockstep_timeout": 30.0}, domain)
+        client = RosClient(domain)
+        stop = threading.Event()
+        streamer = None
+        try:
+            joints = client.subscribe(port("joint_states").topic, JointState, timeout_s=60.0)
+            tips = client.subscribe(port("tip_pose").topic, PoseStamped)
+            command = client.publisher(port("position_cmd").topic, Float64)
+            # In lockstep the plant waits for an answer to the outputs it sent before we listened;
+            # the first best-effort command after discovery may be lost, so ask until it answers.
+            for _ in range(200):
+                command.publish(Float64(data=target_m(0.0)))
+                try:
+                    joints.wait_for(timeout_s=0.05)
+                    break
+                except HarnessTimeout:
+                    continue
+            start_s = 0.0 if lockstep else time_of(joints.wait_for(timeout_s=10.0).header.stamp)
+            if lockstep:
+                client.node.create_subscription(
+                    JointState, client.name(port("joint_states").topic),
+                    lambda m: command.publish(Float64(data=target_m(time_of(m.header.stamp)))), 10)
+            else:
+                rng = random.Random(seed)
+
+                def stream() -> None:
+                    wall_start, sent = time.monotonic(), 0
+                    while not stop.is_set():
+                        sent += 1
+                        due = wall_start + (sent + rng.uniform(-jitter, jitter)) / command_rate_hz
+                        left = due - time.monotonic()
+                        if left > 0.0:
+                            stop.wait(left)
+                        command.publish(Float64(data=target_m(time.monotonic() - wall_start)))
+
+                streamer = threading.Thread(target=stream, daemon=True)
+                streamer.start()
+            joints.wait_for(lambda m: time_of(m.header.stamp) >= start_s + duration_s, timeout_s=60.0 + 3 * duration_s)
+            tips.wait_for(lambda m: time_of(m.header.stamp) >= start_s + duration_s, timeout_s=10.0)
+        finally:
+            stop.set()
+            if streamer is not None:
+                streamer.join()
+            client.close()
+            plant.stop()
+    return StreamedRun(list(joints.messages), list(tips.messages), start_s)
+
+
+#: The streamed ramp: 10 mm/s from 0.3 m deep in the frictionless arc (the tip 0.2 m into it),
+#: where pushing takes EI / (2 R^2) (MODEL.md §8).
+RAMP_START_M, RAMP_SPEED_M_S = 0.3, 0.010
+RAMP_SCENARIO = ("name: streamed_ramp\nextends: insertion_arc_mu0.yaml\n"
+                 f"initial: {{shape: centre_line, insertion_m: {RAMP_START_M}}}\n"
+                 "drive: {profile: [{hold: {duration_s: 1.0}}]}\n")  # the controller drives, not the profile
+
+
+@dataclass(frozen=True)
+class RampResult:
+    """The axial drive force (joint_states effort) over the measured part of a streamed ramp, N."""
+
+    time_mode: str
+    command_rate_hz: float
+    mean_force_n: float
+    ripple_n: float  # standard deviation
+
+    def line(self) -> str:
+        return (f"streamed_ramp time_mode={self.time_mode} commands_hz={self.command_rate_hz:g} "
+                f"mean_force_n={self.mean_force_n:.4e} ripple_n={self.ripple_n:.3e}")
+
+
+def streamed_ramp(time_mode: str, command_rate_hz: float, seconds: float = 3.0, settle_s: float = 1.0) -> RampResult:
+    """The ramp streamed (stream_positions); the drive force over `seconds` after `settle_s`."""
+    run = stream_positions(RAMP_SCENARIO, time_mode, command_rate_hz,
+                           lambda t: RAMP_START_M + RAMP_SPEED_M_S * max(t, 0.0), settle_s + seconds)
+    effort = np.array([m.effort[0] for m in run.joints
+                       if settle_s <= time_of(m.header.stamp) - run.start_s <= settle_s + seconds])
+    return RampResult(time_mode, command_rate_hz, float(np.mean(effort)), float(np.std(effort)))
+
+
+#: The paper's fine manipulation in the Bezier tube with mu 0.5, settled fully inserted: a hold,
+#: then the 10 mm, 1 Hz sine for 3 cycles. Peaks are compared over the sine alone: the settling
+#: of the first steps pushes harder than the sine.
+SINE_START_S = 0.5
+SINE_OVERRIDES = {
+    "initial": {"shape": "centre_line", "insertion_m": 1.0},
+    "drive": {"profile": [{"hold": {"duration_s": SINE_START_S}},
+                          {"sine": {"amplitude_m": 0.01, "frequency_hz": 1.0, "cycles": 3}}]},
+    "output": {"every_n_steps": 1},
+}
+
+
+@dataclass(frozen=True)
+class SineResult:
+    """Backlash (m) and peak drive force (N) of the streamed fine sine beside the offline run's."""
+
+    time_mode: str
+    backlash_m: float
+    peak_drive_force_n: float
+    offline_backlash_m: float
+    offline_peak_drive_force_n: float
+
+    def line(self) -> str:
+        return (f"streamed_sine time_mode={self.time_mode} commands_hz=100 backlash_mm={self.backlash_m * 1e3:.3f} "
+                f"(offline {self.offline_backlash_m * 1e3:.3f}) peak_drive_force_n={self.peak_drive_force_n:.4f} "
+                f"(offline {self.offline_peak_drive_force_n:.4f})")
+
+
+def streamed_sine(time_mode: str) -> SineResult:
+    """fine_bezier_mu05's sine streamed at 100 Hz (stream_positions) against offline simulate."""
+    import yaml
+
+    from ..analysis.metrics import hysteresis, peak
+    from ..analysis.run_outputs import summarise
+    from ..core.config import load_scenario
+    from ..core.simulation import run_scenario
+
+    scenario = load_scenario("fine_bezier_mu05", SINE_OVERRIDES)
+    series = run_scenario(scenario)
+    offline_backlash_m = summarise(scenario, series)["backlash_m"]
+    # The offline peak at the instants a lockstep plant publishes (100 Hz; realtime: every step):
+    # a stick-slip spike between them reaches neither the controller nor this comparison.
+    every = 10 if time_mode == "lockstep" else 1
+    published = np.abs(series["time_s"] * 1000.0 / every - np.round(series["time_s"] * 1000.0 / every)) < 1e-6
+    offline_peak_n = peak(series["drive_force_x_n"][published & (series["time_s"] >= SINE_START_S)])
+    scenario_yaml = yaml.safe_dump({"extends": "fine_bezier_mu05.yaml", "name": "streamed_sine", **SINE_OVERRIDES})
+    run = stream_positions(scenario_yaml, time_mode, 100.0, lambda t: scenario.drive.setpoint(t).value,
+                           scenario.duration_s, publish_rate_hz=1000.0)
+    time_s = np.array([time_of(m.header.stamp) - run.start_s for m in run.joints])
+    x_in = np.array([m.position[0] for m in run.joints])
+    tip_time_s = np.array([time_of(m.header.stamp) - run.start_s for m in run.tips])
+    tip_xy = np.array([[m.pose.position.x, m.pose.position.y] for m in run.tips])
+    along = scenario.tube.arc_lengths(np.column_stack([np.interp(time_s, tip_time_s, tip_xy[:, 0]),
+                                                       np.interp(time_s, tip_time_s, tip_xy[:, 1])]))
+    window = (time_s >= SINE_START_S) & (time_s <= scenario.duration_s + 1e-9)
+    loop = hysteresis(time_s[window], x_in[window], along[window], 1.0)
+    effort = np.array([m.effort[0] for m in run.joints])[window]
+    return SineResult(time_mode, loop.backlash_m, peak(effort), offline_backlash_m, offline_peak_n)
+
+
 def bench_lockstep(seconds: float) -> float:
     """Simulated over wall time in lockstep mode on the paper's arc case (publishing at 100 Hz)
     with a Python controller in this process answering every joint_states with the paper's
     insertion as a position command."""
-    domain = isolated_domain_id()
+    domain = fresh_domain_id()
     plant = SubprocessPlant({"time_mode": "lockstep", "publish_rate": 100.0}, domain)
     client = RosClient(domain)
     profile = InsertionProfile(1.0)
@@ -238,6 +408,10 @@ def run(seconds: float) -> int:
         print(recorded.line().replace("realtime ", "realtime_recording "), flush=True)
     median_ms, p99_ms = bench_latency()
     print(f"latency position_cmd->joint_states median_ms={median_ms:.2f} p99_ms={p99_ms:.2f} n=200", flush=True)
+    for time_mode in ("realtime", "lockstep"):
+        for rate_hz in (100.0, 1000.0):
+            print(streamed_ramp(time_mode, rate_hz).line(), flush=True)
+        print(streamed_sine(time_mode).line(), flush=True)
     print(f"fast publish_hz=100 rtf={bench_fast():.1f}", flush=True)
     print(f"lockstep publish_hz=100 controller=python rtf={bench_lockstep(min(seconds, 20.0)):.1f}", flush=True)
     messages, wall = bench_report()

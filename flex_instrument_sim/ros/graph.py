@@ -4,6 +4,7 @@ benchmarks."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -35,6 +36,15 @@ def isolated_domain_id() -> int:
     """A ROS domain id for this test process: $FLEX_SIM_TEST_DOMAIN_ID, or one from the pid (1..100)."""
     given = os.environ.get(DOMAIN_ENV)
     return int(given) if given else 1 + os.getpid() % 100
+
+
+_fresh = itertools.count(1)
+
+
+def fresh_domain_id() -> int:
+    """Another domain id than this process has used before (1..100): a graph started after another
+    one ended cannot match the old one's endpoints that discovery has not forgotten yet."""
+    return 1 + (isolated_domain_id() - 1 + next(_fresh)) % 100
 
 
 def isolate_ros_traffic(domain_id: int) -> dict[str, str]:

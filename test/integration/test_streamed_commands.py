@@ -1,0 +1,37 @@
+"""Streamed position commands through ROS give the physics (issue: in the loop, the plant gives
+the physics): a steady ramp streamed into the frictionless arc pushes with EI / (2 R^2) and no
+ripple from the command rate, and the paper's fine-manipulation sine streamed at 100 Hz gives the
+backlash of offline simulation."""
+
+import pytest
+
+from flex_instrument_sim.apps.bench import streamed_ramp, streamed_sine
+from flex_instrument_sim.core.config import load_scenario
+from flex_instrument_sim.physics import Arc
+
+RIPPLE_LIMIT_N = 0.25e-3
+
+
+def _pushing_force_n() -> float:
+    """EI / (2 R^2) of the packaged arc case: the force that bends the wire into the arc per unit
+    of insertion (MODEL.md §8)."""
+    scenario = load_scenario("insertion_arc_mu0")
+    radius = next(s.radius_m for s in scenario.tube.segments if isinstance(s, Arc))
+    return scenario.instrument.section.bending_stiffness_nm2 / (2.0 * radius**2)
+
+
+@pytest.mark.parametrize("time_mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("command_rate_hz", [100.0, 1000.0])
+def test_a_streamed_ramp_pushes_with_the_bending_force_without_ripple(time_mode, command_rate_hz):
+    result = streamed_ramp(time_mode, command_rate_hz, seconds=2.0)
+    assert result.mean_force_n == pytest.approx(_pushing_force_n(), rel=0.10)
+    assert result.ripple_n < RIPPLE_LIMIT_N
+
+
+def test_the_fine_sine_streamed_at_100_hz_in_lockstep_gives_the_offline_backlash():
+    """Backlash within 5 % of offline simulation. The peak drive force is compared at the 100 Hz
+    instants the plant publishes, where a stick-slip spike is caught or missed by a few
+    milliseconds of the drive's lag: within 10 %."""
+    result = streamed_sine("lockstep")
+    assert result.backlash_m == pytest.approx(result.offline_backlash_m, rel=0.05)
+    assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.10)
