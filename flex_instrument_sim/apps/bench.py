@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import statistics
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -187,6 +188,30 @@ def bench_fast() -> float:
     simulated = float(_diagnostics(last)["simulated_time_s"]) - float(_diagnostics(first)["simulated_time_s"])
     wall = diagnostics.arrivals_s[diagnostics.messages.index(last)] - diagnostics.arrivals_s[diagnostics.messages.index(first)]
     return simulated / wall
+
+
+def bench_fast_limit(seconds: float = 10.0) -> float:
+    """What a bare publisher of the same messages reaches with the fast bench's subscribers (this
+    process's sink and a driver process): the limit DDS sets on fast mode (apps/bare_publisher.py)."""
+    domain = fresh_domain_id()
+    env = {**os.environ, **isolate_ros_traffic(domain)}
+    publisher = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.bare_publisher", str(seconds)],
+                                 env=env, stdout=subprocess.PIPE, text=True)
+    client = RosClient(domain)
+    driver = sink = None
+    try:
+        sink = _sink(client, list(STREAMED))
+        driver = _driver(domain, "insertion")
+        output, _ = publisher.communicate(timeout=120.0 + seconds)
+    finally:
+        if publisher.poll() is None:
+            publisher.kill()
+        if driver is not None and driver.poll() is None:
+            driver.terminate()
+        if sink is not None:
+            sink.destroy_node()
+        client.close()
+    return float(output.strip().rsplit("limit_rtf=", 1)[1])
 
 
 @dataclass(frozen=True)
@@ -412,7 +437,9 @@ def run(seconds: float) -> int:
         for rate_hz in (100.0, 1000.0):
             print(streamed_ramp(time_mode, rate_hz).line(), flush=True)
         print(streamed_sine(time_mode).line(), flush=True)
-    print(f"fast publish_hz=100 rtf={bench_fast():.1f}", flush=True)
+    fast, limit = bench_fast(), bench_fast_limit()
+    print(f"fast publish_hz=100 rtf={fast:.1f} limit_rtf={limit:.1f} ({100.0 * fast / limit:.0f} % of the limit)",
+          flush=True)
     print(f"lockstep publish_hz=100 controller=python rtf={bench_lockstep(min(seconds, 20.0)):.1f}", flush=True)
     messages, wall = bench_report()
     print(f"report simulated_s=100 rate_hz=1000 messages={messages} wall_s={wall:.1f}", flush=True)

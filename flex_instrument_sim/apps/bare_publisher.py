@@ -1,0 +1,60 @@
+"""The limit that DDS sets on fast mode: a process that publishes what the plant publishes in fast
+mode at publish_rate 100 Hz (every output of a publish period, serialized the same way, and the
+contact markers at 30 Hz) as fast as it can, without stepping any physics. Its simulated time per
+wall second is the most a plant could reach with the same subscribers on the same machine.
+
+    python -m flex_instrument_sim.apps.bare_publisher SECONDS   (in the bench's ROS domain)
+
+It waits for a subscriber on every output, then publishes for SECONDS and prints `limit_rtf=R`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+
+from ..core.config import DEFAULT_SCENARIO, load_scenario
+from ..core.process import wait_until
+from ..interface.table import NODE_NAME, Direction, OutputEncoder, port, ports_for
+from ..ros.messages import ContactMarkers, message_class, qos_profile
+
+PUBLISH_PERIOD_S = 0.01
+MARKER_PERIOD_S = 1.0 / 30.0
+
+
+def run(seconds: float) -> float:
+    """Publish for `seconds` of wall time; returns simulated over wall time."""
+    rclpy.init()
+    node = Node(NODE_NAME)
+    outputs = [p for p in ports_for("fast") if p.direction is Direction.OUTPUT]
+    publishers = {p.name: node.create_publisher(message_class(p.type_name), p.topic, qos_profile(p.qos))
+                  for p in outputs + [port("contact_markers")]}
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    model = scenario.build_model()
+    encoder, markers = OutputEncoder(scenario.instrument.n_nodes), ContactMarkers(scenario.instrument.n_nodes)
+    out = model.output()
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in publishers.values()), 60.0,
+               "a subscriber on every output")
+    periods, last_markers_s = 0, -1.0
+    started = time.monotonic()
+    while time.monotonic() - started < seconds:
+        periods += 1
+        out = type(out)(**{**vars(out), "time_s": periods * PUBLISH_PERIOD_S})
+        for output in outputs:
+            publisher = publishers[output.name]
+            if publisher.get_subscription_count() > 0:
+                publisher.publish(encoder.encode(output, out))
+        if out.time_s - last_markers_s >= MARKER_PERIOD_S - 1e-9:
+            publishers["contact_markers"].publish(markers.filled(out))
+            last_markers_s = out.time_s
+    wall_s = time.monotonic() - started
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return periods * PUBLISH_PERIOD_S / wall_s
+
+
+if __name__ == "__main__":
+    print(f"limit_rtf={run(float(sys.argv[1])):.2f}", flush=True)
