@@ -86,10 +86,14 @@ def draw_run_figures(scenario: Scenario, series: TimeSeries, out: Path) -> list[
 
 
 def write_run(scenario: Scenario, series: TimeSeries, out: Path, extra: dict | None = None) -> dict:
-    """timeseries.csv, summary.json (with `extra` merged in) and the figures in out; returns the summary."""
+    """timeseries.csv, the figures and summary.json (with `extra` merged in) in out; returns the
+    summary. summary.json comes last, whole (written aside, then renamed): a folder that has it
+    has everything."""
     out.mkdir(parents=True, exist_ok=True)
     series.write_csv(out / "timeseries.csv")
     summary = {**summarise(scenario, series), **(extra or {})}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     draw_run_figures(scenario, series, out)
+    partial = out / "summary.json.partial"
+    partial.write_text(json.dumps(summary, indent=2) + "\n")
+    partial.replace(out / "summary.json")
     return summary

@@ -8,6 +8,7 @@ mappings are merged key by key, everything else is replaced.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -73,7 +74,7 @@ class _Section:
 
     def __init__(self, data: Any, path: str, source: str):
         if not isinstance(data, dict):
-            raise ConfigError(f"{source}: {path or 'the file'} must be a mapping, got {_show(data)}")
+            raise ConfigError(f"{source}: {path or 'the file'} must be a mapping, got {show_value(data)}")
         self.data, self.path, self.source = data, path, source
         self.used: set[str] = set()
 
@@ -98,7 +99,7 @@ class _Section:
                low_open: bool = False, high_open: bool = False) -> float:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(key, f"= {_show(value)} must be a number")
+            raise self.error(key, f"= {show_value(value)} must be a number")
         value = float(value)
         too_low = value <= low if low_open else value < low
         too_high = value >= high if high_open else value > high
@@ -111,7 +112,7 @@ class _Section:
     def integer(self, key: str, default: Any = _REQUIRED, *, low: int, high: int) -> int:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"= {_show(value)} must be a whole number")
+            raise self.error(key, f"= {show_value(value)} must be a whole number")
         if not low <= value <= high:
             raise self.error(key, f"= {value} is out of range: allowed [{low}, {high}]")
         return value
@@ -119,19 +120,19 @@ class _Section:
     def choice(self, key: str, options: tuple[str, ...], default: Any = _REQUIRED) -> str:
         value = self.raw(key, default)
         if value not in options:
-            raise self.error(key, f"= {_show(value)} is not one of {', '.join(options)}")
+            raise self.error(key, f"= {show_value(value)} is not one of {', '.join(options)}")
         return value
 
     def text(self, key: str, default: Any = _REQUIRED) -> str:
         value = self.raw(key, default)
         if not isinstance(value, str):
-            raise self.error(key, f"= {_show(value)} must be text")
+            raise self.error(key, f"= {show_value(value)} must be text")
         return value
 
     def point(self, key: str) -> tuple[float, float]:
         value = self.raw(key)
         if not (isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value)):
-            raise self.error(key, f"= {_show(value)} must be a point [x, y] in m")
+            raise self.error(key, f"= {show_value(value)} must be a point [x, y] in m")
         return float(value[0]), float(value[1])
 
     def section(self, key: str, default: Any = _REQUIRED) -> Optional["_Section"]:
@@ -141,13 +142,14 @@ class _Section:
     def items(self, key: str) -> list["_Section"]:
         value = self.raw(key)
         if not isinstance(value, list) or not value:
-            raise self.error(key, f"= {_show(value)} must be a non-empty list")
+            raise self.error(key, f"= {show_value(value)} must be a non-empty list")
         return [_Section(item, f"{self._key(key)}[{i}]", self.source) for i, item in enumerate(value)]
 
     def only_key(self, options: tuple[str, ...]) -> tuple[str, "_Section"]:
         """A one-key mapping such as `{line: {...}}`: which key, and its body."""
         if len(self.data) != 1 or next(iter(self.data)) not in options:
-            raise ConfigError(f"{self.source}: {self.path} must have exactly one of {', '.join(options)}, got {_show(self.data)}")
+            raise ConfigError(f"{self.source}: {self.path} must have exactly one of {', '.join(options)}, "
+                              f"got {show_value(self.data)}")
         key = next(iter(self.data))
         return key, self.section(key)
 
@@ -162,7 +164,8 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _show(value: Any) -> str:
+def show_value(value: Any) -> str:
+    """A value as the messages show it: its repr, cut at 60 characters."""
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
@@ -258,7 +261,7 @@ def _tube(sec: _Section) -> Tube:
             points = body.raw("control_points_m")
             if not (isinstance(points, list) and len(points) == 4 and all(
                     isinstance(p, list) and len(p) == 2 and all(_is_number(c) for c in p) for p in points)):
-                raise body.error("control_points_m", f"= {_show(points)} must be four points [x, y] in m")
+                raise body.error("control_points_m", f"= {show_value(points)} must be four points [x, y] in m")
             segments.append(Bezier(tuple((float(p[0]), float(p[1])) for p in points)))
         body.close()
     sec.close()
@@ -418,8 +421,13 @@ def merge(base: dict, override: dict) -> dict:
     return merged
 
 
-def _parse(path: Path) -> dict:
-    """The file's top-level mapping; anything else is refused naming the file and the line."""
+#: What a scenario file holds, for the messages that refuse anything else.
+SCENARIO_SHAPE = "a scenario is a mapping of keys (name:, instrument:, tube:, ...)"
+
+
+def parse_mapping(path: Path, shape: str = SCENARIO_SHAPE) -> dict:
+    """A YAML file's top-level mapping; anything else is refused naming the file, the line and
+    the shape expected (`shape`, e.g. SCENARIO_SHAPE)."""
     try:
         raw = path.read_bytes()
     except OSError as error:
@@ -439,11 +447,10 @@ def _parse(path: Path) -> dict:
     try:
         node = loader.get_single_node()
         if node is None:
-            raise ConfigError(f"{path}: is empty; a scenario is a mapping of keys (name:, instrument:, tube:, ...)")
+            raise ConfigError(f"{path}: is empty; {shape}")
         if not isinstance(node, yaml.MappingNode):
-            what = "a list" if isinstance(node, yaml.SequenceNode) else f"the single value {_show(node.value)}"
-            raise ConfigError(f"{path}: line {node.start_mark.line + 1}: the top level is {what}; a scenario is a "
-                              "mapping of keys (name:, instrument:, tube:, ...)")
+            what = "a list" if isinstance(node, yaml.SequenceNode) else f"the single value {show_value(node.value)}"
+            raise ConfigError(f"{path}: line {node.start_mark.line + 1}: the top level is {what}; {shape}")
         return loader.construct_document(node)
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark
@@ -469,12 +476,12 @@ def _extended(path: Path, parent: str) -> Path:
 def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     if path in chain:
         raise ConfigError(f"{path}: 'extends' loops back to itself via {' -> '.join(map(str, chain))}")
-    data = _parse(path)
+    data = parse_mapping(path)
     parent = data.pop("extends", None)
     if parent is None:
         return data
     if not isinstance(parent, str):
-        raise ConfigError(f"{path}: extends = {_show(parent)} must be a file name")
+        raise ConfigError(f"{path}: extends = {show_value(parent)} must be a file name")
     return merge(_read(_extended(path, parent), chain + (path,)), data)
 
 
@@ -512,21 +519,30 @@ def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> S
     return scenario_from_dict(_read(resolved.resolve()), str(resolved), overrides)
 
 
+def nest(key: str, value: Any) -> dict:
+    """A dotted key and its value as a nested mapping: `nest("friction.mu", 0.5)` is
+    {"friction": {"mu": 0.5}}, the override `friction.mu=0.5`."""
+    nested: Any = value
+    for part in reversed(key.strip().split(".")):
+        nested = {part: nested}
+    return nested
+
+
 def parse_override(text: str) -> dict:
     """`key.sub=value` (value parsed as YAML) as a nested mapping."""
     if "=" not in text:
         raise ConfigError(f"override {text!r} must look like key.sub=value")
     key, value = text.split("=", 1)
-    nested: dict = {}
-    cursor = nested
-    parts = key.strip().split(".")
-    for part in parts[:-1]:
-        cursor = cursor.setdefault(part, {})
     try:
-        cursor[parts[-1]] = yaml.load(value, Loader=_Loader)
+        return nest(key, yaml.load(value, Loader=_Loader))
     except yaml.YAMLError:
         raise ConfigError(f"override {text!r}: {value!r} is not a valid YAML value") from None
-    return nested
+
+
+def value_text(value: Any) -> str:
+    """An override's value as the text `parse_override` reads back: text as it is, anything
+    else as JSON (which is YAML): 0.3, true, [0.1, 0.2]."""
+    return value if isinstance(value, str) else json.dumps(value)
 
 
 def packaged_config_dir() -> Path:
