@@ -27,6 +27,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <!-- mcap (the Python reader/writer) has no rosdep key: it comes from PyPI (setup.py) -->
+  <!-- dask[distributed] (sweeps, the paper study) comes from PyPI too (setup.py) -->
 
   <test_depend>python3-pytest</test_depend>
 

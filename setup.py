@@ -16,6 +16,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config/sweeps", glob("config/sweeps/*.yaml")),
     ],
     python_requires=">=3.10",
     install_requires=[
@@ -29,6 +30,9 @@ setup(
         "zstandard>=0.22,<1",  # mcap's zstd chunk compression
         # message definitions, type hashes and CDR decoding of any recorded type without ROS
         "rosbags>=0.10,<1",
+        # sweeps and the paper study run their cases as tasks on a Dask cluster (an embedded
+        # LocalCluster by default, or a scheduler's address); calendar versions, tested on 2026.11
+        "dask[distributed]>=2024.1,<2027",
     ],
     extras_require={
         "ros": ROS,

@@ -15,6 +15,7 @@ from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, p
 from ..physics import StepFailure
 from ..bag.reader import RecordingError
 from ..core.process import split_ros_args
+from .errors import SweepError
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -52,10 +53,48 @@ def study(args: argparse.Namespace) -> int:
             bar.write(f"{name}: {summary['simulated_s']:.1f} sim s in {summary['wall_time_s']:.1f} s")
             bar.update(1)
 
-        results = run_cases(out, jobs=args.jobs, until_s=args.until, progress=progress)
+        results = run_cases(out, jobs=args.jobs, until_s=args.until, progress=progress, scheduler=args.scheduler)
     report = write_report(results, out, cut_short_s=args.until)
     print(f"wrote {report}")
     return 0
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .sweep import CaseOutcome, run_cases
+    from .sweep_results import write_results
+    from .sweep_spec import load_spec
+
+    spec = load_spec(args.spec)
+    out = Path(args.out)
+    with tqdm(total=len(spec.cases), unit="case", desc="sweep", disable=args.quiet) as bar:
+        def progress(outcome: CaseOutcome) -> None:
+            if outcome.error is not None:
+                bar.write(f"{outcome.case.case_id}: failed: {outcome.error}")
+            bar.update(1)
+
+        outcomes = run_cases(spec.cases, out / "cases", scheduler=args.scheduler, workers=args.workers,
+                             progress=progress)
+    table, drawn = write_results(outcomes, out)
+    failed = [outcome for outcome in outcomes if outcome.error is not None]
+    skipped = sum(outcome.skipped for outcome in outcomes)
+    print(f"{len(outcomes)} cases: {len(outcomes) - skipped} run, {skipped} already complete (not run again), "
+          f"{len(failed)} failed")
+    print(f"wrote {table}, {len(drawn)} figures (the metrics that vary) in {out / 'figures'} and one folder per "
+          f"case in {out / 'cases'}")
+    if failed:
+        print(f"flex-instrument-sim: {len(failed)} of {len(outcomes)} cases failed: "
+              + "; ".join(f"{o.case.case_id}: {o.error}" for o in failed), file=sys.stderr)
+        return 1
+    return 0
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not a positive whole number")
+    return value
 
 
 def run_plant(args: argparse.Namespace) -> int:
@@ -165,10 +204,26 @@ def build_parser() -> argparse.ArgumentParser:
     paper = commands.add_parser("study", help="run a whole study and write its report")
     paper.add_argument("study", choices=["paper"], help="which study: the paper's ten cases")
     paper.add_argument("--out", required=True, help="output folder (report.md, figures, one folder per case)")
-    paper.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="cases run in parallel (default: the CPU count)")
+    where = paper.add_mutually_exclusive_group()
+    where.add_argument("--jobs", type=_positive, default=os.cpu_count() or 1,
+                       help="worker processes of the embedded Dask cluster (default: the CPU count)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run the cases on this Dask scheduler (tcp://HOST:PORT)")
     paper.add_argument("--until", type=float, metavar="SECONDS", help="cut every run short at this simulated time (a quick look)")
     paper.add_argument("--quiet", action="store_true", help="no progress bar")
     paper.set_defaults(run=study)
+    sweep = commands.add_parser("sweep", help="run a grid or list of cases on Dask: results.csv, figures, a folder "
+                                "per case; cases already complete are not run again")
+    sweep.add_argument("spec", metavar="SPEC", help="sweep file (YAML: base, grid or cases, until_s) or a packaged "
+                       "sweep's name")
+    sweep.add_argument("--out", required=True, help="output folder (results.csv, figures/, cases/<case_id>/); "
+                       "a Dask cluster's workers must see it at the same path")
+    where = sweep.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler (tcp://HOST:PORT) instead "
+                       "of an embedded LocalCluster")
+    where.add_argument("--workers", type=_positive, metavar="N", help="worker processes of the embedded LocalCluster "
+                       "(default: the CPU count, at most one per case to run)")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.set_defaults(run=run_sweep)
     plant = commands.add_parser("plant", help="run the ROS 2 plant node: "
                                 "flex-instrument-sim plant [--ros-args -p name:=value ...]")
     plant.set_defaults(run=run_plant)
@@ -221,7 +276,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args.ros_args = ros_args
     try:
         return args.run(args)
-    except (ConfigError, StepFailure, RecordingError) as error:
+    except (ConfigError, StepFailure, RecordingError, SweepError) as error:
         print(f"flex-instrument-sim: {error}", file=sys.stderr)
         return 2
 

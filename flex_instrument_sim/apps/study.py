@@ -3,8 +3,6 @@ redrawn from this model beside the magnitudes the paper shows (MODEL.md §7)."""
 
 from __future__ import annotations
 
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
@@ -12,9 +10,12 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..analysis import figures
-from ..analysis.run_outputs import sine_window, write_run
+from ..analysis.run_outputs import sine_window
 from ..core.config import Scenario, load_scenario
-from ..core.simulation import TimeSeries, run_scenario
+from ..core.simulation import TimeSeries
+from . import sweep
+from .errors import SweepError
+from .sweep import Case, CaseOutcome
 
 #: The paper's cases (packaged configs), in the order the report uses them.
 PAPER_CASES = (
@@ -38,36 +39,28 @@ class CaseResult:
     summary: dict
 
 
-def _run_case(name: str, out: Path, until_s: Optional[float]) -> CaseResult:
-    scenario = load_scenario(f"{name}.yaml")
-    started = time.perf_counter()
-    series = run_scenario(scenario, until_s=until_s)
-    wall = time.perf_counter() - started
-    simulated = float(series["time_s"][-1])
-    summary = write_run(scenario, series, out / name, {"wall_time_s": wall, "real_time_factor": simulated / wall})
-    return CaseResult(scenario, series, summary)
-
-
 def run_cases(
-    out: Path, jobs: int = 1, until_s: Optional[float] = None, progress: Optional[Callable[[str, dict], None]] = None
+    out: Path, jobs: int = 1, until_s: Optional[float] = None, progress: Optional[Callable[[str, dict], None]] = None,
+    scheduler: Optional[str] = None,
 ) -> dict[str, CaseResult]:
-    """Run every paper case into out/<case>/ (jobs in parallel processes); until_s cuts each run
-    short (for a quick look; the report then says so). progress(case, summary) after each."""
-    results: dict[str, CaseResult] = {}
-    if jobs <= 1:
-        for name in PAPER_CASES:
-            results[name] = _run_case(name, out, until_s)
-            if progress:
-                progress(name, results[name].summary)
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(_run_case, name, out, until_s): name for name in PAPER_CASES}
-            for future in as_completed(futures):
-                name = futures[future]
-                results[name] = future.result()
-                if progress:
-                    progress(name, results[name].summary)
-    return {name: results[name] for name in PAPER_CASES}
+    """Run every paper case into out/<case>/ through the sweep engine: on an embedded LocalCluster
+    of `jobs` worker processes, or on the Dask scheduler at `scheduler`; until_s cuts each run
+    short (for a quick look; the report then says so). progress(case, summary) after each. Every
+    case runs again (no resuming: the report needs each time series). Raises SweepError naming
+    the cases that failed, once all have finished."""
+    cases = [Case(name, load_scenario(f"{name}.yaml"), until_s=until_s) for name in PAPER_CASES]
+
+    def done(outcome: CaseOutcome) -> None:
+        if progress is not None and outcome.summary is not None:
+            progress(outcome.case.case_id, outcome.summary)
+
+    outcomes = sweep.run_cases(cases, out, scheduler=scheduler, workers=jobs, resume=False, keep_series=True,
+                               progress=done)
+    failed = [outcome for outcome in outcomes if outcome.error is not None]
+    if failed:
+        raise SweepError(f"{len(failed)} of {len(outcomes)} paper cases failed: "
+                         + "; ".join(f"{o.case.case_id}: {o.error}" for o in failed))
+    return {o.case.case_id: CaseResult(o.case.scenario, o.series, o.summary) for o in outcomes}
 
 
 def _paper_figures(results: dict[str, CaseResult], out: Path) -> list[tuple[str, str]]:

@@ -1,0 +1,7 @@
+"""Errors of the apps that the command reports in one line (exit 2), kept apart from the modules
+that raise them so that `flex-instrument-sim` starts without importing Dask."""
+
+
+class SweepError(RuntimeError):
+    """Cases that cannot be run: the scheduler cannot be reached, or (for a caller that needs them
+    all, like the paper study) some of them failed; the message names which and why."""
