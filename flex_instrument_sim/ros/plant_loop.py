@@ -165,11 +165,16 @@ class PlantLoop:
                     self._step_once()
                     self._pacer.step_done()
             now = time.monotonic()
-            if now - self._last_service_s >= SERVICE_PERIOD_S:
-                self._executor.spin_once(timeout_sec=0.0)  # services and parameters, never waiting
-                self._last_service_s = now
+            self._serve(now)
             if now - self._stats.started_s >= DIAGNOSTICS_PERIOD_S:
                 self._publish_diagnostics()
+
+    def _serve(self, now_s: float) -> None:
+        """Every SERVICE_PERIOD_S of wall time, the services and parameter requests that have
+        arrived (never waiting)."""
+        if now_s - self._last_service_s >= SERVICE_PERIOD_S:
+            self._executor.spin_once(timeout_sec=0.0)
+            self._last_service_s = now_s
 
     def _take_commands(self) -> int:
         """Apply every command that has arrived, in order of topic then arrival; returns how many
@@ -201,9 +206,7 @@ class PlantLoop:
             if now >= deadline:
                 self.lockstep_timeouts += 1
                 break
-            if now - self._last_service_s >= SERVICE_PERIOD_S:
-                self._executor.spin_once(timeout_sec=0.0)
-                self._last_service_s = now
+            self._serve(now)
             os.sched_yield()
         for _ in range(self.publish_every):
             if self._stop.is_set() or self.paused or self.plant.fault is not None:
