@@ -127,7 +127,7 @@ class PrandtlIshlinskii:
             raise ValueError(f"weights = {list(self.weights)} are not invertible: need w_0 > 0 and every w_i >= 0")
         total = np.cumsum(w)
         r_inv = np.array([np.dot(w[: i + 1], r[i] - r[: i + 1]) for i in range(len(r))])
-        w_inv = np.concatenate([[1.0 / w[0]], -w[1:] / (total[1:] * total[:-1])])
+        w_inv = np.concatenate([[1.0 / w[0]], np.where(w[1:] > 0.0, -w[1:] / (total[1:] * total[:-1]), 0.0)])
         return PrandtlIshlinskii(tuple(r_inv.tolist()), tuple(w_inv.tolist()), -self.offset_m / total[-1])
 
     def compensator(self, reference_input_m: float) -> "Compensator":

@@ -129,6 +129,24 @@ def run_report(args: argparse.Namespace) -> int:
     return 0 if done.wrote_anything else 2
 
 
+def run_fit_hysteresis(args: argparse.Namespace) -> int:
+    from ..analysis.hysteresis_fit import FitError
+    from ..analysis.hysteresis_source import SourceError
+    from ..core.plant import CommandRefused
+    from .fit_hysteresis import run, summary_line
+
+    overrides: dict = {}
+    for text in args.set or []:
+        overrides = merge(overrides, parse_override(text))
+    try:
+        result = run(args.source, args.model, Path(args.out), overrides or None, args.plant)
+    except (SourceError, FitError, CommandRefused) as error:
+        print(f"flex-instrument-sim: {error}", file=sys.stderr)
+        return 2
+    print(summary_line(result))
+    return 0
+
+
 def bench(args: argparse.Namespace) -> int:
     """Time the step during insertion with contact and friction (dt = 1 ms), or the ROS node."""
     if args.ros:
@@ -202,6 +220,17 @@ def build_parser() -> argparse.ArgumentParser:
                       help="lockstep: the plant waits for the driver's command each period (as fast as both go); "
                            "fast: the plant runs ahead of the driver; realtime: the insertion's 101 s")
     demo.set_defaults(run=run_demo)
+    hyst = commands.add_parser("fit-hysteresis", help="fit an input-to-tip-travel hysteresis model and its inverse "
+                               "(feed-forward compensation); test both on held-out motions of the plant")
+    hyst.add_argument("source", metavar="SOURCE", help="an MCAP recording of the plant, a simulate output folder or its "
+                      "timeseries.csv, or a scenario (file or packaged name, simulated first)")
+    hyst.add_argument("--model", required=True, choices=["backlash", "prandtl-ishlinskii", "bouc-wen"])
+    hyst.add_argument("--out", required=True, help="output folder (hysteresis.json, fit.png, held_out.png)")
+    hyst.add_argument("--plant", metavar="SCENARIO", help="the scenario of the held-out runs (default: SOURCE's own: "
+                      "the one simulated, recorded, or named in summary.json)")
+    hyst.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key of the scenarios loaded by "
+                      "name (a scenario SOURCE, --plant, the one summary.json names), e.g. friction.mu=0.5")
+    hyst.set_defaults(run=run_fit_hysteresis)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
     timing.add_argument("--seconds", type=float, help="simulated seconds timed per size (default 5), or with --ros "
