@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from .hysteresis_fit import Fit, Record  # noqa: E402
-from .hysteresis_tracking import Motion, Tracking  # noqa: E402
+from .hysteresis_tracking import Drive, Motion, Tracking  # noqa: E402
 
 MM = 1e3
 
@@ -40,19 +40,24 @@ def fit_figure(record: Record, fitted: Fit, model_name: str, path: Path) -> None
     plt.close(fig)
 
 
-def tracking_figure(runs: Sequence[tuple[Motion, Tracking, Tracking]], model_name: str, path: Path) -> None:
-    """Per held-out motion (one row): desired and measured tip displacement without and with the
-    compensator, and the error of both."""
-    fig, axes = plt.subplots(len(runs), 2, figsize=(12, 3.6 * len(runs)), squeeze=False)
-    for (motion, without, compensated), (travel, error) in zip(runs, axes):
+def tracking_figure(runs: Sequence[tuple[Motion, Drive, Tracking, Tracking]], model_name: str, path: Path) -> None:
+    """Per held-out motion and drive (one row): desired and measured tip displacement without and
+    with the compensator, the compensated command and where the drive went, and the errors."""
+    fig, axes = plt.subplots(len(runs), 2, figsize=(12, 3.4 * len(runs)), squeeze=False)
+    for (motion, drive, without, compensated), (travel, error) in zip(runs, axes):
+        origin = compensated.command_m[0]
         travel.plot(without.time_s, without.desired_m * MM, "k-", lw=1.2, label="desired")
         travel.plot(without.time_s, without.travel_m * MM, "-", color="tab:red", lw=0.9,
                     label=f"without compensation (RMS {without.rms_m * MM:.3f} mm)")
         travel.plot(compensated.time_s, compensated.travel_m * MM, "-", color="tab:green", lw=0.9,
                     label=f"with {model_name} (RMS {compensated.rms_m * MM:.3f} mm)")
-        travel.plot(compensated.time_s, (compensated.command_m - compensated.command_m[0]) * MM, ":",
-                    color="tab:green", lw=0.8, label="compensated drive command")
-        travel.set(title=f"held out: {motion.name.replace('_', '-')}", xlabel="time, s", ylabel="tip displacement, mm")
+        travel.plot(compensated.time_s, (compensated.command_m - origin) * MM, ":", color="tab:green", lw=0.8,
+                    label="compensated command")
+        if drive is Drive.COMMANDED:
+            travel.plot(compensated.time_s, (compensated.drive_m - origin) * MM, "--", color="tab:olive", lw=0.7,
+                        label="where the drive went")
+        travel.set(title=f"held out: {motion.name.replace('_', '-')}, {drive.value} drive", xlabel="time, s",
+                   ylabel="displacement, mm")
         travel.legend(fontsize=7)
         error.plot(without.time_s, without.error_m * MM, "-", color="tab:red", lw=0.9, label="without")
         error.plot(compensated.time_s, compensated.error_m * MM, "-", color="tab:green", lw=0.9, label="with")
@@ -60,5 +65,5 @@ def tracking_figure(runs: Sequence[tuple[Motion, Tracking, Tracking]], model_nam
         error.set(title="tracking error (tip minus desired)", xlabel="time, s", ylabel="mm")
         error.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120, bbox_inches="tight")
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)

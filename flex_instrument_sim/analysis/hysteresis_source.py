@@ -52,7 +52,8 @@ class Measured:
 
 
 def measure(source: str, overrides: Optional[dict] = None, plant: Optional[str] = None) -> Measured:
-    """The Measured of SOURCE (see the module doc); overrides apply to every scenario loaded."""
+    """The Measured of SOURCE (see the module doc); overrides apply to the scenarios loaded by name
+    (a scenario SOURCE, plant, the one summary.json names), not to a recording's own."""
     path = Path(source)
     chosen = load_scenario(plant, overrides) if plant is not None else None
     if path.suffix == ".mcap":

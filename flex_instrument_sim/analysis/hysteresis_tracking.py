@@ -1,7 +1,10 @@
 """Held-out tracking runs on the plant: a desired tip motion followed without compensation (the
 drive moved by the desired displacement) and with it (each step's command from a compensator),
-through the plant's command shaper (the scenario's speed and acceleration limits), as a position
-command each physics step.
+a position command each physics step, by one of two drives (`Drive`): through the plant's command
+shaper (`core.plant.CommandShaper`, as a controller's insertion/position_cmd stream is followed,
+within the scenario's drive limits), or straight to each command at up to the drive's max_speed
+(no acceleration limit, no stream following: as near the compensator alone as the physics steps
+allow; set at once, a 2.5 mm jump in 1 ms failed to converge).
 
 Every run starts from the same state: the scenario's phases before its first sine (all of them if
 it has none), then an approach stroke that takes the drive back by the fit's amplitude and forward
@@ -15,6 +18,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from enum import Enum
 from typing import Callable, ClassVar, Optional, Union
 
 import numpy as np
@@ -22,7 +26,7 @@ import numpy as np
 from ..compensation import Compensator
 from ..core.config import DriveLimits, Scenario
 from ..core.plant import CommandShaper
-from ..physics import DriveMode, InstrumentInTube, SineProfile
+from ..physics import DriveMode, DriveSetpoint, InstrumentInTube, SineProfile
 from ..physics.beam import DOFS_PER_NODE, NodeDof
 
 #: The approach stroke before every held-out run (s): the cosine back and forth, then at rest.
@@ -113,15 +117,23 @@ def run_transient(scenario: Scenario) -> InstrumentInTube:
     return model
 
 
+class Drive(str, Enum):
+    """How a held-out run's commands move the drive."""
+
+    COMMANDED = "commanded"  #: through the plant's command shaper (streamed position commands)
+    DIRECT = "direct"  #: straight to each command, at up to the drive's max_speed (no acceleration limit)
+
+
 @dataclass(frozen=True)
 class Tracking:
     """One held-out run: time (s from the motion's start), desired and measured tip displacement
-    (m along the tube), and the drive's command (m, insertion)."""
+    (m along the tube), the commands and where the drive was (m, insertion)."""
 
     time_s: np.ndarray
     desired_m: np.ndarray
     travel_m: np.ndarray
     command_m: np.ndarray
+    drive_m: np.ndarray
 
     @property
     def error_m(self) -> np.ndarray:
@@ -132,38 +144,43 @@ class Tracking:
         return float(np.sqrt(np.mean(self.error_m**2)))
 
 
-def _drive(model: InstrumentInTube, limits: DriveLimits, dt_s: float, duration_s: float,
-           command: Callable[[float], float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Step the model for duration_s under position commands command(t) (t from now, s) through
-    the command shaper; returns (times from now, commands, tip positions (samples, 2)), the
+def _run(model: InstrumentInTube, limits: DriveLimits, dt_s: float, duration_s: float,
+         command: Callable[[float], float], drive: Drive) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Step the model for duration_s under position commands command(t) (t from now, s) by the
+    drive; returns (times from now, commands, drive positions, tip positions (samples, 2)), the
     first sample before the first step."""
     steps = int(round(duration_s / dt_s))
     shaper = CommandShaper(limits, math.inf, model.insertion_m)
     tip = (DOFS_PER_NODE * (model.instrument.n_nodes - 1)) + np.array([NodeDof.X, NodeDof.Y])
-    commands, tips = np.empty(steps + 1), np.empty((steps + 1, 2))
-    commands[0], tips[0] = model.insertion_m, model.q[tip]
+    commands, drives, tips = np.empty(steps + 1), np.empty(steps + 1), np.empty((steps + 1, 2))
+    commands[0], drives[0], tips[0] = model.insertion_m, model.insertion_m, model.q[tip]
     for k in range(1, steps + 1):
         commands[k] = command(k * dt_s)
-        shaper.accept(DriveMode.POSITION, commands[k], model.time_s)
-        model.step(shaper.setpoint(model.time_s, dt_s, model.insertion_m, float(model.v[0])), dt_s)
-        tips[k] = model.q[tip]
-    return np.arange(steps + 1) * dt_s, commands, tips
+        if drive is Drive.DIRECT:
+            reach = limits.max_speed_m_s * dt_s
+            setpoint = DriveSetpoint.position(min(max(commands[k], model.insertion_m - reach), model.insertion_m + reach))
+        else:
+            shaper.accept(DriveMode.POSITION, commands[k], model.time_s)
+            setpoint = shaper.setpoint(model.time_s, dt_s, model.insertion_m, float(model.v[0]), model.drive_axial_force_n)
+        model.step(setpoint, dt_s)
+        drives[k], tips[k] = model.insertion_m, model.q[tip]
+    return np.arange(steps + 1) * dt_s, commands, drives, tips
 
 
 def approach(model: InstrumentInTube, scenario: Scenario, stroke_m: float) -> InstrumentInTube:
-    """A copy of model after the approach stroke (module doc): at rest, pushed in where it was."""
+    """A copy of model after the approach stroke (module doc; commanded): at rest, pushed in where it was."""
     moved = copy.deepcopy(model)
     start = moved.insertion_m
     dt = scenario.solver.time_step_s
-    _drive(moved, scenario.limits, dt, APPROACH_S,
-           lambda t: start - stroke_m * 0.5 * (1.0 - math.cos(2.0 * math.pi * min(t, APPROACH_S) / APPROACH_S)))
-    _drive(moved, scenario.limits, dt, APPROACH_REST_S, lambda t: start)
+    _run(moved, scenario.limits, dt, APPROACH_S,
+         lambda t: start - stroke_m * 0.5 * (1.0 - math.cos(2.0 * math.pi * min(t, APPROACH_S) / APPROACH_S)), Drive.COMMANDED)
+    _run(moved, scenario.limits, dt, APPROACH_REST_S, lambda t: start, Drive.COMMANDED)
     return moved
 
 
-def track(start: InstrumentInTube, scenario: Scenario, motion: Motion,
+def track(start: InstrumentInTube, scenario: Scenario, motion: Motion, drive: Drive,
           compensator: Optional[Compensator] = None) -> Tracking:
-    """Follow the motion from (a copy of) start: the drive moved by the desired displacement,
+    """Follow the motion from (a copy of) start by the drive: moved by the desired displacement,
     or with the compensator's command for the tip travel it rested at plus the displacement."""
     model = copy.deepcopy(start)
     origin = model.insertion_m
@@ -173,7 +190,8 @@ def track(start: InstrumentInTube, scenario: Scenario, motion: Motion,
         compensator.reset(origin)
         rest = compensator.output_m
         command = lambda t: compensator.command(rest + motion.displacement_m(t))
-    time_s, commands, tips = _drive(model, scenario.limits, scenario.solver.time_step_s, motion.duration_s, command)
+    time_s, commands, drives, tips = _run(model, scenario.limits, scenario.solver.time_step_s, motion.duration_s,
+                                          command, drive)
     along = scenario.tube.arc_lengths(tips)
     desired = np.array([motion.displacement_m(t) for t in time_s])
-    return Tracking(time_s, desired, along - along[0], commands)
+    return Tracking(time_s, desired, along - along[0], commands, drives)

@@ -11,8 +11,16 @@ from typing import Callable, Optional
 from ..analysis.hysteresis_figures import fit_figure, tracking_figure
 from ..analysis.hysteresis_fit import fit
 from ..analysis.hysteresis_source import measure
-from ..analysis.hysteresis_tracking import APPROACH_S, approach, held_out_motions, run_transient, track
+from ..analysis.hysteresis_tracking import APPROACH_S, Drive, approach, held_out_motions, run_transient, track
 from ..compensation import PrandtlIshlinskii, parameters_dict
+
+#: What each drive of the held-out runs is, as hysteresis.json says it.
+DRIVES = {
+    Drive.COMMANDED.value: "the commands as the plant follows a controller's insertion/position_cmd stream "
+                           "(its command shaper, within the scenario's drive limits)",
+    Drive.DIRECT.value: "the drive straight to each command at up to the scenario's max_speed_m_s, no acceleration "
+                        "limit, no stream following: as near the compensator alone as the physics allows",
+}
 
 
 def run(source: str, model_name: str, out: Path, overrides: Optional[dict] = None, plant: Optional[str] = None,
@@ -28,12 +36,15 @@ def run(source: str, model_name: str, out: Path, overrides: Optional[dict] = Non
     reference = float(record.x_in_m[0])
     held_out, runs = {}, []
     for motion in held_out_motions(record.amplitude_m, measured.frequency_hz):
-        without = track(start, measured.plant, motion)
-        compensated = track(start, measured.plant, motion, fitted.model.compensator(reference))
-        runs.append((motion, without, compensated))
-        held_out[motion.name] = {"motion": motion.describe(), "rms_without_m": without.rms_m,
-                                 "rms_with_m": compensated.rms_m, "improvement": without.rms_m / compensated.rms_m}
-        say(f"held out {motion.name}: RMS {without.rms_m * 1e3:.3f} mm without, {compensated.rms_m * 1e3:.3f} mm with")
+        held_out[motion.name] = {"motion": motion.describe()}
+        for drive in Drive:
+            without = track(start, measured.plant, motion, drive)
+            compensated = track(start, measured.plant, motion, drive, fitted.model.compensator(reference))
+            runs.append((motion, drive, without, compensated))
+            held_out[motion.name][drive.value] = {"rms_without_m": without.rms_m, "rms_with_m": compensated.rms_m,
+                                                  "improvement": without.rms_m / compensated.rms_m}
+            say(f"held out {motion.name}, {drive.value} drive: RMS {without.rms_m * 1e3:.3f} mm without, "
+                f"{compensated.rms_m * 1e3:.3f} mm with")
     result = {
         "model": model_name,
         "parameters": parameters_dict(fitted.model),
@@ -53,6 +64,7 @@ def run(source: str, model_name: str, out: Path, overrides: Optional[dict] = Non
                      f"{record.amplitude_m:.4g} m and forward again in {APPROACH_S:g} s: at rest, pushed in, "
                      f"at {start.insertion_m:.4f} m",
             "error": "tip displacement along the tube minus the desired displacement",
+            "drives": DRIVES,
             "motions": held_out,
         },
     }
@@ -69,8 +81,10 @@ def run(source: str, model_name: str, out: Path, overrides: Optional[dict] = Non
 
 
 def summary_line(result: dict) -> str:
-    """One JSON line: the model, its parameters, the fit's RMS and the held-out RMS without and with (m)."""
-    held_out = {name: {"without_m": entry["rms_without_m"], "with_m": entry["rms_with_m"]}
+    """One JSON line: the model, its parameters, the fit's RMS and the held-out RMS without and with
+    compensation per motion and drive (m)."""
+    held_out = {name: {drive: {"without_m": entry[drive]["rms_without_m"], "with_m": entry[drive]["rms_with_m"]}
+                       for drive in DRIVES}
                 for name, entry in result["held_out"]["motions"].items()}
     return json.dumps({"model": result["model"], "parameters": result["parameters"],
                        "fit_rms_m": result["fit"]["rms_m"], "held_out_rms": held_out})

@@ -65,15 +65,16 @@ def test_the_fitted_backlash_is_the_measured_loop_and_its_inverse_cuts_the_held_
     assert width == pytest.approx(loop.lost_motion_m, rel=0.03)   # and the stroke it loses
     assert result["fit"]["data"] == "the sine phase of fine_arc_mu02, 0.200 s to 2.200 s"
     assert result["fit"]["rms_m"] < 0.1 * width
-    sine = result["held_out"]["motions"]["sine"]
+    sine, point = result["held_out"]["motions"]["sine"], result["held_out"]["motions"]["point_to_point"]
     assert sine["motion"]["amplitude_m"] != 0.01 and sine["motion"]["frequency_hz"] != 1.0
-    assert sine["rms_without_m"] >= 2.0 * sine["rms_with_m"]
-    point = result["held_out"]["motions"]["point_to_point"]
-    assert point["rms_without_m"] > point["rms_with_m"]
+    for drive in ("commanded", "direct"):
+        assert sine[drive]["rms_without_m"] >= 2.0 * sine[drive]["rms_with_m"]
+        assert point[drive]["rms_without_m"] >= 2.0 * point[drive]["rms_with_m"]
     assert (out / "fit.png").stat().st_size > 10_000 and (out / "held_out.png").stat().st_size > 10_000
     last = json.loads(lines[-1])
     assert last["parameters"] == result["parameters"]
-    assert last["held_out_rms"]["sine"] == {"without_m": sine["rms_without_m"], "with_m": sine["rms_with_m"]}
+    assert last["held_out_rms"]["sine"]["commanded"] == {"without_m": sine["commanded"]["rms_without_m"],
+                                                         "with_m": sine["commanded"]["rms_with_m"]}
     compensator = compensation.load(out / "hysteresis.json")
     assert compensator.model == compensation.Backlash(**result["parameters"])
     assert compensator.reference_input_m == pytest.approx(1.0)
