@@ -174,12 +174,23 @@ class CommandShaper:
         if mode is DriveMode.FORCE and abs(value) > limits.max_force_n:
             raise CommandRefused(f"force command {value:g} N exceeds max_force {limits.max_force_n:g} N")
         if mode is DriveMode.POSITION:
-            if self.command is None or self.command.mode is not DriveMode.POSITION:
-                self._stream.clear()
+            if self.command is None or self.command.mode is not DriveMode.POSITION or self._jumps(value, now_s):
+                self._stream.clear()  # a jump is a new lone target, not a fast part of the stream
             self._stream.add(now_s, value, limits.stream_smoothing_s)
         self._held_at_m = None
         self.command = Command(mode, value, now_s, expires)
         return self.command
+
+    def _jumps(self, value_m: float, now_s: float) -> bool:
+        """Whether a position command lies farther from where the stream is heading than the drive
+        could go at max_speed over the stream's smoothing time: a step in the commands (a
+        compensator's, an operator's), which the drive should reach as one move, without
+        extrapolating the step's apparent speed past it."""
+        start_s, position_m, speed_m_s = self._stream.line(now_s)
+        if not math.isfinite(start_s):
+            return False
+        expected_m = position_m + speed_m_s * (now_s - start_s)
+        return abs(value_m - expected_m) > self.limits.max_speed_m_s * self.limits.stream_smoothing_s
 
     def setpoint(self, now_s: float, dt_s: float, insertion_m: float, speed_m_s: float,
                  drive_force_n: float = 0.0) -> DriveSetpoint:

@@ -40,6 +40,26 @@ def test_position_jump_is_shaped_by_speed_and_acceleration_and_stops_on_target()
     assert max(x) == 0.05  # no overshoot
 
 
+def test_a_step_inside_a_stream_is_reached_as_one_move_without_overshoot():
+    """A 10 mm/s stream at 100 Hz that steps by 2.5 mm (a backlash compensator's jump), then
+    carries on: the step is one move onto the new value, not a burst of stream speed past it."""
+    shaper = CommandShaper(LIMITS, 0.5, 0.0)
+    x, commanded = [], []
+    for k in range(1000):
+        t = k * 1e-3
+        if k % 10 == 0:
+            value = 0.010 * t + (0.0025 if t >= 0.3 else 0.0)
+            if t < 0.3 or t >= 0.6:
+                shaper.accept(DriveMode.POSITION, min(value, 0.010 * 0.3 + 0.0025), t)
+            elif k == 300:
+                shaper.accept(DriveMode.POSITION, value, t)  # the step, then the stream pauses
+            commanded.append(value)
+        x.append(shaper.setpoint(t, 1e-3, shaper.reference_m, shaper.reference_speed_m_s).value)
+    stepped_to = 0.010 * 0.3 + 0.0025
+    assert max(x[300:600]) <= stepped_to + 1e-12  # no overshoot past the step's value
+    assert x[599] == stepped_to
+
+
 def test_velocity_command_times_out_to_rest():
     shaper = CommandShaper(LIMITS, 0.2, 0.0)
     shaper.accept(DriveMode.VELOCITY, 0.05, 0.0)
