@@ -75,6 +75,16 @@ class PlantSession:
         """The plant node (in-process sessions only)."""
         return self.plant.node
 
+    def command(self, topic: str, message: Any, timeout_s: float = 10.0) -> None:
+        """Publish one message on a command topic of an in-process plant once the plant's own
+        subscription has matched the publisher: a best-effort subscription drops what arrives
+        before it has, although the publisher's side already counts it (`client.publish` waits
+        for that side only, enough for a stream, not for a single command)."""
+        publisher = self.client.publisher(topic, type(message), timeout_s=timeout_s)
+        subscription = next(sub for sub, command in self.node.command_subscriptions if command.topic == topic)
+        wait_until(lambda: subscription.get_publisher_count() > 0, timeout_s, f"the plant's subscription on {topic}")
+        publisher.publish(message)
+
 
 @contextmanager
 def plant_session(parameters: Optional[dict[str, Any]] = None, namespace: str = "", in_process: bool = True,

@@ -57,7 +57,7 @@ def test_a_joint_command_for_another_joint_is_refused_and_counted():
     with plant_session({"time_mode": "fast"}) as session:
         client = session.client
         diagnostics = client.subscribe("diagnostics", DiagnosticArray)
-        client.publish("joint_commands", JointState(name=["elbow"], position=[0.1]))
+        session.command("joint_commands", JointState(name=["elbow"], position=[0.1]))
         report = diagnostics.wait_for(lambda m: {kv.key: kv.value for kv in m.status[0].values}["refused_commands"] == "1",
                                       timeout_s=10.0)
         assert "refused" in report.status[0].message
@@ -70,11 +70,11 @@ def test_a_velocity_sent_once_on_joint_commands_holds_where_insertion_velocity_c
     with plant_session(parameters) as session:
         client = session.client
         joints = client.subscribe("joint_states", JointState)
-        client.publish("joint_commands", JointState(name=["insertion"], velocity=[0.005]))
+        session.command("joint_commands", JointState(name=["insertion"], velocity=[0.005]))
         sent_s = time_of(joints.wait_for(lambda m: m.velocity[0] > 0.0).header.stamp)
         late = joints.wait_for(lambda m: time_of(m.header.stamp) > sent_s + 0.6, timeout_s=10.0)
         assert abs(late.velocity[0] - 0.005) < 1e-9  # still moving 0.6 s later (timeout 0.2 s)
-        client.publish("insertion/velocity_cmd", Float64(data=0.005))
+        session.command("insertion/velocity_cmd", Float64(data=0.005))
         seen = len(joints)
         rest = joints.wait_for(lambda m: time_of(m.header.stamp) > time_of(late.header.stamp) + 0.8, after=seen,
                                timeout_s=10.0)

@@ -34,7 +34,7 @@ def _closed_loop_run() -> list[tuple]:
         client = session.client
         joints = client.subscribe("joint_states", JointState)
         loop = VelocityLoop(client.node)
-        client.publish("insertion/velocity_cmd", Float64(data=0.0))  # answers the initial outputs
+        session.command("insertion/velocity_cmd", Float64(data=0.0))  # answers the initial outputs
         joints.wait_for(lambda m: time_of(m.header.stamp) >= 1.0, timeout_s=60.0)
         del loop
         assert session.node.loop.lockstep_timeouts == 0
@@ -72,7 +72,7 @@ def test_resim_of_a_closed_loop_lockstep_recording_gives_its_outputs_bit_for_bit
         client = session.client
         joints = client.subscribe("joint_states", JointState)
         VelocityLoop(client.node)
-        client.publish("insertion/velocity_cmd", Float64(data=0.0))
+        session.command("insertion/velocity_cmd", Float64(data=0.0))
         joints.wait_for(lambda m: time_of(m.header.stamp) >= 0.5, timeout_s=60.0)
     source = open_recording(recorded)
     assert source.counts["/insertion/velocity_cmd"] >= 50

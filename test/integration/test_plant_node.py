@@ -67,7 +67,7 @@ def test_position_command_is_shaped_by_max_speed_and_held():
     with plant_session({**FAST, "max_speed": 0.02, "max_accel": 1.0}) as session:
         joints = session.client.subscribe("joint_states", JointState)
         joints.wait_for()
-        session.client.publish("insertion/position_cmd", Float64(data=0.01))
+        session.command("insertion/position_cmd", Float64(data=0.01))
         arrived = joints.wait_for(lambda m: _insertion(m) == pytest.approx(0.01, abs=1e-12), timeout_s=20.0)
         samples = [(time_of(m.header.stamp), _insertion(m)) for m in joints.messages[: joints.messages.index(arrived) + 1]]
         speeds = [(x1 - x0) / (t1 - t0) for (t0, x0), (t1, x1) in zip(samples, samples[1:])]
@@ -82,12 +82,12 @@ def test_velocity_command_moves_then_times_out_to_rest_and_force_mode_reports_it
         client = session.client
         joints = client.subscribe("joint_states", JointState)
         joints.wait_for()
-        client.publish("insertion/velocity_cmd", Float64(data=0.05))
+        session.command("insertion/velocity_cmd", Float64(data=0.05))
         joints.wait_for(lambda m: m.velocity[0] == pytest.approx(0.05, rel=1e-3))
         at_rest = joints.wait_for(lambda m: _insertion(m) > 0.005 and abs(m.velocity[0]) < 1e-9, timeout_s=20.0)
         assert _insertion(at_rest) < 0.05   # stopped by the timeout, not run away
         seen = len(joints)
-        client.publish("insertion/force_cmd", Float64(data=0.0005))
+        session.command("insertion/force_cmd", Float64(data=0.0005))
         pushed = joints.wait_for(lambda m: m.effort[0] == pytest.approx(0.0005), after=seen)
         later = joints.wait_for(lambda m: time_of(m.header.stamp) > time_of(pushed.header.stamp) + 0.5)
         assert _insertion(later) > _insertion(pushed)  # a free wire pushed by a force moves forward
@@ -104,8 +104,8 @@ def test_bad_commands_are_refused_counted_and_the_last_good_one_kept(topic, valu
         client, node = session.client, session.node
         joints = client.subscribe("joint_states", JointState)
         diagnostics = client.subscribe("diagnostics", DiagnosticArray)
-        client.publish("insertion/position_cmd", Float64(data=0.004))
-        client.publish(topic, Float64(data=value))
+        session.command("insertion/position_cmd", Float64(data=0.004))
+        session.command(topic, Float64(data=value))
         joints.wait_for(lambda m: _insertion(m) == pytest.approx(0.004, abs=1e-12), timeout_s=20.0)
         report = diagnostics.wait_for(lambda m: _diagnostic_values(m)["refused_commands"] == "1", timeout_s=5.0)
         assert report.status[0].level == DiagnosticStatus.WARN
@@ -117,7 +117,7 @@ def test_reset_restores_the_initial_state_with_monotonic_time_and_pause_stops_st
     with plant_session(FAST) as session:
         client, node = session.client, session.node
         joints = client.subscribe("joint_states", JointState)
-        client.publish("insertion/position_cmd", Float64(data=0.02))
+        session.command("insertion/position_cmd", Float64(data=0.02))
         joints.wait_for(lambda m: _insertion(m) == pytest.approx(0.02, abs=1e-12), timeout_s=20.0)
         before = time_of(joints.last.header.stamp)
         reply = client.call("reset", Trigger, Trigger.Request())
@@ -175,7 +175,7 @@ def _external_run() -> list[tuple]:
         for tick in range(1, 41):
             if tick == 5:
                 accepted = node.accepted_commands
-                client.publish("insertion/position_cmd", Float64(data=0.003))
+                session.command("insertion/position_cmd", Float64(data=0.003))
                 wait_until(lambda accepted=accepted: node.accepted_commands > accepted, 5.0, "the command to arrive")
             target = tick * 0.01
 
@@ -205,7 +205,7 @@ def test_a_physics_failure_is_reported_as_error_and_reset_recovers(tmp_path):
     with plant_session({**FAST, "config": str(config)}) as session:
         client, node = session.client, session.node
         diagnostics = client.subscribe("diagnostics", DiagnosticArray)
-        client.publish("insertion/force_cmd", Float64(data=1.0))
+        session.command("insertion/force_cmd", Float64(data=1.0))
         error = diagnostics.wait_for(lambda m: m.status[0].level == DiagnosticStatus.ERROR, timeout_s=10.0)
         assert "did not converge" in error.status[0].message
         assert client.call("reset", Trigger, Trigger.Request()).success

@@ -33,7 +33,7 @@ PLANT_TYPES = {
     "/joint_states": "sensor_msgs/msg/JointState", "/tube/markers": "visualization_msgs/msg/MarkerArray",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
     "/insertion/position_cmd": "std_msgs/msg/Float64", "/insertion/velocity_cmd": "std_msgs/msg/Float64",
-    "/insertion/force_cmd": "std_msgs/msg/Float64",
+    "/insertion/force_cmd": "std_msgs/msg/Float64", "/joint_commands": "sensor_msgs/msg/JointState",
 }
 
 
@@ -48,7 +48,7 @@ def plant_recording(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("rec") / "plant.mcap"
     with plant_session({"time_mode": "realtime", "real_time_factor": 5.0, "record_path": str(path)}) as session:
         joints = session.client.subscribe("joint_states", JointState)
-        session.client.publish("insertion/position_cmd", Float64(data=0.005))
+        session.command("insertion/position_cmd", Float64(data=0.005))
         # Counted from the command's effect: discovery on a loaded machine can take seconds of plant time.
         moving = joints.wait_for(lambda m: m.position[0] > 0.0, timeout_s=30.0)
         joints.wait_for(lambda m: time_of(m.header.stamp) >= time_of(moving.header.stamp) + 2.0, timeout_s=30.0)

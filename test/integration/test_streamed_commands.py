@@ -20,12 +20,22 @@ def _pushing_force_n() -> float:
     return scenario.instrument.section.bending_stiffness_nm2 / (2.0 * radius**2)
 
 
-@pytest.mark.parametrize("time_mode", ["lockstep", "realtime"])
 @pytest.mark.parametrize("command_rate_hz", [100.0, 1000.0])
-def test_a_streamed_ramp_pushes_with_the_bending_force_without_ripple(time_mode, command_rate_hz):
-    result = streamed_ramp(time_mode, command_rate_hz, seconds=2.0)
+def test_a_streamed_ramp_in_lockstep_pushes_with_the_bending_force_without_ripple(command_rate_hz):
+    result = streamed_ramp("lockstep", command_rate_hz, seconds=2.0)
     assert result.mean_force_n == pytest.approx(_pushing_force_n(), rel=0.10)
     assert result.ripple_n < RIPPLE_LIMIT_N
+
+
+@pytest.mark.parametrize("command_rate_hz", [100.0, 1000.0])
+def test_a_streamed_ramp_in_realtime_pushes_with_the_bending_force(command_rate_hz):
+    """In realtime the ripple depends on how late steps and commands are on the machine, so the
+    0.25 mN bound is measured by `bench --ros` (README, Speed); here the bound is one that a
+    drive stopping on each command (2.2 mN of ripple and more) cannot meet even on a quiet
+    machine, and a following one meets even on a loaded one."""
+    result = streamed_ramp("realtime", command_rate_hz, seconds=2.0)
+    assert result.mean_force_n == pytest.approx(_pushing_force_n(), rel=0.10)
+    assert result.ripple_n < 4 * RIPPLE_LIMIT_N
 
 
 def test_the_fine_sine_streamed_at_100_hz_in_lockstep_gives_the_offline_backlash():
