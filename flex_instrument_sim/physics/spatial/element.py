@@ -1,0 +1,240 @@
+"""The SPACAR spatial beam element: deformations, internal forces and exact tangent stiffness.
+
+After Jonker, "A finite element dynamic analysis of spatial mechanisms with flexible links",
+Comput. Methods Appl. Mech. Engrg. 76 (1989) 17-40, and Jonker & Meijaard, "SPACAR - computer
+program for dynamic analysis of flexible spatial mechanisms and manipulators" (1990): a two-node
+element between nodes p and q, each with a position x (m) and a node frame R = [e_x, e_y, e_z]
+(rotation.py), e_x along the undeformed wire. With l = x_q - x_p and l0 the undeformed length, the
+generalised deformations (Deformation) are
+
+    e_bzp = -e_y^p . l,  e_bzq =  e_y^q . l      bending about z, the planar pair (beam.py)
+    e_byp =  e_z^p . l,  e_byq = -e_z^q . l      bending about y, the out-of-plane pair
+    e_t   = atan2(e_z^p . e_y^q - e_y^p . e_z^q,  e_y^p . e_y^q + e_z^p . e_z^q)   twist (rad)
+    e_1   = |l| - l0 + (2 e_bzp^2 + e_bzp e_bzq + 2 e_bzq^2 + 2 e_byp^2 + e_byp e_byq + 2 e_byq^2) / (30 l0)
+
+The bending pairs and the elongation (with SPACAR's second-order term) are those of the planar
+element, so that a motion in the XY plane gives the planar model's deformations exactly.
+**(choice)** The twist is Jonker's (l0/2)(e_z^p . e_y^q - e_y^p . e_z^q) = l0 sin(psi) made exact
+for a pure twist psi by the atan2 form: a straight wire twists by M L / (G J) at any load.
+
+Stresses (exact for Euler-Bernoulli cubic shape functions and uniform torsion):
+s_1 = EA/l0 e_1, each bending pair EI/l0^3 [[4, -2], [-2, 4]], s_t = GJ/l0 e_t.
+
+Element dofs: node p's (x, y, z, theta_x, theta_y, theta_z), then node q's, where theta
+are incremental rotation vectors in the tube frame (R <- exp(theta) R). The internal force is
+f = D^T s (N, and N m about the tube axes) with D = de/dq; its exact tangent under that update is
+
+    K = D^T S D + sum_i s_i d2e_i/dq2 - 1/2 [f_theta]x   (on each node's rotation block)
+
+where the last term comes from composing rotations, exp(a) exp(b) = exp(a + b + a x b / 2 + ...);
+it makes K unsymmetric away from equilibrium. Everything works on flat arrays (numba kernels).
+"""
+
+from __future__ import annotations
+
+import math
+from enum import auto
+
+import numpy as np
+
+from ..jit import kernel
+from ..layout import Indices
+
+
+class Axis(Indices):
+    """Components of a 3-vector and columns of a node frame R (e_x, e_y, e_z)."""
+
+    X = auto()
+    Y = auto()
+    Z = auto()
+
+
+class SpatialDof(Indices):
+    """The coordinates of one node in every nodal vector: position (m), incremental rotation (rad)."""
+
+    X = auto()
+    Y = auto()
+    Z = auto()
+    RX = auto()
+    RY = auto()
+    RZ = auto()
+
+
+DOFS_PER_NODE = len(SpatialDof)
+ELEMENT_DOFS = 2 * DOFS_PER_NODE
+#: Element dof offsets of the position and rotation of nodes p and q (plain ints: numba iterates
+#: over tuples of them).
+P_POS, P_ROT = int(SpatialDof.X), int(SpatialDof.RX)
+Q_POS, Q_ROT = DOFS_PER_NODE + P_POS, DOFS_PER_NODE + P_ROT
+
+
+class Deformation(Indices):
+    """Generalised deformations of one element (m, the twist in rad)."""
+
+    ELONGATION = auto()
+    BEND_Z_P = auto()  #: bending about z (in the node's x-y plane) at p
+    BEND_Z_Q = auto()
+    BEND_Y_P = auto()  #: bending about y (in the node's x-z plane) at p
+    BEND_Y_Q = auto()
+    TWIST = auto()
+
+
+N_DEFORMATIONS = len(Deformation)
+
+
+class SectionStiffness(Indices):
+    """Entries of the packed section stiffness: EA (N), EI about y and z (N m^2), GJ (N m^2)."""
+
+    EA = auto()
+    EI_Y = auto()
+    EI_Z = auto()
+    GJ = auto()
+
+
+N_SECTION_STIFFNESS = len(SectionStiffness)
+
+
+@kernel
+def _chord_bending(row, sign, c, rot, chord, e, D, H):
+    """Row `row` of e, D, H for e = sign * c . chord, c a frame vector of the node whose rotation dofs
+    start at element dof `rot`."""
+    cl = c[0] * chord[0] + c[1] * chord[1] + c[2] * chord[2]
+    e[row] = sign * cl
+    # d(c)/d(theta) = theta x c, so de/dtheta = sign * c x chord.
+    D[row, rot + 0] = sign * (c[1] * chord[2] - c[2] * chord[1])
+    D[row, rot + 1] = sign * (c[2] * chord[0] - c[0] * chord[2])
+    D[row, rot + 2] = sign * (c[0] * chord[1] - c[1] * chord[0])
+    for k in range(3):
+        D[row, P_POS + k] = -sign * c[k]
+        D[row, Q_POS + k] = sign * c[k]
+    # d2(sign c x chord)/d(x_q) = sign [c]x (rows theta, columns x_q); x_p has the opposite sign.
+    skew = ((0.0, -c[2], c[1]), (c[2], 0.0, -c[0]), (-c[1], c[0], 0.0))
+    for i in range(3):
+        for j in range(3):
+            value = sign * skew[i][j]
+            H[row, rot + i, Q_POS + j] = H[row, Q_POS + j, rot + i] = value
+            H[row, rot + i, P_POS + j] = H[row, P_POS + j, rot + i] = -value
+            # exp(theta) c = c + theta x c + theta x (theta x c) / 2 + ...
+            H[row, rot + i, rot + j] = sign * (0.5 * (chord[i] * c[j] + chord[j] * c[i]) - (cl if i == j else 0.0))
+
+
+@kernel
+def _add_frame_product(sign, u, v, grad, hess):
+    """Add the gradient (12,) and Hessian (12, 12) in the rotation dofs of sign * u . v, u a frame
+    vector of node p and v one of node q; return its value."""
+    uv = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    cross = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+    for i in range(3):
+        grad[P_ROT + i] += sign * cross[i]
+        grad[Q_ROT + i] -= sign * cross[i]
+        for j in range(3):
+            delta = uv if i == j else 0.0
+            own = sign * (0.5 * (u[i] * v[j] + v[i] * u[j]) - delta)
+            hess[P_ROT + i, P_ROT + j] += own
+            hess[Q_ROT + i, Q_ROT + j] += own
+            # (theta_p x u) . (theta_q x v): delta_ij (u . v) - v_i u_j.
+            hess[P_ROT + i, Q_ROT + j] += sign * (delta - v[i] * u[j])
+            hess[Q_ROT + j, P_ROT + i] += sign * (delta - v[i] * u[j])
+    return sign * uv
+
+
+@kernel
+def element_deformation(xp, Rp, xq, Rq, l0, e, D, H):
+    """Fill e (6,), D = de/dq (6, 12) and H = d2e/dq2 (6, 12, 12) for nodes at xp, xq (3,) (m) with
+    frames Rp, Rq (3, 3) and reference length l0 (m); layouts Deformation and node p's SpatialDof then node q's."""
+    D[:, :] = 0.0
+    H[:, :, :] = 0.0
+    chord = xq - xp
+    length = math.sqrt(chord[0] * chord[0] + chord[1] * chord[1] + chord[2] * chord[2])
+    _chord_bending(Deformation.BEND_Z_P, -1.0, Rp[:, Axis.Y], P_ROT, chord, e, D, H)
+    _chord_bending(Deformation.BEND_Z_Q, 1.0, Rq[:, Axis.Y], Q_ROT, chord, e, D, H)
+    _chord_bending(Deformation.BEND_Y_P, 1.0, Rp[:, Axis.Z], P_ROT, chord, e, D, H)
+    _chord_bending(Deformation.BEND_Y_Q, -1.0, Rq[:, Axis.Z], Q_ROT, chord, e, D, H)
+
+    # Twist psi = atan2(a, b): a = 2 sin(psi), b = 2 cos(psi) for a pure twist.
+    grad_a, grad_b = np.zeros(ELEMENT_DOFS), np.zeros(ELEMENT_DOFS)
+    hess_a, hess_b = np.zeros((ELEMENT_DOFS, ELEMENT_DOFS)), np.zeros((ELEMENT_DOFS, ELEMENT_DOFS))
+    yp, zp, yq, zq = Rp[:, Axis.Y], Rp[:, Axis.Z], Rq[:, Axis.Y], Rq[:, Axis.Z]
+    a = _add_frame_product(1.0, zp, yq, grad_a, hess_a) + _add_frame_product(-1.0, yp, zq, grad_a, hess_a)
+    b = _add_frame_product(1.0, yp, yq, grad_b, hess_b) + _add_frame_product(1.0, zp, zq, grad_b, hess_b)
+    r2 = a * a + b * b
+    t = Deformation.TWIST
+    e[t] = math.atan2(a, b)
+    log_radius_grad = (a * grad_a + b * grad_b) / r2
+    D[t, :] = (b * grad_a - a * grad_b) / r2
+    for i in range(ELEMENT_DOFS):
+        for j in range(ELEMENT_DOFS):
+            H[t, i, j] = ((b * hess_a[i, j] - a * hess_b[i, j]) / r2
+                          - D[t, i] * log_radius_grad[j] - log_radius_grad[i] * D[t, j])
+
+    # Elongation with the second-order term of both bending pairs.
+    c30 = 1.0 / (30.0 * l0)
+    pairs = ((Deformation.BEND_Z_P, Deformation.BEND_Z_Q), (Deformation.BEND_Y_P, Deformation.BEND_Y_Q))
+    n = Deformation.ELONGATION
+    e[n] = length - l0
+    for first, second in pairs:
+        ep, eq = e[first], e[second]
+        e[n] += (2.0 * ep * ep + ep * eq + 2.0 * eq * eq) * c30
+        gp, gq = (4.0 * ep + eq) * c30, (ep + 4.0 * eq) * c30
+        for i in range(ELEMENT_DOFS):
+            D[n, i] += gp * D[first, i] + gq * D[second, i]
+            for j in range(ELEMENT_DOFS):
+                H[n, i, j] += (c30 * (4.0 * D[first, i] * D[first, j] + D[first, i] * D[second, j]
+                                      + D[second, i] * D[first, j] + 4.0 * D[second, i] * D[second, j])
+                               + gp * H[first, i, j] + gq * H[second, i, j])
+    for k in range(3):
+        u = chord[k] / length
+        D[n, Q_POS + k] += u
+        D[n, P_POS + k] -= u
+        for m in range(3):
+            # Hessian of |chord|: (I - u u^T) / |chord|, with the signs of chord = x_q - x_p.
+            h = ((1.0 if k == m else 0.0) - u * chord[m] / length) / length
+            H[n, Q_POS + k, Q_POS + m] += h
+            H[n, P_POS + k, P_POS + m] += h
+            H[n, Q_POS + k, P_POS + m] -= h
+            H[n, P_POS + k, Q_POS + m] -= h
+
+
+@kernel
+def element_stresses(e, l0, stiffness, s):
+    """Fill s (6,) (N for the elongation and bending, N m for the twist) from e (6,) for an element
+    of reference length l0 (m) and the packed SectionStiffness."""
+    s[Deformation.ELONGATION] = stiffness[SectionStiffness.EA] / l0 * e[Deformation.ELONGATION]
+    for first, second, ei in ((Deformation.BEND_Z_P, Deformation.BEND_Z_Q, stiffness[SectionStiffness.EI_Z]),
+                              (Deformation.BEND_Y_P, Deformation.BEND_Y_Q, stiffness[SectionStiffness.EI_Y])):
+        k = ei / (l0 * l0 * l0)
+        s[first] = k * (4.0 * e[first] - 2.0 * e[second])
+        s[second] = k * (-2.0 * e[first] + 4.0 * e[second])
+    s[Deformation.TWIST] = stiffness[SectionStiffness.GJ] / l0 * e[Deformation.TWIST]
+
+
+@kernel
+def element_force(xp, Rp, xq, Rq, l0, stiffness, e, D, H, s, f, K):
+    """Internal force f (12,) (N, N m; tube frame) and its exact tangent K = df/dq (12, 12) under
+    the incremental rotation update; e, D, H, s are filled on the way (element_deformation)."""
+    element_deformation(xp, Rp, xq, Rq, l0, e, D, H)
+    element_stresses(e, l0, stiffness, s)
+    for i in range(ELEMENT_DOFS):
+        f[i] = 0.0
+        for r in range(N_DEFORMATIONS):
+            f[i] += D[r, i] * s[r]
+    # Material part D^T S D: the stress of a unit deformation rate along each column of D.
+    unit = np.zeros(N_DEFORMATIONS)
+    ds = np.zeros(N_DEFORMATIONS)
+    for j in range(ELEMENT_DOFS):
+        for r in range(N_DEFORMATIONS):
+            unit[r] = D[r, j]
+        element_stresses(unit, l0, stiffness, ds)
+        for i in range(ELEMENT_DOFS):
+            value = 0.0
+            for r in range(N_DEFORMATIONS):
+                value += D[r, i] * ds[r] + s[r] * H[r, i, j]
+            K[i, j] = value
+    for rot in (P_ROT, Q_ROT):
+        mx, my, mz = f[rot], f[rot + 1], f[rot + 2]
+        K[rot + 0, rot + 1] += 0.5 * mz
+        K[rot + 1, rot + 0] -= 0.5 * mz
+        K[rot + 2, rot + 0] += 0.5 * my
+        K[rot + 0, rot + 2] -= 0.5 * my
+        K[rot + 1, rot + 2] += 0.5 * mx
+        K[rot + 2, rot + 1] -= 0.5 * mx

@@ -1,0 +1,73 @@
+"""Unit quaternions for the node orientations, and their incremental update.
+
+A node's orientation is the unit quaternion (w, x, y, z) of the rotation R that takes the tube frame
+into the node frame: the columns of R are the node's axes e_x (along the wire), e_y, e_z in tube
+coordinates. Newton's unknowns are incremental rotation vectors theta (rad) about the current
+orientation, in the tube frame (R <- exp([theta]x) R), so no parameterisation is singular.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import auto
+
+import numpy as np
+
+from ..jit import kernel
+from ..layout import Indices
+
+
+class Quaternion(Indices):
+    """Entries of a unit quaternion: scalar part first."""
+
+    W = auto()
+    X = auto()
+    Y = auto()
+    Z = auto()
+
+
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+@kernel
+def quaternion_to_matrix(q, R):
+    """Fill R (3, 3) with the rotation matrix of the unit quaternion q (4,)."""
+    w, x, y, z = q[Quaternion.W], q[Quaternion.X], q[Quaternion.Y], q[Quaternion.Z]
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@kernel
+def rotate_quaternion(theta, q):
+    """q <- exp(theta) * q in place: the orientation turned by the rotation vector theta (3,) (rad,
+    tube frame), renormalised so that round-off does not accumulate."""
+    angle = math.sqrt(theta[0] * theta[0] + theta[1] * theta[1] + theta[2] * theta[2])
+    pw = math.cos(0.5 * angle)
+    # sin(angle/2)/angle by its series near 0, where the quotient loses its digits.
+    half_sinc = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(0.5 * angle) / angle
+    px, py, pz = half_sinc * theta[0], half_sinc * theta[1], half_sinc * theta[2]
+    w, x, y, z = q[Quaternion.W], q[Quaternion.X], q[Quaternion.Y], q[Quaternion.Z]
+    nw = pw * w - px * x - py * y - pz * z
+    nx = pw * x + px * w + py * z - pz * y
+    ny = pw * y - px * z + py * w + pz * x
+    nz = pw * z + px * y - py * x + pz * w
+    norm = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    q[Quaternion.W], q[Quaternion.X], q[Quaternion.Y], q[Quaternion.Z] = nw / norm, nx / norm, ny / norm, nz / norm
+
+
+def rotation_vector(q: np.ndarray) -> np.ndarray:
+    """The rotation vector (rad, tube frame) of the unit quaternion q, angle in [0, pi]."""
+    w, vector = float(q[Quaternion.W]), np.asarray(q[Quaternion.X :], dtype=float)
+    if w < 0.0:
+        w, vector = -w, -vector
+    sine = float(np.linalg.norm(vector))
+    if sine == 0.0:
+        return np.zeros(3)
+    return 2.0 * math.atan2(sine, w) / sine * vector
