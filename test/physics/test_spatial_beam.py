@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
+from scipy.spatial.transform import Rotation
 
 from flex_instrument_sim.physics import ConstantTipForce
 from flex_instrument_sim.physics.spatial import SpatialCantilever, SpatialSection, SpatialTipLoad
@@ -118,3 +120,63 @@ def test_pure_end_moment_bends_into_a_circle(section, axis):
     np.testing.assert_allclose(np.linalg.norm(nodes - radius * lateral, axis=1), radius, atol=bound)
     assert np.max(np.abs(nodes @ axis)) < 1e-12
     np.testing.assert_allclose(beam.tip_rotation_vector_rad(), phi * axis, atol=0.6 * phi**3 / n**2)
+
+
+def _helix_errors(section: SpatialSection, n_elements: int) -> tuple[float, float]:
+    """Largest node position error (m) and tip frame error (rad) of a wire of length 1 m under a
+    dead end moment M at 45 deg between its axis X and Z, against the Kirchhoff rod's closed form.
+
+    The internal moment is M everywhere, so the tangent precesses about a = M/|M| at the rate
+    omega = |M|/EI (t' = M x t / EI): the centre line is a helix about a through the clamp, and the
+    node frame turns as Rot(a, omega s) Rot(X, c s) with the extra twist rate
+    c = (M . t)(1/GJ - 1/EI) of a wire whose GJ differs from its EI."""
+    length, beta = 1.0, math.pi / 4
+    EI, GJ = section.bending_stiffness_z_nm2, section.torsional_stiffness_nm2
+    axis = np.array([math.cos(beta), 0.0, math.sin(beta)])
+    omega = math.pi / length  # half a turn about the axis
+    moment = omega * EI * axis
+    twist_rate = omega * EI * math.cos(beta) * (1.0 / GJ - 1.0 / EI)
+    beam = SpatialCantilever(length, n_elements, section, SpatialTipLoad(moment_nm=tuple(moment)))
+    beam.solve_static(load_steps=8)
+    across = np.array([math.sin(beta), 0.0, -math.cos(beta)])  # X = cos(beta) axis + sin(beta) across
+    s = np.linspace(0.0, length, n_elements + 1)[:, None]
+    expected = (s * math.cos(beta) * axis + math.sin(beta) / omega
+                * (np.sin(omega * s) * across + (1.0 - np.cos(omega * s)) * np.cross(axis, across)))
+    nodes = beam.positions_m - beam.positions_m[0]
+    tip_frame = (Rotation.from_rotvec(omega * length * axis) * Rotation.from_rotvec([twist_rate * length, 0.0, 0.0])).as_matrix()
+    frame_error = Rotation.from_matrix(beam.node_frames()[-1].T @ tip_frame).magnitude()
+    return float(np.max(np.abs(nodes - expected))), float(frame_error)
+
+
+def test_skew_end_moment_twists_the_wire_into_a_helix(section):
+    """Bending and torsion coupled at large rotation (omega L = pi, GJ = EI / 1.3): the centre line
+    and the tip frame within the planar circle test's bounds at 20 elements, the error falling as h^2."""
+    coarse, fine = _helix_errors(section, 20), _helix_errors(section, 40)
+    turn, n = math.pi, 20
+    assert coarse[0] < 0.2 * turn**3 / n**2 and coarse[1] < 0.6 * turn**3 / n**2, coarse
+    assert all(3.5 < c / f < 4.5 for c, f in zip(coarse, fine)), (coarse, fine)
+
+
+def _critical_load_factor(section: SpatialSection, n_elements: int) -> float:
+    """Smallest P L^2 / EI_y at which the tangent of the axially compressed cantilever loses
+    positive definiteness (the clamped node's dofs removed)."""
+    length = 1.0
+    EI = section.bending_stiffness_y_nm2
+
+    def smallest_eigenvalue(factor: float) -> float:
+        beam = SpatialCantilever(length, n_elements, section, SpatialTipLoad(force_n=(-factor * EI / length**2, 0.0, 0.0)))
+        beam.solve_static()
+        stiffness = beam.internal_force()[1][6:, 6:]
+        return float(np.linalg.eigvalsh(0.5 * (stiffness + stiffness.T))[0])
+
+    return brentq(smallest_eigenvalue, 1.0, 4.0, xtol=1e-10)
+
+
+def test_buckling_out_of_the_plane_one_and_four_elements(section):
+    """With EI_y = EI_z / 2 the wire buckles out of the XY plane at pi^2 EI_y / (4 L^2): the
+    geometric stiffness and the second-order elongation of the out-of-plane pair give SPACAR's
+    planar numbers (MODEL.md §8: 2.486 with one element, 2.4675 with four)."""
+    weak = SpatialSection(section.axial_stiffness_n, 0.5 * section.bending_stiffness_z_nm2,
+                          section.bending_stiffness_z_nm2, section.torsional_stiffness_nm2)
+    assert _critical_load_factor(weak, 1) == pytest.approx(2.486, abs=1e-3)
+    assert _critical_load_factor(weak, 4) == pytest.approx(math.pi**2 / 4, rel=1e-4)
