@@ -56,10 +56,11 @@ class ElementAt:
     def __call__(self, dq: np.ndarray) -> dict[str, np.ndarray]:
         out = {"e": np.zeros(N_DEFORMATIONS), "D": np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)),
                "H": np.zeros((N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)), "s": np.zeros(N_DEFORMATIONS),
-               "f": np.zeros(ELEMENT_DOFS), "K": np.zeros((ELEMENT_DOFS, ELEMENT_DOFS))}
+               "SD": np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)), "f": np.zeros(ELEMENT_DOFS),
+               "K": np.zeros((ELEMENT_DOFS, ELEMENT_DOFS))}
         element_force(self.xp + dq[P_POS : P_POS + 3], _turned(dq[P_ROT : P_ROT + 3], self.Rp),
                       self.xq + dq[Q_POS : Q_POS + 3], _turned(dq[Q_ROT : Q_ROT + 3], self.Rq),
-                      L0, self.stiffness, out["e"], out["D"], out["H"], out["s"], out["f"], out["K"])
+                      L0, self.stiffness, out["e"], out["D"], out["H"], out["s"], out["SD"], out["f"], out["K"])
         return out
 
 

@@ -52,13 +52,14 @@ def assemble(positions, frames, l0, stiffness, residual, tangent):
     """residual = internal force (N, N m; tube frame, node by node as SpatialDof) and tangent =
     its exact derivative (dense, n_dofs x n_dofs) for nodes at positions (n, 3) with frames (n, 3, 3)."""
     e, s = np.zeros(N_DEFORMATIONS), np.zeros(N_DEFORMATIONS)
-    D, H = np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)), np.zeros((N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS))
+    D, SD = np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)), np.zeros((N_DEFORMATIONS, ELEMENT_DOFS))
+    H = np.zeros((N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS))
     f, K = np.zeros(ELEMENT_DOFS), np.zeros((ELEMENT_DOFS, ELEMENT_DOFS))
     residual[:] = 0.0
     tangent[:, :] = 0.0
     for el in range(l0.shape[0]):
         element_force(positions[el], frames[el], positions[el + 1], frames[el + 1], l0[el], stiffness,
-                      e, D, H, s, f, K)
+                      e, D, H, s, SD, f, K)
         base = DOFS_PER_NODE * el
         for i in range(ELEMENT_DOFS):
             residual[base + i] += f[i]

@@ -35,7 +35,6 @@ from __future__ import annotations
 import math
 from enum import auto
 
-import numpy as np
 
 from ..jit import kernel
 from ..layout import Indices
@@ -144,28 +143,34 @@ def element_deformation(xp, Rp, xq, Rq, l0, e, D, H):
     frames Rp, Rq (3, 3) and reference length l0 (m); layouts Deformation and node p's SpatialDof then node q's."""
     D[:, :] = 0.0
     H[:, :, :] = 0.0
-    chord = xq - xp
+    chord = (xq[0] - xp[0], xq[1] - xp[1], xq[2] - xp[2])
     length = math.sqrt(chord[0] * chord[0] + chord[1] * chord[1] + chord[2] * chord[2])
     _chord_bending(Deformation.BEND_Z_P, -1.0, Rp[:, Axis.Y], P_ROT, chord, e, D, H)
     _chord_bending(Deformation.BEND_Z_Q, 1.0, Rq[:, Axis.Y], Q_ROT, chord, e, D, H)
     _chord_bending(Deformation.BEND_Y_P, 1.0, Rp[:, Axis.Z], P_ROT, chord, e, D, H)
     _chord_bending(Deformation.BEND_Y_Q, -1.0, Rq[:, Axis.Z], Q_ROT, chord, e, D, H)
 
-    # Twist psi = atan2(a, b): a = 2 sin(psi), b = 2 cos(psi) for a pure twist.
-    grad_a, grad_b = np.zeros(ELEMENT_DOFS), np.zeros(ELEMENT_DOFS)
-    hess_a, hess_b = np.zeros((ELEMENT_DOFS, ELEMENT_DOFS)), np.zeros((ELEMENT_DOFS, ELEMENT_DOFS))
+    # Twist psi = atan2(a, b): a = 2 sin(psi), b = 2 cos(psi) for a pure twist. The derivatives of
+    # a go into the twist row, those of b into the elongation row until the elongation needs it, so
+    # that the kernel allocates nothing.
+    t, n = Deformation.TWIST, Deformation.ELONGATION
     yp, zp, yq, zq = Rp[:, Axis.Y], Rp[:, Axis.Z], Rq[:, Axis.Y], Rq[:, Axis.Z]
-    a = _add_frame_product(1.0, zp, yq, grad_a, hess_a) + _add_frame_product(-1.0, yp, zq, grad_a, hess_a)
-    b = _add_frame_product(1.0, yp, yq, grad_b, hess_b) + _add_frame_product(1.0, zp, zq, grad_b, hess_b)
+    a = _add_frame_product(1.0, zp, yq, D[t], H[t]) + _add_frame_product(-1.0, yp, zq, D[t], H[t])
+    b = _add_frame_product(1.0, yp, yq, D[n], H[n]) + _add_frame_product(1.0, zp, zq, D[n], H[n])
     r2 = a * a + b * b
-    t = Deformation.TWIST
     e[t] = math.atan2(a, b)
-    log_radius_grad = (a * grad_a + b * grad_b) / r2
-    D[t, :] = (b * grad_a - a * grad_b) / r2
+    # d2 psi = (b d2a - a d2b) / r^2 - (dpsi dlnr^T + dlnr dpsi^T), dlnr = (a da + b db) / r^2.
     for i in range(ELEMENT_DOFS):
+        psi_i = (b * D[t, i] - a * D[n, i]) / r2
+        lnr_i = (a * D[t, i] + b * D[n, i]) / r2
         for j in range(ELEMENT_DOFS):
-            H[t, i, j] = ((b * hess_a[i, j] - a * hess_b[i, j]) / r2
-                          - D[t, i] * log_radius_grad[j] - log_radius_grad[i] * D[t, j])
+            psi_j = (b * D[t, j] - a * D[n, j]) / r2
+            lnr_j = (a * D[t, j] + b * D[n, j]) / r2
+            H[t, i, j] = (b * H[t, i, j] - a * H[n, i, j]) / r2 - psi_i * lnr_j - lnr_i * psi_j
+    for i in range(ELEMENT_DOFS):
+        D[t, i] = (b * D[t, i] - a * D[n, i]) / r2
+    D[n, :] = 0.0
+    H[n, :, :] = 0.0
 
     # Elongation with the second-order term of both bending pairs.
     c30 = 1.0 / (30.0 * l0)
@@ -209,26 +214,22 @@ def element_stresses(e, l0, stiffness, s):
 
 
 @kernel
-def element_force(xp, Rp, xq, Rq, l0, stiffness, e, D, H, s, f, K):
+def element_force(xp, Rp, xq, Rq, l0, stiffness, e, D, H, s, SD, f, K):
     """Internal force f (12,) (N, N m; tube frame) and its exact tangent K = df/dq (12, 12) under
-    the incremental rotation update; e, D, H, s are filled on the way (element_deformation)."""
+    the incremental rotation update; e, D, H (element_deformation), s (element_stresses) and
+    SD = S D (6, 12) are filled on the way."""
     element_deformation(xp, Rp, xq, Rq, l0, e, D, H)
     element_stresses(e, l0, stiffness, s)
+    for j in range(ELEMENT_DOFS):
+        element_stresses(D[:, j], l0, stiffness, SD[:, j])
     for i in range(ELEMENT_DOFS):
         f[i] = 0.0
         for r in range(N_DEFORMATIONS):
             f[i] += D[r, i] * s[r]
-    # Material part D^T S D: the stress of a unit deformation rate along each column of D.
-    unit = np.zeros(N_DEFORMATIONS)
-    ds = np.zeros(N_DEFORMATIONS)
-    for j in range(ELEMENT_DOFS):
-        for r in range(N_DEFORMATIONS):
-            unit[r] = D[r, j]
-        element_stresses(unit, l0, stiffness, ds)
-        for i in range(ELEMENT_DOFS):
+        for j in range(ELEMENT_DOFS):
             value = 0.0
             for r in range(N_DEFORMATIONS):
-                value += D[r, i] * ds[r] + s[r] * H[r, i, j]
+                value += D[r, i] * SD[r, j] + s[r] * H[r, i, j]
             K[i, j] = value
     for rot in (P_ROT, Q_ROT):
         mx, my, mz = f[rot], f[rot + 1], f[rot + 2]
