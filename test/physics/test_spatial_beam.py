@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from flex_instrument_sim.physics import ConstantTipForce
 from flex_instrument_sim.physics.spatial import SpatialCantilever, SpatialSection, SpatialTipLoad
-from flex_instrument_sim.physics.spatial.element import Axis
+from flex_instrument_sim.physics.spatial.element import DOFS_PER_NODE, Axis
 
 from test_beam import ELASTICA
 
@@ -52,8 +52,8 @@ def test_linear_cantilever_tip_deflection(section, direction):
     force = load * np.array(direction)
     beam = SpatialCantilever(length, 4, section, SpatialTipLoad(force_n=tuple(force)))
     beam.solve_static()
-    displacement = beam.positions_m[-1] - [0.0, 0.0, 0.0]
-    np.testing.assert_allclose(displacement[1:], force[1:] * length**3 / (3 * EI), rtol=1e-3, atol=1e-3 * load / EI)
+    tip = beam.positions_m[-1]  # it starts at the origin
+    np.testing.assert_allclose(tip[1:], force[1:] * length**3 / (3 * EI), rtol=1e-3, atol=1e-3 * load / EI)
     rotation = beam.tip_rotation_vector_rad()
     expected_rotation = np.cross([1.0, 0.0, 0.0], force) * length**2 / (2 * EI)
     np.testing.assert_allclose(rotation, expected_rotation, rtol=1e-3, atol=1e-3 * load / EI)
@@ -166,7 +166,7 @@ def _critical_load_factor(section: SpatialSection, n_elements: int) -> float:
     def smallest_eigenvalue(factor: float) -> float:
         beam = SpatialCantilever(length, n_elements, section, SpatialTipLoad(force_n=(-factor * EI / length**2, 0.0, 0.0)))
         beam.solve_static()
-        stiffness = beam.internal_force()[1][6:, 6:]
+        stiffness = beam.internal_force()[1][DOFS_PER_NODE:, DOFS_PER_NODE:]
         return float(np.linalg.eigvalsh(0.5 * (stiffness + stiffness.T))[0])
 
     return brentq(smallest_eigenvalue, 1.0, 4.0, xtol=1e-10)

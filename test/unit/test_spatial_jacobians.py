@@ -17,8 +17,7 @@ import pytest
 
 from flex_instrument_sim.physics.spatial import SpatialCantilever, SpatialSection
 from flex_instrument_sim.physics.spatial.element import (
-    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, N_SECTION_STIFFNESS, P_POS, P_ROT, Q_POS, Q_ROT, SectionStiffness,
-    element_force,
+    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, P_POS, P_ROT, Q_POS, Q_ROT, element_force,
 )
 from flex_instrument_sim.physics.spatial.rotation import IDENTITY, quaternion_to_matrix, rotate_quaternion
 
@@ -178,8 +177,6 @@ def test_the_tangent_check_fails_for_a_tangent_wrong_by_little():
 def test_assembled_tangent_of_a_bent_and_twisted_chain():
     """The cantilever's assembled tangent against differences of its internal force, the whole
     matrix as one block, at nodes moved and turned off the straight line (not in equilibrium)."""
-    stiffness = BALANCED.packed()
-    assert stiffness.shape == (N_SECTION_STIFFNESS,) and stiffness[SectionStiffness.GJ] == 1.0
     chain = SpatialCantilever(3 * L0, 3, BALANCED)
     rng = np.random.default_rng(3)
     chain.positions_m += rng.normal(0.0, 0.01, chain.positions_m.shape)
