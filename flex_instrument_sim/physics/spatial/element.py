@@ -35,7 +35,6 @@ from __future__ import annotations
 import math
 from enum import auto
 
-
 from ..jit import kernel
 from ..layout import Indices
 
