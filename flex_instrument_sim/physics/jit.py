@@ -3,8 +3,16 @@
 cache: compiled code is kept under __pycache__ between runs. error_model="numpy": a division by
 zero gives inf/nan (which the solver checks for) instead of a Python exception, which spares a
 branch on every division of the hot path.
+
+_nrt=False: no numba runtime, so no reference counting. With it, every array view made in a
+kernel (a row of a table, a block of the scratch array, an array passed to a compiled callee)
+costs an atomic increment and decrement of the parent's count; in the step that was about a
+third of the time at 10 elements. The kernels only read and write arrays that the caller owns,
+so nothing needs counting; the price is that a kernel cannot allocate (np.empty, a temporary
+for an array copy: numba then refuses to compile with "NRT required but not enabled"), so all
+scratch space comes from the caller.
 """
 
 from numba import njit
 
-kernel = njit(cache=True, error_model="numpy")
+kernel = njit(cache=True, error_model="numpy", _nrt=False)

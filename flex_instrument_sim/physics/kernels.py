@@ -415,7 +415,8 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
             q_new[DRIVE_DOF] = step[StepSetting.DRIVE_X]
     else:
         c_acc = c_mass = c_damp = 0.0
-        q_new[:] = q
+        for i in range(n):
+            q_new[i] = q[i]
     # Largest translation per Newton update: half the contact transition, so that an iterate
     # cannot jump deep into the wall and back; increments below these are round-off.
     max_move = 0.5 * (prm[Param.WALL_B] - prm[Param.WALL_A])

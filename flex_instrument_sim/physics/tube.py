@@ -286,7 +286,7 @@ class Tube:
         """Arc length (m) along the centre line of the closest point to each of (n, 2) points."""
         points = np.ascontiguousarray(points_m, dtype=float).reshape(-1, 2)
         found = np.empty((len(points), len(_Foot)))
-        _closest_parameters(points, self.segment_types, self.segment_params, found)
+        _closest_parameters(points, self.segment_types, self.segment_params, np.empty(QUINTIC_COEFFS), found)
         return self._arc_lengths(found[:, _Foot.SEGMENT].astype(np.int64), found[:, _Foot.U], found[:, _Foot.ALONG])
 
     def pose_at(self, arc_length_m: float) -> tuple[np.ndarray, float]:
@@ -493,9 +493,9 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
 
 
 @kernel
-def _closest_parameters(points, seg_type, seg_par, out):
-    """out[i] = (segment, u, distance along the tangent) of the closest point to points[i]."""
-    coeffs = np.empty(QUINTIC_COEFFS)
+def _closest_parameters(points, seg_type, seg_par, coeffs, out):
+    """out[i] = (segment, u, distance along the tangent) of the closest point to points[i];
+    coeffs: scratch for the Bezier quintic (QUINTIC_COEFFS)."""
     for i in range(points.shape[0]):
         _, cx, cy, tx, ty, _, segment, u = closest_point_kernel(points[i, 0], points[i, 1], seg_type, seg_par, coeffs)
         out[i, _Foot.SEGMENT] = segment
