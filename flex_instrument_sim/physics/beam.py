@@ -7,7 +7,9 @@ Generalised deformations (m):
     e1 = |l| - l0 + (2 e2^2 + e2 e3 + 2 e3^2) / (30 l0)      (with SPACAR's second-order term)
 
 `element_deformation` gives e, D = de/dq_e (3x6) and the Hessians d2e_i/dq_e2 (3x6x6) so that the
-geometric stiffness in the Newton Jacobian is exact.
+geometric stiffness in the Newton Jacobian is exact. The assembly calls its two parts itself:
+`element_first_order` (e, D: all the residual needs) and `element_hessian` (H, only when a Jacobian
+is wanted), with the sines and cosines of the node angles taken once per node.
 """
 
 from __future__ import annotations
@@ -41,11 +43,17 @@ N_DEFORMATIONS = 3
 @kernel
 def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
     """Fill e (3,), D (3, 6) and H (3, 6, 6) for one element of reference length l0 (m)."""
-    lx = xq - xp
-    ly = yq - yp
-    length = math.sqrt(lx * lx + ly * ly)
     sp, cp = math.sin(php), math.cos(php)
     sq, cq = math.sin(phq), math.cos(phq)
+    element_first_order(xq - xp, yq - yp, sp, cp, sq, cq, l0, e, D)
+    element_hessian(xq - xp, yq - yp, sp, cp, sq, cq, l0, e, D, H)
+
+
+@kernel
+def element_first_order(lx, ly, sp, cp, sq, cq, l0, e, D):
+    """Fill e (3,) and D (3, 6) of one element from l = x_q - x_p = (lx, ly) and the sines and
+    cosines of its end angles (the assembly takes them once per node)."""
+    length = math.sqrt(lx * lx + ly * ly)
     e2 = sp * lx - cp * ly
     e3 = -sq * lx + cq * ly
     ux, uy = lx / length, ly / length
@@ -65,6 +73,16 @@ def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
     D[0, 3] += ux
     D[0, 4] += uy
 
+
+@kernel
+def element_hessian(lx, ly, sp, cp, sq, cq, l0, e, D, H):
+    """Fill H (3, 6, 6) of one element, given e and D from element_first_order (same arguments)."""
+    length = math.sqrt(lx * lx + ly * ly)
+    e2, e3 = e[1], e[2]
+    ux, uy = lx / length, ly / length
+    c30 = 1.0 / (30.0 * l0)
+    g2 = (4.0 * e2 + e3) * c30
+    g3 = (e2 + 4.0 * e3) * c30
     H[:, :, :] = 0.0
     # e2 depends on phi_p and l; e3 on phi_q and l.
     H[1, 2, 2] = -e2

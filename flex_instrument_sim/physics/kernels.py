@@ -9,12 +9,13 @@ with 5 sub- and 5 super-diagonals: the solve costs O(n) in the number of element
 
 from __future__ import annotations
 
+import math
 from enum import auto
 
 import numpy as np
 from .jit import kernel
 
-from .beam import DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, NodeDof, element_deformation
+from .beam import DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, NodeDof, element_first_order, element_hessian
 from .contact import ContactRegion, friction_ratio, normal_force
 from .layout import Indices, pack_blocks
 from .tube import QUINTIC_COEFFS, closest_point_kernel
@@ -121,6 +122,17 @@ class ContactWrt(Indices):
 
 N_CONTACT_WRT = len(ContactWrt)
 
+
+class NodeTrig(Indices):
+    """Columns of the per-node table of the sine and cosine of the node angle phi: taken once per
+    evaluation and shared by the two elements at the node."""
+
+    SIN = auto()
+    COS = auto()
+
+
+N_NODE_TRIG = len(NodeTrig)
+
 #: The proximal node (node 0, so its dofs come first) sits in the guide: y and phi are held at 0,
 #: and the drive sets x unless it applies a force.
 GUIDE_Y_DOF = NodeDof.Y
@@ -134,7 +146,8 @@ KL = KU = ELEMENT_DOFS - 1
 BAND_WIDTH = 2 * KL + KU + 1
 
 #: Shapes of the blocks of the flat scratch array: e, D = de/dq_e and H = d2e/dq_e2 of one element,
-#: its stiffness Ke and damping Ce, the nodal contact Jacobian and the Bezier quintic.
+#: its stiffness Ke and damping Ce, and the Bezier quintic; and of the nodal contact Jacobian (one
+#: per node, in the workspace's node_jac).
 _E_SHAPE = (N_DEFORMATIONS,)
 _D_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
 _H_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)
@@ -143,22 +156,29 @@ _JAC_SHAPE = (DOFS_PER_NODE, N_CONTACT_WRT)
 _QUINTIC_SHAPE = (QUINTIC_COEFFS,)
 SCRATCH = pack_blocks((
     ("e", _E_SHAPE), ("D", _D_SHAPE), ("H", _H_SHAPE), ("Ke", _KE_SHAPE), ("Ce", _CE_SHAPE),
-    ("jac", _JAC_SHAPE), ("quintic", _QUINTIC_SHAPE),
+    ("quintic", _QUINTIC_SHAPE),
 ))
 # Offsets as plain module integers for the kernels; each block ends where the next begins.
-_E, _D, _H, _KE, _CE, _JAC, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "H", "Ke", "Ce", "jac", "quintic"))
+_E, _D, _H, _KE, _CE, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "H", "Ke", "Ce", "quintic"))
 SCRATCH_SIZE = SCRATCH.size
 
 
 class Workspace:
     """Scratch arrays for one model, allocated once so that the kernels never allocate.
-    Few arrays on purpose: each argument of a compiled call costs dispatch time."""
+    Few arrays on purpose: each argument of a compiled call costs dispatch time.
+
+    node_out: the contact outputs per node (NodeOut); node_trig and node_jac: what
+    `assemble_residual` leaves per node for `add_jacobian` (sin and cos of phi, the contact
+    Jacobian)."""
 
     def __init__(self, n_dofs: int):
+        n_nodes = n_dofs // DOFS_PER_NODE
         self.band = np.zeros((n_dofs, BAND_WIDTH))
         self.vectors = np.zeros((len(VectorRow), n_dofs))
         self.scratch = np.zeros(SCRATCH_SIZE)
-        self.node_out = np.zeros((n_dofs // DOFS_PER_NODE, N_NODE_OUT))
+        self.node_out = np.zeros((n_nodes, N_NODE_OUT))
+        self.node_trig = np.zeros((n_nodes, N_NODE_TRIG))
+        self.node_jac = np.zeros((n_nodes, *_JAC_SHAPE))
         self.trial = np.zeros((len(StateRow), n_dofs))
 
     @property
@@ -173,18 +193,43 @@ def _scratch_views(scratch):
         scratch[_D:_H].reshape(_D_SHAPE),
         scratch[_H:_KE].reshape(_H_SHAPE),
         scratch[_KE:_CE].reshape(_KE_SHAPE),
-        scratch[_CE:_JAC].reshape(_CE_SHAPE),
-        scratch[_JAC:_QUINTIC].reshape(_JAC_SHAPE),
+        scratch[_CE:_QUINTIC].reshape(_CE_SHAPE),
         scratch[_QUINTIC:SCRATCH_SIZE],
     )
 
 
 @kernel
-def _element_at(q, base, l0, e, D, H):
-    """element_deformation of the element whose first node's dofs start at q[base]."""
-    p, r = base, base + DOFS_PER_NODE
-    element_deformation(q[p + NodeDof.X], q[p + NodeDof.Y], q[p + NodeDof.PHI],
-                        q[r + NodeDof.X], q[r + NodeDof.Y], q[r + NodeDof.PHI], l0, e, D, H)
+def _element_first_order(q, node_trig, el, l0, e, D):
+    """element_first_order of element el (nodes el and el + 1); returns l = (lx, ly) and the sines
+    and cosines of its end angles for element_hessian."""
+    p, r = DOFS_PER_NODE * el, DOFS_PER_NODE * (el + 1)
+    lx, ly = q[r + NodeDof.X] - q[p + NodeDof.X], q[r + NodeDof.Y] - q[p + NodeDof.Y]
+    sp, cp = node_trig[el, NodeTrig.SIN], node_trig[el, NodeTrig.COS]
+    sq, cq = node_trig[el + 1, NodeTrig.SIN], node_trig[el + 1, NodeTrig.COS]
+    element_first_order(lx, ly, sp, cp, sq, cq, l0, e, D)
+    return lx, ly, sp, cp, sq, cq
+
+
+@kernel
+def _node_trig(q, node_trig):
+    for node in range(node_trig.shape[0]):
+        phi = q[DOFS_PER_NODE * node + NodeDof.PHI]
+        node_trig[node, NodeTrig.SIN] = math.sin(phi)
+        node_trig[node, NodeTrig.COS] = math.cos(phi)
+
+
+@kernel
+def _element_stresses(v, base, e, D, s11, sb, damping):
+    """Stresses s = S (e + damping * de/dt) of the element whose dofs start at v[base]."""
+    r0 = r1 = r2 = 0.0
+    for j in range(ELEMENT_DOFS):
+        r0 += D[0, j] * v[base + j]
+        r1 += D[1, j] * v[base + j]
+        r2 += D[2, j] * v[base + j]
+    t0 = e[0] + damping * r0
+    t1 = e[1] + damping * r1
+    t2 = e[2] + damping * r2
+    return s11 * t0, sb * (4.0 * t1 - 2.0 * t2), sb * (-2.0 * t1 + 4.0 * t2)
 
 
 @kernel
@@ -252,33 +297,68 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
 
 
 @kernel
-def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, scratch, node_out):
+def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, scratch, node_out, node_trig, node_jac):
     """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and
     band += coef_k * d(residual)/dq + coef_c * d(residual)/dv."""
-    ws_e, ws_D, ws_H, Ke, Ce, jac, quintic = _scratch_views(scratch)
+    assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, scratch, node_out, node_trig, node_jac)
+    add_jacobian(q, v, prm, l0, coef_k, coef_c, band, scratch, node_out, node_trig, node_jac)
+
+
+@kernel
+def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, scratch, node_out, node_trig, node_jac):
+    """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and the contact outputs node_out;
+    leaves in node_trig and node_jac what add_jacobian needs at the same (q, v)."""
+    ws_e, ws_D, _, _, _, quintic = _scratch_views(scratch)
     n_nodes = q.shape[0] // DOFS_PER_NODE
     residual[:] = 0.0
+    ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
+    _node_trig(q, node_trig)
+    for el in range(n_nodes - 1):
+        base = DOFS_PER_NODE * el
+        l0e = l0[el]
+        _element_first_order(q, node_trig, el, l0e, ws_e, ws_D)
+        s0, s1, s2 = _element_stresses(v, base, ws_e, ws_D, ea / l0e, ei / (l0e * l0e * l0e), damping)
+        for i in range(ELEMENT_DOFS):
+            residual[base + i] += ws_D[0, i] * s0 + ws_D[1, i] * s1 + ws_D[2, i] * s2
+
+    for node in range(n_nodes):
+        base = DOFS_PER_NODE * node
+        x, y, phi = base + NodeDof.X, base + NodeDof.Y, base + NodeDof.PHI
+        out = node_out[node]
+        node_contact(q[x], q[y], v[x], v[y], prm, seg_type, seg_par, quintic, node_jac[node], out)
+        if out[NodeOut.FN] != 0.0:
+            residual[x] -= out[NodeOut.FX]
+            residual[y] -= out[NodeOut.FY]
+            residual[phi] -= out[NodeOut.MZ]
+
+    tip = DOFS_PER_NODE * (n_nodes - 1)
+    tip_x, tip_y, tip_phi = tip + NodeDof.X, tip + NodeDof.Y, tip + NodeDof.PHI
+    tip_type = int(prm[Param.TIP_TYPE])
+    if tip_type == TipType.FORCE:
+        residual[tip_x] -= prm[Param.TIP_FX]
+        residual[tip_y] -= prm[Param.TIP_FY]
+        residual[tip_phi] -= prm[Param.TIP_MZ]
+    elif tip_type == TipType.SPRING:
+        residual[tip_x] += prm[Param.TIP_K] * (q[tip_x] - prm[Param.TIP_X])
+        residual[tip_y] += prm[Param.TIP_K] * (q[tip_y] - prm[Param.TIP_Y])
+    residual[DRIVE_DOF] -= prm[Param.DRIVE_FORCE]
+
+
+@kernel
+def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, scratch, node_out, node_trig, node_jac):
+    """band += coef_k * d(residual)/dq + coef_c * d(residual)/dv at the (q, v) of the last
+    assemble_residual (whose node_out, node_trig and node_jac it reads)."""
+    ws_e, ws_D, ws_H, Ke, Ce, _ = _scratch_views(scratch)
+    n_nodes = q.shape[0] // DOFS_PER_NODE
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
     for el in range(n_nodes - 1):
         base = DOFS_PER_NODE * el
         l0e = l0[el]
-        _element_at(q, base, l0e, ws_e, ws_D, ws_H)
+        lx, ly, sp, cp, sq, cq = _element_first_order(q, node_trig, el, l0e, ws_e, ws_D)
+        element_hessian(lx, ly, sp, cp, sq, cq, l0e, ws_e, ws_D, ws_H)
         s11 = ea / l0e
         sb = ei / (l0e * l0e * l0e)
-        # Deformation rates, then stresses s = S (e + damping * de/dt).
-        r0 = r1 = r2 = 0.0
-        for j in range(ELEMENT_DOFS):
-            r0 += ws_D[0, j] * v[base + j]
-            r1 += ws_D[1, j] * v[base + j]
-            r2 += ws_D[2, j] * v[base + j]
-        t0 = ws_e[0] + damping * r0
-        t1 = ws_e[1] + damping * r1
-        t2 = ws_e[2] + damping * r2
-        s0 = s11 * t0
-        s1 = sb * (4.0 * t1 - 2.0 * t2)
-        s2 = sb * (-2.0 * t1 + 4.0 * t2)
-        for i in range(ELEMENT_DOFS):
-            residual[base + i] += ws_D[0, i] * s0 + ws_D[1, i] * s1 + ws_D[2, i] * s2
+        s0, s1, s2 = _element_stresses(v, base, ws_e, ws_D, s11, sb, damping)
         # Material stiffness D^T S D, geometric sum s_i H_i, and the damping term's dependence on q
         # through de/dt = D(q) v: D^T S damping [H_k v]_k.
         for i in range(ELEMENT_DOFS):
@@ -306,39 +386,28 @@ def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, s
                 _band_add(band, base + i, base + j, coef_k * Ke[i, j] + coef_c * Ce[i, j])
 
     for node in range(n_nodes):
-        base = DOFS_PER_NODE * node
-        x, y, phi = base + NodeDof.X, base + NodeDof.Y, base + NodeDof.PHI
-        out = node_out[node]
-        node_contact(q[x], q[y], v[x], v[y], prm, seg_type, seg_par, quintic, jac, out)
-        if out[NodeOut.FN] != 0.0:
-            residual[x] -= out[NodeOut.FX]
-            residual[y] -= out[NodeOut.FY]
-            residual[phi] -= out[NodeOut.MZ]
+        if node_out[node, NodeOut.FN] != 0.0:
+            base = DOFS_PER_NODE * node
+            x, y = base + NodeDof.X, base + NodeDof.Y
+            jac = node_jac[node]
             for r in range(DOFS_PER_NODE):  # the rows of jac are the node's dofs
                 _band_add(band, base + r, x, -(coef_k * jac[r, ContactWrt.PX] + coef_c * jac[r, ContactWrt.VX]))
                 _band_add(band, base + r, y, -(coef_k * jac[r, ContactWrt.PY] + coef_c * jac[r, ContactWrt.VY]))
 
-    tip = DOFS_PER_NODE * (n_nodes - 1)
-    tip_x, tip_y, tip_phi = tip + NodeDof.X, tip + NodeDof.Y, tip + NodeDof.PHI
-    tip_type = int(prm[Param.TIP_TYPE])
-    if tip_type == TipType.FORCE:
-        residual[tip_x] -= prm[Param.TIP_FX]
-        residual[tip_y] -= prm[Param.TIP_FY]
-        residual[tip_phi] -= prm[Param.TIP_MZ]
-    elif tip_type == TipType.SPRING:
-        residual[tip_x] += prm[Param.TIP_K] * (q[tip_x] - prm[Param.TIP_X])
-        residual[tip_y] += prm[Param.TIP_K] * (q[tip_y] - prm[Param.TIP_Y])
+    if int(prm[Param.TIP_TYPE]) == TipType.SPRING:
+        tip = DOFS_PER_NODE * (n_nodes - 1)
+        tip_x, tip_y = tip + NodeDof.X, tip + NodeDof.Y
         _band_add(band, tip_x, tip_x, coef_k * prm[Param.TIP_K])
         _band_add(band, tip_y, tip_y, coef_k * prm[Param.TIP_K])
-    residual[DRIVE_DOF] -= prm[Param.DRIVE_FORCE]
 
 
 @kernel
-def element_deformations(q, l0, scratch, out):
+def element_deformations(q, l0, scratch, node_trig, out):
     """out[el] = (e1, e2, e3) (m) of every element at coordinates q."""
-    e, D, H, _, _, _, _ = _scratch_views(scratch)
+    e, D, _, _, _, _ = _scratch_views(scratch)
+    _node_trig(q, node_trig)
     for el in range(l0.shape[0]):
-        _element_at(q, DOFS_PER_NODE * el, l0[el], e, D, H)
+        _element_first_order(q, node_trig, el, l0[el], e, D)
         for i in range(N_DEFORMATIONS):
             out[el, i] = e[i]
 
@@ -385,7 +454,7 @@ def band_solve(band, rhs, x):
 
 @kernel
 def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dynamic, max_iterations,
-                 reaction, vectors, band, scratch, node_out):
+                 reaction, vectors, band, scratch, node_out, node_trig, node_jac):
     """Solve one step from `state` (rows Q, V, A, ABAR at t_n) into `trial` (at t_n + h).
 
     dynamic: generalised-alpha in the Arnold-Bruls form, equilibrium M a + f(q, v) = 0 at t_{n+1},
@@ -432,18 +501,14 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
             v_new[:] = 0.0
             a_new[:] = 0.0
             abar_new[:] = 0.0
-        band[:, :] = 0.0
-        assemble(q_new, v_new, prm, l0, seg_type, seg_par, 1.0, c_damp, residual, band, scratch, node_out)
+        assemble_residual(q_new, v_new, prm, l0, seg_type, seg_par, residual, scratch, node_out, node_trig, node_jac)
         converged = True
         for i in range(n):
             residual[i] += mass[i] * a_new[i]
             if fixed[i]:
                 reaction[i] = residual[i]
                 residual[i] = 0.0
-                band[i, :] = 0.0
-                band[i, KL] = 1.0
             else:
-                band[i, KL] += c_mass * mass[i]
                 tol = step[StepSetting.MOMENT_TOL] if i % DOFS_PER_NODE == NodeDof.PHI else step[StepSetting.FORCE_TOL]
                 if not abs(residual[i]) <= tol:
                     converged = False
@@ -451,6 +516,15 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
             return iteration
         if iteration == max_iterations:
             return -1
+        # The Jacobian only when there is an update to solve for: not at the converged evaluation.
+        band[:, :] = 0.0
+        add_jacobian(q_new, v_new, prm, l0, 1.0, c_damp, band, scratch, node_out, node_trig, node_jac)
+        for i in range(n):
+            if fixed[i]:
+                band[i, :] = 0.0
+                band[i, KL] = 1.0
+            else:
+                band[i, KL] += c_mass * mass[i]
         for i in range(n):
             residual[i] = -residual[i]
         if not band_solve(band, residual, delta):

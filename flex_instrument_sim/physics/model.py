@@ -348,6 +348,7 @@ class InstrumentInTube:
         return K.newton_solve(
             ws.trial, self._state, fixed, self._mass, self._prm, self._l0, self._seg_type, self._seg_par,
             self._step, dynamic, max_iterations, self._reaction, ws.vectors, ws.band, ws.scratch, ws.node_out,
+            ws.node_trig, ws.node_jac,
         )
 
     def solve_static(self, load_steps: int = 1) -> int:
@@ -387,7 +388,7 @@ class InstrumentInTube:
         ws = self._ws
         ws.band[:, :] = 0.0
         K.assemble(self.q, velocities, self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
-                   ws.residual, ws.band, ws.scratch, ws.node_out)
+                   ws.residual, ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
 
     def tangent_stiffness(self) -> np.ndarray:
         """Dense static tangent stiffness d(f_int - f_ext)/dq (n_dofs x n_dofs) at the current
@@ -406,7 +407,7 @@ class InstrumentInTube:
     def element_deformations(self) -> np.ndarray:
         """(n_elements, 3) generalised deformations e1, e2, e3 (m) at the current state."""
         deformations = np.empty((self.instrument.n_elements, 3))
-        K.element_deformations(self.q, self._l0, self._ws.scratch, deformations)
+        K.element_deformations(self.q, self._l0, self._ws.scratch, self._ws.node_trig, deformations)
         return deformations
 
     def end_curvatures(self) -> np.ndarray:

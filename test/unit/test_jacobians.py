@@ -243,7 +243,7 @@ def _configuration(model: InstrumentInTube, tangential_speed: float) -> tuple[np
 def _assemble(model: InstrumentInTube, q: np.ndarray, v: np.ndarray, coef_k: float, coef_c: float) -> K.Workspace:
     ws = K.Workspace(model.instrument.n_dofs)
     K.assemble(q, v, model._prm, model._l0, model._seg_type, model._seg_par, coef_k, coef_c,
-               ws.residual, ws.band, ws.scratch, ws.node_out)
+               ws.residual, ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
     return ws
 
 
