@@ -38,6 +38,19 @@ DOFS_PER_NODE = len(NodeDof)
 ELEMENT_DOFS = 2 * DOFS_PER_NODE
 #: Generalised deformations of one element: e1 (elongation), e2, e3 (bending).
 N_DEFORMATIONS = 3
+#: Where the end angles phi_p and phi_q sit in q_e. e2 = n_y(phi_p) . l is linear in l and in
+#: (sin, cos) of phi_p alone, so its Hessian H[1] is zero outside the row and column of PHI_P; e3
+#: likewise with PHI_Q (see `bend_hessian_entry`).
+PHI_P = NodeDof.PHI
+PHI_Q = DOFS_PER_NODE + NodeDof.PHI
+
+
+@kernel
+def bend_hessian_entry(i, j, phi):
+    """Whether (i, j) can be non-zero in the Hessian of the bending deformation of the end whose
+    angle is q_e[phi] (H[1] for PHI_P, H[2] for PHI_Q): its row or column. Adding the other
+    entries (exact zeros) would change nothing; the kernels skip them."""
+    return i == phi or j == phi
 
 
 @kernel
@@ -97,11 +110,12 @@ def element_hessian(lx, ly, sp, cp, sq, cq, l0, e, D, H):
     H[2, 5, 4] = H[2, 4, 5] = -sq
     for i in range(6):
         for j in range(6):
-            H[0, i, j] = (
-                c30 * (4.0 * D[1, i] * D[1, j] + D[1, i] * D[2, j] + D[2, i] * D[1, j] + 4.0 * D[2, i] * D[2, j])
-                + g2 * H[1, i, j]
-                + g3 * H[2, i, j]
-            )
+            h = c30 * (4.0 * D[1, i] * D[1, j] + D[1, i] * D[2, j] + D[2, i] * D[1, j] + 4.0 * D[2, i] * D[2, j])
+            if bend_hessian_entry(i, j, PHI_P):
+                h += g2 * H[1, i, j]
+            if bend_hessian_entry(i, j, PHI_Q):
+                h += g3 * H[2, i, j]
+            H[0, i, j] = h
     # Hessian of |l|: (I - u u^T)/|l| on the translations, with the signs of l = x_q - x_p.
     hxx = (1.0 - ux * ux) / length
     hxy = -ux * uy / length

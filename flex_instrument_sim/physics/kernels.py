@@ -15,7 +15,10 @@ from enum import auto
 import numpy as np
 from .jit import kernel
 
-from .beam import DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, NodeDof, element_first_order, element_hessian
+from .beam import (
+    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, PHI_P, PHI_Q, NodeDof, bend_hessian_entry, element_first_order,
+    element_hessian,
+)
 from .contact import ContactRegion, friction_ratio, normal_force
 from .layout import Indices, pack_blocks
 from .tube import QUINTIC_COEFFS, closest_point_kernel
@@ -148,20 +151,19 @@ BAND_WIDTH = 2 * KL + KU + 1
 U_SPAN = KL + KU
 
 #: Shapes of the blocks of the flat scratch array: e, D = de/dq_e and H = d2e/dq_e2 of one element,
-#: its stiffness Ke and damping Ce, and the Bezier quintic; and of the nodal contact Jacobian (one
-#: per node, in the workspace's node_jac).
+#: the rows of S D (stress per unit of dq_e) and H v (the rates' dependence on q_e) of its Jacobian,
+#: and the Bezier quintic; and of the nodal contact Jacobian (one per node, in node_jac).
 _E_SHAPE = (N_DEFORMATIONS,)
-_D_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
+_D_SHAPE = _SD_SHAPE = _HV_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
 _H_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)
-_KE_SHAPE = _CE_SHAPE = (ELEMENT_DOFS, ELEMENT_DOFS)
 _JAC_SHAPE = (DOFS_PER_NODE, N_CONTACT_WRT)
 _QUINTIC_SHAPE = (QUINTIC_COEFFS,)
 SCRATCH = pack_blocks((
-    ("e", _E_SHAPE), ("D", _D_SHAPE), ("H", _H_SHAPE), ("Ke", _KE_SHAPE), ("Ce", _CE_SHAPE),
+    ("e", _E_SHAPE), ("D", _D_SHAPE), ("H", _H_SHAPE), ("SD", _SD_SHAPE), ("Hv", _HV_SHAPE),
     ("quintic", _QUINTIC_SHAPE),
 ))
 # Offsets as plain module integers for the kernels; each block ends where the next begins.
-_E, _D, _H, _KE, _CE, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "H", "Ke", "Ce", "quintic"))
+_E, _D, _H, _SD, _HV, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "H", "SD", "Hv", "quintic"))
 SCRATCH_SIZE = SCRATCH.size
 
 
@@ -193,9 +195,9 @@ def _scratch_views(scratch):
     return (
         scratch[_E:_D],
         scratch[_D:_H].reshape(_D_SHAPE),
-        scratch[_H:_KE].reshape(_H_SHAPE),
-        scratch[_KE:_CE].reshape(_KE_SHAPE),
-        scratch[_CE:_QUINTIC].reshape(_CE_SHAPE),
+        scratch[_H:_SD].reshape(_H_SHAPE),
+        scratch[_SD:_HV].reshape(_SD_SHAPE),
+        scratch[_HV:_QUINTIC].reshape(_HV_SHAPE),
         scratch[_QUINTIC:SCRATCH_SIZE],
     )
 
@@ -350,7 +352,7 @@ def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, scratch, node_
 def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, scratch, node_out, node_trig, node_jac):
     """band += coef_k * d(residual)/dq + coef_c * d(residual)/dv at the (q, v) of the last
     assemble_residual (whose node_out, node_trig and node_jac it reads)."""
-    ws_e, ws_D, ws_H, Ke, Ce, _ = _scratch_views(scratch)
+    ws_e, ws_D, ws_H, SD, Hv, _ = _scratch_views(scratch)
     n_nodes = q.shape[0] // DOFS_PER_NODE
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
     for el in range(n_nodes - 1):
@@ -361,31 +363,33 @@ def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, scratch, node_out, node_tr
         s11 = ea / l0e
         sb = ei / (l0e * l0e * l0e)
         s0, s1, s2 = _element_stresses(v, base, ws_e, ws_D, s11, sb, damping)
-        # Material stiffness D^T S D, geometric sum s_i H_i, and the damping term's dependence on q
-        # through de/dt = D(q) v: D^T S damping [H_k v]_k.
         for i in range(ELEMENT_DOFS):
-            sd0 = s11 * ws_D[0, i]
-            sd1 = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
-            sd2 = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
-            for j in range(ELEMENT_DOFS):
-                dsd = sd0 * ws_D[0, j] + sd1 * ws_D[1, j] + sd2 * ws_D[2, j]
-                Ce[i, j] = damping * dsd
-                Ke[i, j] = dsd + s0 * ws_H[0, i, j] + s1 * ws_H[1, i, j] + s2 * ws_H[2, i, j]
+            SD[0, i] = s11 * ws_D[0, i]
+            SD[1, i] = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
+            SD[2, i] = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
         if damping != 0.0:
             for j in range(ELEMENT_DOFS):
                 h0 = h1 = h2 = 0.0
                 for k in range(ELEMENT_DOFS):
                     h0 += ws_H[0, j, k] * v[base + k]
-                    h1 += ws_H[1, j, k] * v[base + k]
-                    h2 += ws_H[2, j, k] * v[base + k]
-                for i in range(ELEMENT_DOFS):
-                    sd0 = s11 * ws_D[0, i]
-                    sd1 = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
-                    sd2 = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
-                    Ke[i, j] += damping * (sd0 * h0 + sd1 * h1 + sd2 * h2)
+                    if bend_hessian_entry(j, k, PHI_P):
+                        h1 += ws_H[1, j, k] * v[base + k]
+                    if bend_hessian_entry(j, k, PHI_Q):
+                        h2 += ws_H[2, j, k] * v[base + k]
+                Hv[0, j], Hv[1, j], Hv[2, j] = h0, h1, h2
+        # Stiffness: material D^T S D, geometric sum s_i H_i, and the damping term's dependence on
+        # q through de/dt = D(q) v: D^T S damping [H_k v]_k. Damping: damping D^T S D.
         for i in range(ELEMENT_DOFS):
             for j in range(ELEMENT_DOFS):
-                _band_add(band, base + i, base + j, coef_k * Ke[i, j] + coef_c * Ce[i, j])
+                dsd = SD[0, i] * ws_D[0, j] + SD[1, i] * ws_D[1, j] + SD[2, i] * ws_D[2, j]
+                ke = dsd + s0 * ws_H[0, i, j]
+                if bend_hessian_entry(i, j, PHI_P):
+                    ke += s1 * ws_H[1, i, j]
+                if bend_hessian_entry(i, j, PHI_Q):
+                    ke += s2 * ws_H[2, i, j]
+                if damping != 0.0:
+                    ke += damping * (SD[0, i] * Hv[0, j] + SD[1, i] * Hv[1, j] + SD[2, i] * Hv[2, j])
+                _band_add(band, base + i, base + j, coef_k * ke + coef_c * (damping * dsd))
 
     for node in range(n_nodes):
         if node_out[node, NodeOut.FN] != 0.0:
