@@ -18,7 +18,7 @@ from . import kernels as K
 from .beam import DOFS_PER_NODE, Instrument, NodeDof
 from .contact import ContactLaw, FrictionLaw
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
-from .tube import Tube
+from .tube import SEGMENT_PARAMS, Tube
 
 
 #: End curvatures of an element from (e2, e3): kappa l0^2 = (4 e2 - 2 e3, -2 e2 + 4 e3).
@@ -156,7 +156,7 @@ class InstrumentInTube:
         self._l0 = np.full(instrument.n_elements, instrument.element_length_m)
         self._mass = instrument.lumped_mass()
         if tube is None:
-            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, 8))
+            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS))
         else:
             self._seg_type, self._seg_par = tube.segment_types, tube.segment_params
         self._prm = self._pack_parameters()

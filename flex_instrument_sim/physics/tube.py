@@ -40,13 +40,23 @@ class LinePar(Indices):
 
 class ArcPar(Indices):
     """Packed parameters of an arc: centre (m), radius (m), angle of the radius to the start
-    point and swept angle (rad, > 0 turning left)."""
+    point and swept angle (rad, > 0 turning left); then, derived from those by `_arc_frame` at
+    u = 0 and u = 1, the end points (m) and unit tangents there, so that the closest-point
+    kernel need not recompute them for every point outside the arc's angular range."""
 
     CX = auto()
     CY = auto()
     RADIUS = auto()
     START = auto()
     SWEEP = auto()
+    P0X = auto()
+    P0Y = auto()
+    T0X = auto()
+    T0Y = auto()
+    P1X = auto()
+    P1Y = auto()
+    T1X = auto()
+    T1Y = auto()
 
 
 class BezierPar(Indices):
@@ -186,6 +196,8 @@ class Tube:
                 types[index] = SegmentKind.ARC
                 row[ArcPar.CX], row[ArcPar.CY] = centre
                 row[ArcPar.RADIUS], row[ArcPar.START], row[ArcPar.SWEEP] = segment.radius_m, start_angle, segment.angle_rad
+                row[ArcPar.P0X], row[ArcPar.P0Y], row[ArcPar.T0X], row[ArcPar.T0Y] = _arc_frame(row, 0.0)
+                row[ArcPar.P1X], row[ArcPar.P1Y], row[ArcPar.T1X], row[ArcPar.T1Y] = _arc_frame(row, 1.0)
                 position = centre + segment.radius_m * _rot(start_angle + segment.angle_rad)
                 heading += segment.angle_rad
             elif isinstance(segment, Bezier):
@@ -361,6 +373,16 @@ def _bezier_frame(par, u):
 
 
 @kernel
+def _arc_frame(par, u):
+    """Point (m) and unit tangent (direction of travel) at parameter u of a packed arc."""
+    mx, my = par[ArcPar.CX], par[ArcPar.CY]
+    radius, start, sweep = par[ArcPar.RADIUS], par[ArcPar.START], par[ArcPar.SWEEP]
+    turn = 1.0 if sweep > 0.0 else -1.0
+    theta = start + u * sweep
+    return mx + radius * math.cos(theta), my + radius * math.sin(theta), -turn * math.sin(theta), turn * math.cos(theta)
+
+
+@kernel
 def _quintic(c, u):
     return c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
 
@@ -466,14 +488,13 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
             travelled = ((angle - start) * turn) % (2.0 * math.pi)
             if travelled <= abs(sweep):
                 u = travelled / abs(sweep)
+                cx, cy, tx, ty = _arc_frame(par, u)
+            elif (par[ArcPar.P0X] - px) ** 2 + (par[ArcPar.P0Y] - py) ** 2 <= (
+                    par[ArcPar.P1X] - px) ** 2 + (par[ArcPar.P1Y] - py) ** 2:
+                # Outside the arc's angular range: the nearer end (packed with the arc).
+                u, cx, cy, tx, ty = 0.0, par[ArcPar.P0X], par[ArcPar.P0Y], par[ArcPar.T0X], par[ArcPar.T0Y]
             else:
-                # Outside the arc's angular range: the nearer end.
-                ex0, ey0 = mx + radius * math.cos(start), my + radius * math.sin(start)
-                ex1, ey1 = mx + radius * math.cos(start + sweep), my + radius * math.sin(start + sweep)
-                u = 0.0 if (ex0 - px) ** 2 + (ey0 - py) ** 2 <= (ex1 - px) ** 2 + (ey1 - py) ** 2 else 1.0
-            theta = start + u * sweep
-            cx, cy = mx + radius * math.cos(theta), my + radius * math.sin(theta)
-            tx, ty = -turn * math.sin(theta), turn * math.cos(theta)
+                u, cx, cy, tx, ty = 1.0, par[ArcPar.P1X], par[ArcPar.P1Y], par[ArcPar.T1X], par[ArcPar.T1Y]
             kappa = turn / radius
         else:
             u = _bezier_closest_parameter(par, px, py, coeffs)
