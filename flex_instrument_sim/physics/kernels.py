@@ -63,7 +63,8 @@ class TipType(Indices):
 
 class StepSetting(Indices):
     """Entries of the step-settings vector: time step (s), generalised-alpha coefficients,
-    residual tolerances (N, N m) and the drive position at the end of the step (m)."""
+    residual tolerances (N, N m), the drive position at the end of the step (m) and the drive
+    position of zero insertion (m)."""
 
     H = auto()
     ALPHA_M = auto()
@@ -73,13 +74,14 @@ class StepSetting(Indices):
     FORCE_TOL = auto()
     MOMENT_TOL = auto()
     DRIVE_X = auto()
+    DRIVE_ORIGIN = auto()
 
 
 N_STEP = len(StepSetting)
 
 
 class StateRow(Indices):
-    """Rows of the state arrays: coordinates, velocities, accelerations and the generalised-alpha
+    """Rows of a state block: coordinates, velocities, accelerations and the generalised-alpha
     pseudo-accelerations."""
 
     Q = auto()
@@ -88,11 +90,13 @@ class StateRow(Indices):
     ABAR = auto()
 
 
-class VectorRow(Indices):
-    """Rows of the vector workspace: the residual and the Newton update."""
+class DriveCode(Indices):
+    """The drive's mode as the kernels take it (a DriveMode): the step reaches a position, holds
+    a velocity or applies an axial force (the proximal x then free)."""
 
-    RESIDUAL = auto()
-    DELTA = auto()
+    POSITION = auto()
+    VELOCITY = auto()
+    FORCE = auto()
 
 
 class NodeOut(Indices):
@@ -167,27 +171,59 @@ _E, _D, _H, _SD, _HV, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "
 SCRATCH_SIZE = SCRATCH.size
 
 
-class Workspace:
-    """Scratch arrays for one model, allocated once so that the kernels never allocate.
-    Few arrays on purpose: each argument of a compiled call costs dispatch time.
+#: Rows of the per-dof table: the state at t_n and the trial state at t_n + h (each a block of
+#: StateRow rows), the lumped mass, the support reactions (at the fixed dofs), the residual and
+#: the Newton update.
+N_STATE_ROWS = len(StateRow)
+DOF_ROWS = pack_blocks((
+    ("state", (N_STATE_ROWS,)), ("trial", (N_STATE_ROWS,)), ("mass", (1,)), ("reaction", (1,)),
+    ("residual", (1,)), ("delta", (1,)),
+))
+_STATE, _TRIAL, _MASS, _REACTION, _RESIDUAL, _DELTA = (
+    DOF_ROWS.offsets[name] for name in ("state", "trial", "mass", "reaction", "residual", "delta"))
+N_DOF_ROWS = DOF_ROWS.size
 
+
+class Workspace:
+    """The arrays of one model that the kernels read and write, allocated once so that the
+    kernels never allocate. Few arrays on purpose: each argument of a compiled call costs
+    dispatch time.
+
+    dofs: the per-dof table (DOF_ROWS; its blocks by name below); band: the Jacobian;
     node_out: the contact outputs per node (NodeOut); node_trig and node_jac: what
     `assemble_residual` leaves per node for `add_jacobian` (sin and cos of phi, the contact
     Jacobian)."""
 
     def __init__(self, n_dofs: int):
         n_nodes = n_dofs // DOFS_PER_NODE
+        self.dofs = np.zeros((N_DOF_ROWS, n_dofs))
         self.band = np.zeros((n_dofs, BAND_WIDTH))
-        self.vectors = np.zeros((len(VectorRow), n_dofs))
         self.scratch = np.zeros(SCRATCH_SIZE)
         self.node_out = np.zeros((n_nodes, N_NODE_OUT))
         self.node_trig = np.zeros((n_nodes, N_NODE_TRIG))
         self.node_jac = np.zeros((n_nodes, *_JAC_SHAPE))
-        self.trial = np.zeros((len(StateRow), n_dofs))
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state at t_n (StateRow x dofs), a view."""
+        return self.dofs[_STATE:_TRIAL]
+
+    @property
+    def trial(self) -> np.ndarray:
+        """The trial state of the last solve (StateRow x dofs), a view."""
+        return self.dofs[_TRIAL:_MASS]
+
+    @property
+    def mass(self) -> np.ndarray:
+        return self.dofs[_MASS]
+
+    @property
+    def reaction(self) -> np.ndarray:
+        return self.dofs[_REACTION]
 
     @property
     def residual(self) -> np.ndarray:
-        return self.vectors[VectorRow.RESIDUAL]
+        return self.dofs[_RESIDUAL]
 
 
 @kernel
@@ -497,21 +533,23 @@ def band_solve(band, rhs, x):
 
 
 @kernel
-def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dynamic, max_iterations,
-                 reaction, vectors, band, scratch, node_out, node_trig, node_jac):
-    """Solve one step from `state` (rows Q, V, A, ABAR at t_n) into `trial` (at t_n + h).
+def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_iterations,
+                 band, scratch, node_out, node_trig, node_jac):
+    """Solve one step from the state (rows Q, V, A, ABAR at t_n) into the trial state (at t_n + h)
+    of the per-dof table dofs.
 
     dynamic: generalised-alpha in the Arnold-Bruls form, equilibrium M a + f(q, v) = 0 at t_{n+1},
     starting from the predictor q + h v + h^2 a / 2 with the guide's prescribed values (GUIDED_DOFS
     at 0, and x = step[StepSetting.DRIVE_X] if the drive holds x); otherwise static equilibrium
-    f(q, 0) = 0 from q.
+    f(q, 0) = 0 from q. fixed: the dofs held by the guide.
     Returns the number of Newton iterations, or -1 if it did not converge.
-    On success trial holds the new state, reaction the residual at the fixed dofs (the force the
-    supports apply), and node_out the contact forces at the new coordinates.
+    On success the trial rows hold the new state, the reaction row the residual at the fixed dofs
+    (the force the supports apply), and node_out the contact forces at the new coordinates.
     """
+    state, trial = dofs[_STATE:_TRIAL], dofs[_TRIAL:_MASS]
     q, v, a, abar = state[StateRow.Q], state[StateRow.V], state[StateRow.A], state[StateRow.ABAR]
     q_new, v_new, a_new, abar_new = trial[StateRow.Q], trial[StateRow.V], trial[StateRow.A], trial[StateRow.ABAR]
-    residual, delta = vectors[VectorRow.RESIDUAL], vectors[VectorRow.DELTA]
+    mass, reaction, residual, delta = dofs[_MASS], dofs[_REACTION], dofs[_RESIDUAL], dofs[_DELTA]
     n = q.shape[0]
     h = step[StepSetting.H]
     alpha_m, alpha_f = step[StepSetting.ALPHA_M], step[StepSetting.ALPHA_F]
@@ -587,3 +625,40 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
         # The solution is as good as round-off allows: accept it after one more evaluation.
         settled = largest_move <= tiny_move * (1.0 + abs(q_new[DRIVE_DOF])) and largest_turn <= tiny_turn
     return -1
+
+
+@kernel
+def dynamic_step(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+                 h, drive_x, max_iterations):
+    """One generalised-alpha step of h (s) to the drive position drive_x (m; used where the drive
+    holds x): newton_solve, then on success the trial state becomes the state. Returns the Newton
+    iterations, or -1 (the state unchanged)."""
+    step[StepSetting.H] = h
+    step[StepSetting.DRIVE_X] = drive_x
+    iterations = newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, True, max_iterations,
+                              band, scratch, node_out, node_trig, node_jac)
+    if iterations >= 0:
+        for r in range(N_STATE_ROWS):
+            for i in range(dofs.shape[1]):
+                dofs[_STATE + r, i] = dofs[_TRIAL + r, i]
+    return iterations
+
+
+@kernel
+def drive_step(dofs, fixed_by_code, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+               drive_code, drive_value, h, max_iterations):
+    """A whole step of h (s) under a drive setpoint: a DriveCode and its value (m, m/s or N). A
+    position (insertion) is reached at the end of the step, a velocity is held over it, a force
+    applied with x free; fixed_by_code[drive_code] are the dofs the guide holds. Sets the drive
+    force of prm, then dynamic_step: returns its Newton iterations or -1 (the state unchanged)."""
+    origin = step[StepSetting.DRIVE_ORIGIN]
+    start = dofs[_STATE + StateRow.Q, DRIVE_DOF] - origin
+    if drive_code == DriveCode.POSITION:
+        target = drive_value
+    elif drive_code == DriveCode.VELOCITY:
+        target = start + drive_value * h
+    else:
+        target = start
+    prm[Param.DRIVE_FORCE] = drive_value if drive_code == DriveCode.FORCE else 0.0
+    return dynamic_step(dofs, fixed_by_code[drive_code], prm, l0, seg_type, seg_par, step, band, scratch, node_out,
+                        node_trig, node_jac, h, origin + target, max_iterations)

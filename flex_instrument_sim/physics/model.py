@@ -31,6 +31,9 @@ STATIC_MAX_ITERATIONS = 500
 #: none is given (here and in scenario files).
 DEFAULT_MATERIAL_DAMPING_S = 1e-4
 
+#: The kernels' code of each drive mode (plain ints: what a compiled call takes fastest).
+_DRIVE_CODES = {mode: int(K.DriveCode[mode.name]) for mode in DriveMode}
+
 
 class StepFailure(RuntimeError):
     """A step that did not converge even with the smallest substep; the state is unchanged."""
@@ -154,22 +157,28 @@ class InstrumentInTube:
         self.material_damping_s = material_damping_s
         self.scheme = GeneralizedAlpha.from_spectral_radius(solver.spectral_radius)
         self._l0 = np.full(instrument.n_elements, instrument.element_length_m)
-        self._mass = instrument.lumped_mass()
+        self._ws = ws = K.Workspace(instrument.n_dofs)
+        self._state, self._mass, self._reaction = ws.state, ws.mass, ws.reaction  # views of ws.dofs
+        self._mass[:] = instrument.lumped_mass()
         if tube is None:
             self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS))
         else:
             self._seg_type, self._seg_par = tube.segment_types, tube.segment_params
         self._prm = self._pack_parameters()
         self.set_tip_load(tip_load)
-        self._ws = K.Workspace(instrument.n_dofs)
-        self._state = np.zeros((len(K.StateRow), instrument.n_dofs))
         self._step = np.zeros(K.N_STEP)
         S = K.StepSetting
         self._step[[S.ALPHA_M, S.ALPHA_F, S.BETA, S.GAMMA]] = (
             self.scheme.alpha_m, self.scheme.alpha_f, self.scheme.beta, self.scheme.gamma)
         self._step[S.FORCE_TOL], self._step[S.MOMENT_TOL] = solver.force_tol_n, solver.moment_tol_nm
         self._fixed_masks = {mode: self._fixed_mask(mode) for mode in DriveMode}
-        self._reaction = np.zeros(instrument.n_dofs)
+        fixed_by_code = np.zeros((len(K.DriveCode), instrument.n_dofs), dtype=np.bool_)
+        for mode, code in _DRIVE_CODES.items():
+            fixed_by_code[code] = self._fixed_masks[mode]
+        # What every step passes to the kernel, gathered once (set_friction and set_tip_load
+        # write into self._prm, never replace it).
+        self._step_arrays = (ws.dofs, fixed_by_code, self._prm, self._l0, self._seg_type, self._seg_par, self._step,
+                             ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
         self.reset()
 
     # -- set-up ------------------------------------------------------------------------------
@@ -210,7 +219,7 @@ class InstrumentInTube:
     def set_friction(self, friction: FrictionLaw) -> None:
         """Change the friction law (takes effect from the next step)."""
         self.friction = friction
-        self._prm = self._pack_parameters()
+        self._prm[:] = self._pack_parameters()
         self.set_tip_load(self.tip_load)
 
     def initial_coordinates(self) -> np.ndarray:
@@ -261,6 +270,7 @@ class InstrumentInTube:
         self._state[:] = 0.0
         self._state[K.StateRow.Q] = self.initial_coordinates()
         self._x0 = float(self.q[K.DRIVE_DOF]) - self.initial.insertion_m
+        self._step[K.StepSetting.DRIVE_ORIGIN] = self._x0
         self.time_s = time_s
         self.drive_mode = DriveMode.POSITION
         self._drive_force_n = 0.0
@@ -295,28 +305,31 @@ class InstrumentInTube:
         h = self.solver.time_step_s if dt_s is None else dt_s
         if not h > 0.0:
             raise ValueError(f"dt_s must be > 0, got {h}")
-        start = self.insertion_m
-        if setpoint.mode is DriveMode.POSITION:
-            target = setpoint.value
-        elif setpoint.mode is DriveMode.VELOCITY:
-            target = start + setpoint.value * h
-        else:
-            target = start
-        self._prm[K.Param.DRIVE_FORCE] = setpoint.value if setpoint.mode is DriveMode.FORCE else 0.0
-        fixed = self._fixed_masks[setpoint.mode]
-        iterations = self._solve_dynamic(h, target, fixed)
-        if iterations >= 0:  # the common case: one solve, nothing to undo
+        mode = setpoint.mode
+        # The common case, one compiled call: the drive's target, one solve, the new state.
+        iterations = K.drive_step(*self._step_arrays, _DRIVE_CODES[mode], float(setpoint.value), float(h),
+                                  self.solver.max_iterations)
+        if iterations >= 0:
+            self.time_s += h
             self._iterations, self._substeps = iterations, 1
         else:
+            start = self.insertion_m
+            if mode is DriveMode.POSITION:
+                target = setpoint.value
+            elif mode is DriveMode.VELOCITY:
+                target = start + setpoint.value * h
+            else:
+                target = start
+            fixed = self._fixed_masks[mode]
             saved = (self._state.copy(), self.time_s)
             try:
                 self._iterations, self._substeps = self._advance(h, target, fixed, 1)
             except StepFailure:
-                self._state, self.time_s = saved
+                self._state[:], self.time_s = saved
                 self._evaluate()
                 raise
-        self.drive_mode = setpoint.mode
-        self._drive_force_n = self._prm[K.Param.DRIVE_FORCE]
+        self.drive_mode = mode
+        self._drive_force_n = float(setpoint.value) if mode is DriveMode.FORCE else 0.0
 
     def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray, depth: int) -> tuple[int, int]:
         """A piece of a step that did not converge whole, split in halves (the drive position
@@ -335,20 +348,20 @@ class InstrumentInTube:
         return iterations, substeps
 
     def _solve_dynamic(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> int:
-        self._step[K.StepSetting.H] = h
-        self._step[K.StepSetting.DRIVE_X] = self._x0 + target_insertion_m
-        iterations = self._newton(True, fixed, self.solver.max_iterations)
+        ws = self._ws
+        iterations = K.dynamic_step(
+            ws.dofs, fixed, self._prm, self._l0, self._seg_type, self._seg_par, self._step, ws.band, ws.scratch,
+            ws.node_out, ws.node_trig, ws.node_jac, float(h), self._x0 + target_insertion_m, self.solver.max_iterations,
+        )
         if iterations >= 0:
-            self._state, self._ws.trial = self._ws.trial, self._state
             self.time_s += h
         return iterations
 
     def _newton(self, dynamic: bool, fixed: np.ndarray, max_iterations: int) -> int:
         ws = self._ws
         return K.newton_solve(
-            ws.trial, self._state, fixed, self._mass, self._prm, self._l0, self._seg_type, self._seg_par,
-            self._step, dynamic, max_iterations, self._reaction, ws.vectors, ws.band, ws.scratch, ws.node_out,
-            ws.node_trig, ws.node_jac,
+            ws.dofs, fixed, self._prm, self._l0, self._seg_type, self._seg_par, self._step, dynamic, max_iterations,
+            ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac,
         )
 
     def solve_static(self, load_steps: int = 1) -> int:
