@@ -73,8 +73,20 @@ class BezierPar(Indices):
     P4Y = auto()
 
 
-#: Columns of the packed segment-parameter table: room for the longest layout.
-SEGMENT_PARAMS = max(len(LinePar), len(ArcPar), len(BezierPar))
+class SegmentBox(Indices):
+    """The last columns of every row of the packed segment table, after the segment's own
+    parameters: a box (m) that holds the segment (for a Bezier curve the box of its control
+    points, whose convex hull holds the curve)."""
+
+    X_MIN = auto()
+    X_MAX = auto()
+    Y_MIN = auto()
+    Y_MAX = auto()
+
+
+#: Columns of the packed segment-parameter table: room for the longest layout, then the box.
+_BOX = max(len(LinePar), len(ArcPar), len(BezierPar))
+SEGMENT_PARAMS = _BOX + len(SegmentBox)
 
 
 class _Foot(Indices):
@@ -89,6 +101,9 @@ class _Foot(Indices):
 #: Coefficients of the Bezier closest-point quintic (degree 5), and its sign-change search intervals.
 QUINTIC_COEFFS = 6
 _QUINTIC_SAMPLES = 32
+#: Margin of the closest-point kernel's distance bounds (`_cannot_be_closer`), relative to the size
+#: of the coordinates: far above their round-off (about 1e-16 of it), far below any clearance.
+_BOUND_MARGIN = 1e-12
 
 
 class TubeError(ValueError):
@@ -225,6 +240,8 @@ class Tube:
                 heading = math.atan2(end_tangent[1], end_tangent[0])
             else:
                 raise TubeError(f"tube segment {index}: unknown segment type {type(segment).__name__}")
+            row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.Y_MIN] = _segment_extremes(types[index], row).min(axis=0)
+            row[_BOX + SegmentBox.X_MAX], row[_BOX + SegmentBox.Y_MAX] = _segment_extremes(types[index], row).max(axis=0)
         return types, params
 
     def _build_arc_length_table(self, samples_per_segment: int = 2001):
@@ -331,6 +348,22 @@ class Tube:
         points = np.array([p for p, _ in poses])
         normals = np.array([_rot(h + 0.5 * math.pi) for _, h in poses])
         return points + offset_m * normals, points - offset_m * normals
+
+
+def _segment_extremes(kind: int, par: np.ndarray) -> np.ndarray:
+    """Points (n, 2) whose box holds the packed segment: a line's ends, a Bezier curve's control
+    points, an arc's ends and the points of its circle at the headings 0, 90, 180, 270 deg that it
+    passes."""
+    if kind == SegmentKind.LINE:
+        return np.array([_segment_point(kind, par, 0.0), _segment_point(kind, par, 1.0)])
+    if kind == SegmentKind.BEZIER:
+        return par[BezierPar.P1X : BezierPar.P4Y + 1].reshape(4, 2)
+    start, sweep = par[ArcPar.START], par[ArcPar.SWEEP]
+    low, high = min(start, start + sweep), max(start, start + sweep)
+    quarters = np.arange(math.ceil(low / (0.5 * math.pi)), math.floor(high / (0.5 * math.pi)) + 1) * 0.5 * math.pi
+    centre = np.array([par[ArcPar.CX], par[ArcPar.CY]])
+    points = [centre + par[ArcPar.RADIUS] * _rot(angle) for angle in [start, start + sweep, *quarters]]
+    return np.array(points)
 
 
 def _angle_between(u: np.ndarray, v: np.ndarray) -> float:
@@ -453,6 +486,27 @@ def _bezier_closest_parameter(par, px, py, c):
 
 
 @kernel
+def _cannot_be_closer(kind, par, px, py, best_d2):
+    """True if no point the kernel can find on this arc or Bezier segment is nearer to (px, py)
+    than sqrt(best_d2), so that it cannot replace the closest point so far and its (costly)
+    search is skipped: by a lower bound on the distance (to the segment's box, and for an arc to
+    its circle), less a margin over round-off. Lines cost less than the test and are always
+    searched."""
+    if kind == SegmentKind.LINE:
+        return False
+    x_min, x_max = par[_BOX + SegmentBox.X_MIN], par[_BOX + SegmentBox.X_MAX]
+    y_min, y_max = par[_BOX + SegmentBox.Y_MIN], par[_BOX + SegmentBox.Y_MAX]
+    dx = max(x_min - px, 0.0, px - x_max)
+    dy = max(y_min - py, 0.0, py - y_max)
+    gap = math.sqrt(dx * dx + dy * dy)
+    if kind == SegmentKind.ARC:
+        mx, my = par[ArcPar.CX], par[ArcPar.CY]
+        gap = max(gap, abs(math.sqrt((px - mx) ** 2 + (py - my) ** 2) - par[ArcPar.RADIUS]))
+    gap -= _BOUND_MARGIN * (abs(x_min) + abs(x_max) + abs(y_min) + abs(y_max) + abs(px) + abs(py))
+    return gap > 0.0 and gap * gap >= best_d2
+
+
+@kernel
 def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     """(inside, cx, cy, tx, ty, curvature, segment, u) of the closest centre-line point to
     (px, py): segment index and parameter u in [0, 1] locate it (u < 0 or > 1 on the straight
@@ -474,6 +528,8 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     for i in range(seg_type.shape[0]):
         par = seg_par[i]
         kind = seg_type[i]
+        if _cannot_be_closer(kind, par, px, py, best_d2):
+            continue  # it would lose the comparison below
         if kind == SegmentKind.LINE:
             x0, y0, tx, ty, length = par[LinePar.X], par[LinePar.Y], par[LinePar.TX], par[LinePar.TY], par[LinePar.LENGTH]
             t = (px - x0) * tx + (py - y0) * ty

@@ -7,6 +7,7 @@ import pytest
 
 from flex_instrument_sim.physics import Arc, Bezier, Line, Tube, TubeError
 from flex_instrument_sim.physics.contact import friction_ratio, normal_force
+from flex_instrument_sim.physics.tube import _cannot_be_closer, _segment_point
 
 K, A, B, C = 1e6, 2.0e-3, 2.1e-3, 10.0  # b - a = 0.1 mm
 
@@ -116,3 +117,28 @@ def test_tube_whose_curvature_breaks_uniqueness_is_refused_naming_the_segment():
         Tube([Line(0.1), Arc(0.002, 1.0)], 2e-3, 2.5e-3)
     with pytest.raises(TubeError, match=r"segment 1 \(bezier\).*not larger than the outer offset"):
         Tube([Line(0.1), Bezier(((0.1, 0.0), (0.101, 0.0), (0.101, -0.001), (0.101, -0.002)))], 2e-3, 2.5e-3)
+
+
+def test_closest_point_distance_bounds_never_exceed_the_distance():
+    """The kernel skips an arc or Bezier segment when a lower bound on the distance to it (its box,
+    an arc's circle) rules it out; the bound must never exceed the true distance. Against dense
+    samples of each segment (an upper bound on it), for points near and far, on arcs turning
+    either way through several quadrants and on a Bezier curve."""
+    chain = Tube([Line(0.1), Arc(0.3, 2.5), Arc(0.2, -4.0)], 1e-3, 2e-3)
+    end, heading = chain.pose_at(chain.length_m)
+    ahead = np.array([math.cos(heading), math.sin(heading)])
+    side = np.array([-ahead[1], ahead[0]])
+    bezier = (tuple(end), tuple(end + 0.1 * ahead), tuple(end + 0.2 * ahead + 0.15 * side), tuple(end + 0.1 * side))
+    tube = Tube([Line(0.1), Arc(0.3, 2.5), Arc(0.2, -4.0), Bezier(bezier)], 1e-3, 2e-3)
+    rng = np.random.default_rng(3)
+    checked = skipped = 0
+    for kind, par in zip(tube.segment_types, tube.segment_params):
+        samples = np.array([_segment_point(kind, par, u) for u in np.linspace(0.0, 1.0, 20_001)])
+        centre = samples.mean(axis=0)
+        for spread in (1e-3, 0.05, 0.3, 1.0):
+            for point in centre + rng.normal(0.0, spread, (50, 2)):
+                nearest = float(np.min(np.sum((samples - point) ** 2, axis=1)))
+                assert not _cannot_be_closer(kind, par, point[0], point[1], nearest * (1.0 + 1e-9) + 1e-300)
+                checked += 1
+                skipped += _cannot_be_closer(kind, par, point[0], point[1], 0.25 * nearest)
+    assert checked == 800 and skipped > 100  # and the bounds do rule segments out
