@@ -227,7 +227,9 @@ class Workspace:
 
 
 @kernel
-def _scratch_views(scratch):
+def scratch_views(scratch):
+    """The blocks of the scratch array as arrays of their shapes (e, D, H, SD, Hv, quintic): taken
+    once per solve and handed down, since every reshape is a call into numba's helpers."""
     return (
         scratch[_E:_D],
         scratch[_D:_H].reshape(_D_SHAPE),
@@ -340,15 +342,17 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
 def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, scratch, node_out, node_trig, node_jac):
     """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and
     band += coef_k * d(residual)/dq + coef_c * d(residual)/dv."""
-    assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, scratch, node_out, node_trig, node_jac)
-    add_jacobian(q, v, prm, l0, coef_k, coef_c, band, scratch, node_out, node_trig, node_jac)
+    views = scratch_views(scratch)
+    assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_out, node_trig, node_jac)
+    add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig, node_jac)
 
 
 @kernel
-def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, scratch, node_out, node_trig, node_jac):
+def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_out, node_trig, node_jac):
     """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and the contact outputs node_out;
-    leaves in node_trig and node_jac what add_jacobian needs at the same (q, v)."""
-    ws_e, ws_D, _, _, _, quintic = _scratch_views(scratch)
+    leaves in node_trig and node_jac what add_jacobian needs at the same (q, v). views: the
+    scratch_views of the scratch array."""
+    ws_e, ws_D, _, _, _, quintic = views
     n_nodes = q.shape[0] // DOFS_PER_NODE
     residual[:] = 0.0
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
@@ -385,10 +389,10 @@ def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, scratch, node_
 
 
 @kernel
-def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, scratch, node_out, node_trig, node_jac):
+def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig, node_jac):
     """band += coef_k * d(residual)/dq + coef_c * d(residual)/dv at the (q, v) of the last
     assemble_residual (whose node_out, node_trig and node_jac it reads)."""
-    ws_e, ws_D, ws_H, SD, Hv, _ = _scratch_views(scratch)
+    ws_e, ws_D, ws_H, SD, Hv, _ = views
     n_nodes = q.shape[0] // DOFS_PER_NODE
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
     for el in range(n_nodes - 1):
@@ -446,7 +450,7 @@ def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, scratch, node_out, node_tr
 @kernel
 def element_deformations(q, l0, scratch, node_trig, out):
     """out[el] = (e1, e2, e3) (m) of every element at coordinates q."""
-    e, D, _, _, _, _ = _scratch_views(scratch)
+    e, D, _, _, _, _ = scratch_views(scratch)
     _node_trig(q, node_trig)
     for el in range(l0.shape[0]):
         _element_first_order(q, node_trig, el, l0[el], e, D)
@@ -550,6 +554,7 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
     q, v, a, abar = state[StateRow.Q], state[StateRow.V], state[StateRow.A], state[StateRow.ABAR]
     q_new, v_new, a_new, abar_new = trial[StateRow.Q], trial[StateRow.V], trial[StateRow.A], trial[StateRow.ABAR]
     mass, reaction, residual, delta = dofs[_MASS], dofs[_REACTION], dofs[_RESIDUAL], dofs[_DELTA]
+    views = scratch_views(scratch)
     n = q.shape[0]
     h = step[StepSetting.H]
     alpha_m, alpha_f = step[StepSetting.ALPHA_M], step[StepSetting.ALPHA_F]
@@ -583,7 +588,7 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
             v_new[:] = 0.0
             a_new[:] = 0.0
             abar_new[:] = 0.0
-        assemble_residual(q_new, v_new, prm, l0, seg_type, seg_par, residual, scratch, node_out, node_trig, node_jac)
+        assemble_residual(q_new, v_new, prm, l0, seg_type, seg_par, residual, views, node_out, node_trig, node_jac)
         converged = True
         for i in range(n):
             residual[i] += mass[i] * a_new[i]
@@ -600,7 +605,7 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
             return -1
         # The Jacobian only when there is an update to solve for: not at the converged evaluation.
         band[:, :] = 0.0
-        add_jacobian(q_new, v_new, prm, l0, 1.0, c_damp, band, scratch, node_out, node_trig, node_jac)
+        add_jacobian(q_new, v_new, prm, l0, 1.0, c_damp, band, views, node_out, node_trig, node_jac)
         for i in range(n):
             if fixed[i]:
                 band[i, :] = 0.0
