@@ -7,7 +7,9 @@ Generalised deformations (m):
     e1 = |l| - l0 + (2 e2^2 + e2 e3 + 2 e3^2) / (30 l0)      (with SPACAR's second-order term)
 
 `element_deformation` gives e, D = de/dq_e (3x6) and the Hessians d2e_i/dq_e2 (3x6x6) so that the
-geometric stiffness in the Newton Jacobian is exact.
+geometric stiffness in the Newton Jacobian is exact. The assembly calls its two parts itself:
+`element_first_order` (e, D: all the residual needs) and `element_hessian` (H, only when a Jacobian
+is wanted), with the sines and cosines of the node angles taken once per node.
 """
 
 from __future__ import annotations
@@ -36,16 +38,35 @@ DOFS_PER_NODE = len(NodeDof)
 ELEMENT_DOFS = 2 * DOFS_PER_NODE
 #: Generalised deformations of one element: e1 (elongation), e2, e3 (bending).
 N_DEFORMATIONS = 3
+#: Where the end angles phi_p and phi_q sit in q_e. e2 = n_y(phi_p) . l is linear in l and in
+#: (sin, cos) of phi_p alone, so its Hessian H[1] is zero outside the row and column of PHI_P; e3
+#: likewise with PHI_Q (see `bend_hessian_entry`).
+PHI_P = NodeDof.PHI
+PHI_Q = DOFS_PER_NODE + NodeDof.PHI
+
+
+@kernel
+def bend_hessian_entry(i, j, phi):
+    """Whether (i, j) can be non-zero in the Hessian of the bending deformation of the end whose
+    angle is q_e[phi] (H[1] for PHI_P, H[2] for PHI_Q): its row or column. Adding the other
+    entries (exact zeros) would change nothing; the kernels skip them."""
+    return i == phi or j == phi
 
 
 @kernel
 def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
     """Fill e (3,), D (3, 6) and H (3, 6, 6) for one element of reference length l0 (m)."""
-    lx = xq - xp
-    ly = yq - yp
-    length = math.sqrt(lx * lx + ly * ly)
     sp, cp = math.sin(php), math.cos(php)
     sq, cq = math.sin(phq), math.cos(phq)
+    element_first_order(xq - xp, yq - yp, sp, cp, sq, cq, l0, e, D)
+    element_hessian(xq - xp, yq - yp, sp, cp, sq, cq, l0, e, D, H)
+
+
+@kernel
+def element_first_order(lx, ly, sp, cp, sq, cq, l0, e, D):
+    """Fill e (3,) and D (3, 6) of one element from l = x_q - x_p = (lx, ly) and the sines and
+    cosines of its end angles (the assembly takes them once per node)."""
+    length = math.sqrt(lx * lx + ly * ly)
     e2 = sp * lx - cp * ly
     e3 = -sq * lx + cq * ly
     ux, uy = lx / length, ly / length
@@ -65,6 +86,16 @@ def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
     D[0, 3] += ux
     D[0, 4] += uy
 
+
+@kernel
+def element_hessian(lx, ly, sp, cp, sq, cq, l0, e, D, H):
+    """Fill H (3, 6, 6) of one element, given e and D from element_first_order (same arguments)."""
+    length = math.sqrt(lx * lx + ly * ly)
+    e2, e3 = e[1], e[2]
+    ux, uy = lx / length, ly / length
+    c30 = 1.0 / (30.0 * l0)
+    g2 = (4.0 * e2 + e3) * c30
+    g3 = (e2 + 4.0 * e3) * c30
     H[:, :, :] = 0.0
     # e2 depends on phi_p and l; e3 on phi_q and l.
     H[1, 2, 2] = -e2
@@ -79,11 +110,12 @@ def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
     H[2, 5, 4] = H[2, 4, 5] = -sq
     for i in range(6):
         for j in range(6):
-            H[0, i, j] = (
-                c30 * (4.0 * D[1, i] * D[1, j] + D[1, i] * D[2, j] + D[2, i] * D[1, j] + 4.0 * D[2, i] * D[2, j])
-                + g2 * H[1, i, j]
-                + g3 * H[2, i, j]
-            )
+            h = c30 * (4.0 * D[1, i] * D[1, j] + D[1, i] * D[2, j] + D[2, i] * D[1, j] + 4.0 * D[2, i] * D[2, j])
+            if bend_hessian_entry(i, j, PHI_P):
+                h += g2 * H[1, i, j]
+            if bend_hessian_entry(i, j, PHI_Q):
+                h += g3 * H[2, i, j]
+            H[0, i, j] = h
     # Hessian of |l|: (I - u u^T)/|l| on the translations, with the signs of l = x_q - x_p.
     hxx = (1.0 - ux * ux) / length
     hxy = -ux * uy / length

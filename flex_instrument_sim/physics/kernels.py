@@ -9,12 +9,16 @@ with 5 sub- and 5 super-diagonals: the solve costs O(n) in the number of element
 
 from __future__ import annotations
 
+import math
 from enum import auto
 
 import numpy as np
 from .jit import kernel
 
-from .beam import DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, NodeDof, element_deformation
+from .beam import (
+    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, PHI_P, PHI_Q, NodeDof, bend_hessian_entry, element_first_order,
+    element_hessian,
+)
 from .contact import ContactRegion, friction_ratio, normal_force
 from .layout import Indices, pack_blocks
 from .tube import QUINTIC_COEFFS, closest_point_kernel
@@ -59,7 +63,8 @@ class TipType(Indices):
 
 class StepSetting(Indices):
     """Entries of the step-settings vector: time step (s), generalised-alpha coefficients,
-    residual tolerances (N, N m) and the drive position at the end of the step (m)."""
+    residual tolerances (N, N m), the drive position at the end of the step (m) and the drive
+    position of zero insertion (m)."""
 
     H = auto()
     ALPHA_M = auto()
@@ -69,13 +74,14 @@ class StepSetting(Indices):
     FORCE_TOL = auto()
     MOMENT_TOL = auto()
     DRIVE_X = auto()
+    DRIVE_ORIGIN = auto()
 
 
 N_STEP = len(StepSetting)
 
 
 class StateRow(Indices):
-    """Rows of the state arrays: coordinates, velocities, accelerations and the generalised-alpha
+    """Rows of a state block: coordinates, velocities, accelerations and the generalised-alpha
     pseudo-accelerations."""
 
     Q = auto()
@@ -84,11 +90,13 @@ class StateRow(Indices):
     ABAR = auto()
 
 
-class VectorRow(Indices):
-    """Rows of the vector workspace: the residual and the Newton update."""
+class DriveCode(Indices):
+    """The drive's mode as the kernels take it (a DriveMode): the step reaches a position, holds
+    a velocity or applies an axial force (the proximal x then free)."""
 
-    RESIDUAL = auto()
-    DELTA = auto()
+    POSITION = auto()
+    VELOCITY = auto()
+    FORCE = auto()
 
 
 class NodeOut(Indices):
@@ -121,6 +129,17 @@ class ContactWrt(Indices):
 
 N_CONTACT_WRT = len(ContactWrt)
 
+
+class NodeTrig(Indices):
+    """Columns of the per-node table of the sine and cosine of the node angle phi: taken once per
+    evaluation and shared by the two elements at the node."""
+
+    SIN = auto()
+    COS = auto()
+
+
+N_NODE_TRIG = len(NodeTrig)
+
 #: The proximal node (node 0, so its dofs come first) sits in the guide: y and phi are held at 0,
 #: and the drive sets x unless it applies a force.
 GUIDE_Y_DOF = NodeDof.Y
@@ -132,59 +151,127 @@ DRIVE_DOF = NodeDof.X
 #: width of its pivoting band storage.
 KL = KU = ELEMENT_DOFS - 1
 BAND_WIDTH = 2 * KL + KU + 1
+#: Entries right of the diagonal in a row of U (pivoting lets a row reach KL + KU columns).
+U_SPAN = KL + KU
 
 #: Shapes of the blocks of the flat scratch array: e, D = de/dq_e and H = d2e/dq_e2 of one element,
-#: its stiffness Ke and damping Ce, the nodal contact Jacobian and the Bezier quintic.
+#: the rows of S D (stress per unit of dq_e) and H v (the rates' dependence on q_e) of its Jacobian,
+#: and the Bezier quintic; and of the nodal contact Jacobian (one per node, in node_jac).
 _E_SHAPE = (N_DEFORMATIONS,)
-_D_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
+_D_SHAPE = _SD_SHAPE = _HV_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
 _H_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)
-_KE_SHAPE = _CE_SHAPE = (ELEMENT_DOFS, ELEMENT_DOFS)
 _JAC_SHAPE = (DOFS_PER_NODE, N_CONTACT_WRT)
 _QUINTIC_SHAPE = (QUINTIC_COEFFS,)
 SCRATCH = pack_blocks((
-    ("e", _E_SHAPE), ("D", _D_SHAPE), ("H", _H_SHAPE), ("Ke", _KE_SHAPE), ("Ce", _CE_SHAPE),
-    ("jac", _JAC_SHAPE), ("quintic", _QUINTIC_SHAPE),
+    ("e", _E_SHAPE), ("D", _D_SHAPE), ("H", _H_SHAPE), ("SD", _SD_SHAPE), ("Hv", _HV_SHAPE),
+    ("quintic", _QUINTIC_SHAPE),
 ))
 # Offsets as plain module integers for the kernels; each block ends where the next begins.
-_E, _D, _H, _KE, _CE, _JAC, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "H", "Ke", "Ce", "jac", "quintic"))
+_E, _D, _H, _SD, _HV, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "H", "SD", "Hv", "quintic"))
 SCRATCH_SIZE = SCRATCH.size
 
 
+#: Rows of the per-dof table: the state at t_n and the trial state at t_n + h (each a block of
+#: StateRow rows), the lumped mass, the support reactions (at the fixed dofs), the residual and
+#: the Newton update.
+N_STATE_ROWS = len(StateRow)
+DOF_ROWS = pack_blocks((
+    ("state", (N_STATE_ROWS,)), ("trial", (N_STATE_ROWS,)), ("mass", (1,)), ("reaction", (1,)),
+    ("residual", (1,)), ("delta", (1,)),
+))
+_STATE, _TRIAL, _MASS, _REACTION, _RESIDUAL, _DELTA = (
+    DOF_ROWS.offsets[name] for name in ("state", "trial", "mass", "reaction", "residual", "delta"))
+N_DOF_ROWS = DOF_ROWS.size
+
+
 class Workspace:
-    """Scratch arrays for one model, allocated once so that the kernels never allocate.
-    Few arrays on purpose: each argument of a compiled call costs dispatch time."""
+    """The arrays of one model that the kernels read and write, allocated once so that the
+    kernels never allocate. Few arrays on purpose: each argument of a compiled call costs
+    dispatch time.
+
+    dofs: the per-dof table (DOF_ROWS; its blocks by name below); band: the Jacobian;
+    node_out: the contact outputs per node (NodeOut); node_trig and node_jac: what
+    `assemble_residual` leaves per node for `add_jacobian` (sin and cos of phi, the contact
+    Jacobian)."""
 
     def __init__(self, n_dofs: int):
+        n_nodes = n_dofs // DOFS_PER_NODE
+        self.dofs = np.zeros((N_DOF_ROWS, n_dofs))
         self.band = np.zeros((n_dofs, BAND_WIDTH))
-        self.vectors = np.zeros((len(VectorRow), n_dofs))
         self.scratch = np.zeros(SCRATCH_SIZE)
-        self.node_out = np.zeros((n_dofs // DOFS_PER_NODE, N_NODE_OUT))
-        self.trial = np.zeros((len(StateRow), n_dofs))
+        self.node_out = np.zeros((n_nodes, N_NODE_OUT))
+        self.node_trig = np.zeros((n_nodes, N_NODE_TRIG))
+        self.node_jac = np.zeros((n_nodes, *_JAC_SHAPE))
+
+    @property
+    def state(self) -> np.ndarray:
+        """The state at t_n (StateRow x dofs), a view."""
+        return self.dofs[_STATE:_TRIAL]
+
+    @property
+    def trial(self) -> np.ndarray:
+        """The trial state of the last solve (StateRow x dofs), a view."""
+        return self.dofs[_TRIAL:_MASS]
+
+    @property
+    def mass(self) -> np.ndarray:
+        return self.dofs[_MASS]
+
+    @property
+    def reaction(self) -> np.ndarray:
+        return self.dofs[_REACTION]
 
     @property
     def residual(self) -> np.ndarray:
-        return self.vectors[VectorRow.RESIDUAL]
+        return self.dofs[_RESIDUAL]
 
 
 @kernel
-def _scratch_views(scratch):
+def scratch_views(scratch):
+    """The blocks of the scratch array as arrays of their shapes (e, D, H, SD, Hv, quintic): taken
+    once per solve and handed down, since every reshape is a call into numba's helpers."""
     return (
         scratch[_E:_D],
         scratch[_D:_H].reshape(_D_SHAPE),
-        scratch[_H:_KE].reshape(_H_SHAPE),
-        scratch[_KE:_CE].reshape(_KE_SHAPE),
-        scratch[_CE:_JAC].reshape(_CE_SHAPE),
-        scratch[_JAC:_QUINTIC].reshape(_JAC_SHAPE),
+        scratch[_H:_SD].reshape(_H_SHAPE),
+        scratch[_SD:_HV].reshape(_SD_SHAPE),
+        scratch[_HV:_QUINTIC].reshape(_HV_SHAPE),
         scratch[_QUINTIC:SCRATCH_SIZE],
     )
 
 
 @kernel
-def _element_at(q, base, l0, e, D, H):
-    """element_deformation of the element whose first node's dofs start at q[base]."""
-    p, r = base, base + DOFS_PER_NODE
-    element_deformation(q[p + NodeDof.X], q[p + NodeDof.Y], q[p + NodeDof.PHI],
-                        q[r + NodeDof.X], q[r + NodeDof.Y], q[r + NodeDof.PHI], l0, e, D, H)
+def _element_first_order(q, node_trig, el, l0, e, D):
+    """element_first_order of element el (nodes el and el + 1); returns l = (lx, ly) and the sines
+    and cosines of its end angles for element_hessian."""
+    p, r = DOFS_PER_NODE * el, DOFS_PER_NODE * (el + 1)
+    lx, ly = q[r + NodeDof.X] - q[p + NodeDof.X], q[r + NodeDof.Y] - q[p + NodeDof.Y]
+    sp, cp = node_trig[el, NodeTrig.SIN], node_trig[el, NodeTrig.COS]
+    sq, cq = node_trig[el + 1, NodeTrig.SIN], node_trig[el + 1, NodeTrig.COS]
+    element_first_order(lx, ly, sp, cp, sq, cq, l0, e, D)
+    return lx, ly, sp, cp, sq, cq
+
+
+@kernel
+def _node_trig(q, node_trig):
+    for node in range(node_trig.shape[0]):
+        phi = q[DOFS_PER_NODE * node + NodeDof.PHI]
+        node_trig[node, NodeTrig.SIN] = math.sin(phi)
+        node_trig[node, NodeTrig.COS] = math.cos(phi)
+
+
+@kernel
+def _element_stresses(v, base, e, D, s11, sb, damping):
+    """Stresses s = S (e + damping * de/dt) of the element whose dofs start at v[base]."""
+    r0 = r1 = r2 = 0.0
+    for j in range(ELEMENT_DOFS):
+        r0 += D[0, j] * v[base + j]
+        r1 += D[1, j] * v[base + j]
+        r2 += D[2, j] * v[base + j]
+    t0 = e[0] + damping * r0
+    t1 = e[1] + damping * r1
+    t2 = e[2] + damping * r2
+    return s11 * t0, sb * (4.0 * t1 - 2.0 * t2), sb * (-2.0 * t1 + 4.0 * t2)
 
 
 @kernel
@@ -252,71 +339,41 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
 
 
 @kernel
-def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, scratch, node_out):
+def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, scratch, node_out, node_trig, node_jac):
     """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and
     band += coef_k * d(residual)/dq + coef_c * d(residual)/dv."""
-    ws_e, ws_D, ws_H, Ke, Ce, jac, quintic = _scratch_views(scratch)
+    views = scratch_views(scratch)
+    assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_out, node_trig, node_jac)
+    add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig, node_jac)
+
+
+@kernel
+def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_out, node_trig, node_jac):
+    """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and the contact outputs node_out;
+    leaves in node_trig and node_jac what add_jacobian needs at the same (q, v). views: the
+    scratch_views of the scratch array."""
+    ws_e, ws_D, _, _, _, quintic = views
     n_nodes = q.shape[0] // DOFS_PER_NODE
     residual[:] = 0.0
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
+    _node_trig(q, node_trig)
     for el in range(n_nodes - 1):
         base = DOFS_PER_NODE * el
         l0e = l0[el]
-        _element_at(q, base, l0e, ws_e, ws_D, ws_H)
-        s11 = ea / l0e
-        sb = ei / (l0e * l0e * l0e)
-        # Deformation rates, then stresses s = S (e + damping * de/dt).
-        r0 = r1 = r2 = 0.0
-        for j in range(ELEMENT_DOFS):
-            r0 += ws_D[0, j] * v[base + j]
-            r1 += ws_D[1, j] * v[base + j]
-            r2 += ws_D[2, j] * v[base + j]
-        t0 = ws_e[0] + damping * r0
-        t1 = ws_e[1] + damping * r1
-        t2 = ws_e[2] + damping * r2
-        s0 = s11 * t0
-        s1 = sb * (4.0 * t1 - 2.0 * t2)
-        s2 = sb * (-2.0 * t1 + 4.0 * t2)
+        _element_first_order(q, node_trig, el, l0e, ws_e, ws_D)
+        s0, s1, s2 = _element_stresses(v, base, ws_e, ws_D, ea / l0e, ei / (l0e * l0e * l0e), damping)
         for i in range(ELEMENT_DOFS):
             residual[base + i] += ws_D[0, i] * s0 + ws_D[1, i] * s1 + ws_D[2, i] * s2
-        # Material stiffness D^T S D, geometric sum s_i H_i, and the damping term's dependence on q
-        # through de/dt = D(q) v: D^T S damping [H_k v]_k.
-        for i in range(ELEMENT_DOFS):
-            sd0 = s11 * ws_D[0, i]
-            sd1 = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
-            sd2 = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
-            for j in range(ELEMENT_DOFS):
-                dsd = sd0 * ws_D[0, j] + sd1 * ws_D[1, j] + sd2 * ws_D[2, j]
-                Ce[i, j] = damping * dsd
-                Ke[i, j] = dsd + s0 * ws_H[0, i, j] + s1 * ws_H[1, i, j] + s2 * ws_H[2, i, j]
-        if damping != 0.0:
-            for j in range(ELEMENT_DOFS):
-                h0 = h1 = h2 = 0.0
-                for k in range(ELEMENT_DOFS):
-                    h0 += ws_H[0, j, k] * v[base + k]
-                    h1 += ws_H[1, j, k] * v[base + k]
-                    h2 += ws_H[2, j, k] * v[base + k]
-                for i in range(ELEMENT_DOFS):
-                    sd0 = s11 * ws_D[0, i]
-                    sd1 = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
-                    sd2 = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
-                    Ke[i, j] += damping * (sd0 * h0 + sd1 * h1 + sd2 * h2)
-        for i in range(ELEMENT_DOFS):
-            for j in range(ELEMENT_DOFS):
-                _band_add(band, base + i, base + j, coef_k * Ke[i, j] + coef_c * Ce[i, j])
 
     for node in range(n_nodes):
         base = DOFS_PER_NODE * node
         x, y, phi = base + NodeDof.X, base + NodeDof.Y, base + NodeDof.PHI
         out = node_out[node]
-        node_contact(q[x], q[y], v[x], v[y], prm, seg_type, seg_par, quintic, jac, out)
+        node_contact(q[x], q[y], v[x], v[y], prm, seg_type, seg_par, quintic, node_jac[node], out)
         if out[NodeOut.FN] != 0.0:
             residual[x] -= out[NodeOut.FX]
             residual[y] -= out[NodeOut.FY]
             residual[phi] -= out[NodeOut.MZ]
-            for r in range(DOFS_PER_NODE):  # the rows of jac are the node's dofs
-                _band_add(band, base + r, x, -(coef_k * jac[r, ContactWrt.PX] + coef_c * jac[r, ContactWrt.VX]))
-                _band_add(band, base + r, y, -(coef_k * jac[r, ContactWrt.PY] + coef_c * jac[r, ContactWrt.VY]))
 
     tip = DOFS_PER_NODE * (n_nodes - 1)
     tip_x, tip_y, tip_phi = tip + NodeDof.X, tip + NodeDof.Y, tip + NodeDof.PHI
@@ -328,77 +385,176 @@ def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, s
     elif tip_type == TipType.SPRING:
         residual[tip_x] += prm[Param.TIP_K] * (q[tip_x] - prm[Param.TIP_X])
         residual[tip_y] += prm[Param.TIP_K] * (q[tip_y] - prm[Param.TIP_Y])
-        _band_add(band, tip_x, tip_x, coef_k * prm[Param.TIP_K])
-        _band_add(band, tip_y, tip_y, coef_k * prm[Param.TIP_K])
     residual[DRIVE_DOF] -= prm[Param.DRIVE_FORCE]
 
 
 @kernel
-def element_deformations(q, l0, scratch, out):
+def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig, node_jac):
+    """band += coef_k * d(residual)/dq + coef_c * d(residual)/dv at the (q, v) of the last
+    assemble_residual (whose node_out, node_trig and node_jac it reads)."""
+    ws_e, ws_D, ws_H, SD, Hv, _ = views
+    n_nodes = q.shape[0] // DOFS_PER_NODE
+    ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
+    for el in range(n_nodes - 1):
+        base = DOFS_PER_NODE * el
+        l0e = l0[el]
+        lx, ly, sp, cp, sq, cq = _element_first_order(q, node_trig, el, l0e, ws_e, ws_D)
+        element_hessian(lx, ly, sp, cp, sq, cq, l0e, ws_e, ws_D, ws_H)
+        s11 = ea / l0e
+        sb = ei / (l0e * l0e * l0e)
+        s0, s1, s2 = _element_stresses(v, base, ws_e, ws_D, s11, sb, damping)
+        for i in range(ELEMENT_DOFS):
+            SD[0, i] = s11 * ws_D[0, i]
+            SD[1, i] = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
+            SD[2, i] = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
+        if damping != 0.0:
+            for j in range(ELEMENT_DOFS):
+                h0 = h1 = h2 = 0.0
+                for k in range(ELEMENT_DOFS):
+                    h0 += ws_H[0, j, k] * v[base + k]
+                    if bend_hessian_entry(j, k, PHI_P):
+                        h1 += ws_H[1, j, k] * v[base + k]
+                    if bend_hessian_entry(j, k, PHI_Q):
+                        h2 += ws_H[2, j, k] * v[base + k]
+                Hv[0, j], Hv[1, j], Hv[2, j] = h0, h1, h2
+        # Stiffness: material D^T S D, geometric sum s_i H_i, and the damping term's dependence on
+        # q through de/dt = D(q) v: D^T S damping [H_k v]_k. Damping: damping D^T S D.
+        for i in range(ELEMENT_DOFS):
+            for j in range(ELEMENT_DOFS):
+                dsd = SD[0, i] * ws_D[0, j] + SD[1, i] * ws_D[1, j] + SD[2, i] * ws_D[2, j]
+                ke = dsd + s0 * ws_H[0, i, j]
+                if bend_hessian_entry(i, j, PHI_P):
+                    ke += s1 * ws_H[1, i, j]
+                if bend_hessian_entry(i, j, PHI_Q):
+                    ke += s2 * ws_H[2, i, j]
+                if damping != 0.0:
+                    ke += damping * (SD[0, i] * Hv[0, j] + SD[1, i] * Hv[1, j] + SD[2, i] * Hv[2, j])
+                _band_add(band, base + i, base + j, coef_k * ke + coef_c * (damping * dsd))
+
+    for node in range(n_nodes):
+        if node_out[node, NodeOut.FN] != 0.0:
+            base = DOFS_PER_NODE * node
+            x, y = base + NodeDof.X, base + NodeDof.Y
+            jac = node_jac[node]
+            for r in range(DOFS_PER_NODE):  # the rows of jac are the node's dofs
+                _band_add(band, base + r, x, -(coef_k * jac[r, ContactWrt.PX] + coef_c * jac[r, ContactWrt.VX]))
+                _band_add(band, base + r, y, -(coef_k * jac[r, ContactWrt.PY] + coef_c * jac[r, ContactWrt.VY]))
+
+    if int(prm[Param.TIP_TYPE]) == TipType.SPRING:
+        tip = DOFS_PER_NODE * (n_nodes - 1)
+        tip_x, tip_y = tip + NodeDof.X, tip + NodeDof.Y
+        _band_add(band, tip_x, tip_x, coef_k * prm[Param.TIP_K])
+        _band_add(band, tip_y, tip_y, coef_k * prm[Param.TIP_K])
+
+
+@kernel
+def element_deformations(q, l0, scratch, node_trig, out):
     """out[el] = (e1, e2, e3) (m) of every element at coordinates q."""
-    e, D, H, _, _, _, _ = _scratch_views(scratch)
+    e, D, _, _, _, _ = scratch_views(scratch)
+    _node_trig(q, node_trig)
     for el in range(l0.shape[0]):
-        _element_at(q, DOFS_PER_NODE * el, l0[el], e, D, H)
+        _element_first_order(q, node_trig, el, l0[el], e, D)
         for i in range(N_DEFORMATIONS):
             out[el, i] = e[i]
 
 
 @kernel
+def _pivot_row(band, k, rows):
+    """The row among k .. k + rows with the largest |A[i, k]| (the first of equals), and that value."""
+    pivot = k
+    big = abs(band[k, KL])
+    for d in range(1, rows + 1):
+        val = abs(band[k + d, KL - d])
+        if val > big:
+            big, pivot = val, k + d
+    return pivot, big
+
+
+@kernel
+def _swap_rows(band, rhs, k, pivot, cols):
+    """Swap rows k and pivot (> k) of A from column k to k + cols, and of rhs."""
+    row_k, row_p = band[k], band[pivot]
+    shift = k - pivot
+    for c in range(cols + 1):
+        tmp = row_k[KL + c]
+        row_k[KL + c] = row_p[KL + shift + c]
+        row_p[KL + shift + c] = tmp
+    tmp = rhs[k]
+    rhs[k] = rhs[pivot]
+    rhs[pivot] = tmp
+
+
+@kernel
+def _eliminate_below(band, rhs, k, rows, cols):
+    """Subtract multiples of row k (columns k + 1 .. k + cols) from the rows k + 1 .. k + rows."""
+    row_k = band[k]
+    diag = row_k[KL]
+    for d in range(1, rows + 1):
+        row = band[k + d]
+        factor = row[KL - d] / diag
+        if factor != 0.0:
+            for c in range(1, cols + 1):
+                row[KL - d + c] -= factor * row_k[KL + c]
+            rhs[k + d] -= factor * rhs[k]
+
+
+@kernel
 def band_solve(band, rhs, x):
     """Solve A x = rhs in place (band and rhs are destroyed) by Gaussian elimination with partial
-    pivoting inside the band; A[i, j] is stored at band[i, j - i + KL]. Returns False if singular."""
+    pivoting inside the band; A[i, j] is stored at band[i, j - i + KL]. Returns False if singular.
+
+    Away from the last rows every column has KL rows below it and the pivot row KL + KU entries
+    right of it: there the loops get constant counts (the compiler unrolls them); the last rows
+    take the same steps with the counts cut at the matrix edge."""
     n = rhs.shape[0]
-    width = KL + KU
     for k in range(n):
-        last_row = min(n - 1, k + KL)
-        pivot = k
-        big = abs(band[k, KL])
-        for i in range(k + 1, last_row + 1):
-            val = abs(band[i, k - i + KL])
-            if val > big:
-                big, pivot = val, i
-        if big == 0.0 or not np.isfinite(big):
-            return False
-        last_col = min(n - 1, k + width)
-        if pivot != k:
-            for j in range(k, last_col + 1):
-                tmp = band[k, j - k + KL]
-                band[k, j - k + KL] = band[pivot, j - pivot + KL]
-                band[pivot, j - pivot + KL] = tmp
-            tmp = rhs[k]
-            rhs[k] = rhs[pivot]
-            rhs[pivot] = tmp
-        diag = band[k, KL]
-        for i in range(k + 1, last_row + 1):
-            factor = band[i, k - i + KL] / diag
-            if factor != 0.0:
-                for j in range(k + 1, last_col + 1):
-                    band[i, j - i + KL] -= factor * band[k, j - k + KL]
-                rhs[i] -= factor * rhs[k]
+        if k + U_SPAN < n:
+            pivot, big = _pivot_row(band, k, KL)
+            if big == 0.0 or not np.isfinite(big):
+                return False
+            if pivot != k:
+                _swap_rows(band, rhs, k, pivot, U_SPAN)
+            _eliminate_below(band, rhs, k, KL, U_SPAN)
+        else:
+            rows, cols = min(n - 1 - k, KL), n - 1 - k
+            pivot, big = _pivot_row(band, k, rows)
+            if big == 0.0 or not np.isfinite(big):
+                return False
+            if pivot != k:
+                _swap_rows(band, rhs, k, pivot, cols)
+            _eliminate_below(band, rhs, k, rows, cols)
     for i in range(n - 1, -1, -1):
+        row = band[i]
         acc = rhs[i]
-        for j in range(i + 1, min(n - 1, i + width) + 1):
-            acc -= band[i, j - i + KL] * x[j]
-        x[i] = acc / band[i, KL]
+        if i + U_SPAN < n:
+            for c in range(1, U_SPAN + 1):
+                acc -= row[KL + c] * x[i + c]
+        else:
+            for c in range(1, n - i):
+                acc -= row[KL + c] * x[i + c]
+        x[i] = acc / row[KL]
     return True
 
 
 @kernel
-def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dynamic, max_iterations,
-                 reaction, vectors, band, scratch, node_out):
-    """Solve one step from `state` (rows Q, V, A, ABAR at t_n) into `trial` (at t_n + h).
+def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_iterations,
+                 band, scratch, node_out, node_trig, node_jac):
+    """Solve one step from the state (rows Q, V, A, ABAR at t_n) into the trial state (at t_n + h)
+    of the per-dof table dofs.
 
     dynamic: generalised-alpha in the Arnold-Bruls form, equilibrium M a + f(q, v) = 0 at t_{n+1},
     starting from the predictor q + h v + h^2 a / 2 with the guide's prescribed values (GUIDED_DOFS
     at 0, and x = step[StepSetting.DRIVE_X] if the drive holds x); otherwise static equilibrium
-    f(q, 0) = 0 from q.
+    f(q, 0) = 0 from q. fixed: the dofs held by the guide.
     Returns the number of Newton iterations, or -1 if it did not converge.
-    On success trial holds the new state, reaction the residual at the fixed dofs (the force the
-    supports apply), and node_out the contact forces at the new coordinates.
+    On success the trial rows hold the new state, the reaction row the residual at the fixed dofs
+    (the force the supports apply), and node_out the contact forces at the new coordinates.
     """
+    state, trial = dofs[_STATE:_TRIAL], dofs[_TRIAL:_MASS]
     q, v, a, abar = state[StateRow.Q], state[StateRow.V], state[StateRow.A], state[StateRow.ABAR]
     q_new, v_new, a_new, abar_new = trial[StateRow.Q], trial[StateRow.V], trial[StateRow.A], trial[StateRow.ABAR]
-    residual, delta = vectors[VectorRow.RESIDUAL], vectors[VectorRow.DELTA]
+    mass, reaction, residual, delta = dofs[_MASS], dofs[_REACTION], dofs[_RESIDUAL], dofs[_DELTA]
+    views = scratch_views(scratch)
     n = q.shape[0]
     h = step[StepSetting.H]
     alpha_m, alpha_f = step[StepSetting.ALPHA_M], step[StepSetting.ALPHA_F]
@@ -415,7 +571,8 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
             q_new[DRIVE_DOF] = step[StepSetting.DRIVE_X]
     else:
         c_acc = c_mass = c_damp = 0.0
-        q_new[:] = q
+        for i in range(n):
+            q_new[i] = q[i]
     # Largest translation per Newton update: half the contact transition, so that an iterate
     # cannot jump deep into the wall and back; increments below these are round-off.
     max_move = 0.5 * (prm[Param.WALL_B] - prm[Param.WALL_A])
@@ -431,18 +588,14 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
             v_new[:] = 0.0
             a_new[:] = 0.0
             abar_new[:] = 0.0
-        band[:, :] = 0.0
-        assemble(q_new, v_new, prm, l0, seg_type, seg_par, 1.0, c_damp, residual, band, scratch, node_out)
+        assemble_residual(q_new, v_new, prm, l0, seg_type, seg_par, residual, views, node_out, node_trig, node_jac)
         converged = True
         for i in range(n):
             residual[i] += mass[i] * a_new[i]
             if fixed[i]:
                 reaction[i] = residual[i]
                 residual[i] = 0.0
-                band[i, :] = 0.0
-                band[i, KL] = 1.0
             else:
-                band[i, KL] += c_mass * mass[i]
                 tol = step[StepSetting.MOMENT_TOL] if i % DOFS_PER_NODE == NodeDof.PHI else step[StepSetting.FORCE_TOL]
                 if not abs(residual[i]) <= tol:
                     converged = False
@@ -450,6 +603,15 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
             return iteration
         if iteration == max_iterations:
             return -1
+        # The Jacobian only when there is an update to solve for: not at the converged evaluation.
+        band[:, :] = 0.0
+        add_jacobian(q_new, v_new, prm, l0, 1.0, c_damp, band, views, node_out, node_trig, node_jac)
+        for i in range(n):
+            if fixed[i]:
+                band[i, :] = 0.0
+                band[i, KL] = 1.0
+            else:
+                band[i, KL] += c_mass * mass[i]
         for i in range(n):
             residual[i] = -residual[i]
         if not band_solve(band, residual, delta):
@@ -468,3 +630,40 @@ def newton_solve(trial, state, fixed, mass, prm, l0, seg_type, seg_par, step, dy
         # The solution is as good as round-off allows: accept it after one more evaluation.
         settled = largest_move <= tiny_move * (1.0 + abs(q_new[DRIVE_DOF])) and largest_turn <= tiny_turn
     return -1
+
+
+@kernel
+def dynamic_step(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+                 h, drive_x, max_iterations):
+    """One generalised-alpha step of h (s) to the drive position drive_x (m; used where the drive
+    holds x): newton_solve, then on success the trial state becomes the state. Returns the Newton
+    iterations, or -1 (the state unchanged)."""
+    step[StepSetting.H] = h
+    step[StepSetting.DRIVE_X] = drive_x
+    iterations = newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, True, max_iterations,
+                              band, scratch, node_out, node_trig, node_jac)
+    if iterations >= 0:
+        for r in range(N_STATE_ROWS):
+            for i in range(dofs.shape[1]):
+                dofs[_STATE + r, i] = dofs[_TRIAL + r, i]
+    return iterations
+
+
+@kernel
+def drive_step(dofs, fixed_by_code, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+               drive_code, drive_value, h, max_iterations):
+    """A whole step of h (s) under a drive setpoint: a DriveCode and its value (m, m/s or N). A
+    position (insertion) is reached at the end of the step, a velocity is held over it, a force
+    applied with x free; fixed_by_code[drive_code] are the dofs the guide holds. Sets the drive
+    force of prm, then dynamic_step: returns its Newton iterations or -1 (the state unchanged)."""
+    origin = step[StepSetting.DRIVE_ORIGIN]
+    start = dofs[_STATE + StateRow.Q, DRIVE_DOF] - origin
+    if drive_code == DriveCode.POSITION:
+        target = drive_value
+    elif drive_code == DriveCode.VELOCITY:
+        target = start + drive_value * h
+    else:
+        target = start
+    prm[Param.DRIVE_FORCE] = drive_value if drive_code == DriveCode.FORCE else 0.0
+    return dynamic_step(dofs, fixed_by_code[drive_code], prm, l0, seg_type, seg_par, step, band, scratch, node_out,
+                        node_trig, node_jac, h, origin + target, max_iterations)

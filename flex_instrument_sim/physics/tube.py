@@ -40,13 +40,23 @@ class LinePar(Indices):
 
 class ArcPar(Indices):
     """Packed parameters of an arc: centre (m), radius (m), angle of the radius to the start
-    point and swept angle (rad, > 0 turning left)."""
+    point and swept angle (rad, > 0 turning left); then, derived from those by `_arc_frame` at
+    u = 0 and u = 1, the end points (m) and unit tangents there, so that the closest-point
+    kernel need not recompute them for every point outside the arc's angular range."""
 
     CX = auto()
     CY = auto()
     RADIUS = auto()
     START = auto()
     SWEEP = auto()
+    P0X = auto()
+    P0Y = auto()
+    T0X = auto()
+    T0Y = auto()
+    P1X = auto()
+    P1Y = auto()
+    T1X = auto()
+    T1Y = auto()
 
 
 class BezierPar(Indices):
@@ -63,8 +73,20 @@ class BezierPar(Indices):
     P4Y = auto()
 
 
-#: Columns of the packed segment-parameter table: room for the longest layout.
-SEGMENT_PARAMS = max(len(LinePar), len(ArcPar), len(BezierPar))
+class SegmentBox(Indices):
+    """The last columns of every row of the packed segment table, after the segment's own
+    parameters: a box (m) that holds the segment (for a Bezier curve the box of its control
+    points, whose convex hull holds the curve)."""
+
+    X_MIN = auto()
+    X_MAX = auto()
+    Y_MIN = auto()
+    Y_MAX = auto()
+
+
+#: Columns of the packed segment-parameter table: room for the longest layout, then the box.
+_BOX = max(len(LinePar), len(ArcPar), len(BezierPar))
+SEGMENT_PARAMS = _BOX + len(SegmentBox)
 
 
 class _Foot(Indices):
@@ -79,6 +101,9 @@ class _Foot(Indices):
 #: Coefficients of the Bezier closest-point quintic (degree 5), and its sign-change search intervals.
 QUINTIC_COEFFS = 6
 _QUINTIC_SAMPLES = 32
+#: Margin of the closest-point kernel's distance bounds (`_cannot_be_closer`), relative to the size
+#: of the coordinates: far above their round-off (about 1e-16 of it), far below any clearance.
+_BOUND_MARGIN = 1e-12
 
 
 class TubeError(ValueError):
@@ -186,6 +211,8 @@ class Tube:
                 types[index] = SegmentKind.ARC
                 row[ArcPar.CX], row[ArcPar.CY] = centre
                 row[ArcPar.RADIUS], row[ArcPar.START], row[ArcPar.SWEEP] = segment.radius_m, start_angle, segment.angle_rad
+                row[ArcPar.P0X], row[ArcPar.P0Y], row[ArcPar.T0X], row[ArcPar.T0Y] = _arc_frame(row, 0.0)
+                row[ArcPar.P1X], row[ArcPar.P1Y], row[ArcPar.T1X], row[ArcPar.T1Y] = _arc_frame(row, 1.0)
                 position = centre + segment.radius_m * _rot(start_angle + segment.angle_rad)
                 heading += segment.angle_rad
             elif isinstance(segment, Bezier):
@@ -213,6 +240,8 @@ class Tube:
                 heading = math.atan2(end_tangent[1], end_tangent[0])
             else:
                 raise TubeError(f"tube segment {index}: unknown segment type {type(segment).__name__}")
+            row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.Y_MIN] = _segment_extremes(types[index], row).min(axis=0)
+            row[_BOX + SegmentBox.X_MAX], row[_BOX + SegmentBox.Y_MAX] = _segment_extremes(types[index], row).max(axis=0)
         return types, params
 
     def _build_arc_length_table(self, samples_per_segment: int = 2001):
@@ -286,7 +315,7 @@ class Tube:
         """Arc length (m) along the centre line of the closest point to each of (n, 2) points."""
         points = np.ascontiguousarray(points_m, dtype=float).reshape(-1, 2)
         found = np.empty((len(points), len(_Foot)))
-        _closest_parameters(points, self.segment_types, self.segment_params, found)
+        _closest_parameters(points, self.segment_types, self.segment_params, np.empty(QUINTIC_COEFFS), found)
         return self._arc_lengths(found[:, _Foot.SEGMENT].astype(np.int64), found[:, _Foot.U], found[:, _Foot.ALONG])
 
     def pose_at(self, arc_length_m: float) -> tuple[np.ndarray, float]:
@@ -319,6 +348,22 @@ class Tube:
         points = np.array([p for p, _ in poses])
         normals = np.array([_rot(h + 0.5 * math.pi) for _, h in poses])
         return points + offset_m * normals, points - offset_m * normals
+
+
+def _segment_extremes(kind: int, par: np.ndarray) -> np.ndarray:
+    """Points (n, 2) whose box holds the packed segment: a line's ends, a Bezier curve's control
+    points, an arc's ends and the points of its circle at the headings 0, 90, 180, 270 deg that it
+    passes."""
+    if kind == SegmentKind.LINE:
+        return np.array([_segment_point(kind, par, 0.0), _segment_point(kind, par, 1.0)])
+    if kind == SegmentKind.BEZIER:
+        return par[BezierPar.P1X : BezierPar.P4Y + 1].reshape(4, 2)
+    start, sweep = par[ArcPar.START], par[ArcPar.SWEEP]
+    low, high = min(start, start + sweep), max(start, start + sweep)
+    quarters = np.arange(math.ceil(low / (0.5 * math.pi)), math.floor(high / (0.5 * math.pi)) + 1) * 0.5 * math.pi
+    centre = np.array([par[ArcPar.CX], par[ArcPar.CY]])
+    points = [centre + par[ArcPar.RADIUS] * _rot(angle) for angle in [start, start + sweep, *quarters]]
+    return np.array(points)
 
 
 def _angle_between(u: np.ndarray, v: np.ndarray) -> float:
@@ -358,6 +403,16 @@ def _bezier_frame(par, u):
     ddy = 6.0 * (w * (p3y - 2.0 * p2y + p1y) + u * (p4y - 2.0 * p3y + p2y))
     speed = math.sqrt(dx * dx + dy * dy)
     return x, y, dx / speed, dy / speed, (dx * ddy - dy * ddx) / (speed * speed * speed)
+
+
+@kernel
+def _arc_frame(par, u):
+    """Point (m) and unit tangent (direction of travel) at parameter u of a packed arc."""
+    mx, my = par[ArcPar.CX], par[ArcPar.CY]
+    radius, start, sweep = par[ArcPar.RADIUS], par[ArcPar.START], par[ArcPar.SWEEP]
+    turn = 1.0 if sweep > 0.0 else -1.0
+    theta = start + u * sweep
+    return mx + radius * math.cos(theta), my + radius * math.sin(theta), -turn * math.sin(theta), turn * math.cos(theta)
 
 
 @kernel
@@ -431,6 +486,27 @@ def _bezier_closest_parameter(par, px, py, c):
 
 
 @kernel
+def _cannot_be_closer(kind, par, px, py, best_d2):
+    """True if no point the kernel can find on this arc or Bezier segment is nearer to (px, py)
+    than sqrt(best_d2), so that it cannot replace the closest point so far and its (costly)
+    search is skipped: by a lower bound on the distance (to the segment's box, and for an arc to
+    its circle), less a margin over round-off. Lines cost less than the test and are always
+    searched."""
+    if kind == SegmentKind.LINE:
+        return False
+    x_min, x_max = par[_BOX + SegmentBox.X_MIN], par[_BOX + SegmentBox.X_MAX]
+    y_min, y_max = par[_BOX + SegmentBox.Y_MIN], par[_BOX + SegmentBox.Y_MAX]
+    dx = max(x_min - px, 0.0, px - x_max)
+    dy = max(y_min - py, 0.0, py - y_max)
+    gap = math.sqrt(dx * dx + dy * dy)
+    if kind == SegmentKind.ARC:
+        mx, my = par[ArcPar.CX], par[ArcPar.CY]
+        gap = max(gap, abs(math.sqrt((px - mx) ** 2 + (py - my) ** 2) - par[ArcPar.RADIUS]))
+    gap -= _BOUND_MARGIN * (abs(x_min) + abs(x_max) + abs(y_min) + abs(y_max) + abs(px) + abs(py))
+    return gap > 0.0 and gap * gap >= best_d2
+
+
+@kernel
 def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     """(inside, cx, cy, tx, ty, curvature, segment, u) of the closest centre-line point to
     (px, py): segment index and parameter u in [0, 1] locate it (u < 0 or > 1 on the straight
@@ -452,6 +528,8 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     for i in range(seg_type.shape[0]):
         par = seg_par[i]
         kind = seg_type[i]
+        if _cannot_be_closer(kind, par, px, py, best_d2):
+            continue  # it would lose the comparison below
         if kind == SegmentKind.LINE:
             x0, y0, tx, ty, length = par[LinePar.X], par[LinePar.Y], par[LinePar.TX], par[LinePar.TY], par[LinePar.LENGTH]
             t = (px - x0) * tx + (py - y0) * ty
@@ -466,14 +544,13 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
             travelled = ((angle - start) * turn) % (2.0 * math.pi)
             if travelled <= abs(sweep):
                 u = travelled / abs(sweep)
+                cx, cy, tx, ty = _arc_frame(par, u)
+            elif (par[ArcPar.P0X] - px) ** 2 + (par[ArcPar.P0Y] - py) ** 2 <= (
+                    par[ArcPar.P1X] - px) ** 2 + (par[ArcPar.P1Y] - py) ** 2:
+                # Outside the arc's angular range: the nearer end (packed with the arc).
+                u, cx, cy, tx, ty = 0.0, par[ArcPar.P0X], par[ArcPar.P0Y], par[ArcPar.T0X], par[ArcPar.T0Y]
             else:
-                # Outside the arc's angular range: the nearer end.
-                ex0, ey0 = mx + radius * math.cos(start), my + radius * math.sin(start)
-                ex1, ey1 = mx + radius * math.cos(start + sweep), my + radius * math.sin(start + sweep)
-                u = 0.0 if (ex0 - px) ** 2 + (ey0 - py) ** 2 <= (ex1 - px) ** 2 + (ey1 - py) ** 2 else 1.0
-            theta = start + u * sweep
-            cx, cy = mx + radius * math.cos(theta), my + radius * math.sin(theta)
-            tx, ty = -turn * math.sin(theta), turn * math.cos(theta)
+                u, cx, cy, tx, ty = 1.0, par[ArcPar.P1X], par[ArcPar.P1Y], par[ArcPar.T1X], par[ArcPar.T1Y]
             kappa = turn / radius
         else:
             u = _bezier_closest_parameter(par, px, py, coeffs)
@@ -493,9 +570,9 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
 
 
 @kernel
-def _closest_parameters(points, seg_type, seg_par, out):
-    """out[i] = (segment, u, distance along the tangent) of the closest point to points[i]."""
-    coeffs = np.empty(QUINTIC_COEFFS)
+def _closest_parameters(points, seg_type, seg_par, coeffs, out):
+    """out[i] = (segment, u, distance along the tangent) of the closest point to points[i];
+    coeffs: scratch for the Bezier quintic (QUINTIC_COEFFS)."""
     for i in range(points.shape[0]):
         _, cx, cy, tx, ty, _, segment, u = closest_point_kernel(points[i, 0], points[i, 1], seg_type, seg_par, coeffs)
         out[i, _Foot.SEGMENT] = segment
