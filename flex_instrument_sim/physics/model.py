@@ -158,7 +158,6 @@ class InstrumentInTube:
         self.scheme = GeneralizedAlpha.from_spectral_radius(solver.spectral_radius)
         self._l0 = np.full(instrument.n_elements, instrument.element_length_m)
         self._ws = ws = K.Workspace(instrument.n_dofs)
-        self._state, self._mass, self._reaction = ws.state, ws.mass, ws.reaction  # views of ws.dofs
         self._mass[:] = instrument.lumped_mass()
         if tube is None:
             self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS))
@@ -249,6 +248,20 @@ class InstrumentInTube:
     def newton_iterations(self) -> int:
         """Newton iterations of the last step (all its substeps)."""
         return self._iterations
+
+    # Views of the workspace's per-dof table, taken when used: a view kept in an attribute would
+    # stop being one in a copy of the model (copy.deepcopy copies each array on its own).
+    @property
+    def _state(self) -> np.ndarray:
+        return self._ws.state
+
+    @property
+    def _mass(self) -> np.ndarray:
+        return self._ws.mass
+
+    @property
+    def _reaction(self) -> np.ndarray:
+        return self._ws.reaction
 
     @property
     def q(self) -> np.ndarray:

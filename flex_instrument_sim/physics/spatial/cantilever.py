@@ -48,13 +48,10 @@ def node_frames(orientations, frames):
 
 
 @kernel
-def assemble(positions, frames, l0, stiffness, residual, tangent):
+def assemble(positions, frames, l0, stiffness, residual, tangent, e, s, D, SD, H, f, K):
     """residual = internal force (N, N m; tube frame, node by node as SpatialDof) and tangent =
-    its exact derivative (dense, n_dofs x n_dofs) for nodes at positions (n, 3) with frames (n, 3, 3)."""
-    e, s = np.zeros(N_DEFORMATIONS), np.zeros(N_DEFORMATIONS)
-    D, SD = np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)), np.zeros((N_DEFORMATIONS, ELEMENT_DOFS))
-    H = np.zeros((N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS))
-    f, K = np.zeros(ELEMENT_DOFS), np.zeros((ELEMENT_DOFS, ELEMENT_DOFS))
+    its exact derivative (dense, n_dofs x n_dofs) for nodes at positions (n, 3) with frames
+    (n, 3, 3); e .. K are one element's scratch (element_scratch: kernels do not allocate)."""
     residual[:] = 0.0
     tangent[:, :] = 0.0
     for el in range(l0.shape[0]):
@@ -65,6 +62,13 @@ def assemble(positions, frames, l0, stiffness, residual, tangent):
             residual[base + i] += f[i]
             for j in range(ELEMENT_DOFS):
                 tangent[base + i, base + j] += K[i, j]
+
+
+def element_scratch() -> tuple[np.ndarray, ...]:
+    """The arrays element_force fills for one element: e, s, D, SD, H, f, K."""
+    return (np.zeros(N_DEFORMATIONS), np.zeros(N_DEFORMATIONS), np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)),
+            np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)), np.zeros((N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)),
+            np.zeros(ELEMENT_DOFS), np.zeros((ELEMENT_DOFS, ELEMENT_DOFS)))
 
 
 @kernel
@@ -95,6 +99,7 @@ class SpatialCantilever:
         self._frames = np.zeros((self.n_nodes, 3, 3))
         self._residual = np.zeros(self.n_dofs)
         self._tangent = np.zeros((self.n_dofs, self.n_dofs))
+        self._element_scratch = element_scratch()
         self._is_moment = np.arange(self.n_dofs) % DOFS_PER_NODE >= P_ROT
         self.reset()
 
@@ -125,7 +130,8 @@ class SpatialCantilever:
     def internal_force(self) -> tuple[np.ndarray, np.ndarray]:
         """(internal force (n_dofs,), its exact tangent (n_dofs, n_dofs)) at the current nodes."""
         node_frames(self.orientations, self._frames)
-        assemble(self.positions_m, self._frames, self._l0, self._stiffness, self._residual, self._tangent)
+        assemble(self.positions_m, self._frames, self._l0, self._stiffness, self._residual, self._tangent,
+                 *self._element_scratch)
         return self._residual, self._tangent
 
     def _newton(self, level: float) -> int:
