@@ -5,7 +5,8 @@ its own folder (timeseries.csv, the figures and summary.json, as `simulate` writ
 `dask_client` (an embedded LocalCluster, or a scheduler's address), or on a LocalCluster of its
 own. A case whose folder already holds its complete summary.json (the same case: scenario name,
 overrides, until_s) is not run again; a case that raises is an outcome with its error, and the
-others go on.
+others go on. Without a folder (out=None, as `identify` runs its evaluations) nothing is written
+and every case runs.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Any, Callable, Iterator, Mapping, Optional, Sequence
 
 from distributed import Client, LocalCluster, as_completed, get_worker
 
-from ..analysis.run_outputs import write_run
+from ..analysis.run_outputs import summarise, write_run
 from ..core.config import DEFAULT_SCENARIO, Scenario, load_scenario, value_text
 from ..core.simulation import TimeSeries, run_scenario
 from .errors import SweepError
@@ -107,7 +108,7 @@ def dask_client(scheduler: Optional[str] = None, workers: Optional[int] = None) 
 
 def run_cases(
     cases: Sequence[Case],
-    out: Path,
+    out: Optional[Path],
     client: Optional[Client] = None,
     *,
     scheduler: Optional[str] = None,
@@ -118,21 +119,22 @@ def run_cases(
 ) -> list[CaseOutcome]:
     """Run each case into out/<case_id>/ as a task on `client`; without one, on `dask_client(scheduler,
     workers)` (at most one worker per case to run), connected only if a case is left to run.
-    `out` must be at the same path on the workers (the same machine, or a shared file system).
-    With resume, a case whose folder holds its complete summary.json is not run again (its
-    outcome is skipped, with the worker and wall time stored there). keep_series: the outcomes of
-    the cases run carry their time series. progress(outcome) after each case, the skipped first.
-    Returns the outcomes in the order of cases."""
+    `out` must be at the same path on the workers (the same machine, or a shared file system);
+    out=None: no folders (each outcome's summary is summary.json's content, not written) and no
+    resuming. With resume, a case whose folder holds its complete summary.json is not run again
+    (its outcome is skipped, with the worker and wall time stored there). keep_series: the
+    outcomes of the cases run carry their time series. progress(outcome) after each case, the
+    skipped first. Returns the outcomes in the order of cases."""
     seen: set[str] = set()
     for case in cases:
         if case.case_id in seen:
             raise ValueError(f"case id {case.case_id!r} is given twice")
         seen.add(case.case_id)
-    out = Path(out).resolve()
+    out = None if out is None else Path(out).resolve()
     outcomes: dict[str, CaseOutcome] = {}
     pending: list[Case] = []
     for case in cases:
-        summary = _complete(case, out / case.case_id) if resume else None
+        summary = _complete(case, out / case.case_id) if resume and out is not None else None
         if summary is None:
             pending.append(case)
             continue
@@ -159,9 +161,9 @@ def _complete(case: Case, folder: Path) -> Optional[dict]:
     return summary if summary.get("case") == json.loads(json.dumps(case.record())) else None
 
 
-def _submit(client: Client, cases: Sequence[Case], out: Path, keep_series: bool,
+def _submit(client: Client, cases: Sequence[Case], out: Optional[Path], keep_series: bool,
             progress: Optional[Callable[[CaseOutcome], None]]) -> dict[str, CaseOutcome]:
-    futures = {client.submit(_run_case, case, str(out / case.case_id), keep_series,
+    futures = {client.submit(_run_case, case, None if out is None else str(out / case.case_id), keep_series,
                              key=f"case-{case.case_id}-{uuid.uuid4().hex[:8]}"): case for case in cases}
     outcomes: dict[str, CaseOutcome] = {}
     for future in as_completed(futures):
@@ -177,21 +179,23 @@ def _submit(client: Client, cases: Sequence[Case], out: Path, keep_series: bool,
     return outcomes
 
 
-def _run_case(case: Case, folder: str, keep_series: bool
+def _run_case(case: Case, folder: Optional[str], keep_series: bool
               ) -> tuple[str, float, Optional[dict], Optional[str], Optional[TimeSeries]]:
-    """On a worker: run the case into folder. (worker address, wall s, summary, error, series)."""
+    """On a worker: run the case into folder (None: nowhere). (worker address, wall s, summary,
+    error, series)."""
     worker = get_worker().address
     _load_kernels()
-    path = Path(folder)
-    (path / "summary.json").unlink(missing_ok=True)  # incomplete until this run has written it again
+    if folder is not None:  # incomplete until this run has written it again
+        (Path(folder) / "summary.json").unlink(missing_ok=True)
     started = time.perf_counter()
     wall: Optional[float] = None
     try:
         series = run_scenario(case.scenario, until_s=case.until_s)
         wall = time.perf_counter() - started
         simulated = float(series["time_s"][-1])
-        summary = write_run(case.scenario, series, path, {
-            "wall_time_s": wall, "real_time_factor": simulated / wall, "worker": worker, "case": case.record()})
+        extra = {"wall_time_s": wall, "real_time_factor": simulated / wall, "worker": worker, "case": case.record()}
+        summary = ({**summarise(case.scenario, series), **extra} if folder is None
+                   else write_run(case.scenario, series, Path(folder), extra))
     except Exception as error:  # StepFailure or anything else: an outcome, the other cases go on
         spent = time.perf_counter() - started if wall is None else wall
         return worker, spent, None, f"{type(error).__name__}: {error}", None

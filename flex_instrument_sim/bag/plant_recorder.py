@@ -13,7 +13,7 @@ import yaml
 from ..core.config import DEFAULT_SCENARIO, Scenario, load_scenario
 from ..core.plant import Plant
 from ..interface.table import Direction, OutputEncoder, Port, port, ports, ports_for
-from ..physics import DriveMode, InsertionProfile, StepOutput
+from ..physics import DriveMode, StepOutput
 from .reader import METADATA_NAME
 from .writer import BagWriter
 
@@ -60,23 +60,27 @@ class PlantRecorder:
         self.writer.close()
 
 
-def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1000.0) -> None:
-    """A recording as the plant writes it, made offline (no ROS): the paper's insertion on the
-    packaged default for `seconds` of simulated time, every output at rate_hz (Hz, physics at
-    1 kHz), one position command per output."""
-    scenario = load_scenario(DEFAULT_SCENARIO)
+def write_paper_recording(path: Path, seconds: float = 100.0, rate_hz: float = 1000.0,
+                          scenario: Optional[Scenario] = None) -> None:
+    """A recording as the plant writes it, made offline (no ROS): a scenario (default: the
+    packaged default, the paper's insertion) driven by its profile's positions for `seconds` of
+    simulated time, every output at rate_hz (Hz, physics at 1 kHz), one position command per
+    output. ValueError if the profile sets anything but a position."""
+    scenario = scenario or load_scenario(DEFAULT_SCENARIO)
     plant = Plant(scenario, 1e-3)
     recorder = PlantRecorder(str(path), scenario, 1000.0, rate_hz, "fast")
     every = max(1, round(1000.0 / rate_hz))
-    profile = InsertionProfile(1.0)
     position_cmd = port("position_cmd")
     try:
         recorder.outputs(plant.output())
         while plant.time_s < seconds - 1e-9:
             if plant.steps % every == 0:
-                target = profile.setpoint(plant.time_s).value
-                recorder.write(position_cmd, position_cmd.layout(0).encode([target]), plant.time_s)
-                plant.command(DriveMode.POSITION, target)
+                setpoint = scenario.drive.setpoint(plant.time_s)
+                if setpoint.mode is not DriveMode.POSITION:
+                    raise ValueError(f"{scenario.name}: its profile sets a {setpoint.mode.value} at {plant.time_s:g} s; "
+                                     "write_paper_recording commands positions only")
+                recorder.write(position_cmd, position_cmd.layout(0).encode([setpoint.value]), plant.time_s)
+                plant.command(DriveMode.POSITION, setpoint.value)
             plant.step()
             if plant.steps % every == 0:
                 recorder.outputs(plant.output())

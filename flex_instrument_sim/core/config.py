@@ -8,6 +8,7 @@ mappings are merged key by key, everything else is replaced.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -17,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
+import numpy as np
 import yaml
 
 from ..physics import (
@@ -37,6 +39,7 @@ from ..physics import (
     InstrumentInTube,
     Line,
     ProfileSequence,
+    SampledProfile,
     SineProfile,
     SolverSettings,
     TipSpring,
@@ -219,6 +222,20 @@ class Scenario:
     @property
     def duration_s(self) -> float:
         return self.drive.duration_s
+
+    def driven_by(self, profile: SampledProfile) -> "Scenario":
+        """This scenario with a sampled insertion as its whole drive input, starting at the first
+        sample (initial.insertion_m; the initial shape stays). `data` keeps the mapping it was
+        loaded from. ConfigError naming the first sample outside the insertion range."""
+        low, high = self.limits.min_insertion_m, self.limits.max_insertion_m
+        outside = np.flatnonzero((profile.insertion_m < low - 1e-9) | (profile.insertion_m > high + 1e-9))
+        if outside.size:
+            i = outside[0]
+            raise ConfigError(f"{self.source}: the sampled insertion reaches {profile.insertion_m[i]:g} m at "
+                              f"{profile.time_s[i]:g} s (sample {i}), outside the insertion range: allowed "
+                              f"[{low:g}, {high:g}] m (drive.min_insertion_m .. drive.max_insertion_m)")
+        initial = dataclasses.replace(self.initial, insertion_m=float(profile.insertion_m[0]))
+        return dataclasses.replace(self, drive=ProfileSequence((profile,)), initial=initial)
 
     def build_model(self) -> InstrumentInTube:
         return InstrumentInTube(

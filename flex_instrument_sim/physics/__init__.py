@@ -11,6 +11,7 @@ from .drive import (
     HoldProfile,
     InsertionProfile,
     ProfileSequence,
+    SampledProfile,
     SineProfile,
     TipSpring,
 )
@@ -22,6 +23,6 @@ __all__ = [
     "Arc", "Bezier", "ConstantForceProfile", "ConstantTipForce", "ConstantVelocityProfile",
     "ContactLaw", "DriveMode", "DriveSetpoint", "FrictionLaw", "FrictionModel", "HoldProfile",
     "InitialShape", "InitialState", "InsertionProfile", "Instrument", "InstrumentInTube", "Line",
-    "Material", "PAPER_MATERIALS", "ProfileSequence", "SineProfile", "SolverSettings",
+    "Material", "PAPER_MATERIALS", "ProfileSequence", "SampledProfile", "SineProfile", "SolverSettings",
     "StepFailure", "StepOutput", "TipSpring", "Tube", "TubeError", "WireSection",
 ]

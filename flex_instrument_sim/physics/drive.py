@@ -3,7 +3,8 @@
 The proximal node sits in a straight guide (y = 0, phi = 0). Its axial motion is set per step by a
 `DriveSetpoint`: a position (insertion, m, 0 = tip at the tube entrance), a velocity (m/s, held
 over the step) or an axial force (N, the node then moves freely along X).
-Profiles turn time into setpoints: the paper's insertion and sine inputs are built in.
+Profiles turn time into setpoints: the paper's insertion and sine inputs are built in, and a
+measured insertion can be replayed sample by sample (`SampledProfile`).
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol, Sequence, Union
+
+import numpy as np
 
 
 class DriveMode(str, Enum):
@@ -135,6 +138,43 @@ class ConstantForceProfile:
 
     def setpoint(self, time_s: float) -> DriveSetpoint:
         return DriveSetpoint.force(self.force_n)
+
+
+@dataclass(frozen=True, eq=False)
+class SampledProfile:
+    """A sampled insertion (a measured one, say): position setpoints (m) interpolated linearly
+    between the samples at time_s (s, from 0, increasing), the last one held after them. Not
+    chained (its positions are absolute); equal only to itself (it holds arrays)."""
+
+    time_s: np.ndarray
+    insertion_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        time_s = np.array(self.time_s, dtype=float)
+        insertion_m = np.array(self.insertion_m, dtype=float)
+        if time_s.ndim != 1 or time_s.shape != insertion_m.shape or len(time_s) < 2:
+            raise ValueError(f"a sampled profile needs two or more (time, insertion) samples of the same count, "
+                             f"got shapes {time_s.shape} and {insertion_m.shape}")
+        for name, values in (("time_s", time_s), ("insertion_m", insertion_m)):
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                raise ValueError(f"{name}[{bad[0]}] = {float(values[bad[0]])!r} is not a finite number")
+        if time_s[0] != 0.0:
+            raise ValueError(f"time_s[0] = {float(time_s[0])!r} must be 0: a profile's time starts at 0")
+        back = np.flatnonzero(np.diff(time_s) <= 0.0)
+        if back.size:
+            i = back[0] + 1
+            raise ValueError(f"time_s[{i}] = {float(time_s[i])!r} does not come after time_s[{i - 1}] = {float(time_s[i - 1])!r}")
+        time_s.flags.writeable = insertion_m.flags.writeable = False
+        object.__setattr__(self, "time_s", time_s)
+        object.__setattr__(self, "insertion_m", insertion_m)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1])
+
+    def setpoint(self, time_s: float) -> DriveSetpoint:
+        return DriveSetpoint.position(float(np.interp(time_s, self.time_s, self.insertion_m)))
 
 
 @dataclass(frozen=True)

@@ -5,18 +5,21 @@ from pathlib import Path
 import pytest
 
 from flex_instrument_sim.core.config import ConfigError, load_scenario, packaged_config_dir, parse_override
-from flex_instrument_sim.physics import FrictionModel
+from flex_instrument_sim.physics import FrictionModel, InitialShape
 from flex_instrument_sim.apps.study import PAPER_CASES
 
 
 def test_every_paper_case_is_packaged_and_loads():
     names = sorted(p.stem for p in packaged_config_dir().glob("*.yaml"))
-    assert names == sorted(PAPER_CASES)
-    for name in names:
+    assert names == sorted([*PAPER_CASES, "fine_arc_settled"])  # and the identification example's base
+    for name in PAPER_CASES:
         scenario = load_scenario(f"{name}.yaml")
         assert scenario.name == name
         assert scenario.instrument.n_elements == 10
         assert scenario.duration_s > 100.0  # 1 m at 10 mm/s, then the fine-manipulation phases
+    settled = load_scenario("fine_arc_settled")
+    assert settled.duration_s == 2.0 and settled.initial.insertion_m == 1.0
+    assert settled.initial.shape is InitialShape.CENTRE_LINE and settled.friction.kinetic_coefficient == 0.2
 
 
 def test_extends_merges_and_overrides():
