@@ -21,7 +21,7 @@ setup(
     python_requires=">=3.10",
     install_requires=[
         "numpy>=1.26,<3",
-        "scipy>=1.11,<2",
+        "scipy>=1.15,<2",  # differential_evolution(rng=...)
         "numba>=0.59,<1",
         "pyyaml>=6,<7",
         "matplotlib>=3.8,<4",

@@ -1,10 +1,12 @@
-"""The `flex-instrument-sim` command: offline simulation and the paper's study, the ROS 2 plant and
-driver, recording, replay, re-simulation and reports, and the benchmarks."""
+"""The `flex-instrument-sim` command: offline simulation, the paper's study, sweeps and
+identification, the ROS 2 plant and driver, recording, replay, re-simulation and reports, and the
+benchmarks."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -15,7 +17,7 @@ from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, p
 from ..physics import StepFailure
 from ..bag.reader import RecordingError
 from ..core.process import split_ros_args
-from .errors import SweepError
+from .errors import IdentifyError, SweepError
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -88,6 +90,46 @@ def run_sweep(args: argparse.Namespace) -> int:
               + "; ".join(f"{o.case.case_id}: {o.error}" for o in failed), file=sys.stderr)
         return 1
     return 0
+
+
+def run_identify(args: argparse.Namespace) -> int:
+    from .identify import SMOOTHING_S, FitSettings, prepare, run_fit, write_outputs
+    from .sweep import dask_client
+
+    started = time.perf_counter()
+    smoothing_s = SMOOTHING_S if args.smoothing is None else args.smoothing
+    fit = prepare(Path(args.measured), args.config, args.fit, args.bounds or (), smoothing_s)
+    budget = {"population_per_key": args.population, "generations": args.generations,
+              "local_evaluations": args.local_evaluations}
+    settings = FitSettings(**{name: value for name, value in budget.items() if value is not None})
+
+    printed: dict = {}  # stage -> the best point last printed in it
+
+    def progress(stage: str, count: int, best) -> None:
+        """A line when a stage starts or finds a better point."""
+        if args.quiet or (stage in printed and printed[stage] is best):
+            return
+        printed[stage] = best
+        found = "none ran yet" if best is None else f"best residual {best.residual:.4g} (" + ", ".join(
+            f"{key}={value:.6g}" for key, value in best.values.items()) + ")"
+        print(f"{stage}: {count} simulated in this batch; {found}", file=sys.stderr, flush=True)
+
+    with dask_client(args.scheduler, args.workers) as client:
+        identified = run_fit(fit, client, settings, progress)
+    out = Path(args.out)
+    written = write_outputs(fit, identified, out, time.perf_counter() - started)
+    print(f"residual {identified.best.residual:.4g} after {len(identified.evaluations)} simulations in "
+          f"{identified.wall_time_s:.1f} s on {identified.workers} workers; wrote {', '.join(p.name for p in written)} "
+          f"to {out}")
+    print(json.dumps(identified.best.values))
+    return 0
+
+
+def _seconds(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"{text} is not a duration in seconds (0 or more)")
+    return value
 
 
 def _positive(text: str) -> int:
@@ -224,6 +266,33 @@ def build_parser() -> argparse.ArgumentParser:
                        "(default: the CPU count, at most one per case to run)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(run=run_sweep)
+    ident = commands.add_parser("identify", help="fit config keys so that the base scenario, driven by a measured "
+                                "insertion, reproduces the measured drive force and tip travel (on Dask)")
+    ident.add_argument("measured", metavar="MEASURED", help="an MCAP recording (joint_states, tip/pose) or a CSV file "
+                       "(time_s, insertion_m, and drive_force_n and/or tip_travel_m; or simulate's timeseries.csv)")
+    ident.add_argument("--config", required=True, metavar="BASE", help="the base scenario (YAML or a packaged name); "
+                       "it should start the way the measured run did (initial.shape)")
+    ident.add_argument("--fit", required=True, nargs="+", metavar="KEY", help="dotted keys to fit, e.g. friction.mu "
+                       "contact.stiffness_n_m")
+    ident.add_argument("--bounds", nargs="+", metavar="KEY=LO,HI", help="bounds of a key (needed for a key without "
+                       "default bounds), e.g. friction.mu=0.1,0.6")
+    ident.add_argument("--out", required=True, help="output folder (identified.json, identified.yaml, "
+                       "evaluations.csv, measured_vs_fitted.png)")
+    where = ident.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler (tcp://HOST:PORT) instead "
+                       "of an embedded LocalCluster")
+    where.add_argument("--workers", type=_positive, metavar="N", help="worker processes of the embedded LocalCluster "
+                       "(default: the CPU count)")
+    ident.add_argument("--smoothing", type=_seconds, metavar="SECONDS", help="average the outputs over this window "
+                       "before comparing (default 0.05; 0: as they are)")
+    ident.add_argument("--population", type=_positive, metavar="N", help="differential evolution's population per "
+                       "key (default 8)")
+    ident.add_argument("--generations", type=_positive, metavar="N", help="differential evolution's generations "
+                       "after the first (default 3)")
+    ident.add_argument("--local-evaluations", type=_positive, metavar="N", help="simulations of the local stage "
+                       "(Nelder-Mead; default 40)")
+    ident.add_argument("--quiet", action="store_true", help="no progress lines")
+    ident.set_defaults(run=run_identify)
     plant = commands.add_parser("plant", help="run the ROS 2 plant node: "
                                 "flex-instrument-sim plant [--ros-args -p name:=value ...]")
     plant.set_defaults(run=run_plant)
@@ -276,7 +345,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args.ros_args = ros_args
     try:
         return args.run(args)
-    except (ConfigError, StepFailure, RecordingError, SweepError) as error:
+    except (ConfigError, StepFailure, RecordingError, SweepError, IdentifyError) as error:
         print(f"flex-instrument-sim: {error}", file=sys.stderr)
         return 2
 

@@ -5,3 +5,8 @@ that raise them so that `flex-instrument-sim` starts without importing Dask."""
 class SweepError(RuntimeError):
     """Cases that cannot be run: the scheduler cannot be reached, or (for a caller that needs them
     all, like the paper study) some of them failed; the message names which and why."""
+
+
+class IdentifyError(ValueError):
+    """An identification that cannot be set up: a key it cannot fit, bounds that are not a range,
+    a MEASURED without what it needs; the message names the key, the value or the file."""
