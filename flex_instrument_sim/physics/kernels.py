@@ -5,6 +5,10 @@ pack their data into these arrays once, by the layouts below (numba reads their 
 module-level offsets as compile-time constants). Degrees of freedom are ordered node by node
 (x0, y0, phi0, x1, ...), so one element couples six consecutive unknowns and the Jacobian is banded
 with 5 sub- and 5 super-diagonals: the solve costs O(n) in the number of elements.
+
+A step is one call from Python, `drive_step`: the drive's target, then `newton_solve`, which
+evaluates the residual (`assemble_residual`) and builds the Jacobian (`add_jacobian`) only when
+there is an update to solve for, so the evaluation that converges costs a residual alone.
 """
 
 from __future__ import annotations

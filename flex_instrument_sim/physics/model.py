@@ -1,7 +1,8 @@
 """The instrument in the tube: state, time stepping, static equilibrium and the outputs of a step.
 
 `InstrumentInTube` packs its typed parts into the flat arrays of `kernels.py` once, then each
-`step` is one compiled Newton solve (retried with halved substeps if it does not converge).
+`step` is one compiled call, `kernels.drive_step` (retried with halved substeps if it does not
+converge).
 Nodes are numbered from the proximal end (0) to the tip (n_elements); every output says so.
 """
 
