@@ -64,7 +64,9 @@ def test_every_output_topic_is_published_with_the_simulation_time_and_frame_tube
 
 
 def test_position_command_is_shaped_by_max_speed_and_held():
-    with plant_session({**FAST, "max_speed": 0.02, "max_accel": 1.0}) as session:
+    # realtime: in fast mode a loaded machine's subscriber falls behind the bursts and loses
+    # samples of the keep-last-10 history, which moves the arrival it sees.
+    with plant_session({"time_mode": "realtime", "max_speed": 0.02, "max_accel": 1.0}) as session:
         joints = session.client.subscribe("joint_states", JointState)
         joints.wait_for()
         session.command("insertion/position_cmd", Float64(data=0.01))
