@@ -252,6 +252,15 @@ def bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cluster_options(command: argparse.ArgumentParser, workers_default: str) -> None:
+    """--scheduler ADDRESS or --workers N: where the command's Dask tasks run."""
+    where = command.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler (tcp://HOST:PORT) instead "
+                       "of an embedded LocalCluster")
+    where.add_argument("--workers", type=_positive, metavar="N",
+                       help=f"worker processes of the embedded LocalCluster {workers_default}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flex-instrument-sim", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -277,11 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "sweep's name")
     sweep.add_argument("--out", required=True, help="output folder (results.csv, figures/, cases/<case_id>/); "
                        "a Dask cluster's workers must see it at the same path")
-    where = sweep.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler (tcp://HOST:PORT) instead "
-                       "of an embedded LocalCluster")
-    where.add_argument("--workers", type=_positive, metavar="N", help="worker processes of the embedded LocalCluster "
-                       "(default: the CPU count, at most one per case to run)")
+    _cluster_options(sweep, "(default: the CPU count, at most one per case to run)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(run=run_sweep)
     ident = commands.add_parser("identify", help="fit config keys so that the base scenario, driven by a measured "
@@ -296,11 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "default bounds), e.g. friction.mu=0.1,0.6")
     ident.add_argument("--out", required=True, help="output folder (identified.json, identified.yaml, "
                        "evaluations.csv, measured_vs_fitted.png)")
-    where = ident.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler (tcp://HOST:PORT) instead "
-                       "of an embedded LocalCluster")
-    where.add_argument("--workers", type=_positive, metavar="N", help="worker processes of the embedded LocalCluster "
-                       "(default: the CPU count)")
+    _cluster_options(ident, "(default: the CPU count)")
     ident.add_argument("--smoothing", type=_seconds, metavar="SECONDS", help="average the outputs over this window "
                        "before comparing (default 0.05; 0: as they are)")
     ident.add_argument("--population", type=_positive, metavar="N", help="differential evolution's population per "
