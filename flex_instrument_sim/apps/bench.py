@@ -232,7 +232,9 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
     with send times jittered by +-jitter of a period, t the wall time since the stream began, the
     plant publishing at publish_rate_hz (default command_rate_hz); lockstep: one command answering
     each joint_states (published at command_rate_hz), t its stamp, so the stream begins at the
-    plant's time 0 as an offline run does."""
+    plant's time 0 as an offline run does; with publish_rate_hz above command_rate_hz the plant
+    runs lockstep_outputs_per_command publish periods per command and the controller answers
+    the joint_states that end them)."""
     import random
 
     domain = fresh_domain_id()
@@ -240,9 +242,11 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
         config = Path(folder) / "streamed.yaml"
         config.write_text(scenario_yaml)
         lockstep = time_mode == "lockstep"
-        publish_rate_hz = command_rate_hz if lockstep or publish_rate_hz is None else publish_rate_hz
+        publish_rate_hz = command_rate_hz if publish_rate_hz is None else publish_rate_hz
+        outputs_per_command = round(publish_rate_hz / command_rate_hz)
         plant = SubprocessPlant({"time_mode": time_mode, "publish_rate": publish_rate_hz, "config": str(config),
-                                 "lockstep_timeout": 30.0}, domain)
+                                 "lockstep_timeout": 30.0, "lockstep_outputs_per_command": outputs_per_command},
+                                domain)
         client = RosClient(domain)
         stop = threading.Event()
         streamer = None
@@ -259,11 +263,15 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
                     break
                 except HarnessTimeout:
                     continue
-            start_s = 0.0 if lockstep else time_of(joints.wait_for(timeout_s=10.0).header.stamp)
+            # realtime: the stream's time 0 is the plant's time of the latest output when it begins
+            start_s = 0.0 if lockstep else time_of(joints.wait_for(after=len(joints), timeout_s=10.0).header.stamp)
             if lockstep:
-                client.node.create_subscription(
-                    JointState, client.name(port("joint_states").topic),
-                    lambda m: command.publish(Float64(data=target_m(time_of(m.header.stamp)))), 10)
+                def answer(message: JointState) -> None:
+                    stamp_s = time_of(message.header.stamp)
+                    if round(stamp_s * publish_rate_hz) % outputs_per_command == 0:
+                        command.publish(Float64(data=target_m(stamp_s)))
+
+                client.node.create_subscription(JointState, client.name(port("joint_states").topic), answer, 10)
             else:
                 rng = random.Random(seed)
 
@@ -361,11 +369,7 @@ def streamed_sine(time_mode: str) -> SineResult:
     scenario = load_scenario("fine_bezier_mu05", SINE_OVERRIDES)
     series = run_scenario(scenario)
     offline_backlash_m = summarise(scenario, series)["backlash_m"]
-    # The offline peak at the instants a lockstep plant publishes (100 Hz; realtime: every step):
-    # a stick-slip spike between them reaches neither the controller nor this comparison.
-    every = 10 if time_mode == "lockstep" else 1
-    published = np.abs(series["time_s"] * 1000.0 / every - np.round(series["time_s"] * 1000.0 / every)) < 1e-6
-    offline_peak_n = peak(series["drive_force_x_n"][published & (series["time_s"] >= SINE_START_S)])
+    offline_peak_n = peak(series["drive_force_x_n"][series["time_s"] >= SINE_START_S])
     scenario_yaml = yaml.safe_dump({"extends": "fine_bezier_mu05.yaml", "name": "streamed_sine", **SINE_OVERRIDES})
     run = stream_positions(scenario_yaml, time_mode, 100.0, lambda t: scenario.drive.setpoint(t).value,
                            scenario.duration_s, publish_rate_hz=1000.0)

@@ -89,6 +89,7 @@ class PlantLoop:
         self.marker_period_s = 1.0
         self.lockstep_timeout_s = 1.0
         self.lockstep_timeouts = 0
+        self.lockstep_outputs_per_command = 1
         self.spin_wait = node.settings.spin_wait
         self._pacer = RealtimePacer(plant.time_step_s)
         self._stats = LoopStatistics()
@@ -196,8 +197,8 @@ class PlantLoop:
 
     def _lockstep_period(self) -> None:
         """Wait until a command arrives after the last outputs were published, or lockstep_timeout_s
-        passes (counted; the last command is kept), then simulate one publish period, which ends by
-        publishing its outputs."""
+        passes (counted; the last command is kept), then simulate lockstep_outputs_per_command
+        publish periods, each ending by publishing its outputs."""
         deadline = time.monotonic() + self.lockstep_timeout_s
         while not self._take_commands():
             now = time.monotonic()
@@ -208,7 +209,7 @@ class PlantLoop:
                 break
             self._serve(now)
             os.sched_yield()
-        for _ in range(self.publish_every):
+        for _ in range(self.publish_every * self.lockstep_outputs_per_command):
             if self._stop.is_set() or self.paused or self.plant.fault is not None:
                 return
             self._step_once()

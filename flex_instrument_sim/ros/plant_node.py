@@ -97,6 +97,8 @@ PARAMETERS = (
                   3600.0, True),
     ParameterSpec("lockstep_timeout", 1.0, "wall s, lockstep mode: how long a publish period waits for a command "
                   "before going on with the last one", 0.001, 3600.0, True),
+    ParameterSpec("lockstep_outputs_per_command", 1, "lockstep mode: publish periods simulated after each command "
+                  "(a controller slower than the outputs answers every n-th); fixed at start"),
     ParameterSpec("max_speed", None, "m/s, drive speed limit (default from the config)", 1e-6, 10.0, True),
     ParameterSpec("max_accel", None, "m/s^2, drive acceleration limit (default from the config)", 1e-6, 1000.0, True),
 )
@@ -121,6 +123,7 @@ class PlantNode(Node):
                                      self.get_parameter("max_speed").value, self.get_parameter("max_accel").value,
                                      self.ports)
         self.loop = PlantLoop(self, plant, recorder)
+        self.loop.lockstep_outputs_per_command = self._outputs_per_command()
         self._make_interfaces()
         self._apply_parameters([self.get_parameter(name) for name in RUNTIME_PARAMETERS])
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -152,6 +155,12 @@ class PlantNode(Node):
         return StartSettings(self.get_parameter("config").value, time_mode,
                              float(self.get_parameter("physics_rate").value), self.get_parameter("record_path").value,
                              bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data")
+
+    def _outputs_per_command(self) -> int:
+        value = self.get_parameter("lockstep_outputs_per_command").value
+        if not isinstance(value, int) or value < 1:
+            raise ConfigError(f"parameter lockstep_outputs_per_command = {value!r} is not a whole number >= 1")
+        return value
 
     def _declare_limit_parameters(self) -> None:
         """max_speed and max_accel, whose defaults are the config's drive limits."""

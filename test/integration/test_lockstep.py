@@ -2,6 +2,7 @@
 outputs (or after lockstep_timeout), so a closed loop runs as fast as both sides can and two runs
 are identical bit for bit."""
 
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -9,6 +10,7 @@ from std_msgs.msg import Float64
 
 from flex_instrument_sim.bag.reader import open_recording
 from flex_instrument_sim.bag.resim import resimulate
+from flex_instrument_sim.core.config import ConfigError
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.testing import plant_session
 
@@ -82,3 +84,33 @@ def test_resim_of_a_closed_loop_lockstep_recording_gives_its_outputs_bit_for_bit
         times, payloads = source.payloads(topic)
         resim_times, resim_payloads = resimulated.payloads(topic)
         assert list(resim_times) == list(times) and resim_payloads == payloads, topic
+
+
+def test_a_controller_slower_than_the_outputs_answers_every_nth_and_the_plant_waits_for_it():
+    """publish_rate 1 kHz, lockstep_outputs_per_command 10: ten outputs 1 ms apart per command,
+    so a 100 Hz controller sees every step; no period goes on without its command."""
+    with plant_session({**LOCKSTEP, "publish_rate": 1000.0, "lockstep_outputs_per_command": 10,
+                        "lockstep_timeout": 30.0}) as session:
+        client = session.client
+        joints = client.subscribe("joint_states", JointState)
+        command = client.publisher("insertion/velocity_cmd", Float64)
+        answered = []
+
+        def answer(message: JointState) -> None:
+            if round(time_of(message.header.stamp) * 1000.0) % 10 == 0:
+                answered.append(time_of(message.header.stamp))
+                command.publish(Float64(data=0.01))
+
+        client.node.create_subscription(JointState, "joint_states", answer, 10)
+        session.command("insertion/velocity_cmd", Float64(data=0.01))
+        joints.wait_for(lambda m: time_of(m.header.stamp) >= 0.3, timeout_s=60.0)
+        assert session.node.loop.lockstep_timeouts == 0
+    times = [time_of(m.header.stamp) for m in joints.messages if time_of(m.header.stamp) <= 0.3]
+    assert all(abs(b - a - 0.001) < 1e-9 for a, b in zip(times, times[1:]))
+    assert len(answered) >= 30 and all(abs(t * 100.0 - round(t * 100.0)) < 1e-6 for t in answered)
+
+
+def test_lockstep_outputs_per_command_below_one_is_refused_by_name():
+    with pytest.raises(ConfigError, match="lockstep_outputs_per_command = 0"):
+        with plant_session({**LOCKSTEP, "lockstep_outputs_per_command": 0}):
+            pass

@@ -38,10 +38,11 @@ def test_a_streamed_ramp_in_realtime_pushes_with_the_bending_force(command_rate_
     assert result.ripple_n < 4 * RIPPLE_LIMIT_N
 
 
-def test_the_fine_sine_streamed_at_100_hz_in_lockstep_gives_the_offline_backlash():
-    """Backlash within 5 % of offline simulation. The peak drive force is compared at the 100 Hz
-    instants the plant publishes, where a stick-slip spike is caught or missed by a few
-    milliseconds of the drive's lag: within 10 %."""
+def test_the_fine_sine_streamed_at_100_hz_in_lockstep_gives_the_offline_backlash_and_peak_force():
+    """Backlash and peak drive force within 5 % of offline simulation (2.945 mm, 0.271 N). The plant
+    publishes every step (lockstep_outputs_per_command 10, the controller answering every tenth
+    joint_states), so that the stick-slip spikes between the 100 Hz commands are seen, as offline."""
     result = streamed_sine("lockstep")
+    assert result.offline_backlash_m == pytest.approx(2.945e-3, rel=0.01)
     assert result.backlash_m == pytest.approx(result.offline_backlash_m, rel=0.05)
-    assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.10)
+    assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.05)
