@@ -13,19 +13,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import auto
-from typing import Sequence, Union
+from typing import Sequence
 
 import numpy as np
+from .bezier import QUINTIC_COEFFS, cubic, nearest_parameter
 from .jit import kernel
 from .layout import Indices
-
-
-class SegmentKind(Indices):
-    """Segment type codes in the packed arrays."""
-
-    LINE = auto()
-    ARC = auto()
-    BEZIER = auto()
+from .chain import CentreLine, ClosestPoint3d
+from .segments import Arc, Bezier, Helix, Line, Segment, SegmentKind, TubeError, planar_violation, segment_name
 
 
 class LinePar(Indices):
@@ -98,41 +93,9 @@ class _Foot(Indices):
     ALONG = auto()
 
 
-#: Coefficients of the Bezier closest-point quintic (degree 5), and its sign-change search intervals.
-QUINTIC_COEFFS = 6
-_QUINTIC_SAMPLES = 32
 #: Margin of the closest-point kernel's distance bounds (`_cannot_be_closer`), relative to the size
 #: of the coordinates: far above their round-off (about 1e-16 of it), far below any clearance.
 _BOUND_MARGIN = 1e-12
-
-
-class TubeError(ValueError):
-    """A tube that cannot be used: the message names the segment and the broken condition."""
-
-
-@dataclass(frozen=True)
-class Line:
-    """A straight segment of the given length (m)."""
-
-    length_m: float
-
-
-@dataclass(frozen=True)
-class Arc:
-    """A circular arc of the given radius (m); angle_rad > 0 turns left (toward +Y), < 0 right."""
-
-    radius_m: float
-    angle_rad: float
-
-
-@dataclass(frozen=True)
-class Bezier:
-    """A cubic Bezier curve with control points P1..P4 (each (x, y) in m, tube frame), Eq. 5."""
-
-    control_points_m: tuple[tuple[float, float], ...]
-
-
-Segment = Union[Line, Arc, Bezier]
 
 
 @dataclass(frozen=True)
@@ -162,8 +125,14 @@ def _rot(angle_rad: float) -> np.ndarray:
 class Tube:
     """A validated centre line with the clearance offsets a < b (m) of MODEL.md §4.
 
-    Raises TubeError, naming the segment, if the chain is not tangent-continuous or if a radius of
-    curvature is not larger than the outer offset b (the closest point would not be unique).
+    Raises TubeError, naming the segment, if the chain is not tangent-continuous, if a radius of
+    curvature is not larger than the outer offset b (the closest point would not be unique) or if
+    a helix's turns are closer than the outer diameter 2 b (its channel would overlap itself).
+
+    Every tube has the 3-D centre line of the spatial model (`segment_types_3d`,
+    `segment_params_3d`, the `*_3d` queries; `chain`). A planar one (`planar`: all of it in
+    z = 0, see `segments.planar_violation`) also has the planar packing and queries of the planar
+    model, unchanged; for any other they raise the TubeError of `require_planar`.
     """
 
     def __init__(self, segments: Sequence[Segment], inner_offset_m: float, outer_offset_m: float):
@@ -176,24 +145,47 @@ class Tube:
         self.segments = tuple(segments)
         self.inner_offset_m = float(inner_offset_m)
         self.outer_offset_m = float(outer_offset_m)
-        self.segment_types, self.segment_params = self._pack()
-        self._arc_table = self._build_arc_length_table()
-        self.length_m = float(self._arc_table[0][-1])
+        self.chain = CentreLine(self.segments)
+        self.segment_types_3d, self.segment_params_3d = self.chain.segment_types, self.chain.segment_params
+        self._not_planar = next((f"{segment_name(i, seg)}: {why}" for i, seg in enumerate(self.segments)
+                                 if (why := planar_violation(seg))), "")
+        self.planar = not self._not_planar
+        if self.planar:
+            self._segment_types, self._segment_params = self._pack()
+            self._arc_table = self._build_arc_length_table()
+            self.length_m = float(self._arc_table[0][-1])
+        else:
+            self.length_m = self.chain.length_m
         self.min_radius_of_curvature_m = self._check_curvature()
+
+    def require_planar(self) -> None:
+        """TubeError naming the first segment that leaves the XY plane, if one does."""
+        if self._not_planar:
+            raise TubeError(f"{self._not_planar}: the planar model needs a centre line in the XY plane (z = 0)")
+
+    @property
+    def segment_types(self) -> np.ndarray:
+        """Segment type codes of the planar packing (int64, (n,))."""
+        self.require_planar()
+        return self._segment_types
+
+    @property
+    def segment_params(self) -> np.ndarray:
+        """The planar packed segment table (n, SEGMENT_PARAMS)."""
+        self.require_planar()
+        return self._segment_params
 
     # -- construction ------------------------------------------------------------------------
 
     def _pack(self) -> tuple[np.ndarray, np.ndarray]:
+        """The planar packing (the chain was validated by `CentreLine`)."""
         types = np.empty(len(self.segments), dtype=np.int64)
         params = np.zeros((len(self.segments), SEGMENT_PARAMS))
         position = np.zeros(2)
         heading = 0.0
         for index, segment in enumerate(self.segments):
-            name = f"tube segment {index} ({type(segment).__name__.lower()})"
             row = params[index]
             if isinstance(segment, Line):
-                if not segment.length_m > 0.0:
-                    raise TubeError(f"{name}: length_m must be > 0, got {segment.length_m}")
                 direction = _rot(heading)
                 types[index] = SegmentKind.LINE
                 row[LinePar.X], row[LinePar.Y] = position
@@ -201,10 +193,6 @@ class Tube:
                 row[LinePar.LENGTH] = segment.length_m
                 position = position + segment.length_m * direction
             elif isinstance(segment, Arc):
-                if not segment.radius_m > 0.0:
-                    raise TubeError(f"{name}: radius_m must be > 0, got {segment.radius_m}")
-                if not 0.0 < abs(segment.angle_rad) < 2.0 * math.pi:
-                    raise TubeError(f"{name}: angle must be non-zero and less than a full turn, got {segment.angle_rad} rad")
                 turn = math.copysign(1.0, segment.angle_rad)
                 centre = position + turn * segment.radius_m * _rot(heading + 0.5 * math.pi)
                 start_angle = math.atan2(position[1] - centre[1], position[0] - centre[0])
@@ -215,31 +203,13 @@ class Tube:
                 row[ArcPar.P1X], row[ArcPar.P1Y], row[ArcPar.T1X], row[ArcPar.T1Y] = _arc_frame(row, 1.0)
                 position = centre + segment.radius_m * _rot(start_angle + segment.angle_rad)
                 heading += segment.angle_rad
-            elif isinstance(segment, Bezier):
-                points = np.asarray(segment.control_points_m, dtype=float)
-                if points.shape != (4, 2):
-                    raise TubeError(f"{name}: needs four control points (x, y), got shape {points.shape}")
-                gap = float(np.linalg.norm(points[0] - position))
-                if gap > 1e-9:
-                    raise TubeError(
-                        f"{name}: P1 = {points[0].tolist()} must be the end of the previous segment "
-                        f"{position.tolist()} (gap {gap:.3g} m)"
-                    )
-                start_tangent, end_tangent = points[1] - points[0], points[3] - points[2]
-                if np.linalg.norm(start_tangent) < 1e-9 or np.linalg.norm(end_tangent) < 1e-9:
-                    raise TubeError(f"{name}: P2 must differ from P1 and P3 from P4 (the end tangents)")
-                kink = _angle_between(start_tangent, _rot(heading))
-                if kink > 1e-6:
-                    raise TubeError(
-                        f"{name}: not tangent-continuous, P2 - P1 turns {math.degrees(kink):.4g} deg "
-                        f"from the incoming tangent (heading {math.degrees(heading):.4g} deg)"
-                    )
+            else:
+                points = np.array([p[:2] for p in segment.control_points_m], dtype=float)
+                end_tangent = points[3] - points[2]
                 types[index] = SegmentKind.BEZIER
                 row[BezierPar.P1X : BezierPar.P4Y + 1] = points.ravel()
                 position = points[3].copy()
                 heading = math.atan2(end_tangent[1], end_tangent[0])
-            else:
-                raise TubeError(f"tube segment {index}: unknown segment type {type(segment).__name__}")
             row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.Y_MIN] = _segment_extremes(types[index], row).min(axis=0)
             row[_BOX + SegmentBox.X_MAX], row[_BOX + SegmentBox.Y_MAX] = _segment_extremes(types[index], row).max(axis=0)
         return types, params
@@ -262,19 +232,17 @@ class Tube:
     def _check_curvature(self) -> float:
         smallest = math.inf
         for index, segment in enumerate(self.segments):
-            if isinstance(segment, Line):
-                continue
-            if isinstance(segment, Arc):
-                radius = segment.radius_m
-            else:
-                kappa = max(abs(_bezier_frame(self.segment_params[index], u)[4]) for u in np.linspace(0, 1, 2001))
-                radius = math.inf if kappa == 0.0 else 1.0 / kappa
+            kappa = self.chain.max_curvature_1_m(index)
+            radius = math.inf if kappa == 0.0 else 1.0 / kappa
             if radius <= self.outer_offset_m:
                 raise TubeError(
-                    f"tube segment {index} ({type(segment).__name__.lower()}): minimum radius of curvature "
+                    f"{segment_name(index, segment)}: minimum radius of curvature "
                     f"{radius:.4g} m is not larger than the outer offset b = {self.outer_offset_m:.4g} m, "
                     "so the closest point on the centre line would not be unique"
                 )
+            if isinstance(segment, Helix) and not abs(segment.pitch_m) > 2.0 * self.outer_offset_m:
+                raise TubeError(f"{segment_name(index, segment)}: pitch_m = {segment.pitch_m:g} must exceed the outer "
+                                f"diameter 2 b = {2.0 * self.outer_offset_m:.4g} m, or its turns overlap")
             smallest = min(smallest, radius)
         return smallest
 
@@ -350,6 +318,26 @@ class Tube:
         return points + offset_m * normals, points - offset_m * normals
 
 
+    # -- 3-D queries (any tube; `chain.CentreLine`) -------------------------------------------------
+
+    def closest_point_3d(self, point_m: Sequence[float]) -> ClosestPoint3d:
+        """The closest point of the 3-D centre line to a point (x, y, z) in the tube frame (m)."""
+        return self.chain.closest_point(point_m)
+
+    def arc_lengths_3d(self, points_m: np.ndarray) -> np.ndarray:
+        """Arc length (m) along the 3-D centre line of the closest point to each of (n, 3) points."""
+        return self.chain.arc_lengths(points_m)
+
+    def pose_at_3d(self, arc_length_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Point (m, (3,)) and carried frame (3, 3), columns tangent, normal, binormal, at a distance
+        along the centre line (extended straight before the entrance and beyond the exit)."""
+        return self.chain.pose_at(arc_length_m)
+
+    def centre_line_3d(self, spacing_m: float = 1e-3) -> np.ndarray:
+        """Points (n, 3) along the 3-D centre line, for plots and markers."""
+        return self.chain.points(spacing_m)
+
+
 def _segment_extremes(kind: int, par: np.ndarray) -> np.ndarray:
     """Points (n, 2) whose box holds the packed segment: a line's ends, a Bezier curve's control
     points, an arc's ends and the points of its circle at the headings 0, 90, 180, 270 deg that it
@@ -364,10 +352,6 @@ def _segment_extremes(kind: int, par: np.ndarray) -> np.ndarray:
     centre = np.array([par[ArcPar.CX], par[ArcPar.CY]])
     points = [centre + par[ArcPar.RADIUS] * _rot(angle) for angle in [start, start + sweep, *quarters]]
     return np.array(points)
-
-
-def _angle_between(u: np.ndarray, v: np.ndarray) -> float:
-    return abs(math.atan2(u[0] * v[1] - u[1] * v[0], u[0] * v[0] + u[1] * v[1]))
 
 
 def _segment_point(kind: int, par: np.ndarray, u: float) -> np.ndarray:
@@ -392,15 +376,8 @@ def _segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.nda
 @kernel
 def _bezier_frame(par, u):
     """Point, unit tangent and signed curvature of a packed Bezier segment at u."""
-    p1x, p1y, p2x, p2y = par[BezierPar.P1X], par[BezierPar.P1Y], par[BezierPar.P2X], par[BezierPar.P2Y]
-    p3x, p3y, p4x, p4y = par[BezierPar.P3X], par[BezierPar.P3Y], par[BezierPar.P4X], par[BezierPar.P4Y]
-    w = 1.0 - u
-    x = w * w * w * p1x + 3.0 * u * w * w * p2x + 3.0 * u * u * w * p3x + u * u * u * p4x
-    y = w * w * w * p1y + 3.0 * u * w * w * p2y + 3.0 * u * u * w * p3y + u * u * u * p4y
-    dx = 3.0 * (w * w * (p2x - p1x) + 2.0 * u * w * (p3x - p2x) + u * u * (p4x - p3x))
-    dy = 3.0 * (w * w * (p2y - p1y) + 2.0 * u * w * (p3y - p2y) + u * u * (p4y - p3y))
-    ddx = 6.0 * (w * (p3x - 2.0 * p2x + p1x) + u * (p4x - 2.0 * p3x + p2x))
-    ddy = 6.0 * (w * (p3y - 2.0 * p2y + p1y) + u * (p4y - 2.0 * p3y + p2y))
+    x, dx, ddx = cubic(par[BezierPar.P1X], par[BezierPar.P2X], par[BezierPar.P3X], par[BezierPar.P4X], u)
+    y, dy, ddy = cubic(par[BezierPar.P1Y], par[BezierPar.P2Y], par[BezierPar.P3Y], par[BezierPar.P4Y], u)
     speed = math.sqrt(dx * dx + dy * dy)
     return x, y, dx / speed, dy / speed, (dx * ddy - dy * ddx) / (speed * speed * speed)
 
@@ -416,73 +393,11 @@ def _arc_frame(par, u):
 
 
 @kernel
-def _quintic(c, u):
-    return c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
-
-
-@kernel
-def _quintic_slope(c, u):
-    return c[1] + u * (2.0 * c[2] + u * (3.0 * c[3] + u * (4.0 * c[4] + u * 5.0 * c[5])))
-
-
-@kernel
 def _bezier_closest_parameter(par, px, py, c):
-    """Parameter u in [0, 1] of the nearest point: real roots of the quintic of MODEL.md §3 in
-    [0, 1] (sign changes on a fine grid, refined by safeguarded Newton) and both ends."""
-    p1x, p1y, p2x, p2y = par[BezierPar.P1X], par[BezierPar.P1Y], par[BezierPar.P2X], par[BezierPar.P2Y]
-    p3x, p3y, p4x, p4y = par[BezierPar.P3X], par[BezierPar.P3Y], par[BezierPar.P4X], par[BezierPar.P4Y]
-    a1x, a1y = p1x, p1y
-    a2x, a2y = -3.0 * p1x + 3.0 * p2x, -3.0 * p1y + 3.0 * p2y
-    a3x, a3y = 3.0 * p1x - 6.0 * p2x + 3.0 * p3x, 3.0 * p1y - 6.0 * p2y + 3.0 * p3y
-    a4x = -p1x + 3.0 * p2x - 3.0 * p3x + p4x
-    a4y = -p1y + 3.0 * p2y - 3.0 * p3y + p4y
-    c[0] = a1x * a2x + a1y * a2y - (px * a2x + py * a2y)
-    c[1] = 2.0 * (a1x * a3x + a1y * a3y) + a2x * a2x + a2y * a2y - 2.0 * (px * a3x + py * a3y)
-    c[2] = 3.0 * (a1x * a4x + a1y * a4y) + 3.0 * (a2x * a3x + a2y * a3y) - 3.0 * (px * a4x + py * a4y)
-    c[3] = 4.0 * (a2x * a4x + a2y * a4y) + 2.0 * (a3x * a3x + a3y * a3y)
-    c[4] = 5.0 * (a3x * a4x + a3y * a4y)
-    c[5] = 3.0 * (a4x * a4x + a4y * a4y)
-
-    best_u = 0.0
-    best_d2 = (p1x - px) ** 2 + (p1y - py) ** 2
-    d2_end = (p4x - px) ** 2 + (p4y - py) ** 2
-    if d2_end < best_d2:
-        best_u, best_d2 = 1.0, d2_end
-    lo = 0.0
-    f_lo = _quintic(c, lo)
-    for j in range(1, _QUINTIC_SAMPLES + 1):
-        hi = j / _QUINTIC_SAMPLES
-        f_hi = _quintic(c, hi)
-        root = -1.0
-        if f_lo == 0.0:
-            root = lo
-        elif f_lo * f_hi < 0.0:
-            a, b, fa = lo, hi, f_lo
-            u = 0.5 * (a + b)
-            for _ in range(60):
-                f = _quintic(c, u)
-                if f == 0.0:
-                    break
-                if fa * f < 0.0:
-                    b = u
-                else:
-                    a, fa = u, f
-                slope = _quintic_slope(c, u)
-                step = u - f / slope if slope != 0.0 else a
-                u_next = step if a < step < b else 0.5 * (a + b)
-                if abs(u_next - u) < 1e-15:
-                    u = u_next
-                    break
-                u = u_next
-            root = u
-        if root >= 0.0:
-            x = a1x + root * (a2x + root * (a3x + root * a4x))
-            y = a1y + root * (a2y + root * (a3y + root * a4y))
-            d2 = (x - px) ** 2 + (y - py) ** 2
-            if d2 < best_d2:
-                best_u, best_d2 = root, d2
-        lo, f_lo = hi, f_hi
-    return best_u
+    """Parameter u in [0, 1] of the nearest point of a packed planar Bezier segment (z = 0)."""
+    return nearest_parameter(par[BezierPar.P1X], par[BezierPar.P1Y], 0.0, par[BezierPar.P2X], par[BezierPar.P2Y], 0.0,
+                             par[BezierPar.P3X], par[BezierPar.P3Y], 0.0, par[BezierPar.P4X], par[BezierPar.P4Y], 0.0,
+                             px, py, 0.0, c)
 
 
 @kernel
