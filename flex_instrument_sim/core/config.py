@@ -15,6 +15,7 @@ import os
 import re
 import sys
 from dataclasses import dataclass, field
+from enum import Enum
 from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
@@ -31,6 +32,7 @@ from ..physics import (
     ContactLaw,
     FrictionLaw,
     FrictionModel,
+    Helix,
     HoldProfile,
     InitialShape,
     InitialState,
@@ -39,16 +41,21 @@ from ..physics import (
     InstrumentInTube,
     Line,
     ProfileSequence,
+    RotationProfile,
+    RotationSineProfile,
     SampledProfile,
     SineProfile,
     SolverSettings,
     TipSpring,
+    TorqueProfile,
     Tube,
     TubeError,
     WireSection,
 )
-from ..physics.drive import TipLoad, chain_positions
+from ..physics.drive import TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
+from ..physics.spatial import SpatialSection, SpatialTipLoad
+from ..physics.spatial.section import DEFAULT_POISSON_RATIO
 
 PACKAGE = "flex_instrument_sim"
 DEFAULT_SCENARIO = "insertion_arc_mu0.yaml"
@@ -67,6 +74,17 @@ _Loader.add_implicit_resolver(
 
 class ConfigError(ValueError):
     """A scenario that cannot be used; the message names the file and the key."""
+
+
+class InstrumentModel(str, Enum):
+    """instrument.model: the planar beam of the paper, or the spatial beam (MODEL.md §9)."""
+
+    PLANAR = "planar"
+    SPATIAL = "spatial"
+
+
+#: How a planar scenario's refusal of a spatial-only input ends.
+SPATIAL_NEEDED = "this needs instrument.model: spatial"
 
 
 _REQUIRED = object()
@@ -132,11 +150,13 @@ class _Section:
             raise self.error(key, f"= {show_value(value)} must be text")
         return value
 
-    def point(self, key: str) -> tuple[float, float]:
+    def vector(self, key: str, shapes: tuple[str, ...], unit: str) -> tuple[float, ...]:
+        """A list of numbers of one of the shapes named ("[x, y]", "[x, y, z]": as many as names)."""
         value = self.raw(key)
-        if not (isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value)):
-            raise self.error(key, f"= {show_value(value)} must be a point [x, y] in m")
-        return float(value[0]), float(value[1])
+        sizes = [shape.count(",") + 1 for shape in shapes]
+        if not (isinstance(value, list) and len(value) in sizes and all(_is_number(v) for v in value)):
+            raise self.error(key, f"= {show_value(value)} must be {' or '.join(shapes)} in {unit}")
+        return tuple(float(v) for v in value)
 
     def section(self, key: str, default: Any = _REQUIRED) -> Optional["_Section"]:
         value = self.raw(key, default)
@@ -196,6 +216,9 @@ class DriveLimits:
     stream_smoothing_s: float = 0.02
     #: corrections spread over three 100 Hz periods: 0.12 mN of ripple on a streamed ramp, 0.31 as fast as can be
     response_time_s: float = 0.03
+    #: the spatial model's drive about the axis: the largest speed (rad/s) and torque (N m)
+    max_rotation_speed_rad_s: float = math.radians(360.0)
+    max_torque_nm: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -212,12 +235,18 @@ class Scenario:
     friction: FrictionLaw
     drive: ProfileSequence
     limits: DriveLimits
-    tip_load: TipLoad
+    tip_load: Union[TipLoad, SpatialTipLoad]
     initial: InitialState
     solver: SolverSettings
     record_every_n_steps: int = 10
     #: The validated mapping it was built from (after `extends` and overrides), for provenance.
     data: dict = field(default_factory=dict, compare=False, repr=False)
+    #: instrument.model; for SPATIAL, tip_load is a SpatialTipLoad or a TipSpring with a 3-D anchor
+    model: InstrumentModel = InstrumentModel.PLANAR
+    #: instrument.poisson_ratio (G = E / (2 (1 + nu)))
+    poisson_ratio: float = DEFAULT_POISSON_RATIO
+    #: EA, EI, EI, GJ of the spatial model (GJ from the Poisson ratio or section.torsional_stiffness_nm2)
+    spatial_section: Optional[SpatialSection] = None
 
     @property
     def duration_s(self) -> float:
@@ -248,7 +277,19 @@ class Scenario:
 # -- sections -------------------------------------------------------------------------------
 
 
-def _instrument(sec: _Section) -> tuple[Instrument, float]:
+@dataclass(frozen=True)
+class _InstrumentSetup:
+    instrument: Instrument
+    damping_s: float
+    model: InstrumentModel
+    poisson_ratio: float
+    spatial_section: SpatialSection
+
+
+def _instrument(sec: _Section) -> _InstrumentSetup:
+    model = InstrumentModel(sec.choice("model", tuple(m.value for m in InstrumentModel), InstrumentModel.PLANAR.value))
+    poisson = sec.number("poisson_ratio", DEFAULT_POISSON_RATIO, low=-1.0, high=0.5, low_open=True)
+    torsion: Optional[float] = None
     length = sec.number("length_m", low=0.0, high=100.0, low_open=True)
     elements = sec.integer("elements", low=1, high=2000)
     diameter = sec.number("diameter_m", low=0.0, high=0.1, low_open=True)
@@ -264,40 +305,63 @@ def _instrument(sec: _Section) -> tuple[Instrument, float]:
             rotary_inertia_kg_m=props.number("rotary_inertia_kg_m", low=0.0, low_open=True),
             diameter_m=diameter,
         )
+        if props.raw("torsional_stiffness_nm2", None) is not None:  # optional: else GJ from the Poisson ratio
+            torsion = props.number("torsional_stiffness_nm2", low=0.0, low_open=True)
         props.close()
-    section = section.scaled_stiffness(sec.number("stiffness_scale", 1.0, low=0.0, high=1e6, low_open=True))
+    scale = sec.number("stiffness_scale", 1.0, low=0.0, high=1e6, low_open=True)
+    section = section.scaled_stiffness(scale)
+    spatial = SpatialSection.round_wire(section, poisson)
+    if torsion is not None:
+        spatial = dataclasses.replace(spatial, torsional_stiffness_nm2=torsion * scale)
     damping = sec.number("material_damping_s", DEFAULT_MATERIAL_DAMPING_S, low=0.0, high=1.0)
     sec.close()
-    return Instrument(length, elements, section), damping
+    return _InstrumentSetup(Instrument(length, elements, section), damping, model, poisson, spatial)
 
 
-def _tube(sec: _Section) -> Tube:
+def _plane_rad(body: _Section) -> float:
+    return math.radians(body.number("plane_deg", 0.0, low=-360.0, high=360.0))
+
+
+def _tube(sec: _Section, model: InstrumentModel) -> Tube:
     inner = sec.number("inner_diameter_m", low=0.0, high=1.0, low_open=True)
     outer = sec.number("outer_diameter_m", low=0.0, high=1.0, low_open=True)
     if not outer > inner:
         raise sec.error("outer_diameter_m", f"= {outer:g} must be larger than inner_diameter_m = {inner:g}")
     segments = []
     for item in sec.items("segments"):
-        kind, body = item.only_key(("line", "arc", "bezier"))
+        kind, body = item.only_key(("line", "arc", "bezier", "helix"))
         if kind == "line":
             segments.append(Line(body.number("length_m", low=0.0, low_open=True)))
         elif kind == "arc":
             angle = body.number("angle_deg", low=-359.999, high=359.999)
             if angle == 0.0:
                 raise body.error("angle_deg", "= 0 is not an arc")
-            segments.append(Arc(body.number("radius_m", low=0.0, low_open=True), math.radians(angle)))
+            segments.append(Arc(body.number("radius_m", low=0.0, low_open=True), math.radians(angle), _plane_rad(body)))
+        elif kind == "helix":
+            pitch = body.number("pitch_m", low=-10.0, high=10.0)
+            if pitch == 0.0:
+                raise body.error("pitch_m", "= 0 is not a helix (a flat turn is an arc)")
+            segments.append(Helix(body.number("radius_m", low=0.0, low_open=True), pitch,
+                                  body.number("turns", low=0.0, high=1000.0, low_open=True), _plane_rad(body)))
         else:
             points = body.raw("control_points_m")
             if not (isinstance(points, list) and len(points) == 4 and all(
-                    isinstance(p, list) and len(p) == 2 and all(_is_number(c) for c in p) for p in points)):
-                raise body.error("control_points_m", f"= {show_value(points)} must be four points [x, y] in m")
-            segments.append(Bezier(tuple((float(p[0]), float(p[1])) for p in points)))
+                    isinstance(p, list) and len(p) in (2, 3) and all(_is_number(c) for c in p) for p in points)):
+                raise body.error("control_points_m", f"= {show_value(points)} must be four points [x, y] or "
+                                 "[x, y, z] in m")
+            segments.append(Bezier(tuple(tuple(float(c) for c in p) for p in points)))
         body.close()
     sec.close()
     try:
-        return Tube(segments, inner / 2.0, outer / 2.0)
+        tube = Tube(segments, inner / 2.0, outer / 2.0)
     except TubeError as error:
         raise ConfigError(f"{sec.source}: {error}") from None
+    if model is InstrumentModel.PLANAR:
+        try:
+            tube.require_planar()
+        except TubeError as error:
+            raise ConfigError(f"{sec.source}: {error}; {SPATIAL_NEEDED}") from None
+    return tube
 
 
 def _contact(sec: _Section) -> ContactLaw:
@@ -342,7 +406,34 @@ _PHASES: dict[str, Callable[[_Section], Any]] = {
     "force": lambda s: ConstantForceProfile(
         s.number("duration_s", low=0.0, high=1e6, low_open=True), s.number("force_n", low=-100.0, high=100.0)
     ),
+    "rotation": lambda s: RotationProfile(
+        _nonzero_radians(s, "angle_deg", 36000.0),
+        _radians(s, "speed_deg_s", RotationProfile.speed_rad_s, 36000.0),
+        _radians(s, "accel_deg_s2", RotationProfile.accel_rad_s2, 1e6),
+    ),
+    "rotation_sine": lambda s: RotationSineProfile(
+        math.radians(s.number("amplitude_deg", math.degrees(RotationSineProfile.amplitude_rad), low=0.0, high=3600.0)),
+        s.number("frequency_hz", RotationSineProfile.frequency_hz, low=0.0, high=1e3, low_open=True),
+        s.number("cycles", RotationSineProfile.cycles, low=0.0, high=1e6, low_open=True),
+    ),
+    "torque": lambda s: TorqueProfile(
+        s.number("duration_s", low=0.0, high=1e6, low_open=True), s.number("torque_nm", low=-10.0, high=10.0)
+    ),
 }
+#: The phases that turn the instrument about its axis (spatial model only).
+_ROTATION_KINDS = ("rotation", "rotation_sine", "torque")
+
+
+def _radians(sec: _Section, key: str, default_rad: float, high_deg: float) -> float:
+    """A positive rate given in degrees (per s, per s^2) as radians."""
+    return math.radians(sec.number(key, math.degrees(default_rad), low=0.0, high=high_deg, low_open=True))
+
+
+def _nonzero_radians(sec: _Section, key: str, high_deg: float) -> float:
+    angle = sec.number(key, low=-high_deg, high=high_deg)
+    if angle == 0.0:
+        raise sec.error(key, "= 0 is no rotation")
+    return math.radians(angle)
 
 
 def _entrance_straight_m(tube: Tube) -> float:
@@ -355,11 +446,14 @@ def _entrance_straight_m(tube: Tube) -> float:
     return length
 
 
-def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube) -> tuple[ProfileSequence, DriveLimits]:
+def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube,
+           model: InstrumentModel) -> tuple[ProfileSequence, DriveLimits]:
     kinds: list[str] = []
     phases: list[Any] = []
     for item in sec.items("profile"):
         kind, body = item.only_key(tuple(_PHASES))
+        if kind in _ROTATION_KINDS and model is InstrumentModel.PLANAR:
+            raise ConfigError(f"{sec.source}: {item.path} ({kind}) drives the rotation about the axis: {SPATIAL_NEEDED}")
         kinds.append(kind)
         phases.append(_PHASES[kind](body))
         body.close()
@@ -380,6 +474,8 @@ def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube) ->
         stream_smoothing_s=sec.number("stream_smoothing_s", DriveLimits.stream_smoothing_s, low=0.0, high=10.0,
                                       low_open=True),
         response_time_s=sec.number("response_time_s", DriveLimits.response_time_s, low=0.0, high=10.0),
+        max_rotation_speed_rad_s=_radians(sec, "max_rotation_speed_deg_s", DriveLimits.max_rotation_speed_rad_s, 1e5),
+        max_torque_nm=sec.number("max_torque_nm", DriveLimits.max_torque_nm, low=0.0, high=100.0, low_open=True),
     )
     low, high = limits.min_insertion_m, limits.max_insertion_m
     if high <= low:
@@ -403,17 +499,40 @@ def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube) ->
                 raise ConfigError(f"{sec.source}: drive.profile[{index}] ({kind}) reaches {reached:g} m, outside the "
                                   f"insertion range: {allowed}")
         position = end
-    return ProfileSequence(chained), limits
+    if model is InstrumentModel.PLANAR:
+        return ProfileSequence(chained), limits
+    return ProfileSequence(*chain_rotations(chained)), limits
 
 
-def _tip_load(sec: Optional[_Section]) -> TipLoad:
+def _load_vector(body: _Section, key: str, planar: str, spatial: str, unit: str, model: InstrumentModel) -> tuple[float, ...]:
+    """A planar vector, or for the spatial model either that or a 3-D one (refused for the planar)."""
+    value = body.raw(key)
+    if model is InstrumentModel.PLANAR:
+        if isinstance(value, list) and len(value) == 3:
+            raise body.error(key, f"= {show_value(value)} is 3-D: {SPATIAL_NEEDED}")
+        return body.vector(key, (planar,), unit)
+    return body.vector(key, (planar, spatial), unit)
+
+
+def _tip_load(sec: Optional[_Section], model: InstrumentModel) -> Union[TipLoad, SpatialTipLoad]:
+    """The planar model's ConstantTipForce (force [fx, fy], moment about Z) or the spatial model's
+    SpatialTipLoad (force [fx, fy] or [fx, fy, fz], moment mz or [mx, my, mz]); a TipSpring."""
     if sec is None:
         return None
     kind, body = sec.only_key(("force", "spring"))
-    if kind == "force":
-        load: TipLoad = ConstantTipForce(body.point("force_n"), body.number("moment_nm", ConstantTipForce.moment_nm))
+    if kind == "spring":
+        anchor = _load_vector(body, "anchor_m", "[x, y]", "[x, y, z]", "m", model)
+        load: Union[TipLoad, SpatialTipLoad] = TipSpring(body.number("stiffness_n_m", low=0.0, low_open=True), anchor)
     else:
-        load = TipSpring(body.number("stiffness_n_m", low=0.0, low_open=True), body.point("anchor_m"))
+        force = _load_vector(body, "force_n", "[fx, fy]", "[fx, fy, fz]", "N", model)
+        if isinstance(body.raw("moment_nm", None), list):
+            moment = _load_vector(body, "moment_nm", "mz", "[mx, my, mz]", "N m", model)
+        else:
+            moment = (0.0, 0.0, body.number("moment_nm", ConstantTipForce.moment_nm))
+        if model is InstrumentModel.SPATIAL:
+            load = SpatialTipLoad((*force, 0.0)[:3], moment)
+        else:
+            load = ConstantTipForce(force, moment[2])
     body.close()
     return load
 
@@ -527,16 +646,17 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     root = _Section(data, "", source)
     name = root.text("name")
     description = root.text("description", "")
-    instrument, damping = _instrument(root.section("instrument"))
-    tube = _tube(root.section("tube"))
+    setup = _instrument(root.section("instrument"))
+    instrument = setup.instrument
+    tube = _tube(root.section("tube"), setup.model)
     if not instrument.section.diameter_m < 2.0 * tube.inner_offset_m:
         raise ConfigError(f"{source}: instrument.diameter_m = {instrument.section.diameter_m:g} must be smaller than "
                           f"tube.inner_diameter_m = {2.0 * tube.inner_offset_m:g}: the instrument must fit in the tube")
     contact = _contact(root.section("contact"))
     friction = _friction(root.section("friction"))
     initial = _initial(root.section("initial", None))
-    drive, limits = _drive(root.section("drive"), initial.insertion_m, instrument, tube)
-    tip_load = _tip_load(root.section("tip_load", None))
+    drive, limits = _drive(root.section("drive"), initial.insertion_m, instrument, tube, setup.model)
+    tip_load = _tip_load(root.section("tip_load", None), setup.model)
     solver = _solver(root.section("solver", None))
     output = root.section("output", None)
     every = 10
@@ -544,8 +664,8 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
         every = output.integer("every_n_steps", 10, low=1, high=10**6)
         output.close()
     root.close()
-    return Scenario(name, description, source, instrument, damping, tube, contact, friction, drive, limits,
-                    tip_load, initial, solver, every, data)
+    return Scenario(name, description, source, instrument, setup.damping_s, tube, contact, friction, drive, limits,
+                    tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section)
 
 
 def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> Scenario:

@@ -11,18 +11,24 @@ from .drive import (
     HoldProfile,
     InsertionProfile,
     ProfileSequence,
+    RotationMode,
+    RotationProfile,
+    RotationSetpoint,
+    RotationSineProfile,
     SampledProfile,
     SineProfile,
     TipSpring,
+    TorqueProfile,
 )
 from .materials import PAPER_MATERIALS, Material, WireSection
 from .model import InitialShape, InitialState, InstrumentInTube, SolverSettings, StepFailure, StepOutput
-from .tube import Arc, Bezier, Line, Tube, TubeError
+from .tube import Arc, Bezier, Helix, Line, Tube, TubeError
 
 __all__ = [
     "Arc", "Bezier", "ConstantForceProfile", "ConstantTipForce", "ConstantVelocityProfile",
-    "ContactLaw", "DriveMode", "DriveSetpoint", "FrictionLaw", "FrictionModel", "HoldProfile",
+    "ContactLaw", "DriveMode", "DriveSetpoint", "FrictionLaw", "FrictionModel", "Helix", "HoldProfile",
     "InitialShape", "InitialState", "InsertionProfile", "Instrument", "InstrumentInTube", "Line",
-    "Material", "PAPER_MATERIALS", "ProfileSequence", "SampledProfile", "SineProfile", "SolverSettings",
-    "StepFailure", "StepOutput", "TipSpring", "Tube", "TubeError", "WireSection",
+    "Material", "PAPER_MATERIALS", "ProfileSequence", "RotationMode", "RotationProfile",
+    "RotationSetpoint", "RotationSineProfile", "SampledProfile", "SineProfile", "SolverSettings",
+    "StepFailure", "StepOutput", "TipSpring", "TorqueProfile", "Tube", "TubeError", "WireSection",
 ]

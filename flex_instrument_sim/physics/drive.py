@@ -5,14 +5,20 @@ The proximal node sits in a straight guide (y = 0, phi = 0). Its axial motion is
 over the step) or an axial force (N, the node then moves freely along X).
 Profiles turn time into setpoints: the paper's insertion and sine inputs are built in, and a
 measured insertion can be replayed sample by sample (`SampledProfile`).
+
+The spatial model is also driven about the axis: a setpoint's `rotation` part (`RotationSetpoint`:
+an angle in rad, a speed in rad/s or a torque in N m, about +X). The rotation phases
+(`RotationProfile`, `RotationSineProfile`, `TorqueProfile`) hold the insertion while they run; in a
+spatial scenario's sequence (`ProfileSequence.held_rotation_rad`) the other phases hold the angle.
+Planar setpoints have no rotation part.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
-from typing import Protocol, Sequence, Union
+from typing import Optional, Protocol, Sequence, Union
 
 import numpy as np
 
@@ -23,12 +29,41 @@ class DriveMode(str, Enum):
     FORCE = "force"
 
 
+class RotationMode(str, Enum):
+    POSITION = "position"
+    VELOCITY = "velocity"
+    TORQUE = "torque"
+
+
+@dataclass(frozen=True)
+class RotationSetpoint:
+    """What the drive does about the axis over one step: an angle (rad), a speed (rad/s) or a
+    torque (N m, about +X of the tube frame; the proximal end then turns freely)."""
+
+    mode: RotationMode
+    value: float
+
+    @classmethod
+    def position(cls, angle_rad: float) -> "RotationSetpoint":
+        return cls(RotationMode.POSITION, angle_rad)
+
+    @classmethod
+    def velocity(cls, speed_rad_s: float) -> "RotationSetpoint":
+        return cls(RotationMode.VELOCITY, speed_rad_s)
+
+    @classmethod
+    def torque(cls, torque_nm: float) -> "RotationSetpoint":
+        return cls(RotationMode.TORQUE, torque_nm)
+
+
 @dataclass(frozen=True)
 class DriveSetpoint:
-    """What the drive does over one step: a mode and its value (m, m/s or N)."""
+    """What the drive does over one step: a mode and its value (m, m/s or N), and for the spatial
+    model what it does about the axis (None: planar)."""
 
     mode: DriveMode
     value: float
+    rotation: Optional[RotationSetpoint] = None
 
     @classmethod
     def position(cls, insertion_m: float) -> "DriveSetpoint":
@@ -51,6 +86,31 @@ class Profile(Protocol):
     def setpoint(self, time_s: float) -> DriveSetpoint: ...
 
 
+def _ramp_s(distance: float, speed: float, accel: float) -> float:
+    return min(speed / accel, math.sqrt(distance / accel))
+
+
+def _move_duration_s(distance: float, speed: float, accel: float) -> float:
+    """Duration (s) of a rest-to-rest move over distance (> 0) at the given peak speed and accel."""
+    ramp = _ramp_s(distance, speed, accel)
+    peak = accel * ramp
+    cruise = (distance - accel * ramp * ramp) / peak
+    return 2.0 * ramp + cruise
+
+
+def _travelled(distance: float, speed: float, accel: float, time_s: float) -> float:
+    """How far a rest-to-rest move (accelerate, cruise, decelerate) has gone at time_s."""
+    ramp, total = _ramp_s(distance, speed, accel), _move_duration_s(distance, speed, accel)
+    t = min(max(time_s, 0.0), total)
+    peak = accel * ramp
+    if t <= ramp:
+        return 0.5 * accel * t * t
+    if t <= total - ramp:
+        return 0.5 * peak * ramp + peak * (t - ramp)
+    left = total - t
+    return distance - 0.5 * accel * left * left
+
+
 @dataclass(frozen=True)
 class InsertionProfile:
     """The paper's insertion: accelerate at accel to speed, cruise, decelerate to rest after
@@ -62,28 +122,11 @@ class InsertionProfile:
     start_m: float = 0.0
 
     @property
-    def _ramp_s(self) -> float:
-        return min(self.speed_m_s / self.accel_m_s2, math.sqrt(self.distance_m / self.accel_m_s2))
-
-    @property
     def duration_s(self) -> float:
-        ramp = self._ramp_s
-        peak = self.accel_m_s2 * ramp
-        cruise = (self.distance_m - self.accel_m_s2 * ramp * ramp) / peak
-        return 2.0 * ramp + cruise
+        return _move_duration_s(self.distance_m, self.speed_m_s, self.accel_m_s2)
 
     def position_m(self, time_s: float) -> float:
-        ramp, total = self._ramp_s, self.duration_s
-        t = min(max(time_s, 0.0), total)
-        peak = self.accel_m_s2 * ramp
-        if t <= ramp:
-            travelled = 0.5 * self.accel_m_s2 * t * t
-        elif t <= total - ramp:
-            travelled = 0.5 * peak * ramp + peak * (t - ramp)
-        else:
-            left = total - t
-            travelled = self.distance_m - 0.5 * self.accel_m_s2 * left * left
-        return self.start_m + travelled
+        return self.start_m + _travelled(self.distance_m, self.speed_m_s, self.accel_m_s2, time_s)
 
     def setpoint(self, time_s: float) -> DriveSetpoint:
         return DriveSetpoint.position(self.position_m(time_s))
@@ -140,6 +183,66 @@ class ConstantForceProfile:
         return DriveSetpoint.force(self.force_n)
 
 
+@dataclass(frozen=True)
+class RotationProfile:
+    """Turn the proximal end by angle_rad (either sign) from start_rad, rest to rest like the
+    insertion (peak speed rad/s, accel rad/s^2), holding the insertion at insertion_m (m)."""
+
+    angle_rad: float
+    speed_rad_s: float = math.radians(90.0)
+    accel_rad_s2: float = math.radians(180.0)
+    start_rad: float = 0.0
+    insertion_m: float = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        return _move_duration_s(abs(self.angle_rad), self.speed_rad_s, self.accel_rad_s2)
+
+    def angle_at(self, time_s: float) -> float:
+        turned = _travelled(abs(self.angle_rad), self.speed_rad_s, self.accel_rad_s2, time_s)
+        return self.start_rad + math.copysign(turned, self.angle_rad)
+
+    def setpoint(self, time_s: float) -> DriveSetpoint:
+        return DriveSetpoint(DriveMode.POSITION, self.insertion_m, RotationSetpoint.position(self.angle_at(time_s)))
+
+
+@dataclass(frozen=True)
+class RotationSineProfile:
+    """Roll back and forth: angle = centre + A sin(2 pi f t) (rad) for the given number of cycles,
+    holding the insertion at insertion_m (m)."""
+
+    amplitude_rad: float = math.radians(45.0)
+    frequency_hz: float = 0.5
+    cycles: float = 3.0
+    centre_rad: float = 0.0
+    insertion_m: float = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        return self.cycles / self.frequency_hz
+
+    def setpoint(self, time_s: float) -> DriveSetpoint:
+        t = min(max(time_s, 0.0), self.duration_s)
+        angle = self.centre_rad + self.amplitude_rad * math.sin(2.0 * math.pi * self.frequency_hz * t)
+        return DriveSetpoint(DriveMode.POSITION, self.insertion_m, RotationSetpoint.position(angle))
+
+
+@dataclass(frozen=True)
+class TorqueProfile:
+    """Turn the free proximal end with a constant torque (N m, about +X) for a while, holding the
+    insertion at insertion_m (m)."""
+
+    duration_s: float
+    torque_nm: float
+    insertion_m: float = 0.0
+
+    def setpoint(self, time_s: float) -> DriveSetpoint:
+        return DriveSetpoint(DriveMode.POSITION, self.insertion_m, RotationSetpoint.torque(self.torque_nm))
+
+
+ROTATION_PHASES = (RotationProfile, RotationSineProfile, TorqueProfile)
+
+
 @dataclass(frozen=True, eq=False)
 class SampledProfile:
     """A sampled insertion (a measured one, say): position setpoints (m) interpolated linearly
@@ -179,9 +282,14 @@ class SampledProfile:
 
 @dataclass(frozen=True)
 class ProfileSequence:
-    """Profiles one after another; each sees its own time from 0."""
+    """Profiles one after another; each sees its own time from 0.
+
+    held_rotation_rad: for the spatial model, the angle (rad) each phase starts at
+    (`chain_rotations`); a phase without a rotation part then holds it. Empty for the planar model:
+    the setpoints are the phases' own."""
 
     phases: tuple[Profile, ...]
+    held_rotation_rad: tuple[float, ...] = ()
 
     @property
     def duration_s(self) -> float:
@@ -189,9 +297,13 @@ class ProfileSequence:
 
     def setpoint(self, time_s: float) -> DriveSetpoint:
         start = 0.0
-        for phase in self.phases:
+        for index, phase in enumerate(self.phases):
             if time_s <= start + phase.duration_s or phase is self.phases[-1]:
-                return phase.setpoint(time_s - start)
+                setpoint = phase.setpoint(time_s - start)
+                if self.held_rotation_rad and setpoint.rotation is None:
+                    held = RotationSetpoint.position(self.held_rotation_rad[index])
+                    return DriveSetpoint(setpoint.mode, setpoint.value, held)
+                return setpoint
             start += phase.duration_s
         raise ValueError("an empty profile sequence has no setpoint")
 
@@ -211,6 +323,8 @@ def chain_positions(phases: Sequence[Profile], start_m: float = 0.0) -> tuple[Pr
             phase = SineProfile(phase.amplitude_m, phase.frequency_hz, phase.cycles, position)
         elif isinstance(phase, HoldProfile):
             phase = HoldProfile(phase.duration_s, position)
+        elif isinstance(phase, ROTATION_PHASES):
+            phase = replace(phase, insertion_m=position)
         end = phase.setpoint(phase.duration_s)
         if end.mode is DriveMode.POSITION:
             position = end.value
@@ -218,6 +332,24 @@ def chain_positions(phases: Sequence[Profile], start_m: float = 0.0) -> tuple[Pr
             position += end.value * phase.duration_s
         chained.append(phase)
     return tuple(chained)
+
+
+def chain_rotations(phases: Sequence[Profile], start_rad: float = 0.0) -> tuple[tuple[Profile, ...], tuple[float, ...]]:
+    """Start each rotation or rotation-sine phase at the angle the previous phases left (the first
+    at start_rad), and the angle (rad) every phase starts at, which the others hold. Where a torque
+    takes the drive is not known beforehand: the angle stays (as for a force in chain_positions)."""
+    chained: list[Profile] = []
+    starts: list[float] = []
+    angle = start_rad
+    for phase in phases:
+        starts.append(angle)
+        if isinstance(phase, RotationProfile):
+            phase = replace(phase, start_rad=angle)
+            angle += phase.angle_rad
+        elif isinstance(phase, RotationSineProfile):
+            phase = replace(phase, centre_rad=angle)
+        chained.append(phase)
+    return tuple(chained), tuple(starts)
 
 
 @dataclass(frozen=True)
@@ -230,10 +362,11 @@ class ConstantTipForce:
 
 @dataclass(frozen=True)
 class TipSpring:
-    """A linear spring (N/m) from the tip to a fixed anchor point (m, tube frame)."""
+    """A linear spring (N/m) from the tip to a fixed anchor point (m, tube frame): (x, y) for the
+    planar model, (x, y, z) for the spatial one."""
 
     stiffness_n_m: float
-    anchor_m: tuple[float, float]
+    anchor_m: tuple[float, ...]
 
 
 TipLoad = Union[None, ConstantTipForce, TipSpring]
