@@ -18,9 +18,10 @@ from typing import Sequence
 import numpy as np
 from .bezier import QUINTIC_COEFFS, cubic, nearest_parameter
 from .jit import kernel
-from .layout import Indices
 from .chain import CentreLine, ClosestPoint3d
-from .segments import Arc, Bezier, Helix, Line, Segment, SegmentKind, TubeError, planar_violation, segment_name
+from .layout import Indices
+from .segments import Arc, Helix, Line, Segment, SegmentKind, TubeError, planar_violation, segment_name
+from .segments import Bezier as Bezier  # re-exported: the segments are imported from here
 
 
 class LinePar(Indices):
@@ -289,6 +290,7 @@ class Tube:
     def pose_at(self, arc_length_m: float) -> tuple[np.ndarray, float]:
         """Point (m) and heading (rad) at a distance along the centre line; before the entrance
         (s < 0) the line is extended along -X, beyond the exit along the exit tangent."""
+        self.require_planar()
         lengths, segs, params = self._arc_table
         if arc_length_m <= 0.0:
             return np.array([arc_length_m, 0.0]), 0.0

@@ -11,7 +11,8 @@ from flex_instrument_sim.apps.study import PAPER_CASES
 
 def test_every_paper_case_is_packaged_and_loads():
     names = sorted(p.stem for p in packaged_config_dir().glob("*.yaml"))
-    assert names == sorted([*PAPER_CASES, "fine_arc_settled"])  # and the identification example's base
+    # and the identification example's base, and the spatial model's example
+    assert names == sorted([*PAPER_CASES, "fine_arc_settled", "spatial_arc_rotation_mu05"])
     for name in PAPER_CASES:
         scenario = load_scenario(f"{name}.yaml")
         assert scenario.name == name

@@ -142,3 +142,27 @@ def test_closest_point_distance_bounds_never_exceed_the_distance():
                 checked += 1
                 skipped += _cannot_be_closer(kind, par, point[0], point[1], 0.25 * nearest)
     assert checked == 800 and skipped > 100  # and the bounds do rule segments out
+
+
+def test_non_planar_tube_refuses_the_planar_queries_naming_the_segment():
+    tube = Tube([Line(0.1), Arc(0.5, 1.0), Arc(0.5, 0.5, math.pi / 2)], 2e-3, 2.5e-3)
+    assert not tube.planar
+    for query in (lambda: tube.segment_params, lambda: tube.closest_point((0.1, 0.0)), lambda: tube.centre_line()):
+        with pytest.raises(TubeError, match=r"^tube segment 2 \(arc\): plane_deg = 90 turns it out of the XY plane"):
+            query()
+    assert tube.closest_point_3d((0.05, 0.001, 0.0)).arc_length_m == pytest.approx(0.05, abs=1e-15)
+
+
+def test_two_coordinate_bezier_points_mean_z_zero():
+    flat = [(0.1, 0.0), (0.2, 0.0), (0.3, 0.05), (0.35, 0.1)]
+    two = Tube([Line(0.1), Bezier(tuple(flat))], 2e-3, 2.5e-3)
+    three = Tube([Line(0.1), Bezier(tuple((x, y, 0.0) for x, y in flat))], 2e-3, 2.5e-3)
+    assert two.planar and three.planar
+    np.testing.assert_array_equal(two.segment_params, three.segment_params)
+    np.testing.assert_array_equal(two.segment_params_3d, three.segment_params_3d)
+
+
+def test_3d_bezier_must_leave_along_the_incoming_tangent():
+    with pytest.raises(TubeError, match=r"segment 2 \(bezier\): not tangent-continuous, P2 - P1 turns 45 deg"):
+        Tube([Line(0.1), Arc(0.2, math.pi / 2, math.pi / 2),
+              Bezier(((0.3, 0.0, 0.2), (0.3, 0.1, 0.3), (0.3, 0.2, 0.4), (0.3, 0.3, 0.5)))], 2e-3, 2.5e-3)
