@@ -244,10 +244,9 @@ def _helix_root(r_rho, c, q3, alpha, a, b):
         else:
             b = theta
         step = theta - g / (c * c + r_rho * math.cos(theta - alpha))
-        theta_next = step if a < step < b else 0.5 * (a + b)
-        if abs(theta_next - theta) < 1e-15 * (1.0 + abs(theta)):
-            return theta_next
-        theta = theta_next
+        if abs(step - theta) < 1e-15 * (1.0 + abs(theta)):
+            return step
+        theta = step if a < step < b else 0.5 * (a + b)
     return theta
 
 
