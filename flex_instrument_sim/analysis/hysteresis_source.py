@@ -25,7 +25,7 @@ import numpy as np
 from ..bag.reader import open_recording
 from ..core.config import ConfigError, Scenario, load_scenario, resolve_config
 from ..core.simulation import run_scenario
-from ..physics import InstrumentInTube, ProfileSequence, Tube
+from ..physics import InstrumentInTube, Tube
 from .hysteresis_fit import Record
 from .hysteresis_tracking import run_transient, sine_index
 from .metrics import Hysteresis, hysteresis
@@ -110,7 +110,7 @@ def _simulated(scenario: Scenario, plant: Optional[Scenario]) -> Measured:
         series = run_scenario(scenario, model=transient)
     else:
         transient = run_transient(scenario)
-        rest = replace(scenario, drive=ProfileSequence(scenario.drive.phases[index:]))
+        rest = replace(scenario, drive=scenario.drive.from_phase(index))
         series = run_scenario(rest, model=copy.deepcopy(transient))
     return _measured(series["time_s"], series["insertion_m"], series["tip_arc_length_m"], f"{scenario.name} (simulated)",
                      scenario if plant is None else plant, scenario, transient if plant is None else None)

@@ -264,7 +264,8 @@ class Scenario:
                               f"{profile.time_s[i]:g} s (sample {i}), outside the insertion range: allowed "
                               f"[{low:g}, {high:g}] m (drive.min_insertion_m .. drive.max_insertion_m)")
         initial = dataclasses.replace(self.initial, insertion_m=float(profile.insertion_m[0]))
-        return dataclasses.replace(self, drive=ProfileSequence((profile,)), initial=initial)
+        held = self.drive.held_rotation_rad[:1]  # the spatial model: the angle stays where it starts
+        return dataclasses.replace(self, drive=ProfileSequence((profile,), held), initial=initial)
 
     def build_model(self) -> InstrumentInTube:
         return InstrumentInTube(

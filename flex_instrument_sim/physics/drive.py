@@ -310,6 +310,10 @@ class ProfileSequence:
     def phase_start_s(self, index: int) -> float:
         return sum(phase.duration_s for phase in self.phases[:index])
 
+    def from_phase(self, index: int) -> "ProfileSequence":
+        """The phases from index on (with the angles they hold)."""
+        return ProfileSequence(self.phases[index:], self.held_rotation_rad[index:])
+
 
 def chain_positions(phases: Sequence[Profile], start_m: float = 0.0) -> tuple[Profile, ...]:
     """Start each position profile where the previous one ended (the first at start_m), so that

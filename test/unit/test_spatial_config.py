@@ -5,12 +5,13 @@ import copy
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from flex_instrument_sim.core.config import (
     ConfigError, InstrumentModel, load_scenario, packaged_config_dir, scenario_from_dict,
 )
-from flex_instrument_sim.physics import ConstantTipForce, RotationMode, TipSpring
+from flex_instrument_sim.physics import ConstantTipForce, RotationMode, RotationSetpoint, SampledProfile, TipSpring
 from flex_instrument_sim.physics.spatial import SpatialTipLoad
 
 SPATIAL = "spatial_arc_rotation_mu05"
@@ -159,3 +160,15 @@ def test_planar_model_refuses_spatial_only_inputs(tmp_path, text, named):
 ])
 def test_bad_spatial_values_are_refused_naming_key_and_value(tmp_path, text, named):
     assert named in _refusal(tmp_path, text)
+
+
+def test_cut_and_replaced_drives_keep_the_held_angle():
+    scenario = load_scenario(SPATIAL)
+    rest = scenario.drive.from_phase(2)
+    assert rest.phases == scenario.drive.phases[2:] and rest.held_rotation_rad == (0.0,)
+    sampled = scenario.driven_by(SampledProfile(np.array([0.0, 1.0]), np.array([0.5, 0.6])))
+    setpoint = sampled.drive.setpoint(0.5)
+    assert setpoint.value == pytest.approx(0.55, abs=1e-15)
+    assert setpoint.rotation == RotationSetpoint.position(0.0)
+    planar = load_scenario("fine_arc_mu02").driven_by(SampledProfile(np.array([0.0, 1.0]), np.array([0.5, 0.6])))
+    assert planar.drive.setpoint(0.5).rotation is None
