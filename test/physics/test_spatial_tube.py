@@ -233,3 +233,29 @@ def test_planar_chain_poses_agree_with_the_planar_ones():
         t = frame[:, 0]
         np.testing.assert_allclose(frame, np.column_stack([t, [-t[1], t[0], 0.0], [0.0, 0.0, 1.0]]), atol=1e-12)
         assert math.atan2(t[1], t[0]) == pytest.approx(heading, abs=1e-5)  # ds / r of the table's s
+
+
+def _samples(tube: Tube, per_segment: int) -> np.ndarray:
+    out = np.empty(CLOSEST_3D)
+    points = []
+    for kind, row in zip(tube.segment_types_3d, tube.segment_params_3d):
+        for u in np.linspace(0.0, 1.0, per_segment):
+            segment_frame(kind, row, u, out)
+            points.append(out[Closest3d.CX:Closest3d.CZ + 1].copy())
+    return np.array(points)
+
+
+def test_closest_point_is_global_for_points_anywhere_near_the_chain():
+    """Points anywhere in the chain's box grown by 5 cm (far outside the clearance, where several
+    segments compete and the box bounds skip some): the foot found (the chain's end where it lies
+    on a straight continuation) is never farther than the nearest of 20 001 samples of each
+    segment (1e-12 m)."""
+    for tube in (_spatial_chain(), Tube([Line(0.1), Helix(RADIUS, PITCH, 2.5, 1.0), Line(0.1)], A, B)):
+        dense = _samples(tube, 20_001)
+        low, high = dense.min(axis=0) - 0.05, dense.max(axis=0) + 0.05
+        ends = dense[0], dense[-1]
+        for p in low + (high - low) * np.random.default_rng(1).random((300, 3)):
+            found = tube.closest_point_3d(p)
+            outside = found.arc_length_m < 0.0 or found.arc_length_m > tube.length_m
+            foot = ends[found.arc_length_m > 0.0] if outside else found.point_m
+            assert np.linalg.norm(p - foot) <= np.min(np.linalg.norm(dense - p, axis=1)) + 1e-12
