@@ -1,12 +1,14 @@
 """What the plant records: its inputs (every command, as the loop took it) and its outputs (at the
 publish rate, whoever listens), stamped with simulated time, plus a `flex_instrument_sim`
 metadata record (the scenario and the rates) from which `resim` rebuilds the plant. The channels
-are the interface table's ports. `write_paper_recording` makes such a recording offline."""
+are the interface table's ports. A running plant records through a writer process
+(ring_bytes: recording_process.py); offline recorders through a BagWriter.
+`write_paper_recording` makes such a recording offline."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Union
 
 import yaml
 
@@ -15,7 +17,8 @@ from ..core.plant import Plant
 from ..interface.table import Direction, OutputEncoder, Port, port, ports, ports_for
 from ..physics import DriveMode, StepOutput
 from .reader import METADATA_NAME
-from .writer import BagWriter
+from .recording_process import RecordingProcess
+from .writer import BagWriter, Topic
 
 
 def _ns(time_s: float) -> int:
@@ -27,8 +30,12 @@ class PlantRecorder:
 
     def __init__(self, path: str, scenario: Scenario, physics_rate_hz: float, publish_rate_hz: float, time_mode: str,
                  namespace: str = "", command_timeout_s: float = 0.5, max_speed_m_s: Optional[float] = None,
-                 max_accel_m_s2: Optional[float] = None, plant_ports: Optional[Sequence[Port]] = None):
-        """plant_ports: the plant's ports (default: those of time_mode), whose QoS is recorded."""
+                 max_accel_m_s2: Optional[float] = None, plant_ports: Optional[Sequence[Port]] = None,
+                 ring_bytes: Optional[int] = None):
+        """plant_ports: the plant's ports (default: those of time_mode), whose QoS is recorded;
+        ring_bytes: record through a writer process with a ring of this size (in realtime mode a
+        message that finds it full is dropped and counted, otherwise the loop waits for room), or
+        None: through a BagWriter in this process."""
         limits = scenario.limits
         metadata = {METADATA_NAME: {
             "scenario_yaml": yaml.safe_dump(scenario.data, sort_keys=False),
@@ -39,12 +46,19 @@ class PlantRecorder:
             "max_speed_m_s": repr(float(limits.max_speed_m_s if max_speed_m_s is None else max_speed_m_s)),
             "max_accel_m_s2": repr(float(limits.max_accel_m_s2 if max_accel_m_s2 is None else max_accel_m_s2)),
         }}
-        self.writer = BagWriter(path, metadata)
         self._encoder = OutputEncoder(scenario.instrument.n_nodes)
         # The clock the plant follows in external mode is another node's: not recorded.
         chosen = ports_for(time_mode) if plant_ports is None else plant_ports
         recorded = [p for p in chosen if p.direction is not Direction.CLOCK_IN]
-        self._channels = {p.name: self.writer.add_topic(p.full_topic(namespace), p.type_name, [p.qos]) for p in recorded}
+        topics = [Topic(p.full_topic(namespace), p.type_name, (p.qos,)) for p in recorded]
+        self.writer: Union[BagWriter, RecordingProcess]
+        if ring_bytes is None:
+            self.writer = BagWriter(path, metadata)
+            channel_ids = [self.writer.add_topic(topic) for topic in topics]
+        else:
+            self.writer = RecordingProcess(path, metadata, topics, ring_bytes, drop_when_full=time_mode == "realtime")
+            channel_ids = list(range(len(topics)))
+        self._channels = {p.name: channel for p, channel in zip(recorded, channel_ids)}
         self._outputs = [p for p in ports(Direction.OUTPUT) if p.name in self._channels]
 
     def write(self, port: Port, data: bytes, time_s: float) -> None:

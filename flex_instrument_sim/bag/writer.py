@@ -2,17 +2,18 @@
 type built from the installed .msg files, cdr channels with offered_qos_profiles and
 topic_type_hash, zstd chunks, indexes and statistics in the summary.
 
-`BagWriter` writes serialized messages. Writing happens in a background thread that takes batches
-of (channel, time, bytes) from a queue, so that a real-time loop only pays for serialising (one
-hand-over per message between two threads cost more than the step itself); close() drains the
-queue and finishes the file (summary, indexes), which is what SIGINT/SIGTERM handlers call: an
-interrupted run leaves a complete file.
+`McapFile` writes in the calling thread. `BagWriter` hands batches of (channel, time, bytes) to a
+background thread that writes them, for offline recorders and `record`; close() drains the queue
+and finishes the file (summary, indexes), which is what SIGINT/SIGTERM handlers call: an
+interrupted run leaves a complete file. The real-time plant records through a writer process
+instead (recording_process.py).
 """
 
 from __future__ import annotations
 
 import queue
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Union
 
@@ -33,8 +34,19 @@ def offered_qos_yaml(profiles: list[Qos]) -> str:
     return yaml.safe_dump([p.as_dict() for p in profiles], sort_keys=False)
 
 
-class BagWriter:
-    """An MCAP file being written; topics are added as they are met."""
+@dataclass(frozen=True)
+class Topic:
+    """A channel to register: topic, type 'pkg/msg/Type', the QoS offered, and its type hash
+    (None: the installed type's)."""
+
+    name: str
+    type_name: str
+    qos: tuple[Qos, ...] = (Qos(),)
+    type_hash: Optional[str] = None
+
+
+class McapFile:
+    """An MCAP file written in the calling thread; topics are added as they are met."""
 
     def __init__(self, path: Union[str, Path], metadata: Optional[dict[str, dict[str, str]]] = None):
         self.path = Path(path)
@@ -43,33 +55,63 @@ class BagWriter:
         self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library=LIBRARY)
         for name, values in (metadata or {}).items():
-            self._writer.add_metadata(name, values)
+            self.add_metadata(name, values)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+
+    def add_topic(self, topic: Topic) -> int:
+        """Register a channel for topic; returns its id (idempotent)."""
+        if topic.name in self._channels:
+            return self._channels[topic.name]
+        if topic.type_name not in self._schemas:
+            self._schemas[topic.type_name] = self._writer.register_schema(
+                name=topic.type_name, encoding="ros2msg", data=message_definition(topic.type_name).encode())
+        metadata = {
+            "offered_qos_profiles": offered_qos_yaml(list(topic.qos)),
+            "topic_type_hash": type_hash(topic.type_name) if topic.type_hash is None else topic.type_hash,
+        }
+        self._channels[topic.name] = self._writer.register_channel(topic.name, "cdr", self._schemas[topic.type_name],
+                                                                   metadata)
+        return self._channels[topic.name]
+
+    def add_message(self, channel_id: int, time_ns: int, data: bytes) -> None:
+        """One serialized message (log and publish time in ns)."""
+        self._writer.add_message(channel_id, log_time=time_ns, data=data, publish_time=time_ns)
+
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        self._writer.add_metadata(name, values)
+
+    def finish(self) -> None:
+        """The summary and indexes: the file is complete after this."""
+        self._writer.finish()
+        self._stream.close()
+
+
+class BagWriter:
+    """An McapFile written by a background thread (see module doc)."""
+
+    def __init__(self, path: Union[str, Path], metadata: Optional[dict[str, dict[str, str]]] = None):
+        self._file = McapFile(path, metadata)
+        self.path = self._file.path
         self._queue: "queue.SimpleQueue[Optional[list[tuple[int, int, bytes]]]]" = queue.SimpleQueue()
         self._batch: list[tuple[int, int, bytes]] = []
         self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
         self._thread.start()
         self._lock = threading.Lock()
         self.messages_written = 0
+        self.messages_dropped = 0  # never: write() queues every message
         self.error: Optional[BaseException] = None
         self.closed = False
 
-    def add_topic(self, topic: str, type_name: str, qos: Optional[list[Qos]] = None,
-                  type_hash_string: Optional[str] = None) -> int:
-        """Register a channel for topic (type 'pkg/msg/Type'); returns its id (idempotent)."""
+    @property
+    def running(self) -> bool:
+        """Whether the writer thread is still there to write."""
+        return self._thread.is_alive()
+
+    def add_topic(self, topic: Topic) -> int:
+        """Register a channel for topic; returns its id (idempotent)."""
         with self._lock:
-            if topic in self._channels:
-                return self._channels[topic]
-            if type_name not in self._schemas:
-                self._schemas[type_name] = self._writer.register_schema(
-                    name=type_name, encoding="ros2msg", data=message_definition(type_name).encode())
-            metadata = {
-                "offered_qos_profiles": offered_qos_yaml(qos or [Qos()]),
-                "topic_type_hash": type_hash(type_name) if type_hash_string is None else type_hash_string,
-            }
-            self._channels[topic] = self._writer.register_channel(topic, "cdr", self._schemas[type_name], metadata)
-            return self._channels[topic]
+            return self._file.add_topic(topic)
 
     def write(self, channel_id: int, time_ns: int, data: bytes) -> None:
         """Queue one serialized message (log and publish time in ns); one thread writes."""
@@ -86,7 +128,7 @@ class BagWriter:
             try:
                 with self._lock:
                     for channel, time_ns, data in batch:
-                        self._writer.add_message(channel, log_time=time_ns, data=data, publish_time=time_ns)
+                        self._file.add_message(channel, time_ns, data)
                 self.messages_written += len(batch)
             except Exception as error:  # kept, and raised by close(): a writer thread cannot raise
                 self.error = error
@@ -100,8 +142,7 @@ class BagWriter:
             self._queue.put(self._batch)
         self._queue.put(None)
         self._thread.join()
-        self._writer.finish()
-        self._stream.close()
+        self._file.finish()
         if self.error is not None:
             raise RuntimeError(f"writing {self.path} failed: {self.error}") from self.error
 

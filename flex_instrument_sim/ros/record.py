@@ -18,7 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..core.process import split_ros_args, stop_on_signals
 from ..bag.schema import SchemaError, message_definition
-from ..bag.writer import BagWriter
+from ..bag.writer import BagWriter, Topic
 from .messages import message_class, table_qos
 
 #: How often new topics are looked for, s.
@@ -60,7 +60,7 @@ class RecorderNode(Node):
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                              reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-            channel = self.writer.add_topic(topic, type_name, offered, str(publishers[0].topic_type_hash))
+            channel = self.writer.add_topic(Topic(topic, type_name, tuple(offered), str(publishers[0].topic_type_hash)))
             self.create_subscription(message_type, topic, lambda data, c=channel: self.writer.write(c, time.time_ns(), data),
                                      qos, raw=True)
             self._subscribed.add(topic)

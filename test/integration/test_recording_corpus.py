@@ -109,13 +109,13 @@ def test_replay_names_the_topics_without_a_subscriber_and_plays_anyway(tmp_path,
     from rcl_interfaces.msg import Log, ParameterEvent
     from rclpy.serialization import serialize_message
 
-    from flex_instrument_sim.bag.writer import BagWriter
+    from flex_instrument_sim.bag.writer import BagWriter, Topic
 
     path = tmp_path / "graph.mcap"
     with BagWriter(path) as writer:
         for topic, type_name, message in (("/rosout", "rcl_interfaces/msg/Log", Log(msg="hello")),
                                           ("/parameter_events", "rcl_interfaces/msg/ParameterEvent", ParameterEvent(node="/x"))):
-            writer.write(writer.add_topic(topic, type_name), 1_000_000, serialize_message(message))
+            writer.write(writer.add_topic(Topic(topic, type_name)), 1_000_000, serialize_message(message))
     code, out, err = _run_cli(capsys, ["replay", str(path), "--wait-for-subscribers", "1"])
     assert code == 0 and "Traceback" not in out + err
     assert err == "flex-instrument-sim replay: no subscriber after 1 s on /rosout, /parameter_events; playing anyway\n"

@@ -1,0 +1,94 @@
+"""The shared-memory ring and the writer process that drains it (no ROS)."""
+
+import struct
+
+import pytest
+
+from flex_instrument_sim.bag.reader import open_recording
+from flex_instrument_sim.bag.recording_process import RECORDING_METADATA_NAME, RecordingProcess
+from flex_instrument_sim.bag.ring import RECORD, Counter, RecordTooLarge, Ring
+from flex_instrument_sim.bag.writer import Topic
+
+
+@pytest.fixture
+def ring():
+    made = Ring.create(100)
+    yield made
+    made.close()
+
+
+def test_records_come_out_in_order_across_the_wraparound(ring):
+    # 16-byte headers + 20-byte payloads = 36 bytes: the third record of each round wraps around
+    # the 100-byte end at a different place every round.
+    sent = []
+    for n in range(40):
+        record = (n % 3, 1_000_000 * n - 5, bytes([n]) * 20)
+        assert ring.put(*record)
+        sent.append(record)
+        if n % 2 == 1:
+            assert ring.take() == sent[-2:]
+    assert ring.count(Counter.PUT) == ring.count(Counter.TAKEN) == 40 * 36
+    assert ring.count(Counter.DROPPED) == 0
+
+
+def test_a_full_ring_drops_and_counts_and_takes_again_once_emptied(ring):
+    assert ring.put(1, 1, b"a" * 30) and ring.put(2, 2, b"b" * 30)   # 2 x 46 of 100 bytes
+    assert not ring.has_room(0)                                       # a bare header is 16 of 8 free
+    assert not ring.put(3, 3, b"c" * 30)
+    assert not ring.put(4, 4, b"")
+    assert ring.count(Counter.DROPPED) == 2
+    assert ring.take(limit=1) == [(1, 1, b"a" * 30)]
+    assert ring.put(5, 5, b"e" * 30)                                  # wraps around the end
+    assert ring.take() == [(2, 2, b"b" * 30), (5, 5, b"e" * 30)]
+
+
+def test_a_record_larger_than_the_ring_is_refused_naming_the_sizes(ring):
+    with pytest.raises(RecordTooLarge, match="a message of 85 bytes .* cannot fit in a ring of 100 bytes"):
+        ring.put(0, 0, b"x" * 85)
+    assert ring.put(0, 0, b"x" * 84)                                  # exactly the ring
+
+
+def test_another_process_sees_the_records_through_the_descriptor(ring):
+    consumer = Ring.attach(ring.fd, ring.capacity)
+    ring.put(7, -3, b"hello")
+    assert consumer.take() == [(7, -3, b"hello")]
+    assert ring.has_room(ring.capacity - RECORD.size)                 # its room is free for the producer
+
+
+def _float64(value: float) -> bytes:
+    return b"\x00\x01\x00\x00" + struct.pack("<d", value)
+
+
+def test_the_writer_process_writes_every_message_and_counts_the_drops_in_the_file(tmp_path):
+    path = tmp_path / "ring.mcap"
+    topics = [Topic("/a", "std_msgs/msg/Float64"), Topic("/b", "std_msgs/msg/Float64")]
+    # 1000 bytes hold 35 records of 28 bytes: writing 5000 at once drops most of them.
+    writer = RecordingProcess(path, {"flex_instrument_sim": {"k": "v"}}, topics, 1000)
+    for n in range(5000):
+        writer.write(n % 2, 1000 * n, _float64(n))
+    writer.write(0, 0, b"z" * 1000)                                    # larger than the ring: dropped too
+    writer.close()
+    assert writer.messages_dropped > 0 and writer.messages_written + writer.messages_dropped == 5001
+    recording = open_recording(path)
+    assert sum(recording.counts.values()) == writer.messages_written
+    assert recording.metadata[RECORDING_METADATA_NAME] == {"messages_written": str(writer.messages_written),
+                                                          "messages_dropped": str(writer.messages_dropped)}
+    assert recording.metadata["flex_instrument_sim"] == {"k": "v"}
+    times, payloads = recording.payloads("/a")
+    assert all(payload == _float64(round(t * 1e6)) for t, payload in zip(times, payloads))
+
+
+def test_a_writer_that_waits_for_room_loses_nothing(tmp_path):
+    path = tmp_path / "waited.mcap"
+    writer = RecordingProcess(path, {}, [Topic("/a", "std_msgs/msg/Float64")], 1000, drop_when_full=False)
+    for n in range(3000):
+        writer.write(0, 1000 * n, _float64(n))
+    writer.close()
+    assert (writer.messages_written, writer.messages_dropped) == (3000, 0)
+    assert open_recording(path).counts == {"/a": 3000}
+
+
+def test_a_file_the_writer_cannot_open_is_refused_naming_it(tmp_path):
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ValueError, match="cannot record to .*file/x.mcap: .*Error"):
+        RecordingProcess(tmp_path / "file" / "x.mcap", {}, [], 1000)
