@@ -65,6 +65,7 @@ class LoopStatistics:
     max_step_time_s: float = 0.0
     iterations: int = 0
     deadline_misses_at_start: int = 0
+    recording_drops_at_start: int = 0
     started_s: float = field(default_factory=time.monotonic)
 
     def add(self, seconds: float, iterations: int) -> None:
@@ -142,10 +143,15 @@ class PlantLoop:
             self._thread.join()  # a turn of the loop is at most a few steps
         self._executor.shutdown(timeout_sec=1.0)
         if self.recorder is not None:
-            self.recorder.close()  # the summary and indexes: a complete file
-            writer = self.recorder.writer
-            self.node.get_logger().info(f"recorded {writer.messages_written} messages to {writer.path}")
-            self.recorder = None
+            recorder, self.recorder = self.recorder, None
+            try:
+                recorder.close()  # the writer drains the ring and writes the summary and indexes: a complete file
+            except RuntimeError as error:
+                self.node.get_logger().error(str(error))
+                return
+            writer = recorder.writer
+            dropped = f", {writer.messages_dropped} dropped" if writer.messages_dropped else ""
+            self.node.get_logger().info(f"recorded {writer.messages_written} messages{dropped} to {writer.path}")
 
     def _run(self) -> None:
         stop = self._stop.is_set
@@ -300,13 +306,20 @@ class PlantLoop:
             "accepted_commands": self.accepted_commands,
             "refused_commands": self.refused_commands,
             "lockstep_timeouts": self.lockstep_timeouts,
+            "recording_drops": self._recording_drops(),
             "paused": self.paused,
             "fault": self.plant.fault or "",
         }
 
+    def _recording_drops(self) -> int:
+        """Messages the recording has lost so far (its writer fell behind, or a message was larger
+        than its buffer)."""
+        return 0 if self.recorder is None else self.recorder.writer.messages_dropped
+
     def _level(self) -> tuple[bytes, str]:
         """ERROR on a fault; WARN when the last period had too many late steps, simulated time
-        trails the wall clock, or commands were refused; else OK."""
+        trails the wall clock, commands were refused, or the recording lost messages in the last
+        period or lost its writer; else OK."""
         if self.plant.fault is not None:
             return DiagnosticStatus.ERROR, f"physics failed, reset to recover: {self.plant.fault}"
         warnings = []
@@ -321,6 +334,12 @@ class PlantLoop:
             warnings.append(f"{self.refused_commands} commands refused")
         if self.lockstep_timeouts:
             warnings.append(f"{self.lockstep_timeouts} lockstep periods went on without a command")
+        drops = self._recording_drops() - self._stats.recording_drops_at_start
+        if drops:
+            warnings.append(f"{drops} recorded messages dropped in the last period (the writer fell behind: a larger "
+                            "record_buffer_mb absorbs longer stalls)")
+        if self.recorder is not None and not self.recorder.writer.running:
+            warnings.append("the recording's writer has ended: nothing more is recorded")
         if warnings:
             return DiagnosticStatus.WARN, "; ".join(warnings)
         return DiagnosticStatus.OK, "paused" if self.paused else "running"
@@ -330,5 +349,6 @@ class PlantLoop:
         diagnostics = diagnostic_array(self.plant.time_s, level, message, self.diagnostics_values())
         self.node.output_publishers[_DIAGNOSTICS.name].publish(diagnostics)
         self._record_message(_DIAGNOSTICS, diagnostics, self.plant.time_s)
-        self._stats = LoopStatistics(deadline_misses_at_start=self._pacer.deadline_misses)
+        self._stats = LoopStatistics(deadline_misses_at_start=self._pacer.deadline_misses,
+                                     recording_drops_at_start=self._recording_drops())
 

@@ -32,9 +32,6 @@ from .plant_loop import PlantLoop
 
 TIME_MODES = ("realtime", "fast", "external", "lockstep")
 JOINT_STATES_QOS = ("reliable", "sensor_data")
-#: Interpreter hand-over interval between threads while recording, s (Python's default: 5 ms): the
-#: writer thread must hand the interpreter back within a fraction of a step.
-SWITCH_INTERVAL_S = 1e-4
 
 
 class TakenByTheLoop(CallbackGroup):
@@ -59,6 +56,7 @@ class StartSettings:
     time_mode: str
     physics_rate_hz: float
     record_path: str
+    record_buffer_bytes: int
     spin_wait: bool
     joint_states_sensor_data: bool
 
@@ -89,6 +87,9 @@ PARAMETERS = (
     ParameterSpec("marker_rate", 30.0, "Hz of simulated time, contact/markers rate (at most publish_rate)", 0.1, 1000.0,
                   True),
     ParameterSpec("record_path", "", "MCAP file to record inputs and outputs to (empty: no recording); fixed at start"),
+    ParameterSpec("record_buffer_mb", 16.0, "MB (2^20 bytes), the buffer between the loop and the recording's writer "
+                  "process; in realtime mode a message that finds it full is dropped and counted (diagnostics "
+                  "recording_drops); fixed at start", 0.001, 4096.0),
     ParameterSpec("joint_states_qos", "reliable", "reliable | sensor_data: joint_states reliable (keep last 10) or "
                   "best effort (keep last 5, as rclpy's qos_profile_sensor_data); fixed at start"),
     ParameterSpec("spin_wait", True, "realtime mode: keep the loop's core busy between steps instead of sleeping "
@@ -119,7 +120,8 @@ class PlantNode(Node):
                                      self.get_parameter("publish_rate").value, self.settings.time_mode,
                                      self.get_namespace(), self.get_parameter("command_timeout").value,
                                      self.get_parameter("max_speed").value, self.get_parameter("max_accel").value,
-                                     self.ports)
+                                     self.ports, self.settings.record_buffer_bytes)
+            self.get_logger().info(f"recording to {self.settings.record_path} (writer process {recorder.writer.pid})")
         self.loop = PlantLoop(self, plant, recorder)
         self._make_interfaces()
         self._apply_parameters([self.get_parameter(name) for name in RUNTIME_PARAMETERS])
@@ -151,6 +153,7 @@ class PlantNode(Node):
                               f"{', '.join(JOINT_STATES_QOS)}")
         return StartSettings(self.get_parameter("config").value, time_mode,
                              float(self.get_parameter("physics_rate").value), self.get_parameter("record_path").value,
+                             round(self.get_parameter("record_buffer_mb").value * (1 << 20)),
                              bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data")
 
     def _declare_limit_parameters(self) -> None:
@@ -263,8 +266,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"{NODE_NAME}: {error}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    if node.loop.recorder is not None:
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
     node.get_logger().info(f"running {node.scenario.name} in {node.settings.time_mode} mode at "
                            f"{node.settings.physics_rate_hz:g} Hz")
     node.start()

@@ -3,6 +3,7 @@ interruption and recovery, and reports."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -14,12 +15,13 @@ import yaml
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from flex_instrument_sim.bag.reader import RecordingError, open_recording
+from flex_instrument_sim.bag.recording_process import RECORDING_METADATA_NAME
 from flex_instrument_sim.bag.schema import SEPARATOR
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.core.process import wait_until
@@ -119,11 +121,15 @@ def test_report_writes_the_figures_a_csv_per_topic_and_a_summary(plant_recording
     assert summary["insertion_range_m"] == pytest.approx([0.0, 0.005])
 
 
-def _plant_process(domain: int, record: Path) -> subprocess.Popen:
+def _plant_process(domain: int, record: Path, *parameters: str) -> subprocess.Popen:
+    """A plant in fast mode recording to record, in a process group of its own (with its writer)."""
     env = {**os.environ, **isolate_ros_traffic(domain)}
-    return subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.cli", "plant", "--ros-args", "-p", "time_mode:=fast",
-                             "-p", f"record_path:={record}"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    command = [sys.executable, "-m", "flex_instrument_sim.apps.cli", "plant", "--ros-args", "-p", "time_mode:=fast",
+               "-p", f"record_path:={record}"]
+    for parameter in parameters:
+        command += ["-p", parameter]
+    return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
 
 
 def _wait_running(domain: int, simulated_s: float) -> None:
@@ -145,15 +151,56 @@ def test_an_interrupted_plant_leaves_a_complete_file(tmp_path, signum):
     assert process.returncode == 0, output
     recording = open_recording(record)
     assert recording.counts["/joint_states"] > 300
+    assert recording.metadata[RECORDING_METADATA_NAME] == {"messages_written": str(sum(recording.counts.values())),
+                                                          "messages_dropped": "0"}
     with AnyReader([record]) as reader:
         assert sum(1 for _ in reader.messages()) == sum(recording.counts.values())
+
+
+def test_a_ring_too_small_for_a_realtime_plant_counts_its_drops_in_diagnostics_and_in_the_file(tmp_path):
+    record = tmp_path / "tiny.mcap"
+    # 2 kB hold about one step's outputs at 1 kHz; the writer drains every 10 ms.
+    parameters = {"time_mode": "realtime", "publish_rate": 1000.0, "record_path": str(record), "record_buffer_mb": 0.002}
+    with plant_session(parameters) as session:
+        diagnostics = session.client.subscribe("diagnostics", DiagnosticArray)
+        warned = diagnostics.wait_for(lambda m: m.status[0].level == DiagnosticStatus.WARN
+                                      and "recorded messages dropped" in m.status[0].message, timeout_s=30.0)
+        writer = session.node.loop.recorder.writer
+    values = {kv.key: kv.value for kv in warned.status[0].values}
+    assert int(values["recording_drops"]) > 0
+    recording = open_recording(record)
+    counts = recording.metadata[RECORDING_METADATA_NAME]
+    assert int(counts["messages_dropped"]) == writer.messages_dropped >= int(values["recording_drops"])
+    assert int(counts["messages_written"]) == writer.messages_written == sum(recording.counts.values()) > 0
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"   # a zombie has ended
+    except FileNotFoundError:
+        return True
+
+
+def test_a_killed_plant_s_writer_finishes_the_file_and_ends(tmp_path):
+    record, domain = tmp_path / "killed.mcap", isolated_domain_id()
+    process = _plant_process(domain, record)
+    _wait_running(domain, 3.0)
+    process.kill()
+    # The writer holds the plant's output open until it has finished the file and ended.
+    output, _ = process.communicate(timeout=30)
+    writer_pid = int(re.search(r"writer process (\d+)", output).group(1))
+    wait_until(lambda: _gone(writer_pid), 10.0, f"the writer process {writer_pid} to end")
+    recording = open_recording(record)
+    assert recording.counts["/joint_states"] > 300
+    assert recording.metadata[RECORDING_METADATA_NAME]["messages_dropped"] == "0"   # fast mode waits for room
+    assert recording.metadata[RECORDING_METADATA_NAME]["messages_written"] == str(sum(recording.counts.values()))
 
 
 def test_a_killed_recording_is_recovered_by_doctor(tmp_path):
     record, domain = tmp_path / "killed.mcap", isolated_domain_id()
     process = _plant_process(domain, record)
     _wait_running(domain, 40.0)  # 40 s at 100 Hz: several full 1 MB chunks are on disk by now
-    process.kill()
+    os.killpg(process.pid, signal.SIGKILL)  # the plant and its writer
     process.wait(timeout=10)
     with pytest.raises(RecordingError, match="doctor"):
         open_recording(record)
