@@ -9,9 +9,14 @@ Each part starts the plant as a separate process (as users run it) in an isolate
 - latency: position commands published by this process at rest, to the first joint_states that
   moves: median and 99th percentile;
 - realtime_recording: the same with record_path set (recording must not slow the plant);
+- pacing_baseline: a bare loop paced like the plant, with 20 us of numpy in place of the step,
+  taking the same controller's commands and publishing to the same subscribers
+  (apps/pacing_baseline.py): its deadline misses are the machine's share of the realtime figures;
 - fast: the paper's insertion (1 m at 10 mm/s) in fast mode, publishing at 100 Hz of simulated
   time: simulated time over wall time;
 - report: `report` on 100 s of 1 kHz plant data (made offline): wall seconds.
+
+`--only NAME[,NAME]` runs some of them (PARTS). `bench --soak` is apps/soak.py.
 """
 
 from __future__ import annotations
@@ -23,9 +28,10 @@ import sys
 import tempfile
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, Iterator, Optional, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -41,6 +47,8 @@ from ..physics import InsertionProfile
 from ..core.process import HarnessTimeout, wait_until
 from ..ros.messages import message_class, time_of
 from ..ros.graph import RosClient, SubprocessPlant, cli_command, fresh_domain_id, isolate_ros_traffic
+from .errors import BenchError
+from .pacing_baseline import WORK_US
 
 
 #: The plant's outputs at publish_rate and marker_rate (each gets a subscriber in the fast bench).
@@ -51,13 +59,14 @@ STREAMED = ports(Direction.OUTPUT, Direction.MARKERS)
 class RealtimeResult:
     steps: int
     deadline_misses: int
-    simulated_behind_wall_ms: float
+    simulated_behind_wall_ms: Optional[float] = None
 
-    def line(self) -> str:
+    def line(self, name: str = "realtime", loop: str = "physics_hz=1000") -> str:
         share = 100.0 * self.deadline_misses / max(self.steps, 1)
-        return (f"realtime physics_hz=1000 publish_hz=1000 commands_hz=1000 steps={self.steps} "
-                f"deadline_misses={self.deadline_misses} ({share:.3f} %) "
-                f"simulated_behind_wall_ms={self.simulated_behind_wall_ms:.3f}")
+        behind = "" if self.simulated_behind_wall_ms is None else \
+            f" simulated_behind_wall_ms={self.simulated_behind_wall_ms:.3f}"
+        return (f"{name} {loop} publish_hz=1000 commands_hz=1000 steps={self.steps} "
+                f"deadline_misses={self.deadline_misses} ({share:.3f} %){behind}")
 
 
 def _sink(client: RosClient, streamed: list[Port]) -> Node:
@@ -77,44 +86,71 @@ def _driver(domain: int, *profile: str) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def _diagnostics(message: DiagnosticArray) -> dict[str, str]:
+def diagnostic_values(message: DiagnosticArray) -> dict[str, str]:
     return {kv.key: kv.value for kv in message.status[0].values}
 
 
-def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> RealtimeResult:
-    """Realtime plant at 1 kHz, publishing at 1 kHz, with a haptic controller in this process: it
-    listens to joint_states and proximal/wrench and sends the paper's insertion as position
-    commands at 1 kHz of wall time."""
-    domain = fresh_domain_id()
-    plant = SubprocessPlant({"time_mode": "realtime", "physics_rate": 1000.0, "publish_rate": 1000.0,
-                             **(extra_parameters or {})}, domain)
-    client = RosClient(domain)
+@contextmanager
+def haptic_load(client: RosClient) -> Iterator[None]:
+    """The device's side of a realtime run while the block runs: subscribers of joint_states and
+    proximal/wrench that spend nothing (the loop really publishes both at 1 kHz to another process),
+    and the haptic controller (_haptic_controller) in a thread of this process."""
     stop = threading.Event()
     controller = threading.Thread(target=_haptic_controller, args=(client, stop), daemon=True)
     sink = None
     try:
-        diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
-        # The device's side of the loop: the plant really publishes both at 1 kHz; this process,
-        # sharing the two cores with the plant, spends nothing on them.
         sink = _sink(client, [port("joint_states"), port("proximal_wrench")])
-        diagnostics.wait_for(timeout_s=10.0)
         controller.start()
-        first = _diagnostics(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
-        started = time.monotonic()
-        while time.monotonic() - started < seconds:
-            time.sleep(0.5)
-        last = _diagnostics(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
+        yield
     finally:
         stop.set()
         if controller.is_alive():
             controller.join()
         if sink is not None:
             sink.destroy_node()
+
+
+def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> RealtimeResult:
+    """Realtime plant at 1 kHz, publishing at 1 kHz, with a haptic controller in this process
+    (haptic_load); its diagnostics over `seconds` of wall time."""
+    domain = fresh_domain_id()
+    plant = SubprocessPlant({"time_mode": "realtime", "physics_rate": 1000.0, "publish_rate": 1000.0,
+                             **(extra_parameters or {})}, domain)
+    client = RosClient(domain)
+    try:
+        diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
+        with haptic_load(client):
+            diagnostics.wait_for(timeout_s=10.0)
+            first = diagnostic_values(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
+            started = time.monotonic()
+            while time.monotonic() - started < seconds:
+                time.sleep(0.5)
+            last = diagnostic_values(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
+    finally:
         client.close()
         plant.stop()
     return RealtimeResult(int(last["steps"]) - int(first["steps"]),
                           int(last["deadline_misses"]) - int(first["deadline_misses"]),
                           float(last["simulated_behind_wall_ms"]))
+
+
+def bench_pacing_baseline(seconds: float) -> RealtimeResult:
+    """The bare paced loop (apps/pacing_baseline.py) in its own process for `seconds`, beside the
+    realtime bench's load (haptic_load)."""
+    domain = fresh_domain_id()
+    env = {**os.environ, **isolate_ros_traffic(domain)}
+    baseline = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.pacing_baseline", str(seconds)],
+                                env=env, stdout=subprocess.PIPE, text=True)
+    client = RosClient(domain)
+    try:
+        with haptic_load(client):
+            output, _ = baseline.communicate(timeout=120.0 + seconds)
+    finally:
+        if baseline.poll() is None:
+            baseline.kill()
+        client.close()
+    counts = dict(item.split("=") for item in output.split())
+    return RealtimeResult(int(counts["steps"]), int(counts["deadline_misses"]))
 
 
 def _haptic_controller(client: RosClient, stop: threading.Event) -> None:
@@ -174,9 +210,9 @@ def bench_fast() -> float:
         diagnostics.wait_for(timeout_s=10.0)
         driver = _driver(domain, "insertion")
         seen = len(diagnostics)
-        diagnostics.wait_for(lambda m: int(_diagnostics(m)["accepted_commands"]) > 0, after=seen, timeout_s=60.0)
+        diagnostics.wait_for(lambda m: int(diagnostic_values(m)["accepted_commands"]) > 0, after=seen, timeout_s=60.0)
         first = diagnostics.last
-        last = diagnostics.wait_for(lambda m: int(_diagnostics(m)["accepted_commands"]) > 0 and driver.poll() is not None,
+        last = diagnostics.wait_for(lambda m: int(diagnostic_values(m)["accepted_commands"]) > 0 and driver.poll() is not None,
                                     after=diagnostics.messages.index(first) + 1, timeout_s=600.0)
     finally:
         if driver is not None and driver.poll() is None:
@@ -185,7 +221,7 @@ def bench_fast() -> float:
             sink.destroy_node()
         client.close()
         plant.stop()
-    simulated = float(_diagnostics(last)["simulated_time_s"]) - float(_diagnostics(first)["simulated_time_s"])
+    simulated = float(diagnostic_values(last)["simulated_time_s"]) - float(diagnostic_values(first)["simulated_time_s"])
     wall = diagnostics.arrivals_s[diagnostics.messages.index(last)] - diagnostics.arrivals_s[diagnostics.messages.index(first)]
     return simulated / wall
 
@@ -406,7 +442,7 @@ def bench_lockstep(seconds: float) -> float:
     finally:
         client.close()
         plant.stop()
-    simulated = float(_diagnostics(last)["simulated_time_s"]) - float(_diagnostics(first)["simulated_time_s"])
+    simulated = float(diagnostic_values(last)["simulated_time_s"]) - float(diagnostic_values(first)["simulated_time_s"])
     wall = diagnostics.arrivals_s[diagnostics.messages.index(last)] - diagnostics.arrivals_s[diagnostics.messages.index(first)]
     return simulated / wall
 
@@ -426,21 +462,61 @@ def bench_report(seconds: float = 100.0) -> tuple[int, float]:
         return sum(recording.counts.values()), time.perf_counter() - started
 
 
-def run(seconds: float) -> int:
+def _realtime(seconds: float) -> None:
     print(bench_realtime(seconds).line(), flush=True)
+
+
+def _realtime_recording(seconds: float) -> None:
     with tempfile.TemporaryDirectory() as folder:
         recorded = bench_realtime(seconds, {"record_path": str(Path(folder) / "bench.mcap")})
-        print(recorded.line().replace("realtime ", "realtime_recording "), flush=True)
+    print(recorded.line("realtime_recording"), flush=True)
+
+
+def _pacing_baseline(seconds: float) -> None:
+    print(bench_pacing_baseline(seconds).line("pacing_baseline", f"pacing_hz=1000 work_us={WORK_US:g}"), flush=True)
+
+
+def _latency(seconds: float) -> None:
     median_ms, p99_ms = bench_latency()
     print(f"latency position_cmd->joint_states median_ms={median_ms:.2f} p99_ms={p99_ms:.2f} n=200", flush=True)
+
+
+def _streamed(seconds: float) -> None:
     for time_mode in ("realtime", "lockstep"):
         for rate_hz in (100.0, 1000.0):
             print(streamed_ramp(time_mode, rate_hz).line(), flush=True)
         print(streamed_sine(time_mode).line(), flush=True)
+
+
+def _fast(seconds: float) -> None:
     fast, limit = bench_fast(), bench_fast_limit()
     print(f"fast publish_hz=100 rtf={fast:.1f} limit_rtf={limit:.1f} ({100.0 * fast / limit:.0f} % of the limit)",
           flush=True)
+
+
+def _lockstep(seconds: float) -> None:
     print(f"lockstep publish_hz=100 controller=python rtf={bench_lockstep(min(seconds, 20.0)):.1f}", flush=True)
+
+
+def _report(seconds: float) -> None:
     messages, wall = bench_report()
     print(f"report simulated_s=100 rate_hz=1000 messages={messages} wall_s={wall:.1f}", flush=True)
+
+
+#: The parts of `bench --ros`, in the order they run; each prints its lines (seconds: the
+#: realtime runs' wall time).
+PARTS: dict[str, Callable[[float], None]] = {
+    "realtime": _realtime, "realtime_recording": _realtime_recording, "pacing_baseline": _pacing_baseline,
+    "latency": _latency, "streamed": _streamed, "fast": _fast, "lockstep": _lockstep, "report": _report,
+}
+
+
+def run(seconds: float, only: Optional[Sequence[str]] = None) -> int:
+    """Run the parts named in `only` (default: all). BenchError naming an unknown part."""
+    unknown = [name for name in only or () if name not in PARTS]
+    if unknown:
+        raise BenchError(f"bench --only: no part {', '.join(unknown)}; the parts are {', '.join(PARTS)}")
+    for name, part in PARTS.items():
+        if only is None or name in only:
+            part(seconds)
     return 0

@@ -17,7 +17,7 @@ from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, p
 from ..physics import StepFailure
 from ..bag.reader import RecordingError
 from ..core.process import split_ros_args
-from .errors import IdentifyError, SweepError
+from .errors import BenchError, IdentifyError, SweepError
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -230,10 +230,14 @@ def run_fit_hysteresis(args: argparse.Namespace) -> int:
 
 def bench(args: argparse.Namespace) -> int:
     """Time the step during insertion with contact and friction (dt = 1 ms), or the ROS node."""
+    if args.soak is not None:
+        from .soak import soak
+
+        return soak(args.soak, args.soak_sample_s)
     if args.ros:
         from .bench import run
 
-        return run(args.seconds or 60.0)
+        return run(args.seconds or 60.0, args.only.split(",") if args.only else None)
     for n_elements in args.elements:
         scenario = load_scenario(DEFAULT_SCENARIO, {"instrument": {"elements": n_elements}, "friction": {"mu": 0.5}})
         model = scenario.build_model()
@@ -362,6 +366,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "the wall seconds of the realtime run (default 60)")
     timing.add_argument("--ros", action="store_true", help="time the plant node: realtime deadline misses, "
                         "command latency, fast-mode real-time factor")
+    timing.add_argument("--only", metavar="NAME[,NAME]", help="with --ros, only these parts (e.g. "
+                        "realtime,realtime_recording,pacing_baseline; a wrong name is answered with the list)")
+    timing.add_argument("--soak", type=float, metavar="MINUTES", help="run the plant in realtime at 1 kHz with "
+                        "recording and a 1 kHz controller for MINUTES: its memory and step time each minute, and "
+                        "their growth per hour")
+    timing.add_argument("--soak-sample-s", type=float, default=60.0, help=argparse.SUPPRESS)
     timing.set_defaults(run=bench)
     return parser
 
@@ -375,7 +385,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args.ros_args = ros_args
     try:
         return args.run(args)
-    except (ConfigError, StepFailure, RecordingError, SweepError, IdentifyError) as error:
+    except (ConfigError, StepFailure, RecordingError, SweepError, IdentifyError, BenchError) as error:
         print(f"flex-instrument-sim: {error}", file=sys.stderr)
         return 2
 

@@ -10,3 +10,7 @@ class SweepError(RuntimeError):
 class IdentifyError(ValueError):
     """An identification that cannot be set up: a key it cannot fit, bounds that are not a range,
     a MEASURED without what it needs; the message names the key, the value or the file."""
+
+
+class BenchError(ValueError):
+    """A benchmark asked for that does not exist; the message names it and the ones that do."""

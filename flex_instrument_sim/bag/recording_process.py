@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import IO, Optional, Sequence, Union
 
-from ..interface.table import Qos
+from ..interface.qos import Qos
 from .ring import RECORD, Counter, Ring
 from .writer import McapFile, Topic
 

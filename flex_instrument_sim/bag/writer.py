@@ -20,7 +20,7 @@ from typing import Optional, Union
 import yaml
 from mcap.writer import CompressionType, Writer
 
-from ..interface.table import Qos
+from ..interface.qos import Qos
 from .schema import message_definition, type_hash
 
 LIBRARY = "flex_instrument_sim"
