@@ -1,0 +1,45 @@
+"""`bench --ros --only`, the pacing baseline and `bench --soak`, run briefly (the figures themselves
+are measured by `bench --ros` and `bench --soak`: README, Speed)."""
+
+import re
+import subprocess
+import sys
+
+import pytest
+
+from flex_instrument_sim.apps.bench import bench_pacing_baseline
+
+
+def _bench(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "bench", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_only_names_the_parts_when_one_does_not_exist():
+    run = _bench("--ros", "--only", "realtime,nope")
+    assert run.returncode == 2 and run.stdout == ""
+    assert run.stderr == ("flex-instrument-sim: bench --only: no part nope; the parts are realtime, realtime_recording, "
+                          "pacing_baseline, latency, streamed, fast, lockstep, report\n")
+
+
+def test_the_pacing_baseline_paces_one_step_a_millisecond():
+    result = bench_pacing_baseline(2.0)
+    # 2000 periods in 2 s; a resync after a stall of more than 20 periods drops the lost ones.
+    assert 1000 <= result.steps <= 2001
+    assert 0 <= result.deadline_misses <= result.steps
+
+
+def test_a_short_soak_prints_a_sample_per_period_and_the_slopes():
+    run = _bench("--soak", "0.05", "--soak-sample-s", "1")
+    assert run.returncode == 0, run.stdout + run.stderr
+    lines = run.stdout.splitlines()
+    samples = [dict(re.findall(r"(\w+)=([-\d.]+)", line)) for line in lines[:-1]]
+    assert len(samples) == 3 and all(line.startswith("soak minute=") for line in lines[:-1])
+    for k, sample in enumerate(samples, 1):
+        assert float(sample["minute"]) == pytest.approx(k / 60.0, abs=0.01)   # one a second, +-0.6 s
+        assert float(sample["rss_mb"]) > 50.0 and float(sample["writer_rss_mb"]) > 5.0
+        assert float(sample["step_time_mean_us"]) > 0.0 and sample["recording_drops"] == "0"
+    summary = dict(re.findall(r"(\w+)=([-\d.]+)", lines[-1]))
+    assert set(summary) == {"minutes", "samples", "rss_growth_mb_per_h", "writer_rss_growth_mb_per_h",
+                            "step_time_trend_us_per_h"}
+    assert summary["samples"] == "3"
