@@ -14,10 +14,11 @@ import yaml
 
 from ..core.config import DEFAULT_SCENARIO, Scenario, load_scenario
 from ..core.plant import Plant
+from ..interface.step_record import StepRecord
 from ..interface.table import Direction, OutputEncoder, Port, port, ports, ports_for
 from ..physics import DriveMode, StepOutput
 from .reader import METADATA_NAME
-from .recording_process import RecordingProcess
+from .recording_process import Outputs, RecordingProcess
 from .writer import BagWriter, Topic
 
 
@@ -51,22 +52,30 @@ class PlantRecorder:
         chosen = ports_for(time_mode) if plant_ports is None else plant_ports
         recorded = [p for p in chosen if p.direction is not Direction.CLOCK_IN]
         topics = [Topic(p.full_topic(namespace), p.type_name, (p.qos,)) for p in recorded]
+        self._outputs = [p for p in ports(Direction.OUTPUT) if p.name in {r.name for r in recorded}]
         self.writer: Union[BagWriter, RecordingProcess]
         if ring_bytes is None:
             self.writer = BagWriter(path, metadata)
-            channel_ids = [self.writer.add_topic(topic) for topic in topics]
+            self._channels = {p.name: self.writer.add_topic(topic) for p, topic in zip(recorded, topics)}
+            self._record = None
         else:
-            self.writer = RecordingProcess(path, metadata, topics, ring_bytes, drop_when_full=time_mode == "realtime")
-            channel_ids = list(range(len(topics)))
-        self._channels = {p.name: channel for p, channel in zip(recorded, channel_ids)}
-        self._outputs = [p for p in ports(Direction.OUTPUT) if p.name in self._channels]
+            self._channels = {p.name: index for index, p in enumerate(recorded)}
+            self._record = StepRecord.like(scenario.build_model().output())
+            outputs = Outputs(scenario.instrument.n_nodes, self._record,
+                              tuple((p, self._channels[p.name]) for p in self._outputs))
+            self.writer = RecordingProcess(path, metadata, topics, ring_bytes, drop_when_full=time_mode == "realtime",
+                                           outputs=outputs)
 
     def write(self, port: Port, data: bytes, time_s: float) -> None:
         """Record serialized bytes on one of the plant's ports at time_s (plant time, s)."""
         self.writer.write(self._channels[port.name], _ns(time_s), data)
 
     def outputs(self, out: StepOutput) -> None:
-        """Record every fixed-shape output at out.time_s."""
+        """Record every fixed-shape output at out.time_s (through a writer process: out's bytes,
+        which it serializes)."""
+        if self._record is not None:
+            self.writer.write_outputs(_ns(out.time_s), self._record.pack(out))
+            return
         for output in self._outputs:
             self.write(output, self._encoder.encode(output, out), out.time_s)
 

@@ -13,8 +13,11 @@ ignores SIGINT and SIGTERM (a terminal's Ctrl-C reaches the whole process group:
 the recording in order). At the end it adds a `flex_instrument_sim_recording` metadata record
 with the messages written and dropped, and answers `done`.
 
-When the ring is full the message is dropped and counted (`drop_when_full`, for realtime), or
-the loop waits for room (for modes without a deadline).
+A step's fixed-shape outputs go into the ring as one record, the StepOutput's bytes
+(interface/step_record.py) on channel OUTPUTS_CHANNEL, and the writer serializes each output from
+it: the loop then pays a few microseconds per step for recording, not the serializing of every
+output. When the ring is full the record is dropped and its messages counted (`drop_when_full`,
+for realtime), or the loop waits for room (for modes without a deadline).
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ from pathlib import Path
 from typing import IO, Optional, Sequence, Union
 
 from ..interface.qos import Qos
+from ..interface.step_record import StepRecord
+from ..interface.table import OutputEncoder, Port, port
 from .ring import RECORD, Counter, Ring
 from .writer import McapFile, Topic
 
@@ -47,23 +52,47 @@ WRITER_NICENESS = 10
 ROOM_WAIT_S = 0.0005
 #: How long close() waits for the writer to finish the file, s.
 CLOSE_TIMEOUT_S = 60.0
+#: The ring channel of a step's outputs (StepRecord bytes), serialized by the writer.
+OUTPUTS_CHANNEL = (1 << 32) - 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Outputs:
+    """What the writer serializes from a step's outputs: the plant's node count, the StepRecord
+    layout, and each output port with its channel (an index of the topics)."""
+
+    n_nodes: int
+    record: StepRecord
+    channels: tuple[tuple[Port, int], ...]
+
+    def to_json(self) -> dict:
+        return {"n_nodes": self.n_nodes, "record": self.record.to_json(),
+                "channels": [[p.name, channel] for p, channel in self.channels]}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "Outputs":
+        return cls(data["n_nodes"], StepRecord.from_json(data["record"]),
+                   tuple((port(name), channel) for name, channel in data["channels"]))
 
 
 class RecordingProcess:
     """An MCAP file written by a writer process from a ring of ring_bytes (see module doc);
-    channel ids are the indexes of `topics`. ValueError if the writer cannot open the file."""
+    channel ids are the indexes of `topics`; `outputs`: how write_outputs' records are serialized.
+    ValueError if the writer cannot open the file."""
 
     def __init__(self, path: Union[str, Path], metadata: dict[str, dict[str, str]], topics: Sequence[Topic],
-                 ring_bytes: int, drop_when_full: bool = True):
+                 ring_bytes: int, drop_when_full: bool = True, outputs: Optional[Outputs] = None):
         self.path = Path(path)
         self.drop_when_full = drop_when_full
+        self.outputs = outputs
         self.closed = False
         self.ring = Ring.create(ring_bytes)
         self.process = subprocess.Popen([sys.executable, "-m", __name__, str(self.ring.fd), str(ring_bytes)],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(self.ring.fd,),
                                         text=True)
         spec = {"path": str(self.path), "metadata": metadata,
-                "topics": [dataclasses.asdict(topic) for topic in topics]}
+                "topics": [dataclasses.asdict(topic) for topic in topics],
+                "outputs": None if outputs is None else outputs.to_json()}
         self.process.stdin.write(json.dumps(spec) + "\n")
         self.process.stdin.flush()
         answer = self.process.stdout.readline().strip()
@@ -90,16 +119,20 @@ class RecordingProcess:
     def messages_dropped(self) -> int:
         return self._final[Counter.DROPPED] if self.closed else self.ring.count(Counter.DROPPED)
 
-    def write(self, channel_id: int, time_ns: int, data: bytes) -> None:
-        """Copy one serialized message into the ring (time in ns). A message larger than the whole
-        ring is dropped and counted like one that finds it full."""
+    def write(self, channel_id: int, time_ns: int, data: bytes, messages: int = 1) -> None:
+        """Copy one serialized message (or a record of `messages`) into the ring (time in ns). A
+        record larger than the whole ring is dropped and counted like one that finds it full."""
         if RECORD.size + len(data) > self.ring.capacity:
-            self.ring.count_drop()
+            self.ring.count_drop(messages)
             return
         if not self.drop_when_full:
             while not self.ring.has_room(len(data)) and self.process.poll() is None:
                 time.sleep(ROOM_WAIT_S)
-        self.ring.put(channel_id, time_ns, data)
+        self.ring.put(channel_id, time_ns, data, messages)
+
+    def write_outputs(self, time_ns: int, data: bytes) -> None:
+        """A step's outputs as StepRecord bytes (the writer serializes each output port)."""
+        self.write(OUTPUTS_CHANNEL, time_ns, data, len(self.outputs.channels))
 
     def close(self) -> None:
         """End the writer's input; it drains the ring and finishes the file. RuntimeError if it
@@ -126,15 +159,32 @@ def _topic(values: dict) -> Topic:
     return Topic(values["name"], values["type_name"], tuple(Qos(**q) for q in values["qos"]), values["type_hash"])
 
 
-def drain(ring: Ring, file: McapFile, channel_ids: Sequence[int], until_closed: IO) -> None:
+class _Expander:
+    """Writes the ring's records to the file: a serialized message as it is, a step's outputs
+    as each output port's message."""
+
+    def __init__(self, file: McapFile, channel_ids: Sequence[int], outputs: Optional[Outputs]):
+        self._file, self._ids, self._outputs = file, channel_ids, outputs
+        self._encoder = None if outputs is None else OutputEncoder(outputs.n_nodes)
+
+    def write(self, channel: int, time_ns: int, data: bytes) -> int:
+        """Returns the messages written."""
+        if channel != OUTPUTS_CHANNEL:
+            self._file.add_message(self._ids[channel], time_ns, data)
+            return 1
+        out = self._outputs.record.unpack(data)
+        for output, index in self._outputs.channels:
+            self._file.add_message(self._ids[index], time_ns, self._encoder.encode(output, out))
+        return len(self._outputs.channels)
+
+
+def drain(ring: Ring, expander: _Expander, until_closed: IO) -> None:
     """Write what the ring holds every POLL_S until until_closed is readable (its end: the
     producer closed it or died), then what is left."""
     while True:
         ended = bool(select.select([until_closed], [], [], POLL_S)[0])
         while records := ring.take(BATCH_RECORDS):
-            for channel, time_ns, data in records:
-                file.add_message(channel_ids[channel], time_ns, data)
-            ring.count_written(len(records))
+            ring.count_written(sum(expander.write(*record) for record in records))
         if ended:
             return
 
@@ -157,12 +207,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         spec = json.loads(sys.stdin.readline())
         file = McapFile(spec["path"], spec["metadata"])
         channel_ids = [file.add_topic(_topic(t)) for t in spec["topics"]]
+        outputs = None if spec["outputs"] is None else Outputs.from_json(spec["outputs"])
     except Exception as error:  # told to the parent, which raises it
         _answer(f"error {type(error).__name__}: {error}")
         return 1
     _answer("ready")
     try:
-        drain(ring, file, channel_ids, sys.stdin)
+        drain(ring, _Expander(file, channel_ids, outputs), sys.stdin)
         file.add_metadata(RECORDING_METADATA_NAME, {"messages_written": str(ring.count(Counter.WRITTEN)),
                                                     "messages_dropped": str(ring.count(Counter.DROPPED))})
         file.finish()

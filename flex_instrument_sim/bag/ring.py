@@ -67,9 +67,9 @@ class Ring:
     def count(self, counter: Counter) -> int:
         return self._counters[counter]
 
-    def count_drop(self) -> None:
-        """Count one message the producer could not put (producer side)."""
-        self._counters[Counter.DROPPED] += 1
+    def count_drop(self, messages: int = 1) -> None:
+        """Count messages the producer could not put (producer side)."""
+        self._counters[Counter.DROPPED] += messages
 
     def count_written(self, messages: int) -> None:
         """Count messages the consumer has written out (consumer side)."""
@@ -79,8 +79,8 @@ class Ring:
         """Whether a payload of size bytes fits now."""
         return self._put + RECORD.size + size - self._counters[Counter.TAKEN] <= self.capacity
 
-    def put(self, channel: int, time_ns: int, data: bytes) -> bool:
-        """Copy one record in; False (and one more drop counted) if the ring is full.
+    def put(self, channel: int, time_ns: int, data: bytes, messages: int = 1) -> bool:
+        """Copy one record in; False (and its messages counted as dropped) if the ring is full.
         RecordTooLarge if it is larger than the whole ring."""
         size = RECORD.size + len(data)
         if size > self.capacity:
@@ -88,7 +88,7 @@ class Ring:
                                  f"ring of {self.capacity} bytes")
         put = self._put
         if put + size - self._counters[Counter.TAKEN] > self.capacity:
-            self.count_drop()
+            self.count_drop(messages)
             return False
         start = put % self.capacity
         end = start + size

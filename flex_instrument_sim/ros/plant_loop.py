@@ -252,7 +252,8 @@ class PlantLoop:
 
     def _publish(self, markers: bool = False) -> None:
         """Publish the outputs that someone listens to (the rest cost time and reach nobody) and
-        record them all; contact/markers at most at marker_rate, or now if `markers`."""
+        record them all (as one StepOutput record); contact/markers at most at marker_rate, or now
+        if `markers`."""
         time_s = self.plant.time_s
         recording = self.recorder is not None
         publishers = self.node.output_publishers
@@ -264,11 +265,10 @@ class PlantLoop:
             return
         out = self.plant.output()
         for output, publisher, listened in heard:
-            if listened or recording:
-                data = self._encoder.encode(output, out)
-                if listened:
-                    publisher.publish(data)  # serialized bytes: rclpy publishes them as they are
-                self._record(output, data)
+            if listened:
+                publisher.publish(self._encoder.encode(output, out))  # serialized bytes: published as they are
+        if recording:
+            self.recorder.outputs(out)  # the writer process serializes them
         if markers and (markers_heard or recording):
             message = self._markers.filled(out)
             if markers_heard:

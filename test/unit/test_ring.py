@@ -92,3 +92,45 @@ def test_a_file_the_writer_cannot_open_is_refused_naming_it(tmp_path):
     (tmp_path / "file").write_text("")
     with pytest.raises(ValueError, match="cannot record to .*file/x.mcap: .*Error"):
         RecordingProcess(tmp_path / "file" / "x.mcap", {}, [], 1000)
+
+
+def test_a_step_record_gives_back_the_step_output_that_serializes_to_the_same_bytes():
+    from flex_instrument_sim.core.config import load_scenario
+    from flex_instrument_sim.interface.step_record import StepRecord
+    from flex_instrument_sim.interface.table import Direction, OutputEncoder, ports
+
+    scenario = load_scenario("fine_bezier_mu05")
+    out = scenario.build_model().output()
+    record = StepRecord.like(out)
+    back = StepRecord.from_json(record.to_json()).unpack(record.pack(out))
+    encoder = OutputEncoder(scenario.instrument.n_nodes)
+    assert [encoder.encode(p, back) for p in ports(Direction.OUTPUT)] == [encoder.encode(p, out) for p in ports(Direction.OUTPUT)]
+    assert (back.drive_mode, back.newton_iterations, back.time_s) == (out.drive_mode, out.newton_iterations, out.time_s)
+
+
+def test_the_writer_serializes_a_step_s_outputs_as_the_loop_would(tmp_path):
+    from flex_instrument_sim.bag.recording_process import Outputs
+    from flex_instrument_sim.core.config import DEFAULT_SCENARIO, load_scenario
+    from flex_instrument_sim.interface.step_record import StepRecord
+    from flex_instrument_sim.interface.table import OutputEncoder, port
+
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    model = scenario.build_model()
+    chosen = [port("joint_states"), port("tip_pose")]
+    topics = [Topic(p.full_topic(""), p.type_name, (p.qos,)) for p in chosen]
+    record = StepRecord.like(model.output())
+    path = tmp_path / "outputs.mcap"
+    writer = RecordingProcess(path, {}, topics, 1 << 16,
+                              outputs=Outputs(scenario.instrument.n_nodes, record, ((chosen[0], 0), (chosen[1], 1))))
+    outs = []
+    for step in range(1, 51):
+        model.step(scenario.drive.setpoint(step * 1e-3), 1e-3)
+        outs.append(model.output())
+        writer.write_outputs(round(outs[-1].time_s * 1e9), record.pack(outs[-1]))
+    writer.write_outputs(0, b"x" * (1 << 16))   # larger than the ring: both its messages are counted as dropped
+    writer.close()
+    assert (writer.messages_written, writer.messages_dropped) == (100, 2)
+    encoder = OutputEncoder(scenario.instrument.n_nodes)
+    recording = open_recording(path)
+    for output in chosen:
+        assert recording.payloads(output.full_topic(""))[1] == [encoder.encode(output, out) for out in outs]
