@@ -60,13 +60,15 @@ class RealtimeResult:
     steps: int
     deadline_misses: int
     simulated_behind_wall_ms: Optional[float] = None
+    recording_drops: Optional[int] = None
 
     def line(self, name: str = "realtime", loop: str = "physics_hz=1000") -> str:
         share = 100.0 * self.deadline_misses / max(self.steps, 1)
         behind = "" if self.simulated_behind_wall_ms is None else \
             f" simulated_behind_wall_ms={self.simulated_behind_wall_ms:.3f}"
+        drops = "" if self.recording_drops is None else f" recording_drops={self.recording_drops}"
         return (f"{name} {loop} publish_hz=1000 commands_hz=1000 steps={self.steps} "
-                f"deadline_misses={self.deadline_misses} ({share:.3f} %){behind}")
+                f"deadline_misses={self.deadline_misses} ({share:.3f} %){behind}{drops}")
 
 
 def _sink(client: RosClient, streamed: list[Port]) -> Node:
@@ -129,9 +131,10 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
     finally:
         client.close()
         plant.stop()
+    recording = bool((extra_parameters or {}).get("record_path"))
     return RealtimeResult(int(last["steps"]) - int(first["steps"]),
                           int(last["deadline_misses"]) - int(first["deadline_misses"]),
-                          float(last["simulated_behind_wall_ms"]))
+                          float(last["simulated_behind_wall_ms"]), int(last["recording_drops"]) if recording else None)
 
 
 def bench_pacing_baseline(seconds: float) -> RealtimeResult:

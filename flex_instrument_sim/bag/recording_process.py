@@ -41,13 +41,11 @@ from .writer import McapFile, Topic
 
 #: The metadata record written when the writer finishes.
 RECORDING_METADATA_NAME = "flex_instrument_sim_recording"
-#: How often the writer drains the ring, s.
-POLL_S = 0.01
+#: How often the writer drains the ring, s: short turns, so that a turn that lands on the loop's
+#: core delays it little.
+POLL_S = 0.002
 #: Records taken from the ring at once (their room is freed after each batch).
 BATCH_RECORDS = 512
-#: The writer runs at this niceness above its parent's: the loop and its controllers come first,
-#: the ring absorbs the delay.
-WRITER_NICENESS = 10
 #: How long a loop waiting for room sleeps between looks, s.
 ROOM_WAIT_S = 0.0005
 #: How long close() waits for the writer to finish the file, s.
@@ -201,7 +199,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     fd, capacity = (int(a) for a in (sys.argv[1:] if argv is None else argv))
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, signal.SIG_IGN)
-    os.nice(WRITER_NICENESS)
+    # The loop and its controllers come first (a SCHED_IDLE task never preempts them); the ring
+    # absorbs the writer's waits.
+    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     ring = Ring.attach(fd, capacity)
     try:
         spec = json.loads(sys.stdin.readline())
