@@ -120,7 +120,7 @@ def test_the_writer_serializes_a_step_s_outputs_as_the_loop_would(tmp_path):
     topics = [Topic(p.full_topic(""), p.type_name, (p.qos,)) for p in chosen]
     record = StepRecord.like(model.output())
     path = tmp_path / "outputs.mcap"
-    writer = RecordingProcess(path, {}, topics, 1 << 16,
+    writer = RecordingProcess(path, {}, topics, 1 << 16, drop_when_full=False,
                               outputs=Outputs(scenario.instrument.n_nodes, record, ((chosen[0], 0), (chosen[1], 1))))
     outs = []
     for step in range(1, 51):
