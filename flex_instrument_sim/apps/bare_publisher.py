@@ -48,7 +48,7 @@ def run(seconds: float) -> float:
             if publisher.get_subscription_count() > 0:
                 publisher.publish(encoder.encode(output, out))
         if out.time_s - last_markers_s >= MARKER_PERIOD_S - 1e-9:
-            publishers["contact_markers"].publish(markers.filled(out))
+            publishers["contact_markers"].publish(markers.serialized(out))
             last_markers_s = out.time_s
     wall_s = time.monotonic() - started
     node.destroy_node()

@@ -5,10 +5,12 @@ of `interface.cdr` that `interface.table` names."""
 from __future__ import annotations
 
 import importlib
+import struct
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import ColorRGBA
+from rclpy.serialization import serialize_message
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
 from geometry_msgs.msg import Point, Vector3
@@ -57,10 +59,12 @@ def time_of(message_stamp: Time) -> float:
 
 class ContactMarkers:
     """contact/markers: one arrow per node, kept and refilled (building markers field by field
-    costs more than a physics step)."""
+    costs more than a physics step), or its bytes patched (rclpy serializes it in about 1 ms)."""
 
     def __init__(self, n_nodes: int):
         self.message = MarkerArray(markers=[_contact_arrow(node) for node in range(n_nodes)])
+        self._template = bytes(serialize_message(self.message))
+        self._stamp_offsets, self._point_offsets = _marker_offsets(n_nodes)
 
     def filled(self, out: StepOutput) -> MarkerArray:
         """Each arrow from its node along the node's wall force (ARROW_M_PER_N m per N; zero
@@ -73,6 +77,46 @@ class ContactMarkers:
             start.x, start.y = x, y
             end.x, end.y = x + ARROW_M_PER_N * fx, y + ARROW_M_PER_N * fy
         return self.message
+
+    def serialized(self, out: StepOutput) -> bytes:
+        """filled(out) serialized: its stamps and arrow points written into the bytes of the
+        message serialized once (the same message as serialize_message gives; the padding bytes
+        are those of the first serialization)."""
+        data = bytearray(self._template)
+        when = _STAMP.pack(*cdr.stamp_parts(out.time_s))
+        for offset in self._stamp_offsets:
+            data[offset:offset + 8] = when
+        for (start, end), (x, y, _), (fx, fy, _) in zip(self._point_offsets, out.node_positions_m.tolist(),
+                                                        out.contact_force_n.tolist()):
+            _XY.pack_into(data, start, x, y)
+            _XY.pack_into(data, end, x + ARROW_M_PER_N * fx, y + ARROW_M_PER_N * fy)
+        return bytes(data)
+
+
+_STAMP = struct.Struct("<iI")
+_XY = struct.Struct("<dd")
+
+
+def _marker_offsets(n_nodes: int) -> tuple[list[int], list[tuple[int, int]]]:
+    """Where each arrow's stamp and its two points' x, y are in the serialized contact markers:
+    found in a probe message whose stamps and coordinates are values that occur nowhere else."""
+    probe = MarkerArray(markers=[_contact_arrow(node) for node in range(n_nodes)])
+    for node, marker in enumerate(probe.markers):
+        marker.header.stamp = Time(sec=0x5A5A0000 + node, nanosec=0x3C3C0000 + node)
+        start, end = marker.points
+        start.x, start.y, end.x, end.y = (1.0e300 * (1.0 + 1e-6 * (4 * node + k)) for k in range(4))
+    data = bytes(serialize_message(probe))
+
+    def where(pattern: bytes) -> int:
+        offset = data.find(pattern)
+        if offset < 0 or data.find(pattern, offset + 1) >= 0:
+            raise AssertionError("the contact markers' probe values are not unique in its bytes")
+        return offset
+
+    stamps = [where(_STAMP.pack(m.header.stamp.sec, m.header.stamp.nanosec)) for m in probe.markers]
+    points = [(where(_XY.pack(m.points[0].x, m.points[0].y)), where(_XY.pack(m.points[1].x, m.points[1].y)))
+              for m in probe.markers]
+    return stamps, points
 
 
 def _contact_arrow(node: int) -> Marker:

@@ -270,10 +270,10 @@ class PlantLoop:
         if recording:
             self.recorder.outputs(out)  # the writer process serializes them
         if markers and (markers_heard or recording):
-            message = self._markers.filled(out)
+            data = self._markers.serialized(out)
             if markers_heard:
-                markers_publisher.publish(message)
-            self._record_message(_CONTACT_MARKERS, message, time_s)
+                markers_publisher.publish(data)
+            self._record(_CONTACT_MARKERS, data)
             self._last_markers_s = time_s
 
     def _record(self, port_: Port, data: bytes) -> None:
