@@ -181,6 +181,8 @@ def drain(ring: Ring, expander: _Expander, until_closed: IO) -> None:
     producer closed it or died), then what is left."""
     while True:
         ended = bool(select.select([until_closed], [], [], POLL_S)[0])
+        if ended:  # the loop has stopped: what is left is written at the normal priority
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         while records := ring.take(BATCH_RECORDS):
             ring.count_written(sum(expander.write(*record) for record in records))
         if ended:
