@@ -8,9 +8,11 @@ interpreter with the writer.
 The writer reads what to write (path, metadata, topics) as one JSON line on stdin and answers
 `ready` (or `error ...`) on stdout. It then drains the ring every POLL_S until its stdin ends:
 when the recorder closes it, or when the recording process dies (a SIGKILL too), so the file is
-finished either way and the writer never outlives its parent for longer than the last drain. It
-ignores SIGINT and SIGTERM (a terminal's Ctrl-C reaches the whole process group: the plant closes
-the recording in order). At the end it adds a `flex_instrument_sim_recording` metadata record
+finished either way and the writer never outlives its parent for longer than the last drain.
+It runs at SCHED_IDLE, so that it never preempts the loop, and at the normal policy (niceness
+WRITER_NICENESS) while it catches up with a ring filled beyond CATCH_UP_FILL. It ignores SIGINT
+and SIGTERM (a terminal's Ctrl-C reaches the whole process group: the plant closes the recording
+in order). At the end it adds a `flex_instrument_sim_recording` metadata record
 with the messages written and dropped, and answers `done`.
 
 A step's fixed-shape outputs go into the ring as one record, the StepOutput's bytes
@@ -46,6 +48,10 @@ RECORDING_METADATA_NAME = "flex_instrument_sim_recording"
 POLL_S = 0.002
 #: Records taken from the ring at once (their room is freed after each batch).
 BATCH_RECORDS = 512
+#: A writer that finds the ring fuller than this share leaves SCHED_IDLE until it has emptied it.
+CATCH_UP_FILL = 0.25
+#: The writer's niceness while it catches up (and finishes the file).
+WRITER_NICENESS = 5
 #: How long a loop waiting for room sleeps between looks, s.
 ROOM_WAIT_S = 0.0005
 #: How long close() waits for the writer to finish the file, s.
@@ -176,13 +182,25 @@ class _Expander:
         return len(self._outputs.channels)
 
 
+def _catch_up(urgent: bool) -> None:
+    """SCHED_IDLE (the loop and everything else first), or, urgent, the normal policy at the
+    writer's niceness."""
+    os.sched_setscheduler(0, os.SCHED_OTHER if urgent else os.SCHED_IDLE, os.sched_param(0))
+
+
 def drain(ring: Ring, expander: _Expander, until_closed: IO) -> None:
     """Write what the ring holds every POLL_S until until_closed is readable (its end: the
-    producer closed it or died), then what is left."""
+    producer closed it or died), then what is left. Writes at SCHED_IDLE, and at the normal
+    policy while catching up: from a ring fuller than CATCH_UP_FILL until it is empty, and after
+    the end."""
+    urgent = False
     while True:
         ended = bool(select.select([until_closed], [], [], POLL_S)[0])
-        if ended:  # the loop has stopped: what is left is written at the normal priority
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if ended or ring.used() > CATCH_UP_FILL * ring.capacity or (urgent and ring.used() > 0):
+            if not urgent:
+                _catch_up(urgent := True)
+        elif urgent:
+            _catch_up(urgent := False)
         while records := ring.take(BATCH_RECORDS):
             ring.count_written(sum(expander.write(*record) for record in records))
         if ended:
@@ -203,7 +221,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         signal.signal(signum, signal.SIG_IGN)
     # The loop and its controllers come first (a SCHED_IDLE task never preempts them); the ring
     # absorbs the writer's waits.
-    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    os.nice(WRITER_NICENESS)
+    _catch_up(False)
     ring = Ring.attach(fd, capacity)
     try:
         spec = json.loads(sys.stdin.readline())

@@ -75,6 +75,10 @@ class Ring:
         """Count messages the consumer has written out (consumer side)."""
         self._counters[Counter.WRITTEN] += messages
 
+    def used(self) -> int:
+        """Bytes put and not yet taken."""
+        return self._counters[Counter.PUT] - self._counters[Counter.TAKEN]
+
     def has_room(self, size: int) -> bool:
         """Whether a payload of size bytes fits now."""
         return self._put + RECORD.size + size - self._counters[Counter.TAKEN] <= self.capacity

@@ -1,5 +1,6 @@
 """The shared-memory ring and the writer process that drains it (no ROS)."""
 
+import os
 import struct
 
 import pytest
@@ -64,6 +65,7 @@ def test_the_writer_process_writes_every_message_and_counts_the_drops_in_the_fil
     topics = [Topic("/a", "std_msgs/msg/Float64"), Topic("/b", "std_msgs/msg/Float64")]
     # 1000 bytes hold 35 records of 28 bytes: writing 5000 at once drops most of them.
     writer = RecordingProcess(path, {"flex_instrument_sim": {"k": "v"}}, topics, 1000)
+    assert os.sched_getscheduler(writer.pid) == os.SCHED_IDLE     # until the ring fills
     for n in range(5000):
         writer.write(n % 2, 1000 * n, _float64(n))
     writer.write(0, 0, b"z" * 1000)                                    # larger than the ring: dropped too
