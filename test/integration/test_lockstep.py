@@ -96,8 +96,9 @@ def test_a_controller_slower_than_the_outputs_answers_every_nth_and_the_plant_wa
         command = client.publisher("insertion/velocity_cmd", Float64)
         answered = []
 
-        def answer(message: JointState) -> None:
-            if round(time_of(message.header.stamp) * 1000.0) % 10 == 0:
+        def answer(message: JointState) -> None:  # the first outputs (t = 0) are answered by the kick below
+            stamp_ms = round(time_of(message.header.stamp) * 1000.0)
+            if stamp_ms > 0 and stamp_ms % 10 == 0:
                 answered.append(time_of(message.header.stamp))
                 command.publish(Float64(data=0.01))
 
