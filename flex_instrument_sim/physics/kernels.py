@@ -17,6 +17,8 @@ import math
 from enum import auto
 
 import numpy as np
+
+from .band import band_width, make_band_solver
 from .jit import kernel
 
 from .beam import (
@@ -154,9 +156,8 @@ DRIVE_DOF = NodeDof.X
 #: Half bandwidth of the Jacobian (an element couples ELEMENT_DOFS consecutive dofs) and the
 #: width of its pivoting band storage.
 KL = KU = ELEMENT_DOFS - 1
-BAND_WIDTH = 2 * KL + KU + 1
-#: Entries right of the diagonal in a row of U (pivoting lets a row reach KL + KU columns).
-U_SPAN = KL + KU
+BAND_WIDTH = band_width(KL, KU)
+band_solve = make_band_solver(KL, KU)
 
 #: Shapes of the blocks of the flat scratch array: e, D = de/dq_e and H = d2e/dq_e2 of one element,
 #: the rows of S D (stress per unit of dq_e) and H v (the rates' dependence on q_e) of its Jacobian,
@@ -460,84 +461,6 @@ def element_deformations(q, l0, scratch, node_trig, out):
         _element_first_order(q, node_trig, el, l0[el], e, D)
         for i in range(N_DEFORMATIONS):
             out[el, i] = e[i]
-
-
-@kernel
-def _pivot_row(band, k, rows):
-    """The row among k .. k + rows with the largest |A[i, k]| (the first of equals), and that value."""
-    pivot = k
-    big = abs(band[k, KL])
-    for d in range(1, rows + 1):
-        val = abs(band[k + d, KL - d])
-        if val > big:
-            big, pivot = val, k + d
-    return pivot, big
-
-
-@kernel
-def _swap_rows(band, rhs, k, pivot, cols):
-    """Swap rows k and pivot (> k) of A from column k to k + cols, and of rhs."""
-    row_k, row_p = band[k], band[pivot]
-    shift = k - pivot
-    for c in range(cols + 1):
-        tmp = row_k[KL + c]
-        row_k[KL + c] = row_p[KL + shift + c]
-        row_p[KL + shift + c] = tmp
-    tmp = rhs[k]
-    rhs[k] = rhs[pivot]
-    rhs[pivot] = tmp
-
-
-@kernel
-def _eliminate_below(band, rhs, k, rows, cols):
-    """Subtract multiples of row k (columns k + 1 .. k + cols) from the rows k + 1 .. k + rows."""
-    row_k = band[k]
-    diag = row_k[KL]
-    for d in range(1, rows + 1):
-        row = band[k + d]
-        factor = row[KL - d] / diag
-        if factor != 0.0:
-            for c in range(1, cols + 1):
-                row[KL - d + c] -= factor * row_k[KL + c]
-            rhs[k + d] -= factor * rhs[k]
-
-
-@kernel
-def band_solve(band, rhs, x):
-    """Solve A x = rhs in place (band and rhs are destroyed) by Gaussian elimination with partial
-    pivoting inside the band; A[i, j] is stored at band[i, j - i + KL]. Returns False if singular.
-
-    Away from the last rows every column has KL rows below it and the pivot row KL + KU entries
-    right of it: there the loops get constant counts (the compiler unrolls them); the last rows
-    take the same steps with the counts cut at the matrix edge."""
-    n = rhs.shape[0]
-    for k in range(n):
-        if k + U_SPAN < n:
-            pivot, big = _pivot_row(band, k, KL)
-            if big == 0.0 or not np.isfinite(big):
-                return False
-            if pivot != k:
-                _swap_rows(band, rhs, k, pivot, U_SPAN)
-            _eliminate_below(band, rhs, k, KL, U_SPAN)
-        else:
-            rows, cols = min(n - 1 - k, KL), n - 1 - k
-            pivot, big = _pivot_row(band, k, rows)
-            if big == 0.0 or not np.isfinite(big):
-                return False
-            if pivot != k:
-                _swap_rows(band, rhs, k, pivot, cols)
-            _eliminate_below(band, rhs, k, rows, cols)
-    for i in range(n - 1, -1, -1):
-        row = band[i]
-        acc = rhs[i]
-        if i + U_SPAN < n:
-            for c in range(1, U_SPAN + 1):
-                acc -= row[KL + c] * x[i + c]
-        else:
-            for c in range(1, n - i):
-                acc -= row[KL + c] * x[i + c]
-        x[i] = acc / row[KL]
-    return True
 
 
 @kernel

@@ -219,6 +219,15 @@ def element_force(xp, Rp, xq, Rq, l0, stiffness, e, D, H, s, SD, f, K):
     SD = S D (6, 12) are filled on the way."""
     element_deformation(xp, Rp, xq, Rq, l0, e, D, H)
     element_stresses(e, l0, stiffness, s)
+    stress_force_tangent(l0, stiffness, D, H, s, SD, f, K)
+
+
+@kernel
+def stress_force_tangent(l0, stiffness, D, H, s, SD, f, K):
+    """f = D^T s and K = D^T S D + sum_i s_i H_i - 1/2 [f_theta]x (each node's rotation block) for
+    the stresses s (6,) of an element with D, H of element_deformation; SD = S D (6, 12) on the way.
+    s may hold more than S e (the dynamic model adds its damping stresses): K is then the exact
+    derivative of f at those stresses held."""
     for j in range(ELEMENT_DOFS):
         element_stresses(D[:, j], l0, stiffness, SD[:, j])
     for i in range(ELEMENT_DOFS):

@@ -71,3 +71,51 @@ def rotation_vector(q: np.ndarray) -> np.ndarray:
     if sine == 0.0:
         return np.zeros(3)
     return 2.0 * math.atan2(sine, w) / sine * vector
+
+
+@kernel
+def left_jacobian(phi, J):
+    """Fill J (3, 3) with the left Jacobian of the rotation vector phi (3,) (rad):
+    exp(phi + dphi) = exp(J dphi) exp(phi) to first order, so a change dphi of a step's rotation
+    increment turns the node frame by the incremental rotation J dphi.
+    J = I + (1 - cos a) / a^2 [phi]x + (a - sin a) / a^3 [phi]x^2, a = |phi|."""
+    a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    if a2 < 1e-8:
+        # The quotients by their series, where they lose their digits.
+        c1, c2 = 0.5 - a2 / 24.0, 1.0 / 6.0 - a2 / 120.0
+    else:
+        a = math.sqrt(a2)
+        c1, c2 = (1.0 - math.cos(a)) / a2, (a - math.sin(a)) / (a2 * a)
+    x, y, z = phi[0], phi[1], phi[2]
+    # [phi]x^2 = phi phi^T - a^2 I
+    J[0, 0] = 1.0 + c2 * (x * x - a2)
+    J[1, 1] = 1.0 + c2 * (y * y - a2)
+    J[2, 2] = 1.0 + c2 * (z * z - a2)
+    J[0, 1] = -c1 * z + c2 * x * y
+    J[1, 0] = c1 * z + c2 * x * y
+    J[0, 2] = c1 * y + c2 * x * z
+    J[2, 0] = -c1 * y + c2 * x * z
+    J[1, 2] = -c1 * x + c2 * y * z
+    J[2, 1] = c1 * x + c2 * y * z
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """The unit quaternion (w >= 0) of the rotation matrix R (3, 3) (Shepperd's method: the
+    largest of the four squares first, so that no division is by a small number)."""
+    trace = float(np.trace(R))
+    squares = np.array([1.0 + trace, 1.0 + 2.0 * R[0, 0] - trace, 1.0 + 2.0 * R[1, 1] - trace,
+                        1.0 + 2.0 * R[2, 2] - trace])
+    big = int(np.argmax(squares))
+    q = np.zeros(4)
+    q[big] = 0.5 * math.sqrt(squares[big])
+    scale = 0.25 / q[big]
+    pairs = {  # the products 4 q_i q_j that the off-diagonal entries give
+        (0, 1): R[2, 1] - R[1, 2], (0, 2): R[0, 2] - R[2, 0], (0, 3): R[1, 0] - R[0, 1],
+        (1, 2): R[0, 1] + R[1, 0], (1, 3): R[0, 2] + R[2, 0], (2, 3): R[1, 2] + R[2, 1],
+    }
+    for (i, j), value in pairs.items():
+        if big == i:
+            q[j] = value * scale
+        elif big == j:
+            q[i] = value * scale
+    return q if q[0] >= 0.0 else -q

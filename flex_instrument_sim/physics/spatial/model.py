@@ -1,0 +1,446 @@
+"""The instrument in the tube in 3-D: SPACAR spatial beams, contact with spin friction, dynamics.
+
+`SpatialInstrumentInTube` has the public shape of the planar `InstrumentInTube` (step, output,
+reset, solve_static; state views) with a second drive axis: the rotation of the proximal node about
+the tube's entry tangent (X). Each step is one compiled call, `kernels.drive_step`, retried with
+halved substeps where it does not converge. Nodes are numbered from the proximal end (0) to the tip.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from ..beam import Instrument
+from ..contact import ContactLaw, FrictionLaw
+from ..drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
+from ..model import (
+    DEFAULT_MATERIAL_DAMPING_S, STATIC_MAX_ITERATIONS, GeneralizedAlpha, InitialShape, InitialState, SolverSettings,
+    StepFailure, StepOutput,
+)
+from ..tube import SEGMENT_PARAMS, Tube
+from . import kernels as K
+from .cantilever import SpatialTipLoad
+from .contact import N_CONTACT_OUT, N_CONTACT_ROWS, N_CONTACT_WRT, ContactOut
+from .element import DOFS_PER_NODE, P_ROT, SpatialDof, element_deformation
+from .rotation import IDENTITY, Quaternion, matrix_to_quaternion, quaternion_to_matrix
+from .section import DEFAULT_POISSON_RATIO, SpatialSection
+
+#: Polar over transverse rotary inertia of a round section (J = 2 I).
+ROUND_POLAR_RATIO = 2.0
+
+_CODES = {DriveMode.POSITION: int(K.DriveCode.POSITION), DriveMode.VELOCITY: int(K.DriveCode.VELOCITY),
+          DriveMode.FORCE: int(K.DriveCode.LOAD)}
+
+DEFAULT_SOLVER, DEFAULT_INITIAL = SolverSettings(), InitialState()
+
+#: A spatial tip load: the planar ones keep their meaning (force in the XY plane, moment about Z).
+SpatialLoad = TipLoad | SpatialTipLoad
+
+
+@dataclass(frozen=True)
+class SpatialStepOutput(StepOutput):
+    """StepOutput (node_angles_rad: each node's heading in the XY plane, atan2 of its e_x) and the
+    3-D state: node orientations (unit quaternions w, x, y, z: tube frame to node frame), the
+    drive's rotation (rad, about X, from the start) and the torque it applies (N m, about X), the
+    tip's roll about its own tangent from the start (rad, unwrapped between outputs)."""
+
+    node_orientations: np.ndarray = None
+    drive_rotation_rad: float = 0.0
+    drive_torque_nm: float = 0.0
+    tip_rotation_rad: float = 0.0
+
+    @property
+    def tip_z_m(self) -> float:
+        return float(self.node_positions_m[-1, 2])
+
+
+def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def roll_about_own_axis(reference: np.ndarray, current: np.ndarray) -> float:
+    """The twist (rad, in (-pi, pi]) about the body x axis of the rotation from the orientation
+    `reference` to `current` (unit quaternions): the swing-twist decomposition's twist."""
+    conj = reference * np.array([1.0, -1.0, -1.0, -1.0])
+    relative = _quaternion_product(conj, current)
+    angle = 2.0 * math.atan2(relative[Quaternion.X], relative[Quaternion.W])
+    return math.remainder(angle, 2.0 * math.pi)
+
+
+class SpatialInstrumentInTube:
+    """The flexible instrument in 3-D driven into a rigid tube (tube=None: free space), in insertion
+    and in rotation about the entry tangent.
+
+    plane_deg: **(interim, until tubes are 3-D)** the planar tube's plane turned about X by this
+    angle (0: the XY plane; 90: bending toward +Z)."""
+
+    def __init__(
+        self,
+        instrument: Instrument,
+        tube: Optional[Tube],
+        contact: ContactLaw,
+        friction: FrictionLaw,
+        *,
+        tip_load: SpatialLoad = None,
+        solver: SolverSettings = DEFAULT_SOLVER,
+        initial: InitialState = DEFAULT_INITIAL,
+        material_damping_s: float = DEFAULT_MATERIAL_DAMPING_S,
+        poisson_ratio: float = DEFAULT_POISSON_RATIO,
+        section: Optional[SpatialSection] = None,
+        plane_deg: float = 0.0,
+    ):
+        self.instrument = instrument
+        self.tube = tube
+        self.contact = contact
+        self.friction = friction
+        self.solver = solver
+        self.initial = initial
+        self.material_damping_s = material_damping_s
+        self.section = section or SpatialSection.round_wire(instrument.section, poisson_ratio)
+        self.plane_rad = math.radians(plane_deg)
+        self.scheme = GeneralizedAlpha.from_spectral_radius(solver.spectral_radius)
+        n = instrument.n_nodes
+        self.n_nodes, self.n_dofs = n, DOFS_PER_NODE * n
+        self._l0 = np.full(instrument.n_elements, instrument.element_length_m)
+        self._dofs = np.zeros((K.N_ROWS, self.n_dofs))
+        self._pos = np.zeros((2, n, 3))
+        self._quat = np.zeros((2, n, 4))
+        self._frames = np.zeros((n, 3, 3))
+        self._band = np.zeros((self.n_dofs, K.BAND_WIDTH))
+        self._scratch = np.zeros(K.SCRATCH_SIZE)
+        self._node_out = np.zeros((n, N_CONTACT_OUT))
+        self._node_jac = np.zeros((n, N_CONTACT_ROWS, N_CONTACT_WRT))
+        self._dofs[K.Row.MASS] = self._lumped_mass()
+        if tube is None:
+            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS))
+        else:
+            self._seg_type, self._seg_par = tube.segment_types, tube.segment_params
+        self._prm = np.zeros(K.N_PARAMS)
+        self._pack_parameters()
+        self.set_tip_load(tip_load)
+        self._step = np.zeros(K.N_STEP)
+        S = K.StepSetting
+        self._step[[S.ALPHA_M, S.ALPHA_F, S.BETA, S.GAMMA]] = (
+            self.scheme.alpha_m, self.scheme.alpha_f, self.scheme.beta, self.scheme.gamma)
+        self._step[S.FORCE_TOL], self._step[S.MOMENT_TOL] = solver.force_tol_n, solver.moment_tol_nm
+        self._arrays = (self._dofs, self._pos, self._quat, self._frames, self._prm, self._l0, self._seg_type,
+                        self._seg_par, self._step, self._band, self._scratch, self._node_out, self._node_jac)
+        self.reset()
+
+    # -- set-up ------------------------------------------------------------------------------
+
+    def _lumped_mass(self) -> np.ndarray:
+        """Half of each element's mass and transverse rotary inertia at each of its nodes (kg; kg m^2)."""
+        planar = self.instrument.lumped_mass().reshape(-1, 3)  # x, y, phi per node
+        mass = np.empty((self.n_nodes, DOFS_PER_NODE))
+        mass[:, :P_ROT] = planar[:, :1]
+        mass[:, P_ROT:] = planar[:, 2:]
+        return mass.ravel()
+
+    def _pack_parameters(self) -> None:
+        prm, P = self._prm, K.Param
+        stiffness = self.section.packed()
+        prm[P.EA : P.EA + len(stiffness)] = stiffness
+        prm[P.WALL_A] = self.tube.inner_offset_m if self.tube else math.inf
+        prm[P.WALL_B] = self.tube.outer_offset_m if self.tube else math.inf
+        prm[P.WALL_K] = self.contact.stiffness_n_m
+        prm[P.WALL_C] = self.contact.damping_n_s_m
+        prm[P.FRICTION_MODEL] = int(self.friction.model)
+        prm[P.MU_C] = self.friction.kinetic_coefficient
+        prm[P.MU_S] = self.friction.static_coefficient
+        prm[P.V_S] = self.friction.stribeck_speed_m_s
+        prm[P.C_V] = self.friction.regularisation_s_m
+        prm[P.WIRE_RADIUS] = self.instrument.section.radius_m
+        prm[P.DAMPING_S] = self.material_damping_s
+        prm[P.POLAR_EXTRA] = ROUND_POLAR_RATIO - 1.0
+        prm[P.PLANE_COS], prm[P.PLANE_SIN] = math.cos(self.plane_rad), math.sin(self.plane_rad)
+
+    def set_friction(self, friction: FrictionLaw) -> None:
+        """Change the friction law (takes effect from the next step)."""
+        self.friction = friction
+        self._pack_parameters()
+
+    def set_tip_load(self, tip_load: SpatialLoad) -> None:
+        """Change the load on the tip (takes effect from the next step): a dead force and moment
+        (ConstantTipForce in the XY plane, SpatialTipLoad in 3-D) or a spring (TipSpring)."""
+        self.tip_load = tip_load
+        prm, P = self._prm, K.Param
+        prm[P.TIP_FX : P.TIP_Z + 1] = 0.0
+        if isinstance(tip_load, ConstantTipForce):
+            prm[P.TIP_FX], prm[P.TIP_FY] = tip_load.force_n
+            prm[P.TIP_MZ] = tip_load.moment_nm
+        elif isinstance(tip_load, SpatialTipLoad):
+            prm[P.TIP_FX : P.TIP_FZ + 1] = tip_load.force_n
+            prm[P.TIP_MX : P.TIP_MZ + 1] = tip_load.moment_nm
+        elif isinstance(tip_load, TipSpring):
+            prm[P.TIP_K] = tip_load.stiffness_n_m
+            prm[P.TIP_X], prm[P.TIP_Y] = tip_load.anchor_m
+
+    def _plane_frame(self, heading_rad: float) -> np.ndarray:
+        """The node frame of a wire heading at heading_rad in the tube's plane, untwisted: the tube
+        frame turned by heading_rad about the plane's normal (the identity at the entrance)."""
+        c, s = math.cos(self.plane_rad), math.sin(self.plane_rad)
+        tilt = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+        ch, sh = math.cos(heading_rad), math.sin(heading_rad)
+        turn = np.array([[ch, -sh, 0.0], [sh, ch, 0.0], [0.0, 0.0, 1.0]])
+        return tilt @ turn @ tilt.T
+
+    def initial_nodes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, 3; m) and orientations (n, 4) of the configured initial state."""
+        n = self.n_nodes
+        from_tip = self.instrument.length_m - np.arange(n) * self.instrument.element_length_m
+        arc = self.initial.insertion_m - from_tip
+        positions, orientations = np.zeros((n, 3)), np.tile(IDENTITY, (n, 1))
+        if self.initial.shape is InitialShape.STRAIGHT or self.tube is None:
+            positions[:, 0] = arc
+            return positions, orientations
+        c, s = math.cos(self.plane_rad), math.sin(self.plane_rad)
+        for node, length in enumerate(arc):
+            point, heading = self.tube.pose_at(float(length))
+            positions[node] = point[0], point[1] * c, point[1] * s
+            orientations[node] = matrix_to_quaternion(self._plane_frame(heading))
+        if np.any(np.abs(positions[0, 1:]) > 1e-12) or np.any(np.abs(orientations[0, 1:]) > 1e-12):
+            raise ValueError(
+                f"initial insertion_m = {self.initial.insertion_m} m puts the proximal node off the "
+                "entrance straight, out of its guide")
+        return positions, orientations
+
+    # -- state -------------------------------------------------------------------------------
+
+    @property
+    def positions_m(self) -> np.ndarray:
+        """(n, 3) node positions (m, tube frame), a view of the state."""
+        return self._pos[0]
+
+    @property
+    def orientations(self) -> np.ndarray:
+        """(n, 4) unit quaternions (w, x, y, z) of the node frames, a view of the state."""
+        return self._quat[0]
+
+    @property
+    def q(self) -> np.ndarray:
+        """Node positions (n, 3; m): the coordinates (the rotations are in `orientations`)."""
+        return self.positions_m
+
+    @property
+    def v(self) -> np.ndarray:
+        """Nodal velocities (m/s; angular velocities in rad/s, tube frame), a view of the state."""
+        return self._dofs[K.Row.V]
+
+    @property
+    def a(self) -> np.ndarray:
+        """Nodal accelerations (m/s^2, rad/s^2), a view of the state."""
+        return self._dofs[K.Row.A]
+
+    @property
+    def newton_iterations(self) -> int:
+        return self._iterations
+
+    @property
+    def insertion_m(self) -> float:
+        """Proximal insertion, m: 0 when the tip is at the entrance of a straight instrument."""
+        return float(self._pos[0, 0, 0] - self._step[K.StepSetting.DRIVE_ORIGIN])
+
+    @property
+    def rotation_rad(self) -> float:
+        """The drive's rotation about X from the start (rad, accumulated)."""
+        return float(self._step[K.StepSetting.ANGLE])
+
+    @property
+    def drive_axial_force_n(self) -> float:
+        """Axial force the drive applies to the proximal node, N."""
+        return float(self._dofs[K.Row.REACTION, K.DRIVE_DOF]) if self._modes[0] is not DriveMode.FORCE else self._loads[0]
+
+    @property
+    def drive_torque_nm(self) -> float:
+        """Torque about X the drive applies to the proximal node, N m."""
+        return float(self._dofs[K.Row.REACTION, K.ROTATION_DOF]) if self._modes[1] is not DriveMode.FORCE else self._loads[1]
+
+    def reset(self, time_s: float = 0.0) -> None:
+        """Back to the initial state, at rest, at time_s (s), the drive holding its position."""
+        self._dofs[[K.Row.V, K.Row.A, K.Row.ABAR, K.Row.REACTION]] = 0.0
+        positions, orientations = self.initial_nodes()
+        self._pos[:] = positions
+        self._quat[:] = orientations
+        self._step[K.StepSetting.DRIVE_ORIGIN] = positions[0, 0] - self.initial.insertion_m
+        self._step[K.StepSetting.ANGLE] = 0.0
+        self.time_s = time_s
+        self._modes = (DriveMode.POSITION, DriveMode.POSITION)
+        self._loads = (0.0, 0.0)
+        self._iterations, self._substeps = 0, 0
+        self._tip_reference = orientations[-1].copy()
+        self._tip_roll = 0.0
+        if self.initial.shape is InitialShape.CENTRE_LINE and self.tube is not None:
+            self.solve_static()
+            self._iterations = 0
+        else:  # one evaluation (no iteration): the contact and reactions of the initial state
+            self._solve_piece(DriveMode.POSITION, self.insertion_m, DriveMode.POSITION, 0.0, False, 1.0, 0)
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    def _solve_piece(self, insertion_mode: DriveMode, insertion_target_m: float, rotation_mode: DriveMode,
+                     rotation_target_rad: float, dynamic: bool, h: float, max_iterations: int) -> int:
+        origin = self._step[K.StepSetting.DRIVE_ORIGIN]
+        return K.solve_piece(*self._arrays, _CODES[insertion_mode], origin + insertion_target_m, _CODES[rotation_mode],
+                             rotation_target_rad, dynamic, h, max_iterations)
+
+    def step(self, setpoint: DriveSetpoint, dt_s: Optional[float] = None,
+             rotation: Optional[DriveSetpoint] = None) -> None:
+        """Advance by dt_s (default: the solver's time step) under the insertion setpoint (m, m/s
+        or N) and the rotation setpoint (rad, rad/s, or a torque in N m as DriveMode.FORCE; None:
+        hold the rotation where it is). Positions are reached at the end of the step, velocities
+        held over it. Raises StepFailure (state unchanged) if even the smallest substep fails."""
+        h = self.solver.time_step_s if dt_s is None else dt_s
+        if not h > 0.0:
+            raise ValueError(f"dt_s must be > 0, got {h}")
+        rotation = rotation or DriveSetpoint.velocity(0.0)
+        modes = (setpoint.mode, rotation.mode)
+        values = (float(setpoint.value), float(rotation.value))
+        iterations = K.drive_step(*self._arrays, _CODES[modes[0]], values[0], _CODES[modes[1]], values[1], float(h),
+                                  self.solver.max_iterations)
+        if iterations >= 0:
+            self.time_s += h
+            self._iterations, self._substeps = iterations, 1
+        else:
+            starts = (self.insertion_m, self.rotation_rad)
+            targets = tuple(value if mode is DriveMode.POSITION else start + value * h if mode is DriveMode.VELOCITY
+                            else start for mode, value, start in zip(modes, values, starts))
+            saved = (self._dofs.copy(), self._pos.copy(), self._quat.copy(), self._step.copy(), self.time_s)
+            try:
+                self._iterations, self._substeps = self._advance(h, modes, targets, 1)
+            except StepFailure:
+                self._dofs[:], self._pos[:], self._quat[:], self._step[:], self.time_s = saved
+                raise
+        self._modes = modes
+        self._loads = tuple(value if mode is DriveMode.FORCE else 0.0 for mode, value in zip(modes, values))
+
+    def _advance(self, h: float, modes: tuple[DriveMode, DriveMode], targets: tuple[float, float],
+                 depth: int) -> tuple[int, int]:
+        """A piece of a step that did not converge whole, split in halves (the drive targets
+        interpolated) until each converges; returns (Newton iterations, substeps)."""
+        if depth > self.solver.max_substep_halvings:
+            raise StepFailure(
+                f"step at t = {self.time_s:.6g} s did not converge in {self.solver.max_iterations} "
+                f"Newton iterations even with substeps of {h / 2:.3g} s")
+        starts = (self.insertion_m, self.rotation_rad)
+        middle = tuple(start + 0.5 * (target - start) for start, target in zip(starts, targets))
+        iterations, substeps = 0, 0
+        for piece in (middle, targets):
+            done = self._solve_piece(modes[0], piece[0], modes[1], piece[1], True, 0.5 * h, self.solver.max_iterations)
+            if done >= 0:
+                self.time_s += 0.5 * h
+                result = (done, 1)
+            else:
+                result = self._advance(0.5 * h, modes, piece, depth + 1)
+            iterations, substeps = iterations + result[0], substeps + result[1]
+        return iterations, substeps
+
+    def solve_static(self, load_steps: int = 1) -> int:
+        """Static equilibrium under the tip load, the drive holding its position and rotation, by
+        load stepping (the tip load ramped in load_steps, halved where Newton fails). Returns the
+        Newton iterations."""
+        P = K.Param
+        tip = slice(P.TIP_FX, P.TIP_MZ + 1)
+        full = self._prm[tip].copy()
+        self._dofs[[K.Row.V, K.Row.A, K.Row.ABAR]] = 0.0
+        total, reached, increment = 0, 0.0, 1.0 / load_steps
+        try:
+            while reached < 1.0:
+                level = min(1.0, reached + increment)
+                self._prm[tip] = level * full
+                iterations = self._solve_piece(DriveMode.POSITION, self.insertion_m, DriveMode.POSITION,
+                                               self.rotation_rad, False, 1.0, STATIC_MAX_ITERATIONS)
+                if iterations < 0:
+                    increment *= 0.5
+                    if increment < 1e-6:
+                        raise StepFailure(f"static solve did not converge beyond load level {reached:.4g}")
+                    continue
+                total += iterations
+                reached = level
+        finally:
+            self._prm[tip] = full
+        self._iterations, self._substeps = total, 0
+        return total
+
+    # -- outputs -----------------------------------------------------------------------------
+
+    def element_deformations(self) -> np.ndarray:
+        """(n_elements, 6) generalised deformations (element.Deformation; m, the twist in rad)."""
+        frames = np.zeros((self.n_nodes, 3, 3))
+        for node in range(self.n_nodes):
+            quaternion_to_matrix(self._quat[0, node], frames[node])
+        e, D, H = np.zeros(6), np.zeros((6, 12)), np.zeros((6, 12, 12))
+        out = np.zeros((len(self._l0), 6))
+        for el, l0 in enumerate(self._l0):
+            element_deformation(self._pos[0, el], frames[el], self._pos[0, el + 1], frames[el + 1], l0, e, D, H)
+            out[el] = e
+        return out
+
+    def node_frames(self) -> np.ndarray:
+        """(n, 3, 3) node frames (columns e_x along the wire, e_y, e_z; tube frame)."""
+        frames = np.zeros((self.n_nodes, 3, 3))
+        for node in range(self.n_nodes):
+            quaternion_to_matrix(self._quat[0, node], frames[node])
+        return frames
+
+    def max_curvature_1_m(self) -> float:
+        """The largest end curvature of any element in either bending plane (1/m)."""
+        e = self.element_deformations()
+        l0 = self._l0[:, None]
+        bend = np.concatenate([e[:, 1:3], e[:, 3:5]], axis=1)
+        ends = np.concatenate([4 * bend[:, 0::2] - 2 * bend[:, 1::2], -2 * bend[:, 0::2] + 4 * bend[:, 1::2]], axis=1)
+        return float(np.max(np.abs(ends / l0**2)))
+
+    def output(self) -> SpatialStepOutput:
+        """The outputs at the current state (allocates: call it at the rate you record)."""
+        rates = self.v.reshape(-1, DOFS_PER_NODE)
+        table, out = self._node_out, ContactOut
+        positions = self._pos[0].copy()
+        frames = self.node_frames()
+        force = table[:, out.FX : out.FZ + 1].copy()
+        moment = table[:, out.MX : out.MZ + 1].copy()
+        reaction = self._dofs[K.Row.REACTION, :DOFS_PER_NODE]
+        drive_force = np.array([self.drive_axial_force_n, reaction[SpatialDof.Y], reaction[SpatialDof.Z]])
+        drive_moment = np.array([self.drive_torque_nm, reaction[SpatialDof.RY], reaction[SpatialDof.RZ]])
+        tip_force, tip_moment = np.zeros(3), np.zeros(3)
+        P = K.Param
+        tip_force[:] = -self._prm[P.TIP_FX : P.TIP_FZ + 1]
+        tip_moment[:] = -self._prm[P.TIP_MX : P.TIP_MZ + 1]
+        if self._prm[P.TIP_K] != 0.0:
+            tip_force += self._prm[P.TIP_K] * (positions[-1] - self._prm[P.TIP_X : P.TIP_Z + 1])
+        roll = roll_about_own_axis(self._tip_reference, self._quat[0, -1])
+        self._tip_roll += math.remainder(roll - self._tip_roll, 2.0 * math.pi)
+        return SpatialStepOutput(
+            time_s=self.time_s,
+            insertion_m=self.insertion_m,
+            drive_mode=self._modes[0],
+            node_positions_m=positions,
+            node_angles_rad=np.arctan2(frames[:, 1, 0], frames[:, 0, 0]),
+            node_velocities_m_s=rates[:, :P_ROT].copy(),
+            node_angular_velocities_rad_s=rates[:, P_ROT:].copy(),
+            contact_force_n=force,
+            contact_moment_nm=moment,
+            normal_force_n=table[:, out.FN].copy(),
+            tangential_force_n=table[:, out.FT].copy(),
+            contact_region=table[:, out.REGION].astype(np.int8),
+            wall_force_n=force.sum(axis=0),
+            wall_moment_nm=(np.cross(positions, force) + moment).sum(axis=0),
+            drive_force_n=drive_force,
+            drive_moment_nm=drive_moment,
+            tip_load_force_n=tip_force,
+            tip_load_moment_nm=tip_moment,
+            max_bending_stress_pa=self.instrument.section.bending_stress_pa(self.max_curvature_1_m()),
+            newton_iterations=self._iterations,
+            substeps=self._substeps,
+            node_orientations=self._quat[0].copy(),
+            drive_rotation_rad=self.rotation_rad,
+            drive_torque_nm=self.drive_torque_nm,
+            tip_rotation_rad=self._tip_roll,
+        )
