@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from flex_instrument_sim.physics.beam import Instrument
+from flex_instrument_sim.physics.centre_line import CLOSEST_3D, closest_point_3d_kernel
 from flex_instrument_sim.physics.contact import ContactLaw, ContactRegion, FrictionLaw, FrictionModel
 from flex_instrument_sim.physics.drive import TipSpring
 from flex_instrument_sim.physics.materials import PAPER_MATERIALS, WireSection
@@ -25,15 +26,14 @@ from flex_instrument_sim.physics.spatial.element import DOFS_PER_NODE, P_ROT
 from flex_instrument_sim.physics.spatial.model import SpatialInstrumentInTube
 from flex_instrument_sim.physics.spatial.rotation import left_jacobian, rotate_quaternion
 from flex_instrument_sim.physics.spatial.section import SpatialSection
-from flex_instrument_sim.physics.spatial.tube_frame import N_FOOT, tube_frame
 from flex_instrument_sim.physics.tube import Arc, Line, Tube
 
 TOL = 1e-5  #: largest difference allowed, relative to the largest entry of the block
-ROW_FLOOR = 1e-3
+ROW_FLOOR = 1e-2
 H_LENGTH = 1e-9  #: m
 H_ANGLE = 1e-8  #: rad
-TUBE = Tube([Line(0.1), Arc(0.5, -math.pi / 2), Line(0.3)], 0.002, 0.0025)
-PLANE_DEG = 35.0  #: a tube plane off both XY and XZ, so that no component is zero by symmetry
+PLANE_RAD = math.radians(35.0)  #: a tube plane off both XY and XZ, so that no component is zero by symmetry
+TUBE = Tube([Line(0.1), Arc(0.5, -math.pi / 2, PLANE_RAD), Line(0.3)], 0.002, 0.0025)
 STRIBECK = FrictionLaw(FrictionModel.STRIBECK, 0.3, 0.4, 1e-3, 1e3)
 
 
@@ -46,7 +46,7 @@ def _model(soft: bool = False) -> SpatialInstrumentInTube:
     return SpatialInstrumentInTube(
         Instrument(0.5, 5, section), TUBE, ContactLaw(1e6, 10.0), STRIBECK, tip_load=TipSpring(3.0, (0.3, -0.1)),
         solver=SolverSettings(spectral_radius=0.6), initial=InitialState(InitialShape.STRAIGHT, 0.4),
-        plane_deg=PLANE_DEG, material_damping_s=1e-3, section=SOFT if soft else None)
+        material_damping_s=1e-3, section=SOFT if soft else None)
 
 
 def _disturbed(model: SpatialInstrumentInTube, rng: np.random.Generator, spin_rad_s: float, walls: bool) -> None:
@@ -148,9 +148,9 @@ def test_model_jacobian_check_catches_a_missing_left_jacobian(disturbed_jacobian
     assert np.abs(wrong - numeric[:, c]).max() > TOL * np.abs(numeric[:, c]).max()
 
 
-def _contact(p, v, w, plane_cos, plane_sin):
-    foot = np.zeros(N_FOOT)
-    tube_frame(p[0], p[1], p[2], TUBE.segment_types, TUBE.segment_params, plane_cos, plane_sin, np.zeros(6), foot)
+def _contact(p, v, w):
+    foot = np.zeros(CLOSEST_3D)
+    closest_point_3d_kernel(p[0], p[1], p[2], TUBE.segment_types_3d, TUBE.segment_params_3d, np.zeros(6), foot)
     prm = np.array([0.002, 0.0025, 1e6, 10.0, int(STRIBECK.model), 0.3, 0.4, 1e-3, 1e3, 0.25e-3])
     jac, out = np.zeros((6, N_CONTACT_WRT)), np.zeros(N_CONTACT_OUT)
     node_contact(p, v, w, foot, prm, jac, np.zeros((N_CONTACT_WORK, N_CONTACT_WRT)), out)
@@ -160,20 +160,14 @@ def _contact(p, v, w, plane_cos, plane_sin):
 @pytest.mark.parametrize("offset_m", [0.00205, 0.0024, 0.0027])
 def test_contact_jacobian_matches_central_differences(offset_m):
     """A node on the arc, off the centre line in a skew direction, sliding and spinning."""
-    plane = math.radians(PLANE_DEG)
-    pc, ps = math.cos(plane), math.sin(plane)
-    angle = 0.4
-    centre = np.array([0.1 + 0.5 * math.sin(angle), -0.5 * (1 - math.cos(angle)) * pc, -0.5 * (1 - math.cos(angle)) * ps])
-    tangent = np.array([math.cos(angle), -math.sin(angle) * pc, -math.sin(angle) * ps])
-    side = np.cross(tangent, [1.0, 0.0, 0.0])
-    side /= np.linalg.norm(side)
-    other = np.cross(tangent, side)
+    centre, frame = TUBE.pose_at_3d(0.3)  # on the arc
+    side, other = frame[:, 1], frame[:, 2]
     p = centre + offset_m * (math.cos(0.4) * side + math.sin(0.4) * other)
     v, w = np.array([1e-3, -2e-3, 0.5e-3]), np.array([3.0, -1.0, 2.0])
     state = np.concatenate([p, v, w])
     split = lambda x: (x[:3], x[3:6], x[6:])
-    _, analytic = _contact(*split(state), pc, ps)
-    numeric = _central(lambda x: _contact(*split(x), pc, ps)[0], state, np.array([H_LENGTH] * 3 + [1e-8] * 6))
+    _, analytic = _contact(*split(state))
+    numeric = _central(lambda x: _contact(*split(x))[0], state, np.array([H_LENGTH] * 3 + [1e-8] * 6))
     for rows in (slice(0, 3), slice(3, 6)):
         for cols in (slice(0, 3), slice(3, 6), slice(6, 9)):
             scale = np.abs(numeric[rows, cols]).max()

@@ -21,7 +21,7 @@ from enum import auto
 from ..contact import ContactRegion, friction_ratio, normal_force
 from ..jit import kernel
 from ..layout import Indices
-from .tube_frame import Foot
+from ..centre_line import Closest3d as Foot
 
 #: Below this c_v |v_s| the slip direction's turning term of the friction Jacobian is left out: it
 #: is (g' - g/w)/w^2 w^2 ~ (c_v w)^2 of the rest there, and its two parts cancel to round-off.
@@ -83,7 +83,7 @@ def _cross(a, b):
 @kernel
 def node_contact(p, v, w, foot, prm_wall, jac, work, out):
     """Wall force and moment on a node at p (3,) with velocity v and angular velocity w (tube
-    frame) whose tube foot (tube_frame.Foot) is foot: fills out (ContactOut) and, where there is a
+    frame) whose closest centre-line point is foot (centre_line.Closest3d): fills out (ContactOut) and, where there is a
     force, jac (6, 9): d(force, moment)/d(p, v, w). prm_wall: (a, b, k, c_w, friction model, mu_c,
     mu_s, v_s, c_v, r_o) as WallParam. work: scratch (N_CONTACT_WORK, 9)."""
     for r in range(N_CONTACT_OUT):

@@ -27,6 +27,7 @@ from enum import auto
 from ..band import band_width, make_band_solver
 from ..jit import kernel
 from ..layout import Indices, pack_blocks
+from ..centre_line import CLOSEST_3D, closest_point_3d_kernel
 from ..tube import QUINTIC_COEFFS
 from .contact import (
     N_CONTACT_ROWS, N_CONTACT_WORK, N_CONTACT_WRT, N_WALL_PARAMS, ContactOut, ContactWrt, node_contact,
@@ -36,7 +37,6 @@ from .element import (
     element_deformation, element_stresses, stress_force_tangent,
 )
 from .rotation import left_jacobian, quaternion_to_matrix, rotate_quaternion
-from .tube_frame import N_FOOT, tube_frame
 
 
 class Param(Indices):
@@ -59,8 +59,6 @@ class Param(Indices):
     WIRE_RADIUS = auto()  #: r_o, the contact point's distance from the axis (m)
     DAMPING_S = auto()  #: material damping time (s)
     POLAR_EXTRA = auto()  #: kappa = polar / transverse rotary inertia - 1
-    PLANE_COS = auto()  #: the tube plane's turn about X (tube_frame)
-    PLANE_SIN = auto()
     TIP_FX = auto()  #: dead tip force (N) and moment (N m), tube frame
     TIP_FY = auto()
     TIP_FZ = auto()
@@ -141,12 +139,12 @@ BAND_WIDTH = band_width(KL, KU)
 band_solve = make_band_solver(KL, KU)
 
 #: The blocks of one flat scratch array (shapes): one element's e, damped strain, s, D, H, S D,
-#: f, K and G = d(D v)/dq; the contact scratch; the tube foot and Bezier quintic; J_l of its nodes.
+#: f, K and G = d(D v)/dq; the contact scratch; the closest centre-line point and Bezier quintic; J_l of its nodes.
 SCRATCH = pack_blocks((
     ("e", (N_DEFORMATIONS,)), ("strain", (N_DEFORMATIONS,)), ("s", (N_DEFORMATIONS,)),
     ("D", (N_DEFORMATIONS, ELEMENT_DOFS)), ("H", (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)),
     ("SD", (N_DEFORMATIONS, ELEMENT_DOFS)), ("f", (ELEMENT_DOFS,)), ("K", (ELEMENT_DOFS, ELEMENT_DOFS)),
-    ("G", (N_DEFORMATIONS, ELEMENT_DOFS)), ("contact", (N_CONTACT_WORK, N_CONTACT_WRT)), ("foot", (N_FOOT,)),
+    ("G", (N_DEFORMATIONS, ELEMENT_DOFS)), ("contact", (N_CONTACT_WORK, N_CONTACT_WRT)), ("foot", (CLOSEST_3D,)),
     ("quintic", (QUINTIC_COEFFS,)), ("J", (2, 3, 3)),
 ))
 _OFF = SCRATCH.offsets
@@ -226,8 +224,8 @@ def assemble_residual(dofs, pos, frames, prm, l0, seg_type, seg_par, views, node
     for node in range(n_nodes):
         base = DOFS_PER_NODE * node
         out = node_out[node]
-        inside = tube_frame(x[node, 0], x[node, 1], x[node, 2], seg_type, seg_par, prm[Param.PLANE_COS],
-                            prm[Param.PLANE_SIN], quintic, foot)
+        inside = seg_type.shape[0] > 0 and closest_point_3d_kernel(x[node, 0], x[node, 1], x[node, 2], seg_type,
+                                                                   seg_par, quintic, foot)
         if not inside:
             out[:] = 0.0
             continue

@@ -16,12 +16,13 @@ import numpy as np
 
 from ..beam import Instrument
 from ..contact import ContactLaw, FrictionLaw
-from ..drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
+from ..drive import ConstantTipForce, DriveMode, DriveSetpoint, RotationMode, RotationSetpoint, TipLoad, TipSpring
 from ..model import (
     DEFAULT_MATERIAL_DAMPING_S, STATIC_MAX_ITERATIONS, GeneralizedAlpha, InitialShape, InitialState, SolverSettings,
     StepFailure, StepOutput,
 )
-from ..tube import SEGMENT_PARAMS, Tube
+from ..centre_line import SEGMENT_PARAMS_3D
+from ..tube import Tube
 from . import kernels as K
 from .cantilever import SpatialTipLoad
 from .contact import N_CONTACT_OUT, N_CONTACT_ROWS, N_CONTACT_WRT, ContactOut
@@ -32,8 +33,12 @@ from .section import DEFAULT_POISSON_RATIO, SpatialSection
 #: Polar over transverse rotary inertia of a round section (J = 2 I).
 ROUND_POLAR_RATIO = 2.0
 
-_CODES = {DriveMode.POSITION: int(K.DriveCode.POSITION), DriveMode.VELOCITY: int(K.DriveCode.VELOCITY),
-          DriveMode.FORCE: int(K.DriveCode.LOAD)}
+#: Each axis' setpoint modes as the kernels' DriveCode (plain ints: what a compiled call takes fastest).
+_INSERTION_AXIS = {DriveMode.POSITION: int(K.DriveCode.POSITION), DriveMode.VELOCITY: int(K.DriveCode.VELOCITY),
+                   DriveMode.FORCE: int(K.DriveCode.LOAD)}
+_ROTATION_AXIS = {RotationMode.POSITION: int(K.DriveCode.POSITION), RotationMode.VELOCITY: int(K.DriveCode.VELOCITY),
+                  RotationMode.TORQUE: int(K.DriveCode.LOAD)}
+_HOLD = (int(K.DriveCode.POSITION), int(K.DriveCode.POSITION))
 
 DEFAULT_SOLVER, DEFAULT_INITIAL = SolverSettings(), InitialState()
 
@@ -75,11 +80,8 @@ def roll_about_own_axis(reference: np.ndarray, current: np.ndarray) -> float:
 
 
 class SpatialInstrumentInTube:
-    """The flexible instrument in 3-D driven into a rigid tube (tube=None: free space), in insertion
-    and in rotation about the entry tangent.
-
-    plane_deg: **(interim, until tubes are 3-D)** the planar tube's plane turned about X by this
-    angle (0: the XY plane; 90: bending toward +Z)."""
+    """The flexible instrument in 3-D driven into a rigid tube (tube=None: free space; any 3-D
+    tube), in insertion and in rotation about the entry tangent."""
 
     def __init__(
         self,
@@ -94,7 +96,6 @@ class SpatialInstrumentInTube:
         material_damping_s: float = DEFAULT_MATERIAL_DAMPING_S,
         poisson_ratio: float = DEFAULT_POISSON_RATIO,
         section: Optional[SpatialSection] = None,
-        plane_deg: float = 0.0,
     ):
         self.instrument = instrument
         self.tube = tube
@@ -104,7 +105,6 @@ class SpatialInstrumentInTube:
         self.initial = initial
         self.material_damping_s = material_damping_s
         self.section = section or SpatialSection.round_wire(instrument.section, poisson_ratio)
-        self.plane_rad = math.radians(plane_deg)
         self.scheme = GeneralizedAlpha.from_spectral_radius(solver.spectral_radius)
         n = instrument.n_nodes
         self.n_nodes, self.n_dofs = n, DOFS_PER_NODE * n
@@ -119,9 +119,9 @@ class SpatialInstrumentInTube:
         self._node_jac = np.zeros((n, N_CONTACT_ROWS, N_CONTACT_WRT))
         self._dofs[K.Row.MASS] = self._lumped_mass()
         if tube is None:
-            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS))
+            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS_3D))
         else:
-            self._seg_type, self._seg_par = tube.segment_types, tube.segment_params
+            self._seg_type, self._seg_par = tube.segment_types_3d, tube.segment_params_3d
         self._prm = np.zeros(K.N_PARAMS)
         self._pack_parameters()
         self.set_tip_load(tip_load)
@@ -160,7 +160,6 @@ class SpatialInstrumentInTube:
         prm[P.WIRE_RADIUS] = self.instrument.section.radius_m
         prm[P.DAMPING_S] = self.material_damping_s
         prm[P.POLAR_EXTRA] = ROUND_POLAR_RATIO - 1.0
-        prm[P.PLANE_COS], prm[P.PLANE_SIN] = math.cos(self.plane_rad), math.sin(self.plane_rad)
 
     def set_friction(self, friction: FrictionLaw) -> None:
         """Change the friction law (takes effect from the next step)."""
@@ -181,19 +180,11 @@ class SpatialInstrumentInTube:
             prm[P.TIP_MX : P.TIP_MZ + 1] = tip_load.moment_nm
         elif isinstance(tip_load, TipSpring):
             prm[P.TIP_K] = tip_load.stiffness_n_m
-            prm[P.TIP_X], prm[P.TIP_Y] = tip_load.anchor_m
-
-    def _plane_frame(self, heading_rad: float) -> np.ndarray:
-        """The node frame of a wire heading at heading_rad in the tube's plane, untwisted: the tube
-        frame turned by heading_rad about the plane's normal (the identity at the entrance)."""
-        c, s = math.cos(self.plane_rad), math.sin(self.plane_rad)
-        tilt = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-        ch, sh = math.cos(heading_rad), math.sin(heading_rad)
-        turn = np.array([[ch, -sh, 0.0], [sh, ch, 0.0], [0.0, 0.0, 1.0]])
-        return tilt @ turn @ tilt.T
+            prm[P.TIP_X : P.TIP_X + len(tip_load.anchor_m)] = tip_load.anchor_m
 
     def initial_nodes(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (n, 3; m) and orientations (n, 4) of the configured initial state."""
+        """Positions (n, 3; m) and orientations (n, 4) of the configured initial state: straight
+        along X, or on the centre line with the tube's parallel-transported frames (untwisted)."""
         n = self.n_nodes
         from_tip = self.instrument.length_m - np.arange(n) * self.instrument.element_length_m
         arc = self.initial.insertion_m - from_tip
@@ -201,11 +192,9 @@ class SpatialInstrumentInTube:
         if self.initial.shape is InitialShape.STRAIGHT or self.tube is None:
             positions[:, 0] = arc
             return positions, orientations
-        c, s = math.cos(self.plane_rad), math.sin(self.plane_rad)
         for node, length in enumerate(arc):
-            point, heading = self.tube.pose_at(float(length))
-            positions[node] = point[0], point[1] * c, point[1] * s
-            orientations[node] = matrix_to_quaternion(self._plane_frame(heading))
+            positions[node], frame = self.tube.pose_at_3d(float(length))
+            orientations[node] = matrix_to_quaternion(frame)
         if np.any(np.abs(positions[0, 1:]) > 1e-12) or np.any(np.abs(orientations[0, 1:]) > 1e-12):
             raise ValueError(
                 f"initial insertion_m = {self.initial.insertion_m} m puts the proximal node off the "
@@ -256,12 +245,12 @@ class SpatialInstrumentInTube:
     @property
     def drive_axial_force_n(self) -> float:
         """Axial force the drive applies to the proximal node, N."""
-        return float(self._dofs[K.Row.REACTION, K.DRIVE_DOF]) if self._modes[0] is not DriveMode.FORCE else self._loads[0]
+        return float(self._dofs[K.Row.REACTION, K.DRIVE_DOF]) if self._modes[0] != K.DriveCode.LOAD else self._loads[0]
 
     @property
     def drive_torque_nm(self) -> float:
         """Torque about X the drive applies to the proximal node, N m."""
-        return float(self._dofs[K.Row.REACTION, K.ROTATION_DOF]) if self._modes[1] is not DriveMode.FORCE else self._loads[1]
+        return float(self._dofs[K.Row.REACTION, K.ROTATION_DOF]) if self._modes[1] != K.DriveCode.LOAD else self._loads[1]
 
     def reset(self, time_s: float = 0.0) -> None:
         """Back to the initial state, at rest, at time_s (s), the drive holding its position."""
@@ -272,7 +261,8 @@ class SpatialInstrumentInTube:
         self._step[K.StepSetting.DRIVE_ORIGIN] = positions[0, 0] - self.initial.insertion_m
         self._step[K.StepSetting.ANGLE] = 0.0
         self.time_s = time_s
-        self._modes = (DriveMode.POSITION, DriveMode.POSITION)
+        self._modes = _HOLD
+        self._insertion_mode = DriveMode.POSITION
         self._loads = (0.0, 0.0)
         self._iterations, self._substeps = 0, 0
         self._tip_reference = orientations[-1].copy()
@@ -281,37 +271,37 @@ class SpatialInstrumentInTube:
             self.solve_static()
             self._iterations = 0
         else:  # one evaluation (no iteration): the contact and reactions of the initial state
-            self._solve_piece(DriveMode.POSITION, self.insertion_m, DriveMode.POSITION, 0.0, False, 1.0, 0)
+            self._solve_piece(_HOLD, (self.insertion_m, 0.0), False, 1.0, 0)
 
     # -- stepping ----------------------------------------------------------------------------
 
-    def _solve_piece(self, insertion_mode: DriveMode, insertion_target_m: float, rotation_mode: DriveMode,
-                     rotation_target_rad: float, dynamic: bool, h: float, max_iterations: int) -> int:
+    def _solve_piece(self, modes: tuple[int, int], targets: tuple[float, float], dynamic: bool, h: float,
+                     max_iterations: int) -> int:
+        """One solve to the targets (insertion m, rotation rad) of the axes' DriveCodes."""
         origin = self._step[K.StepSetting.DRIVE_ORIGIN]
-        return K.solve_piece(*self._arrays, _CODES[insertion_mode], origin + insertion_target_m, _CODES[rotation_mode],
-                             rotation_target_rad, dynamic, h, max_iterations)
+        return K.solve_piece(*self._arrays, modes[0], origin + targets[0], modes[1], targets[1], dynamic, h,
+                             max_iterations)
 
-    def step(self, setpoint: DriveSetpoint, dt_s: Optional[float] = None,
-             rotation: Optional[DriveSetpoint] = None) -> None:
-        """Advance by dt_s (default: the solver's time step) under the insertion setpoint (m, m/s
-        or N) and the rotation setpoint (rad, rad/s, or a torque in N m as DriveMode.FORCE; None:
-        hold the rotation where it is). Positions are reached at the end of the step, velocities
-        held over it. Raises StepFailure (state unchanged) if even the smallest substep fails."""
+    def step(self, setpoint: DriveSetpoint, dt_s: Optional[float] = None) -> None:
+        """Advance by dt_s (default: the solver's time step) under the drive setpoint: insertion
+        (m, m/s or N) and its rotation part (rad, rad/s or N m about X; None: the rotation held
+        where it is). Positions are reached at the end of the step, velocities held over it.
+        Raises StepFailure (state unchanged) if even the smallest substep does not converge."""
         h = self.solver.time_step_s if dt_s is None else dt_s
         if not h > 0.0:
             raise ValueError(f"dt_s must be > 0, got {h}")
-        rotation = rotation or DriveSetpoint.velocity(0.0)
-        modes = (setpoint.mode, rotation.mode)
+        rotation = setpoint.rotation or RotationSetpoint.velocity(0.0)
+        modes = (_INSERTION_AXIS[setpoint.mode], _ROTATION_AXIS[rotation.mode])
         values = (float(setpoint.value), float(rotation.value))
-        iterations = K.drive_step(*self._arrays, _CODES[modes[0]], values[0], _CODES[modes[1]], values[1], float(h),
+        iterations = K.drive_step(*self._arrays, modes[0], values[0], modes[1], values[1], float(h),
                                   self.solver.max_iterations)
         if iterations >= 0:
             self.time_s += h
             self._iterations, self._substeps = iterations, 1
         else:
             starts = (self.insertion_m, self.rotation_rad)
-            targets = tuple(value if mode is DriveMode.POSITION else start + value * h if mode is DriveMode.VELOCITY
-                            else start for mode, value, start in zip(modes, values, starts))
+            targets = tuple(value if mode == K.DriveCode.POSITION else start + value * h
+                            if mode == K.DriveCode.VELOCITY else start for mode, value, start in zip(modes, values, starts))
             saved = (self._dofs.copy(), self._pos.copy(), self._quat.copy(), self._step.copy(), self.time_s)
             try:
                 self._iterations, self._substeps = self._advance(h, modes, targets, 1)
@@ -319,9 +309,10 @@ class SpatialInstrumentInTube:
                 self._dofs[:], self._pos[:], self._quat[:], self._step[:], self.time_s = saved
                 raise
         self._modes = modes
-        self._loads = tuple(value if mode is DriveMode.FORCE else 0.0 for mode, value in zip(modes, values))
+        self._loads = tuple(value if mode == K.DriveCode.LOAD else 0.0 for mode, value in zip(modes, values))
+        self._insertion_mode = setpoint.mode
 
-    def _advance(self, h: float, modes: tuple[DriveMode, DriveMode], targets: tuple[float, float],
+    def _advance(self, h: float, modes: tuple[int, int], targets: tuple[float, float],
                  depth: int) -> tuple[int, int]:
         """A piece of a step that did not converge whole, split in halves (the drive targets
         interpolated) until each converges; returns (Newton iterations, substeps)."""
@@ -333,7 +324,7 @@ class SpatialInstrumentInTube:
         middle = tuple(start + 0.5 * (target - start) for start, target in zip(starts, targets))
         iterations, substeps = 0, 0
         for piece in (middle, targets):
-            done = self._solve_piece(modes[0], piece[0], modes[1], piece[1], True, 0.5 * h, self.solver.max_iterations)
+            done = self._solve_piece(modes, piece, True, 0.5 * h, self.solver.max_iterations)
             if done >= 0:
                 self.time_s += 0.5 * h
                 result = (done, 1)
@@ -355,8 +346,8 @@ class SpatialInstrumentInTube:
             while reached < 1.0:
                 level = min(1.0, reached + increment)
                 self._prm[tip] = level * full
-                iterations = self._solve_piece(DriveMode.POSITION, self.insertion_m, DriveMode.POSITION,
-                                               self.rotation_rad, False, 1.0, STATIC_MAX_ITERATIONS)
+                iterations = self._solve_piece(_HOLD, (self.insertion_m, self.rotation_rad), False, 1.0,
+                                               STATIC_MAX_ITERATIONS)
                 if iterations < 0:
                     increment *= 0.5
                     if increment < 1e-6:
@@ -420,7 +411,7 @@ class SpatialInstrumentInTube:
         return SpatialStepOutput(
             time_s=self.time_s,
             insertion_m=self.insertion_m,
-            drive_mode=self._modes[0],
+            drive_mode=self._insertion_mode,
             node_positions_m=positions,
             node_angles_rad=np.arctan2(frames[:, 1, 0], frames[:, 0, 0]),
             node_velocities_m_s=rates[:, :P_ROT].copy(),
