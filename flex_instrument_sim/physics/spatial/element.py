@@ -93,9 +93,9 @@ N_SECTION_STIFFNESS = len(SectionStiffness)
 
 
 @kernel
-def _chord_bending(row, sign, c, rot, chord, e, D, H):
-    """Row `row` of e, D, H for e = sign * c . chord, c a frame vector of the node whose rotation dofs
-    start at element dof `rot`."""
+def _chord_bending(row, sign, c, rot, chord, e, D, H, hessian):
+    """Row `row` of e, D (and H if hessian) for e = sign * c . chord, c a frame vector of the node
+    whose rotation dofs start at element dof `rot`."""
     cl = c[0] * chord[0] + c[1] * chord[1] + c[2] * chord[2]
     e[row] = sign * cl
     # d(c)/d(theta) = theta x c, so de/dtheta = sign * c x chord.
@@ -105,6 +105,8 @@ def _chord_bending(row, sign, c, rot, chord, e, D, H):
     for k in range(3):
         D[row, P_POS + k] = -sign * c[k]
         D[row, Q_POS + k] = sign * c[k]
+    if not hessian:
+        return
     # d2(sign c x chord)/d(x_q) = sign [c]x (rows theta, columns x_q); x_p has the opposite sign.
     skew = ((0.0, -c[2], c[1]), (c[2], 0.0, -c[0]), (-c[1], c[0], 0.0))
     for i in range(3):
@@ -117,14 +119,16 @@ def _chord_bending(row, sign, c, rot, chord, e, D, H):
 
 
 @kernel
-def _add_frame_product(sign, u, v, grad, hess):
-    """Add the gradient (12,) and Hessian (12, 12) in the rotation dofs of sign * u . v, u a frame
-    vector of node p and v one of node q; return its value."""
+def _add_frame_product(sign, u, v, grad, hess, hessian):
+    """Add the gradient (12,) (and if hessian the Hessian (12, 12)) in the rotation dofs of
+    sign * u . v, u a frame vector of node p and v one of node q; return its value."""
     uv = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
     cross = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
     for i in range(3):
         grad[P_ROT + i] += sign * cross[i]
         grad[Q_ROT + i] -= sign * cross[i]
+        if not hessian:
+            continue
         for j in range(3):
             delta = uv if i == j else 0.0
             own = sign * (0.5 * (u[i] * v[j] + v[i] * u[j]) - delta)
@@ -137,41 +141,50 @@ def _add_frame_product(sign, u, v, grad, hess):
 
 
 @kernel
-def element_deformation(xp, Rp, xq, Rq, l0, e, D, H):
-    """Fill e (6,), D = de/dq (6, 12) and H = d2e/dq2 (6, 12, 12) for nodes at xp, xq (3,) (m) with
-    frames Rp, Rq (3, 3) and reference length l0 (m); layouts Deformation and node p's SpatialDof then node q's."""
+def element_deformation(xp, Rp, xq, Rq, l0, e, D, H, hessian=True):
+    """Fill e (6,), D = de/dq (6, 12) and, if hessian, H = d2e/dq2 (6, 12, 12) for nodes at xp, xq
+    (3,) (m) with frames Rp, Rq (3, 3) and reference length l0 (m); layouts Deformation and node
+    p's SpatialDof then node q's. Without the Hessian (all a residual needs) H is not touched."""
     D[:, :] = 0.0
-    H[:, :, :] = 0.0
+    if hessian:
+        H[:, :, :] = 0.0
     chord = (xq[0] - xp[0], xq[1] - xp[1], xq[2] - xp[2])
     length = math.sqrt(chord[0] * chord[0] + chord[1] * chord[1] + chord[2] * chord[2])
-    _chord_bending(Deformation.BEND_Z_P, -1.0, Rp[:, Axis.Y], P_ROT, chord, e, D, H)
-    _chord_bending(Deformation.BEND_Z_Q, 1.0, Rq[:, Axis.Y], Q_ROT, chord, e, D, H)
-    _chord_bending(Deformation.BEND_Y_P, 1.0, Rp[:, Axis.Z], P_ROT, chord, e, D, H)
-    _chord_bending(Deformation.BEND_Y_Q, -1.0, Rq[:, Axis.Z], Q_ROT, chord, e, D, H)
+    _chord_bending(Deformation.BEND_Z_P, -1.0, Rp[:, Axis.Y], P_ROT, chord, e, D, H, hessian)
+    _chord_bending(Deformation.BEND_Z_Q, 1.0, Rq[:, Axis.Y], Q_ROT, chord, e, D, H, hessian)
+    _chord_bending(Deformation.BEND_Y_P, 1.0, Rp[:, Axis.Z], P_ROT, chord, e, D, H, hessian)
+    _chord_bending(Deformation.BEND_Y_Q, -1.0, Rq[:, Axis.Z], Q_ROT, chord, e, D, H, hessian)
 
     # Twist psi = atan2(a, b): a = 2 sin(psi), b = 2 cos(psi) for a pure twist. The derivatives of
     # a go into the twist row, those of b into the elongation row until the elongation needs it, so
     # that the kernel allocates nothing.
     t, n = Deformation.TWIST, Deformation.ELONGATION
     yp, zp, yq, zq = Rp[:, Axis.Y], Rp[:, Axis.Z], Rq[:, Axis.Y], Rq[:, Axis.Z]
-    a = _add_frame_product(1.0, zp, yq, D[t], H[t]) + _add_frame_product(-1.0, yp, zq, D[t], H[t])
-    b = _add_frame_product(1.0, yp, yq, D[n], H[n]) + _add_frame_product(1.0, zp, zq, D[n], H[n])
+    a = _add_frame_product(1.0, zp, yq, D[t], H[t], hessian) + _add_frame_product(-1.0, yp, zq, D[t], H[t], hessian)
+    b = _add_frame_product(1.0, yp, yq, D[n], H[n], hessian) + _add_frame_product(1.0, zp, zq, D[n], H[n], hessian)
     r2 = a * a + b * b
     e[t] = math.atan2(a, b)
-    # d2 psi = (b d2a - a d2b) / r^2 - (dpsi dlnr^T + dlnr dpsi^T), dlnr = (a da + b db) / r^2.
-    for i in range(ELEMENT_DOFS):
-        psi_i = (b * D[t, i] - a * D[n, i]) / r2
-        lnr_i = (a * D[t, i] + b * D[n, i]) / r2
-        for j in range(ELEMENT_DOFS):
-            psi_j = (b * D[t, j] - a * D[n, j]) / r2
-            lnr_j = (a * D[t, j] + b * D[n, j]) / r2
-            H[t, i, j] = (b * H[t, i, j] - a * H[n, i, j]) / r2 - psi_i * lnr_j - lnr_i * psi_j
-    for i in range(ELEMENT_DOFS):
-        D[t, i] = (b * D[t, i] - a * D[n, i]) / r2
+    # dpsi = (b da - a db) / r^2 into the twist row, dlnr = (a da + b db) / r^2 into the elongation
+    # row (a and b depend on the rotations alone).
+    inv_r2 = 1.0 / r2
+    for i in (P_ROT, P_ROT + 1, P_ROT + 2, Q_ROT, Q_ROT + 1, Q_ROT + 2):
+        da, db = D[t, i], D[n, i]
+        D[t, i] = (b * da - a * db) * inv_r2
+        D[n, i] = (a * da + b * db) * inv_r2
+    if hessian:
+        # d2 psi = (b d2a - a d2b) / r^2 - (dpsi dlnr^T + dlnr dpsi^T)
+        for i in (P_ROT, P_ROT + 1, P_ROT + 2, Q_ROT, Q_ROT + 1, Q_ROT + 2):
+            for j in (P_ROT, P_ROT + 1, P_ROT + 2, Q_ROT, Q_ROT + 1, Q_ROT + 2):
+                H[t, i, j] = ((b * H[t, i, j] - a * H[n, i, j]) * inv_r2 - D[t, i] * D[n, j] - D[n, i] * D[t, j])
+        H[n, :, :] = 0.0
     D[n, :] = 0.0
-    H[n, :, :] = 0.0
+    _elongation(chord, length, l0, e, D, H, hessian)
 
-    # Elongation with the second-order term of both bending pairs.
+
+@kernel
+def _elongation(chord, length, l0, e, D, H, hessian):
+    """The elongation's row of e, D (and H) with the second-order term of both bending pairs, whose
+    rows are filled."""
     c30 = 1.0 / (30.0 * l0)
     pairs = ((Deformation.BEND_Z_P, Deformation.BEND_Z_Q), (Deformation.BEND_Y_P, Deformation.BEND_Y_Q))
     n = Deformation.ELONGATION
@@ -182,6 +195,8 @@ def element_deformation(xp, Rp, xq, Rq, l0, e, D, H):
         gp, gq = (4.0 * ep + eq) * c30, (ep + 4.0 * eq) * c30
         for i in range(ELEMENT_DOFS):
             D[n, i] += gp * D[first, i] + gq * D[second, i]
+            if not hessian:
+                continue
             for j in range(ELEMENT_DOFS):
                 H[n, i, j] += (c30 * (4.0 * D[first, i] * D[first, j] + D[first, i] * D[second, j]
                                       + D[second, i] * D[first, j] + 4.0 * D[second, i] * D[second, j])
@@ -190,6 +205,8 @@ def element_deformation(xp, Rp, xq, Rq, l0, e, D, H):
         u = chord[k] / length
         D[n, Q_POS + k] += u
         D[n, P_POS + k] -= u
+        if not hessian:
+            continue
         for m in range(3):
             # Hessian of |chord|: (I - u u^T) / |chord|, with the signs of chord = x_q - x_p.
             h = ((1.0 if k == m else 0.0) - u * chord[m] / length) / length
@@ -223,22 +240,38 @@ def element_force(xp, Rp, xq, Rq, l0, stiffness, e, D, H, s, SD, f, K):
 
 
 @kernel
+def section_times(D, l0, stiffness, SD):
+    """SD = S D (6, 12): the stresses per unit of each dof (element_stresses on each column)."""
+    ea = stiffness[SectionStiffness.EA] / l0
+    gj = stiffness[SectionStiffness.GJ] / l0
+    kz = stiffness[SectionStiffness.EI_Z] / (l0 * l0 * l0)
+    ky = stiffness[SectionStiffness.EI_Y] / (l0 * l0 * l0)
+    zp, zq, yp, yq = Deformation.BEND_Z_P, Deformation.BEND_Z_Q, Deformation.BEND_Y_P, Deformation.BEND_Y_Q
+    for j in range(ELEMENT_DOFS):
+        SD[Deformation.ELONGATION, j] = ea * D[Deformation.ELONGATION, j]
+        SD[zp, j] = kz * (4.0 * D[zp, j] - 2.0 * D[zq, j])
+        SD[zq, j] = kz * (-2.0 * D[zp, j] + 4.0 * D[zq, j])
+        SD[yp, j] = ky * (4.0 * D[yp, j] - 2.0 * D[yq, j])
+        SD[yq, j] = ky * (-2.0 * D[yp, j] + 4.0 * D[yq, j])
+        SD[Deformation.TWIST, j] = gj * D[Deformation.TWIST, j]
+
+
+@kernel
 def stress_force_tangent(l0, stiffness, D, H, s, SD, f, K):
     """f = D^T s and K = D^T S D + sum_i s_i H_i - 1/2 [f_theta]x (each node's rotation block) for
     the stresses s (6,) of an element with D, H of element_deformation; SD = S D (6, 12) on the way.
     s may hold more than S e (the dynamic model adds its damping stresses): K is then the exact
     derivative of f at those stresses held."""
-    for j in range(ELEMENT_DOFS):
-        element_stresses(D[:, j], l0, stiffness, SD[:, j])
-    for i in range(ELEMENT_DOFS):
-        f[i] = 0.0
-        for r in range(N_DEFORMATIONS):
-            f[i] += D[r, i] * s[r]
-        for j in range(ELEMENT_DOFS):
-            value = 0.0
-            for r in range(N_DEFORMATIONS):
-                value += D[r, i] * SD[r, j] + s[r] * H[r, i, j]
-            K[i, j] = value
+    section_times(D, l0, stiffness, SD)
+    f[:] = 0.0
+    K[:, :] = 0.0
+    for r in range(N_DEFORMATIONS):
+        sr = s[r]
+        for i in range(ELEMENT_DOFS):
+            dri = D[r, i]
+            f[i] += dri * sr
+            for j in range(ELEMENT_DOFS):
+                K[i, j] += dri * SD[r, j] + sr * H[r, i, j]
     for rot in (P_ROT, Q_ROT):
         mx, my, mz = f[rot], f[rot + 1], f[rot + 2]
         K[rot + 0, rot + 1] += 0.5 * mz

@@ -211,7 +211,7 @@ def assemble_residual(dofs, pos, frames, prm, l0, seg_type, seg_par, views, node
     x = pos[1]
     for el in range(n_nodes - 1):
         base = DOFS_PER_NODE * el
-        element_deformation(x[el], frames[el], x[el + 1], frames[el + 1], l0[el], e, D, H)
+        element_deformation(x[el], frames[el], x[el + 1], frames[el + 1], l0[el], e, D, H, False)
         _element_strain(v, base, damping, e, D, strain)
         element_stresses(strain, l0[el], stiffness, s)
         for i in range(ELEMENT_DOFS):
@@ -270,7 +270,7 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
         stress_force_tangent(l0e, stiffness, D, H, s, SD, f, K)
         if damping != 0.0:
             # The damping force D^T S c D v through D(q): G = d(D v)/d delta = H v + the composition
-            # term 1/2 (D_rot x omega) on each node's rotations.
+            # term 1/2 (D_rot x omega) on each node's rotations; K += c (S D)^T G.
             for r in range(N_DEFORMATIONS):
                 for j in range(ELEMENT_DOFS):
                     acc = 0.0
@@ -283,28 +283,29 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
                     G[r, rot] += 0.5 * (d1 * w2 - d2 * w1)
                     G[r, rot + 1] += 0.5 * (d2 * w0 - d0 * w2)
                     G[r, rot + 2] += 0.5 * (d0 * w1 - d1 * w0)
-            for i in range(ELEMENT_DOFS):
-                for j in range(ELEMENT_DOFS):
-                    acc = 0.0
-                    for r in range(N_DEFORMATIONS):
-                        acc += SD[r, i] * G[r, j]
-                    K[i, j] += damping * acc
+                for i in range(ELEMENT_DOFS):
+                    sdi = damping * SD[r, i]
+                    for j in range(ELEMENT_DOFS):
+                        K[i, j] += sdi * G[r, j]
+        # The rotation columns turn with the increment: K[:, rot] J_l(Delta_rot) at each node.
         _rotation_columns(dofs, el, J[0])
         _rotation_columns(dofs, el + 1, J[1])
+        for end, rot in ((0, P_ROT), (1, Q_ROT)):
+            for i in range(ELEMENT_DOFS):
+                k0, k1, k2 = K[i, rot], K[i, rot + 1], K[i, rot + 2]
+                for c in range(3):
+                    K[i, rot + c] = k0 * J[end, 0, c] + k1 * J[end, 1, c] + k2 * J[end, 2, c]
+        if damping != 0.0 and coef_c != 0.0:
+            # The damping force's velocity share: c (S D)^T D, times d v / d Delta.
+            for r in range(N_DEFORMATIONS):
+                for i in range(ELEMENT_DOFS):
+                    sdi = coef_c * damping * SD[r, i]
+                    for j in range(ELEMENT_DOFS):
+                        K[i, j] += sdi * D[r, j]
         for i in range(ELEMENT_DOFS):
+            row = band[base + i]
             for j in range(ELEMENT_DOFS):
-                if P_ROT <= j < P_ROT + 3 or j >= Q_ROT:
-                    end, rot = (0, P_ROT) if j < Q_ROT else (1, Q_ROT)
-                    c = j - rot
-                    ke = K[i, rot] * J[end, 0, c] + K[i, rot + 1] * J[end, 1, c] + K[i, rot + 2] * J[end, 2, c]
-                else:
-                    ke = K[i, j]
-                if damping != 0.0 and coef_c != 0.0:
-                    acc = 0.0
-                    for r in range(N_DEFORMATIONS):
-                        acc += SD[r, i] * D[r, j]
-                    ke += coef_c * damping * acc
-                _band_add(band, base + i, base + j, ke)
+                row[j - i + KL] += K[i, j]
 
     for node in range(n_nodes):
         if node_out[node, ContactOut.FN] != 0.0:
