@@ -1,0 +1,241 @@
+"""Known answers of the dynamic spatial model (physics/spatial/model.py; MODEL.md §8 and §9).
+
+Each test states its tolerance: torsion of a straight wire (M L / (G J)), the order in time of the
+Lie-group generalised-alpha step, an elastica bent out of the XY plane (static and settled by the
+dynamics), the planar reduction (the packed paper cases against the planar model), the capstan law
+in an arc bending toward +Z, and the torque to spin a tensioned wire lying in an arc.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flex_instrument_sim.analysis.metrics import hysteresis
+from flex_instrument_sim.core.config import load_scenario
+from flex_instrument_sim.physics import (
+    PAPER_MATERIALS, Arc, ContactLaw, DriveSetpoint, FrictionLaw, FrictionModel, InitialShape, InitialState, Instrument,
+    Line, SolverSettings, Tube, WireSection,
+)
+from flex_instrument_sim.physics.drive import DriveMode, RotationSetpoint
+from flex_instrument_sim.physics.spatial import SpatialCantilever, SpatialTipLoad
+from flex_instrument_sim.physics.spatial.element import DOFS_PER_NODE, SpatialDof
+from flex_instrument_sim.physics.spatial.kernels import Row
+from flex_instrument_sim.physics.spatial.model import SpatialInstrumentInTube
+
+STEEL = WireSection.round_wire(PAPER_MATERIALS["stainless_steel"], 0.5e-3)
+PAPER_WALL = ContactLaw(1e6, 10.0)
+
+
+def _coulomb(mu: float, regularisation_s_m: float = 1e4) -> FrictionLaw:
+    return FrictionLaw(FrictionModel.COULOMB, mu, mu, 1.0, regularisation_s_m)
+
+
+def _free(n_elements: int, length_m: float, **kwargs) -> SpatialInstrumentInTube:
+    """A steel wire in free space, clamped at the drive (node 0), straight along X."""
+    kwargs.setdefault("material_damping_s", 0.0)
+    return SpatialInstrumentInTube(Instrument(length_m, n_elements, STEEL), None, PAPER_WALL, _coulomb(0.0), **kwargs)
+
+
+# -- torsion -------------------------------------------------------------------------------------
+
+
+def test_torsion_of_a_straight_wire_under_a_tip_moment():
+    """MODEL.md §9: L = 0.5 m, M = 1e-4 N m twists the tip by M L / (G J) = 0.106 rad (exact for any
+    number of elements: within 1e-9)."""
+    model = _free(10, 0.5, tip_load=SpatialTipLoad(moment_nm=(1e-4, 0.0, 0.0)))
+    model.solve_static()
+    expected = 1e-4 * 0.5 / model.section.torsional_stiffness_nm2
+    assert expected == pytest.approx(0.106, rel=0.01)
+    assert model.output().tip_rotation_rad == pytest.approx(expected, rel=1e-9)
+    # and the drive holds the moment
+    assert model.drive_torque_nm == pytest.approx(-1e-4, rel=1e-9)
+
+
+def test_torsion_between_a_torque_driven_drive_and_a_tip_moment():
+    """The drive free about X under a torque M, the tip under -M: the wire, settled dynamically
+    (material damping 0.01 s overdamps its torsion), twists by M L / (G J) between its ends,
+    within 1e-3."""
+    model = _free(10, 0.5, tip_load=SpatialTipLoad(moment_nm=(-1e-4, 0.0, 0.0)), material_damping_s=1e-2,
+                  solver=SolverSettings(spectral_radius=0.0))
+    for _ in range(400):
+        model.step(DriveSetpoint(DriveMode.POSITION, 0.0, RotationSetpoint.torque(1e-4)))
+    out = model.output()
+    twist = out.drive_rotation_rad - out.tip_rotation_rad
+    assert twist == pytest.approx(1e-4 * 0.5 / model.section.torsional_stiffness_nm2, rel=1e-3)
+
+
+# -- order in time -------------------------------------------------------------------------------
+
+
+def _vibration_tip(dt_s: float, duration_s: float = 0.4, sample_s: float = 4e-3) -> np.ndarray:
+    """Tip positions (every sample_s) after a suddenly applied skew tip force on a straight
+    cantilever (4 elements) at rest, the start's accelerations consistent (F/m at the tip);
+    undamped, rho_inf = 0.5."""
+    force = np.array([0.0, 1e-3, 2e-3])
+    model = _free(4, 0.5, tip_load=SpatialTipLoad(force_n=tuple(force)),
+                  solver=SolverSettings(time_step_s=dt_s, spectral_radius=0.5))
+    tip = DOFS_PER_NODE * (model.n_nodes - 1) + SpatialDof.X
+    start = force / model._dofs[Row.MASS, tip : tip + 3]
+    model.a[tip : tip + 3] = model._dofs[Row.ABAR, tip : tip + 3] = start
+    every, samples = round(sample_s / dt_s), []
+    for k in range(1, round(duration_s / dt_s) + 1):
+        model.step(DriveSetpoint.position(0.0))
+        if k % every == 0:
+            samples.append(model.positions_m[-1].copy())
+    return np.array(samples)
+
+
+def test_generalised_alpha_is_second_order_in_time():
+    """Halving dt (2, 1, 0.5 ms) divides the RMS error of the tip's path over 0.4 s (against
+    dt = 1/16 ms) by 4: each ratio within 3.5 .. 4.5."""
+    reference = _vibration_tip(2e-3 / 32)
+    errors = [np.sqrt(np.mean((_vibration_tip(dt) - reference) ** 2)) for dt in (2e-3, 1e-3, 0.5e-3)]
+    ratios = [errors[i] / errors[i + 1] for i in range(2)]
+    assert all(3.5 < r < 4.5 for r in ratios), (errors, ratios)
+
+
+# -- elastica out of the plane ---------------------------------------------------------------------
+
+
+ELASTICA_2 = (0.16064, 0.49346, 0.78175)  #: MODEL.md §8, alpha = P L^2 / EI = 2: u/L, w/L, tip angle
+
+
+def _elastica_load(length_m: float) -> SpatialTipLoad:
+    return SpatialTipLoad(force_n=(0.0, 0.0, 2.0 * STEEL.bending_stiffness_nm2 / length_m**2))
+
+
+def _check_elastica(positions: np.ndarray, tip_frame: np.ndarray, length_m: float, rel: float) -> None:
+    u = (positions[-1, 0] - positions[0, 0] - length_m) / length_m
+    w = positions[-1, 2] / length_m
+    angle = math.atan2(tip_frame[2, 0], tip_frame[0, 0])
+    assert -u == pytest.approx(ELASTICA_2[0], rel=rel)
+    assert w == pytest.approx(ELASTICA_2[1], rel=rel)
+    assert angle == pytest.approx(ELASTICA_2[2], rel=rel)
+    assert np.abs(positions[:, 1]).max() < 1e-12  # it stays in the XZ plane
+
+
+def test_elastica_bent_toward_z_static_and_against_the_cantilever_solver():
+    """A dead tip force along +Z with alpha = 2, 20 elements: within 0.5 % of the elastica, and the
+    dynamic model's equilibrium equals the static cantilever solver's to 1e-9 m."""
+    length = 0.5
+    model = _free(20, length, tip_load=_elastica_load(length))
+    model.solve_static(load_steps=4)
+    _check_elastica(model.positions_m, model.node_frames()[-1], length, 0.005)
+    cantilever = SpatialCantilever(length, 20, model.section, _elastica_load(length))
+    cantilever.solve_static(load_steps=4)
+    assert np.abs(cantilever.positions_m - model.positions_m).max() < 1e-9
+
+
+def test_elastica_bent_toward_z_settled_by_the_dynamics():
+    """The same load applied at t = 0 and the wire left to settle (material damping 0.1 s): after
+    6 s the tip is within 0.5 % of the elastica."""
+    length = 0.5
+    model = _free(20, length, tip_load=_elastica_load(length), material_damping_s=0.1,
+                  solver=SolverSettings(time_step_s=2e-3, spectral_radius=0.0))
+    for _ in range(3000):
+        model.step(DriveSetpoint.position(0.0))
+    _check_elastica(model.positions_m, model.node_frames()[-1], length, 0.005)
+
+
+# -- planar reduction ------------------------------------------------------------------------------
+
+
+def _run(model, scenario) -> dict[str, np.ndarray]:
+    """Step a model through the scenario's drive: per step time, insertion, drive force, total wall
+    force magnitude and the tip's arc length along the centre line."""
+    dt = scenario.solver.time_step_s
+    steps = round(scenario.duration_s / dt)
+    rows = np.zeros((steps, 5))
+    tips = np.zeros((steps, 3))
+    for k in range(1, steps + 1):
+        model.step(scenario.drive.setpoint(k * dt), dt)
+        out = model.output()
+        rows[k - 1] = k * dt, out.insertion_m, out.drive_axial_force_n, np.linalg.norm(out.wall_force_n), 0.0
+        tips[k - 1] = out.tip_position_m
+    rows[:, 4] = scenario.tube.arc_lengths_3d(tips)
+    return dict(zip(("time_s", "insertion_m", "drive_force_n", "wall_force_n", "tip_arc_length_m"), rows.T))
+
+
+def _both(name: str, overrides: dict | None = None) -> tuple[dict, dict, object]:
+    scenario = load_scenario(name, overrides)
+    spatial = SpatialInstrumentInTube(
+        scenario.instrument, scenario.tube, scenario.contact, scenario.friction, solver=scenario.solver,
+        initial=scenario.initial, material_damping_s=scenario.material_damping_s, section=scenario.spatial_section)
+    return _run(scenario.build_model(), scenario), _run(spatial, scenario), scenario
+
+
+def test_planar_reduction_frictionless_arc_insertion():
+    """insertion_arc_mu0: the steady push force in the arc is EI / (2 R^2) within 10 % (MODEL.md §8)
+    and the spatial model's peak drive force and peak wall force are the planar model's within 2 %."""
+    planar, spatial, scenario = _both("insertion_arc_mu0.yaml")
+    in_arc = (spatial["tip_arc_length_m"] > 0.2) & (spatial["tip_arc_length_m"] < 0.1 + 0.5 * math.pi / 2)
+    expected = scenario.instrument.section.bending_stiffness_nm2 / (2 * 0.5**2)
+    assert np.mean(spatial["drive_force_n"][in_arc]) == pytest.approx(expected, rel=0.10)
+    for key in ("drive_force_n", "wall_force_n"):
+        assert np.abs(spatial[key]).max() == pytest.approx(np.abs(planar[key]).max(), rel=0.02), key
+
+
+def test_planar_reduction_fine_sine_in_the_arc():
+    """fine_arc_settled (two cycles of the 10 mm, 1 Hz sine after settling fully inserted, mu 0.2):
+    peak drive force, peak wall force and backlash of the spatial model within 2 % of the planar's."""
+    planar, spatial, _ = _both("fine_arc_settled.yaml")
+    for key in ("drive_force_n", "wall_force_n"):
+        assert np.abs(spatial[key]).max() == pytest.approx(np.abs(planar[key]).max(), rel=0.02), key
+    backlash = [hysteresis(r["time_s"], r["insertion_m"], r["tip_arc_length_m"], 1.0).backlash_m for r in (planar, spatial)]
+    assert backlash[0] > 1e-3  # a real dead band
+    assert backlash[1] == pytest.approx(backlash[0], rel=0.02)
+
+
+# -- the capstan bending toward +Z -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mu, ratio", [(0.2, 1.3691), (0.5, 2.1933), (1.0, 4.8105)])
+def test_capstan_in_an_arc_bending_toward_z(mu, ratio):
+    """The planar capstan check (test_paper_checks) in an arc with plane_deg 90: a nylon wire pulled
+    slowly back around 90 deg against a tip load T_out along the exit tangent (+Z): pulling force /
+    T_out = exp(mu theta) within 2 %."""
+    nylon = WireSection.round_wire(PAPER_MATERIALS["nylon"], 0.5e-3)
+    entry_m, radius_m, exit_m = 0.5, 0.1, 0.05
+    tube = Tube([Line(entry_m), Arc(radius_m, math.pi / 2, math.pi / 2), Line(0.2)], 2e-3, 2.5e-3)
+    tension = 1.0
+    model = SpatialInstrumentInTube(
+        Instrument(0.75, 150, nylon), tube, PAPER_WALL, _coulomb(mu, 1e4),
+        tip_load=SpatialTipLoad(force_n=(0.0, 0.0, tension)),
+        initial=InitialState(InitialShape.CENTRE_LINE, entry_m + radius_m * math.pi / 2 + exit_m),
+        material_damping_s=1e-4)
+    forces = []
+    for k in range(5000):
+        model.step(DriveSetpoint.velocity(-2e-3))
+        if k >= 4000:
+            forces.append(-model.drive_axial_force_n)
+    assert np.mean(forces) / tension == pytest.approx(ratio, rel=0.02)
+
+
+# -- spinning a tensioned wire in an arc -----------------------------------------------------------
+
+
+def test_torque_to_spin_a_tensioned_wire_lying_in_an_arc():
+    """MODEL.md §9: T = 2 N, theta = pi, mu = 0.3, d = 0.5 mm: the drive's torque while the wire
+    spins steadily is mu T theta r_o / sqrt(1 + mu^2) = 4.51e-4 N m, within 5 % (the wire, settled
+    without friction against the inner wall, then turned at 10 rad/s; torque averaged over the last
+    0.1 s of 0.5 s)."""
+    mu, tension, radius_m = 0.3, 2.0, 0.25
+    tube = Tube([Line(0.1), Arc(radius_m, math.pi), Line(0.1)], 2e-3, 2.5e-3)
+    length = 0.1 + radius_m * math.pi + 0.05
+    model = SpatialInstrumentInTube(
+        Instrument(length, 80, STEEL), tube, PAPER_WALL, _coulomb(0.0),
+        tip_load=SpatialTipLoad(force_n=(-tension, 0.0, 0.0)),  # the exit tangent of a half turn is -X
+        initial=InitialState(InitialShape.CENTRE_LINE, length), material_damping_s=1e-4)
+    model.solve_static(load_steps=4)
+    model.set_friction(_coulomb(mu))
+    expected = mu * tension * math.pi * STEEL.radius_m / math.sqrt(1 + mu * mu)
+    assert expected == pytest.approx(4.51e-4, rel=0.01)
+    torques = []
+    for k in range(500):
+        model.step(DriveSetpoint(DriveMode.POSITION, model.insertion_m, RotationSetpoint.velocity(10.0)))
+        if k >= 400:
+            torques.append(model.drive_torque_nm)
+    assert np.mean(torques) == pytest.approx(expected, rel=0.05)
