@@ -234,22 +234,32 @@ def bench(args: argparse.Namespace) -> int:
         from .bench import run
 
         return run(args.seconds or 60.0)
-    for n_elements in args.elements:
-        scenario = load_scenario(DEFAULT_SCENARIO, {"instrument": {"elements": n_elements}, "friction": {"mu": 0.5}})
-        model = scenario.build_model()
-        dt = scenario.solver.time_step_s
-        # Warm up into the arc (compiles the kernels, brings the wire into contact).
-        steps_to_arc = int(25.0 / dt)
-        for k in range(1, steps_to_arc + 1):
-            model.step(scenario.drive.setpoint(k * dt), dt)
-        count = int((args.seconds or 5.0) / dt)
-        setpoints = [scenario.drive.setpoint(k * dt) for k in range(steps_to_arc + 1, steps_to_arc + count + 1)]
-        started = time.perf_counter()
-        for setpoint in setpoints:  # the step alone: the profile is evaluated beforehand
-            model.step(setpoint, dt)
-        wall = time.perf_counter() - started
-        print(f"elements={n_elements} step_us={wall / count * 1e6:.1f} rtf={count * dt / wall:.1f}", flush=True)
+    for model_name, sizes in (("planar", args.elements), ("spatial", args.spatial_elements)):
+        for n_elements in sizes:
+            step_us, rtf = _time_steps(model_name, n_elements, args.seconds or 5.0)
+            label = "" if model_name == "planar" else f"model={model_name} "
+            print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f}", flush=True)
     return 0
+
+
+def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float, float]:
+    """(step time in us, real-time factor) of the default case's model (instrument.model
+    model_name) with n_elements and mu = 0.5 over `seconds` of insertion into the arc at dt = 1 ms."""
+    overrides = {"instrument": {"elements": n_elements, "model": model_name}, "friction": {"mu": 0.5}}
+    scenario = load_scenario(DEFAULT_SCENARIO, overrides)
+    model = scenario.build_model()
+    dt = scenario.solver.time_step_s
+    # Warm up into the arc (compiles the kernels, brings the wire into contact).
+    steps_to_arc = int(25.0 / dt)
+    for k in range(1, steps_to_arc + 1):
+        model.step(scenario.drive.setpoint(k * dt), dt)
+    count = int(seconds / dt)
+    setpoints = [scenario.drive.setpoint(k * dt) for k in range(steps_to_arc + 1, steps_to_arc + count + 1)]
+    started = time.perf_counter()
+    for setpoint in setpoints:  # the step alone: the profile is evaluated beforehand
+        model.step(setpoint, dt)
+    wall = time.perf_counter() - started
+    return wall / count * 1e6, count * dt / wall
 
 
 def _cluster_options(command: argparse.ArgumentParser, workers_default: str) -> None:
@@ -358,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
     hyst.set_defaults(run=run_fit_hysteresis)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
+    timing.add_argument("--spatial-elements", type=int, nargs="*", default=[10, 50],
+                        help="sizes of the spatial model timed after the planar ones (model=spatial lines)")
     timing.add_argument("--seconds", type=float, help="simulated seconds timed per size (default 5), or with --ros "
                         "the wall seconds of the realtime run (default 60)")
     timing.add_argument("--ros", action="store_true", help="time the plant node: realtime deadline misses, "

@@ -54,7 +54,7 @@ from ..physics import (
 )
 from ..physics.drive import TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
-from ..physics.spatial import SpatialSection, SpatialTipLoad
+from ..physics.spatial import SpatialInstrumentInTube, SpatialSection, SpatialTipLoad
 from ..physics.spatial.section import DEFAULT_POISSON_RATIO
 
 PACKAGE = "flex_instrument_sim"
@@ -266,11 +266,14 @@ class Scenario:
         initial = dataclasses.replace(self.initial, insertion_m=float(profile.insertion_m[0]))
         return dataclasses.replace(self, drive=ProfileSequence((profile,)), initial=initial)
 
-    def build_model(self) -> InstrumentInTube:
-        return InstrumentInTube(
+    def build_model(self) -> Union[InstrumentInTube, SpatialInstrumentInTube]:
+        """The model instrument.model names: the planar InstrumentInTube or the spatial one."""
+        model = SpatialInstrumentInTube if self.model is InstrumentModel.SPATIAL else InstrumentInTube
+        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {}
+        return model(
             self.instrument, self.tube, self.contact, self.friction,
             tip_load=self.tip_load, solver=self.solver, initial=self.initial,
-            material_damping_s=self.material_damping_s,
+            material_damping_s=self.material_damping_s, **options,
         )
 
 

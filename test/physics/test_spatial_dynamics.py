@@ -143,48 +143,52 @@ def test_elastica_bent_toward_z_settled_by_the_dynamics():
 # -- planar reduction ------------------------------------------------------------------------------
 
 
-def _run(model, scenario) -> dict[str, np.ndarray]:
-    """Step a model through the scenario's drive: per step time, insertion, drive force, total wall
-    force magnitude and the tip's arc length along the centre line."""
+def _run(model, scenario, every: int) -> dict[str, np.ndarray]:
+    """Step a model through the scenario's drive, every `every` steps keeping time, insertion,
+    drive force, total wall force magnitude and the tip's arc length along the centre line."""
     dt = scenario.solver.time_step_s
     steps = round(scenario.duration_s / dt)
-    rows = np.zeros((steps, 5))
-    tips = np.zeros((steps, 3))
+    rows, tips = [], []
     for k in range(1, steps + 1):
         model.step(scenario.drive.setpoint(k * dt), dt)
-        out = model.output()
-        rows[k - 1] = k * dt, out.insertion_m, out.drive_axial_force_n, np.linalg.norm(out.wall_force_n), 0.0
-        tips[k - 1] = out.tip_position_m
-    rows[:, 4] = scenario.tube.arc_lengths_3d(tips)
-    return dict(zip(("time_s", "insertion_m", "drive_force_n", "wall_force_n", "tip_arc_length_m"), rows.T))
+        if k % every == 0:
+            out = model.output()
+            rows.append((k * dt, out.insertion_m, out.drive_axial_force_n, np.linalg.norm(out.wall_force_n)))
+            tips.append(out.tip_position_m)
+    table = np.array(rows)
+    series = dict(zip(("time_s", "insertion_m", "drive_force_n", "wall_force_n"), table.T))
+    series["tip_arc_length_m"] = scenario.tube.arc_lengths_3d(np.array(tips))
+    return series
 
 
-def _both(name: str, overrides: dict | None = None) -> tuple[dict, dict, object]:
-    scenario = load_scenario(name, overrides)
-    spatial = SpatialInstrumentInTube(
-        scenario.instrument, scenario.tube, scenario.contact, scenario.friction, solver=scenario.solver,
-        initial=scenario.initial, material_damping_s=scenario.material_damping_s, section=scenario.spatial_section)
-    return _run(scenario.build_model(), scenario), _run(spatial, scenario), scenario
+def _both(name: str, every: int) -> tuple[dict, dict, object]:
+    """The packed scenario run by the planar model and with instrument.model: spatial."""
+    planar = load_scenario(name)
+    spatial = load_scenario(name, {"instrument": {"model": "spatial"}})
+    return _run(planar.build_model(), planar, every), _run(spatial.build_model(), spatial, every), planar
 
 
 def test_planar_reduction_frictionless_arc_insertion():
     """insertion_arc_mu0: the steady push force in the arc is EI / (2 R^2) within 10 % (MODEL.md §8)
     and the spatial model's peak drive force and peak wall force are the planar model's within 2 %."""
-    planar, spatial, scenario = _both("insertion_arc_mu0.yaml")
+    planar, spatial, scenario = _both("insertion_arc_mu0.yaml", every=10)
     in_arc = (spatial["tip_arc_length_m"] > 0.2) & (spatial["tip_arc_length_m"] < 0.1 + 0.5 * math.pi / 2)
     expected = scenario.instrument.section.bending_stiffness_nm2 / (2 * 0.5**2)
     assert np.mean(spatial["drive_force_n"][in_arc]) == pytest.approx(expected, rel=0.10)
     for key in ("drive_force_n", "wall_force_n"):
+        print("insertion peak", key, np.abs(spatial[key]).max(), np.abs(planar[key]).max())
         assert np.abs(spatial[key]).max() == pytest.approx(np.abs(planar[key]).max(), rel=0.02), key
 
 
 def test_planar_reduction_fine_sine_in_the_arc():
     """fine_arc_settled (two cycles of the 10 mm, 1 Hz sine after settling fully inserted, mu 0.2):
     peak drive force, peak wall force and backlash of the spatial model within 2 % of the planar's."""
-    planar, spatial, _ = _both("fine_arc_settled.yaml")
+    planar, spatial, _ = _both("fine_arc_settled.yaml", every=1)
     for key in ("drive_force_n", "wall_force_n"):
+        print("sine peak", key, np.abs(spatial[key]).max(), np.abs(planar[key]).max())
         assert np.abs(spatial[key]).max() == pytest.approx(np.abs(planar[key]).max(), rel=0.02), key
     backlash = [hysteresis(r["time_s"], r["insertion_m"], r["tip_arc_length_m"], 1.0).backlash_m for r in (planar, spatial)]
+    print("backlash", backlash)
     assert backlash[0] > 1e-3  # a real dead band
     assert backlash[1] == pytest.approx(backlash[0], rel=0.02)
 
@@ -211,6 +215,7 @@ def test_capstan_in_an_arc_bending_toward_z(mu, ratio):
         model.step(DriveSetpoint.velocity(-2e-3))
         if k >= 4000:
             forces.append(-model.drive_axial_force_n)
+    print("capstan", mu, np.mean(forces) / tension, ratio)
     assert np.mean(forces) / tension == pytest.approx(ratio, rel=0.02)
 
 
@@ -238,4 +243,5 @@ def test_torque_to_spin_a_tensioned_wire_lying_in_an_arc():
         model.step(DriveSetpoint(DriveMode.POSITION, model.insertion_m, RotationSetpoint.velocity(10.0)))
         if k >= 400:
             torques.append(model.drive_torque_nm)
+    print("spin torque", np.mean(torques), expected)
     assert np.mean(torques) == pytest.approx(expected, rel=0.05)

@@ -197,10 +197,13 @@ def _elongation(chord, length, l0, e, D, H, hessian):
             D[n, i] += gp * D[first, i] + gq * D[second, i]
             if not hessian:
                 continue
-            for j in range(ELEMENT_DOFS):
-                H[n, i, j] += (c30 * (4.0 * D[first, i] * D[first, j] + D[first, i] * D[second, j]
-                                      + D[second, i] * D[first, j] + 4.0 * D[second, i] * D[second, j])
-                               + gp * H[first, i, j] + gq * H[second, i, j])
+            fi, si = D[first, i], D[second, i]
+            for j in range(i, ELEMENT_DOFS):  # symmetric: the upper triangle, mirrored
+                fj, sj = D[first, j], D[second, j]
+                h = c30 * (4.0 * fi * fj + fi * sj + si * fj + 4.0 * si * sj) + gp * H[first, i, j] + gq * H[second, i, j]
+                H[n, i, j] += h
+                if j != i:
+                    H[n, j, i] += h
     for k in range(3):
         u = chord[k] / length
         D[n, Q_POS + k] += u
@@ -265,13 +268,17 @@ def stress_force_tangent(l0, stiffness, D, H, s, SD, f, K):
     section_times(D, l0, stiffness, SD)
     f[:] = 0.0
     K[:, :] = 0.0
+    # D^T S D and sum_i s_i H_i are symmetric: the upper triangle, mirrored below.
     for r in range(N_DEFORMATIONS):
         sr = s[r]
         for i in range(ELEMENT_DOFS):
             dri = D[r, i]
             f[i] += dri * sr
-            for j in range(ELEMENT_DOFS):
+            for j in range(i, ELEMENT_DOFS):
                 K[i, j] += dri * SD[r, j] + sr * H[r, i, j]
+    for i in range(1, ELEMENT_DOFS):
+        for j in range(i):
+            K[i, j] = K[j, i]
     for rot in (P_ROT, Q_ROT):
         mx, my, mz = f[rot], f[rot + 1], f[rot + 2]
         K[rot + 0, rot + 1] += 0.5 * mz

@@ -297,11 +297,15 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
                     K[i, rot + c] = k0 * J[end, 0, c] + k1 * J[end, 1, c] + k2 * J[end, 2, c]
         if damping != 0.0 and coef_c != 0.0:
             # The damping force's velocity share: c (S D)^T D, times d v / d Delta.
-            for r in range(N_DEFORMATIONS):
-                for i in range(ELEMENT_DOFS):
-                    sdi = coef_c * damping * SD[r, i]
-                    for j in range(ELEMENT_DOFS):
-                        K[i, j] += sdi * D[r, j]
+            c = coef_c * damping
+            for i in range(ELEMENT_DOFS):
+                for j in range(i, ELEMENT_DOFS):  # symmetric
+                    acc = 0.0
+                    for r in range(N_DEFORMATIONS):
+                        acc += SD[r, i] * D[r, j]
+                    K[i, j] += c * acc
+                    if j != i:
+                        K[j, i] += c * acc
         for i in range(ELEMENT_DOFS):
             row = band[base + i]
             for j in range(ELEMENT_DOFS):
@@ -567,3 +571,18 @@ def drive_step(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, band, 
     prm[Param.DRIVE_TORQUE] = rotation_value if rotation_code == DriveCode.LOAD else 0.0
     return solve_piece(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_jac,
                        insertion_code, x_target, rotation_code, angle_target, True, h, max_iterations)
+
+
+@kernel
+def element_deformations(pos, quat, frames, l0, scratch, out):
+    """out[el] (Deformation) of every element at the state's nodes (pos[0], quat[0]); frames
+    (n, 3, 3) are filled with the state's node frames on the way."""
+    views = scratch_views(scratch)
+    e, D, H = views[0], views[3], views[4]
+    for node in range(frames.shape[0]):
+        quaternion_to_matrix(quat[0, node], frames[node])
+    x = pos[0]
+    for el in range(l0.shape[0]):
+        element_deformation(x[el], frames[el], x[el + 1], frames[el + 1], l0[el], e, D, H, False)
+        for r in range(N_DEFORMATIONS):
+            out[el, r] = e[r]

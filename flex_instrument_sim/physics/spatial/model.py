@@ -24,10 +24,10 @@ from ..model import (
 from ..centre_line import SEGMENT_PARAMS_3D
 from ..tube import Tube
 from . import kernels as K
-from .cantilever import SpatialTipLoad
+from .cantilever import SpatialTipLoad, node_frames
 from .contact import N_CONTACT_OUT, N_CONTACT_ROWS, N_CONTACT_WRT, ContactOut
-from .element import DOFS_PER_NODE, P_ROT, SpatialDof, element_deformation
-from .rotation import IDENTITY, Quaternion, matrix_to_quaternion, quaternion_to_matrix
+from .element import DOFS_PER_NODE, N_DEFORMATIONS, P_ROT, SpatialDof
+from .rotation import IDENTITY, Quaternion, matrix_to_quaternion
 from .section import DEFAULT_POISSON_RATIO, SpatialSection
 
 #: Polar over transverse rotary inertia of a round section (J = 2 I).
@@ -364,21 +364,14 @@ class SpatialInstrumentInTube:
 
     def element_deformations(self) -> np.ndarray:
         """(n_elements, 6) generalised deformations (element.Deformation; m, the twist in rad)."""
-        frames = np.zeros((self.n_nodes, 3, 3))
-        for node in range(self.n_nodes):
-            quaternion_to_matrix(self._quat[0, node], frames[node])
-        e, D, H = np.zeros(6), np.zeros((6, 12)), np.zeros((6, 12, 12))
-        out = np.zeros((len(self._l0), 6))
-        for el, l0 in enumerate(self._l0):
-            element_deformation(self._pos[0, el], frames[el], self._pos[0, el + 1], frames[el + 1], l0, e, D, H)
-            out[el] = e
+        out = np.zeros((len(self._l0), N_DEFORMATIONS))
+        K.element_deformations(self._pos, self._quat, np.zeros((self.n_nodes, 3, 3)), self._l0, self._scratch, out)
         return out
 
     def node_frames(self) -> np.ndarray:
         """(n, 3, 3) node frames (columns e_x along the wire, e_y, e_z; tube frame)."""
         frames = np.zeros((self.n_nodes, 3, 3))
-        for node in range(self.n_nodes):
-            quaternion_to_matrix(self._quat[0, node], frames[node])
+        node_frames(self._quat[0], frames)
         return frames
 
     def max_curvature_1_m(self) -> float:
