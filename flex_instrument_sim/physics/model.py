@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -38,6 +38,46 @@ _DRIVE_CODES = {mode: int(K.DriveCode[mode.name]) for mode in DriveMode}
 
 class StepFailure(RuntimeError):
     """A step that did not converge even with the smallest substep; the state is unchanged."""
+
+
+def advance_in_halves(solve: Callable[[float, tuple[float, ...]], int], position: Callable[[], tuple[float, ...]],
+                      now: Callable[[], float], h: float, targets: tuple[float, ...], solver: "SolverSettings",
+                      depth: int = 1) -> tuple[int, int]:
+    """A piece of a step of h (s) that did not converge whole, split in halves (the drive's targets
+    interpolated from position() to targets) until each converges; solve(h, targets) is one solve
+    (Newton iterations, or -1: nothing changed), now() the model's time for the message. Returns
+    (Newton iterations, substeps); raises StepFailure below solver.max_substep_halvings."""
+    if depth > solver.max_substep_halvings:
+        raise StepFailure(
+            f"step at t = {now():.6g} s did not converge in {solver.max_iterations} "
+            f"Newton iterations even with substeps of {h / 2:.3g} s"
+        )
+    middle = tuple(start + 0.5 * (target - start) for start, target in zip(position(), targets))
+    iterations, substeps = 0, 0
+    for piece_targets in (middle, targets):
+        done = solve(0.5 * h, piece_targets)
+        piece = (done, 1) if done >= 0 else advance_in_halves(solve, position, now, 0.5 * h, piece_targets, solver,
+                                                              depth + 1)
+        iterations, substeps = iterations + piece[0], substeps + piece[1]
+    return iterations, substeps
+
+
+def ramp_load(solve_at: Callable[[float], int], load_steps: int) -> int:
+    """Load stepping: solve_at(level) for levels up to 1 in load_steps equal increments, each halved
+    where Newton fails (solve_at returns its iterations, or -1 with nothing changed). Returns the
+    Newton iterations; raises StepFailure when an increment falls below 1e-6."""
+    total, reached, increment = 0, 0.0, 1.0 / load_steps
+    while reached < 1.0:
+        level = min(1.0, reached + increment)
+        iterations = solve_at(level)
+        if iterations < 0:
+            increment *= 0.5
+            if increment < 1e-6:
+                raise StepFailure(f"static solve did not converge beyond load level {reached:.4g}")
+            continue
+        total += iterations
+        reached = level
+    return total
 
 
 class InitialShape(str, Enum):
@@ -342,7 +382,7 @@ class InstrumentInTube:
             fixed = self._fixed_masks[mode]
             saved = (self._state.copy(), self.time_s)
             try:
-                self._iterations, self._substeps = self._advance(h, target, fixed, 1)
+                self._iterations, self._substeps = self._advance(h, target, fixed)
             except StepFailure:
                 self._state[:], self.time_s = saved
                 self._evaluate()
@@ -350,21 +390,10 @@ class InstrumentInTube:
         self.drive_mode = mode
         self._drive_force_n = float(setpoint.value) if mode is DriveMode.FORCE else 0.0
 
-    def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray, depth: int) -> tuple[int, int]:
-        """A piece of a step that did not converge whole, split in halves (the drive position
-        interpolated) until each converges; returns (Newton iterations, substeps)."""
-        if depth > self.solver.max_substep_halvings:
-            raise StepFailure(
-                f"step at t = {self.time_s:.6g} s did not converge in {self.solver.max_iterations} "
-                f"Newton iterations even with substeps of {h / 2:.3g} s"
-            )
-        middle = self.insertion_m + 0.5 * (target_insertion_m - self.insertion_m)
-        iterations, substeps = 0, 0
-        for piece_target in (middle, target_insertion_m):
-            done = self._solve_dynamic(0.5 * h, piece_target, fixed)
-            piece = (done, 1) if done >= 0 else self._advance(0.5 * h, piece_target, fixed, depth + 1)
-            iterations, substeps = iterations + piece[0], substeps + piece[1]
-        return iterations, substeps
+    def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> tuple[int, int]:
+        """A step that did not converge whole, in halves (advance_in_halves)."""
+        return advance_in_halves(lambda piece_h, targets: self._solve_dynamic(piece_h, targets[0], fixed),
+                                 lambda: (self.insertion_m,), lambda: self.time_s, h, (target_insertion_m,), self.solver)
 
     def _solve_dynamic(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> int:
         ws = self._ws
@@ -390,20 +419,16 @@ class InstrumentInTube:
         full = self._prm[tip_entries].copy()
         fixed = self._fixed_masks[DriveMode.POSITION]
         self._state[[K.StateRow.V, K.StateRow.A, K.StateRow.ABAR]] = 0.0
-        total, reached, increment = 0, 0.0, 1.0 / load_steps
-        try:
-            while reached < 1.0:
-                level = min(1.0, reached + increment)
-                self._prm[tip_entries] = level * full
-                iterations = self._newton(False, fixed, STATIC_MAX_ITERATIONS)
-                if iterations < 0:
-                    increment *= 0.5
-                    if increment < 1e-6:
-                        raise StepFailure(f"static solve did not converge beyond load level {reached:.4g}")
-                    continue
+
+        def solve_at(level: float) -> int:
+            self._prm[tip_entries] = level * full
+            iterations = self._newton(False, fixed, STATIC_MAX_ITERATIONS)
+            if iterations >= 0:
                 self.q[:] = self._ws.trial[K.StateRow.Q]
-                total += iterations
-                reached = level
+            return iterations
+
+        try:
+            total = ramp_load(solve_at, load_steps)
         finally:
             self._prm[tip_entries] = full
         self._iterations, self._substeps = total, 0

@@ -23,6 +23,7 @@ from flex_instrument_sim.physics.drive import DriveMode, RotationSetpoint
 from flex_instrument_sim.physics.spatial import SpatialCantilever, SpatialTipLoad
 from flex_instrument_sim.physics.spatial.element import DOFS_PER_NODE, SpatialDof
 from flex_instrument_sim.physics.spatial.kernels import Row
+from flex_instrument_sim.physics.model import StepFailure
 from flex_instrument_sim.physics.spatial.model import SpatialInstrumentInTube
 
 STEEL = WireSection.round_wire(PAPER_MATERIALS["stainless_steel"], 0.5e-3)
@@ -245,3 +246,34 @@ def test_torque_to_spin_a_tensioned_wire_lying_in_an_arc():
             torques.append(model.drive_torque_nm)
     print("spin torque", np.mean(torques), expected)
     assert np.mean(torques) == pytest.approx(expected, rel=0.05)
+
+
+# -- substeps ---------------------------------------------------------------------------------------
+
+
+def test_a_step_that_does_not_converge_is_retried_in_substeps_and_never_accepted():
+    """As the planar model: a 2 mm jump with a quarter turn in one millisecond converges only in
+    halved substeps, reaching both targets at the end of the step; with no halving allowed it
+    raises StepFailure and leaves the state and time as they were."""
+    tube = Tube([Line(0.1), Arc(0.5, -math.pi / 2, math.pi / 2), Line(0.3)], 2e-3, 2.5e-3)
+
+    def model(**solver) -> SpatialInstrumentInTube:
+        return SpatialInstrumentInTube(Instrument(1.0, 10, STEEL), tube, PAPER_WALL, _coulomb(0.5, 1e3),
+                                       solver=SolverSettings(**solver),
+                                       initial=InitialState(InitialShape.CENTRE_LINE, 0.5))
+
+    jump = DriveSetpoint(DriveMode.POSITION, 0.502, RotationSetpoint.position(math.pi / 2))
+    strict = model(max_iterations=6)
+    strict.step(jump, 1e-3)
+    assert strict.output().substeps > 1
+    assert strict.insertion_m == pytest.approx(0.502)
+    assert strict.rotation_rad == pytest.approx(math.pi / 2)
+    assert strict.time_s == pytest.approx(1e-3)
+
+    hopeless = model(max_iterations=1, max_substep_halvings=0)
+    before = hopeless.positions_m.copy(), hopeless.orientations.copy()
+    with pytest.raises(StepFailure):
+        hopeless.step(jump, 1e-3)
+    np.testing.assert_array_equal(hopeless.positions_m, before[0])
+    np.testing.assert_array_equal(hopeless.orientations, before[1])
+    assert hopeless.time_s == 0.0

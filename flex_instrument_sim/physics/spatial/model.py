@@ -19,7 +19,7 @@ from ..contact import ContactLaw, FrictionLaw
 from ..drive import ConstantTipForce, DriveMode, DriveSetpoint, RotationMode, RotationSetpoint, TipLoad, TipSpring
 from ..model import (
     DEFAULT_MATERIAL_DAMPING_S, STATIC_MAX_ITERATIONS, GeneralizedAlpha, InitialShape, InitialState, SolverSettings,
-    StepFailure, StepOutput,
+    StepFailure, StepOutput, advance_in_halves, ramp_load,
 )
 from ..centre_line import SEGMENT_PARAMS_3D
 from ..tube import Tube
@@ -282,6 +282,15 @@ class SpatialInstrumentInTube:
         return K.solve_piece(*self._arrays, modes[0], origin + targets[0], modes[1], targets[1], dynamic, h,
                              max_iterations)
 
+    def _drive_position(self) -> tuple[float, float]:
+        return self.insertion_m, self.rotation_rad
+
+    def _solve_dynamic(self, modes: tuple[int, int], targets: tuple[float, float], h: float) -> int:
+        iterations = self._solve_piece(modes, targets, True, h, self.solver.max_iterations)
+        if iterations >= 0:
+            self.time_s += h
+        return iterations
+
     def step(self, setpoint: DriveSetpoint, dt_s: Optional[float] = None) -> None:
         """Advance by dt_s (default: the solver's time step) under the drive setpoint: insertion
         (m, m/s or N) and its rotation part (rad, rad/s or N m about X; None: the rotation held
@@ -299,39 +308,20 @@ class SpatialInstrumentInTube:
             self.time_s += h
             self._iterations, self._substeps = iterations, 1
         else:
-            starts = (self.insertion_m, self.rotation_rad)
+            starts = self._drive_position()
             targets = tuple(value if mode == K.DriveCode.POSITION else start + value * h
                             if mode == K.DriveCode.VELOCITY else start for mode, value, start in zip(modes, values, starts))
             saved = (self._dofs.copy(), self._pos.copy(), self._quat.copy(), self._step.copy(), self.time_s)
             try:
-                self._iterations, self._substeps = self._advance(h, modes, targets, 1)
+                self._iterations, self._substeps = advance_in_halves(
+                    lambda piece_h, piece: self._solve_dynamic(modes, piece, piece_h), self._drive_position,
+                    lambda: self.time_s, h, targets, self.solver)
             except StepFailure:
                 self._dofs[:], self._pos[:], self._quat[:], self._step[:], self.time_s = saved
                 raise
         self._modes = modes
         self._loads = tuple(value if mode == K.DriveCode.LOAD else 0.0 for mode, value in zip(modes, values))
         self._insertion_mode = setpoint.mode
-
-    def _advance(self, h: float, modes: tuple[int, int], targets: tuple[float, float],
-                 depth: int) -> tuple[int, int]:
-        """A piece of a step that did not converge whole, split in halves (the drive targets
-        interpolated) until each converges; returns (Newton iterations, substeps)."""
-        if depth > self.solver.max_substep_halvings:
-            raise StepFailure(
-                f"step at t = {self.time_s:.6g} s did not converge in {self.solver.max_iterations} "
-                f"Newton iterations even with substeps of {h / 2:.3g} s")
-        starts = (self.insertion_m, self.rotation_rad)
-        middle = tuple(start + 0.5 * (target - start) for start, target in zip(starts, targets))
-        iterations, substeps = 0, 0
-        for piece in (middle, targets):
-            done = self._solve_piece(modes, piece, True, 0.5 * h, self.solver.max_iterations)
-            if done >= 0:
-                self.time_s += 0.5 * h
-                result = (done, 1)
-            else:
-                result = self._advance(0.5 * h, modes, piece, depth + 1)
-            iterations, substeps = iterations + result[0], substeps + result[1]
-        return iterations, substeps
 
     def solve_static(self, load_steps: int = 1) -> int:
         """Static equilibrium under the tip load, the drive holding its position and rotation, by
@@ -341,20 +331,13 @@ class SpatialInstrumentInTube:
         tip = slice(P.TIP_FX, P.TIP_MZ + 1)
         full = self._prm[tip].copy()
         self._dofs[[K.Row.V, K.Row.A, K.Row.ABAR]] = 0.0
-        total, reached, increment = 0, 0.0, 1.0 / load_steps
+
+        def solve_at(level: float) -> int:
+            self._prm[tip] = level * full
+            return self._solve_piece(_HOLD, self._drive_position(), False, 1.0, STATIC_MAX_ITERATIONS)
+
         try:
-            while reached < 1.0:
-                level = min(1.0, reached + increment)
-                self._prm[tip] = level * full
-                iterations = self._solve_piece(_HOLD, (self.insertion_m, self.rotation_rad), False, 1.0,
-                                               STATIC_MAX_ITERATIONS)
-                if iterations < 0:
-                    increment *= 0.5
-                    if increment < 1e-6:
-                        raise StepFailure(f"static solve did not converge beyond load level {reached:.4g}")
-                    continue
-                total += iterations
-                reached = level
+            total = ramp_load(solve_at, load_steps)
         finally:
             self._prm[tip] = full
         self._iterations, self._substeps = total, 0
