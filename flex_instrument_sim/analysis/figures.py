@@ -16,8 +16,11 @@ from .numbering import DISTAL_NODES, node_index, node_label, paper_number  # noq
 
 
 def _tube_outline(ax, tube: Tube) -> None:
-    centre = tube.centre_line()
+    """The centre line in the XY plane, with the walls for a planar tube (a 3-D one: its projection)."""
+    centre = tube.centre_line() if tube.planar else tube.centre_line_3d()
     ax.plot(centre[:, 0], centre[:, 1], "k-.", lw=0.8, label="centre line")
+    if not tube.planar:
+        return
     for offset in (tube.inner_offset_m, tube.outer_offset_m):
         for wall in tube.walls(offset):
             ax.plot(wall[:, 0], wall[:, 1], color="0.6" if offset == tube.outer_offset_m else "0.8", lw=0.6)
