@@ -15,6 +15,7 @@ import pytest
 
 from flex_instrument_sim.analysis.metrics import hysteresis
 from flex_instrument_sim.core.config import load_scenario
+from flex_instrument_sim.core.simulation import run_scenario
 from flex_instrument_sim.physics import (
     PAPER_MATERIALS, Arc, ContactLaw, DriveSetpoint, FrictionLaw, FrictionModel, InitialShape, InitialState, Instrument,
     Line, SolverSettings, Tube, WireSection,
@@ -277,3 +278,26 @@ def test_a_step_that_does_not_converge_is_retried_in_substeps_and_never_accepted
     np.testing.assert_array_equal(hopeless.positions_m, before[0])
     np.testing.assert_array_equal(hopeless.orientations, before[1])
     assert hopeless.time_s == 0.0
+
+
+# -- through simulate --------------------------------------------------------------------------------
+
+
+def test_a_spatial_scenario_runs_through_run_scenario_with_its_rotation_columns():
+    """spatial_arc_rotation_mu05 shortened to one 90 deg, 0.5 Hz rotation sine in a straight tube
+    without friction: the time series has the spatial columns, the drive's rotation is the profile's
+    (1e-9 rad), the tip follows it (the twist that spins the wire's own inertia: below 1e-4 rad)
+    and stays at z = 0 (1e-9 m)."""
+    scenario = load_scenario("spatial_arc_rotation_mu05.yaml", {
+        "tube": {"segments": [{"line": {"length_m": 1.5}}]}, "friction": {"mu": 0.0},
+        "initial": {"shape": "centre_line", "insertion_m": 1.0},
+        "drive": {"profile": [{"rotation_sine": {"amplitude_deg": 90, "frequency_hz": 0.5, "cycles": 1}}]},
+        "output": {"every_n_steps": 10},
+    })
+    series = run_scenario(scenario)
+    expected = np.array([scenario.drive.setpoint(t).rotation.value for t in series["time_s"]])
+    assert np.abs(series["drive_rotation_rad"] - expected).max() < 1e-9
+    assert np.abs(series["drive_rotation_rad"]).max() == pytest.approx(math.pi / 2, rel=1e-6)
+    assert np.abs(series["tip_rotation_rad"] - series["drive_rotation_rad"]).max() < 1e-4
+    assert np.abs(series["tip_z_m"]).max() < 1e-9
+    assert np.isfinite(series["drive_torque_nm"]).all()
