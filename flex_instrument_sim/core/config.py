@@ -54,7 +54,7 @@ from ..physics import (
 )
 from ..physics.drive import TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
-from ..physics.spatial import SpatialSection, SpatialTipLoad
+from ..physics.spatial import SpatialInstrumentInTube, SpatialSection, SpatialTipLoad
 from ..physics.spatial.section import DEFAULT_POISSON_RATIO
 
 PACKAGE = "flex_instrument_sim"
@@ -267,11 +267,14 @@ class Scenario:
         held = self.drive.held_rotation_rad[:1]  # the spatial model: the angle stays where it starts
         return dataclasses.replace(self, drive=ProfileSequence((profile,), held), initial=initial)
 
-    def build_model(self) -> InstrumentInTube:
-        return InstrumentInTube(
+    def build_model(self) -> Union[InstrumentInTube, SpatialInstrumentInTube]:
+        """The model instrument.model names: the planar InstrumentInTube or the spatial one."""
+        model = SpatialInstrumentInTube if self.model is InstrumentModel.SPATIAL else InstrumentInTube
+        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {}
+        return model(
             self.instrument, self.tube, self.contact, self.friction,
             tip_load=self.tip_load, solver=self.solver, initial=self.initial,
-            material_damping_s=self.material_damping_s,
+            material_damping_s=self.material_damping_s, **options,
         )
 
 
