@@ -1,7 +1,12 @@
-"""The paper's figures redrawn from a run (PNG, matplotlib's Agg backend: no display needed)."""
+"""The paper's figures redrawn from a run (PNG, matplotlib's Agg backend: no display needed).
+
+Shapes are drawn in the XY plane; a spatial run in a tube that leaves it is drawn in the plane of
+the two tube-frame axes along which the centre line spreads most (`view_axes`)."""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -15,29 +20,54 @@ from ..core.simulation import TimeSeries  # noqa: E402
 from .numbering import DISTAL_NODES, node_index, node_label, paper_number  # noqa: E402
 
 
+AXIS_NAMES = "xyz"
+
+
+def view_axes(tube: Tube) -> tuple[int, int]:
+    """The tube-frame axes (indices) a figure draws: x, y for a planar tube, else the two along
+    which the 3-D centre line spreads most, in order."""
+    if tube.planar:
+        return 0, 1
+    spread = np.ptp(tube.centre_line_3d(), axis=0)
+    first, second = sorted(int(i) for i in np.argsort(spread)[-2:])
+    return first, second
+
+
 def _tube_outline(ax, tube: Tube) -> None:
-    centre = tube.centre_line()
+    if tube.planar:
+        centre, walls = tube.centre_line(), {offset: tube.walls(offset) for offset in (tube.inner_offset_m,
+                                                                                        tube.outer_offset_m)}
+    else:
+        view = list(view_axes(tube))
+        centre = tube.centre_line_3d()[:, view]
+        walls = {offset: tube.walls_3d(offset)[..., view] for offset in (tube.inner_offset_m, tube.outer_offset_m)}
     ax.plot(centre[:, 0], centre[:, 1], "k-.", lw=0.8, label="centre line")
-    for offset in (tube.inner_offset_m, tube.outer_offset_m):
-        for wall in tube.walls(offset):
+    for offset, lines in walls.items():
+        for wall in lines:
             ax.plot(wall[:, 0], wall[:, 1], color="0.6" if offset == tube.outer_offset_m else "0.8", lw=0.6)
+
+
+def _label_axes(ax, tube: Tube, title: str) -> None:
+    first, second = view_axes(tube)
+    ax.set(xlabel=f"{AXIS_NAMES[first]}-axis, m", ylabel=f"{AXIS_NAMES[second]}-axis, m", title=title, aspect="equal")
 
 
 def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str) -> None:
     """Figs. 7 and 9: paths of the two distal nodes with the wall force on them."""
     fig, ax = plt.subplots(figsize=(6, 6))
     _tube_outline(ax, tube)
-    forces = series.contact_force_n
+    view = list(view_axes(tube))
+    forces = series.contact_force_n[..., view]
     scale = 0.05 / max(np.max(np.abs(forces[:, -2:])), 1e-12)
     every = max(1, len(series) // 40)
     n_nodes = forces.shape[1]
     for number, colour in zip(DISTAL_NODES[:2], ("tab:blue", "tab:red")):
         node = node_index(number, n_nodes)
-        xy = series.node_positions_m[:, node]
+        xy = series.node_positions_m[:, node][:, view]
         ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.0, label=f"X{number} path")
         ax.quiver(xy[::every, 0], xy[::every, 1], forces[::every, node, 0] * scale, forces[::every, node, 1] * scale,
                   color=colour, angles="xy", scale_units="xy", scale=1, width=0.003, label=f"F{number}")
-    ax.set(xlabel="x-axis, m", ylabel="y-axis, m", title=title, aspect="equal")
+    _label_axes(ax, tube, title)
     ax.legend(loc="best", fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -59,25 +89,29 @@ def final_forces(series: TimeSeries, tube: Tube, path: Path, title: str) -> None
     """Fig. 11: the instrument's shape and the force at every node at the end of the run."""
     fig, ax = plt.subplots(figsize=(6, 6))
     _tube_outline(ax, tube)
-    xy, force = series.node_positions_m[-1], series.contact_force_n[-1]
+    view = list(view_axes(tube))
+    xy, force = series.node_positions_m[-1][:, view], series.contact_force_n[-1][:, view]
     ax.plot(xy[:, 0], xy[:, 1], "o-", color="tab:green", ms=3, lw=1.0, label="instrument")
     scale = 0.05 / max(np.max(np.abs(force)), 1e-12)
     ax.quiver(xy[:, 0], xy[:, 1], force[:, 0] * scale, force[:, 1] * scale, color="tab:red", angles="xy",
               scale_units="xy", scale=1, width=0.004, label="wall force")
     for index in range(len(xy)):
         ax.annotate(str(paper_number(index, len(xy))), xy[index], fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ax.set(xlabel="x-axis, m", ylabel="y-axis, m", title=title, aspect="equal")
+    _label_axes(ax, tube, title)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
 def wall_force(series: TimeSeries, path: Path, title: str) -> None:
-    """Figs. 12 to 14: total wall force on the instrument, Fx and Fy, with the drive force."""
+    """Figs. 12 to 14: total wall force on the instrument, Fx and Fy (and Fz of a spatial run),
+    with the drive force."""
     fig, ax = plt.subplots(figsize=(7, 4))
     t = series["time_s"]
     ax.plot(t, series["wall_force_x_n"], lw=0.8, label="Fx (wall)")
     ax.plot(t, series["wall_force_y_n"], lw=0.8, label="Fy (wall)")
+    if series.spatial:
+        ax.plot(t, series["wall_force_z_n"], lw=0.8, label="Fz (wall)")
     ax.plot(t, series["drive_force_x_n"], lw=0.8, ls="--", label="drive force (axial)")
     ax.set(xlabel="Time, s", ylabel="Force, N", title=title)
     ax.legend(fontsize=8)
@@ -85,15 +119,34 @@ def wall_force(series: TimeSeries, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def hysteresis_loops(loops: list[tuple[str, np.ndarray, np.ndarray]], path: Path, title: str) -> None:
-    """Figs. 15, 17, 18: output (tip travel along the tube) against input displacement, one
-    (label, x_in_m, x_out_m) per curve."""
+@dataclass(frozen=True)
+class LoopAxes:
+    """What a hysteresis figure draws: the scale from SI (m, rad) to its unit, the unit and the
+    names of input and output."""
+
+    scale: float
+    unit: str
+    input_name: str
+    output_name: str
+
+
+#: Tip travel along the tube against the drive's insertion, in mm.
+TRAVEL = LoopAxes(1e3, "mm", "x in", "x out")
+#: The tip's roll about its tangent against the drive's rotation, in deg.
+ROLL = LoopAxes(180.0 / math.pi, "deg", "roll in", "tip roll")
+
+
+def hysteresis_loops(loops: list[tuple[str, np.ndarray, np.ndarray]], path: Path, title: str,
+                     axes: LoopAxes = TRAVEL) -> None:
+    """Figs. 15, 17, 18: output (tip travel along the tube, or tip roll) against input (insertion,
+    or the drive's rotation), one (label, input, output) per curve in SI units."""
     fig, ax = plt.subplots(figsize=(5, 5))
     for label, x_in, x_out in loops:
-        ax.plot(x_in * 1e3, x_out * 1e3, lw=0.8, label=label)
-    reach = max(float(np.max(np.abs(x_in))) for _, x_in, _ in loops) * 1e3
-    ax.plot([-reach, reach], [-reach, reach], "k:", lw=0.6, label="x_out = x_in")
-    ax.set(xlabel="x in, mm", ylabel="x out, mm", title=title, aspect="equal")
+        ax.plot(x_in * axes.scale, x_out * axes.scale, lw=0.8, label=label)
+    reach = max(float(np.max(np.abs(x_in))) for _, x_in, _ in loops) * axes.scale
+    ax.plot([-reach, reach], [-reach, reach], "k:", lw=0.6, label="out = in")
+    ax.set(xlabel=f"{axes.input_name}, {axes.unit}", ylabel=f"{axes.output_name}, {axes.unit}", title=title,
+           aspect="equal")
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

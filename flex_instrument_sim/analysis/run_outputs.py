@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..core.config import Scenario
-from ..physics import SineProfile
+from ..physics import RotationSineProfile, SineProfile
 from ..core.simulation import TimeSeries
 from . import figures
 from .metrics import Hysteresis, hysteresis, peak
@@ -48,14 +49,48 @@ def sine_window(scenario: Scenario, series: TimeSeries) -> SineWindow | None:
     return None
 
 
+@dataclass(frozen=True)
+class RotationWindow:
+    """The part of a spatial run under a rotation sine: time (s from the sine's start), the
+    drive's rotation about the sine's centre and the tip's roll from where it started (rad), and
+    the last cycle's hysteresis (its fields in rad)."""
+
+    time_s: np.ndarray
+    roll_in_rad: np.ndarray
+    roll_out_rad: np.ndarray
+    loop: Hysteresis
+
+
+def rotation_window(scenario: Scenario, series: TimeSeries) -> RotationWindow | None:
+    """The window of the scenario's (first) rotation sine phase, or None if it has none or the run
+    ended before it completed a cycle."""
+    for index, phase in enumerate(scenario.drive.phases):
+        if not isinstance(phase, RotationSineProfile):
+            continue
+        start = scenario.drive.phase_start_s(index)
+        window = (series["time_s"] >= start) & (series["time_s"] <= start + phase.duration_s + 1e-9)
+        t = series["time_s"][window]
+        if t.size < 3 or t[-1] - t[0] < 1.0 / phase.frequency_hz - 1e-9:
+            return None
+        roll_in = series["drive_rotation_rad"][window] - phase.centre_rad
+        roll_out = series["tip_rotation_rad"][window]
+        return RotationWindow(t - start, roll_in, roll_out - roll_out[0],
+                              hysteresis(t, roll_in, roll_out, 1.0 / phase.frequency_hz))
+    return None
+
+
 def summarise(scenario: Scenario, series: TimeSeries) -> dict:
-    """Peak forces (N), maximum bending stress (Pa) and, under a sine input, backlash (m)."""
+    """Peak forces (N), maximum bending stress (Pa), under a sine input backlash (m) and under a
+    rotation sine the rotational backlash (deg)."""
     magnitude = series.contact_force_magnitude_n()
+    wall = [series["wall_force_x_n"], series["wall_force_y_n"]]
+    if series.spatial:
+        wall.append(series["wall_force_z_n"])
     summary = {
         "scenario": scenario.name,
         "simulated_s": float(series["time_s"][-1]),
         "peak_drive_force_n": peak(series["drive_force_x_n"]),
-        "peak_wall_force_n": peak(np.hypot(series["wall_force_x_n"], series["wall_force_y_n"])),
+        "peak_wall_force_n": peak(np.linalg.norm(wall, axis=0) if series.spatial else np.hypot(*wall)),
         "peak_wall_force_x_n": peak(series["wall_force_x_n"]),
         "peak_wall_force_y_n": peak(series["wall_force_y_n"]),
         "peak_node_force_n": {f"node_{number}_from_tip": peak(magnitude[:, node_index(number, magnitude.shape[1])])
@@ -66,6 +101,13 @@ def summarise(scenario: Scenario, series: TimeSeries) -> dict:
     if sine is not None:
         summary["backlash_m"] = sine.loop.backlash_m
         summary["lost_motion_m"] = sine.loop.lost_motion_m
+    if series.spatial:
+        summary["peak_wall_force_z_n"] = peak(series["wall_force_z_n"])
+        summary["peak_drive_torque_nm"] = peak(series["drive_torque_nm"])
+        roll = rotation_window(scenario, series)
+        if roll is not None:
+            summary["rotational_backlash_deg"] = math.degrees(roll.loop.backlash_m)
+            summary["rotational_lost_motion_deg"] = math.degrees(roll.loop.lost_motion_m)
     return summary
 
 
@@ -82,6 +124,11 @@ def draw_run_figures(scenario: Scenario, series: TimeSeries, out: Path) -> list[
         written += [out / "hysteresis.png", out / "velocities.png"]
         figures.hysteresis_loops([(name, sine.x_in_m, sine.x_out_m)], written[-2], f"{name}: motion hysteresis")
         figures.velocities(sine.time_s, sine.v_in_m_s, sine.v_out_m_s, written[-1], f"{name}: stick-slip")
+    roll = rotation_window(scenario, series) if series.spatial else None
+    if roll is not None:
+        written.append(out / "rotation_hysteresis.png")
+        figures.hysteresis_loops([(name, roll.roll_in_rad, roll.roll_out_rad)], written[-1],
+                                 f"{name}: rotational hysteresis", figures.ROLL)
     return written
 
 

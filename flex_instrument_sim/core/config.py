@@ -55,6 +55,7 @@ from ..physics import (
 from ..physics.drive import TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
 from ..physics.spatial import SpatialSection, SpatialTipLoad
+from ..physics.spatial.model import SpatialInstrumentInTube
 from ..physics.spatial.section import DEFAULT_POISSON_RATIO
 
 PACKAGE = "flex_instrument_sim"
@@ -216,9 +217,28 @@ class DriveLimits:
     stream_smoothing_s: float = 0.02
     #: corrections spread over three 100 Hz periods: 0.12 mN of ripple on a streamed ramp, 0.31 as fast as can be
     response_time_s: float = 0.03
-    #: the spatial model's drive about the axis: the largest speed (rad/s) and torque (N m)
+    #: the spatial model's drive about the axis: the largest speed (rad/s), acceleration (rad/s^2)
+    #: and torque (N m)
     max_rotation_speed_rad_s: float = math.radians(360.0)
+    #: full rotation speed within 0.1 s
+    max_rotation_accel_rad_s2: float = math.radians(3600.0)
     max_torque_nm: float = 0.01
+
+    def rotation_axis(self) -> "DriveLimits":
+        """The limits of the drive about the axis, in the insertion's fields (rad for m, N m for
+        N), for a second `CommandShaper`: no range, the speed and acceleration limits above, jerk
+        and torque rate with the insertion's time constants (full acceleration within
+        max_accel / max_jerk, full torque within max_force / max_force_rate), the same stream
+        smoothing and response time."""
+        return DriveLimits(
+            max_insertion_m=math.inf, min_insertion_m=-math.inf,
+            max_speed_m_s=self.max_rotation_speed_rad_s, max_accel_m_s2=self.max_rotation_accel_rad_s2,
+            max_jerk_m_s3=self.max_rotation_accel_rad_s2 * self.max_jerk_m_s3 / self.max_accel_m_s2,
+            max_force_n=self.max_torque_nm, max_force_rate_n_s=self.max_torque_nm * self.max_force_rate_n_s / self.max_force_n,
+            stream_smoothing_s=self.stream_smoothing_s, response_time_s=self.response_time_s,
+            max_rotation_speed_rad_s=self.max_rotation_speed_rad_s,
+            max_rotation_accel_rad_s2=self.max_rotation_accel_rad_s2, max_torque_nm=self.max_torque_nm,
+        )
 
 
 @dataclass(frozen=True)
@@ -267,7 +287,15 @@ class Scenario:
         held = self.drive.held_rotation_rad[:1]  # the spatial model: the angle stays where it starts
         return dataclasses.replace(self, drive=ProfileSequence((profile,), held), initial=initial)
 
-    def build_model(self) -> InstrumentInTube:
+    def build_model(self) -> Union[InstrumentInTube, SpatialInstrumentInTube]:
+        """The planar InstrumentInTube, or for `instrument.model: spatial` the SpatialInstrumentInTube."""
+        if self.model is InstrumentModel.SPATIAL:
+            return SpatialInstrumentInTube(
+                self.instrument, self.tube, self.contact, self.friction,
+                tip_load=self.tip_load, solver=self.solver, initial=self.initial,
+                material_damping_s=self.material_damping_s, poisson_ratio=self.poisson_ratio,
+                section=self.spatial_section,
+            )
         return InstrumentInTube(
             self.instrument, self.tube, self.contact, self.friction,
             tip_load=self.tip_load, solver=self.solver, initial=self.initial,
@@ -476,6 +504,7 @@ def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube,
                                       low_open=True),
         response_time_s=sec.number("response_time_s", DriveLimits.response_time_s, low=0.0, high=10.0),
         max_rotation_speed_rad_s=_radians(sec, "max_rotation_speed_deg_s", DriveLimits.max_rotation_speed_rad_s, 1e5),
+        max_rotation_accel_rad_s2=_radians(sec, "max_rotation_accel_deg_s2", DriveLimits.max_rotation_accel_rad_s2, 1e7),
         max_torque_nm=sec.number("max_torque_nm", DriveLimits.max_torque_nm, low=0.0, high=100.0, low_open=True),
     )
     low, high = limits.min_insertion_m, limits.max_insertion_m

@@ -1,11 +1,13 @@
 """The plant without ROS: commands in, shaped drive setpoints, physics steps, outputs out.
 
-`CommandShaper` turns the latest insertion command (position, velocity or force) into one drive
-setpoint per physics step, as a motor drive follows a controller's stream of commands: smoothly,
-within the speed, acceleration and jerk limits (ruckig's online trajectory generation, one step at
-a time), never leaving the insertion range; a command that is not finite or out of the limits is
-refused with `CommandRefused`. `Plant` owns the model, keeps the plant's clock monotonic across
-resets and holds the last good state when the physics fails. The ROS node (`ros/plant_node.py`)
+`CommandShaper` turns the latest command of one drive axis (insertion: position, velocity or
+force) into one setpoint per physics step, as a motor drive follows a controller's stream of
+commands: smoothly, within the speed, acceleration and jerk limits (ruckig's online trajectory
+generation, one step at a time), never leaving the insertion range; a command that is not finite or
+out of the limits is refused with `CommandRefused`. The spatial model's rotation about the axis has
+a second shaper (angle rad, speed rad/s, torque N m, within `DriveLimits.rotation_axis()`). `Plant`
+owns the model, keeps the plant's clock monotonic across resets and holds the last good state when
+the physics fails. The ROS node (`ros/plant_node.py`)
 and re-simulation drive this class; it knows nothing about ROS.
 """
 
@@ -18,11 +20,40 @@ from typing import Optional
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
 
 from .config import DriveLimits, Scenario
-from ..physics import DriveMode, DriveSetpoint, InstrumentInTube, StepFailure, StepOutput
+from ..physics import (
+    DriveMode, DriveSetpoint, InstrumentInTube, RotationMode, RotationSetpoint, StepFailure, StepOutput,
+)
+from ..physics.spatial.element import SpatialDof
+from ..physics.spatial.model import SpatialInstrumentInTube
 
 
 class CommandRefused(ValueError):
     """A command that was not applied; the message says which value and why."""
+
+
+@dataclass(frozen=True)
+class AxisWords:
+    """How a drive axis' refusals name its commands: a prefix ('' or 'rotation '), the units of
+    position, speed and load, the name of its load mode and of its speed and load limits."""
+
+    prefix: str
+    position_unit: str
+    speed_unit: str
+    load_unit: str
+    load_mode: str
+    speed_limit: str
+    load_limit: str
+
+    def mode(self, mode: DriveMode) -> str:
+        return self.prefix + (self.load_mode if mode is DriveMode.FORCE else mode.value)
+
+
+INSERTION = AxisWords("", "m", "m/s", "N", "force", "max_speed", "max_force")
+ROTATION = AxisWords("rotation ", "rad", "rad/s", "N m", "torque", "max_rotation_speed", "max_torque")
+#: A rotation command in the shaper's (insertion) terms, and the shaped setpoint back.
+_AS_INSERTION = {RotationMode.POSITION: DriveMode.POSITION, RotationMode.VELOCITY: DriveMode.VELOCITY,
+                 RotationMode.TORQUE: DriveMode.FORCE}
+_AS_ROTATION = {DriveMode.POSITION: RotationSetpoint.position, DriveMode.FORCE: RotationSetpoint.torque}
 
 
 @dataclass(frozen=True)
@@ -119,7 +150,9 @@ class _StreamFit:
 
 
 class CommandShaper:
-    """Drive setpoints from commands, as a motor drive follows them (m, m/s, m/s^2, m/s^3, N).
+    """Drive setpoints from commands, as a motor drive follows them (m, m/s, m/s^2, m/s^3, N; for
+    the rotation axis rad, rad/s, rad/s^2, rad/s^3, N m with `ROTATION` words and
+    `DriveLimits.rotation_axis()`).
 
     The drive's reference (position, speed, acceleration) starts where the instrument is, at rest,
     and moves along jerk-limited moves (ruckig, stepped once per physics step) within max_speed,
@@ -135,9 +168,10 @@ class CommandShaper:
     to its end as hard as it may (a force-driven drive is then held there until the next command).
     """
 
-    def __init__(self, limits: DriveLimits, timeout_s: float, position_m: float):
+    def __init__(self, limits: DriveLimits, timeout_s: float, position_m: float, words: AxisWords = INSERTION):
         self.limits = limits
         self.timeout_s = timeout_s
+        self.words = words
         self._ruckig = Ruckig(1, 1e-3)
         self._plan = InputParameter(1)  # the move under way, relative to the frame of its goal
         self._out = OutputParameter(1)
@@ -163,16 +197,18 @@ class CommandShaper:
 
     def accept(self, mode: DriveMode, value: float, now_s: float, expires: bool = True) -> Command:
         """Take a new command, or raise CommandRefused naming the value and the limit."""
-        limits = self.limits
+        limits, words = self.limits, self.words
         if not math.isfinite(value):
-            raise CommandRefused(f"{mode.value} command {value} is not a finite number")
+            raise CommandRefused(f"{words.mode(mode)} command {value} is not a finite number")
         if mode is DriveMode.POSITION and not limits.min_insertion_m <= value <= limits.max_insertion_m:
-            raise CommandRefused(f"position command {value:g} m is outside the insertion range "
-                                 f"[{limits.min_insertion_m:g}, {limits.max_insertion_m:g}] m")
+            raise CommandRefused(f"{words.mode(mode)} command {value:g} {words.position_unit} is outside the insertion "
+                                 f"range [{limits.min_insertion_m:g}, {limits.max_insertion_m:g}] {words.position_unit}")
         if mode is DriveMode.VELOCITY and abs(value) > limits.max_speed_m_s:
-            raise CommandRefused(f"velocity command {value:g} m/s exceeds max_speed {limits.max_speed_m_s:g} m/s")
+            raise CommandRefused(f"{words.mode(mode)} command {value:g} {words.speed_unit} exceeds {words.speed_limit} "
+                                 f"{limits.max_speed_m_s:g} {words.speed_unit}")
         if mode is DriveMode.FORCE and abs(value) > limits.max_force_n:
-            raise CommandRefused(f"force command {value:g} N exceeds max_force {limits.max_force_n:g} N")
+            raise CommandRefused(f"{words.mode(mode)} command {value:g} {words.load_unit} exceeds {words.load_limit} "
+                                 f"{limits.max_force_n:g} {words.load_unit}")
         if mode is DriveMode.POSITION:
             if self.command is None or self.command.mode is not DriveMode.POSITION or self._jumps(value, now_s):
                 self._stream.clear()  # a jump is a new lone target, not a fast part of the stream
@@ -322,6 +358,9 @@ class Plant:
     """The instrument in the tube stepped at a fixed time step under shaped commands.
 
     time_s is the plant's clock (s): it starts at 0 and never goes back, also across reset().
+    The spatial model has a second drive axis, the rotation about the entry tangent (X):
+    `rotation_shaper` (None for the planar model) shapes its commands (RotationMode: rad, rad/s,
+    N m) as `shaper` does the insertion's.
     A step that fails even with substeps leaves the last good state and sets `fault` (a message);
     the plant then stays put until reset().
     """
@@ -331,11 +370,15 @@ class Plant:
             raise ValueError(f"time_step_s must be > 0, got {time_step_s}")
         self.scenario = scenario
         self.time_step_s = time_step_s
-        self.model: InstrumentInTube = scenario.build_model()
+        self.model: InstrumentInTube | SpatialInstrumentInTube = scenario.build_model()
         # One step and back: the compiled kernels load now, not in the first real-time step.
         self.model.step(DriveSetpoint.position(self.model.insertion_m), time_step_s)
         self.model.reset()
         self.shaper = CommandShaper(scenario.limits, command_timeout_s, self.model.insertion_m)
+        self.rotation_shaper: Optional[CommandShaper] = None
+        if isinstance(self.model, SpatialInstrumentInTube):
+            self.rotation_shaper = CommandShaper(scenario.limits.rotation_axis(), command_timeout_s,
+                                                 self.model.rotation_rad, ROTATION)
         self.steps = 0
         self.fault: Optional[str] = None
 
@@ -347,9 +390,16 @@ class Plant:
         """Change the drive's speed (m/s) and acceleration (m/s^2) limits from the next step."""
         self.shaper.limits = replace(self.shaper.limits, max_speed_m_s=max_speed_m_s, max_accel_m_s2=max_accel_m_s2)
 
-    def command(self, mode: DriveMode, value: float, expires: bool = True) -> Command:
-        """Apply an insertion command from the next step on (raises CommandRefused); expires=False:
-        a velocity command holds until the next one instead of timing out."""
+    def command(self, mode: DriveMode | RotationMode, value: float, expires: bool = True) -> Command:
+        """Apply an insertion command (DriveMode) or a rotation command (RotationMode; the
+        Command has it in the insertion's terms, a torque as FORCE) from the next step on (raises
+        CommandRefused); expires=False: a velocity command holds until the next one instead of
+        timing out."""
+        if isinstance(mode, RotationMode):
+            if self.rotation_shaper is None:
+                raise CommandRefused(f"rotation {mode.value} command {value:g}: the planar model has no drive about "
+                                     "the axis (instrument.model: spatial has)")
+            return self.rotation_shaper.accept(_AS_INSERTION[mode], value, self.time_s, expires)
         return self.shaper.accept(mode, value, self.time_s, expires)
 
     def step(self) -> bool:
@@ -359,6 +409,10 @@ class Plant:
         model = self.model
         setpoint = self.shaper.setpoint(self.time_s, self.time_step_s, model.insertion_m, float(model.v[0]),
                                         model.drive_axial_force_n)
+        if self.rotation_shaper is not None:
+            turn = self.rotation_shaper.setpoint(self.time_s, self.time_step_s, model.rotation_rad,
+                                                 float(model.v[SpatialDof.RX]), model.drive_torque_nm)
+            setpoint = DriveSetpoint(setpoint.mode, setpoint.value, _AS_ROTATION[turn.mode](turn.value))
         try:
             model.step(setpoint, self.time_step_s)
         except StepFailure as failure:
@@ -371,6 +425,8 @@ class Plant:
         """Back to the configured initial state and no command; the clock keeps running forward."""
         self.model.reset(self.time_s)
         self.shaper.reset(self.model.insertion_m)
+        if self.rotation_shaper is not None:
+            self.rotation_shaper.reset(self.model.rotation_rad)
         self.fault = None
 
     def output(self) -> StepOutput:

@@ -9,22 +9,37 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .config import Scenario
+from .config import InstrumentModel, Scenario
 from ..physics import InstrumentInTube, StepOutput
+from ..physics.spatial.model import SpatialInstrumentInTube, SpatialStepOutput
 
-#: Scalar columns of the time series, with units in the name.
+#: Scalar columns of the time series, with units in the name (the planar model's, all of both).
 SCALAR_COLUMNS = (
     "time_s", "insertion_m", "drive_velocity_m_s", "drive_force_x_n", "drive_force_y_n", "drive_moment_z_nm",
     "tip_x_m", "tip_y_m", "tip_angle_rad", "tip_vx_m_s", "tip_vy_m_s", "tip_arc_length_m",
     "wall_force_x_n", "wall_force_y_n", "wall_moment_z_nm", "tip_load_force_x_n", "tip_load_force_y_n",
     "max_bending_stress_pa", "newton_iterations", "substeps",
 )
+#: What the spatial model adds after them: the drive's rotation about X (rad, from the start) and
+#: the torque it applies (N m), the tip's roll about its own tangent (rad, from the start), its z
+#: (m), the wall force's z (N).
+SPATIAL_COLUMNS = ("drive_rotation_rad", "drive_torque_nm", "tip_rotation_rad", "tip_z_m", "wall_force_z_n")
+
+
+def scalar_columns(model: InstrumentModel) -> tuple[str, ...]:
+    """The time series' scalar columns of a run of this model (planar runs keep their columns)."""
+    return SCALAR_COLUMNS + SPATIAL_COLUMNS if model is InstrumentModel.SPATIAL else SCALAR_COLUMNS
+
+
+def _spatial_scalars(out: SpatialStepOutput) -> tuple[float, ...]:
+    return out.drive_rotation_rad, out.drive_torque_nm, out.tip_rotation_rad, out.tip_z_m, out.wall_force_n[2]
 
 
 @dataclass
 class TimeSeries:
-    """What a run recorded: scalars by column name, and per-node arrays (samples, nodes[, 2]),
-    nodes numbered from the proximal end (0) to the tip (-1)."""
+    """What a run recorded: scalars by column name (`scalar_columns`, in that order), and per-node
+    arrays (samples, nodes[, 2 for the planar model, 3 for the spatial one]), nodes numbered from
+    the proximal end (0) to the tip (-1)."""
 
     scalars: dict[str, np.ndarray]
     node_positions_m: np.ndarray
@@ -38,15 +53,23 @@ class TimeSeries:
     def __getitem__(self, column: str) -> np.ndarray:
         return self.scalars[column]
 
+    @property
+    def spatial(self) -> bool:
+        """Whether the spatial model ran (its columns are there)."""
+        return SPATIAL_COLUMNS[0] in self.scalars
+
     def contact_force_magnitude_n(self) -> np.ndarray:
+        if self.contact_force_n.shape[-1] == 3:
+            return np.linalg.norm(self.contact_force_n, axis=-1)
         return np.hypot(self.contact_force_n[..., 0], self.contact_force_n[..., 1])
 
     def write_csv(self, path: Path) -> None:
         """One row per sample: the scalar columns, then fn_i, ft_i per node (i from the proximal end)."""
         n_nodes = self.normal_force_n.shape[1]
-        header = list(SCALAR_COLUMNS) + [f"{kind}_{i}_n" for i in range(n_nodes) for kind in ("fn", "ft")]
+        columns = list(scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR))
+        header = columns + [f"{kind}_{i}_n" for i in range(n_nodes) for kind in ("fn", "ft")]
         table = np.column_stack(
-            [self.scalars[c] for c in SCALAR_COLUMNS]
+            [self.scalars[c] for c in columns]
             + [np.stack([self.normal_force_n, self.tangential_force_n], axis=2).reshape(len(self), -1)]
         )
         with open(path, "w", newline="") as handle:
@@ -58,15 +81,18 @@ class TimeSeries:
 class Recorder:
     """Keeps outputs in preallocated arrays (grown if a run goes on longer than planned)."""
 
-    def __init__(self, model: InstrumentInTube, capacity: int):
+    def __init__(self, model: InstrumentInTube | SpatialInstrumentInTube, capacity: int):
         self.model = model
         self.count = 0
         n = model.instrument.n_nodes
-        self._scalars = np.zeros((capacity, len(SCALAR_COLUMNS)))
-        self._positions = np.zeros((capacity, n, 2))
+        self.spatial = isinstance(model, SpatialInstrumentInTube)
+        self.columns = scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR)
+        self._dims = 3 if self.spatial else 2
+        self._scalars = np.zeros((capacity, len(self.columns)))
+        self._positions = np.zeros((capacity, n, self._dims))
         self._normal = np.zeros((capacity, n))
         self._tangential = np.zeros((capacity, n))
-        self._force = np.zeros((capacity, n, 2))
+        self._force = np.zeros((capacity, n, self._dims))
 
     def _grow(self) -> None:
         for name in ("_scalars", "_positions", "_normal", "_tangential", "_force"):
@@ -77,24 +103,32 @@ class Recorder:
         if self.count == len(self._scalars):
             self._grow()
         tube = self.model.tube
-        arc = tube.closest_point(out.tip_position_m).arc_length_m if tube is not None else np.nan
-        self._scalars[self.count] = (
+        if tube is None:
+            arc = np.nan
+        elif self.spatial:
+            arc = tube.closest_point_3d(out.tip_position_m).arc_length_m
+        else:
+            arc = tube.closest_point(out.tip_position_m).arc_length_m
+        row = self._scalars[self.count]
+        row[: len(SCALAR_COLUMNS)] = (
             out.time_s, out.insertion_m, out.node_velocities_m_s[0, 0], out.drive_force_n[0], out.drive_force_n[1],
             out.drive_moment_nm[2], out.tip_position_m[0], out.tip_position_m[1], out.tip_angle_rad,
             out.tip_velocity_m_s[0], out.tip_velocity_m_s[1], arc, out.wall_force_n[0], out.wall_force_n[1],
             out.wall_moment_nm[2], out.tip_load_force_n[0], out.tip_load_force_n[1], out.max_bending_stress_pa,
             out.newton_iterations, out.substeps,
         )
-        self._positions[self.count] = out.node_positions_m[:, :2]
+        if self.spatial:
+            row[len(SCALAR_COLUMNS):] = _spatial_scalars(out)
+        self._positions[self.count] = out.node_positions_m[:, : self._dims]
         self._normal[self.count] = out.normal_force_n
         self._tangential[self.count] = out.tangential_force_n
-        self._force[self.count] = out.contact_force_n[:, :2]
+        self._force[self.count] = out.contact_force_n[:, : self._dims]
         self.count += 1
 
     def series(self) -> TimeSeries:
         n = self.count
         return TimeSeries(
-            {c: self._scalars[:n, i].copy() for i, c in enumerate(SCALAR_COLUMNS)},
+            {c: self._scalars[:n, i].copy() for i, c in enumerate(self.columns)},
             self._positions[:n].copy(), self._normal[:n].copy(), self._tangential[:n].copy(), self._force[:n].copy(),
         )
 
@@ -102,7 +136,7 @@ class Recorder:
 def run_scenario(
     scenario: Scenario,
     progress: Optional[Callable[[float], None]] = None,
-    model: Optional[InstrumentInTube] = None,
+    model: Optional[InstrumentInTube | SpatialInstrumentInTube] = None,
     until_s: Optional[float] = None,
 ) -> TimeSeries:
     """Step through the scenario's drive profile at the solver's time step (up to until_s, s, if
