@@ -33,7 +33,8 @@ def view_axes(tube: Tube) -> tuple[int, int]:
     return first, second
 
 
-def _tube_outline(ax, tube: Tube) -> None:
+def tube_outline(ax, tube: Tube) -> None:
+    """The centre line and the walls at a and b, in the tube's view plane (`view_axes`)."""
     if tube.planar:
         centre, walls = tube.centre_line(), {offset: tube.walls(offset) for offset in (tube.inner_offset_m,
                                                                                         tube.outer_offset_m)}
@@ -55,7 +56,7 @@ def _label_axes(ax, tube: Tube, title: str) -> None:
 def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str) -> None:
     """Figs. 7 and 9: paths of the two distal nodes with the wall force on them."""
     fig, ax = plt.subplots(figsize=(6, 6))
-    _tube_outline(ax, tube)
+    tube_outline(ax, tube)
     view = list(view_axes(tube))
     forces = series.contact_force_n[..., view]
     scale = 0.05 / max(np.max(np.abs(forces[:, -2:])), 1e-12)
@@ -88,7 +89,7 @@ def distal_forces(series: TimeSeries, path: Path, title: str) -> None:
 def final_forces(series: TimeSeries, tube: Tube, path: Path, title: str) -> None:
     """Fig. 11: the instrument's shape and the force at every node at the end of the run."""
     fig, ax = plt.subplots(figsize=(6, 6))
-    _tube_outline(ax, tube)
+    tube_outline(ax, tube)
     view = list(view_axes(tube))
     xy, force = series.node_positions_m[-1][:, view], series.contact_force_n[-1][:, view]
     ax.plot(xy[:, 0], xy[:, 1], "o-", color="tab:green", ms=3, lw=1.0, label="instrument")

@@ -17,7 +17,7 @@ import numpy as np
 from ..bag.reader import Recording
 from ..interface.table import port
 from .metrics import peak
-from .report_figures import figures, node_force_magnitudes, travel
+from .report_figures import figures, node_force_magnitudes, roll, travel
 from .streams import PlantStreams, Stream, load
 
 
@@ -74,9 +74,14 @@ def _numbers(plant: PlantStreams) -> dict:
         moved = travel(plant)
         numbers["insertion_range_m"] = [float(np.min(moved.x_in_m)), float(np.max(moved.x_in_m))]
         numbers["tip_travel_range_m"] = [float(np.min(moved.x_out_m)), float(np.max(moved.x_out_m))]
+        if plant.spatial:
+            turned = roll(plant)
+            numbers["rotation_range_deg"] = np.degrees([np.min(turned.roll_in_rad), np.max(turned.roll_in_rad)]).tolist()
+            numbers["tip_roll_range_deg"] = np.degrees([np.min(turned.roll_out_rad), np.max(turned.roll_out_rad)]).tolist()
     if plant.proximal_wrench is not None and plant.tube_wrench is not None:
         numbers["peak_drive_force_n"] = peak(plant.proximal_wrench.values[:, 0])
-        numbers["peak_wall_force_n"] = peak(np.hypot(plant.tube_wrench.values[:, 0], plant.tube_wrench.values[:, 1]))
+        wall = plant.tube_wrench.values
+        numbers["peak_wall_force_n"] = peak(np.hypot(np.hypot(wall[:, 0], wall[:, 1]), wall[:, 2]))
     if plant.contact_forces is not None:
         numbers["peak_node_force_n"] = peak(node_force_magnitudes(plant))
     return numbers

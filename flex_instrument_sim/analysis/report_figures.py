@@ -14,6 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..physics.spatial.model import roll_about_own_axis  # noqa: E402
+from .figures import AXIS_NAMES, tube_outline, view_axes  # noqa: E402
 from .numbering import node_label, paper_number  # noqa: E402
 from .streams import PlantStreams  # noqa: E402
 
@@ -38,12 +40,31 @@ def travel(plant: PlantStreams) -> Travel:
     """The Travel of joint_states and tip_pose (both needed)."""
     joints, tip = plant.joint_states, plant.tip_pose
     t, x_in = joints.time_s, joints.values[:, 0]
-    tip_xy = np.column_stack([np.interp(t, tip.time_s, tip.values[:, 0]), np.interp(t, tip.time_s, tip.values[:, 1])])
+    v_in = joints.values[:, joints.columns.index("insertion_velocity_m_s" if plant.spatial else "velocity_m_s")]
+    tip_xyz = np.column_stack([np.interp(t, tip.time_s, tip.values[:, axis]) for axis in range(3)])
     if plant.tube is not None:
-        along = plant.tube.arc_lengths(tip_xy)
-        return Travel(t, x_in, along - along[0] + x_in[0], joints.values[:, 1],
-                      "tip travel along the tube (from the input's start)")
-    return Travel(t, x_in, tip_xy[:, 0] - tip_xy[0, 0] + x_in[0], joints.values[:, 1], "tip x (from the input's start)")
+        along = plant.tube.arc_lengths(tip_xyz[:, :2]) if plant.tube.planar else plant.tube.arc_lengths_3d(tip_xyz)
+        return Travel(t, x_in, along - along[0] + x_in[0], v_in, "tip travel along the tube (from the input's start)")
+    return Travel(t, x_in, tip_xyz[:, 0] - tip_xyz[0, 0] + x_in[0], v_in, "tip x (from the input's start)")
+
+
+@dataclass(frozen=True)
+class Roll:
+    """The drive's rotation and the tip's roll about its own tangent (rad, both from their first
+    sample) on joint_states' times (s), of a spatial recording."""
+
+    time_s: np.ndarray
+    roll_in_rad: np.ndarray
+    roll_out_rad: np.ndarray
+
+
+def roll(plant: PlantStreams) -> Roll:
+    """The Roll of a spatial recording's joint_states and tip_pose (both needed)."""
+    joints, tip = plant.joint_states, plant.tip_pose
+    rotation = joints.values[:, joints.columns.index("rotation_position_rad")]
+    wxyz = tip.values[:, [6, 3, 4, 5]]  # (x, y, z, w) of the pose as the model's (w, x, y, z)
+    twist = np.unwrap([roll_about_own_axis(wxyz[0], q) for q in wxyz])
+    return Roll(joints.time_s, rotation - rotation[0], np.interp(joints.time_s, tip.time_s, twist))
 
 
 def _figure(path: Path, title: str, xlabel: str, ylabel: str, curves, aspect: Optional[str] = None) -> None:
@@ -81,6 +102,25 @@ def velocities(plant: PlantStreams, path: Path) -> None:
             [(moved.time_s, moved.v_in_m_s, "v in", "-"), (moved.time_s, v_out, "v out", "-")])
 
 
+def rotation(plant: PlantStreams, path: Path) -> None:
+    """The spatial model's rotation: input and tip roll (deg) over time (s), and tip roll against
+    input roll (rotational hysteresis)."""
+    turned = roll(plant)
+    fig, (over_time, loop) = plt.subplots(1, 2, figsize=(10, 4))
+    degrees = np.degrees
+    over_time.plot(turned.time_s, degrees(turned.roll_in_rad), lw=0.8, label="rotation (input)")
+    over_time.plot(turned.time_s, degrees(turned.roll_out_rad), lw=0.8, label="tip roll")
+    over_time.set(title="input and tip roll", xlabel="time, s", ylabel="deg")
+    loop.plot(degrees(turned.roll_in_rad), degrees(turned.roll_out_rad), lw=0.8, label="tip roll")
+    loop.plot(degrees(turned.roll_in_rad), degrees(turned.roll_in_rad), "k:", lw=0.6, label="out = in")
+    loop.set(title="tip roll against input roll (hysteresis)", xlabel="roll in, deg", ylabel="tip roll, deg",
+             aspect="equal")
+    for ax in (over_time, loop):
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
 def forces(plant: PlantStreams, path: Path) -> None:
     """The proximal (drive) force and the wall force on the instrument (N) over time (s)."""
     proximal, wall = plant.proximal_wrench, plant.tube_wrench
@@ -90,9 +130,9 @@ def forces(plant: PlantStreams, path: Path) -> None:
 
 
 def node_force_magnitudes(plant: PlantStreams) -> np.ndarray:
-    """(samples, nodes): the in-plane wall force on each node (N), proximal (0) to tip."""
+    """(samples, nodes): the wall force on each node (N, its magnitude in 3-D), proximal (0) to tip."""
     contact = plant.contact_forces.values
-    return np.hypot(contact[:, :, 3], contact[:, :, 4])
+    return np.hypot(np.hypot(contact[:, :, 3], contact[:, :, 4]), contact[:, :, 5])
 
 
 def node_forces(plant: PlantStreams, path: Path) -> None:
@@ -117,16 +157,14 @@ def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = 
     chosen = times_s if times_s else np.linspace(times[0], times[-1], 5)
     fig, ax = plt.subplots(figsize=(6, 6))
     tube = plant.tube
+    first, second = (0, 1) if tube is None else view_axes(tube)
     if tube is not None:
-        centre = tube.centre_line()
-        ax.plot(centre[:, 0], centre[:, 1], "k-.", lw=0.6, label="centre line")
-        for offset in (tube.inner_offset_m, tube.outer_offset_m):
-            for wall_line in tube.walls(offset):
-                ax.plot(wall_line[:, 0], wall_line[:, 1], color="0.7", lw=0.5)
+        tube_outline(ax, tube)
     for when in chosen:
         index = int(np.argmin(np.abs(times - when)))
-        ax.plot(nodes[index, :, 0], nodes[index, :, 1], "o-", ms=2, lw=0.8, label=f"t = {times[index]:.2f} s")
-    ax.set(title="instrument in the tube", xlabel="x, m", ylabel="y, m", aspect="equal")
+        ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8, label=f"t = {times[index]:.2f} s")
+    ax.set(title="instrument in the tube", xlabel=f"{AXIS_NAMES[first]}, m", ylabel=f"{AXIS_NAMES[second]}, m",
+           aspect="equal")
     ax.legend(fontsize=7)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -139,9 +177,11 @@ class Figure:
     file: str
     draw: Callable[[PlantStreams, Path], None]
     needs: tuple[str, ...]
+    #: drawn for recordings of the spatial model only
+    spatial: bool = False
 
     def drawable(self, plant: PlantStreams) -> bool:
-        return all(getattr(plant, name) is not None for name in self.needs)
+        return all(getattr(plant, name) is not None for name in self.needs) and (plant.spatial or not self.spatial)
 
 
 def figures(shape_times_s: Optional[Sequence[float]] = None) -> tuple[Figure, ...]:
@@ -151,6 +191,7 @@ def figures(shape_times_s: Optional[Sequence[float]] = None) -> tuple[Figure, ..
         Figure("motion.png", motion, motion_needs),
         Figure("hysteresis.png", hysteresis, motion_needs),
         Figure("velocities.png", velocities, motion_needs),
+        Figure("rotation.png", rotation, motion_needs, spatial=True),
         Figure("forces.png", forces, ("proximal_wrench", "tube_wrench")),
         Figure("node_forces.png", node_forces, ("contact_forces",)),
         Figure("shape.png", partial(shape, times_s=shape_times_s), ("nodes",)),

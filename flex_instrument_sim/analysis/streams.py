@@ -20,11 +20,13 @@ from ..bag.reader import Recording
 from ..bag.stored_types import StoredTypes, Undecodable
 from ..core.config import ConfigError, Scenario, scenario_from_dict
 from ..interface.cdr import Decoded, LayoutMismatch
-from ..interface.table import PORTS, Direction, Port, relative_topic
+from ..interface.table import Direction, Port, model_ports, port_versions, relative_topic
 from ..physics import Tube
 
 #: A generic topic with more numeric fields than this per message is not written as CSV.
 MAX_COLUMNS = 10_000
+#: Every port of either model, the planar model's version first where the spatial one differs.
+_CANDIDATES = tuple(version for p in model_ports(True) for version in port_versions(p.name))
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,7 @@ class PlantStreams:
 
     namespace: str = ""
     tube: Optional[Tube] = None
-    joint_states: Optional[Stream] = None      # position_m, velocity_m_s, effort_n
+    joint_states: Optional[Stream] = None      # position_m, velocity_m_s, effort_n (planar); spatial: both joints
     tip_pose: Optional[Stream] = None
     tip_twist: Optional[Stream] = None
     tip_wrench: Optional[Stream] = None
@@ -58,6 +60,11 @@ class PlantStreams:
     tube_wrench: Optional[Stream] = None
     contact_forces: Optional[Stream] = None    # values (samples, nodes, 8): x, y, z, fx, fy, fz, fn, ft
     nodes: Optional[Stream] = None             # values (samples, nodes, 7): x, y, z, qx, qy, qz, qw
+
+    @property
+    def spatial(self) -> bool:
+        """Whether joint_states has the spatial model's rotation joint."""
+        return self.joint_states is not None and "rotation_position_rad" in self.joint_states.columns
 
 
 #: The port names that PlantStreams has a field for.
@@ -117,29 +124,32 @@ def _decode(recording: Recording, topic: str, type_name: str, types: StoredTypes
         raise Undecodable("0 messages")
     deserialize = types.deserializer(topic)
     times, payloads = recording.payloads(topic)
-    plant_port = _plant_port(topic, type_name)
     notes = []
-    if plant_port is not None:
+    for plant_port in _plant_ports(topic, type_name):
         try:
             return _port_stream(plant_port[0], topic, type_name, times, payloads, n_nodes, deserialize), None, plant_port
         except LayoutMismatch as error:
-            notes.append(f"not the plant's {plant_port[0].name} layout ({error}), decoded field by field")
+            notes.append(f"not the plant's {plant_port[0].name} layout ({error})")
+    if notes:
+        notes = [" nor ".join(notes) + ", decoded field by field"]
     stream, left_out = _generic_stream(topic, type_name, times, payloads, deserialize)
     if left_out:
         notes.append(f"left out {left_out} of {len(payloads)} messages whose fields differ from the first's")
     return stream, "; ".join(notes) or None, None
 
 
-def _plant_port(topic: str, type_name: str) -> Optional[tuple[Port, str]]:
-    """(the fixed-shape port that topic is, its namespace), or None. The clock the plant follows
-    is another node's: only the one it publishes counts."""
-    for port in PORTS:
+def _plant_ports(topic: str, type_name: str) -> list[tuple[Port, str]]:
+    """(each version of the fixed-shape port that topic is, its namespace): none, one, or the
+    planar and spatial model's. The clock the plant follows is another node's: only the one it
+    publishes counts."""
+    found = []
+    for port in _CANDIDATES:
         if port.layout is None or port.columns is None or port.direction is Direction.CLOCK_IN:
             continue
         namespace = relative_topic(topic, port)
         if namespace is not None and type_name == port.type_name:
-            return port, namespace
-    return None
+            found.append((port, namespace))
+    return found
 
 
 def _node_count(port: Port, length: int) -> int:

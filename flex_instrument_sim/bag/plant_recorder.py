@@ -40,12 +40,12 @@ class PlantRecorder:
             "max_accel_m_s2": repr(float(limits.max_accel_m_s2 if max_accel_m_s2 is None else max_accel_m_s2)),
         }}
         self.writer = BagWriter(path, metadata)
-        self._encoder = OutputEncoder(scenario.instrument.n_nodes)
+        self._encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
         # The clock the plant follows in external mode is another node's: not recorded.
-        chosen = ports_for(time_mode) if plant_ports is None else plant_ports
+        chosen = ports_for(time_mode, spatial=scenario.spatial) if plant_ports is None else plant_ports
         recorded = [p for p in chosen if p.direction is not Direction.CLOCK_IN]
         self._channels = {p.name: self.writer.add_topic(p.full_topic(namespace), p.type_name, [p.qos]) for p in recorded}
-        self._outputs = [p for p in ports(Direction.OUTPUT) if p.name in self._channels]
+        self._outputs = [p for p in ports(Direction.OUTPUT, spatial=scenario.spatial) if p.name in self._channels]
 
     def write(self, port: Port, data: bytes, time_s: float) -> None:
         """Record serialized bytes on one of the plant's ports at time_s (plant time, s)."""

@@ -10,7 +10,7 @@ from typing import Callable, Optional
 
 from ..core.config import load_scenario, merge, scenario_from_dict
 from ..core.plant import CommandRefused, Plant
-from ..interface.table import Direction, Port, ports, relative_topic
+from ..interface.table import Direction, Port, apply_command, ports, relative_topic
 from .plant_recorder import PlantRecorder
 from .reader import Recording, RecordingError
 
@@ -19,13 +19,13 @@ def _ns(time_s: float) -> int:
     return int(round(time_s * 1e9))
 
 
-def recorded_commands(source: Recording) -> tuple[str, list[tuple[int, Port, bytes]]]:
-    """(the plant's namespace, every recorded command as (log time ns, port, serialized bytes) in
-    time order)."""
+def recorded_commands(source: Recording, spatial: bool = False) -> tuple[str, list[tuple[int, Port, bytes]]]:
+    """(the plant's namespace, every recorded command of a plant of the planar or spatial model as
+    (log time ns, port, serialized bytes) in time order)."""
     commands: list[tuple[int, Port, bytes]] = []
     namespace = ""
     for topic in source.topics:
-        for port in ports(Direction.COMMAND):
+        for port in ports(Direction.COMMAND, spatial=spatial):
             found = relative_topic(topic, port)
             if found is None:
                 continue
@@ -52,7 +52,7 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     publish_rate = float(plant_meta["publish_rate_hz"])
     plant = Plant(scenario, 1.0 / physics_rate, float(plant_meta["command_timeout_s"]))
     plant.set_speed_limits(float(plant_meta["max_speed_m_s"]), float(plant_meta["max_accel_m_s2"]))
-    namespace, commands = recorded_commands(source)
+    namespace, commands = recorded_commands(source, scenario.spatial)
     end_ns = source.end_ns
     every = max(1, round(physics_rate / publish_rate))
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
@@ -67,8 +67,7 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
                 _, port, data = commands[next_command]
                 recorder.write(port, data, plant.time_s)
                 try:
-                    plant.command(*port.command(data), expires=not port.held)
-                    applied += 1
+                    applied += apply_command(plant, port, data)
                 except CommandRefused:
                     pass  # refused then, refused now: the same reading and the same shaper
                 next_command += 1

@@ -272,6 +272,11 @@ class Scenario:
     def duration_s(self) -> float:
         return self.drive.duration_s
 
+    @property
+    def spatial(self) -> bool:
+        """Whether it is of the spatial model (a drive about the axis, 3-D outputs)."""
+        return self.model is InstrumentModel.SPATIAL
+
     def driven_by(self, profile: SampledProfile) -> "Scenario":
         """This scenario with a sampled insertion as its whole drive input, starting at the first
         sample (initial.insertion_m; the initial shape stays). `data` keeps the mapping it was

@@ -5,6 +5,12 @@ numbers taken from a StepOutput.
 The node, the recorder, re-simulation, the report, the benchmarks, the harness and the driver all
 read this table. Adding an output is one `Port` row plus its `values` function (and, for a message
 type not used yet, its layout in `cdr.py`).
+
+The spatial model (`instrument.model: spatial`) has the same ports plus the rotation commands
+(`ROTATION_PORTS`), and its joint_states and joint_commands carry a second joint, `rotation`
+(`model_ports(True)`, `ports_for(..., spatial=True)`); the planar model's ports are `PORTS`,
+unchanged. Poses carry the node frames' orientations: about Z from the heading in the planar
+model, the full 3-D one in the spatial model.
 """
 
 from __future__ import annotations
@@ -15,15 +21,20 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..core.plant import CommandRefused
-from ..physics import DriveMode, StepOutput
+from ..core.plant import CommandRefused, Plant
+from ..physics import DriveMode, RotationMode, StepOutput
+from ..physics.spatial.model import SpatialStepOutput
+from ..physics.spatial.rotation import Quaternion
 from . import cdr
 
 NODE_NAME = "flex_instrument_plant"
 #: frame_id of every stamped message: the tube frame (MODEL.md §1).
 FRAME_ID = "tube"
-#: The joints of joint_states, in order.
+#: The joints of joint_states, in order: the planar model's, the spatial model's.
 JOINT_NAMES = ("insertion",)
+SPATIAL_JOINT_NAMES = ("insertion", "rotation")
+#: A command: an insertion mode (m, m/s, N) or a rotation mode (rad, rad/s, N m), and its value.
+AxisCommand = tuple[DriveMode | RotationMode, float]
 
 
 class Direction(enum.Enum):
@@ -94,9 +105,10 @@ class Port:
     topic: relative (a namespace moves it) unless it starts with '/'. layout: the CDR layout for a
     plant of n nodes (None: a message the ROS layer builds, such as markers, or one of varying
     shape). values: an output's numbers from a StepOutput, in layout order. columns: the CSV
-    columns of those numbers. command: an input's drive mode and value from its serialized bytes
-    (raises CommandRefused saying why there is none). held: its velocity commands hold until the
-    next command instead of expiring after command_timeout (a stream sent only on change).
+    columns of those numbers. command: an input's commands (one per joint it sets, each a mode and a
+    value) from its serialized bytes (raises CommandRefused saying why there is none). held: its
+    velocity commands hold until the next command instead of expiring after command_timeout (a
+    stream sent only on change).
     """
 
     name: str
@@ -107,7 +119,7 @@ class Port:
     layout: Optional[Callable[[int], cdr.Layout]] = None
     values: Optional[Callable[[StepOutput], np.ndarray]] = None
     columns: Optional[Columns] = None
-    command: Optional[Callable[[bytes], tuple[DriveMode, float]]] = None
+    command: Optional[Callable[[bytes], tuple[AxisCommand, ...]]] = None
     held: bool = False
 
     def full_topic(self, namespace: str) -> str:
@@ -124,8 +136,20 @@ def quaternion_z(angle_rad: np.ndarray) -> np.ndarray:
     return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
 
 
+#: (x, y, z, w) of the model's (w, x, y, z) quaternions.
+_XYZW = [Quaternion.X, Quaternion.Y, Quaternion.Z, Quaternion.W]
+
+
+def orientations_xyzw(out: StepOutput) -> np.ndarray:
+    """(n, 4) node orientations (x, y, z, w; node frame in the tube frame: e_x along the wire):
+    the spatial model's own, the planar model's about Z by the heading."""
+    if isinstance(out, SpatialStepOutput):
+        return out.node_orientations[:, _XYZW]
+    return quaternion_z(out.node_angles_rad)
+
+
 def _tip_pose(out: StepOutput) -> np.ndarray:
-    return np.concatenate([out.node_positions_m[-1], quaternion_z(out.node_angles_rad[-1])])
+    return np.concatenate([out.node_positions_m[-1], orientations_xyzw(out)[-1]])
 
 
 def _tip_twist(out: StepOutput) -> np.ndarray:
@@ -150,12 +174,19 @@ def _contact_forces(out: StepOutput) -> np.ndarray:
 
 
 def _nodes(out: StepOutput) -> np.ndarray:
-    return np.column_stack([out.node_positions_m, quaternion_z(out.node_angles_rad)]).ravel()
+    return np.column_stack([out.node_positions_m, orientations_xyzw(out)]).ravel()
 
 
 def _joint_states(out: StepOutput) -> np.ndarray:
     """position, velocity and effort of each joint (in that order, as the layout has them)."""
     return np.array([out.insertion_m, out.node_velocities_m_s[0, 0], out.drive_force_n[0]])
+
+
+def _spatial_joint_states(out: SpatialStepOutput) -> np.ndarray:
+    """Insertion and rotation: positions (m, rad), velocities (m/s, rad/s: the proximal node's
+    about X), efforts (N, N m about X)."""
+    return np.array([out.insertion_m, out.drive_rotation_rad, out.node_velocities_m_s[0, 0],
+                     out.node_angular_velocities_rad_s[0, 0], out.drive_force_n[0], out.drive_torque_nm])
 
 
 def _no_values(out: StepOutput) -> np.ndarray:
@@ -167,32 +198,59 @@ def _no_values(out: StepOutput) -> np.ndarray:
 _FLOAT64 = cdr.float64()
 
 
-def _float64_command(mode: DriveMode) -> Callable[[bytes], tuple[DriveMode, float]]:
-    def command(data: bytes) -> tuple[DriveMode, float]:
+def _float64_command(mode: DriveMode | RotationMode) -> Callable[[bytes], tuple[AxisCommand, ...]]:
+    def command(data: bytes) -> tuple[AxisCommand, ...]:
         try:
-            return mode, _FLOAT64.values_of(data)[0]
+            return ((mode, _FLOAT64.values_of(data)[0]),)
         except cdr.LayoutMismatch as error:
             raise CommandRefused(f"not a std_msgs/Float64 the plant can read: {error}") from None
     return command
 
 
-def joint_command(data: bytes) -> tuple[DriveMode, float]:
-    """The insertion joint's command in a ros2_control-style JointState: its position if the
-    position array is filled, else its velocity, else its effort (as topic_based_ros2_control
-    sends the command interface it has)."""
+#: Each joint's modes for JointState's position, velocity and effort arrays.
+_JOINT_MODES = {"insertion": (DriveMode.POSITION, DriveMode.VELOCITY, DriveMode.FORCE),
+                "rotation": (RotationMode.POSITION, RotationMode.VELOCITY, RotationMode.TORQUE)}
+
+
+def joint_command(data: bytes, joints: tuple[str, ...] = JOINT_NAMES) -> tuple[AxisCommand, ...]:
+    """The commands in a ros2_control-style JointState for those of `joints` it names (the
+    planar model's: insertion, which it must name; the spatial model's: insertion and rotation,
+    one of them at least), in the message's order: each joint's position if the position array
+    is filled for it, else its velocity, else its effort (as topic_based_ros2_control sends the
+    command interface it has)."""
     try:
         fields = cdr.read_joint_state(data)
     except cdr.LayoutMismatch as error:
         raise CommandRefused(str(error)) from None
-    joint = JOINT_NAMES[0]
-    if joint not in fields.names:
-        raise CommandRefused(f"joint_commands names {list(fields.names)}, not the joint {joint!r}")
-    index = fields.names.index(joint)
-    for mode, values in ((DriveMode.POSITION, fields.position), (DriveMode.VELOCITY, fields.velocity),
-                         (DriveMode.FORCE, fields.effort)):
-        if len(values) > index:
-            return mode, values[index]
-    raise CommandRefused(f"joint_commands fills none of position, velocity, effort for {joint!r}")
+    named = [joint for joint in fields.names if joint in joints]
+    if not named:
+        wanted = f"the joint {joints[0]!r}" if len(joints) == 1 else f"any of the joints {', '.join(map(repr, joints))}"
+        raise CommandRefused(f"joint_commands names {list(fields.names)}, not {wanted}")
+    commands = []
+    for joint in named:
+        index = fields.names.index(joint)
+        filled = [(mode, values[index]) for mode, values in zip(
+            _JOINT_MODES[joint], (fields.position, fields.velocity, fields.effort)) if len(values) > index]
+        if not filled:
+            raise CommandRefused(f"joint_commands fills none of position, velocity, effort for {joint!r}")
+        commands.append(filled[0])
+    return tuple(commands)
+
+
+def apply_command(plant: Plant, port_: Port, data: bytes) -> int:
+    """Apply an input's serialized command(s) to the plant; returns how many it applied. Each
+    joint's command is applied or refused on its own: CommandRefused (after the others were
+    applied) names the refused ones."""
+    refused, applied = [], 0
+    for mode, value in port_.command(data):
+        try:
+            plant.command(mode, value, expires=not port_.held)
+            applied += 1
+        except CommandRefused as refusal:
+            refused.append(str(refusal))
+    if refused:
+        raise CommandRefused("; ".join(refused))
+    return applied
 
 
 #: Columns of contact/forces per node (INTERFACE.md: x, y, z, fx, fy, fz, fn, ft).
@@ -244,20 +302,38 @@ PORTS: tuple[Port, ...] = (
     Port("diagnostics", "diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Direction.STATUS, RELIABLE),
 )
 
-_BY_NAME = {port.name: port for port in PORTS}
+#: The spatial model's commands about the axis (after the insertion's in its table).
+ROTATION_PORTS: tuple[Port, ...] = (
+    Port("rotation_position_cmd", "rotation/position_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
+         lambda n: _FLOAT64, columns=fixed("position_rad"), command=_float64_command(RotationMode.POSITION)),
+    Port("rotation_velocity_cmd", "rotation/velocity_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
+         lambda n: _FLOAT64, columns=fixed("velocity_rad_s"), command=_float64_command(RotationMode.VELOCITY)),
+    Port("rotation_torque_cmd", "rotation/torque_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
+         lambda n: _FLOAT64, columns=fixed("torque_nm"), command=_float64_command(RotationMode.TORQUE)),
+)
+_BY_NAME = {port.name: port for port in PORTS + ROTATION_PORTS}
+#: The spatial model's versions of the ports with a second joint (same names, topics, types, QoS).
+_SPATIAL_VERSIONS = {
+    "joint_commands": replace(_BY_NAME["joint_commands"],
+                              command=lambda data: joint_command(data, SPATIAL_JOINT_NAMES)),
+    "joint_states": replace(_BY_NAME["joint_states"], layout=lambda n: cdr.joint_state(SPATIAL_JOINT_NAMES, FRAME_ID),
+                            values=_spatial_joint_states,
+                            columns=fixed("insertion_position_m", "rotation_position_rad", "insertion_velocity_m_s",
+                                          "rotation_velocity_rad_s", "insertion_effort_n", "rotation_effort_nm")),
+}
 
 
 def port(name: str) -> Port:
-    """The port called name (KeyError naming the known ones otherwise)."""
+    """The port called name, the planar model's version (KeyError naming the known ones otherwise)."""
     try:
         return _BY_NAME[name]
     except KeyError:
         raise KeyError(f"no port {name!r}; the plant has {', '.join(_BY_NAME)}") from None
 
 
-def ports(*directions: Direction) -> tuple[Port, ...]:
-    """The ports with one of these directions, in table order."""
-    return tuple(p for p in PORTS if p.direction in directions)
+def ports(*directions: Direction, spatial: bool = False) -> tuple[Port, ...]:
+    """The ports of the planar or spatial model with one of these directions, in table order."""
+    return tuple(p for p in model_ports(spatial) if p.direction in directions)
 
 
 def owns_clock(time_mode: str) -> bool:
@@ -265,11 +341,30 @@ def owns_clock(time_mode: str) -> bool:
     return time_mode != "external"
 
 
-def ports_for(time_mode: str, joint_states_sensor_data: bool = False) -> tuple[Port, ...]:
-    """The ports a plant in this time mode has: the clock either out or in; joint_states with
-    SENSOR_DATA QoS if asked."""
+def model_ports(spatial: bool) -> tuple[Port, ...]:
+    """Every port of the planar model (`PORTS`) or of the spatial one (the rotation commands after
+    the insertion's, joint_states and joint_commands with both joints), in table order."""
+    if not spatial:
+        return PORTS
+    chosen: list[Port] = []
+    for p in PORTS:
+        chosen.append(_SPATIAL_VERSIONS.get(p.name, p))
+        if p.name == "force_cmd":
+            chosen += ROTATION_PORTS
+    return tuple(chosen)
+
+
+def port_versions(name: str) -> tuple[Port, ...]:
+    """The planar model's port called name and, where it differs, the spatial model's."""
+    found = port(name)
+    return (found, _SPATIAL_VERSIONS[name]) if name in _SPATIAL_VERSIONS else (found,)
+
+
+def ports_for(time_mode: str, joint_states_sensor_data: bool = False, spatial: bool = False) -> tuple[Port, ...]:
+    """The ports a plant of the planar or spatial model in this time mode has: the clock either
+    out or in; joint_states with SENSOR_DATA QoS if asked."""
     excluded = "external_clock" if owns_clock(time_mode) else "clock"
-    chosen = tuple(p for p in PORTS if p.name != excluded)
+    chosen = tuple(p for p in model_ports(spatial) if p.name != excluded)
     if joint_states_sensor_data:
         chosen = tuple(replace(p, qos=SENSOR_DATA) if p.name == "joint_states" else p for p in chosen)
     return chosen
@@ -284,10 +379,11 @@ def relative_topic(recorded: str, port_: Port) -> Optional[str]:
 
 
 class OutputEncoder:
-    """Serializes the fixed-shape outputs of a plant of n_nodes (each port's layout built once)."""
+    """Serializes the fixed-shape outputs of a plant of n_nodes (each port's layout built once)
+    of the planar or spatial model."""
 
-    def __init__(self, n_nodes: int):
-        self._layouts = {p.name: p.layout(n_nodes) for p in PORTS if p.values is not None}
+    def __init__(self, n_nodes: int, spatial: bool = False):
+        self._layouts = {p.name: p.layout(n_nodes) for p in model_ports(spatial) if p.values is not None}
 
     def encode(self, port_: Port, out: StepOutput) -> bytes:
         """port_'s message for out, stamped with out.time_s."""

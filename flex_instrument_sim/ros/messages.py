@@ -63,15 +63,15 @@ class ContactMarkers:
         self.message = MarkerArray(markers=[_contact_arrow(node) for node in range(n_nodes)])
 
     def filled(self, out: StepOutput) -> MarkerArray:
-        """Each arrow from its node along the node's wall force (ARROW_M_PER_N m per N; zero
-        length without contact, so that ids stay stable)."""
+        """Each arrow from its node along the node's wall force in 3-D (ARROW_M_PER_N m per N;
+        zero length without contact, so that ids stay stable; z = 0 in the planar model)."""
         when = stamp(out.time_s)
-        for marker, (x, y, _), (fx, fy, _) in zip(self.message.markers, out.node_positions_m.tolist(),
-                                                  out.contact_force_n.tolist()):
+        for marker, (x, y, z), (fx, fy, fz) in zip(self.message.markers, out.node_positions_m.tolist(),
+                                                   out.contact_force_n.tolist()):
             marker.header.stamp = when
             start, end = marker.points
-            start.x, start.y = x, y
-            end.x, end.y = x + ARROW_M_PER_N * fx, y + ARROW_M_PER_N * fy
+            start.x, start.y, start.z = x, y, z
+            end.x, end.y, end.z = x + ARROW_M_PER_N * fx, y + ARROW_M_PER_N * fy, z + ARROW_M_PER_N * fz
         return self.message
 
 
@@ -86,12 +86,17 @@ def _contact_arrow(node: int) -> Marker:
 
 
 def tube_markers(tube: Tube | None) -> MarkerArray:
-    """The centre line (grey, dashed in spirit) and the walls at a and b as line strips."""
+    """The centre line (grey, dashed in spirit) and the walls at a and b as line strips: the two
+    in the XY plane of a planar tube, four along the 3-D wall (+-n, +-b) of any other."""
     if tube is None:
         return MarkerArray()
-    lines = [("centre_line", tube.centre_line(), ColorRGBA(r=0.3, g=0.3, b=0.3, a=1.0))]
+    if tube.planar:
+        centre, walls = tube.centre_line(), tube.walls
+    else:
+        centre, walls = tube.centre_line_3d(), tube.walls_3d
+    lines = [("centre_line", centre, ColorRGBA(r=0.3, g=0.3, b=0.3, a=1.0))]
     for label, offset in (("wall_a", tube.inner_offset_m), ("wall_b", tube.outer_offset_m)):
-        for side, wall in enumerate(tube.walls(offset)):
+        for side, wall in enumerate(walls(offset)):
             lines.append((f"{label}_{side}", wall, ColorRGBA(r=0.6, g=0.6, b=0.8, a=0.8)))
     markers = []
     for index, (name, points, colour) in enumerate(lines):
@@ -99,7 +104,8 @@ def tube_markers(tube: Tube | None) -> MarkerArray:
         marker.header.frame_id = FRAME_ID
         marker.pose.orientation.w = 1.0
         marker.scale.x = 0.0005
-        marker.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in points]
+        marker.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]) if len(p) == 3 else 0.0)
+                         for p in points.tolist()]
         markers.append(marker)
     return MarkerArray(markers=markers)
 

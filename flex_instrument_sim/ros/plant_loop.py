@@ -21,7 +21,7 @@ from rclpy.serialization import serialize_message
 
 from ..core.pacing import RealtimePacer
 from ..core.plant import CommandRefused, Plant
-from ..interface.table import OutputEncoder, Port, port
+from ..interface.table import OutputEncoder, Port, apply_command, port
 from .messages import ContactMarkers, diagnostic_array, time_of
 
 if TYPE_CHECKING:
@@ -92,7 +92,7 @@ class PlantLoop:
         self.spin_wait = node.settings.spin_wait
         self._pacer = RealtimePacer(plant.time_step_s)
         self._stats = LoopStatistics()
-        self._encoder = OutputEncoder(node.scenario.instrument.n_nodes)
+        self._encoder = OutputEncoder(node.scenario.instrument.n_nodes, node.scenario.spatial)
         self._markers = ContactMarkers(node.scenario.instrument.n_nodes)
         self._clock_target_s: Optional[float] = None
         self._last_markers_s = -1e9
@@ -185,13 +185,11 @@ class PlantLoop:
                 arrived += 1
                 self._record(command, data)
                 try:
-                    self.plant.command(*command.command(data), expires=not command.held)
+                    self.accepted_commands += apply_command(self.plant, command, data)
                 except CommandRefused as refusal:
                     self.refused_commands += 1
                     self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "
                                                    "command", throttle_duration_sec=1.0)
-                    continue
-                self.accepted_commands += 1
         return arrived
 
     def _lockstep_period(self) -> None:

@@ -112,7 +112,7 @@ class PlantNode(Node):
         self.scenario = load_scenario(self.settings.config)
         plant = Plant(self.scenario, 1.0 / self.settings.physics_rate_hz, self.get_parameter("command_timeout").value)
         self._declare_limit_parameters()
-        self.ports = ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data)
+        self.ports = ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data, self.scenario.spatial)
         recorder = None
         if self.settings.record_path:
             recorder = PlantRecorder(self.settings.record_path, self.scenario, self.settings.physics_rate_hz,

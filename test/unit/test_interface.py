@@ -64,9 +64,9 @@ def _joint_state_bytes(names, position=(), velocity=(), effort=()) -> bytes:
 def test_a_ros2_control_joint_command_gives_the_filled_interface_of_the_insertion_joint():
     fields = cdr.read_joint_state(_joint_state_bytes(["rotation", "insertion"], [0.1, 0.2], [1.0, 2.0]))
     assert fields.names == ("rotation", "insertion") and fields.position == (0.1, 0.2) and fields.effort == ()
-    assert joint_command(_joint_state_bytes(["insertion"], [0.25])) == (DriveMode.POSITION, 0.25)
-    assert joint_command(_joint_state_bytes(["insertion"], [], [0.01])) == (DriveMode.VELOCITY, 0.01)
-    assert joint_command(_joint_state_bytes(["rotation", "insertion"], [], [], [0.0, 0.3])) == (DriveMode.FORCE, 0.3)
+    assert joint_command(_joint_state_bytes(["insertion"], [0.25])) == ((DriveMode.POSITION, 0.25),)
+    assert joint_command(_joint_state_bytes(["insertion"], [], [0.01])) == ((DriveMode.VELOCITY, 0.01),)
+    assert joint_command(_joint_state_bytes(["rotation", "insertion"], [], [], [0.0, 0.3])) == ((DriveMode.FORCE, 0.3),)
     with pytest.raises(CommandRefused, match="not the joint 'insertion'"):
         joint_command(_joint_state_bytes(["elbow"], [0.1]))
     with pytest.raises(CommandRefused, match="fills none"):
