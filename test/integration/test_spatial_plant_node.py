@@ -1,0 +1,78 @@
+"""The spatial model as a ROS 2 plant: a closed loop on the rotation joint in lockstep, its
+joint_states, 3-D tip pose and markers, the recording re-simulated bit for bit, and its report."""
+
+import math
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from visualization_msgs.msg import MarkerArray
+from geometry_msgs.msg import PoseStamped
+
+from flex_instrument_sim.analysis.report import report
+from flex_instrument_sim.bag.reader import open_recording
+from flex_instrument_sim.bag.resim import resimulate
+from flex_instrument_sim.ros.messages import time_of
+from flex_instrument_sim.ros.graph import LATCHED
+from flex_instrument_sim.testing import plant_session
+
+#: The packaged rotation example, 5 elements, settled fully inserted in the arc bent toward +Z.
+CONFIG = """extends: spatial_arc_rotation_mu05
+instrument: {elements: 5}
+initial: {shape: centre_line, insertion_m: 1.0}
+drive: {profile: [{hold: {duration_s: 0.1}}]}
+"""
+TARGET_RAD = 0.3
+
+
+class RollLoop:
+    """rotation velocity = gain (target - rotation), limited: one command per joint_states message."""
+
+    def __init__(self, node, gain_1_s: float = 5.0, max_speed_rad_s: float = 1.0):
+        self.gain_1_s, self.max_speed_rad_s = gain_1_s, max_speed_rad_s
+        self.command = node.create_publisher(Float64, "rotation/velocity_cmd", 10)
+        node.create_subscription(JointState, "joint_states", self._on_joints, 10)
+
+    def _on_joints(self, message: JointState) -> None:
+        speed = self.gain_1_s * (TARGET_RAD - message.position[message.name.index("rotation")])
+        self.command.publish(Float64(data=max(-self.max_speed_rad_s, min(self.max_speed_rad_s, speed))))
+
+
+def test_a_rotation_loop_in_lockstep_is_recorded_resimulated_bit_for_bit_and_reported(tmp_path):
+    config, recorded, again = tmp_path / "spatial.yaml", tmp_path / "roll.mcap", tmp_path / "again.mcap"
+    config.write_text(CONFIG)
+    parameters = {"time_mode": "lockstep", "publish_rate": 100.0, "lockstep_timeout": 30.0, "config": str(config),
+                  "record_path": str(recorded)}
+    with plant_session(parameters) as session:
+        client = session.client
+        joints = client.subscribe("joint_states", JointState)
+        poses = client.subscribe("tip/pose", PoseStamped)
+        tube = client.subscribe("tube/markers", MarkerArray, LATCHED)
+        RollLoop(client.node)
+        session.command("rotation/velocity_cmd", Float64(data=0.0))  # answers the initial outputs
+        last = joints.wait_for(lambda m: time_of(m.header.stamp) >= 1.0, timeout_s=120.0)
+        tip = poses.wait_for(lambda m: time_of(m.header.stamp) >= 1.0, timeout_s=10.0)
+        walls = tube.wait_for(timeout_s=10.0)
+        assert session.node.loop.lockstep_timeouts == 0
+    assert list(last.name) == ["insertion", "rotation"]
+    # the loop's first-order approach to 0.3 rad (time constant 0.2 s, 1 rad/s at most): within 2 % after 1 s
+    assert abs(last.position[1] - TARGET_RAD) < 0.02 * TARGET_RAD and abs(last.position[0] - 1.0) < 1e-12
+    # the tip points up the exit line (+Z): its e_x turned by the pose's quaternion, within 0.02 rad
+    q = tip.pose.orientation
+    e_x = [1 - 2 * (q.y**2 + q.z**2), 2 * (q.x * q.y + q.w * q.z), 2 * (q.x * q.z - q.w * q.y)]
+    assert math.acos(min(1.0, e_x[2])) < 0.02 and abs(tip.pose.position.z - 0.6) < 0.1
+    assert max(abs(p.z) for marker in walls.markers for p in marker.points) > 0.5  # the tube in 3-D
+    source = open_recording(recorded)
+    assert source.counts["/rotation/velocity_cmd"] >= 90
+    resimulate(source, again)
+    resimulated = open_recording(again)
+    for topic in ("/joint_states", "/tip/pose", "/contact/forces", "/proximal/wrench"):
+        times, payloads = source.payloads(topic)
+        resim_times, resim_payloads = resimulated.payloads(topic)
+        assert list(resim_times) == list(times) and resim_payloads == payloads, topic
+    done = report(source, tmp_path / "report")
+    assert "rotation.png" in done.summary["figures"] and (tmp_path / "report" / "rotation.png").stat().st_size > 0
+    # the tip rolls with the drive (mu = 0.5 but little wall force: within 0.5 deg at the end)
+    low, high = done.summary["rotation_range_deg"]
+    assert low == 0.0 and np.degrees(TARGET_RAD) * 0.98 < high < np.degrees(TARGET_RAD) * 1.02
+    assert abs(done.summary["tip_roll_range_deg"][1] - high) < 0.5
