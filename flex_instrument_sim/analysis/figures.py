@@ -138,16 +138,19 @@ ROLL = LoopAxes(180.0 / math.pi, "deg", "roll in", "tip roll")
 
 
 def hysteresis_loops(loops: list[tuple[str, np.ndarray, np.ndarray]], path: Path, title: str,
-                     axes: LoopAxes = TRAVEL) -> None:
+                     axes: LoopAxes = TRAVEL, lag: bool = False) -> None:
     """Figs. 15, 17, 18: output (tip travel along the tube, or tip roll) against input (insertion,
-    or the drive's rotation), one (label, input, output) per curve in SI units."""
-    fig, ax = plt.subplots(figsize=(5, 5))
+    or the drive's rotation), one (label, input, output) per curve in SI units; lag: output minus
+    input instead (a loop narrow beside its stroke)."""
+    fig, ax = plt.subplots(figsize=(5, 5) if not lag else (7, 4))
     for label, x_in, x_out in loops:
-        ax.plot(x_in * axes.scale, x_out * axes.scale, lw=0.8, label=label)
+        ax.plot(x_in * axes.scale, (x_out - x_in if lag else x_out) * axes.scale, lw=0.8, label=label)
     reach = max(float(np.max(np.abs(x_in))) for _, x_in, _ in loops) * axes.scale
-    ax.plot([-reach, reach], [-reach, reach], "k:", lw=0.6, label="out = in")
-    ax.set(xlabel=f"{axes.input_name}, {axes.unit}", ylabel=f"{axes.output_name}, {axes.unit}", title=title,
-           aspect="equal")
+    ax.plot([-reach, reach], [0.0, 0.0] if lag else [-reach, reach], "k:", lw=0.6, label="out = in")
+    output = f"{axes.output_name} - {axes.input_name}" if lag else axes.output_name
+    ax.set(xlabel=f"{axes.input_name}, {axes.unit}", ylabel=f"{output}, {axes.unit}", title=title)
+    if not lag:
+        ax.set_aspect("equal")
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

@@ -47,16 +47,27 @@ def study(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .study import PAPER_CASES, run_cases, write_report
+    from .study_spatial import SpatialStudy, run_spatial_study, write_spatial_report
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=len(PAPER_CASES), unit="case", desc="paper study", disable=args.quiet) as bar:
+    spatial = SpatialStudy()
+    total = len(spatial.grid()) if args.study == "spatial" else len(PAPER_CASES)
+    with tqdm(total=total, unit="case", desc=f"{args.study} study", disable=args.quiet) as bar:
         def progress(name: str, summary: dict) -> None:
             bar.write(f"{name}: {summary['simulated_s']:.1f} sim s in {summary['wall_time_s']:.1f} s")
             bar.update(1)
 
-        results = run_cases(out, jobs=args.jobs, until_s=args.until, progress=progress, scheduler=args.scheduler)
-    report = write_report(results, out, cut_short_s=args.until)
+        if args.study == "spatial":
+            if args.until is not None:
+                raise SystemExit("study spatial: --until is for the paper study (the loops need whole cycles)")
+            results = run_spatial_study(out, spatial, jobs=args.jobs, progress=progress, scheduler=args.scheduler)
+        else:
+            results = run_cases(out, jobs=args.jobs, until_s=args.until, progress=progress, scheduler=args.scheduler)
+    if args.study == "spatial":
+        report = write_spatial_report(results, out, spatial)
+    else:
+        report = write_report(results, out, cut_short_s=args.until)
     print(f"wrote {report}")
     return 0
 
@@ -271,7 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(run=simulate)
     paper = commands.add_parser("study", help="run a whole study and write its report")
-    paper.add_argument("study", choices=["paper"], help="which study: the paper's ten cases")
+    paper.add_argument("study", choices=["paper", "spatial"], help="which study: the paper's ten cases, or the "
+                       "spatial model's rotational hysteresis against mu and the arc's radius")
     paper.add_argument("--out", required=True, help="output folder (report.md, figures, one folder per case)")
     where = paper.add_mutually_exclusive_group()
     where.add_argument("--jobs", type=_positive, default=os.cpu_count() or 1,

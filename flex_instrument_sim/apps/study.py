@@ -49,6 +49,14 @@ def run_cases(
     case runs again (no resuming: the report needs each time series). Raises SweepError naming
     the cases that failed, once all have finished."""
     cases = [Case(name, load_scenario(f"{name}.yaml"), until_s=until_s) for name in PAPER_CASES]
+    return run_study_cases(cases, out, "paper", jobs, progress, scheduler)
+
+
+def run_study_cases(cases: list[Case], out: Path, study: str, jobs: int = 1,
+                    progress: Optional[Callable[[str, dict], None]] = None,
+                    scheduler: Optional[str] = None) -> dict[str, CaseResult]:
+    """Run a study's cases into out/<case_id>/ as `run_cases` does (SweepError naming the
+    failed cases of `study`); returns each case's result by its id, in order."""
 
     def done(outcome: CaseOutcome) -> None:
         if progress is not None and outcome.summary is not None:
@@ -58,7 +66,7 @@ def run_cases(
                                progress=done)
     failed = [outcome for outcome in outcomes if outcome.error is not None]
     if failed:
-        raise SweepError(f"{len(failed)} of {len(outcomes)} paper cases failed: "
+        raise SweepError(f"{len(failed)} of {len(outcomes)} {study} cases failed: "
                          + "; ".join(f"{o.case.case_id}: {o.error}" for o in failed))
     return {o.case.case_id: CaseResult(o.case.scenario, o.series, o.summary) for o in outcomes}
 
