@@ -31,22 +31,33 @@ class SineWindow:
     loop: Hysteresis
 
 
-def sine_window(scenario: Scenario, series: TimeSeries) -> SineWindow | None:
-    """The window of the scenario's (first) sine phase, or None if it has none or the run ended
-    before it completed a cycle."""
+def _first_phase(scenario: Scenario, series: TimeSeries, kind: type):
+    """(the scenario's first phase of that kind, when it starts (s), the mask of its samples), or
+    None if it has none or the run ended before it completed a cycle."""
     for index, phase in enumerate(scenario.drive.phases):
-        if not isinstance(phase, SineProfile):
+        if not isinstance(phase, kind):
             continue
         start = scenario.drive.phase_start_s(index)
         window = (series["time_s"] >= start) & (series["time_s"] <= start + phase.duration_s + 1e-9)
         t = series["time_s"][window]
         if t.size < 3 or t[-1] - t[0] < 1.0 / phase.frequency_hz - 1e-9:
             return None
-        travel = series["tip_arc_length_m"][window]
-        loop = hysteresis(t, series["insertion_m"][window], travel, 1.0 / phase.frequency_hz)
-        return SineWindow(t - start, series["insertion_m"][window] - phase.centre_m, travel - travel[0],
-                          series["drive_velocity_m_s"][window], np.gradient(travel, t), loop)
+        return phase, start, window
     return None
+
+
+def sine_window(scenario: Scenario, series: TimeSeries) -> SineWindow | None:
+    """The window of the scenario's (first) sine phase, or None if it has none or the run ended
+    before it completed a cycle."""
+    found = _first_phase(scenario, series, SineProfile)
+    if found is None:
+        return None
+    phase, start, window = found
+    t = series["time_s"][window]
+    travel = series["tip_arc_length_m"][window]
+    loop = hysteresis(t, series["insertion_m"][window], travel, 1.0 / phase.frequency_hz)
+    return SineWindow(t - start, series["insertion_m"][window] - phase.centre_m, travel - travel[0],
+                      series["drive_velocity_m_s"][window], np.gradient(travel, t), loop)
 
 
 @dataclass(frozen=True)
@@ -64,19 +75,15 @@ class RotationWindow:
 def rotation_window(scenario: Scenario, series: TimeSeries) -> RotationWindow | None:
     """The window of the scenario's (first) rotation sine phase, or None if it has none or the run
     ended before it completed a cycle."""
-    for index, phase in enumerate(scenario.drive.phases):
-        if not isinstance(phase, RotationSineProfile):
-            continue
-        start = scenario.drive.phase_start_s(index)
-        window = (series["time_s"] >= start) & (series["time_s"] <= start + phase.duration_s + 1e-9)
-        t = series["time_s"][window]
-        if t.size < 3 or t[-1] - t[0] < 1.0 / phase.frequency_hz - 1e-9:
-            return None
-        roll_in = series["drive_rotation_rad"][window] - phase.centre_rad
-        roll_out = series["tip_rotation_rad"][window]
-        return RotationWindow(t - start, roll_in, roll_out - roll_out[0],
-                              hysteresis(t, roll_in, roll_out, 1.0 / phase.frequency_hz))
-    return None
+    found = _first_phase(scenario, series, RotationSineProfile)
+    if found is None:
+        return None
+    phase, start, window = found
+    t = series["time_s"][window]
+    roll_in = series["drive_rotation_rad"][window] - phase.centre_rad
+    roll_out = series["tip_rotation_rad"][window]
+    return RotationWindow(t - start, roll_in, roll_out - roll_out[0],
+                          hysteresis(t, roll_in, roll_out, 1.0 / phase.frequency_hz))
 
 
 def summarise(scenario: Scenario, series: TimeSeries) -> dict:

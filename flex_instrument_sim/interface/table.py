@@ -261,18 +261,21 @@ WRENCH_COLUMNS = ("fx_n", "fy_n", "fz_n", "tx_nm", "ty_nm", "tz_nm")
 CONTACT_LABEL = "x,y,z,fx,fy,fz,fn,ft"
 
 
+def _float64_port(name: str, topic: str, column: str, mode: DriveMode | RotationMode) -> Port:
+    """A best-effort std_msgs/Float64 command of one axis' mode."""
+    return Port(name, topic, "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT, lambda n: _FLOAT64,
+                columns=fixed(column), command=_float64_command(mode))
+
+
 def _contact_layout(n_nodes: int) -> cdr.Layout:
     width = len(CONTACT_COLUMNS)
     return cdr.float64_multi_array([("node", n_nodes, width * n_nodes), (CONTACT_LABEL, width, width)])
 
 
 PORTS: tuple[Port, ...] = (
-    Port("position_cmd", "insertion/position_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: _FLOAT64, columns=fixed("position_m"), command=_float64_command(DriveMode.POSITION)),
-    Port("velocity_cmd", "insertion/velocity_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: _FLOAT64, columns=fixed("velocity_m_s"), command=_float64_command(DriveMode.VELOCITY)),
-    Port("force_cmd", "insertion/force_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: _FLOAT64, columns=fixed("force_n"), command=_float64_command(DriveMode.FORCE)),
+    _float64_port("position_cmd", "insertion/position_cmd", "position_m", DriveMode.POSITION),
+    _float64_port("velocity_cmd", "insertion/velocity_cmd", "velocity_m_s", DriveMode.VELOCITY),
+    _float64_port("force_cmd", "insertion/force_cmd", "force_n", DriveMode.FORCE),
     Port("joint_commands", "joint_commands", "sensor_msgs/msg/JointState", Direction.COMMAND, BEST_EFFORT,
          command=joint_command, held=True),
     Port("external_clock", "/clock", "rosgraph_msgs/msg/Clock", Direction.CLOCK_IN, RELIABLE,
@@ -304,12 +307,9 @@ PORTS: tuple[Port, ...] = (
 
 #: The spatial model's commands about the axis (after the insertion's in its table).
 ROTATION_PORTS: tuple[Port, ...] = (
-    Port("rotation_position_cmd", "rotation/position_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: _FLOAT64, columns=fixed("position_rad"), command=_float64_command(RotationMode.POSITION)),
-    Port("rotation_velocity_cmd", "rotation/velocity_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: _FLOAT64, columns=fixed("velocity_rad_s"), command=_float64_command(RotationMode.VELOCITY)),
-    Port("rotation_torque_cmd", "rotation/torque_cmd", "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT,
-         lambda n: _FLOAT64, columns=fixed("torque_nm"), command=_float64_command(RotationMode.TORQUE)),
+    _float64_port("rotation_position_cmd", "rotation/position_cmd", "position_rad", RotationMode.POSITION),
+    _float64_port("rotation_velocity_cmd", "rotation/velocity_cmd", "velocity_rad_s", RotationMode.VELOCITY),
+    _float64_port("rotation_torque_cmd", "rotation/torque_cmd", "torque_nm", RotationMode.TORQUE),
 )
 _BY_NAME = {port.name: port for port in PORTS + ROTATION_PORTS}
 #: The spatial model's versions of the ports with a second joint (same names, topics, types, QoS).
