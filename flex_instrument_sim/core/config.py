@@ -54,8 +54,7 @@ from ..physics import (
 )
 from ..physics.drive import TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
-from ..physics.spatial import SpatialSection, SpatialTipLoad
-from ..physics.spatial.model import SpatialInstrumentInTube
+from ..physics.spatial import SpatialInstrumentInTube, SpatialSection, SpatialTipLoad
 from ..physics.spatial.section import DEFAULT_POISSON_RATIO
 
 PACKAGE = "flex_instrument_sim"
@@ -293,18 +292,13 @@ class Scenario:
         return dataclasses.replace(self, drive=ProfileSequence((profile,), held), initial=initial)
 
     def build_model(self) -> Union[InstrumentInTube, SpatialInstrumentInTube]:
-        """The planar InstrumentInTube, or for `instrument.model: spatial` the SpatialInstrumentInTube."""
-        if self.model is InstrumentModel.SPATIAL:
-            return SpatialInstrumentInTube(
-                self.instrument, self.tube, self.contact, self.friction,
-                tip_load=self.tip_load, solver=self.solver, initial=self.initial,
-                material_damping_s=self.material_damping_s, poisson_ratio=self.poisson_ratio,
-                section=self.spatial_section,
-            )
-        return InstrumentInTube(
+        """The model instrument.model names: the planar InstrumentInTube or the spatial one."""
+        model = SpatialInstrumentInTube if self.model is InstrumentModel.SPATIAL else InstrumentInTube
+        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {}
+        return model(
             self.instrument, self.tube, self.contact, self.friction,
             tip_load=self.tip_load, solver=self.solver, initial=self.initial,
-            material_damping_s=self.material_damping_s,
+            material_damping_s=self.material_damping_s, **options,
         )
 
 

@@ -64,7 +64,8 @@ class TimeSeries:
         return np.hypot(self.contact_force_n[..., 0], self.contact_force_n[..., 1])
 
     def write_csv(self, path: Path) -> None:
-        """One row per sample: the scalar columns, then fn_i, ft_i per node (i from the proximal end)."""
+        """One row per sample: the scalar columns (with a spatial run's), then fn_i, ft_i per node
+        (i from the proximal end)."""
         n_nodes = self.normal_force_n.shape[1]
         columns = list(scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR))
         header = columns + [f"{kind}_{i}_n" for i in range(n_nodes) for kind in ("fn", "ft")]
