@@ -55,11 +55,15 @@ def test_a_rotation_velocity_command_ramps_to_its_speed_and_a_torque_to_its_torq
     plant.command(RotationMode.VELOCITY, 0.5, expires=False)
     angle, _ = _run(plant, 0.3)
     assert (angle[-1] - angle[-2]) / plant.time_step_s == pytest.approx(0.5, rel=1e-9)
-    # a torque ramps from the drive's torque at max_torque_nm per 0.1 s (the insertion's force-rate time)
-    plant.command(RotationMode.TORQUE, 0.004)
+
+    # a torque ramps from the drive's torque at max_torque_nm per 0.1 s (the insertion's force-rate
+    # time); below the friction torque of the settled wire (about mu N r_o = 7e-7 N m) it turns slowly
+    plant = _plant(drive={**SETTLED["drive"], "max_torque_nm": 1e-6})
+    plant.command(RotationMode.TORQUE, 5e-7)
     _, torque = _run(plant, 0.1)
-    assert torque[-1] == pytest.approx(0.004, rel=1e-12)
-    assert np.max(np.abs(np.diff(torque))) <= 0.01 / 0.1 * plant.time_step_s * (1 + 1e-9)
+    assert torque[-1] == pytest.approx(5e-7, rel=1e-12)
+    assert np.max(np.abs(np.diff(torque))) <= 1e-6 / 0.1 * plant.time_step_s * (1 + 1e-9)
+    assert abs(torque[int(0.02 / plant.time_step_s)]) < 5e-7  # still ramping after 20 ms
 
 
 @pytest.mark.parametrize("mode, value, words", [
