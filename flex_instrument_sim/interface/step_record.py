@@ -14,37 +14,41 @@ import struct
 import numpy as np
 
 from ..physics import DriveMode, StepOutput
+from ..physics.spatial.model import SpatialStepOutput
 
 _MODES = list(DriveMode)
 
 
 @dataclasses.dataclass(frozen=True)
 class StepRecord:
-    """The byte layout of the StepOutputs of one plant: its array fields (name, numpy dtype,
-    shape) in order, then its scalar fields (name, struct code: d float, q int, m drive mode)."""
+    """The byte layout of the StepOutputs of one plant (planar, or spatial: SpatialStepOutput): its
+    array fields (name, numpy dtype, shape) in order, then its scalar fields (name, struct code:
+    d float, q int, m drive mode)."""
 
     arrays: tuple[tuple[str, str, tuple[int, ...]], ...]
     scalars: tuple[tuple[str, str], ...]
+    spatial: bool = False
 
     @classmethod
     def like(cls, out: StepOutput) -> "StepRecord":
         """The layout of outputs shaped like out (the plant's first output)."""
         arrays, scalars = [], []
-        for field in dataclasses.fields(StepOutput):
+        for field in dataclasses.fields(out):
             value = getattr(out, field.name)
             if isinstance(value, np.ndarray):
                 arrays.append((field.name, value.dtype.str, tuple(value.shape)))
             else:
                 scalars.append((field.name, "m" if isinstance(value, DriveMode) else "q" if isinstance(value, int) else "d"))
-        return cls(tuple(arrays), tuple(scalars))
+        return cls(tuple(arrays), tuple(scalars), isinstance(out, SpatialStepOutput))
 
     @classmethod
     def from_json(cls, data: dict) -> "StepRecord":
         return cls(tuple((name, dtype, tuple(shape)) for name, dtype, shape in data["arrays"]),
-                   tuple((name, code) for name, code in data["scalars"]))
+                   tuple((name, code) for name, code in data["scalars"]), data["spatial"])
 
     def to_json(self) -> dict:
-        return {"arrays": [list(a) for a in self.arrays], "scalars": [list(s) for s in self.scalars]}
+        return {"arrays": [list(a) for a in self.arrays], "scalars": [list(s) for s in self.scalars],
+                "spatial": self.spatial}
 
     @functools.cached_property
     def _scalar_struct(self) -> struct.Struct:
@@ -64,4 +68,4 @@ class StepRecord:
             offset += array.nbytes
         for (name, code), value in zip(self.scalars, self._scalar_struct.unpack_from(data, offset)):
             values[name] = _MODES[value] if code == "m" else value
-        return StepOutput(**values)
+        return (SpatialStepOutput if self.spatial else StepOutput)(**values)

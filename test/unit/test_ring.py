@@ -96,17 +96,20 @@ def test_a_file_the_writer_cannot_open_is_refused_naming_it(tmp_path):
         RecordingProcess(tmp_path / "file" / "x.mcap", {}, [], 1000)
 
 
-def test_a_step_record_gives_back_the_step_output_that_serializes_to_the_same_bytes():
+@pytest.mark.parametrize("config", ["fine_bezier_mu05", "spatial_arc_rotation_mu05"])
+def test_a_step_record_gives_back_the_step_output_that_serializes_to_the_same_bytes(config):
     from flex_instrument_sim.core.config import load_scenario
     from flex_instrument_sim.interface.step_record import StepRecord
     from flex_instrument_sim.interface.table import Direction, OutputEncoder, ports
 
-    scenario = load_scenario("fine_bezier_mu05")
+    scenario = load_scenario(config)
     out = scenario.build_model().output()
     record = StepRecord.like(out)
     back = StepRecord.from_json(record.to_json()).unpack(record.pack(out))
-    encoder = OutputEncoder(scenario.instrument.n_nodes)
-    assert [encoder.encode(p, back) for p in ports(Direction.OUTPUT)] == [encoder.encode(p, out) for p in ports(Direction.OUTPUT)]
+    assert type(back) is type(out)
+    encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
+    outputs = ports(Direction.OUTPUT, spatial=scenario.spatial)
+    assert [encoder.encode(p, back) for p in outputs] == [encoder.encode(p, out) for p in outputs]
     assert (back.drive_mode, back.newton_iterations, back.time_s) == (out.drive_mode, out.newton_iterations, out.time_s)
 
 
