@@ -16,8 +16,9 @@ def _accepted(message: DiagnosticArray) -> int:
 
 @pytest.mark.parametrize("arguments", [("--rate-hz", "1000", "sine"), ("sine", "--rate-hz", "1000")])
 def test_drive_rate_hz_is_taken_before_or_after_the_profile(arguments):
-    """A 0.2 s sine at 1000 commands per simulated second: up to 200 commands reach the plant, far
-    more than the 20 of the default 100 Hz (a Python driver at 1 kHz misses some clock ticks)."""
+    """A 0.2 s sine at 1000 commands per simulated second: up to 200 commands reach the plant, more
+    than twice the 20 of the default 100 Hz (a Python driver at 1 kHz misses clock ticks: 53 of 200
+    arrived on a machine at load 3.5)."""
     with plant_session({"time_mode": "realtime", "publish_rate": 1000.0}) as session:
         diagnostics = session.client.subscribe("diagnostics", DiagnosticArray)
         driver = subprocess.run(cli_command("drive", *arguments, "--frequency-hz", "5", "--cycles", "1"),
@@ -25,4 +26,4 @@ def test_drive_rate_hz_is_taken_before_or_after_the_profile(arguments):
         assert driver.returncode == 0, driver.stderr
         seen = len(diagnostics)
         last = diagnostics.wait_for(after=seen, timeout_s=5.0)
-        assert 100 < _accepted(last) <= 201
+        assert 2 * 20 < _accepted(last) <= 201
