@@ -8,8 +8,8 @@ Generalised deformations (m):
 
 `element_deformation` gives e, D = de/dq_e (3x6) and the Hessians d2e_i/dq_e2 (3x6x6) so that the
 geometric stiffness in the Newton Jacobian is exact. The assembly calls its two parts itself:
-`element_first_order` (e, D: all the residual needs) and `element_hessian` (H, only when a Jacobian
-is wanted), with the sines and cosines of the node angles taken once per node.
+`element_first_order` (e, D: all the residual needs) and `element_hessian` (the Hessians in compact
+form, only when a Jacobian is wanted), with the sines and cosines of the node angles taken once per node.
 """
 
 from __future__ import annotations
@@ -38,19 +38,10 @@ DOFS_PER_NODE = len(NodeDof)
 ELEMENT_DOFS = 2 * DOFS_PER_NODE
 #: Generalised deformations of one element: e1 (elongation), e2, e3 (bending).
 N_DEFORMATIONS = 3
-#: Where the end angles phi_p and phi_q sit in q_e. e2 = n_y(phi_p) . l is linear in l and in
-#: (sin, cos) of phi_p alone, so its Hessian H[1] is zero outside the row and column of PHI_P; e3
-#: likewise with PHI_Q (see `bend_hessian_entry`).
+#: Where the end angles phi_p and phi_q sit in q_e (the rows of the bending Hessians, see
+#: `element_hessian`).
 PHI_P = NodeDof.PHI
 PHI_Q = DOFS_PER_NODE + NodeDof.PHI
-
-
-@kernel
-def bend_hessian_entry(i, j, phi):
-    """Whether (i, j) can be non-zero in the Hessian of the bending deformation of the end whose
-    angle is q_e[phi] (H[1] for PHI_P, H[2] for PHI_Q): its row or column. Adding the other
-    entries (exact zeros) would change nothing; the kernels skip them."""
-    return i == phi or j == phi
 
 
 @kernel
@@ -59,7 +50,11 @@ def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
     sp, cp = math.sin(php), math.cos(php)
     sq, cq = math.sin(phq), math.cos(phq)
     element_first_order(xq - xp, yq - yp, sp, cp, sq, cq, l0, e, D)
-    element_hessian(xq - xp, yq - yp, sp, cp, sq, cq, l0, e, D, H)
+    H[:, :, :] = 0.0
+    element_hessian(xq - xp, yq - yp, sp, cp, sq, cq, l0, e, D, H[0], H[1, PHI_P], H[2, PHI_Q])
+    for k in range(ELEMENT_DOFS):
+        H[1, k, PHI_P] = H[1, PHI_P, k]
+        H[2, k, PHI_Q] = H[2, PHI_Q, k]
 
 
 @kernel
@@ -88,34 +83,31 @@ def element_first_order(lx, ly, sp, cp, sq, cq, l0, e, D):
 
 
 @kernel
-def element_hessian(lx, ly, sp, cp, sq, cq, l0, e, D, H):
-    """Fill H (3, 6, 6) of one element, given e and D from element_first_order (same arguments)."""
+def element_hessian(lx, ly, sp, cp, sq, cq, l0, e, D, H0, bend_p, bend_q):
+    """The Hessians of one element, given e and D from element_first_order (same arguments):
+    H0 (6, 6) = d2e1/dq_e2 and the rows bend_p = d2e2/dq_e dphi_p and bend_q = d2e3/dq_e dphi_q
+    (6,). e2 = n_y(phi_p) . l is linear in l and in (sin, cos) of phi_p alone, so d2e2/dq_e2 is
+    zero outside the row and column PHI_P, where it is bend_p (symmetric); e3 likewise with PHI_Q."""
     length = math.sqrt(lx * lx + ly * ly)
     e2, e3 = e[1], e[2]
     ux, uy = lx / length, ly / length
     c30 = 1.0 / (30.0 * l0)
     g2 = (4.0 * e2 + e3) * c30
     g3 = (e2 + 4.0 * e3) * c30
-    H[:, :, :] = 0.0
-    # e2 depends on phi_p and l; e3 on phi_q and l.
-    H[1, 2, 2] = -e2
-    H[1, 2, 0] = H[1, 0, 2] = -cp
-    H[1, 2, 1] = H[1, 1, 2] = -sp
-    H[1, 2, 3] = H[1, 3, 2] = cp
-    H[1, 2, 4] = H[1, 4, 2] = sp
-    H[2, 5, 5] = -e3
-    H[2, 5, 0] = H[2, 0, 5] = cq
-    H[2, 5, 1] = H[2, 1, 5] = sq
-    H[2, 5, 3] = H[2, 3, 5] = -cq
-    H[2, 5, 4] = H[2, 4, 5] = -sq
-    for i in range(6):
-        for j in range(6):
-            h = c30 * (4.0 * D[1, i] * D[1, j] + D[1, i] * D[2, j] + D[2, i] * D[1, j] + 4.0 * D[2, i] * D[2, j])
-            if bend_hessian_entry(i, j, PHI_P):
-                h += g2 * H[1, i, j]
-            if bend_hessian_entry(i, j, PHI_Q):
-                h += g3 * H[2, i, j]
-            H[0, i, j] = h
+    bend_p[0], bend_p[1], bend_p[2], bend_p[3], bend_p[4], bend_p[5] = -cp, -sp, -e2, cp, sp, 0.0
+    bend_q[0], bend_q[1], bend_q[2], bend_q[3], bend_q[4], bend_q[5] = cq, sq, 0.0, -cq, -sq, -e3
+    for i in range(ELEMENT_DOFS):
+        d1i, d2i = D[1, i], D[2, i]
+        for j in range(ELEMENT_DOFS):
+            H0[i, j] = c30 * (4.0 * d1i * D[1, j] + d1i * D[2, j] + d2i * D[1, j] + 4.0 * d2i * D[2, j])
+    # e1's second-order term through e2 and e3: g2 d2e2/dq2 + g3 d2e3/dq2, on their rows and columns.
+    for k in range(ELEMENT_DOFS):
+        H0[PHI_P, k] += g2 * bend_p[k]
+        H0[PHI_Q, k] += g3 * bend_q[k]
+        if k != PHI_P:
+            H0[k, PHI_P] += g2 * bend_p[k]
+        if k != PHI_Q:
+            H0[k, PHI_Q] += g3 * bend_q[k]
     # Hessian of |l|: (I - u u^T)/|l| on the translations, with the signs of l = x_q - x_p.
     hxx = (1.0 - ux * ux) / length
     hxy = -ux * uy / length
@@ -123,10 +115,10 @@ def element_hessian(lx, ly, sp, cp, sq, cq, l0, e, D, H):
     for a, sa in ((0, -1.0), (3, 1.0)):
         for b, sb in ((0, -1.0), (3, 1.0)):
             s = sa * sb
-            H[0, a, b] += s * hxx
-            H[0, a, b + 1] += s * hxy
-            H[0, a + 1, b] += s * hxy
-            H[0, a + 1, b + 1] += s * hyy
+            H0[a, b] += s * hxx
+            H0[a, b + 1] += s * hxy
+            H0[a + 1, b] += s * hxy
+            H0[a + 1, b + 1] += s * hyy
 
 
 @dataclass(frozen=True)

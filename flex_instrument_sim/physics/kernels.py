@@ -20,8 +20,7 @@ import numpy as np
 from .jit import kernel
 
 from .beam import (
-    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, PHI_P, PHI_Q, NodeDof, bend_hessian_entry, element_first_order,
-    element_hessian,
+    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, PHI_P, PHI_Q, NodeDof, element_first_order, element_hessian,
 )
 from .contact import ContactRegion, friction_ratio, normal_force
 from .layout import Indices, pack_blocks
@@ -158,20 +157,24 @@ BAND_WIDTH = 2 * KL + KU + 1
 #: Entries right of the diagonal in a row of U (pivoting lets a row reach KL + KU columns).
 U_SPAN = KL + KU
 
-#: Shapes of the blocks of the flat scratch array: e, D = de/dq_e and H = d2e/dq_e2 of one element,
-#: the rows of S D (stress per unit of dq_e) and H v (the rates' dependence on q_e) of its Jacobian,
-#: and the Bezier quintic; and of the nodal contact Jacobian (one per node, in node_jac).
+#: Shapes of the blocks of the flat scratch array: e and D = de/dq_e of one element, its Hessians
+#: as element_hessian gives them (H0 = d2e1/dq_e2 and the bending rows bend_p, bend_q), the bending
+#: stresses times their Hessians G = s2 d2e2/dq_e2 + s3 d2e3/dq_e2, the rows of S D (stress per unit
+#: of dq_e) and H v (the rates' dependence on q_e) of its Jacobian, and the Bezier quintic; and of the
+#: nodal contact Jacobian (one per node, in node_jac).
 _E_SHAPE = (N_DEFORMATIONS,)
 _D_SHAPE = _SD_SHAPE = _HV_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
-_H_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)
+_H0_SHAPE = _G_SHAPE = (ELEMENT_DOFS, ELEMENT_DOFS)
+_BEND_SHAPE = (ELEMENT_DOFS,)
 _JAC_SHAPE = (DOFS_PER_NODE, N_CONTACT_WRT)
 _QUINTIC_SHAPE = (QUINTIC_COEFFS,)
 SCRATCH = pack_blocks((
-    ("e", _E_SHAPE), ("D", _D_SHAPE), ("H", _H_SHAPE), ("SD", _SD_SHAPE), ("Hv", _HV_SHAPE),
-    ("quintic", _QUINTIC_SHAPE),
+    ("e", _E_SHAPE), ("D", _D_SHAPE), ("H0", _H0_SHAPE), ("bend_p", _BEND_SHAPE), ("bend_q", _BEND_SHAPE),
+    ("G", _G_SHAPE), ("SD", _SD_SHAPE), ("Hv", _HV_SHAPE), ("quintic", _QUINTIC_SHAPE),
 ))
 # Offsets as plain module integers for the kernels; each block ends where the next begins.
-_E, _D, _H, _SD, _HV, _QUINTIC = (SCRATCH.offsets[name] for name in ("e", "D", "H", "SD", "Hv", "quintic"))
+_E, _D, _H0, _BEND_P, _BEND_Q, _G, _SD, _HV, _QUINTIC = (
+    SCRATCH.offsets[name] for name in ("e", "D", "H0", "bend_p", "bend_q", "G", "SD", "Hv", "quintic"))
 SCRATCH_SIZE = SCRATCH.size
 
 
@@ -232,12 +235,16 @@ class Workspace:
 
 @kernel
 def scratch_views(scratch):
-    """The blocks of the scratch array as arrays of their shapes (e, D, H, SD, Hv, quintic): taken
-    once per solve and handed down, since every reshape is a call into numba's helpers."""
+    """The blocks of the scratch array as arrays of their shapes (e, D, H0, bend_p, bend_q, G, SD,
+    Hv, quintic): taken once per solve and handed down, since every reshape is a call into numba's
+    helpers."""
     return (
         scratch[_E:_D],
-        scratch[_D:_H].reshape(_D_SHAPE),
-        scratch[_H:_SD].reshape(_H_SHAPE),
+        scratch[_D:_H0].reshape(_D_SHAPE),
+        scratch[_H0:_BEND_P].reshape(_H0_SHAPE),
+        scratch[_BEND_P:_BEND_Q],
+        scratch[_BEND_Q:_G],
+        scratch[_G:_SD].reshape(_G_SHAPE),
         scratch[_SD:_HV].reshape(_SD_SHAPE),
         scratch[_HV:_QUINTIC].reshape(_HV_SHAPE),
         scratch[_QUINTIC:SCRATCH_SIZE],
@@ -356,7 +363,7 @@ def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_ou
     """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and the contact outputs node_out;
     leaves in node_trig and node_jac what add_jacobian needs at the same (q, v). views: the
     scratch_views of the scratch array."""
-    ws_e, ws_D, _, _, _, quintic = views
+    ws_e, ws_D, _, _, _, _, _, _, quintic = views
     n_nodes = q.shape[0] // DOFS_PER_NODE
     residual[:] = 0.0
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
@@ -396,14 +403,14 @@ def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_ou
 def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig, node_jac):
     """band += coef_k * d(residual)/dq + coef_c * d(residual)/dv at the (q, v) of the last
     assemble_residual (whose node_out, node_trig and node_jac it reads)."""
-    ws_e, ws_D, ws_H, SD, Hv, _ = views
+    ws_e, ws_D, H0, bend_p, bend_q, G, SD, Hv, _ = views
     n_nodes = q.shape[0] // DOFS_PER_NODE
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
     for el in range(n_nodes - 1):
         base = DOFS_PER_NODE * el
         l0e = l0[el]
         lx, ly, sp, cp, sq, cq = _element_first_order(q, node_trig, el, l0e, ws_e, ws_D)
-        element_hessian(lx, ly, sp, cp, sq, cq, l0e, ws_e, ws_D, ws_H)
+        element_hessian(lx, ly, sp, cp, sq, cq, l0e, ws_e, ws_D, H0, bend_p, bend_q)
         s11 = ea / l0e
         sb = ei / (l0e * l0e * l0e)
         s0, s1, s2 = _element_stresses(v, base, ws_e, ws_D, s11, sb, damping)
@@ -411,29 +418,33 @@ def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig
             SD[0, i] = s11 * ws_D[0, i]
             SD[1, i] = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
             SD[2, i] = sb * (-2.0 * ws_D[1, i] + 4.0 * ws_D[2, i])
+        # The bending Hessians share no non-zero entry: their stress-weighted sum is one term per entry.
+        G[:, :] = 0.0
+        for k in range(ELEMENT_DOFS):
+            G[PHI_P, k] = G[k, PHI_P] = s1 * bend_p[k]
+            G[PHI_Q, k] = G[k, PHI_Q] = s2 * bend_q[k]
         if damping != 0.0:
+            vp, vq = v[base + PHI_P], v[base + PHI_Q]
             for j in range(ELEMENT_DOFS):
-                h0 = h1 = h2 = 0.0
+                h0 = 0.0
                 for k in range(ELEMENT_DOFS):
-                    h0 += ws_H[0, j, k] * v[base + k]
-                    if bend_hessian_entry(j, k, PHI_P):
-                        h1 += ws_H[1, j, k] * v[base + k]
-                    if bend_hessian_entry(j, k, PHI_Q):
-                        h2 += ws_H[2, j, k] * v[base + k]
-                Hv[0, j], Hv[1, j], Hv[2, j] = h0, h1, h2
+                    h0 += H0[j, k] * v[base + k]
+                Hv[0, j], Hv[1, j], Hv[2, j] = h0, bend_p[j] * vp, bend_q[j] * vq
+            h1 = h2 = 0.0
+            for k in range(ELEMENT_DOFS):
+                h1 += bend_p[k] * v[base + k]
+                h2 += bend_q[k] * v[base + k]
+            Hv[1, PHI_P], Hv[2, PHI_Q] = h1, h2
         # Stiffness: material D^T S D, geometric sum s_i H_i, and the damping term's dependence on
         # q through de/dt = D(q) v: D^T S damping [H_k v]_k. Damping: damping D^T S D.
         for i in range(ELEMENT_DOFS):
+            row = band[base + i]
             for j in range(ELEMENT_DOFS):
                 dsd = SD[0, i] * ws_D[0, j] + SD[1, i] * ws_D[1, j] + SD[2, i] * ws_D[2, j]
-                ke = dsd + s0 * ws_H[0, i, j]
-                if bend_hessian_entry(i, j, PHI_P):
-                    ke += s1 * ws_H[1, i, j]
-                if bend_hessian_entry(i, j, PHI_Q):
-                    ke += s2 * ws_H[2, i, j]
+                ke = dsd + s0 * H0[i, j] + G[i, j]
                 if damping != 0.0:
                     ke += damping * (SD[0, i] * Hv[0, j] + SD[1, i] * Hv[1, j] + SD[2, i] * Hv[2, j])
-                _band_add(band, base + i, base + j, coef_k * ke + coef_c * (damping * dsd))
+                row[j - i + KL] += coef_k * ke + coef_c * (damping * dsd)
 
     for node in range(n_nodes):
         if node_out[node, NodeOut.FN] != 0.0:
@@ -454,7 +465,7 @@ def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig
 @kernel
 def element_deformations(q, l0, scratch, node_trig, out):
     """out[el] = (e1, e2, e3) (m) of every element at coordinates q."""
-    e, D, _, _, _, _ = scratch_views(scratch)
+    e, D, _, _, _, _, _, _, _ = scratch_views(scratch)
     _node_trig(q, node_trig)
     for el in range(l0.shape[0]):
         _element_first_order(q, node_trig, el, l0[el], e, D)
