@@ -11,8 +11,14 @@ third of the time at 10 elements. The kernels only read and write arrays that th
 so nothing needs counting; the price is that a kernel cannot allocate (np.empty, a temporary
 for an array copy: numba then refuses to compile with "NRT required but not enabled"), so all
 scratch space comes from the caller.
+
+
+inline_kernel: the same, inlined into its callers by numba itself (inline="always"), for the small
+helpers of a loop whose constants must reach them: LLVM's own inlining comes too late there to fold
+the constant offsets of a literal_unroll (and the negative-index checks on them) into the caller.
 """
 
 from numba import njit
 
 kernel = njit(cache=True, error_model="numpy", _nrt=False)
+inline_kernel = njit(cache=True, error_model="numpy", _nrt=False, inline="always")

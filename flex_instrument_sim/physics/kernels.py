@@ -17,7 +17,9 @@ import math
 from enum import auto
 
 import numpy as np
-from .jit import kernel
+from numba import literal_unroll
+
+from .jit import inline_kernel, kernel
 
 from .beam import (
     DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, PHI_P, PHI_Q, NodeDof, element_first_order, element_hessian,
@@ -156,6 +158,8 @@ KL = KU = ELEMENT_DOFS - 1
 BAND_WIDTH = 2 * KL + KU + 1
 #: Entries right of the diagonal in a row of U (pivoting lets a row reach KL + KU columns).
 U_SPAN = KL + KU
+#: The offsets 1 .. KL of the rows below a pivot, as a tuple for literal_unroll.
+_BELOW = tuple(range(1, KL + 1))
 
 #: Shapes of the blocks of the flat scratch array: e and D = de/dq_e of one element, its Hessians
 #: as element_hessian gives them (H0 = d2e1/dq_e2 and the bending rows bend_p, bend_q), the bending
@@ -473,7 +477,7 @@ def element_deformations(q, l0, scratch, node_trig, out):
             out[el, i] = e[i]
 
 
-@kernel
+@inline_kernel
 def _pivot_row(band, k, rows):
     """The row among k .. k + rows with the largest |A[i, k]| (the first of equals), and that value."""
     pivot = k
@@ -485,7 +489,7 @@ def _pivot_row(band, k, rows):
     return pivot, big
 
 
-@kernel
+@inline_kernel
 def _swap_rows(band, rhs, k, pivot, cols):
     """Swap rows k and pivot (> k) of A from column k to k + cols, and of rhs."""
     row_k, row_p = band[k], band[pivot]
@@ -499,7 +503,7 @@ def _swap_rows(band, rhs, k, pivot, cols):
     rhs[pivot] = tmp
 
 
-@kernel
+@inline_kernel
 def _eliminate_below(band, rhs, k, rows, cols):
     """Subtract multiples of row k (columns k + 1 .. k + cols) from the rows k + 1 .. k + rows."""
     row_k = band[k]
@@ -513,6 +517,21 @@ def _eliminate_below(band, rhs, k, rows, cols):
             rhs[k + d] -= factor * rhs[k]
 
 
+@inline_kernel
+def _eliminate_band(band, rhs, k):
+    """_eliminate_below away from the last rows (KL rows, U_SPAN columns), with the row offsets
+    unrolled into constants and no test of the factor: a zero factor subtracts zeros, which
+    changes no value (and a branch per row costs more than the row)."""
+    row_k = band[k]
+    diag = row_k[KL]
+    for d in literal_unroll(_BELOW):
+        row = band[k + d]
+        factor = row[KL - d] / diag
+        for c in range(1, U_SPAN + 1):
+            row[KL - d + c] -= factor * row_k[KL + c]
+        rhs[k + d] -= factor * rhs[k]
+
+
 @kernel
 def band_solve(band, rhs, x):
     """Solve A x = rhs in place (band and rhs are destroyed) by Gaussian elimination with partial
@@ -523,20 +542,17 @@ def band_solve(band, rhs, x):
     take the same steps with the counts cut at the matrix edge."""
     n = rhs.shape[0]
     for k in range(n):
-        if k + U_SPAN < n:
-            pivot, big = _pivot_row(band, k, KL)
-            if big == 0.0 or not np.isfinite(big):
-                return False
-            if pivot != k:
-                _swap_rows(band, rhs, k, pivot, U_SPAN)
-            _eliminate_below(band, rhs, k, KL, U_SPAN)
+        interior = k + U_SPAN < n
+        rows = KL if interior else min(n - 1 - k, KL)
+        cols = U_SPAN if interior else n - 1 - k
+        pivot, big = _pivot_row(band, k, rows)
+        if big == 0.0 or not np.isfinite(big):
+            return False
+        if pivot != k:
+            _swap_rows(band, rhs, k, pivot, cols)
+        if interior:
+            _eliminate_band(band, rhs, k)
         else:
-            rows, cols = min(n - 1 - k, KL), n - 1 - k
-            pivot, big = _pivot_row(band, k, rows)
-            if big == 0.0 or not np.isfinite(big):
-                return False
-            if pivot != k:
-                _swap_rows(band, rhs, k, pivot, cols)
             _eliminate_below(band, rhs, k, rows, cols)
     for i in range(n - 1, -1, -1):
         row = band[i]
