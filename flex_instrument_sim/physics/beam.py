@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from enum import auto
 
 import numpy as np
-from .jit import kernel
+from .jit import inline_kernel, kernel
 
 from .layout import Indices
 from .materials import WireSection
@@ -57,7 +57,7 @@ def element_deformation(xp, yp, php, xq, yq, phq, l0, e, D, H):
         H[2, k, PHI_Q] = H[2, PHI_Q, k]
 
 
-@kernel
+@inline_kernel
 def element_first_order(lx, ly, sp, cp, sq, cq, l0, e, D):
     """Fill e (3,) and D (3, 6) of one element from l = x_q - x_p = (lx, ly) and the sines and
     cosines of its end angles (the assembly takes them once per node)."""
@@ -82,7 +82,7 @@ def element_first_order(lx, ly, sp, cp, sq, cq, l0, e, D):
     D[0, 4] += uy
 
 
-@kernel
+@inline_kernel
 def element_hessian(lx, ly, sp, cp, sq, cq, l0, e, D, H0, bend_p, bend_q):
     """The Hessians of one element, given e and D from element_first_order (same arguments):
     H0 (6, 6) = d2e1/dq_e2 and the rows bend_p = d2e2/dq_e dphi_p and bend_q = d2e3/dq_e dphi_q

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 import math
 
-from .jit import kernel
+from .jit import inline_kernel, kernel
 
 
 class FrictionModel(IntEnum):
@@ -53,7 +53,7 @@ class FrictionLaw:
     regularisation_s_m: float
 
 
-@kernel
+@inline_kernel
 def normal_force(offset_m, normal_speed_m_s, a, b, k, c_w):
     """Eq. 12: (F_n, dF_n/dx_n, dF_n/dv_n) for radial offset x_n and its rate v_n."""
     if offset_m < a:
@@ -68,7 +68,7 @@ def normal_force(offset_m, normal_speed_m_s, a, b, k, c_w):
     return -k * width * (xi - 0.5) - c_w * normal_speed_m_s, -k, -c_w
 
 
-@kernel
+@inline_kernel
 def friction_ratio(sliding_speed_m_s, model, mu_c, mu_s, v_s, c_v):
     """g(v_t) with F_t = g(v_t) F_n (F_n <= 0), i.e. g = mu(|v_t|) tanh(c_v v_t); returns (g, dg/dv_t)."""
     t = math.tanh(c_v * sliding_speed_m_s)

@@ -255,7 +255,7 @@ def scratch_views(scratch):
     )
 
 
-@kernel
+@inline_kernel
 def _element_first_order(q, node_trig, el, l0, e, D):
     """element_first_order of element el (nodes el and el + 1); returns l = (lx, ly) and the sines
     and cosines of its end angles for element_hessian."""
@@ -267,7 +267,7 @@ def _element_first_order(q, node_trig, el, l0, e, D):
     return lx, ly, sp, cp, sq, cq
 
 
-@kernel
+@inline_kernel
 def _node_trig(q, node_trig):
     for node in range(node_trig.shape[0]):
         phi = q[DOFS_PER_NODE * node + NodeDof.PHI]
@@ -275,7 +275,7 @@ def _node_trig(q, node_trig):
         node_trig[node, NodeTrig.COS] = math.cos(phi)
 
 
-@kernel
+@inline_kernel
 def _element_stresses(v, base, e, D, s11, sb, damping):
     """Stresses s = S (e + damping * de/dt) of the element whose dofs start at v[base]."""
     r0 = r1 = r2 = 0.0
@@ -289,12 +289,12 @@ def _element_stresses(v, base, e, D, s11, sb, damping):
     return s11 * t0, sb * (4.0 * t1 - 2.0 * t2), sb * (-2.0 * t1 + 4.0 * t2)
 
 
-@kernel
+@inline_kernel
 def _band_add(band, i, j, value):
     band[i, j - i + KL] += value
 
 
-@kernel
+@inline_kernel
 def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     """Wall force on one node: fills the row out (NodeOut: fx, fy, mz, F_n, F_t, region) and
     jac (NodeDof x ContactWrt): d(fx, fy, mz)/d(px, py, vx, vy)."""

@@ -16,7 +16,7 @@ from enum import auto
 from typing import Sequence, Union
 
 import numpy as np
-from .jit import kernel
+from .jit import inline_kernel, kernel
 from .layout import Indices
 
 
@@ -389,7 +389,7 @@ def _segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.nda
     return np.array([x, y]), np.array([tx, ty])
 
 
-@kernel
+@inline_kernel
 def _bezier_frame(par, u):
     """Point, unit tangent and signed curvature of a packed Bezier segment at u."""
     p1x, p1y, p2x, p2y = par[BezierPar.P1X], par[BezierPar.P1Y], par[BezierPar.P2X], par[BezierPar.P2Y]
@@ -405,7 +405,7 @@ def _bezier_frame(par, u):
     return x, y, dx / speed, dy / speed, (dx * ddy - dy * ddx) / (speed * speed * speed)
 
 
-@kernel
+@inline_kernel
 def _arc_frame(par, u):
     """Point (m) and unit tangent (direction of travel) at parameter u of a packed arc."""
     mx, my = par[ArcPar.CX], par[ArcPar.CY]
@@ -415,12 +415,12 @@ def _arc_frame(par, u):
     return mx + radius * math.cos(theta), my + radius * math.sin(theta), -turn * math.sin(theta), turn * math.cos(theta)
 
 
-@kernel
+@inline_kernel
 def _quintic(c, u):
     return c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
 
 
-@kernel
+@inline_kernel
 def _quintic_slope(c, u):
     return c[1] + u * (2.0 * c[2] + u * (3.0 * c[3] + u * (4.0 * c[4] + u * 5.0 * c[5])))
 
@@ -485,7 +485,7 @@ def _bezier_closest_parameter(par, px, py, c):
     return best_u
 
 
-@kernel
+@inline_kernel
 def _cannot_be_closer(kind, par, px, py, best_d2):
     """True if no point the kernel can find on this arc or Bezier segment is nearer to (px, py)
     than sqrt(best_d2), so that it cannot replace the closest point so far and its (costly)
@@ -506,7 +506,7 @@ def _cannot_be_closer(kind, par, px, py, best_d2):
     return gap > 0.0 and gap * gap >= best_d2
 
 
-@kernel
+@inline_kernel
 def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     """(inside, cx, cy, tx, ty, curvature, segment, u) of the closest centre-line point to
     (px, py): segment index and parameter u in [0, 1] locate it (u < 0 or > 1 on the straight
