@@ -18,7 +18,18 @@ helpers of a loop whose constants must reach them: LLVM's own inlining comes too
 the constant offsets of a literal_unroll (and the negative-index checks on them) into the caller.
 """
 
-from numba import njit
+from typing import Callable, Sequence
+
+from numba import njit, typeof
+from numba.core.dispatcher import Dispatcher
 
 kernel = njit(cache=True, error_model="numpy", _nrt=False)
 inline_kernel = njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+
+
+def compiled_entry(dispatcher: Dispatcher, args: Sequence[object]) -> Callable:
+    """The compiled function of a kernel for the numba types of args, called without numba's
+    dispatch, which looks up the type of every argument on every call (about 1 us for the 16
+    arguments of a step). Call it only with arguments of exactly those types (a model's own
+    arrays, Python ints and floats where args had them)."""
+    return dispatcher.compile(tuple(typeof(arg) for arg in args))

@@ -16,6 +16,7 @@ from typing import Optional
 import numpy as np
 
 from . import kernels as K
+from .jit import compiled_entry
 from .beam import DOFS_PER_NODE, Instrument, NodeDof
 from .contact import ContactLaw, FrictionLaw
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
@@ -179,9 +180,24 @@ class InstrumentInTube:
         # write into self._prm, never replace it).
         self._step_arrays = (ws.dofs, fixed_by_code, self._prm, self._l0, self._seg_type, self._seg_par, self._step,
                              ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
+        self._bind_drive_step()
         self.reset()
 
     # -- set-up ------------------------------------------------------------------------------
+
+    def _bind_drive_step(self) -> None:
+        """kernels.drive_step compiled for the types of this model's arguments (see compiled_entry)."""
+        drive_code, drive_value, h, max_iterations = 0, 0.0, 0.0, 0
+        self._drive_step = compiled_entry(K.drive_step, (*self._step_arrays, drive_code, drive_value, h, max_iterations))
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["_drive_step"]  # a compiled function does not pickle: bound again on unpickling
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_drive_step()
 
     def _pack_parameters(self) -> np.ndarray:
         prm, P = np.zeros(K.N_PARAMS), K.Param
@@ -326,8 +342,8 @@ class InstrumentInTube:
             raise ValueError(f"dt_s must be > 0, got {h}")
         mode = setpoint.mode
         # The common case, one compiled call: the drive's target, one solve, the new state.
-        iterations = K.drive_step(*self._step_arrays, _DRIVE_CODES[mode], float(setpoint.value), float(h),
-                                  self.solver.max_iterations)
+        iterations = self._drive_step(*self._step_arrays, _DRIVE_CODES[mode], float(setpoint.value), float(h),
+                                      int(self.solver.max_iterations))
         if iterations >= 0:
             self.time_s += h
             self._iterations, self._substeps = iterations, 1
