@@ -17,6 +17,7 @@ import numpy as np
 
 from . import kernels as K
 from .jit import compiled_entry
+from .outputs import NodeScalar, NodeVector, Total, fill_outputs
 from .beam import DOFS_PER_NODE, Instrument, NodeDof
 from .contact import ContactLaw, FrictionLaw
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
@@ -180,24 +181,29 @@ class InstrumentInTube:
         # write into self._prm, never replace it).
         self._step_arrays = (ws.dofs, fixed_by_code, self._prm, self._l0, self._seg_type, self._seg_par, self._step,
                              ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
-        self._bind_drive_step()
+        self._bind_kernels()
         self.reset()
 
     # -- set-up ------------------------------------------------------------------------------
 
-    def _bind_drive_step(self) -> None:
-        """kernels.drive_step compiled for the types of this model's arguments (see compiled_entry)."""
+    def _bind_kernels(self) -> None:
+        """drive_step and fill_outputs compiled for the types of this model's arguments (see
+        compiled_entry)."""
         drive_code, drive_value, h, max_iterations = 0, 0.0, 0.0, 0
         self._drive_step = compiled_entry(K.drive_step, (*self._step_arrays, drive_code, drive_value, h, max_iterations))
+        n, ws = self.instrument.n_nodes, self._ws
+        self._fill_outputs = compiled_entry(fill_outputs, (
+            ws.state, ws.node_out, self._l0, ws.scratch, ws.node_trig, np.zeros((len(NodeVector), n, 3)),
+            np.zeros((len(NodeScalar), n)), np.zeros((len(Total), 3))))
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        del state["_drive_step"]  # a compiled function does not pickle: bound again on unpickling
+        del state["_drive_step"], state["_fill_outputs"]  # compiled functions do not pickle: bound again
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._bind_drive_step()
+        self._bind_kernels()
 
     def _pack_parameters(self) -> np.ndarray:
         prm, P = np.zeros(K.N_PARAMS), K.Param
@@ -473,49 +479,45 @@ class InstrumentInTube:
         return float(0.5 * np.sum(self._mass * self.v**2))
 
     def output(self) -> StepOutput:
-        """The outputs at the current state (allocates: call it at the rate you record)."""
+        """The outputs at the current state (a few new arrays: call it at the rate you record)."""
         n = self.instrument.n_nodes
-        nodes, rates = self.q.reshape(-1, DOFS_PER_NODE), self.v.reshape(-1, DOFS_PER_NODE)
-        table, out = self._ws.node_out, K.NodeOut
-        block = np.zeros((5, n, 3))  # one allocation for the five per-node 3-vector arrays (x, y, z)
-        positions, velocities, omega, force, moment = block
-        positions[:, 0], positions[:, 1] = nodes[:, NodeDof.X], nodes[:, NodeDof.Y]
-        velocities[:, 0], velocities[:, 1] = rates[:, NodeDof.X], rates[:, NodeDof.Y]
-        omega[:, 2] = rates[:, NodeDof.PHI]
-        force[:, 0], force[:, 1] = table[:, out.FX], table[:, out.FY]
-        moment[:, 2] = table[:, out.MZ]
-        moment_z = positions[:, 0] * force[:, 1] - positions[:, 1] * force[:, 0] + moment[:, 2]
-        wall_moment = np.array([0.0, 0.0, float(np.sum(moment_z))])
-        drive_force = np.array([self.drive_axial_force_n, self._reaction[K.GUIDE_Y_DOF], 0.0])
-        tip_force, tip_moment = np.zeros(3), np.zeros(3)
+        vectors, scalars = np.zeros((len(NodeVector), n, 3)), np.zeros((len(NodeScalar), n))
+        totals = np.zeros((len(Total), 3))
+        ws = self._ws
+        largest_curvature = self._fill_outputs(ws.state, ws.node_out, self._l0, ws.scratch, ws.node_trig,
+                                               vectors, scalars, totals)
+        totals[Total.WALL_MOMENT, 2] = scalars[NodeScalar.WALL_MOMENT_Z].sum()
+        totals[Total.DRIVE_FORCE, 0] = self.drive_axial_force_n
+        totals[Total.DRIVE_FORCE, 1] = self._reaction[K.GUIDE_Y_DOF]
+        totals[Total.DRIVE_MOMENT, 2] = self._reaction[K.GUIDE_PHI_DOF]
         load = self.tip_load
         if isinstance(load, ConstantTipForce):
-            tip_force[:2] = -np.asarray(load.force_n)
-            tip_moment[2] = -load.moment_nm
+            totals[Total.TIP_LOAD_FORCE, :2] = -np.asarray(load.force_n)
+            totals[Total.TIP_LOAD_MOMENT, 2] = -load.moment_nm
         elif isinstance(load, TipSpring):
-            tip_force[:2] = load.stiffness_n_m * (nodes[-1, :2] - np.asarray(load.anchor_m))
-        curvature = float(np.max(np.abs(self.end_curvatures())))
+            totals[Total.TIP_LOAD_FORCE, :2] = load.stiffness_n_m * (vectors[NodeVector.POSITION, -1, :2]
+                                                                     - np.asarray(load.anchor_m))
+        positions, velocities, omega, force, moment = vectors
         return StepOutput(
             time_s=self.time_s,
             insertion_m=self.insertion_m,
             drive_mode=self.drive_mode,
             node_positions_m=positions,
-            node_angles_rad=nodes[:, NodeDof.PHI].copy(),
+            node_angles_rad=scalars[NodeScalar.ANGLE],
             node_velocities_m_s=velocities,
             node_angular_velocities_rad_s=omega,
             contact_force_n=force,
             contact_moment_nm=moment,
-            normal_force_n=table[:, out.FN].copy(),
-            tangential_force_n=table[:, out.FT].copy(),
-            contact_region=table[:, out.REGION].astype(np.int8),
-            wall_force_n=force.sum(axis=0),
-            wall_moment_nm=wall_moment,
-            drive_force_n=drive_force,
-            drive_moment_nm=np.array([0.0, 0.0, self._reaction[K.GUIDE_PHI_DOF]]),
-            tip_load_force_n=tip_force,
-            tip_load_moment_nm=tip_moment,
-            max_bending_stress_pa=self.instrument.section.bending_stress_pa(curvature),
+            normal_force_n=scalars[NodeScalar.NORMAL_FORCE],
+            tangential_force_n=scalars[NodeScalar.TANGENTIAL_FORCE],
+            contact_region=ws.node_out[:, K.NodeOut.REGION].astype(np.int8),
+            wall_force_n=totals[Total.WALL_FORCE],
+            wall_moment_nm=totals[Total.WALL_MOMENT],
+            drive_force_n=totals[Total.DRIVE_FORCE],
+            drive_moment_nm=totals[Total.DRIVE_MOMENT],
+            tip_load_force_n=totals[Total.TIP_LOAD_FORCE],
+            tip_load_moment_nm=totals[Total.TIP_LOAD_MOMENT],
+            max_bending_stress_pa=self.instrument.section.bending_stress_pa(largest_curvature),
             newton_iterations=self._iterations,
             substeps=self._substeps,
         )
-
