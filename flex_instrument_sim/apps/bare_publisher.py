@@ -20,6 +20,7 @@ from ..core.config import DEFAULT_SCENARIO, load_scenario
 from ..core.process import wait_until
 from ..interface.table import NODE_NAME, Direction, OutputEncoder, port, ports_for
 from ..ros.messages import ContactMarkers, message_class, qos_profile
+from ..ros.plant_loop import SUBSCRIBERS_PERIOD_S
 
 PUBLISH_PERIOD_S = 0.01
 MARKER_PERIOD_S = 1.0 / 30.0
@@ -38,15 +39,17 @@ def run(seconds: float) -> float:
     out = model.output()
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in publishers.values()), 60.0,
                "a subscriber on every output")
-    periods, last_markers_s = 0, -1.0
+    periods, last_markers_s, asked_s = 0, -1.0, -1e9
     started = time.monotonic()
-    while time.monotonic() - started < seconds:
+    while (now := time.monotonic()) - started < seconds:
         periods += 1
         out = type(out)(**{**vars(out), "time_s": periods * PUBLISH_PERIOD_S})
-        for output in outputs:
-            publisher = publishers[output.name]
-            if publisher.get_subscription_count() > 0:
-                publisher.publish(encoder.encode(output, out))
+        if now - asked_s >= SUBSCRIBERS_PERIOD_S:  # as the plant's loop asks
+            heard = [(output, publishers[output.name]) for output in outputs
+                     if publishers[output.name].get_subscription_count() > 0]
+            asked_s = now
+        for output, publisher in heard:
+            publisher.publish(encoder.encode(output, out))
         if out.time_s - last_markers_s >= MARKER_PERIOD_S - 1e-9:
             publishers["contact_markers"].publish(markers.filled(out))
             last_markers_s = out.time_s

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Optional, Sequence
 
 import numpy as np
@@ -55,7 +56,7 @@ class Layout:
     stamp_offset: Optional[int]
     runs: tuple[tuple[int, int], ...]
 
-    @property
+    @cached_property
     def n_values(self) -> int:
         return sum(count for _, count in self.runs)
 

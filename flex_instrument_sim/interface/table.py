@@ -120,8 +120,10 @@ class Port:
 def quaternion_z(angle_rad: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (x, y, z, w) of rotations by angle_rad about +Z."""
     half = 0.5 * np.asarray(angle_rad, dtype=float)
-    zeros = np.zeros_like(half)
-    return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
+    quaternions = np.zeros(half.shape + (4,))
+    quaternions[..., 2] = np.sin(half)
+    quaternions[..., 3] = np.cos(half)
+    return quaternions
 
 
 def _tip_pose(out: StepOutput) -> np.ndarray:

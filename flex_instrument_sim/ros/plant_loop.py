@@ -27,8 +27,13 @@ from .messages import ContactMarkers, diagnostic_array, time_of
 if TYPE_CHECKING:
     from .plant_node import PlantNode
 
-#: How often the loop serves services and parameter requests, wall s.
+#: How often the loop serves services and parameter requests, wall s; in fast mode less often,
+#: since each turn of the executor costs about a millisecond (about 8 % of a fast run at 0.02 s).
 SERVICE_PERIOD_S = 0.02
+FAST_SERVICE_PERIOD_S = 0.1
+#: How often the loop asks DDS whether each output has a subscriber, wall s (asking at every
+#: publish costs about a microsecond per output).
+SUBSCRIBERS_PERIOD_S = 0.1
 #: How often diagnostics are published, wall s.
 DIAGNOSTICS_PERIOD_S = 1.0
 #: Diagnostics warn above this share of late steps within one diagnostics period.
@@ -97,6 +102,10 @@ class PlantLoop:
         self._clock_target_s: Optional[float] = None
         self._last_markers_s = -1e9
         self._last_service_s = 0.0
+        self._service_period_s = FAST_SERVICE_PERIOD_S if self.time_mode == "fast" else SERVICE_PERIOD_S
+        self._listeners_asked_s = -1e9
+        self._heard: list = []
+        self._markers_heard = False
         self._stop = threading.Event()
         self._executor = SingleThreadedExecutor(context=node.context)
         self._executor.add_node(node)
@@ -170,9 +179,9 @@ class PlantLoop:
                 self._publish_diagnostics()
 
     def _serve(self, now_s: float) -> None:
-        """Every SERVICE_PERIOD_S of wall time, the services and parameter requests that have
+        """Every SERVICE_PERIOD_S of wall time (FAST_SERVICE_PERIOD_S in fast mode), the services and parameter requests that have
         arrived (never waiting)."""
-        if now_s - self._last_service_s >= SERVICE_PERIOD_S:
+        if now_s - self._last_service_s >= self._service_period_s:
             self._executor.spin_once(timeout_sec=0.0)
             self._last_service_s = now_s
 
@@ -249,11 +258,10 @@ class PlantLoop:
         record them all; contact/markers at most at marker_rate, or now if `markers`."""
         time_s = self.plant.time_s
         recording = self.recorder is not None
-        publishers = self.node.output_publishers
-        heard = [(p, publishers[p.name], publishers[p.name].get_subscription_count() > 0) for p in self.node.outputs]
+        heard, markers_heard = self._listeners()
         markers = markers or time_s - self._last_markers_s >= self.marker_period_s - 1e-9
-        markers_publisher = publishers[_CONTACT_MARKERS.name]
-        markers_heard = markers and markers_publisher.get_subscription_count() > 0
+        markers_publisher = self.node.output_publishers[_CONTACT_MARKERS.name]
+        markers_heard = markers and markers_heard
         if not recording and not markers_heard and not any(listened for _, _, listened in heard):
             return
         out = self.plant.output()
@@ -269,6 +277,18 @@ class PlantLoop:
                 markers_publisher.publish(message)
             self._record_message(_CONTACT_MARKERS, message, time_s)
             self._last_markers_s = time_s
+
+    def _listeners(self) -> tuple[list, bool]:
+        """(output, publisher, has a subscriber) of every output and whether contact/markers has a
+        subscriber, as DDS said at most SUBSCRIBERS_PERIOD_S of wall time ago."""
+        now = time.monotonic()
+        if now - self._listeners_asked_s >= SUBSCRIBERS_PERIOD_S:
+            publishers = self.node.output_publishers
+            self._heard = [(p, publishers[p.name], publishers[p.name].get_subscription_count() > 0)
+                           for p in self.node.outputs]
+            self._markers_heard = publishers[_CONTACT_MARKERS.name].get_subscription_count() > 0
+            self._listeners_asked_s = now
+        return self._heard, self._markers_heard
 
     def _record(self, port_: Port, data: bytes) -> None:
         if self.recorder is not None:
