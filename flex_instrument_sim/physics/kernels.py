@@ -180,6 +180,16 @@ SCRATCH = pack_blocks((
 _E, _D, _H0, _BEND_P, _BEND_Q, _G, _SD, _HV, _QUINTIC = (
     SCRATCH.offsets[name] for name in ("e", "D", "H0", "bend_p", "bend_q", "G", "SD", "Hv", "quintic"))
 SCRATCH_SIZE = SCRATCH.size
+#: After those blocks the scratch array holds one row per element of what assemble_residual
+#: computes and add_jacobian needs again at the same (q, v): e and the stresses s (first row), D
+#: (the next N_DEFORMATIONS rows).
+ELEMENT_CACHE_SHAPE = (1 + N_DEFORMATIONS, ELEMENT_DOFS)
+_CACHE_E, _CACHE_S = 0, N_DEFORMATIONS  # where e and s start in the first row
+
+
+def scratch_size(n_elements: int) -> int:
+    """Entries of the scratch array of a model of n_elements."""
+    return SCRATCH_SIZE + n_elements * ELEMENT_CACHE_SHAPE[0] * ELEMENT_CACHE_SHAPE[1]
 
 
 #: Rows of the per-dof table: the state at t_n and the trial state at t_n + h (each a block of
@@ -209,7 +219,7 @@ class Workspace:
         n_nodes = n_dofs // DOFS_PER_NODE
         self.dofs = np.zeros((N_DOF_ROWS, n_dofs))
         self.band = np.zeros((n_dofs, BAND_WIDTH))
-        self.scratch = np.zeros(SCRATCH_SIZE)
+        self.scratch = np.zeros(scratch_size(n_nodes - 1))
         self.node_out = np.zeros((n_nodes, N_NODE_OUT))
         self.node_trig = np.zeros((n_nodes, N_NODE_TRIG))
         self.node_jac = np.zeros((n_nodes, *_JAC_SHAPE))
@@ -240,8 +250,8 @@ class Workspace:
 @kernel
 def scratch_views(scratch):
     """The blocks of the scratch array as arrays of their shapes (e, D, H0, bend_p, bend_q, G, SD,
-    Hv, quintic): taken once per solve and handed down, since every reshape is a call into numba's
-    helpers."""
+    Hv, quintic, then the element cache: elements x ELEMENT_CACHE_SHAPE): taken once per solve and
+    handed down, since every reshape is a call into numba's helpers."""
     return (
         scratch[_E:_D],
         scratch[_D:_H0].reshape(_D_SHAPE),
@@ -252,17 +262,24 @@ def scratch_views(scratch):
         scratch[_SD:_HV].reshape(_SD_SHAPE),
         scratch[_HV:_QUINTIC].reshape(_HV_SHAPE),
         scratch[_QUINTIC:SCRATCH_SIZE],
+        scratch[SCRATCH_SIZE:].reshape((-1,) + ELEMENT_CACHE_SHAPE),
     )
 
 
 @inline_kernel
-def _element_first_order(q, node_trig, el, l0, e, D):
-    """element_first_order of element el (nodes el and el + 1); returns l = (lx, ly) and the sines
-    and cosines of its end angles for element_hessian."""
+def _element_geometry(q, node_trig, el):
+    """l = (lx, ly) of element el (nodes el and el + 1) and the sines and cosines of its end angles."""
     p, r = DOFS_PER_NODE * el, DOFS_PER_NODE * (el + 1)
     lx, ly = q[r + NodeDof.X] - q[p + NodeDof.X], q[r + NodeDof.Y] - q[p + NodeDof.Y]
     sp, cp = node_trig[el, NodeTrig.SIN], node_trig[el, NodeTrig.COS]
     sq, cq = node_trig[el + 1, NodeTrig.SIN], node_trig[el + 1, NodeTrig.COS]
+    return lx, ly, sp, cp, sq, cq
+
+
+@inline_kernel
+def _element_first_order(q, node_trig, el, l0, e, D):
+    """element_first_order of element el; returns its _element_geometry."""
+    lx, ly, sp, cp, sq, cq = _element_geometry(q, node_trig, el)
     element_first_order(lx, ly, sp, cp, sq, cq, l0, e, D)
     return lx, ly, sp, cp, sq, cq
 
@@ -365,9 +382,9 @@ def assemble(q, v, prm, l0, seg_type, seg_par, coef_k, coef_c, residual, band, s
 @kernel
 def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_out, node_trig, node_jac):
     """residual = f_int(q, v) - f_ext(q, v) (N, N m; no inertia) and the contact outputs node_out;
-    leaves in node_trig and node_jac what add_jacobian needs at the same (q, v). views: the
-    scratch_views of the scratch array."""
-    ws_e, ws_D, _, _, _, _, _, _, quintic = views
+    leaves in node_trig, node_jac and the element cache (the last of views, the scratch_views of the
+    scratch array) what add_jacobian needs at the same (q, v)."""
+    quintic, cache = views[-2], views[-1]
     n_nodes = q.shape[0] // DOFS_PER_NODE
     residual[:] = 0.0
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
@@ -375,10 +392,12 @@ def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_ou
     for el in range(n_nodes - 1):
         base = DOFS_PER_NODE * el
         l0e = l0[el]
-        _element_first_order(q, node_trig, el, l0e, ws_e, ws_D)
-        s0, s1, s2 = _element_stresses(v, base, ws_e, ws_D, ea / l0e, ei / (l0e * l0e * l0e), damping)
+        row, D = cache[el, 0], cache[el, 1:]
+        _element_first_order(q, node_trig, el, l0e, row, D)
+        s0, s1, s2 = _element_stresses(v, base, row, D, ea / l0e, ei / (l0e * l0e * l0e), damping)
+        row[_CACHE_S], row[_CACHE_S + 1], row[_CACHE_S + 2] = s0, s1, s2
         for i in range(ELEMENT_DOFS):
-            residual[base + i] += ws_D[0, i] * s0 + ws_D[1, i] * s1 + ws_D[2, i] * s2
+            residual[base + i] += D[0, i] * s0 + D[1, i] * s1 + D[2, i] * s2
 
     for node in range(n_nodes):
         base = DOFS_PER_NODE * node
@@ -406,18 +425,19 @@ def assemble_residual(q, v, prm, l0, seg_type, seg_par, residual, views, node_ou
 @kernel
 def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig, node_jac):
     """band += coef_k * d(residual)/dq + coef_c * d(residual)/dv at the (q, v) of the last
-    assemble_residual (whose node_out, node_trig and node_jac it reads)."""
-    ws_e, ws_D, H0, bend_p, bend_q, G, SD, Hv, _ = views
+    assemble_residual (whose node_out, node_trig, node_jac and element cache it reads)."""
+    _, _, H0, bend_p, bend_q, G, SD, Hv, _, cache = views
     n_nodes = q.shape[0] // DOFS_PER_NODE
     ea, ei, damping = prm[Param.EA], prm[Param.EI], prm[Param.DAMPING_S]
     for el in range(n_nodes - 1):
         base = DOFS_PER_NODE * el
         l0e = l0[el]
-        lx, ly, sp, cp, sq, cq = _element_first_order(q, node_trig, el, l0e, ws_e, ws_D)
-        element_hessian(lx, ly, sp, cp, sq, cq, l0e, ws_e, ws_D, H0, bend_p, bend_q)
+        row, ws_D = cache[el, 0], cache[el, 1:]
+        lx, ly, sp, cp, sq, cq = _element_geometry(q, node_trig, el)
+        element_hessian(lx, ly, sp, cp, sq, cq, l0e, row, ws_D, H0, bend_p, bend_q)
         s11 = ea / l0e
         sb = ei / (l0e * l0e * l0e)
-        s0, s1, s2 = _element_stresses(v, base, ws_e, ws_D, s11, sb, damping)
+        s0, s1, s2 = row[_CACHE_S], row[_CACHE_S + 1], row[_CACHE_S + 2]
         for i in range(ELEMENT_DOFS):
             SD[0, i] = s11 * ws_D[0, i]
             SD[1, i] = sb * (4.0 * ws_D[1, i] - 2.0 * ws_D[2, i])
@@ -469,7 +489,7 @@ def add_jacobian(q, v, prm, l0, coef_k, coef_c, band, views, node_out, node_trig
 @kernel
 def element_deformations(q, l0, scratch, node_trig, out):
     """out[el] = (e1, e2, e3) (m) of every element at coordinates q."""
-    e, D, _, _, _, _, _, _, _ = scratch_views(scratch)
+    e, D = scratch_views(scratch)[:2]
     _node_trig(q, node_trig)
     for el in range(l0.shape[0]):
         _element_first_order(q, node_trig, el, l0[el], e, D)

@@ -71,7 +71,7 @@ def fill_outputs(state, node_out, l0, scratch, node_trig, vectors, scalars, tota
         for axis in range(3):  # force.sum(axis=0): row after row
             totals[Total.WALL_FORCE, axis] += force[axis]
     # End curvatures (e2, e3) @ [[4, -2], [-2, 4]] / l0^2 (MODEL.md §2), their largest magnitude.
-    e, D, _, _, _, _, _, _, _ = scratch_views(scratch)
+    e, D = scratch_views(scratch)[:2]
     _node_trig(q, node_trig)
     largest = 0.0
     for el in range(l0.shape[0]):
