@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 import math
 
-from .jit import inline_kernel, kernel
+from .jit import inline_kernel
 
 
 class FrictionModel(IntEnum):
