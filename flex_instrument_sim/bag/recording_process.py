@@ -1,0 +1,249 @@
+"""Recording from a real-time loop: the loop copies serialized messages into a shared-memory ring
+(ring.py), and a writer process drains the ring into an McapFile (compressing the chunks, writing
+the indexes and the summary), so that the loop never waits for the file and never shares its
+interpreter with the writer.
+
+    python -m flex_instrument_sim.bag.recording_process FD CAPACITY   (started by RecordingProcess)
+
+The writer reads what to write (path, metadata, topics) as one JSON line on stdin and answers
+`ready` (or `error ...`) on stdout. It then drains the ring every POLL_S until its stdin ends:
+when the recorder closes it, or when the recording process dies (a SIGKILL too), so the file is
+finished either way and the writer never outlives its parent for longer than the last drain.
+It runs at SCHED_IDLE, so that it never preempts the loop, and at the normal policy (niceness
+WRITER_NICENESS) while it catches up with a ring filled beyond CATCH_UP_FILL. It ignores SIGINT
+and SIGTERM (a terminal's Ctrl-C reaches the whole process group: the plant closes the recording
+in order). At the end it adds a `flex_instrument_sim_recording` metadata record
+with the messages written and dropped, and answers `done`.
+
+A step's fixed-shape outputs go into the ring as one record, the StepOutput's bytes
+(interface/step_record.py) on channel OUTPUTS_CHANNEL, and the writer serializes each output from
+it: the loop then pays a few microseconds per step for recording, not the serializing of every
+output. When the ring is full the record is dropped and its messages counted (`drop_when_full`,
+for realtime), or the loop waits for room (for modes without a deadline).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import IO, Optional, Sequence, Union
+
+from ..interface.qos import Qos
+from ..interface.step_record import StepRecord
+from ..interface.table import OutputEncoder, Port, port
+from .ring import RECORD, Counter, Ring
+from .writer import McapFile, Topic
+
+#: The metadata record written when the writer finishes.
+RECORDING_METADATA_NAME = "flex_instrument_sim_recording"
+#: How often the writer drains the ring, s: short turns, so that a turn that lands on the loop's
+#: core delays it little.
+POLL_S = 0.002
+#: Records taken from the ring at once (their room is freed after each batch).
+BATCH_RECORDS = 512
+#: A writer that finds the ring fuller than this share leaves SCHED_IDLE until it has emptied it.
+CATCH_UP_FILL = 0.25
+#: The writer's niceness while it catches up (and finishes the file).
+WRITER_NICENESS = 5
+#: How long a loop waiting for room sleeps between looks, s.
+ROOM_WAIT_S = 0.0005
+#: How long close() waits for the writer to finish the file, s.
+CLOSE_TIMEOUT_S = 60.0
+#: The ring channel of a step's outputs (StepRecord bytes), serialized by the writer.
+OUTPUTS_CHANNEL = (1 << 32) - 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Outputs:
+    """What the writer serializes from a step's outputs: the plant's node count, the StepRecord
+    layout, and each output port with its channel (an index of the topics)."""
+
+    n_nodes: int
+    record: StepRecord
+    channels: tuple[tuple[Port, int], ...]
+
+    def to_json(self) -> dict:
+        return {"n_nodes": self.n_nodes, "record": self.record.to_json(),
+                "channels": [[p.name, channel] for p, channel in self.channels]}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "Outputs":
+        return cls(data["n_nodes"], StepRecord.from_json(data["record"]),
+                   tuple((port(name), channel) for name, channel in data["channels"]))
+
+
+class RecordingProcess:
+    """An MCAP file written by a writer process from a ring of ring_bytes (see module doc);
+    channel ids are the indexes of `topics`; `outputs`: how write_outputs' records are serialized.
+    ValueError if the writer cannot open the file."""
+
+    def __init__(self, path: Union[str, Path], metadata: dict[str, dict[str, str]], topics: Sequence[Topic],
+                 ring_bytes: int, drop_when_full: bool = True, outputs: Optional[Outputs] = None):
+        self.path = Path(path)
+        self.drop_when_full = drop_when_full
+        self.outputs = outputs
+        self.closed = False
+        self.ring = Ring.create(ring_bytes)
+        self.process = subprocess.Popen([sys.executable, "-m", __name__, str(self.ring.fd), str(ring_bytes)],
+                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(self.ring.fd,),
+                                        text=True)
+        spec = {"path": str(self.path), "metadata": metadata,
+                "topics": [dataclasses.asdict(topic) for topic in topics],
+                "outputs": None if outputs is None else outputs.to_json()}
+        self.process.stdin.write(json.dumps(spec) + "\n")
+        self.process.stdin.flush()
+        answer = self.process.stdout.readline().strip()
+        if answer != "ready":
+            self.process.stdin.close()
+            self.process.wait()
+            self.ring.close()
+            raise ValueError(f"cannot record to {self.path}: {answer.removeprefix('error ') or 'the writer process ended'}")
+
+    @property
+    def pid(self) -> int:
+        return self.process.pid
+
+    @property
+    def running(self) -> bool:
+        """Whether the writer process is still there to drain the ring."""
+        return self.process.poll() is None
+
+    @property
+    def messages_written(self) -> int:
+        return self._final[Counter.WRITTEN] if self.closed else self.ring.count(Counter.WRITTEN)
+
+    @property
+    def messages_dropped(self) -> int:
+        return self._final[Counter.DROPPED] if self.closed else self.ring.count(Counter.DROPPED)
+
+    def write(self, channel_id: int, time_ns: int, data: bytes, messages: int = 1) -> None:
+        """Copy one serialized message (or a record of `messages`) into the ring (time in ns). A
+        record larger than the whole ring is dropped and counted like one that finds it full."""
+        if RECORD.size + len(data) > self.ring.capacity:
+            self.ring.count_drop(messages)
+            return
+        if not self.drop_when_full:
+            while not self.ring.has_room(len(data)) and self.process.poll() is None:
+                time.sleep(ROOM_WAIT_S)
+        self.ring.put(channel_id, time_ns, data, messages)
+
+    def write_outputs(self, time_ns: int, data: bytes) -> None:
+        """A step's outputs as StepRecord bytes (the writer serializes each output port)."""
+        self.write(OUTPUTS_CHANNEL, time_ns, data, len(self.outputs.channels))
+
+    def close(self) -> None:
+        """End the writer's input; it drains the ring and finishes the file. RuntimeError if it
+        failed, or is not done within CLOSE_TIMEOUT_S (it then finishes on its own)."""
+        if self.closed:
+            return
+        self.process.stdin.close()
+        try:
+            self.process.wait(CLOSE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f"the writer of {self.path} (pid {self.pid}) was not done within "
+                               f"{CLOSE_TIMEOUT_S:g} s; it finishes the file on its own") from None
+        answer = self.process.stdout.read().strip()
+        self.process.stdout.close()
+        self._final = {counter: self.ring.count(counter) for counter in Counter}
+        self.closed = True
+        self.ring.close()
+        if self.process.returncode != 0 or answer != "done":
+            raise RuntimeError(f"writing {self.path} failed: {answer.removeprefix('error ') or 'the writer process ended'} "
+                               f"(exit code {self.process.returncode})")
+
+
+def _topic(values: dict) -> Topic:
+    return Topic(values["name"], values["type_name"], tuple(Qos(**q) for q in values["qos"]), values["type_hash"])
+
+
+class _Expander:
+    """Writes the ring's records to the file: a serialized message as it is, a step's outputs
+    as each output port's message."""
+
+    def __init__(self, file: McapFile, channel_ids: Sequence[int], outputs: Optional[Outputs]):
+        self._file, self._ids, self._outputs = file, channel_ids, outputs
+        self._encoder = None if outputs is None else OutputEncoder(outputs.n_nodes)
+
+    def write(self, channel: int, time_ns: int, data: bytes) -> int:
+        """Returns the messages written."""
+        if channel != OUTPUTS_CHANNEL:
+            self._file.add_message(self._ids[channel], time_ns, data)
+            return 1
+        out = self._outputs.record.unpack(data)
+        for output, index in self._outputs.channels:
+            self._file.add_message(self._ids[index], time_ns, self._encoder.encode(output, out))
+        return len(self._outputs.channels)
+
+
+def _catch_up(urgent: bool) -> None:
+    """SCHED_IDLE (the loop and everything else first), or, urgent, the normal policy at the
+    writer's niceness."""
+    os.sched_setscheduler(0, os.SCHED_OTHER if urgent else os.SCHED_IDLE, os.sched_param(0))
+
+
+def drain(ring: Ring, expander: _Expander, until_closed: IO) -> None:
+    """Write what the ring holds every POLL_S until until_closed is readable (its end: the
+    producer closed it or died), then what is left. Writes at SCHED_IDLE, and at the normal
+    policy while catching up: from a ring fuller than CATCH_UP_FILL until it is empty, and after
+    the end."""
+    urgent = False
+    while True:
+        ended = bool(select.select([until_closed], [], [], POLL_S)[0])
+        if ended or ring.used() > CATCH_UP_FILL * ring.capacity or (urgent and ring.used() > 0):
+            if not urgent:
+                _catch_up(urgent := True)
+        elif urgent:
+            _catch_up(urgent := False)
+        while records := ring.take(BATCH_RECORDS):
+            ring.count_written(sum(expander.write(*record) for record in records))
+        if ended:
+            return
+
+
+def _answer(line: str) -> None:
+    """One line to the recorder; nobody to tell if it is gone."""
+    try:
+        os.write(sys.stdout.fileno(), f"{line}\n".encode())
+    except BrokenPipeError:
+        pass
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    fd, capacity = (int(a) for a in (sys.argv[1:] if argv is None else argv))
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+    # The loop and its controllers come first (a SCHED_IDLE task never preempts them); the ring
+    # absorbs the writer's waits.
+    os.nice(WRITER_NICENESS)
+    _catch_up(False)
+    ring = Ring.attach(fd, capacity)
+    try:
+        spec = json.loads(sys.stdin.readline())
+        file = McapFile(spec["path"], spec["metadata"])
+        channel_ids = [file.add_topic(_topic(t)) for t in spec["topics"]]
+        outputs = None if spec["outputs"] is None else Outputs.from_json(spec["outputs"])
+    except Exception as error:  # told to the parent, which raises it
+        _answer(f"error {type(error).__name__}: {error}")
+        return 1
+    _answer("ready")
+    try:
+        drain(ring, _Expander(file, channel_ids, outputs), sys.stdin)
+        file.add_metadata(RECORDING_METADATA_NAME, {"messages_written": str(ring.count(Counter.WRITTEN)),
+                                                    "messages_dropped": str(ring.count(Counter.DROPPED))})
+        file.finish()
+    except Exception as error:
+        _answer(f"error {type(error).__name__}: {error}")
+        return 1
+    _answer("done")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
