@@ -31,8 +31,9 @@ if TYPE_CHECKING:
 #: since each turn of the executor costs about a millisecond (about 8 % of a fast run at 0.02 s).
 SERVICE_PERIOD_S = 0.02
 FAST_SERVICE_PERIOD_S = 0.1
-#: How often the loop asks DDS whether each output has a subscriber, wall s (asking at every
-#: publish costs about a microsecond per output).
+#: How often the loop asks DDS whether each output has a subscriber in fast mode, wall s (asking
+#: at every publish costs about a microsecond per output). The other modes ask at every publish: a
+#: lockstep controller that has just subscribed must get the very next outputs.
 SUBSCRIBERS_PERIOD_S = 0.1
 #: How often diagnostics are published, wall s.
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -106,6 +107,7 @@ class PlantLoop:
         self._last_service_s = 0.0
         self._service_period_s = FAST_SERVICE_PERIOD_S if self.time_mode == "fast" else SERVICE_PERIOD_S
         self._listeners_asked_s = -1e9
+        self._listeners_period_s = SUBSCRIBERS_PERIOD_S if self.time_mode == "fast" else 0.0
         self._heard: list = []
         self._markers_heard = False
         self._stop = threading.Event()
@@ -186,8 +188,8 @@ class PlantLoop:
                 self._publish_diagnostics()
 
     def _serve(self, now_s: float) -> None:
-        """Every SERVICE_PERIOD_S of wall time (FAST_SERVICE_PERIOD_S in fast mode), the services and parameter requests that have
-        arrived (never waiting)."""
+        """Every SERVICE_PERIOD_S of wall time (FAST_SERVICE_PERIOD_S in fast mode), the services
+        and parameter requests that have arrived (never waiting)."""
         if now_s - self._last_service_s >= self._service_period_s:
             self._executor.spin_once(timeout_sec=0.0)
             self._last_service_s = now_s
@@ -287,9 +289,9 @@ class PlantLoop:
 
     def _listeners(self) -> tuple[list, bool]:
         """(output, publisher, has a subscriber) of every output and whether contact/markers has a
-        subscriber, as DDS said at most SUBSCRIBERS_PERIOD_S of wall time ago."""
+        subscriber, as DDS said now (in fast mode: at most SUBSCRIBERS_PERIOD_S of wall time ago)."""
         now = time.monotonic()
-        if now - self._listeners_asked_s >= SUBSCRIBERS_PERIOD_S:
+        if now - self._listeners_asked_s >= self._listeners_period_s:
             publishers = self.node.output_publishers
             self._heard = [(p, publishers[p.name], publishers[p.name].get_subscription_count() > 0)
                            for p in self.node.outputs]
