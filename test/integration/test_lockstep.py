@@ -104,7 +104,9 @@ def test_a_controller_slower_than_the_outputs_answers_every_nth_and_the_plant_wa
 
         client.node.create_subscription(JointState, "joint_states", answer, 10)
         session.command("insertion/velocity_cmd", Float64(data=0.01))
-        joints.wait_for(lambda m: time_of(m.header.stamp) >= 0.3, timeout_s=60.0)
+        # The output after t = 0.3 s comes only once the answer to t = 0.3 s has arrived: waiting
+        # for t = 0.3 s itself raced the answering callback (29 answers seen).
+        joints.wait_for(lambda m: time_of(m.header.stamp) > 0.3 + 1e-6, timeout_s=60.0)
         assert session.node.loop.lockstep_timeouts == 0
     times = [time_of(m.header.stamp) for m in joints.messages if time_of(m.header.stamp) <= 0.3]
     assert all(abs(b - a - 0.001) < 1e-9 for a, b in zip(times, times[1:]))
