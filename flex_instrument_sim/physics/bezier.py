@@ -6,14 +6,14 @@ are bit-for-bit those of the planar code this was taken from.
 
 from __future__ import annotations
 
-from .jit import kernel
+from .jit import inline_kernel, kernel
 
 #: Coefficients of the Bezier closest-point quintic (degree 5), and its sign-change search intervals.
 QUINTIC_COEFFS = 6
 _QUINTIC_SAMPLES = 32
 
 
-@kernel
+@inline_kernel
 def cubic(p1, p2, p3, p4, u):
     """Value and first and second derivative in u of one coordinate of a cubic Bezier curve."""
     w = 1.0 - u
@@ -23,12 +23,12 @@ def cubic(p1, p2, p3, p4, u):
     return value, first, second
 
 
-@kernel
+@inline_kernel
 def _quintic(c, u):
     return c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
 
 
-@kernel
+@inline_kernel
 def _quintic_slope(c, u):
     return c[1] + u * (2.0 * c[2] + u * (3.0 * c[3] + u * (4.0 * c[4] + u * 5.0 * c[5])))
 

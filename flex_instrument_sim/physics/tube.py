@@ -17,7 +17,7 @@ from typing import Sequence
 
 import numpy as np
 from .bezier import QUINTIC_COEFFS, cubic, nearest_parameter
-from .jit import kernel
+from .jit import inline_kernel, kernel
 from .chain import CentreLine, ClosestPoint3d
 from .layout import Indices
 from .segments import Arc, Helix, Line, Segment, SegmentKind, TubeError, planar_violation, segment_name
@@ -386,7 +386,7 @@ def _segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.nda
     return np.array([x, y]), np.array([tx, ty])
 
 
-@kernel
+@inline_kernel
 def _bezier_frame(par, u):
     """Point, unit tangent and signed curvature of a packed Bezier segment at u."""
     x, dx, ddx = cubic(par[BezierPar.P1X], par[BezierPar.P2X], par[BezierPar.P3X], par[BezierPar.P4X], u)
@@ -395,7 +395,7 @@ def _bezier_frame(par, u):
     return x, y, dx / speed, dy / speed, (dx * ddy - dy * ddx) / (speed * speed * speed)
 
 
-@kernel
+@inline_kernel
 def _arc_frame(par, u):
     """Point (m) and unit tangent (direction of travel) at parameter u of a packed arc."""
     mx, my = par[ArcPar.CX], par[ArcPar.CY]
@@ -413,7 +413,7 @@ def _bezier_closest_parameter(par, px, py, c):
                              px, py, 0.0, c)
 
 
-@kernel
+@inline_kernel
 def _cannot_be_closer(kind, par, px, py, best_d2):
     """True if no point the kernel can find on this arc or Bezier segment is nearer to (px, py)
     than sqrt(best_d2), so that it cannot replace the closest point so far and its (costly)
@@ -434,7 +434,7 @@ def _cannot_be_closer(kind, par, px, py, best_d2):
     return gap > 0.0 and gap * gap >= best_d2
 
 
-@kernel
+@inline_kernel
 def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     """(inside, cx, cy, tx, ty, curvature, segment, u) of the closest centre-line point to
     (px, py): segment index and parameter u in [0, 1] locate it (u < 0 or > 1 on the straight
