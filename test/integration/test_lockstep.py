@@ -110,8 +110,7 @@ def test_a_controller_slower_than_the_outputs_answers_every_nth_and_the_plant_wa
         assert session.node.loop.lockstep_timeouts == 0
     times = [time_of(m.header.stamp) for m in joints.messages if time_of(m.header.stamp) <= 0.3]
     assert all(abs(b - a - 0.001) < 1e-9 for a, b in zip(times, times[1:]))
-    # 0.01 ... 0.29 s answered at least (the answer to 0.3 s may come after the wait ends)
-    assert [round(t * 100.0) for t in answered][:29] == list(range(1, 30))
+    assert [round(t * 100.0) for t in answered][:30] == list(range(1, 31))
     assert all(abs(t * 100.0 - round(t * 100.0)) < 1e-6 for t in answered)
 
 
