@@ -37,7 +37,7 @@ from typing import IO, Optional, Sequence, Union
 
 from ..interface.qos import Qos
 from ..interface.step_record import StepRecord
-from ..interface.table import OutputEncoder, Port, port
+from ..interface.table import OutputEncoder, Port, model_ports
 from .ring import RECORD, Counter, Ring
 from .writer import McapFile, Topic
 
@@ -75,8 +75,9 @@ class Outputs:
 
     @classmethod
     def from_json(cls, data: dict) -> "Outputs":
-        return cls(data["n_nodes"], StepRecord.from_json(data["record"]),
-                   tuple((port(name), channel) for name, channel in data["channels"]))
+        record = StepRecord.from_json(data["record"])
+        by_name = {p.name: p for p in model_ports(record.spatial)}
+        return cls(data["n_nodes"], record, tuple((by_name[name], channel) for name, channel in data["channels"]))
 
 
 class RecordingProcess:
@@ -169,7 +170,7 @@ class _Expander:
 
     def __init__(self, file: McapFile, channel_ids: Sequence[int], outputs: Optional[Outputs]):
         self._file, self._ids, self._outputs = file, channel_ids, outputs
-        self._encoder = None if outputs is None else OutputEncoder(outputs.n_nodes)
+        self._encoder = None if outputs is None else OutputEncoder(outputs.n_nodes, outputs.record.spatial)
 
     def write(self, channel: int, time_ns: int, data: bytes) -> int:
         """Returns the messages written."""
