@@ -22,6 +22,7 @@ from ..model import (
     StepFailure, StepOutput, advance_in_halves, ramp_load,
 )
 from ..centre_line import SEGMENT_PARAMS_3D
+from ..jit import compiled_entry
 from ..tube import Tube
 from . import kernels as K
 from .cantilever import SpatialTipLoad, node_frames
@@ -132,9 +133,26 @@ class SpatialInstrumentInTube:
         self._step[S.FORCE_TOL], self._step[S.MOMENT_TOL] = solver.force_tol_n, solver.moment_tol_nm
         self._arrays = (self._dofs, self._pos, self._quat, self._frames, self._prm, self._l0, self._seg_type,
                         self._seg_par, self._step, self._band, self._scratch, self._node_out, self._node_jac)
+        self._bind_kernels()
         self.reset()
 
     # -- set-up ------------------------------------------------------------------------------
+
+    def _bind_kernels(self) -> None:
+        """drive_step and solve_piece compiled for the types of this model's arguments (see
+        compiled_entry)."""
+        code, value, h, max_iterations = 0, 0.0, 0.0, 0
+        self._drive_step = compiled_entry(K.drive_step, (*self._arrays, code, value, code, value, h, max_iterations))
+        self._solve = compiled_entry(K.solve_piece, (*self._arrays, code, value, code, value, True, h, max_iterations))
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["_drive_step"], state["_solve"]  # compiled functions do not pickle: bound again
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_kernels()
 
     def _lumped_mass(self) -> np.ndarray:
         """Half of each element's mass and transverse rotary inertia at each of its nodes (kg; kg m^2)."""
@@ -279,8 +297,8 @@ class SpatialInstrumentInTube:
                      max_iterations: int) -> int:
         """One solve to the targets (insertion m, rotation rad) of the axes' DriveCodes."""
         origin = self._step[K.StepSetting.DRIVE_ORIGIN]
-        return K.solve_piece(*self._arrays, modes[0], origin + targets[0], modes[1], targets[1], dynamic, h,
-                             max_iterations)
+        return self._solve(*self._arrays, modes[0], float(origin + targets[0]), modes[1], float(targets[1]),
+                           bool(dynamic), float(h), int(max_iterations))
 
     def _drive_position(self) -> tuple[float, float]:
         return self.insertion_m, self.rotation_rad
@@ -302,8 +320,8 @@ class SpatialInstrumentInTube:
         rotation = setpoint.rotation or RotationSetpoint.velocity(0.0)
         modes = (_INSERTION_AXIS[setpoint.mode], _ROTATION_AXIS[rotation.mode])
         values = (float(setpoint.value), float(rotation.value))
-        iterations = K.drive_step(*self._arrays, modes[0], values[0], modes[1], values[1], float(h),
-                                  self.solver.max_iterations)
+        iterations = self._drive_step(*self._arrays, modes[0], values[0], modes[1], values[1], float(h),
+                                      int(self.solver.max_iterations))
         if iterations >= 0:
             self.time_s += h
             self._iterations, self._substeps = iterations, 1
