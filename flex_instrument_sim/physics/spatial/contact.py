@@ -19,7 +19,7 @@ from __future__ import annotations
 from enum import auto
 
 from ..contact import ContactRegion, friction_ratio, normal_force
-from ..jit import kernel
+from ..jit import inline_kernel, kernel
 from ..layout import Indices
 from ..centre_line import Closest3d as Foot
 
@@ -75,7 +75,7 @@ _OUTSIDE, _FREE = float(ContactRegion.OUTSIDE), float(ContactRegion.FREE)
 _TRANSITION, _FULL = float(ContactRegion.TRANSITION), float(ContactRegion.FULL)
 
 
-@kernel
+@inline_kernel
 def _cross(a, b):
     return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
 

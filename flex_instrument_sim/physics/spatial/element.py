@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from enum import auto
 
-from ..jit import kernel
+from ..jit import inline_kernel, kernel
 from ..layout import Indices
 
 
@@ -92,7 +92,7 @@ class SectionStiffness(Indices):
 N_SECTION_STIFFNESS = len(SectionStiffness)
 
 
-@kernel
+@inline_kernel
 def _chord_bending(row, sign, c, rot, chord, e, D, H, hessian):
     """Row `row` of e, D (and H if hessian) for e = sign * c . chord, c a frame vector of the node
     whose rotation dofs start at element dof `rot`."""
@@ -118,7 +118,7 @@ def _chord_bending(row, sign, c, rot, chord, e, D, H, hessian):
             H[row, rot + i, rot + j] = sign * (0.5 * (chord[i] * c[j] + chord[j] * c[i]) - (cl if i == j else 0.0))
 
 
-@kernel
+@inline_kernel
 def _add_frame_product(sign, u, v, grad, hess, hessian):
     """Add the gradient (12,) (and if hessian the Hessian (12, 12)) in the rotation dofs of
     sign * u . v, u a frame vector of node p and v one of node q; return its value."""
@@ -181,7 +181,7 @@ def element_deformation(xp, Rp, xq, Rq, l0, e, D, H, hessian=True):
     _elongation(chord, length, l0, e, D, H, hessian)
 
 
-@kernel
+@inline_kernel
 def _elongation(chord, length, l0, e, D, H, hessian):
     """The elongation's row of e, D (and H) with the second-order term of both bending pairs, whose
     rows are filled."""
@@ -219,7 +219,7 @@ def _elongation(chord, length, l0, e, D, H, hessian):
             H[n, P_POS + k, Q_POS + m] -= h
 
 
-@kernel
+@inline_kernel
 def element_stresses(e, l0, stiffness, s):
     """Fill s (6,) (N for the elongation and bending, N m for the twist) from e (6,) for an element
     of reference length l0 (m) and the packed SectionStiffness."""
@@ -242,7 +242,7 @@ def element_force(xp, Rp, xq, Rq, l0, stiffness, e, D, H, s, SD, f, K):
     stress_force_tangent(l0, stiffness, D, H, s, SD, f, K)
 
 
-@kernel
+@inline_kernel
 def section_times(D, l0, stiffness, SD):
     """SD = S D (6, 12): the stresses per unit of each dof (element_stresses on each column)."""
     ea = stiffness[SectionStiffness.EA] / l0

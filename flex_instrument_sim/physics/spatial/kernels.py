@@ -25,7 +25,7 @@ from __future__ import annotations
 from enum import auto
 
 from ..band import band_width, make_band_solver
-from ..jit import kernel
+from ..jit import inline_kernel, kernel
 from ..layout import Indices, pack_blocks
 from ..centre_line import CLOSEST_3D, closest_point_3d_kernel
 from ..tube import QUINTIC_COEFFS
@@ -33,7 +33,7 @@ from .contact import (
     N_CONTACT_ROWS, N_CONTACT_WORK, N_CONTACT_WRT, N_WALL_PARAMS, ContactOut, ContactWrt, node_contact,
 )
 from .element import (
-    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, N_SECTION_STIFFNESS, P_ROT, Q_ROT, SpatialDof,
+    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, N_SECTION_STIFFNESS, P_POS, P_ROT, Q_POS, Q_ROT, Deformation, SpatialDof,
     element_deformation, element_stresses, stress_force_tangent,
 )
 from .rotation import left_jacobian, quaternion_to_matrix, rotate_quaternion
@@ -154,6 +154,9 @@ SCRATCH_SIZE = SCRATCH.size
 _D_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
 _H_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)
 _K_SHAPE = (ELEMENT_DOFS, ELEMENT_DOFS)
+#: Each bending row (element.Deformation) with the element dof of its node's rotation.
+_BENDING_ROTATIONS = ((int(Deformation.BEND_Z_P), P_ROT), (int(Deformation.BEND_Z_Q), Q_ROT),
+                      (int(Deformation.BEND_Y_P), P_ROT), (int(Deformation.BEND_Y_Q), Q_ROT))
 _CW_SHAPE = (N_CONTACT_WORK, N_CONTACT_WRT)
 
 
@@ -169,7 +172,7 @@ def scratch_views(scratch):
     )
 
 
-@kernel
+@inline_kernel
 def _band_add(band, i, j, value):
     band[i, j - i + KL] += value
 
@@ -188,7 +191,7 @@ def place_nodes(pos, quat, increment, frames):
         quaternion_to_matrix(quat[1, node], frames[node])
 
 
-@kernel
+@inline_kernel
 def _element_strain(v, base, damping, e, D, strain):
     """strain = e + damping * de/dt of the element whose dofs start at v[base] (de/dt = D v)."""
     for r in range(N_DEFORMATIONS):
@@ -244,11 +247,55 @@ def assemble_residual(dofs, pos, frames, prm, l0, seg_type, seg_par, views, node
     residual[ROTATION_DOF] -= prm[Param.DRIVE_TORQUE]
 
 
-@kernel
+@inline_kernel
 def _rotation_columns(dofs, node, J):
     """J = J_l(Delta_rot) of the node."""
     base = DOFS_PER_NODE * node + P_ROT
     left_jacobian(dofs[Row.INCREMENT, base : base + 3], J)
+
+
+@inline_kernel
+def _hessian_rows_times(H, v, base, r, G, rows, columns):
+    """G[r, j] = sum_m H[r, j, m] v[base + m] for j in range(*rows) and m in range(*columns) (ascending)."""
+    for j in range(rows[0], rows[1]):
+        acc = 0.0
+        for m in range(columns[0], columns[1]):
+            acc += H[r, j, m] * v[base + m]
+        G[r, j] = acc
+
+
+@inline_kernel
+def _hessian_times_rates(H, v, base, G):
+    """G = H v (v from v[base]) over the entries of H that element_deformation can make non-zero:
+    a bending row couples its node's rotations with the positions and themselves, the twist row
+    the rotations alone, the elongation row everything. The products it leaves out are exact zeros,
+    and the sums keep their order, so G is what the full product gives."""
+    G[:, :] = 0.0
+    _hessian_rows_times(H, v, base, Deformation.ELONGATION, G, (0, ELEMENT_DOFS), (0, ELEMENT_DOFS))
+    for r, rot in _BENDING_ROTATIONS:
+        for j in range(3):  # the positions' rows: the node's rotation columns alone
+            for pos in (P_POS, Q_POS):
+                _hessian_rows_times(H, v, base, r, G, (pos + j, pos + j + 1), (rot, rot + 3))
+        for j in range(rot, rot + 3):  # the rotation's rows: the positions (both nodes) and the rotation
+            acc = 0.0
+            for m in range(3):
+                acc += H[r, j, P_POS + m] * v[base + P_POS + m]
+            if rot == P_ROT:
+                for m in range(3):
+                    acc += H[r, j, P_ROT + m] * v[base + P_ROT + m]
+            for m in range(3):
+                acc += H[r, j, Q_POS + m] * v[base + Q_POS + m]
+            if rot == Q_ROT:
+                for m in range(3):
+                    acc += H[r, j, Q_ROT + m] * v[base + Q_ROT + m]
+            G[r, j] = acc
+    for rot_j in (P_ROT, Q_ROT):
+        for j in range(rot_j, rot_j + 3):
+            acc = 0.0
+            for rot_m in (P_ROT, Q_ROT):
+                for m in range(rot_m, rot_m + 3):
+                    acc += H[Deformation.TWIST, j, m] * v[base + m]
+            G[Deformation.TWIST, j] = acc
 
 
 @kernel
@@ -271,12 +318,8 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
         if damping != 0.0:
             # The damping force D^T S c D v through D(q): G = d(D v)/d delta = H v + the composition
             # term 1/2 (D_rot x omega) on each node's rotations; K += c (S D)^T G.
+            _hessian_times_rates(H, v, base, G)
             for r in range(N_DEFORMATIONS):
-                for j in range(ELEMENT_DOFS):
-                    acc = 0.0
-                    for m in range(ELEMENT_DOFS):
-                        acc += H[r, j, m] * v[base + m]
-                    G[r, j] = acc
                 for rot in (P_ROT, Q_ROT):
                     d0, d1, d2 = D[r, rot], D[r, rot + 1], D[r, rot + 2]
                     w0, w1, w2 = v[base + rot], v[base + rot + 1], v[base + rot + 2]

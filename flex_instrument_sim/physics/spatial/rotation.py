@@ -13,7 +13,7 @@ from enum import auto
 
 import numpy as np
 
-from ..jit import kernel
+from ..jit import inline_kernel
 from ..layout import Indices
 
 
@@ -29,7 +29,7 @@ class Quaternion(Indices):
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
-@kernel
+@inline_kernel
 def quaternion_to_matrix(q, R):
     """Fill R (3, 3) with the rotation matrix of the unit quaternion q (4,)."""
     w, x, y, z = q[Quaternion.W], q[Quaternion.X], q[Quaternion.Y], q[Quaternion.Z]
@@ -44,7 +44,7 @@ def quaternion_to_matrix(q, R):
     R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
 
 
-@kernel
+@inline_kernel
 def rotate_quaternion(theta, q):
     """q <- exp(theta) * q in place: the orientation turned by the rotation vector theta (3,) (rad,
     tube frame), renormalised so that round-off does not accumulate."""
@@ -73,7 +73,7 @@ def rotation_vector(q: np.ndarray) -> np.ndarray:
     return 2.0 * math.atan2(sine, w) / sine * vector
 
 
-@kernel
+@inline_kernel
 def left_jacobian(phi, J):
     """Fill J (3, 3) with the left Jacobian of the rotation vector phi (3,) (rad):
     exp(phi + dphi) = exp(J dphi) exp(phi) to first order, so a change dphi of a step's rotation
