@@ -21,7 +21,9 @@ Each part starts the plant as a separate process (as users run it) in an isolate
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+import random
 import statistics
 import subprocess
 import sys
@@ -273,9 +275,8 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
     each joint_states (published at command_rate_hz), t its stamp, so the stream begins at the
     plant's time 0 as an offline run does; with publish_rate_hz above command_rate_hz the plant
     runs lockstep_outputs_per_command publish periods per command and the controller answers
-    the joint_states that end them)."""
-    import random
-
+    the joint_states that end them). target_m must pickle (the realtime controller runs in a process
+    of its own): RampTarget, ProfileTarget."""
     domain = fresh_domain_id()
     with tempfile.TemporaryDirectory() as folder:
         config = Path(folder) / "streamed.yaml"
@@ -287,9 +288,11 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
                                  "lockstep_timeout": 30.0, "lockstep_outputs_per_command": outputs_per_command},
                                 domain)
         client = RosClient(domain)
-        stop = threading.Event()
+        spawn = multiprocessing.get_context("spawn")
+        started, go, stop = spawn.Event(), spawn.Event(), spawn.Event()
         streamer = None
         try:
+            diagnostics = client.subscribe(port("diagnostics").topic, DiagnosticArray, timeout_s=60.0)
             joints = client.subscribe(port("joint_states").topic, JointState, timeout_s=60.0)
             tips = client.subscribe(port("tip_pose").topic, PoseStamped)
             command = client.publisher(port("position_cmd").topic, Float64)
@@ -302,8 +305,7 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
                     break
                 except HarnessTimeout:
                     continue
-            # realtime: the stream's time 0 is the plant's time of the latest output when it begins
-            start_s = 0.0 if lockstep else time_of(joints.wait_for(after=len(joints), timeout_s=10.0).header.stamp)
+            start_s = 0.0  # realtime: the plant's time of the first output after the stream began
             if lockstep:
                 def answer(message: JointState) -> None:
                     stamp_s = time_of(message.header.stamp)
@@ -312,29 +314,86 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
 
                 client.node.create_subscription(JointState, client.name(port("joint_states").topic), answer, 10)
             else:
-                rng = random.Random(seed)
-
-                def stream() -> None:
-                    wall_start, sent = time.monotonic(), 0
-                    while not stop.is_set():
-                        sent += 1
-                        due = wall_start + (sent + rng.uniform(-jitter, jitter)) / command_rate_hz
-                        left = due - time.monotonic()
-                        if left > 0.0:
-                            stop.wait(left)
-                        command.publish(Float64(data=target_m(time.monotonic() - wall_start)))
-
-                streamer = threading.Thread(target=stream, daemon=True)
+                # The controller in a process of its own, as users run one: beside this process's
+                # subscriptions (2 kHz of messages) a thread here stalled up to 31 ms between sends.
+                streamer = spawn.Process(target=_stream, args=(domain, port("position_cmd").topic, target_m,
+                                                               command_rate_hz, jitter, seed, started, go, stop),
+                                         daemon=True)
                 streamer.start()
+                if not started.wait(60.0):
+                    raise HarnessTimeout("the streaming controller process did not start within 60 s")
+                # The plant may match the controller's publisher well after the controller matched
+                # it (1.5 s seen): the stream goes once the plant counts commands arriving from it.
+                seen = diagnostics.wait_for(after=len(diagnostics), timeout_s=10.0)
+                accepted = int(diagnostic_values(seen)["accepted_commands"])
+                diagnostics.wait_for(lambda m: int(diagnostic_values(m)["accepted_commands"]) > accepted,
+                                     after=diagnostics.messages.index(seen) + 1, timeout_s=30.0)
+                go.set()
+                start_s = time_of(joints.wait_for(after=len(joints), timeout_s=10.0).header.stamp)
             joints.wait_for(lambda m: time_of(m.header.stamp) >= start_s + duration_s, timeout_s=60.0 + 3 * duration_s)
             tips.wait_for(lambda m: time_of(m.header.stamp) >= start_s + duration_s, timeout_s=10.0)
         finally:
             stop.set()
             if streamer is not None:
-                streamer.join()
+                streamer.join(10.0)
+                if streamer.is_alive():
+                    streamer.kill()
             client.close()
             plant.stop()
     return StreamedRun(list(joints.messages), list(tips.messages), start_s)
+
+
+def _stream(domain: int, topic: str, target_m: Callable[[float], float], command_rate_hz: float, jitter: float,
+            seed: int, started, go, stop) -> None:
+    """A controller process: position commands at command_rate_hz of wall time, each send
+    jittered by +-jitter of a period, from `started` (its publisher matched) target_m(0), from `go`
+    target_m(t), t the wall time since `go`, until `stop`."""
+    client = RosClient(domain, name="flex_plant_bench_streamer")
+    try:
+        command = client.publisher(topic, Float64)
+        rng = random.Random(seed)
+        started.set()
+        wall_start, sent = time.monotonic(), 0
+        while not stop.is_set():
+            if not go.is_set():
+                wall_start, sent = time.monotonic(), 0
+            sent += 1
+            left = wall_start + (sent + rng.uniform(-jitter, jitter)) / command_rate_hz - time.monotonic()
+            if left > 0.0:
+                stop.wait(left)
+            command.publish(Float64(data=target_m(max(time.monotonic() - wall_start, 0.0) if go.is_set() else 0.0)))
+    finally:
+        client.close()
+
+
+@dataclass(frozen=True)
+class RampTarget:
+    """start_m + speed_m_s t (m), at rest before t = 0."""
+
+    start_m: float
+    speed_m_s: float
+
+    def __call__(self, time_s: float) -> float:
+        return self.start_m + self.speed_m_s * max(time_s, 0.0)
+
+
+class ProfileTarget:
+    """The insertion a packaged scenario's profile sets at t (m); the scenario is loaded where it is
+    first called (so that it pickles as its name and overrides)."""
+
+    def __init__(self, name: str, overrides: dict):
+        self.name, self.overrides = name, overrides
+        self._drive = None
+
+    def __getstate__(self) -> dict:
+        return {"name": self.name, "overrides": self.overrides, "_drive": None}
+
+    def __call__(self, time_s: float) -> float:
+        if self._drive is None:
+            from ..core.config import load_scenario
+
+            self._drive = load_scenario(self.name, self.overrides).drive
+        return self._drive.setpoint(time_s).value
 
 
 #: The streamed ramp: 10 mm/s from 0.3 m deep in the frictionless arc (the tip 0.2 m into it),
@@ -362,7 +421,7 @@ class RampResult:
 def streamed_ramp(time_mode: str, command_rate_hz: float, seconds: float = 3.0, settle_s: float = 1.0) -> RampResult:
     """The ramp streamed (stream_positions); the drive force over `seconds` after `settle_s`."""
     run = stream_positions(RAMP_SCENARIO, time_mode, command_rate_hz,
-                           lambda t: RAMP_START_M + RAMP_SPEED_M_S * max(t, 0.0), settle_s + seconds)
+                           RampTarget(RAMP_START_M, RAMP_SPEED_M_S), settle_s + seconds)
     effort = np.array([m.effort[0] for m in run.joints
                        if settle_s <= time_of(m.header.stamp) - run.start_s <= settle_s + seconds])
     return RampResult(time_mode, command_rate_hz, float(np.mean(effort)), float(np.std(effort)))
@@ -410,7 +469,7 @@ def streamed_sine(time_mode: str) -> SineResult:
     offline_backlash_m = summarise(scenario, series)["backlash_m"]
     offline_peak_n = peak(series["drive_force_x_n"][series["time_s"] >= SINE_START_S])
     scenario_yaml = yaml.safe_dump({"extends": "fine_bezier_mu05.yaml", "name": "streamed_sine", **SINE_OVERRIDES})
-    run = stream_positions(scenario_yaml, time_mode, 100.0, lambda t: scenario.drive.setpoint(t).value,
+    run = stream_positions(scenario_yaml, time_mode, 100.0, ProfileTarget("fine_bezier_mu05", SINE_OVERRIDES),
                            scenario.duration_s, publish_rate_hz=1000.0)
     time_s = np.array([time_of(m.header.stamp) - run.start_s for m in run.joints])
     x_in = np.array([m.position[0] for m in run.joints])
