@@ -199,7 +199,11 @@ def test_a_killed_plant_s_writer_finishes_the_file_and_ends(tmp_path):
 def test_a_killed_recording_is_recovered_by_doctor(tmp_path):
     record, domain = tmp_path / "killed.mcap", isolated_domain_id()
     process = _plant_process(domain, record)
-    _wait_running(domain, 40.0)  # 40 s at 100 Hz: several full 1 MB chunks are on disk by now
+    _wait_running(domain, 40.0)
+    # Chunks reach the disk as the writer process (at idle priority) gets a core: on a loaded
+    # machine (CI) 40 s of plant time were all still in the ring and the file empty. A compressed
+    # chunk is over 64 kB; the header and schemas are a few kB.
+    wait_until(lambda: record.exists() and record.stat().st_size > 64 * 1024, 120.0, "a chunk of the recording on disk")
     os.killpg(process.pid, signal.SIGKILL)  # the plant and its writer
     process.wait(timeout=10)
     with pytest.raises(RecordingError, match="doctor"):
