@@ -55,18 +55,22 @@ def isolate_ros_traffic(domain_id: int) -> dict[str, str]:
 
 
 class MessageLog(Generic[T]):
-    """Messages received on one topic, in order, with their arrival time (monotonic s)."""
+    """Messages received on one topic, in order, with their arrival time (monotonic s) and the
+    time the publisher sent them (the middleware's source timestamp, system clock s): the sender's
+    pacing, whatever delays this process's executor adds."""
 
     def __init__(self, topic: str):
         self.topic = topic
         self.messages: list[T] = []
         self.arrivals_s: list[float] = []
+        self.sent_s: list[float] = []
         self._changed = threading.Condition()
 
-    def _add(self, message: T) -> None:
+    def _add(self, message: T, info: dict) -> None:
         with self._changed:
             self.messages.append(message)
             self.arrivals_s.append(time.monotonic())
+            self.sent_s.append(info["source_timestamp"] * 1e-9)
             self._changed.notify_all()
 
     def __len__(self) -> int:

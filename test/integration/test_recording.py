@@ -248,6 +248,8 @@ def test_record_takes_topics_of_a_running_graph_and_finishes_on_sigint(tmp_path)
 
 
 def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tuple[list, list[float]]:
+    """The messages a replay publishes and the times it sent them (s): send times measure the
+    replay's pacing, not how late this process's executor got round to each message."""
     # A domain of its own per replay: a new replay could otherwise match a previous one's
     # subscriber that discovery has not forgotten yet, and start before this one is matched.
     domain = 1 + (isolated_domain_id() + domain_offset) % 100
@@ -260,21 +262,21 @@ def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tupl
                              env=env, capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
         log.wait_for_count(open_recording(recording).counts["/joint_states"], timeout_s=10.0)
-        return log.messages, log.arrivals_s
+        return log.messages, log.sent_s
     finally:
         client.close()
 
 
 def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(plant_recording):
     recorded = [deserialize_message(p, JointState) for p in open_recording(plant_recording).payloads("/joint_states")[1]]
-    messages, arrivals = _replay_and_listen(plant_recording, 1.0, 50)
+    messages, sent = _replay_and_listen(plant_recording, 1.0, 50)
     assert [repr(m) for m in messages] == [repr(m) for m in recorded]
     stamps = np.array([time_of(m.header.stamp) for m in recorded])
     # Timing over the second half: the first messages may arrive together while discovery settles.
     half = len(recorded) // 2
-    slope = np.polyfit(stamps[half:], np.array(arrivals[half:]), 1)[0]
+    slope = np.polyfit(stamps[half:], np.array(sent[half:]), 1)[0]
     assert slope == pytest.approx(1.0, rel=0.10)                      # wall seconds per recorded second
-    gaps = np.diff(arrivals[half:])
+    gaps = np.diff(sent[half:])
     assert np.median(gaps) == pytest.approx(np.median(np.diff(stamps[half:])), rel=0.10)
     _, fast = _replay_and_listen(plant_recording, 2.0, 51)
     assert np.polyfit(stamps[half:], np.array(fast[half:]), 1)[0] == pytest.approx(0.5, rel=0.10)   # --rate 2
