@@ -40,7 +40,8 @@ setup(
     extras_require={
         "ros": ROS,
         # the tests start the node, prove the colcon build, check the layers and lint
-        "test": [*ROS, "pytest>=8,<10", "colcon-common-extensions>=0.3,<1", "import-linter>=2,<3", "ruff>=0.6,<1"],
+        "test": [*ROS, "pytest>=8,<10", "pytest-xdist>=3.5,<4", "colcon-common-extensions>=0.3,<1", "import-linter>=2,<3",
+                 "ruff>=0.6,<1"],
     },
     zip_safe=False,
     maintainer="flex_instrument_sim maintainers",

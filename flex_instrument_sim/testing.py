@@ -30,11 +30,13 @@ from .core.process import HarnessTimeout, wait_until
 from .interface.table import port
 from .ros.graph import (
     DOMAIN_ENV, LATCHED, RELIABLE, MessageLog, RosClient, SubprocessPlant, isolate_ros_traffic, isolated_domain_id,
+    offset_domain_id,
 )
 
 __all__ = [
     "DOMAIN_ENV", "LATCHED", "RELIABLE", "HarnessTimeout", "InProcessPlant", "MessageLog", "PlantSession",
-    "RosClient", "SubprocessPlant", "isolate_ros_traffic", "isolated_domain_id", "plant_session", "wait_until",
+    "RosClient", "SubprocessPlant", "isolate_ros_traffic", "isolated_domain_id", "offset_domain_id",
+    "plant_session", "wait_until",
 ]
 
 _sessions = itertools.count()

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Sets everything up from nothing and runs the whole test suite.
+# Sets everything up from nothing and runs the whole test suite, in two pytest-xdist workers (each
+# with its own share of ROS domain ids: flex_instrument_sim.ros.graph). Extra arguments go to
+# pytest (-n 0 runs it in one process).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup-env.sh
-exec .venv/bin/python -m pytest -q "$@"
+exec .venv/bin/python -m pytest -q -n 2 "$@"

@@ -12,7 +12,7 @@ from typing import Optional, Sequence, Union
 
 import yaml
 
-from ..core.config import DEFAULT_SCENARIO, Scenario, load_scenario
+from ..core.config import DEFAULT_SCENARIO, DriveLimits, Scenario, load_scenario
 from ..core.plant import Plant
 from ..interface.step_record import StepRecord
 from ..interface.table import Direction, OutputEncoder, Port, port, ports, ports_for
@@ -26,26 +26,31 @@ def _ns(time_s: float) -> int:
     return int(round(time_s * 1e9))
 
 
+def recorded_limits(spatial: bool) -> tuple[str, ...]:
+    """The drive limits (DriveLimits fields) a recording keeps, which the node can change."""
+    insertion = ("max_speed_m_s", "max_accel_m_s2")
+    return insertion + ("max_rotation_speed_rad_s", "max_rotation_accel_rad_s2") if spatial else insertion
+
+
 class PlantRecorder:
     """Records one plant run into an MCAP file (see module doc)."""
 
     def __init__(self, path: str, scenario: Scenario, physics_rate_hz: float, publish_rate_hz: float, time_mode: str,
-                 namespace: str = "", command_timeout_s: float = 0.5, max_speed_m_s: Optional[float] = None,
-                 max_accel_m_s2: Optional[float] = None, plant_ports: Optional[Sequence[Port]] = None,
-                 ring_bytes: Optional[int] = None):
-        """plant_ports: the plant's ports (default: those of time_mode), whose QoS is recorded;
+                 namespace: str = "", command_timeout_s: float = 0.5, limits: Optional[DriveLimits] = None,
+                 plant_ports: Optional[Sequence[Port]] = None, ring_bytes: Optional[int] = None):
+        """limits: the drive's limits at the start (default: the scenario's), recorded for resim;
+        plant_ports: the plant's ports (default: those of time_mode), whose QoS is recorded;
         ring_bytes: record through a writer process with a ring of this size (in realtime mode a
         message that finds it full is dropped and counted, otherwise the loop waits for room), or
         None: through a BagWriter in this process."""
-        limits = scenario.limits
+        limits = scenario.limits if limits is None else limits
         metadata = {METADATA_NAME: {
             "scenario_yaml": yaml.safe_dump(scenario.data, sort_keys=False),
             "physics_rate_hz": repr(float(physics_rate_hz)),
             "publish_rate_hz": repr(float(publish_rate_hz)),
             "time_mode": time_mode,
             "command_timeout_s": repr(float(command_timeout_s)),
-            "max_speed_m_s": repr(float(limits.max_speed_m_s if max_speed_m_s is None else max_speed_m_s)),
-            "max_accel_m_s2": repr(float(limits.max_accel_m_s2 if max_accel_m_s2 is None else max_accel_m_s2)),
+            **{name: repr(float(getattr(limits, name))) for name in recorded_limits(scenario.spatial)},
         }}
         self._encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
         # The clock the plant follows in external mode is another node's: not recorded.

@@ -11,7 +11,7 @@ from typing import Callable, Optional
 from ..core.config import load_scenario, merge, scenario_from_dict
 from ..core.plant import CommandRefused, Plant
 from ..interface.table import Direction, Port, apply_command, ports, relative_topic
-from .plant_recorder import PlantRecorder
+from .plant_recorder import PlantRecorder, recorded_limits
 from .reader import Recording, RecordingError
 
 
@@ -51,12 +51,13 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     physics_rate = float(plant_meta["physics_rate_hz"])
     publish_rate = float(plant_meta["publish_rate_hz"])
     plant = Plant(scenario, 1.0 / physics_rate, float(plant_meta["command_timeout_s"]))
-    plant.set_speed_limits(float(plant_meta["max_speed_m_s"]), float(plant_meta["max_accel_m_s2"]))
+    # Recordings from before the rotation limits were kept have the insertion's alone.
+    plant.set_limits(**{name: float(plant_meta[name]) for name in recorded_limits(scenario.spatial) if name in plant_meta})
     namespace, commands = recorded_commands(source, scenario.spatial)
     end_ns = source.end_ns
     every = max(1, round(physics_rate / publish_rate))
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
-                             plant.shaper.timeout_s, plant.shaper.limits.max_speed_m_s, plant.shaper.limits.max_accel_m_s2)
+                             plant.shaper.timeout_s, plant.limits)
     applied = 0
     try:
         recorder.outputs(plant.output())

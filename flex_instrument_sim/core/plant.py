@@ -386,9 +386,22 @@ class Plant:
     def time_s(self) -> float:
         return self.model.time_s
 
-    def set_speed_limits(self, max_speed_m_s: float, max_accel_m_s2: float) -> None:
-        """Change the drive's speed (m/s) and acceleration (m/s^2) limits from the next step."""
-        self.shaper.limits = replace(self.shaper.limits, max_speed_m_s=max_speed_m_s, max_accel_m_s2=max_accel_m_s2)
+    @property
+    def limits(self) -> DriveLimits:
+        """The drive's limits now: the config's, as changed by set_limits."""
+        return self.shaper.limits
+
+    def set_limits(self, **changes: float) -> None:
+        """Change drive limits (DriveLimits fields by name, in their units: max_speed_m_s,
+        max_accel_m_s2, and for the spatial model's rotation max_rotation_speed_rad_s,
+        max_rotation_accel_rad_s2) from the next step on."""
+        rotation = {"max_rotation_speed_rad_s", "max_rotation_accel_rad_s2", "max_torque_nm"}
+        if self.rotation_shaper is None and rotation & changes.keys():
+            raise CommandRefused(f"{', '.join(sorted(rotation & changes.keys()))}: the planar model has no drive "
+                                 "about the axis (instrument.model: spatial has)")
+        self.shaper.limits = replace(self.shaper.limits, **changes)
+        if self.rotation_shaper is not None:
+            self.rotation_shaper.limits = self.shaper.limits.rotation_axis()
 
     def command(self, mode: DriveMode | RotationMode, value: float, expires: bool = True) -> Command:
         """Apply an insertion command (DriveMode) or a rotation command (RotationMode; the

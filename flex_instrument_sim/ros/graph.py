@@ -32,19 +32,41 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def _domain_block() -> tuple[int, int]:
+    """The first ROS domain id this process may use and how many: all of 1..100, or under
+    pytest-xdist its worker's share, so that two workers never meet in one domain."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")       # gw0, gw1, ...
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if not worker.startswith("gw") or workers <= 1:
+        return 1, 100
+    size = 100 // workers
+    return 1 + int(worker[2:]) % workers * size, size
+
+
 def isolated_domain_id() -> int:
-    """A ROS domain id for this test process: $FLEX_SIM_TEST_DOMAIN_ID, or one from the pid (1..100)."""
+    """A ROS domain id for this test process: $FLEX_SIM_TEST_DOMAIN_ID, or one from the pid (in
+    1..100, in this pytest-xdist worker's share of them)."""
     given = os.environ.get(DOMAIN_ENV)
-    return int(given) if given else 1 + os.getpid() % 100
+    if given:
+        return int(given)
+    first, size = _domain_block()
+    return first + os.getpid() % size
+
+
+def offset_domain_id(offset: int) -> int:
+    """The domain id `offset` places after isolated_domain_id(), within this process's share."""
+    first, size = _domain_block()
+    return first + (isolated_domain_id() - first + offset) % size
 
 
 _fresh = itertools.count(1)
 
 
 def fresh_domain_id() -> int:
-    """Another domain id than this process has used before (1..100): a graph started after another
-    one ended cannot match the old one's endpoints that discovery has not forgotten yet."""
-    return 1 + (isolated_domain_id() - 1 + next(_fresh)) % 100
+    """Another domain id than this process has used before (within its share): a graph started
+    after another one ended cannot match the old one's endpoints that discovery has not
+    forgotten yet."""
+    return offset_domain_id(next(_fresh))
 
 
 def isolate_ros_traffic(domain_id: int) -> dict[str, str]:

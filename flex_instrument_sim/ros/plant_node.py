@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Optional, Sequence
 
 import rclpy
@@ -102,8 +102,17 @@ PARAMETERS = (
                   "(a controller slower than the outputs answers every n-th); fixed at start"),
     ParameterSpec("max_speed", None, "m/s, drive speed limit (default from the config)", 1e-6, 10.0, True),
     ParameterSpec("max_accel", None, "m/s^2, drive acceleration limit (default from the config)", 1e-6, 1000.0, True),
+    ParameterSpec("max_rotation_speed", None, "rad/s, spatial model only: rotation speed limit (default from the "
+                  "config's drive.max_rotation_speed_deg_s)", 1e-6, 2000.0, True),
+    ParameterSpec("max_rotation_accel", None, "rad/s^2, spatial model only: rotation acceleration limit (default "
+                  "from the config's drive.max_rotation_accel_deg_s2)", 1e-6, 2e5, True),
 )
 RUNTIME_PARAMETERS = tuple(spec.name for spec in PARAMETERS if spec.at_runtime)
+#: The parameters that set a drive limit: the DriveLimits field each one sets (same units).
+LIMIT_PARAMETERS = {"max_speed": "max_speed_m_s", "max_accel": "max_accel_m_s2",
+                    "max_rotation_speed": "max_rotation_speed_rad_s", "max_rotation_accel": "max_rotation_accel_rad_s2"}
+#: Those that the planar model, driven in insertion alone, does not declare.
+ROTATION_LIMIT_PARAMETERS = ("max_rotation_speed", "max_rotation_accel")
 
 
 class PlantNode(Node):
@@ -121,13 +130,13 @@ class PlantNode(Node):
             recorder = PlantRecorder(self.settings.record_path, self.scenario, self.settings.physics_rate_hz,
                                      self.get_parameter("publish_rate").value, self.settings.time_mode,
                                      self.get_namespace(), self.get_parameter("command_timeout").value,
-                                     self.get_parameter("max_speed").value, self.get_parameter("max_accel").value,
+                                     replace(self.scenario.limits, **self._limit_parameters()),
                                      self.ports, self.settings.record_buffer_bytes)
             self.get_logger().info(f"recording to {self.settings.record_path} (writer process {recorder.writer.pid})")
         self.loop = PlantLoop(self, plant, recorder)
         self.loop.lockstep_outputs_per_command = self._outputs_per_command()
         self._make_interfaces()
-        self._apply_parameters([self.get_parameter(name) for name in RUNTIME_PARAMETERS])
+        self._apply_parameters([self.get_parameter(name) for name in RUNTIME_PARAMETERS if self.has_parameter(name)])
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -166,12 +175,17 @@ class PlantNode(Node):
         return value
 
     def _declare_limit_parameters(self) -> None:
-        """max_speed and max_accel, whose defaults are the config's drive limits."""
-        limits = self.scenario.limits
-        defaults = {"max_speed": limits.max_speed_m_s, "max_accel": limits.max_accel_m_s2}
+        """The drive limits, whose defaults are the config's (the rotation's for the spatial model
+        alone)."""
         for spec in PARAMETERS:
-            if spec.name in defaults:
-                self.declare_parameter(spec.name, defaults[spec.name], spec.descriptor())
+            if spec.name in LIMIT_PARAMETERS and (self.scenario.spatial or spec.name not in ROTATION_LIMIT_PARAMETERS):
+                self.declare_parameter(spec.name, getattr(self.scenario.limits, LIMIT_PARAMETERS[spec.name]),
+                                       spec.descriptor())
+
+    def _limit_parameters(self) -> dict[str, float]:
+        """The declared limit parameters' values by DriveLimits field."""
+        return {field: float(self.get_parameter(name).value) for name, field in LIMIT_PARAMETERS.items()
+                if self.has_parameter(name)}
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Refuse a change to a parameter fixed at start, and a publish rate above the physics rate
@@ -203,10 +217,8 @@ class PlantNode(Node):
                 loop.lockstep_timeout_s = float(value)
             elif name == "command_timeout":
                 plant.shaper.timeout_s = float(value)
-            elif name == "max_speed":
-                plant.set_speed_limits(float(value), plant.shaper.limits.max_accel_m_s2)
-            elif name == "max_accel":
-                plant.set_speed_limits(plant.shaper.limits.max_speed_m_s, float(value))
+            elif name in LIMIT_PARAMETERS:
+                plant.set_limits(**{LIMIT_PARAMETERS[name]: float(value)})
 
     # -- interfaces ------------------------------------------------------------------------------
 

@@ -148,7 +148,9 @@ def test_parameters_out_of_range_or_fixed_are_refused_with_a_reason_and_runtime_
         (result,) = client.set_parameters(name, {"publish_rate": 5000.0})
         assert not result.successful and "exceeds physics_rate" in result.reason
         (result,) = client.set_parameters(name, {"max_speed": 0.01})
-        assert result.successful and node.plant.shaper.limits.max_speed_m_s == 0.01
+        assert result.successful and node.plant.limits.max_speed_m_s == 0.01
+        (result,) = client.set_parameters(name, {"max_rotation_speed": 1.0})   # the planar model has no rotation
+        assert not result.successful and not node.has_parameter("max_rotation_speed")
         values = client.get_parameters(name, ["config", "time_mode", "physics_rate", "publish_rate", "command_timeout"])
         assert values == {"config": "insertion_arc_mu0.yaml", "time_mode": "fast", "physics_rate": 1000.0,
                           "publish_rate": 100.0, "command_timeout": 0.5}

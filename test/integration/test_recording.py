@@ -25,7 +25,7 @@ from flex_instrument_sim.bag.recording_process import RECORDING_METADATA_NAME
 from flex_instrument_sim.bag.schema import SEPARATOR
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.core.process import wait_until
-from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, plant_session
+from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, offset_domain_id, plant_session
 
 PLANT_TYPES = {
     "/tip/pose": "geometry_msgs/msg/PoseStamped", "/tip/twist": "geometry_msgs/msg/TwistStamped",
@@ -252,7 +252,7 @@ def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tupl
     replay's pacing, not how late this process's executor got round to each message."""
     # A domain of its own per replay: a new replay could otherwise match a previous one's
     # subscriber that discovery has not forgotten yet, and start before this one is matched.
-    domain = 1 + (isolated_domain_id() + domain_offset) % 100
+    domain = offset_domain_id(domain_offset)
     client = RosClient(domain)
     try:
         log = client.subscribe("/joint_states", JointState, wait_matched=False)
@@ -269,7 +269,7 @@ def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tupl
 
 def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(plant_recording):
     recorded = [deserialize_message(p, JointState) for p in open_recording(plant_recording).payloads("/joint_states")[1]]
-    messages, sent = _replay_and_listen(plant_recording, 1.0, 50)
+    messages, sent = _replay_and_listen(plant_recording, 1.0, 41)
     assert [repr(m) for m in messages] == [repr(m) for m in recorded]
     stamps = np.array([time_of(m.header.stamp) for m in recorded])
     # Timing over the second half: the first messages may arrive together while discovery settles.
@@ -278,12 +278,12 @@ def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(pl
     assert slope == pytest.approx(1.0, rel=0.10)                      # wall seconds per recorded second
     gaps = np.diff(sent[half:])
     assert np.median(gaps) == pytest.approx(np.median(np.diff(stamps[half:])), rel=0.10)
-    _, fast = _replay_and_listen(plant_recording, 2.0, 51)
+    _, fast = _replay_and_listen(plant_recording, 2.0, 42)
     assert np.polyfit(stamps[half:], np.array(fast[half:]), 1)[0] == pytest.approx(0.5, rel=0.10)   # --rate 2
 
 
 def test_replay_with_clock_publishes_the_recorded_time(plant_recording):
-    domain = 1 + (isolated_domain_id() + 52) % 100
+    domain = offset_domain_id(43)
     client = RosClient(domain)
     try:
         clock = client.subscribe("/clock", Clock, wait_matched=False)

@@ -23,6 +23,8 @@ initial: {shape: centre_line, insertion_m: 1.0}
 drive: {profile: [{hold: {duration_s: 0.1}}]}
 """
 TARGET_RAD = 0.3
+#: the drive's limit, set by parameter: above the loop's own 1 rad/s (a faster command would be refused)
+MAX_ROTATION_SPEED_RAD_S = 1.2
 
 
 class RollLoop:
@@ -42,7 +44,7 @@ def test_a_rotation_loop_in_lockstep_is_recorded_resimulated_bit_for_bit_and_rep
     config, recorded, again = tmp_path / "spatial.yaml", tmp_path / "roll.mcap", tmp_path / "again.mcap"
     config.write_text(CONFIG)
     parameters = {"time_mode": "lockstep", "publish_rate": 100.0, "lockstep_timeout": 30.0, "config": str(config),
-                  "record_path": str(recorded)}
+                  "record_path": str(recorded), "max_rotation_speed": MAX_ROTATION_SPEED_RAD_S}
     with plant_session(parameters) as session:
         client = session.client
         joints = client.subscribe("joint_states", JointState)
@@ -54,6 +56,7 @@ def test_a_rotation_loop_in_lockstep_is_recorded_resimulated_bit_for_bit_and_rep
         tip = poses.wait_for(lambda m: time_of(m.header.stamp) >= 1.0, timeout_s=10.0)
         walls = tube.wait_for(timeout_s=10.0)
         assert session.node.loop.lockstep_timeouts == 0
+        assert session.node.plant.rotation_shaper.limits.max_speed_m_s == MAX_ROTATION_SPEED_RAD_S
     assert list(last.name) == ["insertion", "rotation"]
     # the loop's first-order approach to 0.3 rad (time constant 0.2 s, 1 rad/s at most): within 2 % after 1 s
     assert abs(last.position[1] - TARGET_RAD) < 0.02 * TARGET_RAD and abs(last.position[0] - 1.0) < 1e-12
@@ -64,6 +67,7 @@ def test_a_rotation_loop_in_lockstep_is_recorded_resimulated_bit_for_bit_and_rep
     assert max(abs(p.z) for marker in walls.markers for p in marker.points) > 0.5  # the tube in 3-D
     source = open_recording(recorded)
     assert source.counts["/rotation/velocity_cmd"] >= 90
+    assert float(source.plant["max_rotation_speed_rad_s"]) == MAX_ROTATION_SPEED_RAD_S  # kept for resim
     resimulate(source, again)
     resimulated = open_recording(again)
     for topic in ("/joint_states", "/tip/pose", "/contact/forces", "/proximal/wrench"):

@@ -79,12 +79,29 @@ def test_bad_rotation_commands_are_refused_and_the_last_good_one_kept(mode, valu
     assert plant.rotation_shaper.command is good and plant.shaper.command is None
 
 
+def test_changed_rotation_limits_shape_the_next_move_and_refuse_what_exceeds_them():
+    """set_limits (the node's max_rotation_speed, max_rotation_accel parameters): 0.5 rad at 45
+    deg/s instead of 90 takes two 0.05 s ramps and 0.587 s at full speed; 1 rad/s is refused."""
+    plant = _plant()
+    plant.set_limits(max_rotation_speed_rad_s=math.radians(45.0))
+    assert plant.limits.max_rotation_speed_rad_s == math.radians(45.0) and plant.limits.max_speed_m_s == 0.1
+    plant.command(RotationMode.POSITION, 0.5)
+    angle, _ = _run(plant, 0.8)
+    speed = np.diff(angle, prepend=0.0) / plant.time_step_s
+    assert np.max(np.abs(speed)) == pytest.approx(math.radians(45.0), rel=1e-6)
+    assert angle[int(0.66 / plant.time_step_s)] < 0.5 and angle[int(0.72 / plant.time_step_s)] == 0.5
+    with pytest.raises(CommandRefused, match=re.escape("exceeds max_rotation_speed 0.785398 rad/s")):
+        plant.command(RotationMode.VELOCITY, 1.0)
+
+
 def test_the_planar_plant_has_no_rotation_axis():
     scenario = load_scenario("insertion_arc_mu0", {"drive": {"profile": [{"hold": {"duration_s": 0.1}}]}})
     plant = Plant(scenario, 1e-3)
     assert plant.rotation_shaper is None
     with pytest.raises(CommandRefused, match=re.escape("the planar model has no drive about the axis")):
         plant.command(RotationMode.VELOCITY, 0.1)
+    with pytest.raises(CommandRefused, match=re.escape("max_rotation_speed_rad_s: the planar model has no drive")):
+        plant.set_limits(max_rotation_speed_rad_s=1.0)
     assert plant.command(DriveMode.POSITION, 0.01).value == 0.01
 
 
