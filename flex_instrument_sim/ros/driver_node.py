@@ -1,9 +1,9 @@
 """The scenario driver: a separate node that publishes the paper's command profiles on the plant's
 command topics, as a controller would (`flex-instrument-sim drive insertion|sine [...]`).
 
-It follows the plant's clock (/clock): at --rate-hz of that clock it publishes the profile's
-position for the time since it started, relative to where the instrument was (joint_states) when it started, and it
-ends when the profile has run its course.
+It follows the plant's clock (/clock): once the plant subscribes to its commands, at --rate-hz of
+that clock it publishes the profile's position for the time since it started, relative to where
+the instrument was (joint_states) when it started, and it ends when the profile has run its course.
 """
 
 from __future__ import annotations
@@ -57,6 +57,8 @@ class DriverNode(Node):
     def _on_clock(self, message: Clock) -> None:
         if self.start_position_m is None or self.finished.is_set():
             return
+        if self.start_time_s is None and self._position.get_subscription_count() == 0:
+            return  # commands sent before the plant's subscription is matched would be lost
         now = time_of(message.clock)
         if self.start_time_s is None:
             self.start_time_s = now

@@ -1,6 +1,7 @@
 """The scenario driver from the command line: its rate wherever --rate-hz stands."""
 
 import os
+import re
 import subprocess
 
 import pytest
@@ -16,9 +17,9 @@ def _accepted(message: DiagnosticArray) -> int:
 
 @pytest.mark.parametrize("arguments", [("--rate-hz", "1000", "sine"), ("sine", "--rate-hz", "1000")])
 def test_drive_rate_hz_is_taken_before_or_after_the_profile(arguments):
-    """A 0.2 s sine at 1000 commands per simulated second: up to 200 commands reach the plant, more
-    than twice the 20 of the default 100 Hz (a Python driver at 1 kHz misses clock ticks: 53 of 200
-    arrived on a machine at load 3.5)."""
+    """A 0.2 s sine at 1000 commands per simulated second: the driver sends up to 201 commands, more
+    than twice the 21 of the default 100 Hz (a Python driver at 1 kHz misses clock ticks: 53 of 200
+    on a machine at load 3.5), and the plant accepts every one."""
     with plant_session({"time_mode": "realtime", "publish_rate": 1000.0}) as session:
         diagnostics = session.client.subscribe("diagnostics", DiagnosticArray)
         driver = subprocess.run(cli_command("drive", *arguments, "--frequency-hz", "5", "--cycles", "1"),
@@ -26,4 +27,5 @@ def test_drive_rate_hz_is_taken_before_or_after_the_profile(arguments):
         assert driver.returncode == 0, driver.stderr
         seen = len(diagnostics)
         last = diagnostics.wait_for(after=seen, timeout_s=5.0)
-        assert 2 * 20 < _accepted(last) <= 201
+    sent = int(re.search(r"profile done at t = \S+ s after (\d+) commands", driver.stderr).group(1))
+    assert 2 * 21 < sent <= 201 and _accepted(last) == sent
