@@ -251,15 +251,23 @@ def bench(args: argparse.Namespace) -> int:
         return run(args.seconds or 60.0, args.only.split(",") if args.only else None)
     for model_name, sizes in (("planar", args.elements), ("spatial", args.spatial_elements)):
         for n_elements in sizes:
-            step_us, rtf = _time_steps(model_name, n_elements, args.seconds or 5.0)
+            step_us, rtf, mean_step_us, mean_rtf = _time_steps(model_name, n_elements, args.seconds or 5.0)
             label = "" if model_name == "planar" else f"model={model_name} "
-            print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f}", flush=True)
+            print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
+                  f"mean_rtf={mean_rtf:.1f}", flush=True)
     return 0
 
 
-def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float, float]:
-    """(step time in us, real-time factor) of the default case's model (instrument.model
-    model_name) with n_elements and mu = 0.5 over `seconds` of insertion into the arc at dt = 1 ms."""
+#: Simulated seconds per timed block of `_time_steps`.
+BLOCK_S = 0.25
+
+
+def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float, float, float, float]:
+    """(step time in us, real-time factor, mean step time in us, mean real-time factor) of the default case's model (instrument.model
+    model_name) with n_elements and mu = 0.5 over `seconds` of insertion into the arc at dt = 1 ms.
+    The step time is that of the fastest block of BLOCK_S: this machine runs the same steps at two
+    speeds for seconds at a time (the planar and spatial steps 1.5 times slower together), and, as
+    Python's timeit says of its repeats, the fastest is the code's and the rest other load's."""
     overrides = {"instrument": {"elements": n_elements, "model": model_name}, "friction": {"mu": 0.5}}
     scenario = load_scenario(DEFAULT_SCENARIO, overrides)
     model = scenario.build_model()
@@ -268,13 +276,17 @@ def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float
     steps_to_arc = int(25.0 / dt)
     for k in range(1, steps_to_arc + 1):
         model.step(scenario.drive.setpoint(k * dt), dt)
-    count = int(seconds / dt)
-    setpoints = [scenario.drive.setpoint(k * dt) for k in range(steps_to_arc + 1, steps_to_arc + count + 1)]
-    started = time.perf_counter()
-    for setpoint in setpoints:  # the step alone: the profile is evaluated beforehand
-        model.step(setpoint, dt)
-    wall = time.perf_counter() - started
-    return wall / count * 1e6, count * dt / wall
+    per_block = max(1, int(round(BLOCK_S / dt)))
+    blocks = max(1, int(round(seconds / BLOCK_S)))
+    setpoints = [scenario.drive.setpoint(k * dt) for k in range(steps_to_arc + 1, steps_to_arc + blocks * per_block + 1)]
+    block_s = []
+    for block in range(blocks):
+        started = time.perf_counter()
+        for setpoint in setpoints[block * per_block:(block + 1) * per_block]:  # the profile is evaluated beforehand
+            model.step(setpoint, dt)
+        block_s.append(time.perf_counter() - started)
+    fastest, mean = min(block_s) / per_block, sum(block_s) / (blocks * per_block)
+    return fastest * 1e6, dt / fastest, mean * 1e6, dt / mean
 
 
 def _cluster_options(command: argparse.ArgumentParser, workers_default: str) -> None:

@@ -43,3 +43,15 @@ def test_a_short_soak_prints_a_sample_per_period_and_the_slopes():
     assert set(summary) == {"minutes", "samples", "rss_growth_mb_per_h", "writer_rss_growth_mb_per_h",
                             "step_time_trend_us_per_h"}
     assert summary["samples"] == "3"
+
+
+def test_the_step_bench_prints_the_fastest_block_beside_the_mean_for_each_model():
+    run = _bench("--elements", "3", "--spatial-elements", "3", "--seconds", "1")
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert [line.split(" step_us=")[0] for line in lines] == ["elements=3", "model=spatial elements=3"]
+    for line in lines:
+        figures = {key: float(value) for key, value in re.findall(r"(\w+)=([\d.]+)", line)}
+        assert set(figures) >= {"step_us", "rtf", "mean_step_us", "mean_rtf"}
+        assert 0.0 < figures["step_us"] <= figures["mean_step_us"]   # the fastest of four 0.25 s blocks
+        assert figures["rtf"] * figures["step_us"] == pytest.approx(1e3, rel=0.01)   # dt = 1 ms
