@@ -33,3 +33,23 @@ def compiled_entry(dispatcher: Dispatcher, args: Sequence[object]) -> Callable:
     arguments of a step). Call it only with arguments of exactly those types (a model's own
     arrays, Python ints and floats where args had them)."""
     return dispatcher.compile(tuple(typeof(arg) for arg in args))
+
+
+class BoundKernels:
+    """Base of a model whose compiled entries, the attributes named in COMPILED, are set by its
+    _bind_kernels: compiled functions do not pickle, so a copy (a Dask worker's) binds its own."""
+
+    COMPILED: tuple[str, ...] = ()
+
+    def _bind_kernels(self) -> None:
+        raise NotImplementedError
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for name in self.COMPILED:
+            del state[name]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_kernels()

@@ -16,7 +16,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import kernels as K
-from .jit import compiled_entry
+from .jit import BoundKernels, compiled_entry
 from .outputs import NodeScalar, NodeVector, Total, fill_outputs
 from .beam import DOFS_PER_NODE, Instrument, NodeDof
 from .contact import ContactLaw, FrictionLaw
@@ -176,8 +176,10 @@ class StepOutput:
         return float(self.drive_force_n[0])
 
 
-class InstrumentInTube:
+class InstrumentInTube(BoundKernels):
     """The planar flexible instrument driven into a rigid tube (tube=None: free space)."""
+
+    COMPILED = ("_drive_step", "_fill_outputs")
 
     def __init__(
         self,
@@ -235,15 +237,6 @@ class InstrumentInTube:
         self._fill_outputs = compiled_entry(fill_outputs, (
             ws.state, ws.node_out, self._l0, ws.scratch, ws.node_trig, np.zeros((len(NodeVector), n, 3)),
             np.zeros((len(NodeScalar), n)), np.zeros((len(Total), 3))))
-
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        del state["_drive_step"], state["_fill_outputs"]  # compiled functions do not pickle: bound again
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._bind_kernels()
 
     def _pack_parameters(self) -> np.ndarray:
         prm, P = np.zeros(K.N_PARAMS), K.Param

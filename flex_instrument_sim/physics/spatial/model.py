@@ -22,7 +22,7 @@ from ..model import (
     StepFailure, StepOutput, advance_in_halves, ramp_load,
 )
 from ..centre_line import SEGMENT_PARAMS_3D
-from ..jit import compiled_entry
+from ..jit import BoundKernels, compiled_entry
 from ..tube import Tube
 from . import kernels as K
 from .cantilever import SpatialTipLoad, node_frames
@@ -80,9 +80,11 @@ def roll_about_own_axis(reference: np.ndarray, current: np.ndarray) -> float:
     return math.remainder(angle, 2.0 * math.pi)
 
 
-class SpatialInstrumentInTube:
+class SpatialInstrumentInTube(BoundKernels):
     """The flexible instrument in 3-D driven into a rigid tube (tube=None: free space; any 3-D
     tube), in insertion and in rotation about the entry tangent."""
+
+    COMPILED = ("_drive_step", "_solve")
 
     def __init__(
         self,
@@ -144,15 +146,6 @@ class SpatialInstrumentInTube:
         code, value, h, max_iterations = 0, 0.0, 0.0, 0
         self._drive_step = compiled_entry(K.drive_step, (*self._arrays, code, value, code, value, h, max_iterations))
         self._solve = compiled_entry(K.solve_piece, (*self._arrays, code, value, code, value, True, h, max_iterations))
-
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        del state["_drive_step"], state["_solve"]  # compiled functions do not pickle: bound again
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._bind_kernels()
 
     def _lumped_mass(self) -> np.ndarray:
         """Half of each element's mass and transverse rotary inertia at each of its nodes (kg; kg m^2)."""
