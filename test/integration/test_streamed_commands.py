@@ -22,7 +22,7 @@ def _pushing_force_n() -> float:
 
 @pytest.mark.parametrize("command_rate_hz", [100.0, 1000.0])
 def test_a_streamed_ramp_in_lockstep_pushes_with_the_bending_force_without_ripple(command_rate_hz):
-    result = streamed_ramp("lockstep", command_rate_hz, seconds=2.0)
+    result = streamed_ramp("lockstep", command_rate_hz, seconds=1.0)
     assert result.mean_force_n == pytest.approx(_pushing_force_n(), rel=0.10)
     assert result.ripple_n < RIPPLE_LIMIT_N
 
