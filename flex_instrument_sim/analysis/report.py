@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
+import matplotlib
 import numpy as np
 
 from ..bag.reader import Recording
@@ -110,8 +111,11 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
         try:
             for stream in sorted(streams.decoded.values(), key=lambda s: -s.values.size):  # the longest first
                 writers.write(out / csv_name(stream.topic), stream)
-            for figure in drawable:
-                figure.draw(plant, out / figure.file)
+            # A fixed legend corner: matplotlib's "best" tests every plotted point against each
+            # candidate place, 2 of 12 s on 100 s of 1 kHz data.
+            with matplotlib.rc_context({"legend.loc": "upper right"}):
+                for figure in drawable:
+                    figure.draw(plant, out / figure.file)
         finally:
             writers.close()
         summary.update(_numbers(plant))

@@ -13,6 +13,7 @@ import lz4.frame
 import numpy as np
 import yaml
 import zstandard
+from numba import njit
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
@@ -211,9 +212,36 @@ _DECOMPRESS = {
 }
 
 
-_HEAD = struct.Struct("<BQ").unpack_from         # a record's opcode and length
-_MESSAGE = struct.Struct("<HIQ").unpack_from     # a message's channel id, sequence and log time
-_MESSAGE_HEAD_BYTES = 22                         # channel id, sequence, log time, publish time
+#: A message record's bytes before its data: channel id (2), sequence (4), log time (8), publish
+#: time (8).
+_MESSAGE_HEAD_BYTES = 22
+_LOG_TIME_OFFSET = 6
+#: The columns of `_scan_messages`'s table.
+_CHANNEL, _LOG_TIME, _DATA_START, _DATA_END = range(4)
+
+
+@njit(cache=True)
+def _scan_messages(records: np.ndarray, table: np.ndarray) -> int:
+    """Fill table's rows with channel id, log time (ns), data start and end (byte offsets) of each
+    message record in records (a chunk's uncompressed bytes), in order; returns how many. Compiled:
+    a Python loop over the records took most of a report's reading time."""
+    position, end, count = 0, records.shape[0], 0
+    while position + _RECORD_PREFIX <= end:
+        length = 0
+        for b in range(8):
+            length |= np.int64(records[position + 1 + b]) << (8 * b)
+        start = position + _RECORD_PREFIX
+        if records[position] == _MESSAGE_OPCODE and start + _MESSAGE_HEAD_BYTES <= end:
+            log_time = 0
+            for b in range(8):
+                log_time |= np.int64(records[start + _LOG_TIME_OFFSET + b]) << (8 * b)
+            table[count, _CHANNEL] = np.int64(records[start]) | (np.int64(records[start + 1]) << 8)
+            table[count, _LOG_TIME] = log_time
+            table[count, _DATA_START] = start + _MESSAGE_HEAD_BYTES
+            table[count, _DATA_END] = min(start + length, end)
+            count += 1
+        position = start + length
+    return count
 
 
 def _all_messages(path: Path) -> Collected:
@@ -227,18 +255,14 @@ def _all_messages(path: Path) -> Collected:
         by_channel: dict[int, tuple[list[int], list[bytes]]] = {}
         for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             records = _chunk_records(path, stream, index.chunk_start_offset, index.chunk_length)
-            position, end = 0, len(records)
-            while position < end:
-                opcode, length = _HEAD(records, position)
-                start = position + _RECORD_PREFIX
-                if opcode == _MESSAGE_OPCODE:
-                    channel_id, _, log_time = _MESSAGE(records, start)
-                    if channel_id not in by_channel:
-                        by_channel[channel_id] = ([], [])
-                    times, payloads = by_channel[channel_id]
-                    times.append(log_time)
-                    payloads.append(records[start + _MESSAGE_HEAD_BYTES:start + length])
-                position = start + length
+            table = np.empty((len(records) // (_RECORD_PREFIX + _MESSAGE_HEAD_BYTES) + 1, 4), dtype=np.int64)
+            table = table[:_scan_messages(np.frombuffer(records, dtype=np.uint8), table)]
+            channel_ids, first = np.unique(table[:, _CHANNEL], return_index=True)
+            for channel_id in channel_ids[np.argsort(first)].tolist():  # in the order they come
+                rows = table[table[:, _CHANNEL] == channel_id]
+                times, payloads = by_channel.setdefault(channel_id, ([], []))
+                times.extend(rows[:, _LOG_TIME].tolist())
+                payloads.extend([records[start:end] for start, end in rows[:, _DATA_START:].tolist()])
     return _by_topic(summary.channels, by_channel)
 
 
