@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -21,6 +22,18 @@ def stop_on_signals() -> threading.Event:
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
     return stop
+
+
+#: Set by a program that starts the plant as its child (SubprocessPlant): that program's pid.
+PARENT_PID_ENV = "FLEX_SIM_PARENT_PID"
+
+
+def parent_gone() -> bool:
+    """Whether the process named by $FLEX_SIM_PARENT_PID is no longer this one's parent (it
+    ended, and this process was handed to another): a child plant then ends too rather than
+    run on, spinning a core, after a benchmark or test that started it was killed."""
+    given = os.environ.get(PARENT_PID_ENV)
+    return bool(given) and os.getppid() != int(given)
 
 
 class HarnessTimeout(AssertionError):

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.process import HarnessTimeout, wait_until
+from ..core.process import PARENT_PID_ENV, HarnessTimeout, wait_until
 
 T = TypeVar("T")
 
@@ -225,7 +225,7 @@ class SubprocessPlant:
     """The plant as a separate process (`flex-instrument-sim plant --ros-args ...`)."""
 
     def __init__(self, parameters: dict[str, Any], domain_id: int, namespace: str = "", ros_args: Sequence[str] = ()):
-        env = {**os.environ, **isolate_ros_traffic(domain_id)}
+        env = {**os.environ, **isolate_ros_traffic(domain_id), PARENT_PID_ENV: str(os.getpid())}
         self.process = subprocess.Popen(plant_command(parameters, namespace, ros_args), env=env, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
         self.output = ""

@@ -25,7 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from ..bag.plant_recorder import PlantRecorder
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..core.plant import Plant
-from ..core.process import stop_on_signals
+from ..core.process import parent_gone, stop_on_signals
 from ..interface.table import NODE_NAME, Direction, Port, ports_for
 from .messages import message_class, qos_profile, tube_markers
 from .plant_loop import PlantLoop
@@ -291,7 +291,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                            f"{node.settings.physics_rate_hz:g} Hz")
     node.start()
     while not stop.wait(0.1):
-        pass
+        if parent_gone():
+            node.get_logger().warning("the program that started the plant has ended: stopping")
+            break
     node.close()
     node.destroy_node()
     rclpy.try_shutdown()

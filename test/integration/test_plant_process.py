@@ -12,7 +12,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from flex_instrument_sim.ros.messages import time_of
-from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, plant_session
+from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, plant_session, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -81,3 +81,35 @@ def test_colcon_builds_the_package_and_its_installed_executable_starts_the_node(
         output, _ = process.communicate(timeout=10)
     assert process.returncode == 0, output
     assert "running insertion_arc_mu0 in fast mode" in output
+
+
+HELPER = """
+import sys, time
+from flex_instrument_sim.ros.graph import SubprocessPlant
+plant = SubprocessPlant({"time_mode": "realtime"}, int(sys.argv[1]))
+print(plant.process.pid, flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_plant_whose_starter_is_killed_ends_by_itself(tmp_path):
+    """SubprocessPlant's child watches its starter: a benchmark or test killed with SIGKILL leaves
+    no plant spinning a core (one such orphan ran for 40 minutes beside a measurement)."""
+    script = tmp_path / "starter.py"
+    script.write_text(HELPER)
+    starter = subprocess.Popen([sys.executable, str(script), str(isolated_domain_id())], stdout=subprocess.PIPE, text=True)
+    try:
+        plant_pid = int(starter.stdout.readline())
+        starter.kill()   # whether or not the plant has started yet: it checks once it runs
+        starter.wait(timeout=10)
+        wait_until(lambda: not Path(f"/proc/{plant_pid}").exists() or "zombie" in _state(plant_pid), 15.0,
+                   f"the orphaned plant {plant_pid} to end")
+    finally:
+        starter.kill()
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/status").read_text().split("State:")[1].split("\n")[0].lower()
+    except (FileNotFoundError, IndexError):
+        return "zombie"
