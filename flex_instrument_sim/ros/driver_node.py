@@ -14,6 +14,7 @@ import threading
 from typing import Optional, Sequence
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -49,6 +50,11 @@ class DriverNode(Node):
         self._joints = self.create_subscription(JointState, port("joint_states").topic, self._on_joints, COMMAND_QOS)
         self.create_subscription(Clock, port("clock").topic, self._on_clock, COMMAND_QOS)
 
+    def wait_for_delivery(self, timeout_s: float = 2.0) -> bool:
+        """Wait until the plant has acknowledged every command sent (reliable QoS): a process that
+        ends straight after its last publish can take that message with it."""
+        return self._position.wait_for_all_acked(Duration(seconds=timeout_s))
+
     def _on_joints(self, message: JointState) -> None:
         if self.start_position_m is None and message.position:
             self.start_position_m = float(message.position[0])
@@ -63,7 +69,7 @@ class DriverNode(Node):
         if self.start_time_s is None:
             self.start_time_s = now
             self.get_logger().info(f"driving from {self.start_position_m:.4f} m at t = {now:.3f} s, "
-                                   f"{self.profile.duration_s:.2f} s of profile")
+                                   f"{self.profile.duration_s:.2f} s of profile at {1.0 / self.period_s:g} Hz")
         elapsed = now - self.start_time_s
         if now < self._next_command_s and elapsed < self.profile.duration_s:
             return
@@ -128,6 +134,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     spinner.start()
     while not stop.is_set() and not node.finished.wait(0.1):
         pass
+    node.wait_for_delivery()
     executor.shutdown(timeout_sec=1.0)
     spinner.join(timeout=1.0)
     node.destroy_node()
