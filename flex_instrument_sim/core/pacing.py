@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Callable
+from typing import Callable, Optional
 
 
 class RealtimePacer:
@@ -76,10 +76,10 @@ class RealtimePacer:
                 self._dropped_since_restart_s += behind
                 self._origin += behind
 
-    def lag_s(self) -> float:
-        """Wall time (s) by which the paced steps trail the wall clock since the last restart
-        (negative: ahead), not counting time dropped by resyncs."""
-        return (self._clock() - self._origin) - self._since_origin * self.period_s
+    def lag_s(self, at_s: Optional[float] = None) -> float:
+        """Wall time (s) by which the paced steps trail the wall clock at at_s (s, the clock's;
+        default now) since the last restart (negative: ahead), not counting time dropped by resyncs."""
+        return ((self._clock() if at_s is None else at_s) - self._origin) - self._since_origin * self.period_s
 
     def simulated_behind_s(self) -> float:
         """Simulated time (s) by which the plant trails wall clock x real_time_factor since the last

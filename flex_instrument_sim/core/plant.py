@@ -371,9 +371,7 @@ class Plant:
         self.scenario = scenario
         self.time_step_s = time_step_s
         self.model: InstrumentInTube | SpatialInstrumentInTube = scenario.build_model()
-        # One step and back: the compiled kernels load now, not in the first real-time step.
-        self.model.step(DriveSetpoint.position(self.model.insertion_m), time_step_s)
-        self.model.reset()
+        self.model.load_kernels(time_step_s)  # now, not in a real-time step
         self.shaper = CommandShaper(scenario.limits, command_timeout_s, self.model.insertion_m)
         self.rotation_shaper: Optional[CommandShaper] = None
         if isinstance(self.model, SpatialInstrumentInTube):

@@ -405,6 +405,15 @@ class InstrumentInTube(BoundKernels):
         self.drive_mode = mode
         self._drive_force_n = float(setpoint.value) if mode is DriveMode.FORCE else 0.0
 
+    def load_kernels(self, dt_s: float) -> None:
+        """Call every compiled kernel that stepping and output may call (a whole step, the solve of a
+        substep, the outputs), then reset(): numba loads each kernel from its cache at its first call,
+        which takes ~35 ms, a stall in a real-time loop if it came with the first substepped step."""
+        self.step(DriveSetpoint.position(self.insertion_m), dt_s)
+        self._solve_dynamic(0.5 * dt_s, self.insertion_m, self._fixed_masks[DriveMode.POSITION])
+        self.output()
+        self.reset()
+
     def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> tuple[int, int]:
         """A step that did not converge whole, in halves (advance_in_halves)."""
         return advance_in_halves(lambda piece_h, targets: self._solve_dynamic(piece_h, targets[0], fixed),

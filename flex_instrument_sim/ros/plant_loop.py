@@ -9,9 +9,11 @@ never paid.
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Optional
 
@@ -47,19 +49,28 @@ _DIAGNOSTICS = port("diagnostics")
 
 
 def take(subscription, raw: bool = False) -> list:
-    """Every message waiting on a subscription, oldest first (raw: the serialized bytes).
+    """Every message waiting on a subscription, oldest first (raw: the serialized bytes)."""
+    return [message for message, _ in take_with_arrival(subscription, raw)]
+
+
+def take_with_arrival(subscription, raw: bool = False) -> list[tuple[object, float]]:
+    """Every message waiting on a subscription, oldest first, each with when the middleware
+    received it (time.monotonic() s; the time of taking where the middleware does not say).
 
     The one use of an rclpy internal in this package: rclpy has no public call that takes a
     message outside an executor's callback; `Subscription.handle` is public, its `take_message`
     is the C binding the executor itself calls.
     """
     messages = []
+    monotonic_minus_system_s = time.monotonic() - time.time()
     while True:
         with subscription.handle:
             taken = subscription.handle.take_message(subscription.msg_type, raw)
         if taken is None:
             return messages
-        messages.append(taken[0])
+        received_ns = taken[1].get("received_timestamp", 0)
+        arrival_s = received_ns * 1e-9 + monotonic_minus_system_s if received_ns > 0 else time.monotonic()
+        messages.append((taken[0], arrival_s))
 
 
 @dataclass
@@ -109,6 +120,7 @@ class PlantLoop:
         self._listeners_asked_s = -1e9
         self._listeners_period_s = SUBSCRIBERS_PERIOD_S if self.time_mode == "fast" else 0.0
         self._heard: list = []
+        self._pending: deque = deque()  # (plant time due, s; command port; serialized message), oldest first
         self._markers_heard = False
         self._stop = threading.Event()
         self._executor = SingleThreadedExecutor(context=node.context)
@@ -195,20 +207,37 @@ class PlantLoop:
             self._last_service_s = now_s
 
     def _take_commands(self) -> int:
-        """Apply every command that has arrived, in order of topic then arrival; returns how many
-        arrived (refused ones included)."""
+        """Take every command that has arrived, in order of topic then arrival, and apply those that
+        are due; returns how many arrived (refused ones included).
+
+        In realtime mode a command is due at the plant time its arrival had on the pacer's schedule:
+        when the loop was held up and catches up, the commands that arrived meanwhile act at the
+        steps they arrived in, not all at once at the first step after (which squeezes a stream's
+        motion into fewer steps: +14 % peak force in the streamed fine sine). Otherwise at once.
+        """
         arrived = 0
+        paced = self.time_mode == "realtime" and not self.paused
         for subscription, command in self.node.command_subscriptions:
-            for data in take(subscription, raw=True):
+            for data, arrival_s in take_with_arrival(subscription, raw=True):
                 arrived += 1
-                self._record(command, data)
-                try:
-                    self.accepted_commands += apply_command(self.plant, command, data)
-                except CommandRefused as refusal:
-                    self.refused_commands += 1
-                    self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "
-                                                   "command", throttle_duration_sec=1.0)
+                due_s = self.plant.time_s + max(self._pacer.lag_s(arrival_s), 0.0) * self._pacer.real_time_factor \
+                    if paced else -math.inf
+                self._pending.append((due_s, command, data))
+        self._apply_due_commands()
         return arrived
+
+    def _apply_due_commands(self) -> None:
+        """Apply the taken commands due by the coming step, oldest first."""
+        pending, due_by_s = self._pending, self.plant.time_s + 0.5 * self.plant.time_step_s
+        while pending and pending[0][0] <= due_by_s:
+            _, command, data = pending.popleft()
+            self._record(command, data)
+            try:
+                self.accepted_commands += apply_command(self.plant, command, data)
+            except CommandRefused as refusal:
+                self.refused_commands += 1
+                self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "
+                                               "command", throttle_duration_sec=1.0)
 
     def _lockstep_period(self) -> None:
         """Wait until a command arrives after the last outputs were published, or lockstep_timeout_s

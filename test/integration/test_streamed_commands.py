@@ -46,3 +46,13 @@ def test_the_fine_sine_streamed_at_100_hz_in_lockstep_gives_the_offline_backlash
     assert result.offline_backlash_m == pytest.approx(2.945e-3, rel=0.01)
     assert result.backlash_m == pytest.approx(result.offline_backlash_m, rel=0.05)
     assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.05)
+
+
+def test_the_fine_sine_streamed_at_100_hz_in_realtime_gives_the_offline_backlash_and_peak_force():
+    """As in lockstep, within 5 %, from a controller in another process sending on the wall clock
+    (+-30 % jitter). Held-up steps must not squeeze the stream: a 30 ms stall of the loop (a kernel
+    loading at the first substep) made the peak 14 % high. Eight runs on this machine: peak -0.7 to
+    +4.2 %, backlash -0.5 to +3.4 %."""
+    result = streamed_sine("realtime")
+    assert result.backlash_m == pytest.approx(result.offline_backlash_m, rel=0.05)
+    assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.05)

@@ -3,6 +3,7 @@ refusals, reset, faults, and the real-time pacer."""
 
 import math
 import re
+import sys
 
 import numpy as np
 import pytest
@@ -221,6 +222,36 @@ def test_the_fine_sine_streamed_at_100_hz_is_followed_with_the_offline_backlash_
     assert streamed["peak_drive_force_n"] == pytest.approx(offline["peak_drive_force_n"], rel=0.05)
 
 
+def _kernel_overloads() -> dict[str, int]:
+    """How many compiled versions each numba kernel of the physics package has loaded."""
+    from numba.core.dispatcher import Dispatcher
+
+    return {f"{module.__name__}.{name}": len(value.overloads)
+            for module in list(sys.modules.values()) if module.__name__.startswith("flex_instrument_sim.physics")
+            for name, value in vars(module).items() if isinstance(value, Dispatcher)}
+
+
+def test_a_new_plant_has_loaded_every_kernel_its_steps_call():
+    """A kernel loads from numba's cache at its first call, ~35 ms: the first step that needed
+    substeps (0.666 s into the fine sine below) stalled the real-time loop by that much, and the
+    streamed fine sine through ROS peaked 14 % high. A plant loads them all when it is made: its
+    steps, with substeps, and outputs load nothing more."""
+    scenario = load_scenario("fine_bezier_mu05", {
+        "initial": {"shape": "centre_line", "insertion_m": 1.0},
+        "drive": {"profile": [{"hold": {"duration_s": 0.5}}, {"sine": {"amplitude_m": 0.01, "frequency_hz": 1.0}}]},
+    })
+    plant = Plant(scenario, scenario.solver.time_step_s)
+    loaded = _kernel_overloads()
+    substeps = 0
+    while plant.time_s < 0.7:
+        plant.command(DriveMode.POSITION, scenario.drive.setpoint(plant.time_s).value)
+        plant.step()
+        substeps = max(substeps, plant.output().substeps)
+    assert substeps > 1, "the steps did not need substeps: the check would not see their kernels"
+    assert plant.fault is None
+    assert _kernel_overloads() == loaded
+
+
 @pytest.mark.parametrize("mode, value, words", [
     (DriveMode.POSITION, math.nan, "not a finite number"),
     (DriveMode.VELOCITY, math.inf, "not a finite number"),
@@ -271,7 +302,11 @@ def test_pacer_counts_misses_catches_up_and_resyncs_when_hopelessly_behind():
         clock.now += 0.2e-3
         pacer.step_done()
     assert pacer.deadline_misses == 0 and abs(pacer.lag_s()) <= 1e-3
+    hiccup_s = clock.now
     clock.now += 3e-3                        # one 3 ms hiccup: late, then caught up in a few steps
+    # a command arriving 2 ms into it is due 2 ms of plant time after the step under way
+    assert pacer.lag_s(hiccup_s + 2e-3) == pytest.approx(pacer.lag_s(hiccup_s) + 2e-3)
+    assert pacer.lag_s(hiccup_s + 2e-3) == pytest.approx(pacer.lag_s() - 1e-3)
     pacer.step_done()
     for _ in range(10):
         pacer.wait_until_due()

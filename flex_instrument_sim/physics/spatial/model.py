@@ -334,6 +334,15 @@ class SpatialInstrumentInTube(BoundKernels):
         self._loads = tuple(value if mode == K.DriveCode.LOAD else 0.0 for mode, value in zip(modes, values))
         self._insertion_mode = setpoint.mode
 
+    def load_kernels(self, dt_s: float) -> None:
+        """Call every compiled kernel that stepping and output may call (a whole step, the solve of a
+        substep, the outputs), then reset(): numba loads each kernel from its cache at its first call,
+        which takes ~35 ms, a stall in a real-time loop if it came with the first substepped step."""
+        self.step(DriveSetpoint.position(self.insertion_m), dt_s)
+        self._solve_dynamic(_HOLD, self._drive_position(), 0.5 * dt_s)
+        self.output()
+        self.reset()
+
     def solve_static(self, load_steps: int = 1) -> int:
         """Static equilibrium under the tip load, the drive holding its position and rotation, by
         load stepping (the tip load ramped in load_steps, halved where Newton fails). Returns the
