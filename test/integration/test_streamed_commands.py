@@ -49,10 +49,13 @@ def test_the_fine_sine_streamed_at_100_hz_in_lockstep_gives_the_offline_backlash
 
 
 def test_the_fine_sine_streamed_at_100_hz_in_realtime_gives_the_offline_backlash_and_peak_force():
-    """As in lockstep, within 5 %, from a controller in another process sending on the wall clock
-    (+-30 % jitter). Held-up steps must not squeeze the stream: a 30 ms stall of the loop (a kernel
-    loading at the first substep) made the peak 14 % high. Eight runs on this machine: peak -0.7 to
-    +4.2 %, backlash -0.5 to +3.4 %."""
+    """From a controller in another process sending on the wall clock (+-30 % jitter): backlash
+    within 5 % of offline simulation, as in lockstep. The peak drive force is one stick-slip spike
+    whose height follows the jitter of the commands in the sine's first catch-up (without ROS,
+    jitter alone moves it -0.9 to +6.7 % over six seeds); `bench --ros` measures it against 5 %
+    (eight runs here: -0.7 to +4.2 %, and +5.8 % beside the rest of the suite). Here the bound is
+    10 %, which a loop that squeezes the commands after a stall (a kernel loading at the first
+    substep: +12.9 to +15.3 % in six runs) does not meet."""
     result = streamed_sine("realtime")
     assert result.backlash_m == pytest.approx(result.offline_backlash_m, rel=0.05)
-    assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.05)
+    assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.10)
