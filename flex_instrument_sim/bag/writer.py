@@ -11,13 +11,17 @@ instead (recording_process.py).
 
 from __future__ import annotations
 
+import io
 import queue
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Union
+from typing import Iterator, Optional, Union
 
 import yaml
+import mcap
+from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.records import ChunkIndex
 from mcap.writer import CompressionType, Writer
 
 from ..interface.qos import Qos
@@ -26,6 +30,8 @@ from .schema import message_definition, type_hash
 LIBRARY = "flex_instrument_sim"
 #: Chunks of this size are compressed and indexed as they fill (bytes).
 CHUNK_SIZE = 1 << 20
+#: The mcap Writer's (private) list of chunk indexes, which McapFile makes compact.
+_CHUNK_INDEXES = "_Writer__chunk_indices"
 #: Messages handed to the writer thread at once.
 BATCH_SIZE = 256
 
@@ -45,6 +51,26 @@ class Topic:
     type_hash: Optional[str] = None
 
 
+class _CompactChunkIndexes(list):
+    """The chunk indexes an mcap Writer keeps for the summary, held as their serialized records:
+    as ChunkIndex objects each took about 1 KB, so a writer process grew by 8 to 13 MB per hour
+    of 1 kHz recording (two chunks a second). The Writer only appends to the list and, at
+    finish(), iterates over it."""
+
+    def append(self, index: ChunkIndex) -> None:
+        builder = RecordBuilder()
+        index.write(builder)
+        super().append(builder.end()[_RECORD_HEADER_BYTES:])
+
+    def __iter__(self) -> Iterator[ChunkIndex]:
+        for record in super().__iter__():
+            yield ChunkIndex.read(ReadDataStream(io.BytesIO(record)))
+
+
+#: An MCAP record's opcode (1 byte) and length (8 bytes), before its fields.
+_RECORD_HEADER_BYTES = 9
+
+
 class McapFile:
     """An MCAP file written in the calling thread; topics are added as they are met."""
 
@@ -53,6 +79,9 @@ class McapFile:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._stream = open(self.path, "wb")
         self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        if not isinstance(getattr(self._writer, _CHUNK_INDEXES, None), list):
+            raise RuntimeError(f"mcap {mcap.__version__}: its Writer keeps no {_CHUNK_INDEXES} list to make compact")
+        setattr(self._writer, _CHUNK_INDEXES, _CompactChunkIndexes())
         self._writer.start(profile="ros2", library=LIBRARY)
         for name, values in (metadata or {}).items():
             self.add_metadata(name, values)
