@@ -4,6 +4,8 @@ runs the first alone), and the `bags` fixture that makes MCAP files without ROS:
 recording written another way (no summary, unchunked, uncompressed, renamed topics) and files of
 made-up topics whose CDR data rosbags serializes from a ros2msg schema."""
 
+import subprocess
+import sys
 from types import SimpleNamespace
 from pathlib import Path
 
@@ -71,6 +73,24 @@ KINDS = ("unit", "physics", "integration")
 def pytest_configure(config: pytest.Config) -> None:
     for kind in KINDS:
         config.addinivalue_line("markers", f"{kind}: a test in test/{kind}")
+    if not hasattr(config, "workerinput") and config.getoption("numprocesses", None):
+        _compile_kernels()
+
+
+#: A plant of each model: making one compiles (or loads from numba's cache) every kernel it steps with.
+_PLANTS = ("insertion_arc_mu0", "spatial_arc_rotation_mu05")
+
+
+def _compile_kernels() -> None:
+    """Before the xdist workers start, fill numba's cache with the kernels of both models, one
+    process each, side by side (about 30 s and 70 s on a clean clone). Otherwise both workers, and
+    the plants and benches they start as processes, compile the same kernels at the same time."""
+    code = ("import sys; from flex_instrument_sim.core.config import load_scenario; "
+            "from flex_instrument_sim.core.plant import Plant; s = load_scenario(sys.argv[1]); "
+            "Plant(s, s.solver.time_step_s)")
+    compiling = [subprocess.Popen([sys.executable, "-c", code, name]) for name in _PLANTS]
+    for process in compiling:
+        process.wait()  # a failure shows again, with its message, in the tests that make that plant
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
