@@ -12,6 +12,8 @@ Each part starts the plant as a separate process (as users run it) in an isolate
 - pacing_baseline: a bare loop paced like the plant, with 20 us of numpy in place of the step,
   taking the same controller's commands and publishing to the same subscribers
   (apps/pacing_baseline.py): its deadline misses are the machine's share of the realtime figures;
+- realtime_fifo, realtime_recording_fifo, pacing_baseline_fifo: the three above with the loop at
+  realtime_priority FIFO_PRIORITY (SCHED_FIFO, as ros2_control's controller manager runs its loop);
 - fast: the paper's insertion (1 m at 10 mm/s) in fast mode, publishing at 100 Hz of simulated
   time: simulated time over wall time;
 - report: `report` on 100 s of 1 kHz plant data (made offline): wall seconds.
@@ -139,13 +141,13 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
                           float(last["simulated_behind_wall_ms"]), int(last["recording_drops"]) if recording else None)
 
 
-def bench_pacing_baseline(seconds: float) -> RealtimeResult:
-    """The bare paced loop (apps/pacing_baseline.py) in its own process for `seconds`, beside the
-    realtime bench's load (haptic_load)."""
+def bench_pacing_baseline(seconds: float, priority: int = 0) -> RealtimeResult:
+    """The bare paced loop (apps/pacing_baseline.py) in its own process for `seconds` (at SCHED_FIFO
+    priority if not 0), beside the realtime bench's load (haptic_load)."""
     domain = fresh_domain_id()
     env = {**os.environ, **isolate_ros_traffic(domain)}
-    baseline = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.pacing_baseline", str(seconds)],
-                                env=env, stdout=subprocess.PIPE, text=True)
+    baseline = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.pacing_baseline", str(seconds),
+                                 str(priority)], env=env, stdout=subprocess.PIPE, text=True)
     client = RosClient(domain)
     try:
         with haptic_load(client):
@@ -154,6 +156,8 @@ def bench_pacing_baseline(seconds: float) -> RealtimeResult:
         if baseline.poll() is None:
             baseline.kill()
         client.close()
+    if baseline.returncode != 0:
+        raise BenchError(f"the pacing baseline ended with exit code {baseline.returncode}")
     counts = dict(item.split("=") for item in output.split())
     return RealtimeResult(int(counts["steps"]), int(counts["deadline_misses"]))
 
@@ -528,18 +532,24 @@ def bench_report(seconds: float = 100.0) -> tuple[int, float]:
         return sum(recording.counts.values()), time.perf_counter() - started
 
 
-def _realtime(seconds: float) -> None:
-    print(bench_realtime(seconds).line(), flush=True)
+#: The loop's realtime_priority in the *_fifo parts.
+FIFO_PRIORITY = 50
 
 
-def _realtime_recording(seconds: float) -> None:
+def _realtime(seconds: float, priority: int = 0) -> None:
+    name = "realtime_fifo" if priority else "realtime"
+    print(bench_realtime(seconds, {"realtime_priority": priority}).line(name), flush=True)
+
+
+def _realtime_recording(seconds: float, priority: int = 0) -> None:
     with tempfile.TemporaryDirectory() as folder:
-        recorded = bench_realtime(seconds, {"record_path": str(Path(folder) / "bench.mcap")})
-    print(recorded.line("realtime_recording"), flush=True)
+        recorded = bench_realtime(seconds, {"record_path": str(Path(folder) / "bench.mcap"), "realtime_priority": priority})
+    print(recorded.line("realtime_recording_fifo" if priority else "realtime_recording"), flush=True)
 
 
-def _pacing_baseline(seconds: float) -> None:
-    print(bench_pacing_baseline(seconds).line("pacing_baseline", f"pacing_hz=1000 work_us={WORK_US:g}"), flush=True)
+def _pacing_baseline(seconds: float, priority: int = 0) -> None:
+    print(bench_pacing_baseline(seconds, priority).line("pacing_baseline_fifo" if priority else "pacing_baseline",
+                                                         f"pacing_hz=1000 work_us={WORK_US:g}"), flush=True)
 
 
 def _latency(seconds: float) -> None:
@@ -573,6 +583,9 @@ def _report(seconds: float) -> None:
 #: realtime runs' wall time).
 PARTS: dict[str, Callable[[float], None]] = {
     "realtime": _realtime, "realtime_recording": _realtime_recording, "pacing_baseline": _pacing_baseline,
+    "realtime_fifo": lambda seconds: _realtime(seconds, FIFO_PRIORITY),
+    "realtime_recording_fifo": lambda seconds: _realtime_recording(seconds, FIFO_PRIORITY),
+    "pacing_baseline_fifo": lambda seconds: _pacing_baseline(seconds, FIFO_PRIORITY),
     "latency": _latency, "streamed": _streamed, "fast": _fast, "lockstep": _lockstep, "report": _report,
 }
 

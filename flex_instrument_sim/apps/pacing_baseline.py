@@ -5,14 +5,16 @@ the step, and publishes joint_states and proximal/wrench (the same serialized me
 period). Its deadline misses are what the machine costs any 1 kHz Python loop beside the same
 controller and subscribers; the plant's misses read as a ratio to them.
 
-    python -m flex_instrument_sim.apps.pacing_baseline SECONDS   (in the bench's ROS domain)
+    python -m flex_instrument_sim.apps.pacing_baseline SECONDS [PRIORITY]   (in the bench's ROS domain)
 
 It waits until its outputs have a subscriber and its commands a publisher, then runs for SECONDS
-and prints `steps=N deadline_misses=M`.
+and prints `steps=N deadline_misses=M`. PRIORITY (1 to 99): paced as the plant with that
+realtime_priority (SCHED_FIFO, sleeping until shortly before each period); SystemExit if refused.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -21,7 +23,7 @@ import rclpy
 from rclpy.node import Node
 
 from ..core.config import DEFAULT_SCENARIO, load_scenario
-from ..core.pacing import RealtimePacer
+from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
 from ..core.process import wait_until
 from ..interface.table import NODE_NAME, OutputEncoder, port
 from ..ros.messages import message_class, qos_profile
@@ -56,9 +58,9 @@ class Work:
             self._one()
 
 
-def run(seconds: float, work_us: float = WORK_US) -> RealtimePacer:
-    """Pace for `seconds` of wall time once the bench's controller and subscribers are there;
-    returns the pacer (its steps and deadline misses)."""
+def run(seconds: float, work_us: float = WORK_US, priority: int = 0) -> RealtimePacer:
+    """Pace for `seconds` of wall time once the bench's controller and subscribers are there (at
+    SCHED_FIFO priority if not 0); returns the pacer (its steps and deadline misses)."""
     rclpy.init()
     node = Node(f"{NODE_NAME}_pacing_baseline")
     publishers = [node.create_publisher(message_class(p.type_name), p.topic, qos_profile(p.qos)) for p in _PUBLISHED]
@@ -71,10 +73,16 @@ def run(seconds: float, work_us: float = WORK_US) -> RealtimePacer:
     work = Work(work_us)
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in publishers) and commands.get_publisher_count() > 0,
                60.0, "the bench's subscribers and controller")
+    spin_s = math.inf
+    if priority:
+        refused = use_fifo_scheduling(priority)
+        if refused is not None:
+            raise SystemExit(f"pacing_baseline: {refused}")
+        spin_s = FIFO_SPIN_S
     pacer = RealtimePacer(PERIOD_S)
     started = time.monotonic()
     while time.monotonic() - started < seconds:
-        pacer.wait_until_due(spin=True)
+        pacer.wait_until_due(spin_s=spin_s)
         take(commands, raw=True)
         work()
         for publisher, data in zip(publishers, messages):
@@ -86,5 +94,5 @@ def run(seconds: float, work_us: float = WORK_US) -> RealtimePacer:
 
 
 if __name__ == "__main__":
-    paced = run(float(sys.argv[1]))
+    paced = run(float(sys.argv[1]), priority=int(sys.argv[2]) if len(sys.argv) > 2 else 0)
     print(f"steps={paced.steps} deadline_misses={paced.deadline_misses}", flush=True)

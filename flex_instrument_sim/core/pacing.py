@@ -8,6 +8,22 @@ import time
 from typing import Callable, Optional
 
 
+#: How long before each step a loop under SCHED_FIFO stops sleeping and spins, s: spinning all the
+#: time, it would be throttled by the kernel (sched_rt_runtime_us: 50 ms in every second).
+FIFO_SPIN_S = 2e-4
+
+
+def use_fifo_scheduling(priority: int) -> Optional[str]:
+    """Put the calling thread under SCHED_FIFO at priority (1 to 99): it then runs as soon as it is
+    due, before every thread of the normal policy. Returns None, or why the OS refused (no
+    CAP_SYS_NICE nor rtprio limit)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as error:
+        return f"SCHED_FIFO priority {priority} refused: {error.strerror}"
+    return None
+
+
 class RealtimePacer:
     """Step k (from 1 after a restart) may start at origin + (k - 1) * period and must finish by
     origin + k * period, period = step_s / real_time_factor (wall s). A step that finishes late is
@@ -43,23 +59,23 @@ class RealtimePacer:
         self.real_time_factor = real_time_factor
         self.restart()
 
-    def wait_until_due(self, stop: Callable[[], bool] = lambda: False, spin: bool = False) -> None:
-        """Wait until the next step may start (returns early if stop() turns true).
+    def wait_until_due(self, stop: Callable[[], bool] = lambda: False, spin_s: float = 0.0) -> None:
+        """Wait until the next step may start (returns early if stop() turns true), sleeping, and
+        over the last spin_s (s; math.inf: all the time) yielding the processor in a loop.
 
-        spin: yield the processor in a loop instead of sleeping. A core that idles between steps
-        wakes up slowly on virtual machines (README, Speed), so spinning keeps the step time
-        steady at the cost of a busy core. Other threads still run: each yield releases the
-        interpreter.
+        A core that idles between steps wakes up slowly on virtual machines (README, Speed), so
+        spinning keeps the step time steady at the cost of a busy core. Other threads still run:
+        each yield releases the interpreter.
         """
         due = self._origin + self._since_origin * self.period_s
         while not stop():
             left = due - self._clock()
             if left <= 0.0:
                 return
-            if spin:
+            if left <= spin_s:
                 os.sched_yield()
             else:
-                self._sleep(min(left, 0.05))
+                self._sleep(min(left - spin_s, 0.05))
 
     def step_done(self) -> None:
         """Account for the step just computed: a miss if late, a resync if hopelessly behind."""

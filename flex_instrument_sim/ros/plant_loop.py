@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import serialize_message
 
-from ..core.pacing import RealtimePacer
+from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
 from ..core.plant import CommandRefused, Plant
 from ..interface.table import OutputEncoder, Port, apply_command, port
 from .messages import ContactMarkers, diagnostic_array, time_of
@@ -37,6 +37,13 @@ FAST_SERVICE_PERIOD_S = 0.1
 #: at every publish costs about a microsecond per output). The other modes ask at every publish: a
 #: lockstep controller that has just subscribed must get the very next outputs.
 SUBSCRIBERS_PERIOD_S = 0.1
+#: Fast mode sends its outputs in bursts, each of at most FAST_BURST_OUTPUTS publish periods'
+#: outputs and at most FAST_BURST_PERIOD_S (wall s) after its first: Fast DDS wakes each receiving
+#: process for a message it sends to a sleeping one (most of a publish's cost), and a receiver woken
+#: by the first message of a burst is still awake for the rest. Half the outputs' queue depth (10),
+#: so that a subscriber that keeps up loses nothing.
+FAST_BURST_OUTPUTS = 5
+FAST_BURST_PERIOD_S = 0.02
 #: How often diagnostics are published, wall s.
 DIAGNOSTICS_PERIOD_S = 1.0
 #: Diagnostics warn above this share of late steps within one diagnostics period.
@@ -108,7 +115,10 @@ class PlantLoop:
         self.lockstep_timeout_s = 1.0
         self.lockstep_timeouts = 0
         self.lockstep_outputs_per_command = 1
-        self.spin_wait = node.settings.spin_wait
+        self.realtime_priority = node.settings.realtime_priority if self.time_mode == "realtime" else 0
+        #: The loop thread's scheduling, as diagnostics reports it.
+        self.scheduling = "normal"
+        self._spin_s = math.inf if node.settings.spin_wait else 0.0  # of each wait between steps
         self._pacer = RealtimePacer(plant.time_step_s)
         self._stats = LoopStatistics()
         self._encoder = OutputEncoder(node.scenario.instrument.n_nodes, node.scenario.spatial)
@@ -120,6 +130,9 @@ class PlantLoop:
         self._listeners_asked_s = -1e9
         self._listeners_period_s = SUBSCRIBERS_PERIOD_S if self.time_mode == "fast" else 0.0
         self._heard: list = []
+        self._burst: list = []  # fast mode: (publisher, serialized message) to send, oldest first
+        self._burst_started_s = 0.0
+        self._burst_outputs = 0  # publish periods in the burst
         self._pending: deque = deque()  # (plant time due, s; command port; serialized message), oldest first
         self._markers_heard = False
         self._stop = threading.Event()
@@ -178,6 +191,14 @@ class PlantLoop:
             self.node.get_logger().info(f"recorded {writer.messages_written} messages{dropped} to {writer.path}")
 
     def _run(self) -> None:
+        if self.realtime_priority:
+            refused = use_fifo_scheduling(self.realtime_priority)
+            if refused is None:
+                self.scheduling = f"SCHED_FIFO {self.realtime_priority}"
+                self._spin_s = min(self._spin_s, FIFO_SPIN_S)
+            else:
+                self.node.get_logger().warning(f"parameter realtime_priority: {refused}; the loop runs at the normal "
+                                               "policy (give the user an rtprio limit, or CAP_SYS_NICE)")
         stop = self._stop.is_set
         while not stop():
             if self.paused or self.plant.fault is not None:
@@ -190,14 +211,16 @@ class PlantLoop:
             elif self.time_mode == "lockstep":
                 self._lockstep_period()
             else:
-                self._pacer.wait_until_due(stop, self.spin_wait)
+                self._pacer.wait_until_due(stop, self._spin_s)
                 if not stop():
                     self._step_once()
                     self._pacer.step_done()
             now = time.monotonic()
+            self._send_burst(now, 0.0 if self.paused or self.plant.fault is not None else FAST_BURST_PERIOD_S)
             self._serve(now)
             if now - self._stats.started_s >= DIAGNOSTICS_PERIOD_S:
                 self._publish_diagnostics()
+        self._send_burst(time.monotonic(), 0.0)
 
     def _serve(self, now_s: float) -> None:
         """Every SERVICE_PERIOD_S of wall time (FAST_SERVICE_PERIOD_S in fast mode), the services
@@ -302,17 +325,35 @@ class PlantLoop:
         if not recording and not markers_heard and not any(listened for _, _, listened in heard):
             return
         out = self.plant.output()
+        self._burst_outputs += 1
         for output, publisher, listened in heard:
             if listened:
-                publisher.publish(self._encoder.encode(output, out))  # serialized bytes: published as they are
+                self._send(publisher, self._encoder.encode(output, out))  # serialized bytes: published as they are
         if recording:
             self.recorder.outputs(out)  # the writer process serializes them
         if markers and (markers_heard or recording):
             data = self._markers.serialized(out)
             if markers_heard:
-                markers_publisher.publish(data)
+                self._send(markers_publisher, data)
             self._record(_CONTACT_MARKERS, data)
             self._last_markers_s = time_s
+
+    def _send(self, publisher, data: bytes) -> None:
+        """Publish now, or in fast mode with the burst under way (FAST_BURST_OUTPUTS)."""
+        if self.time_mode != "fast":
+            publisher.publish(data)
+            return
+        if not self._burst:
+            self._burst_started_s = time.monotonic()
+        self._burst.append((publisher, data))
+
+    def _send_burst(self, now_s: float, due_s: float = FAST_BURST_PERIOD_S) -> None:
+        """Publish the burst under way once it holds FAST_BURST_OUTPUTS publish periods or is
+        due_s old (0: now)."""
+        if self._burst and (self._burst_outputs >= FAST_BURST_OUTPUTS or now_s - self._burst_started_s >= due_s):
+            burst, self._burst, self._burst_outputs = self._burst, [], 0
+            for publisher, data in burst:
+                publisher.publish(data)
 
     def _listeners(self) -> tuple[list, bool]:
         """(output, publisher, has a subscriber) of every output and whether contact/markers has a
@@ -351,6 +392,7 @@ class PlantLoop:
             "deadline_misses": pacer.deadline_misses,
             "deadline_misses_last_period": pacer.deadline_misses - stats.deadline_misses_at_start,
             "simulated_behind_wall_ms": f"{pacer.simulated_behind_s() * 1e3:.3f}" if realtime else "",
+            "loop_scheduling": self.scheduling,
             "resyncs": pacer.resyncs,
             "solver_iterations_mean": f"{stats.iterations / max(stats.steps, 1):.2f}",
             "accepted_commands": self.accepted_commands,

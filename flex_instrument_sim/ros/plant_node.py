@@ -59,6 +59,7 @@ class StartSettings:
     record_buffer_bytes: int
     spin_wait: bool
     joint_states_sensor_data: bool
+    realtime_priority: int
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,9 @@ PARAMETERS = (
                   "best effort (keep last 5, as rclpy's qos_profile_sensor_data); fixed at start"),
     ParameterSpec("spin_wait", True, "realtime mode: keep the loop's core busy between steps instead of sleeping "
                   "(steadier step times, costs one core); fixed at start"),
+    ParameterSpec("realtime_priority", 0, "realtime mode: SCHED_FIFO priority of the loop's thread, 1 to 99 (it then "
+                  "sleeps until shortly before each step instead of spinning throughout); 0: the normal policy. Needs "
+                  "CAP_SYS_NICE or an rtprio limit, else a warning and the normal policy; fixed at start"),
     ParameterSpec("command_timeout", 0.5, "s, a velocity command older than this brings the drive to rest", 0.001,
                   3600.0, True),
     ParameterSpec("lockstep_timeout", 1.0, "wall s, lockstep mode: how long a publish period waits for a command "
@@ -163,10 +167,13 @@ class PlantNode(Node):
         if joint_states_qos not in JOINT_STATES_QOS:
             raise ConfigError(f"parameter joint_states_qos = {joint_states_qos!r} is not one of "
                               f"{', '.join(JOINT_STATES_QOS)}")
+        priority = self.get_parameter("realtime_priority").value
+        if not isinstance(priority, int) or not 0 <= priority <= 99:
+            raise ConfigError(f"parameter realtime_priority = {priority!r} is not a whole number from 0 to 99")
         return StartSettings(self.get_parameter("config").value, time_mode,
                              float(self.get_parameter("physics_rate").value), self.get_parameter("record_path").value,
                              round(self.get_parameter("record_buffer_mb").value * (1 << 20)),
-                             bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data")
+                             bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data", priority)
 
     def _outputs_per_command(self) -> int:
         value = self.get_parameter("lockstep_outputs_per_command").value

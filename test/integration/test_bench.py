@@ -19,7 +19,8 @@ def test_only_names_the_parts_when_one_does_not_exist():
     run = _bench("--ros", "--only", "realtime,nope")
     assert run.returncode == 2 and run.stdout == ""
     assert run.stderr == ("flex-instrument-sim: bench --only: no part nope; the parts are realtime, realtime_recording, "
-                          "pacing_baseline, latency, streamed, fast, lockstep, report\n")
+                          "pacing_baseline, realtime_fifo, realtime_recording_fifo, pacing_baseline_fifo, latency, "
+                          "streamed, fast, lockstep, report\n")
 
 
 def test_the_pacing_baseline_paces_one_step_a_millisecond():

@@ -1,6 +1,8 @@
 """The plant node against INTERFACE.md, through the project's own harness (in-process plants)."""
 
 import math
+import os
+import threading
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -166,6 +168,41 @@ def test_realtime_mode_follows_the_wall_clock_times_the_factor():
         wall = joints.arrivals_s[index] - joints.arrivals_s[joints.messages.index(first)]
         simulated = time_of(last.header.stamp) - time_of(first.header.stamp)
         assert simulated / wall == pytest.approx(2.0, rel=0.15)
+
+
+def _fifo_refused() -> bool:
+    """Whether this process may not put a thread under SCHED_FIFO (tried on a thread of its own)."""
+    refused = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except PermissionError:
+            refused.append(True)
+
+    thread = threading.Thread(target=probe)
+    thread.start()
+    thread.join()
+    return bool(refused)
+
+
+def test_realtime_priority_puts_the_loop_under_sched_fifo_at_the_wall_clock_pace():
+    """The loop's thread under SCHED_FIFO, sleeping until shortly before each step, keeps real time;
+    where the OS refuses the policy, the loop runs at the normal one and says so."""
+    with plant_session({"time_mode": "realtime", "realtime_priority": 10}) as session:
+        diagnostics = session.client.subscribe("diagnostics", DiagnosticArray)
+        joints = session.client.subscribe("joint_states", JointState)
+        values = _diagnostic_values(diagnostics.wait_for(timeout_s=5.0))
+        policy = os.sched_getscheduler(session.node.loop._thread.native_id)
+        if _fifo_refused():
+            assert values["loop_scheduling"] == "normal" and policy == os.SCHED_OTHER
+        else:
+            assert values["loop_scheduling"] == "SCHED_FIFO 10" and policy == os.SCHED_FIFO
+        first = joints.wait_for()
+        last = joints.wait_for(lambda m: time_of(m.header.stamp) >= time_of(first.header.stamp) + 1.0,
+                               after=joints.messages.index(first) + 1)
+        wall = joints.arrivals_s[joints.messages.index(last)] - joints.arrivals_s[joints.messages.index(first)]
+        assert (time_of(last.header.stamp) - time_of(first.header.stamp)) / wall == pytest.approx(1.0, rel=0.15)
 
 
 def _external_run() -> list[tuple]:

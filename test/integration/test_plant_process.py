@@ -45,12 +45,16 @@ def test_namespace_remap_and_params_file_are_honoured(tmp_path):
         assert values == {"time_mode": "fast", "publish_rate": 50.0}
 
 
-def test_a_bad_parameter_stops_the_start_with_a_message_naming_it():
+@pytest.mark.parametrize("parameter, message", [
+    ("time_mode:=warp", "time_mode = 'warp' is not one of realtime, fast, external, lockstep"),
+    ("realtime_priority:=120", "realtime_priority = 120 is not a whole number from 0 to 99"),
+])
+def test_a_bad_parameter_stops_the_start_with_a_message_naming_it(parameter, message):
     env = {**os.environ, **isolate_ros_traffic(isolated_domain_id())}
-    run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "plant", "--ros-args", "-p", "time_mode:=warp"],
+    run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "plant", "--ros-args", "-p", parameter],
                          env=env, capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
-    assert "time_mode = 'warp' is not one of realtime, fast, external, lockstep" in run.stderr
+    assert message in run.stderr
 
 
 @pytest.mark.skipif(shutil.which("colcon", path=str(Path(sys.executable).parent)) is None,
