@@ -51,6 +51,10 @@ class Topic:
     type_hash: Optional[str] = None
 
 
+#: An MCAP record's opcode (1 byte) and length (8 bytes), before its fields.
+_RECORD_HEADER_BYTES = 9
+
+
 class _CompactChunkIndexes(list):
     """The chunk indexes an mcap Writer keeps for the summary, held as their serialized records:
     as ChunkIndex objects each took about 1 KB, so a writer process grew by 8 to 13 MB per hour
@@ -66,9 +70,6 @@ class _CompactChunkIndexes(list):
         for record in super().__iter__():
             yield ChunkIndex.read(ReadDataStream(io.BytesIO(record)))
 
-
-#: An MCAP record's opcode (1 byte) and length (8 bytes), before its fields.
-_RECORD_HEADER_BYTES = 9
 
 
 class McapFile:
