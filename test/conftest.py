@@ -1,6 +1,7 @@
 """Shared by every test folder: each test marked by its folder (unit: no ROS, seconds; physics:
 MODEL.md §8 known answers, tens of seconds; integration: ROS nodes and processes; `pytest -m unit`
-runs the first alone), and the `bags` fixture that makes MCAP files without ROS: copies of a
+runs the first alone; `wall_clock` marks the tests whose figures need the machine to themselves, which
+scripts/test.sh runs after the rest, one at a time), and the `bags` fixture that makes MCAP files without ROS: copies of a
 recording written another way (no summary, unchunked, uncompressed, renamed topics) and files of
 made-up topics whose CDR data rosbags serializes from a ros2msg schema."""
 
@@ -73,6 +74,7 @@ KINDS = ("unit", "physics", "integration")
 def pytest_configure(config: pytest.Config) -> None:
     for kind in KINDS:
         config.addinivalue_line("markers", f"{kind}: a test in test/{kind}")
+    config.addinivalue_line("markers", "wall_clock: a realtime figure that needs the machine to itself (run alone)")
     if not hasattr(config, "workerinput") and config.getoption("numprocesses", None):
         _compile_kernels()
 

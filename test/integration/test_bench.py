@@ -55,4 +55,6 @@ def test_the_step_bench_prints_the_fastest_block_beside_the_mean_for_each_model(
         figures = {key: float(value) for key, value in re.findall(r"(\w+)=([\d.]+)", line)}
         assert set(figures) >= {"step_us", "rtf", "mean_step_us", "mean_rtf"}
         assert 0.0 < figures["step_us"] <= figures["mean_step_us"]   # the fastest of four 0.25 s blocks
-        assert figures["rtf"] * figures["step_us"] == pytest.approx(1e3, rel=0.01)   # dt = 1 ms
+        # dt = 1 ms, so rtf * step_us = 1000 up to the rounding of both to one decimal (3.95 us prints 4.0)
+        rounding = 0.05 * (figures["rtf"] + figures["step_us"]) + 0.0025
+        assert abs(figures["rtf"] * figures["step_us"] - 1e3) <= rounding

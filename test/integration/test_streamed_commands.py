@@ -27,6 +27,7 @@ def test_a_streamed_ramp_in_lockstep_pushes_with_the_bending_force_without_rippl
     assert result.ripple_n < RIPPLE_LIMIT_N
 
 
+@pytest.mark.wall_clock
 @pytest.mark.parametrize("command_rate_hz", [100.0, 1000.0])
 def test_a_streamed_ramp_in_realtime_pushes_with_the_bending_force(command_rate_hz):
     """In realtime the ripple depends on how late steps and commands are on the machine, so the
@@ -48,12 +49,14 @@ def test_the_fine_sine_streamed_at_100_hz_in_lockstep_gives_the_offline_backlash
     assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.05)
 
 
+@pytest.mark.wall_clock
 def test_the_fine_sine_streamed_at_100_hz_in_realtime_gives_the_offline_backlash_and_peak_force():
     """From a controller in another process sending on the wall clock (+-30 % jitter): backlash
     within 5 % of offline simulation, as in lockstep. The peak drive force is one stick-slip spike
     whose height follows the jitter of the commands in the sine's first catch-up (without ROS,
     jitter alone moves it -0.9 to +6.7 % over six seeds); `bench --ros` measures it against 5 %
-    (eight runs here: -0.7 to +4.2 %, and +5.8 % beside the rest of the suite). Here the bound is
+    (eight runs here: -0.7 to +4.2 %; beside the rest of the suite the backlash came out +5.8 % once,
+    hence wall_clock). Here the bound is
     10 %, which a loop that squeezes the commands after a stall (a kernel loading at the first
     substep: +12.9 to +15.3 % in six runs) does not meet."""
     result = streamed_sine("realtime")
