@@ -1,5 +1,6 @@
-"""What the plant records: its inputs (every command, as the loop took it) and its outputs (at the
-publish rate, whoever listens), stamped with simulated time, plus a `flex_instrument_sim`
+"""What the plant records: its inputs (every command, as the loop took it, and every change of a
+runtime parameter, on /parameter_events) and its outputs (at the publish rate, whoever listens),
+stamped with simulated time, plus a `flex_instrument_sim`
 metadata record (the scenario and the rates) from which `resim` rebuilds the plant. The channels
 are the interface table's ports. A running plant records through a writer process
 (ring_bytes: recording_process.py); offline recorders through a BagWriter.
@@ -15,7 +16,7 @@ import yaml
 from ..core.config import DEFAULT_SCENARIO, DriveLimits, Scenario, load_scenario
 from ..core.plant import Plant
 from ..interface.step_record import StepRecord
-from ..interface.table import Direction, OutputEncoder, Port, port, ports, ports_for
+from ..interface.table import PARAMETER_EVENTS, Direction, OutputEncoder, Port, port, ports, ports_for
 from ..physics import DriveMode, StepOutput
 from .reader import METADATA_NAME
 from .recording_process import Outputs, RecordingProcess
@@ -55,7 +56,7 @@ class PlantRecorder:
         self._encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
         # The clock the plant follows in external mode is another node's: not recorded.
         chosen = ports_for(time_mode, spatial=scenario.spatial) if plant_ports is None else plant_ports
-        recorded = [p for p in chosen if p.direction is not Direction.CLOCK_IN]
+        recorded = [p for p in chosen if p.direction is not Direction.CLOCK_IN] + [PARAMETER_EVENTS]
         topics = [Topic(p.full_topic(namespace), p.type_name, (p.qos,)) for p in recorded]
         self._outputs = [p for p in ports(Direction.OUTPUT, spatial=scenario.spatial) if p.name in {r.name for r in recorded}]
         self.writer: Union[BagWriter, RecordingProcess]

@@ -1,7 +1,9 @@
 """`flex-instrument-sim resim`: the recorded input commands fed into a fresh plant, step for step,
-and the result recorded ("the same hand motion, with friction 0.5"). With the recording's own
-config and no changes, the outputs are the recorded ones, bit for bit. Resets and pauses made
-through the services are not in the recording and are not replayed. Needs no ROS."""
+and the result recorded ("the same hand motion, with friction 0.5"), with the runtime changes of
+the drive limits and command_timeout made at the steps they were made at (before that step's
+commands). With the recording's own config and no changes, the outputs are the recorded ones, bit
+for bit. Resets and pauses made through the services are not in the recording and are not
+replayed. Needs no ROS."""
 
 from __future__ import annotations
 
@@ -10,8 +12,9 @@ from typing import Callable, Optional
 
 from ..core.config import load_scenario, merge, scenario_from_dict
 from ..core.plant import CommandRefused, Plant
-from ..interface.table import Direction, Port, apply_command, ports, relative_topic
+from ..interface.table import PARAMETER_EVENTS, Direction, Port, apply_command, ports, relative_topic, set_physics_parameter
 from .plant_recorder import PlantRecorder, recorded_limits
+from .parameter_events import recorded_parameter_changes
 from .reader import Recording, RecordingError
 
 
@@ -54,6 +57,7 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     # Recordings from before the rotation limits were kept have the insertion's alone.
     plant.set_limits(**{name: float(plant_meta[name]) for name in recorded_limits(scenario.spatial) if name in plant_meta})
     namespace, commands = recorded_commands(source, scenario.spatial)
+    changes = recorded_parameter_changes(source)
     end_ns = source.end_ns
     every = max(1, round(physics_rate / publish_rate))
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
@@ -61,9 +65,19 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     applied = 0
     try:
         recorder.outputs(plant.output())
-        next_command = 0
+        next_command = next_change = 0
         while _ns(plant.time_s) < end_ns:
             now = _ns(plant.time_s)
+            while next_change < len(changes) and changes[next_change][0] <= now:
+                _, data, changed = changes[next_change]
+                recorder.write(PARAMETER_EVENTS, data, plant.time_s)
+                for name, value in changed:
+                    try:
+                        set_physics_parameter(plant, name, value)
+                    except CommandRefused as refusal:
+                        raise RecordingError(f"{source.path}: the change of {name} to {value:g} at "
+                                             f"t = {plant.time_s:.6f} s: {refusal}") from None
+                next_change += 1
             while next_command < len(commands) and commands[next_command][0] <= now:
                 _, port, data = commands[next_command]
                 recorder.write(port, data, plant.time_s)

@@ -47,6 +47,7 @@ class Direction(enum.Enum):
     MARKERS = "markers"        # written at marker_rate
     LATCHED = "latched"        # written once (transient local)
     STATUS = "status"          # written once a wall second (diagnostics)
+    PARAMETERS = "parameters"  # rclpy's /parameter_events: recorded when a runtime parameter changes
 
 
 
@@ -283,6 +284,28 @@ PORTS: tuple[Port, ...] = (
     Port("tube_markers", "tube/markers", "visualization_msgs/msg/MarkerArray", Direction.LATCHED, LATCHED),
     Port("diagnostics", "diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Direction.STATUS, RELIABLE),
 )
+
+#: Not the contract's: rclpy publishes every node's parameter changes on /parameter_events (reliable,
+#: keep last 1000). The plant records its own runtime changes there, so that resim makes them again.
+PARAMETER_EVENTS = Port("parameter_events", "/parameter_events", "rcl_interfaces/msg/ParameterEvent",
+                        Direction.PARAMETERS, Qos(depth=1000))
+
+#: The node parameters that set a drive limit at runtime: the DriveLimits field each one sets (same units).
+LIMIT_PARAMETERS = {"max_speed": "max_speed_m_s", "max_accel": "max_accel_m_s2",
+                    "max_rotation_speed": "max_rotation_speed_rad_s", "max_rotation_accel": "max_rotation_accel_rad_s2"}
+
+
+def set_physics_parameter(plant: Plant, name: str, value: float) -> bool:
+    """Make a runtime node parameter's change that alters the motion (a drive limit, or
+    command_timeout in s) on plant from its next step; False for any other name (rates, pacing)."""
+    if name == "command_timeout":
+        plant.shaper.timeout_s = value
+    elif name in LIMIT_PARAMETERS:
+        plant.set_limits(**{LIMIT_PARAMETERS[name]: value})
+    else:
+        return False
+    return True
+
 
 #: The spatial model's commands about the axis (after the insertion's in its table).
 ROTATION_PORTS: tuple[Port, ...] = (

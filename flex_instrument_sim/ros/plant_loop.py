@@ -21,9 +21,10 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import serialize_message
 
+from ..bag.parameter_events import serialize_parameter_event
 from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
 from ..core.plant import CommandRefused, Plant
-from ..interface.table import OutputEncoder, Port, apply_command, port
+from ..interface.table import PARAMETER_EVENTS, OutputEncoder, Port, apply_command, port
 from .messages import ContactMarkers, diagnostic_array, time_of
 
 if TYPE_CHECKING:
@@ -134,6 +135,7 @@ class PlantLoop:
         self._burst_started_s = 0.0
         self._burst_outputs = 0  # publish periods in the burst
         self._pending: deque = deque()  # (plant time due, s; command port; serialized message), oldest first
+        self._changed_parameters: deque = deque()  # runtime parameter changes to record, oldest first
         self._markers_heard = False
         self._stop = threading.Event()
         self._executor = SingleThreadedExecutor(context=node.context)
@@ -229,6 +231,12 @@ class PlantLoop:
             self._executor.spin_once(timeout_sec=0.0)
             self._last_service_s = now_s
 
+    def parameters_changed(self, changed: list[tuple[str, float]]) -> None:
+        """Record a change of runtime parameters (name, value; from any thread) as a ParameterEvent at
+        the plant time it acts from: the loop's next step, before the commands that act there."""
+        if self.recorder is not None:
+            self._changed_parameters.append(changed)
+
     def _take_commands(self) -> int:
         """Take every command that has arrived, in order of topic then arrival, and apply those that
         are due; returns how many arrived (refused ones included).
@@ -238,6 +246,9 @@ class PlantLoop:
         steps they arrived in, not all at once at the first step after (which squeezes a stream's
         motion into fewer steps: +14 % peak force in the streamed fine sine). Otherwise at once.
         """
+        while self._changed_parameters:
+            self._record(PARAMETER_EVENTS, serialize_parameter_event(self.node.get_fully_qualified_name(), self.plant.time_s,
+                                                                     self._changed_parameters.popleft()))
         arrived = 0
         paced = self.time_mode == "realtime" and not self.paused
         for subscription, command in self.node.command_subscriptions:

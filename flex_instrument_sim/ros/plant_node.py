@@ -26,7 +26,7 @@ from ..bag.plant_recorder import PlantRecorder
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..core.plant import Plant
 from ..core.process import parent_gone, stop_on_signals
-from ..interface.table import NODE_NAME, Direction, Port, ports_for
+from ..interface.table import LIMIT_PARAMETERS, NODE_NAME, Direction, Port, ports_for, set_physics_parameter
 from .messages import message_class, qos_profile, tube_markers
 from .plant_loop import PlantLoop
 
@@ -112,9 +112,6 @@ PARAMETERS = (
                   "from the config's drive.max_rotation_accel_deg_s2)", 1e-6, 2e5, True),
 )
 RUNTIME_PARAMETERS = tuple(spec.name for spec in PARAMETERS if spec.at_runtime)
-#: The parameters that set a drive limit: the DriveLimits field each one sets (same units).
-LIMIT_PARAMETERS = {"max_speed": "max_speed_m_s", "max_accel": "max_accel_m_s2",
-                    "max_rotation_speed": "max_rotation_speed_rad_s", "max_rotation_accel": "max_rotation_accel_rad_s2"}
 #: Those that the planar model, driven in insertion alone, does not declare.
 ROTATION_LIMIT_PARAMETERS = ("max_rotation_speed", "max_rotation_accel")
 
@@ -142,7 +139,7 @@ class PlantNode(Node):
         self._make_interfaces()
         self._apply_parameters([self.get_parameter(name) for name in RUNTIME_PARAMETERS if self.has_parameter(name)])
         self.add_on_set_parameters_callback(self._validate_parameters)
-        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.add_post_set_parameters_callback(self._parameters_set)
 
     @property
     def plant(self) -> Plant:
@@ -209,6 +206,11 @@ class PlantNode(Node):
                     f"{self.settings.physics_rate_hz:g} Hz"))
         return SetParametersResult(successful=True)
 
+    def _parameters_set(self, parameters: list[Parameter]) -> None:
+        """Apply a runtime change and have the loop record it (resim makes it again at that step)."""
+        self._apply_parameters(parameters)
+        self.loop.parameters_changed([(p.name, float(p.value)) for p in parameters])
+
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         """Hand validated runtime parameters to the loop and the plant (from the next step)."""
         loop, plant = self.loop, self.loop.plant
@@ -222,10 +224,8 @@ class PlantNode(Node):
                 loop.marker_period_s = 1.0 / float(value)
             elif name == "lockstep_timeout":
                 loop.lockstep_timeout_s = float(value)
-            elif name == "command_timeout":
-                plant.shaper.timeout_s = float(value)
-            elif name in LIMIT_PARAMETERS:
-                plant.set_limits(**{LIMIT_PARAMETERS[name]: float(value)})
+            else:
+                set_physics_parameter(plant, name, float(value))
 
     # -- interfaces ------------------------------------------------------------------------------
 

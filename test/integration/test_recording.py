@@ -25,6 +25,7 @@ from flex_instrument_sim.bag.recording_process import RECORDING_METADATA_NAME
 from flex_instrument_sim.bag.schema import SEPARATOR
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.core.process import wait_until
+from flex_instrument_sim.interface.table import NODE_NAME
 from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, offset_domain_id, plant_session
 
 PLANT_TYPES = {
@@ -36,7 +37,10 @@ PLANT_TYPES = {
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/clock": "rosgraph_msgs/msg/Clock",
     "/insertion/position_cmd": "std_msgs/msg/Float64", "/insertion/velocity_cmd": "std_msgs/msg/Float64",
     "/insertion/force_cmd": "std_msgs/msg/Float64", "/joint_commands": "sensor_msgs/msg/JointState",
+    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
+#: The drive's speed limit of the recorded move, m/s: before it starts, and changed while it goes.
+SLOW_M_S, FASTER_M_S = 0.002, 0.02
 
 
 def _cli(*args: str, env=None, timeout=120) -> subprocess.CompletedProcess:
@@ -46,13 +50,18 @@ def _cli(*args: str, env=None, timeout=120) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def plant_recording(tmp_path_factory) -> Path:
-    """A plant recording (realtime at 5x): a position command, then 2 s more at rest."""
+    """A plant recording (realtime at 5x): max_speed set to SLOW_M_S, a 5 mm position command,
+    max_speed set to FASTER_M_S while the drive moves, then 2 s more."""
     path = tmp_path_factory.mktemp("rec") / "plant.mcap"
     with plant_session({"time_mode": "realtime", "real_time_factor": 5.0, "record_path": str(path)}) as session:
         joints = session.client.subscribe("joint_states", JointState)
+        (set_slow,) = session.client.set_parameters(NODE_NAME, {"max_speed": SLOW_M_S})
+        assert set_slow.successful
         session.command("insertion/position_cmd", Float64(data=0.005))
         # Counted from the command's effect: discovery on a loaded machine can take seconds of plant time.
         moving = joints.wait_for(lambda m: m.position[0] > 0.0, timeout_s=30.0)
+        (set_faster,) = session.client.set_parameters(NODE_NAME, {"max_speed": FASTER_M_S})
+        assert set_faster.successful
         joints.wait_for(lambda m: time_of(m.header.stamp) >= time_of(moving.header.stamp) + 2.0, timeout_s=30.0)
     return path
 
@@ -94,7 +103,26 @@ def _values(path: Path, topic: str, kind) -> list:
     return [(round(t, 9), repr(deserialize_message(p, kind))) for t, p in zip(times, payloads)]
 
 
+def test_the_runtime_speed_limits_are_recorded_and_acted_on_the_motion(plant_recording):
+    """Two ParameterEvents on /parameter_events; the drive kept to SLOW_M_S until the second, then
+    went faster than it (up to FASTER_M_S)."""
+    recording = open_recording(plant_recording)
+    times, payloads = recording.payloads("/parameter_events")
+    from rcl_interfaces.msg import ParameterEvent
+
+    events = [deserialize_message(data, ParameterEvent) for data in payloads]
+    assert [(p.name, p.value.double_value) for e in events for p in e.changed_parameters] == \
+        [("max_speed", SLOW_M_S), ("max_speed", FASTER_M_S)]
+    assert all(e.node == "/" + NODE_NAME and time_of(e.stamp) == pytest.approx(t, abs=1e-9) for e, t in zip(events, times))
+    joint_times, joint_payloads = recording.payloads("/joint_states")
+    speeds = np.array([deserialize_message(p, JointState).velocity[0] for p in joint_payloads])
+    before = joint_times < times[1]
+    assert 0.9 * SLOW_M_S < speeds[before].max() <= SLOW_M_S * (1 + 1e-9)
+    assert SLOW_M_S * 1.5 < speeds[~before].max() <= FASTER_M_S * (1 + 1e-9)
+
+
 def test_resim_with_the_same_config_reproduces_the_outputs_and_a_change_changes_them(plant_recording, tmp_path):
+    """The same outputs, bit for bit, with the speed limits changed at the steps they were changed at."""
     same, changed = tmp_path / "same.mcap", tmp_path / "changed.mcap"
     run = _cli("resim", str(plant_recording), "--out", str(same), "--quiet")
     assert run.returncode == 0, run.stderr
