@@ -5,6 +5,7 @@ scripts/test.sh runs after the rest, one at a time), and the `bags` fixture that
 recording written another way (no summary, unchunked, uncompressed, renamed topics) and files of
 made-up topics whose CDR data rosbags serializes from a ros2msg schema."""
 
+import os
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -95,11 +96,23 @@ def _compile_kernels() -> None:
         process.wait()  # a failure shows again, with its message, in the tests that make that plant
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+#: scripts/test.sh runs the suite twice: FLEX_TESTS_WALL_CLOCK=skip leaves the wall_clock tests out,
+#: =only keeps them alone (so that a -m of the user's still selects within either run).
+WALL_CLOCK_RUN = "FLEX_TESTS_WALL_CLOCK"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         folder = Path(str(item.fspath)).parent.name
         if folder in KINDS:
             item.add_marker(folder)
+    run = os.environ.get(WALL_CLOCK_RUN, "")
+    if run not in ("", "skip", "only"):
+        raise pytest.UsageError(f"{WALL_CLOCK_RUN}={run!r}: skip, only or unset")
+    if run:
+        kept = [item for item in items if (item.get_closest_marker("wall_clock") is not None) == (run == "only")]
+        config.hook.pytest_deselected(items=[item for item in items if item not in kept])
+        items[:] = kept
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,8 @@ from typing import Optional, Sequence
 import matplotlib
 import numpy as np
 
-from ..bag.reader import Recording
+from ..bag.parameter_events import recorded_parameter_changes
+from ..bag.reader import Recording, RecordingError
 from ..interface.table import port
 from .metrics import peak
 from .report_figures import figures, node_force_magnitudes, roll, travel
@@ -88,6 +89,19 @@ def _numbers(plant: PlantStreams) -> dict:
     return numbers
 
 
+def _parameter_changes(recording: Recording) -> dict:
+    """The recorded runtime parameter changes as the summary's parameter_changes (time_s, name,
+    value), if there are any that decode."""
+    try:
+        changes = recorded_parameter_changes(recording)
+    except RecordingError:
+        return {}
+    if not changes:
+        return {}
+    return {"parameter_changes": [{"time_s": time_ns * 1e-9, "name": name, "value": value}
+                                  for time_ns, _, changed in changes for name, value in changed]}
+
+
 def _topics(names: Sequence[str]) -> str:
     return ", ".join(port(name).topic for name in names)
 
@@ -119,6 +133,7 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
         finally:
             writers.close()
         summary.update(_numbers(plant))
+        summary.update(_parameter_changes(recording))
     summary["figures"] = [figure.file for figure in drawable]
     summary["skipped"] = streams.skipped
     lines = []

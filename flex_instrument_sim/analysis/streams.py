@@ -20,7 +20,7 @@ from ..bag.reader import Recording
 from ..bag.stored_types import StoredTypes, Undecodable
 from ..core.config import ConfigError, Scenario, scenario_from_dict
 from ..interface.cdr import Decoded, LayoutMismatch
-from ..interface.table import Direction, Port, model_ports, port_versions, relative_topic
+from ..interface.table import PARAMETER_EVENTS, Direction, Port, model_ports, port_versions, relative_topic
 from ..physics import Tube
 
 #: A generic topic with more numeric fields than this per message is not written as CSV.
@@ -122,6 +122,9 @@ def _decode(recording: Recording, topic: str, type_name: str, types: StoredTypes
     was decoded as); Undecodable saying why it cannot be."""
     if not recording.counts.get(topic):
         raise Undecodable("0 messages")
+    if topic == PARAMETER_EVENTS.topic and type_name == PARAMETER_EVENTS.type_name:
+        # field by field, the parameters' names (strings) would be lost and their values mixed up
+        raise Undecodable("parameter changes, listed by name in summary.json (parameter_changes), not a CSV")
     deserialize = types.deserializer(topic)
     times, payloads = recording.payloads(topic)
     notes = []

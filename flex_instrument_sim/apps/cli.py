@@ -176,6 +176,7 @@ def run_resim(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..bag.reader import open_recording
+    from ..bag.recording_process import RECORDING_METADATA_NAME
     from ..bag.resim import resimulate
 
     overrides: dict = {}
@@ -188,6 +189,11 @@ def run_resim(args: argparse.Namespace) -> int:
         applied = resimulate(source, Path(args.out), args.config, overrides or None,
                              progress=lambda t: bar.update(round(min(t, total) - bar.n, 3)))
     print(f"re-simulated {total:.3f} s with {applied} commands into {args.out}")
+    dropped = int(source.metadata.get(RECORDING_METADATA_NAME, {}).get("messages_dropped", "0"))
+    if dropped:
+        print(f"flex-instrument-sim resim: {args.recording} lost {dropped} messages while recording (a full buffer, "
+              "diagnostics recording_drops): lost commands or parameter changes make the re-simulation differ",
+              file=sys.stderr)
     return 0
 
 

@@ -10,22 +10,20 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
-from rosbags.typesys import Stores, get_typestore
 
-from ..interface.cdr import stamp_parts
+from ..interface.cdr import nanoseconds, stamp_parts
 from ..interface.table import PARAMETER_EVENTS
 from .reader import Recording, RecordingError
+from .schema import jazzy_typestore
 from .stored_types import StoredTypes, Undecodable
 
 TYPE_NAME = PARAMETER_EVENTS.type_name
 #: rcl_interfaces/msg/ParameterType: a double parameter.
 PARAMETER_DOUBLE = 3
-_STORE = get_typestore(Stores.ROS2_JAZZY)
-_TYPES = _STORE.types
 
 
 def _double_value(value: float):
-    return _TYPES["rcl_interfaces/msg/ParameterValue"](
+    return jazzy_typestore().types["rcl_interfaces/msg/ParameterValue"](
         type=PARAMETER_DOUBLE, bool_value=False, integer_value=0, double_value=float(value), string_value="",
         byte_array_value=np.zeros(0, np.uint8), bool_array_value=np.zeros(0, bool),
         integer_array_value=np.zeros(0, np.int64), double_array_value=np.zeros(0, np.float64), string_array_value=[])
@@ -34,17 +32,15 @@ def _double_value(value: float):
 def serialize_parameter_event(node_name: str, time_s: float, changed: Sequence[tuple[str, float]]) -> bytes:
     """The ParameterEvent of node_name (fully qualified) changing these double parameters
     (name, value) at time_s (plant time, s), as CDR bytes."""
+    store = jazzy_typestore()
+    types = store.types
     sec, nanosec = stamp_parts(time_s)
-    event = _TYPES[TYPE_NAME](
-        stamp=_TYPES["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), node=node_name, new_parameters=[],
-        changed_parameters=[_TYPES["rcl_interfaces/msg/Parameter"](name=name, value=_double_value(value))
+    event = types[TYPE_NAME](
+        stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), node=node_name, new_parameters=[],
+        changed_parameters=[types["rcl_interfaces/msg/Parameter"](name=name, value=_double_value(value))
                             for name, value in changed],
         deleted_parameters=[])
-    return bytes(_STORE.serialize_cdr(event, TYPE_NAME))
-
-
-def _ns(time_s: float) -> int:
-    return int(round(time_s * 1e9))
+    return bytes(store.serialize_cdr(event, TYPE_NAME))
 
 
 def recorded_parameter_changes(source: Recording) -> list[tuple[int, bytes, list[tuple[str, float]]]]:
@@ -57,7 +53,7 @@ def recorded_parameter_changes(source: Recording) -> list[tuple[int, bytes, list
     try:
         deserialize = StoredTypes(source).deserializer(topic)
         times, payloads = source.payloads(topic)
-        events = [(_ns(t), data, deserialize(data)) for t, data in zip(times, payloads)]
+        events = [(nanoseconds(t), data, deserialize(data)) for t, data in zip(times, payloads)]
     except Undecodable as problem:
         raise RecordingError(f"{source.path}: {topic}: {problem}") from None
     return sorted(((time_ns, data, [(p.name, float(p.value.double_value)) for p in event.changed_parameters

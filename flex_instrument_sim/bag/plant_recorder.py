@@ -15,16 +15,13 @@ import yaml
 
 from ..core.config import DEFAULT_SCENARIO, DriveLimits, Scenario, load_scenario
 from ..core.plant import Plant
+from ..interface.cdr import nanoseconds
 from ..interface.step_record import StepRecord
 from ..interface.table import PARAMETER_EVENTS, Direction, OutputEncoder, Port, port, ports, ports_for
 from ..physics import DriveMode, StepOutput
 from .reader import METADATA_NAME
 from .recording_process import Outputs, RecordingProcess
 from .writer import BagWriter, Topic
-
-
-def _ns(time_s: float) -> int:
-    return int(round(time_s * 1e9))
 
 
 def recorded_limits(spatial: bool) -> tuple[str, ...]:
@@ -74,13 +71,13 @@ class PlantRecorder:
 
     def write(self, port: Port, data: bytes, time_s: float) -> None:
         """Record serialized bytes on one of the plant's ports at time_s (plant time, s)."""
-        self.writer.write(self._channels[port.name], _ns(time_s), data)
+        self.writer.write(self._channels[port.name], nanoseconds(time_s), data)
 
     def outputs(self, out: StepOutput) -> None:
         """Record every fixed-shape output at out.time_s (through a writer process: out's bytes,
         which it serializes)."""
         if self._record is not None:
-            self.writer.write_outputs(_ns(out.time_s), self._record.pack(out))
+            self.writer.write_outputs(nanoseconds(out.time_s), self._record.pack(out))
             return
         for output in self._outputs:
             self.write(output, self._encoder.encode(output, out), out.time_s)

@@ -1,7 +1,7 @@
 """`flex-instrument-sim resim`: the recorded input commands fed into a fresh plant, step for step,
 and the result recorded ("the same hand motion, with friction 0.5"), with the runtime changes of
-the drive limits and command_timeout made at the steps they were made at (before that step's
-commands). With the recording's own config and no changes, the outputs are the recorded ones, bit
+the drive limits, command_timeout and publish_rate made at the steps they were made at (before
+that step's commands). With the recording's own config and no changes, the outputs are the recorded ones, bit
 for bit. Resets and pauses made through the services are not in the recording and are not
 replayed. Needs no ROS."""
 
@@ -11,15 +11,13 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from ..core.config import load_scenario, merge, scenario_from_dict
-from ..core.plant import CommandRefused, Plant
-from ..interface.table import PARAMETER_EVENTS, Direction, Port, apply_command, ports, relative_topic, set_physics_parameter
+from ..core.plant import CommandRefused, Plant, steps_per_output
+from ..interface.cdr import nanoseconds
+from ..interface.table import (LIMIT_PARAMETERS, PARAMETER_EVENTS, RESIMULATED_PARAMETERS, Direction, Port, apply_command,
+                               ports, relative_topic, set_physics_parameter)
 from .plant_recorder import PlantRecorder, recorded_limits
 from .parameter_events import recorded_parameter_changes
 from .reader import Recording, RecordingError
-
-
-def _ns(time_s: float) -> int:
-    return int(round(time_s * 1e9))
 
 
 def recorded_commands(source: Recording, spatial: bool = False) -> tuple[str, list[tuple[int, Port, bytes]]]:
@@ -34,7 +32,7 @@ def recorded_commands(source: Recording, spatial: bool = False) -> tuple[str, li
                 continue
             namespace = found
             times, payloads = source.payloads(topic)
-            commands += [(_ns(t), port, data) for t, data in zip(times, payloads)]
+            commands += [(nanoseconds(t), port, data) for t, data in zip(times, payloads)]
     commands.sort(key=lambda c: c[0])
     return namespace, commands
 
@@ -59,24 +57,26 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     namespace, commands = recorded_commands(source, scenario.spatial)
     changes = recorded_parameter_changes(source)
     end_ns = source.end_ns
-    every = max(1, round(physics_rate / publish_rate))
+    every = steps_per_output(plant.time_step_s, publish_rate)
+    # A spatial recording re-simulated with a planar config drops the rotation's limits, as at the start.
+    kept = recorded_limits(scenario.spatial)
+    made = {name for name in RESIMULATED_PARAMETERS if name not in LIMIT_PARAMETERS or LIMIT_PARAMETERS[name] in kept}
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
                              plant.shaper.timeout_s, plant.limits)
     applied = 0
     try:
         recorder.outputs(plant.output())
         next_command = next_change = 0
-        while _ns(plant.time_s) < end_ns:
-            now = _ns(plant.time_s)
+        while nanoseconds(plant.time_s) < end_ns:
+            now = nanoseconds(plant.time_s)
             while next_change < len(changes) and changes[next_change][0] <= now:
                 _, data, changed = changes[next_change]
                 recorder.write(PARAMETER_EVENTS, data, plant.time_s)
                 for name, value in changed:
-                    try:
+                    if name == "publish_rate":
+                        every = steps_per_output(plant.time_step_s, value)
+                    elif name in made:
                         set_physics_parameter(plant, name, value)
-                    except CommandRefused as refusal:
-                        raise RecordingError(f"{source.path}: the change of {name} to {value:g} at "
-                                             f"t = {plant.time_s:.6f} s: {refusal}") from None
                 next_change += 1
             while next_command < len(commands) and commands[next_command][0] <= now:
                 _, port, data = commands[next_command]

@@ -65,7 +65,8 @@ def _dependencies(package: str, text: str) -> list[tuple[str, str]]:
 
 
 @lru_cache(maxsize=None)
-def _jazzy_typestore():
+def jazzy_typestore():
+    """rosbags' ROS 2 Jazzy typestore (built once)."""
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
@@ -74,7 +75,7 @@ def _jazzy_typestore():
 def _typestore_name(type_name: str) -> str:
     package, name = split_type(type_name)
     full = f"{package}/msg/{name}"
-    if full not in _jazzy_typestore().fielddefs:
+    if full not in jazzy_typestore().fielddefs:
         raise SchemaError(f"no definition of {full}: not installed and not a ROS 2 Jazzy standard type")
     return full
 
@@ -86,7 +87,7 @@ def message_definition(type_name: str) -> str:
     try:
         root = message_text(package, name)
     except SchemaError:
-        return _jazzy_typestore().generate_msgdef(_typestore_name(type_name), ros_version=2)[0]
+        return jazzy_typestore().generate_msgdef(_typestore_name(type_name), ros_version=2)[0]
     parts = [root.rstrip("\n")]
     seen = {(package, name)}
 
@@ -114,4 +115,4 @@ def type_hash(type_name: str) -> str:
             for entry in json.loads(path.read_text())["type_hashes"]:
                 if entry["type_name"] == f"{package}/msg/{name}":
                     return entry["hash_string"]
-    return _jazzy_typestore().hash_rihs01(_typestore_name(type_name))
+    return jazzy_typestore().hash_rihs01(_typestore_name(type_name))

@@ -354,6 +354,11 @@ class CommandShaper:
         return None
 
 
+def steps_per_output(time_step_s: float, publish_rate_hz: float) -> int:
+    """Physics steps per published output at publish_rate_hz (of simulated time; at least 1)."""
+    return max(1, round(1.0 / (time_step_s * publish_rate_hz)))
+
+
 class Plant:
     """The instrument in the tube stepped at a fixed time step under shaped commands.
 
@@ -400,6 +405,12 @@ class Plant:
         self.shaper.limits = replace(self.shaper.limits, **changes)
         if self.rotation_shaper is not None:
             self.rotation_shaper.limits = self.shaper.limits.rotation_axis()
+
+    def set_command_timeout(self, timeout_s: float) -> None:
+        """How old a velocity command may be before the drive (both axes) comes to rest, s, from the next step on."""
+        self.shaper.timeout_s = timeout_s
+        if self.rotation_shaper is not None:
+            self.rotation_shaper.timeout_s = timeout_s
 
     def command(self, mode: DriveMode | RotationMode, value: float, expires: bool = True) -> Command:
         """Apply an insertion command (DriveMode) or a rotation command (RotationMode; the

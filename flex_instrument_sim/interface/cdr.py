@@ -32,10 +32,14 @@ class LayoutMismatch(ValueError):
     """Messages that do not have the layout they were decoded with; the message says how."""
 
 
+def nanoseconds(time_s: float) -> int:
+    """A time in seconds as integer nanoseconds (a stamp's, an MCAP log time), rounded."""
+    return int(round(time_s * 1e9))
+
+
 def stamp_parts(time_s: float) -> tuple[int, int]:
     """(sec, nanosec) of a time in seconds (>= 0), rounded to the nanosecond."""
-    nanoseconds = int(round(time_s * 1e9))
-    return nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000
+    return divmod(nanoseconds(time_s), 1_000_000_000)
 
 
 @dataclass(frozen=True)

@@ -295,16 +295,18 @@ LIMIT_PARAMETERS = {"max_speed": "max_speed_m_s", "max_accel": "max_accel_m_s2",
                     "max_rotation_speed": "max_rotation_speed_rad_s", "max_rotation_accel": "max_rotation_accel_rad_s2"}
 
 
-def set_physics_parameter(plant: Plant, name: str, value: float) -> bool:
+#: The runtime parameters whose changes resim makes again, at the step they acted from; the plant's
+#: loop makes them itself, before the commands of that step.
+RESIMULATED_PARAMETERS = ("publish_rate", "command_timeout", *LIMIT_PARAMETERS)
+
+
+def set_physics_parameter(plant: Plant, name: str, value: float) -> None:
     """Make a runtime node parameter's change that alters the motion (a drive limit, or
-    command_timeout in s) on plant from its next step; False for any other name (rates, pacing)."""
+    command_timeout in s) on plant from its next step; other names (rates, pacing) change nothing."""
     if name == "command_timeout":
-        plant.shaper.timeout_s = value
+        plant.set_command_timeout(value)
     elif name in LIMIT_PARAMETERS:
         plant.set_limits(**{LIMIT_PARAMETERS[name]: value})
-    else:
-        return False
-    return True
 
 
 #: The spatial model's commands about the axis (after the insertion's in its table).

@@ -123,6 +123,10 @@ class MessageLog(Generic[T]):
         wait_until(lambda: len(self.messages) >= count, timeout_s, f"{count} messages on {self.topic}")
 
 
+#: How long the client's executor waits for work before it looks whether it is closing, s.
+SPIN_PERIOD_S = 0.05
+
+
 class RosClient:
     """The test's side of the graph: a node in its own context, spun in a background thread."""
 
@@ -133,7 +137,8 @@ class RosClient:
         self.node = Node(name, context=self.context)
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self.node)
-        self._spinner = threading.Thread(target=self._executor.spin, name="test-client-executor", daemon=True)
+        self._closing = threading.Event()
+        self._spinner = threading.Thread(target=self._spin, name="test-client-executor", daemon=True)
         self._spinner.start()
         self._publishers: dict[str, Any] = {}
 
@@ -192,9 +197,16 @@ class RosClient:
         reply = self.call(f"{node_name}/get_parameters", GetParameters, GetParameters.Request(names=names), timeout_s)
         return {name: Parameter.from_parameter_msg(_named(name, value)).value for name, value in zip(names, reply.values)}
 
+    def _spin(self) -> None:
+        while not self._closing.is_set() and self.context.ok():
+            self._executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+
     def close(self) -> None:
-        self._executor.shutdown(timeout_sec=2.0)
+        # The spinning stops before the executor is shut down: Executor.shutdown destroys its guard
+        # condition, which a spin_once under way in the other thread may still trigger (InvalidHandle).
+        self._closing.set()
         self._spinner.join(timeout=2.0)
+        self._executor.shutdown(timeout_sec=2.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 

@@ -23,8 +23,8 @@ from rclpy.serialization import serialize_message
 
 from ..bag.parameter_events import serialize_parameter_event
 from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
-from ..core.plant import CommandRefused, Plant
-from ..interface.table import PARAMETER_EVENTS, OutputEncoder, Port, apply_command, port
+from ..core.plant import CommandRefused, Plant, steps_per_output
+from ..interface.table import PARAMETER_EVENTS, OutputEncoder, Port, apply_command, port, set_physics_parameter
 from .messages import ContactMarkers, diagnostic_array, time_of
 
 if TYPE_CHECKING:
@@ -135,7 +135,10 @@ class PlantLoop:
         self._burst_started_s = 0.0
         self._burst_outputs = 0  # publish periods in the burst
         self._pending: deque = deque()  # (plant time due, s; command port; serialized message), oldest first
-        self._changed_parameters: deque = deque()  # runtime parameter changes to record, oldest first
+        self._changed_parameters: deque = deque()  # runtime parameter changes to make and record, oldest first
+        self._node_name = node.get_fully_qualified_name()
+        if recorder is not None:
+            serialize_parameter_event(self._node_name, 0.0, [])  # the first takes milliseconds
         self._markers_heard = False
         self._stop = threading.Event()
         self._executor = SingleThreadedExecutor(context=node.context)
@@ -145,7 +148,7 @@ class PlantLoop:
     # -- settings applied from the node's parameters ---------------------------------------------
 
     def set_publish_rate(self, publish_rate_hz: float) -> None:
-        self.publish_every = max(1, round(1.0 / (self.plant.time_step_s * publish_rate_hz)))
+        self.publish_every = steps_per_output(self.plant.time_step_s, publish_rate_hz)
 
     def set_real_time_factor(self, real_time_factor: float) -> None:
         self._pacer.set_real_time_factor(real_time_factor)
@@ -209,7 +212,7 @@ class PlantLoop:
             elif self.time_mode == "external":
                 self._follow_clock()
             elif self.time_mode == "fast":
-                self._step_once()
+                self._fast_period()
             elif self.time_mode == "lockstep":
                 self._lockstep_period()
             else:
@@ -232,10 +235,10 @@ class PlantLoop:
             self._last_service_s = now_s
 
     def parameters_changed(self, changed: list[tuple[str, float]]) -> None:
-        """Record a change of runtime parameters (name, value; from any thread) as a ParameterEvent at
-        the plant time it acts from: the loop's next step, before the commands that act there."""
-        if self.recorder is not None:
-            self._changed_parameters.append(changed)
+        """A change of runtime parameters (name, value), from any thread. Those that resim makes again
+        (RESIMULATED_PARAMETERS) the loop makes before it takes its next commands, as resim does, and
+        records the whole change then as a ParameterEvent."""
+        self._changed_parameters.append(changed)
 
     def _take_commands(self) -> int:
         """Take every command that has arrived, in order of topic then arrival, and apply those that
@@ -247,8 +250,14 @@ class PlantLoop:
         motion into fewer steps: +14 % peak force in the streamed fine sine). Otherwise at once.
         """
         while self._changed_parameters:
-            self._record(PARAMETER_EVENTS, serialize_parameter_event(self.node.get_fully_qualified_name(), self.plant.time_s,
-                                                                     self._changed_parameters.popleft()))
+            changed = self._changed_parameters.popleft()
+            for name, value in changed:
+                if name == "publish_rate":
+                    self.set_publish_rate(value)
+                else:
+                    set_physics_parameter(self.plant, name, value)
+            if self.recorder is not None:
+                self._record(PARAMETER_EVENTS, serialize_parameter_event(self._node_name, self.plant.time_s, changed))
         arrived = 0
         paced = self.time_mode == "realtime" and not self.paused
         for subscription, command in self.node.command_subscriptions:
@@ -291,6 +300,17 @@ class PlantLoop:
             if self._stop.is_set() or self.paused or self.plant.fault is not None:
                 return
             self._step_once()
+
+    def _fast_period(self) -> None:
+        """Fast mode: the steps to the end of the publish period (whose last publishes), without the
+        loop's other work between them (bursts, services, diagnostics: about 2 us a step), for at
+        most FAST_SERVICE_PERIOD_S of wall time (a long period goes on at the next call)."""
+        give_up_s = time.monotonic() + FAST_SERVICE_PERIOD_S
+        stop = self._stop.is_set
+        for _ in range(self.publish_every - self.plant.steps % self.publish_every):
+            self._step_once()
+            if self.plant.fault is not None or stop() or time.monotonic() > give_up_s:
+                return
 
     def _follow_clock(self) -> None:
         """Step up to the latest /clock time; wait briefly when there is nothing to do."""

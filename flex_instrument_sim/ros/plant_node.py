@@ -1,7 +1,8 @@
 """The `flex_instrument_plant` node: INTERFACE.md's topics, services and parameters over `Plant`.
 
 The node declares its interfaces from the interface table; `PlantLoop` runs it. Parameters are
-validated when set (`_validate_parameters`) and applied after they are set (`_apply_parameters`).
+validated when set (`_validate_parameters`) and applied after they are set (`_parameters_set`: some
+at once, those that resim makes again by the loop, which records every change).
 All physics is in the library.
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from dataclasses import dataclass, replace
 from typing import Any, Optional, Sequence
 
@@ -26,7 +28,8 @@ from ..bag.plant_recorder import PlantRecorder
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..core.plant import Plant
 from ..core.process import parent_gone, stop_on_signals
-from ..interface.table import LIMIT_PARAMETERS, NODE_NAME, Direction, Port, ports_for, set_physics_parameter
+from ..interface.table import (LIMIT_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port, ports_for,
+                               set_physics_parameter)
 from .messages import message_class, qos_profile, tube_markers
 from .plant_loop import PlantLoop
 
@@ -123,7 +126,11 @@ class PlantNode(Node):
         super().__init__(NODE_NAME, **node_options)
         self.settings = self._declare_parameters()
         self.scenario = load_scenario(self.settings.config)
+        self.get_logger().info(f"loading the physics of {self.scenario.name} (the first start after an install compiles "
+                               "it: about 30 s, 70 s for the spatial model; cached afterwards)")
+        loading_s = time.monotonic()
         plant = Plant(self.scenario, 1.0 / self.settings.physics_rate_hz, self.get_parameter("command_timeout").value)
+        self.get_logger().info(f"physics loaded in {time.monotonic() - loading_s:.1f} s")
         self._declare_limit_parameters()
         self.ports = ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data, self.scenario.spatial)
         recorder = None
@@ -207,8 +214,9 @@ class PlantNode(Node):
         return SetParametersResult(successful=True)
 
     def _parameters_set(self, parameters: list[Parameter]) -> None:
-        """Apply a runtime change and have the loop record it (resim makes it again at that step)."""
-        self._apply_parameters(parameters)
+        """A validated runtime change: the pace, marker rate and lockstep timeout at once; the loop
+        makes the rest (RESIMULATED_PARAMETERS) before its next commands and records the change."""
+        self._apply_parameters([p for p in parameters if p.name not in RESIMULATED_PARAMETERS])
         self.loop.parameters_changed([(p.name, float(p.value)) for p in parameters])
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:

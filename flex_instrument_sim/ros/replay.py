@@ -21,6 +21,7 @@ from rosgraph_msgs.msg import Clock
 from ..core.process import HarnessTimeout, split_ros_args, stop_on_signals, wait_until
 from ..bag.reader import Recording, RecordingError, open_recording
 from ..bag.schema import SchemaError
+from ..interface.table import PARAMETER_EVENTS
 from .messages import message_class, stamp
 
 #: History depth of the replay's publishers (at least).
@@ -50,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("recording", help="an MCAP file")
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed (2: twice as fast)")
     parser.add_argument("--loop", action="store_true", help="start again at the end")
-    parser.add_argument("--topics", nargs="+", help="only these topics")
+    parser.add_argument("--topics", nargs="+", help="only these topics (a plant recording's /parameter_events is "
+                        "replayed only when named here)")
     parser.add_argument("--start", type=float, default=0.0, help="s from the recording's start")
     parser.add_argument("--end", type=float, help="s from the recording's start")
     parser.add_argument("--clock", action="store_true", help="publish /clock with the recorded time")
@@ -70,7 +72,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except RecordingError as error:
         print(f"flex-instrument-sim replay: {error}", file=sys.stderr)
         return 2
-    topics = [t for t in recording.topics if not args.topics or t in args.topics]
+    # A plant's recorded parameter changes would reach every listener of the live /parameter_events as
+    # if a plant had made them now: replayed only when asked for by name.
+    held_back = PARAMETER_EVENTS.topic if recording.plant is not None else None
+    topics = [t for t in recording.topics if (t in args.topics if args.topics else t != held_back)]
     if args.clock:
         topics = [t for t in topics if t != "/clock"]  # the replay's own clock replaces the recorded one
     missing = sorted(set(args.topics or []) - set(recording.topics))

@@ -150,7 +150,8 @@ def test_parameters_out_of_range_or_fixed_are_refused_with_a_reason_and_runtime_
         (result,) = client.set_parameters(name, {"publish_rate": 5000.0})
         assert not result.successful and "exceeds physics_rate" in result.reason
         (result,) = client.set_parameters(name, {"max_speed": 0.01})
-        assert result.successful and node.plant.limits.max_speed_m_s == 0.01
+        assert result.successful
+        wait_until(lambda: node.plant.limits.max_speed_m_s == 0.01, 5.0, "the loop making the new limit")  # its next take
         (result,) = client.set_parameters(name, {"max_rotation_speed": 1.0})   # the planar model has no rotation
         assert not result.successful and not node.has_parameter("max_rotation_speed")
         values = client.get_parameters(name, ["config", "time_mode", "physics_rate", "publish_rate", "command_timeout"])
@@ -158,6 +159,7 @@ def test_parameters_out_of_range_or_fixed_are_refused_with_a_reason_and_runtime_
                           "publish_rate": 100.0, "command_timeout": 0.5}
 
 
+@pytest.mark.wall_clock
 def test_realtime_mode_follows_the_wall_clock_times_the_factor():
     with plant_session({"time_mode": "realtime", "real_time_factor": 2.0}) as session:
         joints = session.client.subscribe("joint_states", JointState)

@@ -39,8 +39,10 @@ PLANT_TYPES = {
     "/insertion/force_cmd": "std_msgs/msg/Float64", "/joint_commands": "sensor_msgs/msg/JointState",
     "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
-#: The drive's speed limit of the recorded move, m/s: before it starts, and changed while it goes.
+#: The drive's speed limit of the recorded move, m/s: before it starts, and changed while it goes;
+#: then the publish rate (Hz, from 100).
 SLOW_M_S, FASTER_M_S = 0.002, 0.02
+SLOWER_PUBLISH_RATE_HZ = 50.0
 
 
 def _cli(*args: str, env=None, timeout=120) -> subprocess.CompletedProcess:
@@ -51,7 +53,8 @@ def _cli(*args: str, env=None, timeout=120) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def plant_recording(tmp_path_factory) -> Path:
     """A plant recording (realtime at 5x): max_speed set to SLOW_M_S, a 5 mm position command,
-    max_speed set to FASTER_M_S while the drive moves, then 2 s more."""
+    max_speed set to FASTER_M_S while the drive moves and publish_rate to SLOWER_PUBLISH_RATE_HZ,
+    then 2 s more."""
     path = tmp_path_factory.mktemp("rec") / "plant.mcap"
     with plant_session({"time_mode": "realtime", "real_time_factor": 5.0, "record_path": str(path)}) as session:
         joints = session.client.subscribe("joint_states", JointState)
@@ -61,7 +64,8 @@ def plant_recording(tmp_path_factory) -> Path:
         # Counted from the command's effect: discovery on a loaded machine can take seconds of plant time.
         moving = joints.wait_for(lambda m: m.position[0] > 0.0, timeout_s=30.0)
         (set_faster,) = session.client.set_parameters(NODE_NAME, {"max_speed": FASTER_M_S})
-        assert set_faster.successful
+        (set_rate,) = session.client.set_parameters(NODE_NAME, {"publish_rate": SLOWER_PUBLISH_RATE_HZ})
+        assert set_faster.successful and set_rate.successful
         joints.wait_for(lambda m: time_of(m.header.stamp) >= time_of(moving.header.stamp) + 2.0, timeout_s=30.0)
     return path
 
@@ -103,26 +107,29 @@ def _values(path: Path, topic: str, kind) -> list:
     return [(round(t, 9), repr(deserialize_message(p, kind))) for t, p in zip(times, payloads)]
 
 
-def test_the_runtime_speed_limits_are_recorded_and_acted_on_the_motion(plant_recording):
-    """Two ParameterEvents on /parameter_events; the drive kept to SLOW_M_S until the second, then
-    went faster than it (up to FASTER_M_S)."""
+def test_the_runtime_parameter_changes_are_recorded_and_acted_on(plant_recording):
+    """Three ParameterEvents on /parameter_events, stamped with the plant time they act from; the
+    drive kept to SLOW_M_S until the second, then went faster than it (up to FASTER_M_S), and the
+    outputs came every 20 ms after the third."""
     recording = open_recording(plant_recording)
     times, payloads = recording.payloads("/parameter_events")
     from rcl_interfaces.msg import ParameterEvent
 
     events = [deserialize_message(data, ParameterEvent) for data in payloads]
     assert [(p.name, p.value.double_value) for e in events for p in e.changed_parameters] == \
-        [("max_speed", SLOW_M_S), ("max_speed", FASTER_M_S)]
+        [("max_speed", SLOW_M_S), ("max_speed", FASTER_M_S), ("publish_rate", SLOWER_PUBLISH_RATE_HZ)]
     assert all(e.node == "/" + NODE_NAME and time_of(e.stamp) == pytest.approx(t, abs=1e-9) for e, t in zip(events, times))
     joint_times, joint_payloads = recording.payloads("/joint_states")
     speeds = np.array([deserialize_message(p, JointState).velocity[0] for p in joint_payloads])
     before = joint_times < times[1]
     assert 0.9 * SLOW_M_S < speeds[before].max() <= SLOW_M_S * (1 + 1e-9)
     assert SLOW_M_S * 1.5 < speeds[~before].max() <= FASTER_M_S * (1 + 1e-9)
+    assert np.diff(joint_times[joint_times > times[2] + 0.02]) == pytest.approx(1.0 / SLOWER_PUBLISH_RATE_HZ, abs=1e-9)
 
 
 def test_resim_with_the_same_config_reproduces_the_outputs_and_a_change_changes_them(plant_recording, tmp_path):
-    """The same outputs, bit for bit, with the speed limits changed at the steps they were changed at."""
+    """The same outputs, bit for bit, with the speed limits and the publish rate changed at the steps
+    they were changed at."""
     same, changed = tmp_path / "same.mcap", tmp_path / "changed.mcap"
     run = _cli("resim", str(plant_recording), "--out", str(same), "--quiet")
     assert run.returncode == 0, run.stderr
@@ -147,6 +154,9 @@ def test_report_writes_the_figures_a_csv_per_topic_and_a_summary(plant_recording
     header = (tmp_path / "joint_states.csv").read_text().splitlines()[0]
     assert header == "time_s,position_m,velocity_m_s,effort_n"
     assert summary["insertion_range_m"] == pytest.approx([0.0, 0.005])
+    assert [(c["name"], c["value"]) for c in summary["parameter_changes"]] == \
+        [("max_speed", SLOW_M_S), ("max_speed", FASTER_M_S), ("publish_rate", SLOWER_PUBLISH_RATE_HZ)]
+    assert "parameter_events.csv" not in summary["csv"]
 
 
 def _plant_process(domain: int, record: Path, *parameters: str) -> subprocess.Popen:

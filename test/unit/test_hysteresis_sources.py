@@ -68,8 +68,9 @@ def _recording(path, ports):
 
 def test_a_recording_without_the_tip_pose_has_no_tip_travel(tmp_path, capsys):
     _recording(tmp_path / "run.mcap", ["joint_states"])
-    assert f"SOURCE {tmp_path / 'run.mcap'} has no tip travel: no plant tip_pose topic in it (topics: /joint_states)" in _fails(
-        capsys, str(tmp_path / "run.mcap"))
+    expected = (f"SOURCE {tmp_path / 'run.mcap'} has no tip travel: no plant tip_pose topic in it "
+                "(topics: /joint_states, /parameter_events)")
+    assert expected in _fails(capsys, str(tmp_path / "run.mcap"))
 
 
 def test_a_recording_without_its_scenario_has_no_tube_to_measure_the_travel_along(tmp_path, capsys, bags):

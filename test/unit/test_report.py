@@ -61,7 +61,8 @@ def test_report_of_a_plant_recording_writes_every_figure_and_a_csv_per_topic(pap
                                      "instrument__nodes.csv", "joint_states.csv", "clock.csv"])
     assert summary["skipped"] == {topic: "0 messages" for topic in ("/insertion/velocity_cmd", "/insertion/force_cmd",
                                                                     "/joint_commands", "/contact/markers",
-                                                                    "/tube/markers", "/diagnostics")}
+                                                                    "/tube/markers", "/diagnostics",
+                                                                    "/parameter_events")}
     assert {"insertion_range_m", "tip_travel_range_m", "peak_drive_force_n", "peak_wall_force_n",
             "peak_node_force_n", "duration_s", "messages"} <= set(summary)
     assert "/joint_states sensor_msgs/msg/JointState: wrote joint_states.csv (301 messages)" in out.splitlines()

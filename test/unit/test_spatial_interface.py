@@ -12,6 +12,7 @@ from flex_instrument_sim.core.config import load_scenario
 from flex_instrument_sim.core.plant import CommandRefused, Plant
 from flex_instrument_sim.interface.table import (
     PORTS, ROTATION_PORTS, Direction, apply_command, joint_command, model_ports, port, ports_for, quaternion_z,
+    set_physics_parameter,
 )
 from flex_instrument_sim.physics import DriveMode, RotationMode
 from flex_instrument_sim.physics.spatial.rotation import quaternion_to_matrix
@@ -74,6 +75,17 @@ def test_a_refused_joint_leaves_the_other_joint_applied():
     assert apply_command(plant, {p.name: p for p in model_ports(True)}["rotation_torque_cmd"],
                          port("force_cmd").layout(0).encode([0.002], 0.0)) == 1
     assert plant.rotation_shaper.command.value == 0.002
+
+
+def test_a_runtime_command_timeout_and_rotation_limit_reach_the_rotation_axis():
+    """The node's (and resim's) way of making a runtime parameter change: command_timeout holds
+    velocity commands about the axis as long as along it; max_rotation_speed refuses faster ones."""
+    plant = Plant(load_scenario("spatial_arc_rotation_mu05", SPATIAL), 1e-3)
+    set_physics_parameter(plant, "command_timeout", 0.05)
+    set_physics_parameter(plant, "max_rotation_speed", 0.2)
+    assert plant.shaper.timeout_s == plant.rotation_shaper.timeout_s == 0.05
+    with pytest.raises(CommandRefused, match=re.escape("rotation velocity command 0.3 rad/s exceeds max_rotation_speed 0.2")):
+        plant.command(RotationMode.VELOCITY, 0.3)
 
 
 @pytest.mark.parametrize("plane_deg", [0.0, 90.0])
