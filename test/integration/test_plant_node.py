@@ -4,6 +4,7 @@ import math
 import os
 import threading
 
+import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
@@ -46,9 +47,12 @@ def test_every_output_topic_is_published_with_the_simulation_time_and_frame_tube
             assert message.header.frame_id == "tube", topic
         joints = logs["joint_states"].wait_for(lambda m: time_of(m.header.stamp) > 0.5)
         assert joints.name == ["insertion"] and len(joints.position) == len(joints.velocity) == len(joints.effort) == 1
-        # The stamps are simulated time: consecutive outputs 10 ms apart at the default 100 Hz.
-        stamps = [time_of(m.header.stamp) for m in logs["tip/pose"].messages[-5:]]
-        assert all(abs(b - a - 0.01) < 1e-9 for a, b in zip(stamps, stamps[1:]))
+        # The stamps are simulated time: outputs 10 ms apart at the default 100 Hz. In fast mode a
+        # subscriber slower than the plant loses some from its keep-last history: the gaps are then
+        # whole periods.
+        periods = np.diff([time_of(m.header.stamp) for m in logs["tip/pose"].messages]) / 0.01
+        assert np.all(np.abs(periods - np.round(periods)) < 1e-6) and np.all(np.round(periods) >= 1)
+        assert np.any(np.round(periods) == 1)
         forces = contact.wait_for()
         assert [d.label for d in forces.layout.dim] == ["node", "x,y,z,fx,fy,fz,fn,ft"]
         assert forces.layout.dim[0].size == 11 and len(forces.data) == 11 * 8
