@@ -24,7 +24,8 @@ from rclpy.serialization import serialize_message
 from ..bag.parameter_events import serialize_parameter_event
 from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
 from ..core.plant import CommandRefused, Plant, steps_per_output
-from ..interface.table import PARAMETER_EVENTS, OutputEncoder, Port, apply_command, port, set_physics_parameter
+from ..interface.table import (PARAMETER_EVENTS, RESIMULATED_PARAMETERS, OutputEncoder, Port, apply_command, port,
+                               set_physics_parameter)
 from .messages import ContactMarkers, diagnostic_array, time_of
 
 if TYPE_CHECKING:
@@ -150,6 +151,13 @@ class PlantLoop:
     def set_publish_rate(self, publish_rate_hz: float) -> None:
         self.publish_every = steps_per_output(self.plant.time_step_s, publish_rate_hz)
 
+    def make_parameter(self, name: str, value: float) -> None:
+        """Make one of RESIMULATED_PARAMETERS take value from the next step (as resim does)."""
+        if name == "publish_rate":
+            self.set_publish_rate(value)
+        else:
+            set_physics_parameter(self.plant, name, value)
+
     def set_real_time_factor(self, real_time_factor: float) -> None:
         self._pacer.set_real_time_factor(real_time_factor)
 
@@ -252,10 +260,8 @@ class PlantLoop:
         while self._changed_parameters:
             changed = self._changed_parameters.popleft()
             for name, value in changed:
-                if name == "publish_rate":
-                    self.set_publish_rate(value)
-                else:
-                    set_physics_parameter(self.plant, name, value)
+                if name in RESIMULATED_PARAMETERS:
+                    self.make_parameter(name, value)
             if self.recorder is not None:
                 self._record(PARAMETER_EVENTS, serialize_parameter_event(self._node_name, self.plant.time_s, changed))
         arrived = 0

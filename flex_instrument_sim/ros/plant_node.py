@@ -28,8 +28,7 @@ from ..bag.plant_recorder import PlantRecorder
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..core.plant import Plant
 from ..core.process import parent_gone, stop_on_signals
-from ..interface.table import (LIMIT_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port, ports_for,
-                               set_physics_parameter)
+from ..interface.table import LIMIT_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port, ports_for
 from .messages import message_class, qos_profile, tube_markers
 from .plant_loop import PlantLoop
 
@@ -220,20 +219,18 @@ class PlantNode(Node):
         self.loop.parameters_changed([(p.name, float(p.value)) for p in parameters])
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
-        """Hand validated runtime parameters to the loop and the plant (from the next step)."""
-        loop, plant = self.loop, self.loop.plant
+        """Hand validated runtime parameters to the loop (from the next step)."""
+        loop = self.loop
         for parameter in parameters:
-            name, value = parameter.name, parameter.value
+            name, value = parameter.name, float(parameter.value)
             if name == "real_time_factor":
-                loop.set_real_time_factor(float(value))
-            elif name == "publish_rate":
-                loop.set_publish_rate(min(float(value), self.settings.physics_rate_hz))
+                loop.set_real_time_factor(value)
             elif name == "marker_rate":
-                loop.marker_period_s = 1.0 / float(value)
+                loop.marker_period_s = 1.0 / value
             elif name == "lockstep_timeout":
-                loop.lockstep_timeout_s = float(value)
+                loop.lockstep_timeout_s = value
             else:
-                set_physics_parameter(plant, name, float(value))
+                loop.make_parameter(name, value)
 
     # -- interfaces ------------------------------------------------------------------------------
 

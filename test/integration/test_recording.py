@@ -122,8 +122,10 @@ def test_the_runtime_parameter_changes_are_recorded_and_acted_on(plant_recording
     joint_times, joint_payloads = recording.payloads("/joint_states")
     speeds = np.array([deserialize_message(p, JointState).velocity[0] for p in joint_payloads])
     before = joint_times < times[1]
-    assert 0.9 * SLOW_M_S < speeds[before].max() <= SLOW_M_S * (1 + 1e-9)
-    assert SLOW_M_S * 1.5 < speeds[~before].max() <= FASTER_M_S * (1 + 1e-9)
+    # the driven node's velocity follows the drive's jerk-limited reference to within 1 % (0.17 % seen
+    # at the end of the ramp up to FASTER_M_S)
+    assert 0.9 * SLOW_M_S < speeds[before].max() <= SLOW_M_S * 1.01
+    assert SLOW_M_S * 1.5 < speeds[~before].max() <= FASTER_M_S * 1.01
     assert np.diff(joint_times[joint_times > times[2] + 0.02]) == pytest.approx(1.0 / SLOWER_PUBLISH_RATE_HZ, abs=1e-9)
 
 
