@@ -45,8 +45,8 @@ def serialize_parameter_event(node_name: str, time_s: float, changed: Sequence[t
 
 def recorded_parameter_changes(source: Recording) -> list[tuple[int, bytes, list[tuple[str, float]]]]:
     """(log time ns, serialized ParameterEvent, its changed double parameters as (name, value)) of
-    every event on /parameter_events in source, in time order (none in a recording from before the
-    plant recorded them)."""
+    every event on /parameter_events in source, in time order as `payloads` gives them (none in a
+    recording from before the plant recorded them)."""
     topic = PARAMETER_EVENTS.topic
     if topic not in source.topics:
         return []
@@ -56,6 +56,5 @@ def recorded_parameter_changes(source: Recording) -> list[tuple[int, bytes, list
         events = [(nanoseconds(t), data, deserialize(data)) for t, data in zip(times, payloads)]
     except Undecodable as problem:
         raise RecordingError(f"{source.path}: {topic}: {problem}") from None
-    return sorted(((time_ns, data, [(p.name, float(p.value.double_value)) for p in event.changed_parameters
-                                    if p.value.type == PARAMETER_DOUBLE]) for time_ns, data, event in events),
-                  key=lambda e: e[0])
+    return [(time_ns, data, [(p.name, float(p.value.double_value)) for p in event.changed_parameters
+                             if p.value.type == PARAMETER_DOUBLE]) for time_ns, data, event in events]
