@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Optional
 
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from .config import DriveLimits, Scenario
 from ..physics import (
@@ -147,6 +147,11 @@ class _StreamFit:
         if accel == 0.0:
             return self.time_s, self.value_m + offset, speed
         return now_s, self.value_m + offset + (speed + 0.5 * accel * age) * age, speed + accel * age
+
+
+#: The relative move of the drive's acceleration that takes a state off the boundary of ruckig's
+#: profiles where ruckig fails (_off_the_boundary).
+_RUCKIG_NUDGE = 1e-9
 
 
 class CommandShaper:
@@ -286,7 +291,7 @@ class CommandShaper:
         return plan
 
     def _step(self) -> Result:
-        result = self._ruckig.update(self._plan, self._out)
+        result = _off_the_boundary(self._ruckig.update, self._plan, self._out)
         self._out.pass_to_input(self._plan)  # unchanged input: ruckig goes on along the same move
         return result
 
@@ -345,13 +350,26 @@ class CommandShaper:
         brake.target_velocity = [0.0]
         brake.max_acceleration = [accel]
         brake.max_jerk = [jerk]
-        self._ruckig.calculate(brake, self._stop)
+        _off_the_boundary(self._ruckig.calculate, brake, self._stop)
         reach = self._stop.position_extrema[0]
         if reach.max > high:
             return high
         if reach.min < low:
             return low
         return None
+
+
+def _off_the_boundary(call, plan: InputParameter, result):
+    """ruckig's call(plan, result); if ruckig fails, the same with the current acceleration moved by
+    _RUCKIG_NUDGE of itself (and 1e-12). Ruckig (0.19) fails on some states that lie exactly on the
+    boundary between two of its profiles, and its own steps reach them: braking at max_jerk to rest,
+    v = a^2 / (2 max_jerk), a stream's goal a fraction of a millimetre away. Off the boundary by
+    1e-9 of the acceleration, it plans the same move (positions agree to about 1e-15 m)."""
+    try:
+        return call(plan, result)
+    except RuckigError:
+        plan.current_acceleration = [plan.current_acceleration[0] * (1.0 + _RUCKIG_NUDGE) + 1e-12]
+        return call(plan, result)
 
 
 def steps_per_output(time_step_s: float, publish_rate_hz: float) -> int:
@@ -429,12 +447,16 @@ class Plant:
         if self.fault is not None:
             return False
         model = self.model
-        setpoint = self.shaper.setpoint(self.time_s, self.time_step_s, model.insertion_m, float(model.v[0]),
-                                        model.drive_axial_force_n)
-        if self.rotation_shaper is not None:
-            turn = self.rotation_shaper.setpoint(self.time_s, self.time_step_s, model.rotation_rad,
-                                                 float(model.v[SpatialDof.RX]), model.drive_torque_nm)
-            setpoint = DriveSetpoint(setpoint.mode, setpoint.value, _AS_ROTATION[turn.mode](turn.value))
+        try:
+            setpoint = self.shaper.setpoint(self.time_s, self.time_step_s, model.insertion_m, float(model.v[0]),
+                                            model.drive_axial_force_n)
+            if self.rotation_shaper is not None:
+                turn = self.rotation_shaper.setpoint(self.time_s, self.time_step_s, model.rotation_rad,
+                                                     float(model.v[SpatialDof.RX]), model.drive_torque_nm)
+                setpoint = DriveSetpoint(setpoint.mode, setpoint.value, _AS_ROTATION[turn.mode](turn.value))
+        except RuckigError as failure:
+            self.fault = f"the drive's trajectory generator (ruckig) failed at t = {self.time_s:.6f} s: {failure}"
+            return False
         try:
             model.step(setpoint, self.time_step_s)
         except StepFailure as failure:

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from ruckig import ControlInterface, OutputParameter, Result, Ruckig, RuckigError
 
 from flex_instrument_sim.analysis.run_outputs import summarise
 from flex_instrument_sim.core.config import DriveLimits, load_scenario
@@ -265,6 +266,42 @@ def test_bad_commands_are_refused_and_the_last_good_one_kept(mode, value, words)
     with pytest.raises(CommandRefused, match=re.escape(words)):
         shaper.accept(mode, value, 0.1)
     assert shaper.command is good
+
+
+def test_a_state_on_the_boundary_of_ruckigs_profiles_is_planned_and_reached():
+    """The state a fast-mode plant's drive reached in `bench --ros` (braking at max_jerk to rest,
+    v = a^2 / (2 max_jerk), 0.2 mm before a stream's last command), on which ruckig 0.19 itself fails."""
+    position_m, speed_m_s, accel_m_s2 = -0.0002032953825325534, 0.001696972201766443, -0.5825756949558473
+    shaper = CommandShaper(LIMITS, 0.5, 0.0)
+    shaper.reference_accel_m_s2 = accel_m_s2
+    plan = shaper._start(None, ControlInterface.Position, position_m, speed_m_s, 0.03)
+    plan.max_velocity, plan.min_velocity = [LIMITS.max_speed_m_s], [-LIMITS.max_speed_m_s]
+    assert plan.max_jerk == [100.0] and plan.max_acceleration == [1.0]
+    with pytest.raises(RuckigError, match="error in step 1"):
+        Ruckig(1, 1e-3).update(plan, OutputParameter(1))
+    positions = []
+    for _ in range(100):
+        finished = shaper._step() == Result.Finished
+        positions.append(shaper._out.new_position[0])
+        if finished:
+            break
+    assert finished and positions[-1] == pytest.approx(0.0, abs=1e-12)
+    assert position_m < min(positions) and max(positions) <= 1e-12  # toward the goal, without overshoot
+
+
+def test_a_drive_that_cannot_plan_faults_the_plant_until_reset(monkeypatch):
+    plant = Plant(load_scenario("insertion_arc_mu0.yaml"), 1e-3)
+    assert plant.step()
+
+    def fail(*_):
+        raise RuckigError("error in step 1")
+    monkeypatch.setattr(plant.shaper, "setpoint", fail)
+    assert not plant.step()
+    assert "trajectory generator (ruckig) failed at t = 0.001000 s: error in step 1" in plant.fault
+    assert plant.steps == 1
+    monkeypatch.undo()
+    plant.reset()
+    assert plant.step()
 
 
 def test_plant_clock_is_monotonic_across_reset_and_a_fault_holds_until_reset():
