@@ -13,6 +13,7 @@ import math
 import os
 import threading
 import time
+import traceback
 from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Optional
@@ -212,28 +213,37 @@ class PlantLoop:
             else:
                 self.node.get_logger().warning(f"parameter realtime_priority: {refused}; the loop runs at the normal "
                                                "policy (give the user an rtprio limit, or CAP_SYS_NICE)")
-        stop = self._stop.is_set
-        while not stop():
-            if self.paused or self.plant.fault is not None:
-                self._take_commands()
-                self._stop.wait(0.002)
-            elif self.time_mode == "external":
-                self._follow_clock()
-            elif self.time_mode == "fast":
-                self._fast_period()
-            elif self.time_mode == "lockstep":
-                self._lockstep_period()
-            else:
-                self._pacer.wait_until_due(stop, self._spin_s)
-                if not stop():
-                    self._step_once()
-                    self._pacer.step_done()
-            now = time.monotonic()
-            self._send_burst(now, 0.0 if self.paused or self.plant.fault is not None else FAST_BURST_PERIOD_S)
-            self._serve(now)
-            if now - self._stats.started_s >= DIAGNOSTICS_PERIOD_S:
+        while not self._stop.is_set():
+            try:
+                self._turn()
+            except Exception as error:  # a loop that died would leave the node up and silent
+                self.plant.fault = f"the plant's loop failed: {error!r}"
+                self.node.get_logger().error(f"{self.plant.fault}\n{traceback.format_exc()}")
                 self._publish_diagnostics()
         self._send_burst(time.monotonic(), 0.0)
+
+    def _turn(self) -> None:
+        """One turn of the loop: the steps its time mode makes now, then the loop's other work."""
+        stop = self._stop.is_set
+        if self.paused or self.plant.fault is not None:
+            self._take_commands()
+            self._stop.wait(0.002)
+        elif self.time_mode == "external":
+            self._follow_clock()
+        elif self.time_mode == "fast":
+            self._fast_period()
+        elif self.time_mode == "lockstep":
+            self._lockstep_period()
+        else:
+            self._pacer.wait_until_due(stop, self._spin_s)
+            if not stop():
+                self._step_once()
+                self._pacer.step_done()
+        now = time.monotonic()
+        self._send_burst(now, 0.0 if self.paused or self.plant.fault is not None else FAST_BURST_PERIOD_S)
+        self._serve(now)
+        if now - self._stats.started_s >= DIAGNOSTICS_PERIOD_S:
+            self._publish_diagnostics()
 
     def _serve(self, now_s: float) -> None:
         """Every SERVICE_PERIOD_S of wall time (FAST_SERVICE_PERIOD_S in fast mode), the services

@@ -259,3 +259,23 @@ def test_a_physics_failure_is_reported_as_error_and_reset_recovers(tmp_path):
         assert node.plant.fault is None
         seen = len(diagnostics)
         diagnostics.wait_for(lambda m: m.status[0].level != DiagnosticStatus.ERROR, after=seen, timeout_s=5.0)
+
+
+def test_an_error_in_the_loop_faults_the_plant_instead_of_ending_the_loop():
+    with plant_session(FAST) as session:
+        client, node = session.client, session.node
+        diagnostics = client.subscribe("diagnostics", DiagnosticArray)
+        step = node.plant.step
+        failures = []
+
+        def fail_once() -> bool:
+            if not failures:
+                failures.append(node.plant.time_s)
+                raise RuntimeError("injected")
+            return step()
+        node.plant.step = fail_once
+        error = diagnostics.wait_for(lambda m: m.status[0].level == DiagnosticStatus.ERROR, timeout_s=10.0)
+        assert "the plant's loop failed: RuntimeError('injected')" in error.status[0].message
+        assert node.plant.time_s == failures[0]  # held where it failed
+        assert client.call("reset", Trigger, Trigger.Request()).success
+        wait_until(lambda: node.plant.time_s > failures[0] + 0.1, 10.0, "the loop stepping again after the reset")
