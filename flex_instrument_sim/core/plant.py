@@ -152,6 +152,9 @@ class _StreamFit:
 #: The relative move of the drive's acceleration that takes a state off the boundary of ruckig's
 #: profiles where ruckig fails (_off_the_boundary).
 _RUCKIG_NUDGE = 1e-9
+#: How far (m, or rad on the rotation axis) the drive's move may be from a stream's line before it
+#: is planned again (CommandShaper._on_course).
+_REPLAN_TOLERANCE = 1e-7
 
 
 class CommandShaper:
@@ -198,6 +201,7 @@ class CommandShaper:
         self._goal: Optional[tuple] = None  # what the move under way is for; another goal re-plans
         self._setup: Optional[tuple] = None  # the plan's interface, response and limits
         self._frame = (0.0, 0.0, 0.0)  # (s, m, m/s): the goal frame is at m at time s, moving at m/s
+        self._arrived = False  # whether the move under way has reached its goal (in the goal's frame)
         self._stream.clear()
 
     def accept(self, mode: DriveMode, value: float, now_s: float, expires: bool = True) -> Command:
@@ -288,6 +292,7 @@ class CommandShaper:
         plan.current_velocity = [speed_m_s]
         plan.current_acceleration = [self.reference_accel_m_s2]
         self._goal = goal
+        self._arrived = False
         return plan
 
     def _step(self) -> Result:
@@ -303,7 +308,7 @@ class CommandShaper:
         limits = self.limits
         max_speed = limits.max_speed_m_s
         goal = (line, response_s, limits)
-        if goal != self._goal:
+        if goal != self._goal and not self._on_course(goal, now_s):
             # a goal faster than the drive is chased at max_speed: the frame leaves ruckig room to move
             speed = min(max(line[2], -0.99 * max_speed), 0.99 * max_speed)
             at = line[1] + speed * (now_s - line[0])
@@ -314,10 +319,25 @@ class CommandShaper:
             plan.min_velocity = [-max_speed - speed]
         since, at, speed = self._frame
         at += speed * (now_s + self._ruckig.delta_time - since)
-        if self._step() == Result.Finished:
+        if self._arrived or self._step() == Result.Finished:
+            self._arrived = True  # at rest in the frame until the next plan: ruckig has nothing left to do
             return at, speed, 0.0
         out = self._out
         return out.new_position[0] + at, out.new_velocity[0] + speed, out.new_acceleration[0]
+
+    def _on_course(self, goal: tuple, now_s: float) -> bool:
+        """Whether the move under way (its frame) is still the one that goal's line asks for: the
+        same response and limits, and its frame within _REPLAN_TOLERANCE of the line's now and over
+        the response time. A stream's line is a tangent of its fitted parabola, which moves a little
+        at every step even when the stream is straight; re-planning on each costs ruckig a new
+        trajectory (about 8 us, the physics step's time at 10 elements)."""
+        if self._goal is None or self._goal[1:] != goal[1:]:
+            return False
+        line, max_speed = goal[0], goal[2].max_speed_m_s
+        since, at, speed = self._frame
+        line_speed = min(max(line[2], -0.99 * max_speed), 0.99 * max_speed)
+        apart = line[1] + line_speed * (now_s - line[0]) - (at + speed * (now_s - since))
+        return abs(apart) + abs(line_speed - speed) * (goal[1] or 0.0) <= _REPLAN_TOLERANCE
 
     def _change_speed(self, target_speed_m_s: float) -> tuple[float, float, float]:
         """One step of changing speed to target_speed_m_s (m, m/s, m/s^2 at the step's end)."""

@@ -14,6 +14,7 @@ from flex_instrument_sim.core.config import DriveLimits, load_scenario
 from flex_instrument_sim.core.pacing import RealtimePacer
 from flex_instrument_sim.core.simulation import Recorder, run_scenario
 from flex_instrument_sim.physics import PAPER_MATERIALS, DriveMode, WireSection
+from flex_instrument_sim.core import plant as plant_module
 from flex_instrument_sim.core.plant import CommandRefused, CommandShaper, Plant
 
 LIMITS = DriveLimits(max_speed_m_s=0.1, max_accel_m_s2=1.0, min_insertion_m=-0.1, max_insertion_m=2.0, max_force_n=1.0)
@@ -105,6 +106,43 @@ def _stream(rate_hz: float, seconds: float, jitter: float = 0.3, seed: int = 1) 
     count = int(seconds * rate_hz) + 1
     sends = (np.arange(count) + np.random.default_rng(seed).uniform(-jitter, jitter, count)) * period
     return np.maximum(sends, 0.0)
+
+
+@pytest.mark.parametrize("rate_hz, jitter, straight", [(100.0, 0.0, True), (100.0, 0.3, True), (1000.0, 0.3, True),
+                                                       (100.0, 0.3, False)])
+def test_a_stream_is_followed_within_micrometres_of_a_drive_that_replans_every_step(rate_hz, jitter, straight, monkeypatch):
+    """The drive plans a new move only when a stream's line has left the move under way by
+    _REPLAN_TOLERANCE (0.1 um): its reference stays within 3 um (0.03 of a command period's travel)
+    of a drive that plans at every step, for a straight 10 mm/s stream and the 10 mm, 1 Hz sine,
+    sent on time or jittered by +-30 % of their period (seen: 2.2, 0.37, 0.08 and 0 um); a
+    straight stream sent on time (the scenario driver's) needs 2 plans instead of one a step (a
+    jittered one's fit bends at each command)."""
+    def position_m(t: float) -> float:
+        return 0.010 * t if straight else 0.01 * math.sin(2.0 * math.pi * t)
+
+    def follow() -> tuple[list[float], int]:
+        shaper, plans = CommandShaper(LIMITS, 0.5, 0.0), []
+        start = shaper._start
+        monkeypatch.setattr(shaper, "_start", lambda *args: plans.append(args) or start(*args))
+        sends, x = iter(_stream(rate_hz, 2.0, jitter)), []
+        send = next(sends)
+        for k in range(2000):
+            t = k * 1e-3
+            while send is not None and send <= t + 1e-12:
+                shaper.accept(DriveMode.POSITION, position_m(send), t)
+                send = next(sends, None)
+            x.append(shaper.setpoint(t, 1e-3, shaper.reference_m, shaper.reference_speed_m_s).value)
+        return x, len(plans)
+
+    assert plant_module._REPLAN_TOLERANCE == 1e-7
+    followed, plans = follow()
+    monkeypatch.setattr(plant_module, "_REPLAN_TOLERANCE", -1.0)
+    every_step, plans_every_step = follow()
+    assert plans_every_step >= 0.85 * len(followed)
+    assert np.max(np.abs(np.subtract(followed, every_step))) <= 3e-6
+    assert np.max(np.abs(followed)) > 0.009
+    if straight and jitter == 0.0:
+        assert plans < 0.05 * plans_every_step
 
 
 def test_a_stream_that_stops_arriving_stops_smoothly_on_its_last_command():
