@@ -445,18 +445,21 @@ SINE_OVERRIDES = {
 
 @dataclass(frozen=True)
 class SineResult:
-    """Backlash (m) and peak drive force (N) of the streamed fine sine beside the offline run's."""
+    """Backlash (m) and peak drive force (N) of the streamed fine sine beside the offline run's,
+    and how many of the plant's joint_states and tip poses of the sine this process did not get
+    (a subscriber held up longer than its queue lost them: the loop is then measured on a part)."""
 
     time_mode: str
     backlash_m: float
     peak_drive_force_n: float
     offline_backlash_m: float
     offline_peak_drive_force_n: float
+    outputs_lost: int = 0
 
     def line(self) -> str:
         return (f"streamed_sine time_mode={self.time_mode} commands_hz=100 backlash_mm={self.backlash_m * 1e3:.3f} "
                 f"(offline {self.offline_backlash_m * 1e3:.3f}) peak_drive_force_n={self.peak_drive_force_n:.4f} "
-                f"(offline {self.offline_peak_drive_force_n:.4f})")
+                f"(offline {self.offline_peak_drive_force_n:.4f}) outputs_lost={self.outputs_lost}")
 
 
 def streamed_sine(time_mode: str) -> SineResult:
@@ -473,8 +476,9 @@ def streamed_sine(time_mode: str) -> SineResult:
     offline_backlash_m = summarise(scenario, series)["backlash_m"]
     offline_peak_n = peak(series["drive_force_x_n"][series["time_s"] >= SINE_START_S])
     scenario_yaml = yaml.safe_dump({"extends": "fine_bezier_mu05.yaml", "name": "streamed_sine", **SINE_OVERRIDES})
+    publish_rate_hz = 1000.0
     run = stream_positions(scenario_yaml, time_mode, 100.0, ProfileTarget("fine_bezier_mu05", SINE_OVERRIDES),
-                           scenario.duration_s, publish_rate_hz=1000.0)
+                           scenario.duration_s, publish_rate_hz=publish_rate_hz)
     time_s = np.array([time_of(m.header.stamp) - run.start_s for m in run.joints])
     x_in = np.array([m.position[0] for m in run.joints])
     tip_time_s = np.array([time_of(m.header.stamp) - run.start_s for m in run.tips])
@@ -484,7 +488,9 @@ def streamed_sine(time_mode: str) -> SineResult:
     window = (time_s >= SINE_START_S) & (time_s <= scenario.duration_s + 1e-9)
     loop = hysteresis(time_s[window], x_in[window], along[window], 1.0)
     effort = np.array([m.effort[0] for m in run.joints])[window]
-    return SineResult(time_mode, loop.backlash_m, peak(effort), offline_backlash_m, offline_peak_n)
+    lost = sum(int(np.sum(np.round(np.diff(t[(t >= 0.0) & (t <= scenario.duration_s + 1e-9)]) * publish_rate_hz) - 1))
+               for t in (time_s, tip_time_s))  # the periods missing between the outputs received
+    return SineResult(time_mode, loop.backlash_m, peak(effort), offline_backlash_m, offline_peak_n, lost)
 
 
 def bench_lockstep(seconds: float) -> float:

@@ -44,6 +44,7 @@ def test_the_fine_sine_streamed_at_100_hz_in_lockstep_gives_the_offline_backlash
     publishes every step (lockstep_outputs_per_command 10, the controller answering every tenth
     joint_states), so that the stick-slip spikes between the 100 Hz commands are seen, as offline."""
     result = streamed_sine("lockstep")
+    assert result.outputs_lost == 0  # the plant waits for the controller: nothing to lose
     assert result.offline_backlash_m == pytest.approx(2.945e-3, rel=0.01)
     assert result.backlash_m == pytest.approx(result.offline_backlash_m, rel=0.05)
     assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.05)
@@ -58,7 +59,14 @@ def test_the_fine_sine_streamed_at_100_hz_in_realtime_gives_the_offline_backlash
     (eight runs here: -0.7 to +4.2 %; beside the rest of the suite the backlash came out +5.8 % once,
     hence wall_clock). Here the bound is
     10 %, which a loop that squeezes the commands after a stall (a kernel loading at the first
-    substep: +12.9 to +15.3 % in six runs) does not meet."""
-    result = streamed_sine("realtime")
+    substep: +12.9 to +15.3 % in six runs) does not meet. The loop is measured on the joint_states
+    and tip poses this process received: a run in which it lost some (held up longer than its
+    queue on a busy machine: 0.1 to 0.5 s gaps seen with two other busy processes, and the loop
+    measured on what was left -30 to +1 %) is run again, at most three times."""
+    for _ in range(3):
+        result = streamed_sine("realtime")
+        if result.outputs_lost == 0:
+            break
+    assert result.outputs_lost == 0, f"this process lost outputs of the sine in three runs: {result.line()}"
     assert result.backlash_m == pytest.approx(result.offline_backlash_m, rel=0.05)
     assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.10)
