@@ -49,7 +49,9 @@ def test_every_output_topic_is_published_with_the_simulation_time_and_frame_tube
         assert joints.name == ["insertion"] and len(joints.position) == len(joints.velocity) == len(joints.effort) == 1
         # The stamps are simulated time: outputs 10 ms apart at the default 100 Hz. In fast mode a
         # subscriber slower than the plant loses some from its keep-last history: the gaps are then
-        # whole periods.
+        # whole periods (the plant runs in this process, and a fast one leaves this client's thread
+        # few turns: a clean-clone CI run had taken one tip pose by then).
+        wait_until(lambda: len(logs["tip/pose"]) >= 10, 30.0, "ten tip poses")
         periods = np.diff([time_of(m.header.stamp) for m in logs["tip/pose"].messages]) / 0.01
         assert np.all(np.abs(periods - np.round(periods)) < 1e-6) and np.all(np.round(periods) >= 1)
         assert np.any(np.round(periods) == 1)
