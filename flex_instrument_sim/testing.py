@@ -18,6 +18,7 @@ what users run). Teardown always happens, also when the test fails. Waiting is o
 from __future__ import annotations
 
 import itertools
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Iterator, Optional, Sequence
@@ -64,6 +65,10 @@ class InProcessPlant:
         rclpy.try_shutdown(context=self.context)
 
 
+#: How long PlantSession.command waits for the plant to take a command before sending it again, s.
+COMMAND_RESEND_S = 0.5
+
+
 @dataclass
 class PlantSession:
     """A running plant and the test's client in one isolated domain."""
@@ -79,13 +84,29 @@ class PlantSession:
 
     def command(self, topic: str, message: Any, timeout_s: float = 10.0) -> None:
         """Publish one message on a command topic of an in-process plant once the plant's own
-        subscription has matched the publisher: a best-effort subscription drops what arrives
-        before it has, although the publisher's side already counts it (`client.publish` waits
-        for that side only, enough for a stream, not for a single command)."""
+        subscription has matched the publisher (a best-effort subscription drops what arrives
+        before it has, although the publisher's side already counts it: `client.publish` waits
+        for that side only, enough for a stream, not for a single command), and again every
+        COMMAND_RESEND_S until the plant has taken it (accepted or refused): best effort may
+        also lose it on a busy machine."""
         publisher = self.client.publisher(topic, type(message), timeout_s=timeout_s)
         subscription = next(sub for sub, command in self.node.command_subscriptions if command.topic == topic)
         wait_until(lambda: subscription.get_publisher_count() > 0, timeout_s, f"the plant's subscription on {topic}")
-        publisher.publish(message)
+        loop = self.node.loop
+
+        def taken() -> int:
+            return loop.accepted_commands + loop.refused_commands
+
+        before, give_up_s = taken(), time.monotonic() + timeout_s
+        while True:
+            publisher.publish(message)
+            try:
+                wait_until(lambda: taken() > before, min(COMMAND_RESEND_S, max(give_up_s - time.monotonic(), 0.0)),
+                           f"the plant taking the command on {topic}")
+                return
+            except HarnessTimeout:
+                if time.monotonic() >= give_up_s:
+                    raise
 
 
 @contextmanager
