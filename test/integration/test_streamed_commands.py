@@ -3,6 +3,8 @@ the physics): a steady ramp streamed into the frictionless arc pushes with EI / 
 ripple from the command rate, and the paper's fine-manipulation sine streamed at 100 Hz gives the
 backlash of offline simulation."""
 
+import statistics
+
 import pytest
 
 from flex_instrument_sim.apps.bench import streamed_ramp, streamed_sine
@@ -59,14 +61,20 @@ def test_the_fine_sine_streamed_at_100_hz_in_realtime_gives_the_offline_backlash
     (eight runs here: -0.7 to +4.2 %; beside the rest of the suite the backlash came out +5.8 % once,
     hence wall_clock). Here the bound is
     10 %, which a loop that squeezes the commands after a stall (a kernel loading at the first
-    substep: +12.9 to +15.3 % in six runs) does not meet. The loop is measured on the joint_states
-    and tip poses this process received: a run in which it lost some (held up longer than its
-    queue on a busy machine: 0.1 to 0.5 s gaps seen with two other busy processes, and the loop
-    measured on what was left -30 to +1 %) is run again, at most three times."""
-    for _ in range(3):
+    substep: +12.9 to +15.3 % in six runs) does not meet. Both are the medians of three runs: on
+    this 2-core machine a single run's peak came out +10.3 and +10.8 % in two clean-clone CI runs
+    (-0.5 to +5.2 % in six runs alone). The loop is measured on the joint_states and tip poses this
+    process received: a run in which it lost some (held up longer than its queue) is not counted,
+    and at most six are made."""
+    results = []
+    for _ in range(6):
         result = streamed_sine("realtime")
         if result.outputs_lost == 0:
+            results.append(result)
+        if len(results) == 3:
             break
-    assert result.outputs_lost == 0, f"this process lost outputs of the sine in three runs: {result.line()}"
-    assert result.backlash_m == pytest.approx(result.offline_backlash_m, rel=0.05)
-    assert result.peak_drive_force_n == pytest.approx(result.offline_peak_drive_force_n, rel=0.10)
+    assert len(results) == 3, f"this process lost outputs of the sine in {6 - len(results)} of six runs: {result.line()}"
+    offline = results[0]
+    assert statistics.median(r.backlash_m for r in results) == pytest.approx(offline.offline_backlash_m, rel=0.05)
+    assert statistics.median(r.peak_drive_force_n for r in results) == \
+        pytest.approx(offline.offline_peak_drive_force_n, rel=0.10)
