@@ -55,8 +55,6 @@ from .errors import BenchError
 from .pacing_baseline import WORK_US
 
 
-#: The queue (messages) of the streamed runs' joint_states and tip poses: 10 s at 1 kHz.
-MEASURED_QUEUE_DEPTH = 10_000
 #: The plant's outputs at publish_rate and marker_rate (each gets a subscriber in the fast bench).
 STREAMED = ports(Direction.OUTPUT, Direction.MARKERS)
 
@@ -300,9 +298,8 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
         try:
             diagnostics = client.subscribe(port("diagnostics").topic, DiagnosticArray, timeout_s=60.0)
             # queues for a whole run at 1 kHz: a measurement held up for a moment loses nothing
-            measured = QoSProfile(depth=MEASURED_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-            joints = client.subscribe(port("joint_states").topic, JointState, measured, timeout_s=60.0)
-            tips = client.subscribe(port("tip_pose").topic, PoseStamped, measured)
+            joints = client.subscribe(port("joint_states").topic, JointState, timeout_s=60.0)
+            tips = client.subscribe(port("tip_pose").topic, PoseStamped)
             command = client.publisher(port("position_cmd").topic, Float64)
             # In lockstep the plant waits for an answer to the outputs it sent before we listened;
             # the first best-effort command after discovery may be lost, so ask until it answers.

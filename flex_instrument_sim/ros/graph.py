@@ -28,6 +28,10 @@ T = TypeVar("T")
 DOMAIN_ENV = "FLEX_SIM_TEST_DOMAIN_ID"
 
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: A MessageLog's subscription: reliable, and deep enough (100 s of an output at 100 Hz) that a client
+#: whose thread a fast plant in its process leaves few turns still logs every message (from a queue
+#: of 100 it lost a stream's 0.2 s at cruise speed).
+LOGGED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -146,7 +150,7 @@ class RosClient:
         """The topic's full name in the plant's namespace (absolute names are kept)."""
         return topic if topic.startswith("/") else f"{self.namespace}/{topic}"
 
-    def subscribe(self, topic: str, message_type: type, qos: QoSProfile = RELIABLE, wait_matched: bool = True,
+    def subscribe(self, topic: str, message_type: type, qos: QoSProfile = LOGGED, wait_matched: bool = True,
                   timeout_s: float = 10.0, raw: bool = False) -> MessageLog:
         """Log every message on topic (raw: the serialized bytes, not deserialized); with
         wait_matched, return once a publisher is matched (so that nothing published from then on
