@@ -235,13 +235,14 @@ def bench_fast() -> float:
     return simulated / wall
 
 
-def bench_fast_limit(seconds: float = 10.0) -> float:
+def bench_fast_limit(seconds: float = 10.0, physics_steps: int = 0) -> float:
     """What a bare publisher of the same messages reaches with the fast bench's subscribers (this
-    process's sink and a driver process): the limit DDS sets on fast mode (apps/bare_publisher.py)."""
+    process's sink and a driver process): the limit DDS sets on fast mode (apps/bare_publisher.py);
+    with physics_steps, the bare publisher also stepping the physics that many times a period."""
     domain = fresh_domain_id()
     env = {**os.environ, **isolate_ros_traffic(domain)}
-    publisher = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.bare_publisher", str(seconds)],
-                                 env=env, stdout=subprocess.PIPE, text=True)
+    publisher = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.bare_publisher", str(seconds),
+                                  str(physics_steps)], env=env, stdout=subprocess.PIPE, text=True)
     client = RosClient(domain)
     driver = sink = None
     try:
@@ -572,9 +573,12 @@ def _streamed(seconds: float) -> None:
 
 
 def _fast(seconds: float) -> None:
+    """Fast mode, the bare publisher's limit, and that limit with the physics on the publisher's
+    thread (10 steps a publish period: what a plant stepping and publishing in one thread could reach)."""
     fast, limit = bench_fast(), bench_fast_limit()
-    print(f"fast publish_hz=100 rtf={fast:.1f} limit_rtf={limit:.1f} ({100.0 * fast / limit:.0f} % of the limit)",
-          flush=True)
+    with_physics = bench_fast_limit(physics_steps=10)
+    print(f"fast publish_hz=100 rtf={fast:.1f} limit_rtf={limit:.1f} ({100.0 * fast / limit:.0f} % of the limit) "
+          f"limit_with_physics_rtf={with_physics:.1f} ({100.0 * with_physics / limit:.0f} %)", flush=True)
 
 
 def _lockstep(seconds: float) -> None:
