@@ -381,15 +381,33 @@ class CommandShaper:
 
 def _off_the_boundary(call, plan: InputParameter, result):
     """ruckig's call(plan, result); if ruckig fails, the same with the current acceleration moved by
-    _RUCKIG_NUDGE of itself (and 1e-12). Ruckig (0.19) fails on some states that lie exactly on the
-    boundary between two of its profiles, and its own steps reach them: braking at max_jerk to rest,
-    v = a^2 / (2 max_jerk), a stream's goal a fraction of a millimetre away. Off the boundary by
-    1e-9 of the acceleration, it plans the same move (positions agree to about 1e-15 m)."""
+    _RUCKIG_NUDGE of itself (and 1e-12 m/s^2), then also the current position (and 1e-15 m).
+
+    Ruckig (0.19) fails on some states that lie exactly on the boundary between two of its profiles,
+    and its own steps reach them: braking at max_jerk to rest, v = a^2 / (2 max_jerk), a stream's
+    goal a fraction of a millimetre away; at rest exactly as far from the goal as a move whose
+    acceleration just reaches max_accel, 2 max_accel^3 / max_jerk^2 (0.2 mm). Off the boundary by
+    1e-9 of the acceleration or of the distance, it plans the same move (positions agree to about
+    1e-13 m). A RuckigError that remains names the state it failed on, to replay it.
+    """
     try:
         return call(plan, result)
-    except RuckigError:
-        plan.current_acceleration = [plan.current_acceleration[0] * (1.0 + _RUCKIG_NUDGE) + 1e-12]
-        return call(plan, result)
+    except RuckigError as failure:
+        failed = f"{str(failure).strip().splitlines()[0].removesuffix(' input:')} {_described(plan)}"
+    for nudged, at_least in (("current_acceleration", 1e-12), ("current_position", 1e-15)):
+        setattr(plan, nudged, [getattr(plan, nudged)[0] * (1.0 + _RUCKIG_NUDGE) + at_least])
+        try:
+            return call(plan, result)
+        except RuckigError:
+            pass
+    raise RuckigError(failed)
+
+
+def _described(plan: InputParameter) -> str:
+    """A ruckig input in full (repr: enough digits to replay it)."""
+    fields = ("control_interface", "current_position", "current_velocity", "current_acceleration", "target_position",
+              "target_velocity", "max_velocity", "min_velocity", "max_acceleration", "max_jerk", "minimum_duration")
+    return "(on " + ", ".join(f"{name} {getattr(plan, name)!r}" for name in fields) + ")"
 
 
 def steps_per_output(time_step_s: float, publish_rate_hz: float) -> int:

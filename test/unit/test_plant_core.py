@@ -327,6 +327,43 @@ def test_a_state_on_the_boundary_of_ruckigs_profiles_is_planned_and_reached():
     assert position_m < min(positions) and max(positions) <= 1e-12  # toward the goal, without overshoot
 
 
+def test_a_state_at_rest_where_the_move_just_reaches_max_accel_is_planned_and_reached():
+    """The state a fast-mode plant's drive reached in `bench --ros` (at rest 2 max_accel^3 /
+    max_jerk^2 = 0.2 mm before the goal, the distance whose move just reaches max_accel, to 6e-21 m),
+    on which ruckig 0.19 fails with the acceleration moved too; the position moved by 1e-9 of
+    itself is planned."""
+    position_m = -0.00020000000000000573
+    shaper = CommandShaper(LIMITS, 0.5, 0.0)
+    plan = shaper._start(None, ControlInterface.Position, position_m, 0.0, 0.03)
+    plan.max_velocity, plan.min_velocity = [LIMITS.max_speed_m_s], [-LIMITS.max_speed_m_s]
+    assert 2.0 * LIMITS.max_accel_m_s2 ** 3 / LIMITS.max_jerk_m_s3 ** 2 == pytest.approx(-position_m, rel=1e-15)
+    for accel_m_s2 in (0.0, 1e-12):
+        plan.current_acceleration = [accel_m_s2]
+        with pytest.raises(RuckigError, match="error in step 1"):
+            Ruckig(1, 1e-3).update(plan, OutputParameter(1))
+    plan.current_acceleration = [0.0]
+    positions = []
+    for _ in range(100):
+        finished = shaper._step() == Result.Finished
+        positions.append(shaper._out.new_position[0])
+        if finished:
+            break
+    assert finished and positions[-1] == pytest.approx(0.0, abs=1e-12)
+    # toward the goal all the way (to 1e-15 m: the last steps wiggle by 1e-20), in the 0.04 s the move takes
+    assert position_m < positions[0] and all(b >= a - 1e-15 for a, b in zip(positions, positions[1:]))
+    assert len(positions) == 41 and positions[-1] <= 1e-12
+
+
+def test_a_ruckig_failure_that_remains_names_the_state_it_failed_on():
+    shaper = CommandShaper(LIMITS, 0.5, 0.0)
+    plan = shaper._start(None, ControlInterface.Position, -0.001, 0.0, 0.03)
+    plan.max_velocity, plan.min_velocity = [-1.0], [1.0]  # a range ruckig refuses, nudged or not
+    with pytest.raises(RuckigError) as failure:
+        shaper._step()
+    assert "current_position [-0.001" in str(failure.value) and "max_velocity [-1.0]" in str(failure.value)
+    assert "\n" not in str(failure.value)
+
+
 def test_a_drive_that_cannot_plan_faults_the_plant_until_reset(monkeypatch):
     plant = Plant(load_scenario("insertion_arc_mu0.yaml"), 1e-3)
     assert plant.step()
