@@ -306,6 +306,19 @@ def test_bad_commands_are_refused_and_the_last_good_one_kept(mode, value, words)
     assert shaper.command is good
 
 
+def _steps_to_the_goal(shaper: CommandShaper, most: int = 100) -> list[float]:
+    """The positions of the shaper's ruckig steps along its plan until it has finished (asserted,
+    within `most` steps, at the goal, 0 in the plan's frame)."""
+    positions = []
+    for _ in range(most):
+        finished = shaper._step() == Result.Finished
+        positions.append(shaper._out.new_position[0])
+        if finished:
+            break
+    assert finished and positions[-1] == pytest.approx(0.0, abs=1e-12)
+    return positions
+
+
 def test_a_state_on_the_boundary_of_ruckigs_profiles_is_planned_and_reached():
     """The state a fast-mode plant's drive reached in `bench --ros` (braking at max_jerk to rest,
     v = a^2 / (2 max_jerk), 0.2 mm before a stream's last command), on which ruckig 0.19 itself fails."""
@@ -317,13 +330,7 @@ def test_a_state_on_the_boundary_of_ruckigs_profiles_is_planned_and_reached():
     assert plan.max_jerk == [100.0] and plan.max_acceleration == [1.0]
     with pytest.raises(RuckigError, match="error in step 1"):
         Ruckig(1, 1e-3).update(plan, OutputParameter(1))
-    positions = []
-    for _ in range(100):
-        finished = shaper._step() == Result.Finished
-        positions.append(shaper._out.new_position[0])
-        if finished:
-            break
-    assert finished and positions[-1] == pytest.approx(0.0, abs=1e-12)
+    positions = _steps_to_the_goal(shaper)
     assert position_m < min(positions) and max(positions) <= 1e-12  # toward the goal, without overshoot
 
 
@@ -342,13 +349,7 @@ def test_a_state_at_rest_where_the_move_just_reaches_max_accel_is_planned_and_re
         with pytest.raises(RuckigError, match="error in step 1"):
             Ruckig(1, 1e-3).update(plan, OutputParameter(1))
     plan.current_acceleration = [0.0]
-    positions = []
-    for _ in range(100):
-        finished = shaper._step() == Result.Finished
-        positions.append(shaper._out.new_position[0])
-        if finished:
-            break
-    assert finished and positions[-1] == pytest.approx(0.0, abs=1e-12)
+    positions = _steps_to_the_goal(shaper)
     # toward the goal all the way (to 1e-15 m: the last steps wiggle by 1e-20), in the 0.04 s the move takes
     assert position_m < positions[0] and all(b >= a - 1e-15 for a, b in zip(positions, positions[1:]))
     assert len(positions) == 41 and positions[-1] <= 1e-12
