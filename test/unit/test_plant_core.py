@@ -355,6 +355,30 @@ def test_a_state_at_rest_where_the_move_just_reaches_max_accel_is_planned_and_re
     assert len(positions) == 41 and positions[-1] <= 1e-12
 
 
+def test_every_state_at_rest_within_ulps_of_the_max_accel_distance_is_planned():
+    """2000 drives at rest within 8 ulps of 2 max_accel^3 / max_jerk^2 before the goal, limits and
+    minimum durations drawn at random (seeded): ruckig alone fails on a good share of them, the
+    shaper's retry (_off_the_boundary) plans every one."""
+    rng = np.random.default_rng(20261218)
+    raw_failures = 0
+    for _ in range(2000):
+        max_accel, max_jerk = rng.uniform(0.2, 5.0), rng.uniform(20.0, 500.0)
+        distance_m = 2.0 * max_accel ** 3 / max_jerk ** 2 * (1.0 + int(rng.integers(-8, 9)) * 2.0 ** -52)
+        limits = DriveLimits(max_speed_m_s=10.0, max_accel_m_s2=max_accel, max_jerk_m_s3=max_jerk,
+                             min_insertion_m=-0.1, max_insertion_m=2.0, max_force_n=1.0)
+        shaper = CommandShaper(limits, 0.5, 0.0)
+        plan = shaper._start(None, ControlInterface.Position, -distance_m, 0.0, [None, 0.03, rng.uniform(0.0, 0.1)][
+            int(rng.integers(3))])
+        plan.max_velocity, plan.min_velocity = [10.0], [-10.0]
+        try:
+            Ruckig(1, 1e-3).update(plan, OutputParameter(1))
+        except RuckigError:
+            raw_failures += 1
+        assert plant_module._off_the_boundary(Ruckig(1, 1e-3).update, plan, OutputParameter(1)) in (
+            Result.Working, Result.Finished)
+    assert raw_failures > 200
+
+
 def test_a_ruckig_failure_that_remains_names_the_state_it_failed_on():
     shaper = CommandShaper(LIMITS, 0.5, 0.0)
     plan = shaper._start(None, ControlInterface.Position, -0.001, 0.0, 0.03)
