@@ -1,7 +1,8 @@
 """The limit that DDS sets on fast mode: a process that publishes what the plant publishes in fast
 mode at publish_rate 100 Hz (every output of a publish period, serialized the same way, and the
-contact markers at 30 Hz) as fast as it can, without stepping any physics. Its simulated time per
-wall second is the most a plant could reach with the same subscribers on the same machine.
+contact markers at 30 Hz) as fast as it can, without stepping any physics (unless asked, below).
+Its simulated time per wall second is the most a plant could reach with the same subscribers on
+the same machine.
 
     python -m flex_instrument_sim.apps.bare_publisher SECONDS [PHYSICS_STEPS]   (in the bench's ROS domain)
 
