@@ -37,7 +37,7 @@ from pathlib import Path
 from dataclasses import dataclass
 from typing import Callable, Iterator, Optional, Sequence
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import PoseStamped
@@ -96,6 +96,18 @@ def diagnostic_values(message: DiagnosticArray) -> dict[str, str]:
     return {kv.key: kv.value for kv in message.status[0].values}
 
 
+def faulted(message: DiagnosticArray) -> bool:
+    """Whether the plant's diagnostics report a fault (ERROR: it holds its state until reset)."""
+    return message.status[0].level == DiagnosticStatus.ERROR
+
+
+def refuse_a_fault(message: DiagnosticArray, what: str) -> None:
+    """BenchError naming the plant's fault if the diagnostics report one (a faulted plant does not
+    simulate: whatever the part waits for would not come)."""
+    if faulted(message):
+        raise BenchError(f"{what}: the plant faulted: {message.status[0].message}")
+
+
 @contextmanager
 def haptic_load(client: RosClient) -> Iterator[None]:
     """The device's side of a realtime run while the block runs: subscribers of joint_states and
@@ -131,7 +143,9 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
             started = time.monotonic()
             while time.monotonic() - started < seconds:
                 time.sleep(0.5)
-            last = diagnostic_values(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
+            end = diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0)
+            refuse_a_fault(end, "realtime")
+            last = diagnostic_values(end)
     finally:
         client.close()
         plant.stop()
@@ -221,8 +235,10 @@ def bench_fast() -> float:
         seen = len(diagnostics)
         diagnostics.wait_for(lambda m: int(diagnostic_values(m)["accepted_commands"]) > 0, after=seen, timeout_s=60.0)
         first = diagnostics.last
-        last = diagnostics.wait_for(lambda m: int(diagnostic_values(m)["accepted_commands"]) > 0 and driver.poll() is not None,
+        last = diagnostics.wait_for(lambda m: faulted(m) or (int(diagnostic_values(m)["accepted_commands"]) > 0
+                                                             and driver.poll() is not None),
                                     after=diagnostics.messages.index(first) + 1, timeout_s=600.0)
+        refuse_a_fault(last, "fast mode")
     finally:
         if driver is not None and driver.poll() is None:
             driver.terminate()
@@ -517,6 +533,7 @@ def bench_lockstep(seconds: float) -> float:
         while time.monotonic() - started < seconds:
             time.sleep(0.5)
         last = diagnostics.wait_for(after=len(diagnostics), timeout_s=10.0)
+        refuse_a_fault(last, "lockstep")
     finally:
         client.close()
         plant.stop()

@@ -7,7 +7,11 @@ import sys
 
 import pytest
 
-from flex_instrument_sim.apps.bench import bench_pacing_baseline
+from diagnostic_msgs.msg import DiagnosticStatus
+
+from flex_instrument_sim.apps.bench import bench_pacing_baseline, refuse_a_fault
+from flex_instrument_sim.apps.errors import BenchError
+from flex_instrument_sim.ros.messages import diagnostic_array
 
 
 def _bench(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
@@ -21,6 +25,14 @@ def test_only_names_the_parts_when_one_does_not_exist():
     assert run.stderr == ("flex-instrument-sim: bench --only: no part nope; the parts are realtime, realtime_recording, "
                           "pacing_baseline, realtime_fifo, realtime_recording_fifo, pacing_baseline_fifo, latency, "
                           "streamed, fast, lockstep, report\n")
+
+
+def test_a_part_refuses_to_wait_on_a_faulted_plant_and_names_the_fault():
+    refuse_a_fault(diagnostic_array(1.0, DiagnosticStatus.OK, "running", {}), "fast mode")
+    refuse_a_fault(diagnostic_array(1.0, DiagnosticStatus.WARN, "3 commands refused", {}), "fast mode")
+    fault = diagnostic_array(1.0, DiagnosticStatus.ERROR, "physics failed, reset to recover: ruckig", {})
+    with pytest.raises(BenchError, match="^fast mode: the plant faulted: physics failed, reset to recover: ruckig$"):
+        refuse_a_fault(fault, "fast mode")
 
 
 def test_the_pacing_baseline_paces_one_step_a_millisecond():
