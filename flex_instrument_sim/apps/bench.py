@@ -15,7 +15,9 @@ Each part starts the plant as a separate process (as users run it) in an isolate
 - realtime_fifo, realtime_recording_fifo, pacing_baseline_fifo: the three above with the loop at
   realtime_priority FIFO_PRIORITY (SCHED_FIFO, as ros2_control's controller manager runs its loop);
 - fast: the paper's insertion (1 m at 10 mm/s) in fast mode, publishing at 100 Hz of simulated
-  time: simulated time over wall time;
+  time: simulated time over wall time; beside it the bare publisher's (apps/bare_publisher.py,
+  the same messages to the same subscribers: the limit DDS sets), and the bare publisher's with 10
+  physics steps a period on its thread (what a plant stepping and publishing on one thread reaches);
 - report: `report` on 100 s of 1 kHz plant data (made offline): wall seconds.
 
 `--only NAME[,NAME]` runs some of them (PARTS). `bench --soak` is apps/soak.py.
