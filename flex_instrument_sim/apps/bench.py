@@ -18,6 +18,11 @@ Each part starts the plant as a separate process (as users run it) in an isolate
   time: simulated time over wall time; beside it the bare publisher's (apps/bare_publisher.py,
   the same messages to the same subscribers: the limit DDS sets), and the bare publisher's with 10
   physics steps a period on its thread (what a plant stepping and publishing on one thread reaches);
+- streamed: position commands streamed by a controller process (ramps into the frictionless arc at
+  100 Hz and 1 kHz, the fine sine in the Bezier tube), in realtime and in lockstep: the force's mean
+  and ripple, the sine's backlash and peak force against offline;
+- lockstep: a Python controller in this process answering every joint_states at 100 Hz: simulated
+  time over wall time;
 - report: `report` on 100 s of 1 kHz plant data (made offline): wall seconds.
 
 `--only NAME[,NAME]` runs some of them (PARTS). `bench --soak` is apps/soak.py.
