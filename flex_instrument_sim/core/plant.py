@@ -149,8 +149,8 @@ class _StreamFit:
         return now_s, self.value_m + offset + (speed + 0.5 * accel * age) * age, speed + accel * age
 
 
-#: The relative move of the drive's acceleration that takes a state off the boundary of ruckig's
-#: profiles where ruckig fails (_off_the_boundary).
+#: The relative move of the drive's acceleration, then of its position, that takes a state off the
+#: boundary of ruckig's profiles where ruckig fails (_off_the_boundary).
 _RUCKIG_NUDGE = 1e-9
 #: How far (m, or rad on the rotation axis) the drive's move may be from a stream's line before it
 #: is planned again (CommandShaper._on_course).
