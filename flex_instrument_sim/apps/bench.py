@@ -2,18 +2,19 @@
 
 Each part starts the plant as a separate process (as users run it) in an isolated ROS domain:
 
-- realtime: physics 1 kHz, publishing 1 kHz, a haptic controller in this process (subscribed to
-  joint_states and proximal/wrench, sending the paper's insertion as position commands at 1 kHz)
-  for the given wall seconds: deadline misses (from the plant's diagnostics) and how far simulated time trails the
-  wall clock at the end;
+- realtime: the plant's defaults (the loop under SCHED_FIFO 50), physics 1 kHz, publishing 1 kHz,
+  a haptic controller in a process of its own (apps/haptic_controller.py: it deserializes every
+  joint_states and proximal/wrench and sends a velocity command tracking the paper's insertion
+  every millisecond) for the given wall seconds: deadline misses (from the plant's diagnostics)
+  and how far simulated time trails the wall clock at the end;
 - latency: position commands published by this process at rest, to the first joint_states that
   moves: median and 99th percentile;
 - realtime_recording: the same with record_path set (recording must not slow the plant);
-- pacing_baseline: a bare loop paced like the plant, with 20 us of numpy in place of the step,
-  taking the same controller's commands and publishing to the same subscribers
+- pacing_baseline: a bare loop paced like the plant (SCHED_FIFO 50), with 20 us of numpy in place
+  of the step, taking the same controller's commands and publishing to it
   (apps/pacing_baseline.py): its deadline misses are the machine's share of the realtime figures;
-- realtime_fifo, realtime_recording_fifo, pacing_baseline_fifo: the three above with the loop at
-  realtime_priority FIFO_PRIORITY (SCHED_FIFO, as ros2_control's controller manager runs its loop);
+- realtime_normal, realtime_recording_normal, pacing_baseline_normal: the three above with the
+  loop at the normal policy (realtime_priority 0);
 - fast: the paper's insertion (1 m at 10 mm/s) in fast mode, publishing at 100 Hz of simulated
   time: simulated time over wall time; beside it the bare publisher's (apps/bare_publisher.py,
   the same messages to the same subscribers: the limit DDS sets), and the bare publisher's with 10
@@ -33,11 +34,11 @@ from __future__ import annotations
 import multiprocessing
 import os
 import random
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -55,6 +56,7 @@ import numpy as np
 
 from ..interface.table import Direction, Port, port, ports
 from ..physics import InsertionProfile
+from ..core.pacing import DEFAULT_REALTIME_PRIORITY
 from ..core.process import HarnessTimeout, wait_until
 from ..ros.messages import message_class, time_of
 from ..ros.graph import RosClient, SubprocessPlant, cli_command, fresh_domain_id, isolate_ros_traffic
@@ -70,6 +72,7 @@ STREAMED = ports(Direction.OUTPUT, Direction.MARKERS)
 class RealtimeResult:
     steps: int
     deadline_misses: int
+    controller: dict[str, float]
     simulated_behind_wall_ms: Optional[float] = None
     recording_drops: Optional[int] = None
 
@@ -78,7 +81,10 @@ class RealtimeResult:
         behind = "" if self.simulated_behind_wall_ms is None else \
             f" simulated_behind_wall_ms={self.simulated_behind_wall_ms:.3f}"
         drops = "" if self.recording_drops is None else f" recording_drops={self.recording_drops}"
-        return (f"{name} {loop} publish_hz=1000 commands_hz=1000 steps={self.steps} "
+        seconds = max(self.controller.get("seconds", 0.0), 1e-9)
+        rates = " ".join(f"controller_{what}_hz={self.controller.get(what, 0) / seconds:.0f}"
+                         for what in ("commands", "joint_states", "wrenches"))
+        return (f"{name} {loop} publish_hz=1000 {rates} steps={self.steps} "
                 f"deadline_misses={self.deadline_misses} ({share:.3f} %){behind}{drops}")
 
 
@@ -116,36 +122,46 @@ def refuse_a_fault(message: DiagnosticArray, what: str) -> None:
 
 
 @contextmanager
-def haptic_load(client: RosClient) -> Iterator[None]:
-    """The device's side of a realtime run while the block runs: subscribers of joint_states and
-    proximal/wrench that spend nothing (the loop really publishes both at 1 kHz to another process),
-    and the haptic controller (_haptic_controller) in a thread of this process."""
-    stop = threading.Event()
-    controller = threading.Thread(target=_haptic_controller, args=(client, stop), daemon=True)
-    sink = None
+def haptic_load(client: RosClient) -> Iterator[dict[str, float]]:
+    """The device's side of a realtime run while the block runs: the haptic controller
+    (apps/haptic_controller.py) as a process of its own in the client's domain, which deserializes
+    every joint_states and proximal/wrench and sends a velocity command every millisecond, as a
+    user's controller does. Enters once its command publisher is matched; yields a dict that holds
+    the controller's own counts once the block has ended (seconds, commands, joint_states, wrenches)."""
+    counts: dict[str, float] = {}
+    env = {**os.environ, "ROS_DOMAIN_ID": str(client.context.get_domain_id()),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    controller = subprocess.Popen([sys.executable, "-m", "flex_instrument_sim.apps.haptic_controller"], env=env,
+                                  stdout=subprocess.PIPE, text=True)
     try:
-        sink = _sink(client, [port("joint_states"), port("proximal_wrench")])
-        controller.start()
-        yield
+        command_topic = client.name(port("velocity_cmd").topic)
+        wait_until(lambda: client.node.count_publishers(command_topic) > 0 or controller.poll() is not None, 60.0,
+                   "the haptic controller's command publisher")
+        if controller.poll() is not None:
+            raise BenchError(f"the haptic controller ended at once with exit code {controller.returncode}")
+        yield counts
     finally:
-        stop.set()
-        if controller.is_alive():
-            controller.join()
-        if sink is not None:
-            sink.destroy_node()
+        if controller.poll() is None:
+            controller.send_signal(signal.SIGINT)
+        try:
+            output, _ = controller.communicate(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            controller.kill()
+            output, _ = controller.communicate()
+        counts.update((key, float(value)) for key, value in (item.split("=") for item in output.split()))
 
 
 def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> RealtimeResult:
-    """Realtime plant at 1 kHz, publishing at 1 kHz, with a haptic controller in this process
-    (haptic_load); its diagnostics over `seconds` of wall time."""
+    """Realtime plant at 1 kHz, publishing at 1 kHz, with the haptic controller's process
+    (haptic_load); its diagnostics over `seconds` of wall time, from the first command it took."""
     domain = fresh_domain_id()
     plant = SubprocessPlant({"time_mode": "realtime", "physics_rate": 1000.0, "publish_rate": 1000.0,
                              **(extra_parameters or {})}, domain)
     client = RosClient(domain)
     try:
         diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
-        with haptic_load(client):
-            diagnostics.wait_for(timeout_s=10.0)
+        with haptic_load(client) as controller:
+            diagnostics.wait_for(lambda m: int(diagnostic_values(m)["accepted_commands"]) > 0, timeout_s=30.0)
             first = diagnostic_values(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
             started = time.monotonic()
             while time.monotonic() - started < seconds:
@@ -158,11 +174,11 @@ def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> R
         plant.stop()
     recording = bool((extra_parameters or {}).get("record_path"))
     return RealtimeResult(int(last["steps"]) - int(first["steps"]),
-                          int(last["deadline_misses"]) - int(first["deadline_misses"]),
+                          int(last["deadline_misses"]) - int(first["deadline_misses"]), controller,
                           float(last["simulated_behind_wall_ms"]), int(last["recording_drops"]) if recording else None)
 
 
-def bench_pacing_baseline(seconds: float, priority: int = 0) -> RealtimeResult:
+def bench_pacing_baseline(seconds: float, priority: int = DEFAULT_REALTIME_PRIORITY) -> RealtimeResult:
     """The bare paced loop (apps/pacing_baseline.py) in its own process for `seconds` (at SCHED_FIFO
     priority if not 0), beside the realtime bench's load (haptic_load)."""
     domain = fresh_domain_id()
@@ -171,7 +187,7 @@ def bench_pacing_baseline(seconds: float, priority: int = 0) -> RealtimeResult:
                                  str(priority)], env=env, stdout=subprocess.PIPE, text=True)
     client = RosClient(domain)
     try:
-        with haptic_load(client):
+        with haptic_load(client) as controller:
             output, _ = baseline.communicate(timeout=120.0 + seconds)
     finally:
         if baseline.poll() is None:
@@ -180,21 +196,7 @@ def bench_pacing_baseline(seconds: float, priority: int = 0) -> RealtimeResult:
     if baseline.returncode != 0:
         raise BenchError(f"the pacing baseline ended with exit code {baseline.returncode}")
     counts = dict(item.split("=") for item in output.split())
-    return RealtimeResult(int(counts["steps"]), int(counts["deadline_misses"]))
-
-
-def _haptic_controller(client: RosClient, stop: threading.Event) -> None:
-    """Position commands at 1 kHz of wall time following the paper's insertion profile."""
-    publisher = client.publisher(port("position_cmd").topic, Float64)
-    profile = InsertionProfile(1.0)
-    started = time.monotonic()
-    tick = 0
-    while not stop.is_set():
-        tick += 1
-        left = started + tick * 1e-3 - time.monotonic()
-        if left > 0:
-            time.sleep(left)
-        publisher.publish(Float64(data=profile.setpoint(time.monotonic() - started).value))
+    return RealtimeResult(int(counts["steps"]), int(counts["deadline_misses"]), controller)
 
 
 def bench_latency(trials: int = 200) -> tuple[float, float]:
@@ -564,24 +566,26 @@ def bench_report(seconds: float = 100.0) -> tuple[int, float]:
         return sum(recording.counts.values()), time.perf_counter() - started
 
 
-#: The loop's realtime_priority in the *_fifo parts.
-FIFO_PRIORITY = 50
+#: The realtime_priority of the *_normal parts: the normal policy (the default is SCHED_FIFO).
+NORMAL_POLICY = 0
 
 
-def _realtime(seconds: float, priority: int = 0) -> None:
-    name = "realtime_fifo" if priority else "realtime"
-    print(bench_realtime(seconds, {"realtime_priority": priority}).line(name), flush=True)
+def _realtime(seconds: float, priority: Optional[int] = None) -> None:
+    """The plant at its defaults (priority None: SCHED_FIFO), or at realtime_priority `priority`."""
+    chosen = {} if priority is None else {"realtime_priority": priority}
+    print(bench_realtime(seconds, chosen).line("realtime" if priority is None else "realtime_normal"), flush=True)
 
 
-def _realtime_recording(seconds: float, priority: int = 0) -> None:
+def _realtime_recording(seconds: float, priority: Optional[int] = None) -> None:
+    chosen = {} if priority is None else {"realtime_priority": priority}
     with tempfile.TemporaryDirectory() as folder:
-        recorded = bench_realtime(seconds, {"record_path": str(Path(folder) / "bench.mcap"), "realtime_priority": priority})
-    print(recorded.line("realtime_recording_fifo" if priority else "realtime_recording"), flush=True)
+        recorded = bench_realtime(seconds, {"record_path": str(Path(folder) / "bench.mcap"), **chosen})
+    print(recorded.line("realtime_recording" if priority is None else "realtime_recording_normal"), flush=True)
 
 
-def _pacing_baseline(seconds: float, priority: int = 0) -> None:
-    print(bench_pacing_baseline(seconds, priority).line("pacing_baseline_fifo" if priority else "pacing_baseline",
-                                                         f"pacing_hz=1000 work_us={WORK_US:g}"), flush=True)
+def _pacing_baseline(seconds: float, priority: int = DEFAULT_REALTIME_PRIORITY) -> None:
+    name = "pacing_baseline_normal" if priority == NORMAL_POLICY else "pacing_baseline"
+    print(bench_pacing_baseline(seconds, priority).line(name, f"pacing_hz=1000 work_us={WORK_US:g}"), flush=True)
 
 
 def _latency(seconds: float) -> None:
@@ -618,9 +622,9 @@ def _report(seconds: float) -> None:
 #: realtime runs' wall time).
 PARTS: dict[str, Callable[[float], None]] = {
     "realtime": _realtime, "realtime_recording": _realtime_recording, "pacing_baseline": _pacing_baseline,
-    "realtime_fifo": lambda seconds: _realtime(seconds, FIFO_PRIORITY),
-    "realtime_recording_fifo": lambda seconds: _realtime_recording(seconds, FIFO_PRIORITY),
-    "pacing_baseline_fifo": lambda seconds: _pacing_baseline(seconds, FIFO_PRIORITY),
+    "realtime_normal": lambda seconds: _realtime(seconds, NORMAL_POLICY),
+    "realtime_recording_normal": lambda seconds: _realtime_recording(seconds, NORMAL_POLICY),
+    "pacing_baseline_normal": lambda seconds: _pacing_baseline(seconds, NORMAL_POLICY),
     "latency": _latency, "streamed": _streamed, "fast": _fast, "lockstep": _lockstep, "report": _report,
 }
 

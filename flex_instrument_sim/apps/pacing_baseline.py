@@ -1,6 +1,6 @@
 """The baseline of the realtime figures: a bare loop paced like the plant (the same RealtimePacer,
 1 ms period, spinning between steps) that does what the plant's loop does around a step without
-the physics: it takes the position commands that arrived, computes WORK_US of numpy in place of
+the physics: it takes the velocity commands that arrived, computes WORK_US of numpy in place of
 the step, and publishes joint_states and proximal/wrench (the same serialized messages every
 period). Its deadline misses are what the machine costs any 1 kHz Python loop beside the same
 controller and subscribers; the plant's misses read as a ratio to them.
@@ -33,7 +33,7 @@ PERIOD_S = 1e-3
 #: The work standing in for a step, us (a 10-element step is 15 to 20 us on this machine: README, Speed).
 WORK_US = 20.0
 _PUBLISHED = (port("joint_states"), port("proximal_wrench"))
-_COMMAND = port("position_cmd")
+_COMMAND = port("velocity_cmd")
 
 
 class Work:

@@ -1,5 +1,5 @@
 """`flex-instrument-sim bench --soak MINUTES`: the plant in realtime at 1 kHz, publishing at
-1 kHz and recording, beside the realtime bench's controller and subscribers (bench.haptic_load),
+1 kHz and recording, beside the realtime bench's controller process (bench.haptic_load),
 for MINUTES of wall time. Each minute: the resident memory of the plant process and of its
 recording writer (VmRSS in /proc/PID/status), and the plant's step time over its last second
 (diagnostics step_time_mean_us), one line per sample; at the end the least-squares slope of each

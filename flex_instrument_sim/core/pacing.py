@@ -11,6 +11,9 @@ from typing import Callable, Optional
 #: How long before each step a loop under SCHED_FIFO stops sleeping and spins, s: spinning all the
 #: time, it would be throttled by the kernel (sched_rt_runtime_us: 50 ms in every second).
 FIFO_SPIN_S = 2e-4
+#: The realtime loop's SCHED_FIFO priority by default, the one ros2_control's controller manager
+#: runs its loop at.
+DEFAULT_REALTIME_PRIORITY = 50
 
 
 def use_fifo_scheduling(priority: int) -> Optional[str]:

@@ -27,6 +27,7 @@ from visualization_msgs.msg import MarkerArray
 from ..bag.plant_recorder import PlantRecorder
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..core.plant import Plant
+from ..core.pacing import DEFAULT_REALTIME_PRIORITY
 from ..core.process import parent_gone, stop_on_signals
 from ..interface.table import LIMIT_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port, ports_for
 from .messages import message_class, qos_profile, tube_markers
@@ -97,9 +98,10 @@ PARAMETERS = (
                   "best effort (keep last 5, as rclpy's qos_profile_sensor_data); fixed at start"),
     ParameterSpec("spin_wait", True, "realtime mode: keep the loop's core busy between steps instead of sleeping "
                   "(steadier step times, costs one core); fixed at start"),
-    ParameterSpec("realtime_priority", 0, "realtime mode: SCHED_FIFO priority of the loop's thread, 1 to 99 (it then "
-                  "sleeps until shortly before each step instead of spinning throughout); 0: the normal policy. Needs "
-                  "CAP_SYS_NICE or an rtprio limit, else a warning and the normal policy; fixed at start"),
+    ParameterSpec("realtime_priority", DEFAULT_REALTIME_PRIORITY, "realtime mode: SCHED_FIFO priority of the loop's "
+                  "thread, 1 to 99 (it then sleeps until shortly before each step instead of spinning throughout); 0: "
+                  "the normal policy. Needs CAP_SYS_NICE or an rtprio limit, else one warning and the normal policy; "
+                  "fixed at start"),
     ParameterSpec("command_timeout", 0.5, "s, a velocity command older than this brings the drive to rest", 0.001,
                   3600.0, True),
     ParameterSpec("lockstep_timeout", 1.0, "wall s, lockstep mode: how long a publish period waits for a command "

@@ -9,7 +9,7 @@ import pytest
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from flex_instrument_sim.apps.bench import bench_pacing_baseline, refuse_a_fault
+from flex_instrument_sim.apps.bench import PARTS, bench_pacing_baseline, bench_realtime, refuse_a_fault
 from flex_instrument_sim.apps.errors import BenchError
 from flex_instrument_sim.ros.messages import diagnostic_array
 
@@ -22,9 +22,10 @@ def _bench(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
 def test_only_names_the_parts_when_one_does_not_exist():
     run = _bench("--ros", "--only", "realtime,nope")
     assert run.returncode == 2 and run.stdout == ""
-    assert run.stderr == ("flex-instrument-sim: bench --only: no part nope; the parts are realtime, realtime_recording, "
-                          "pacing_baseline, realtime_fifo, realtime_recording_fifo, pacing_baseline_fifo, latency, "
-                          "streamed, fast, lockstep, report\n")
+    assert run.stderr == f"flex-instrument-sim: bench --only: no part nope; the parts are {', '.join(PARTS)}\n"
+    # realtime is the plant's defaults (SCHED_FIFO); the normal policy has lines of its own
+    assert {"realtime", "realtime_recording", "pacing_baseline", "realtime_normal", "realtime_recording_normal",
+            "pacing_baseline_normal"} <= set(PARTS)
 
 
 def test_a_part_refuses_to_wait_on_a_faulted_plant_and_names_the_fault():
@@ -40,6 +41,20 @@ def test_the_pacing_baseline_paces_one_step_a_millisecond():
     # 2000 periods in 2 s; a resync after a stall of more than 20 periods drops the lost ones.
     assert 1000 <= result.steps <= 2001
     assert 0 <= result.deadline_misses <= result.steps
+
+
+def test_the_realtime_part_s_controller_deserializes_the_plant_s_outputs_and_commands_at_1_khz():
+    """bench --ros realtime's load is a user's controller: a process of its own that takes every
+    joint_states and proximal/wrench (deserialized) and sends a velocity command each millisecond."""
+    result = bench_realtime(2.0)
+    assert 1000 <= result.steps <= 5000     # 2 s between 1 Hz diagnostics, a loaded machine's waits around them
+    seconds = result.controller["seconds"]
+    assert seconds > 2.0
+    # Its 1 ms timer and the plant's 1 kHz outputs: alone it keeps up (bench --ros prints the rates);
+    # beside other work a Python executor falls behind (140 Hz of each at load 10), but it never stops.
+    for what in ("commands", "joint_states", "wrenches"):
+        assert result.controller[what] / seconds > 50.0, result.controller
+    assert "controller_commands_hz=" in result.line()
 
 
 def test_a_short_soak_prints_a_sample_per_period_and_the_slopes():

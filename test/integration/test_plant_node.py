@@ -16,6 +16,7 @@ from visualization_msgs.msg import MarkerArray
 
 from flex_instrument_sim.ros.messages import stamp, time_of
 from flex_instrument_sim.core.config import packaged_config_dir
+from flex_instrument_sim.core.pacing import DEFAULT_REALTIME_PRIORITY
 from flex_instrument_sim.testing import LATCHED, plant_session, wait_until
 
 FAST = {"time_mode": "fast"}
@@ -194,18 +195,24 @@ def _fifo_refused() -> bool:
     return bool(refused)
 
 
-def test_realtime_priority_puts_the_loop_under_sched_fifo_at_the_wall_clock_pace():
-    """The loop's thread under SCHED_FIFO, sleeping until shortly before each step, keeps real time;
-    where the OS refuses the policy, the loop runs at the normal one and says so."""
-    with plant_session({"time_mode": "realtime", "realtime_priority": 10}) as session:
+@pytest.mark.parametrize("parameters, scheduling", [
+    ({}, f"SCHED_FIFO {DEFAULT_REALTIME_PRIORITY}"),        # real time by default
+    ({"realtime_priority": 10}, "SCHED_FIFO 10"),
+    ({"realtime_priority": 0}, "normal"),                    # the normal policy when asked
+])
+def test_realtime_priority_sets_the_loop_s_policy_and_it_keeps_the_wall_clock_pace(parameters, scheduling):
+    """The loop's thread under SCHED_FIFO (by default at ros2_control's priority), sleeping until
+    shortly before each step, or under the normal policy, keeps real time; where the OS refuses the
+    policy, the loop runs at the normal one and says so."""
+    with plant_session({"time_mode": "realtime", **parameters}) as session:
         diagnostics = session.client.subscribe("diagnostics", DiagnosticArray)
         joints = session.client.subscribe("joint_states", JointState)
         values = _diagnostic_values(diagnostics.wait_for(timeout_s=5.0))
         policy = os.sched_getscheduler(session.node.loop._thread.native_id)
-        if _fifo_refused():
+        if scheduling == "normal" or _fifo_refused():
             assert values["loop_scheduling"] == "normal" and policy == os.SCHED_OTHER
         else:
-            assert values["loop_scheduling"] == "SCHED_FIFO 10" and policy == os.SCHED_FIFO
+            assert values["loop_scheduling"] == scheduling and policy == os.SCHED_FIFO
         first = joints.wait_for()
         last = joints.wait_for(lambda m: time_of(m.header.stamp) >= time_of(first.header.stamp) + 1.0,
                                after=joints.messages.index(first) + 1)

@@ -9,8 +9,10 @@ import time
 from pathlib import Path
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
+from flex_instrument_sim.ros.graph import plant_command
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.testing import RosClient, isolate_ros_traffic, isolated_domain_id, plant_session, wait_until
 
@@ -55,6 +57,29 @@ def test_a_bad_parameter_stops_the_start_with_a_message_naming_it(parameter, mes
                          env=env, capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
     assert message in run.stderr
+
+
+@pytest.mark.skipif(os.geteuid() == 0 and shutil.which("setpriv") is None,
+                    reason="as root, dropping CAP_SYS_NICE needs setpriv (util-linux)")
+def test_a_plant_the_os_refuses_sched_fifo_warns_once_and_runs_at_the_normal_policy():
+    """Real time by default: where the OS refuses SCHED_FIFO (here: root without CAP_SYS_NICE, and
+    no rtprio limit), the realtime plant says so in one warning and keeps running."""
+    without_sys_nice = ["setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice"] if os.geteuid() == 0 else []
+    domain = isolated_domain_id()
+    env = {**os.environ, **isolate_ros_traffic(domain)}
+    process = subprocess.Popen([*without_sys_nice, *plant_command({"time_mode": "realtime"})], env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    client = RosClient(domain)
+    try:
+        diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
+        values = {kv.key: kv.value for kv in diagnostics.wait_for(timeout_s=10.0).status[0].values}
+    finally:
+        client.close()
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=10)
+    assert values["loop_scheduling"] == "normal"
+    warnings = [line for line in output.splitlines() if "realtime_priority" in line]
+    assert len(warnings) == 1 and "SCHED_FIFO priority 50 refused" in warnings[0], output
 
 
 @pytest.mark.skipif(shutil.which("colcon", path=str(Path(sys.executable).parent)) is None,
