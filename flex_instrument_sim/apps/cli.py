@@ -272,7 +272,7 @@ def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float
     """(step time in us, real-time factor, mean step time in us, mean real-time factor) of the
     default case's model (instrument.model model_name) with n_elements and mu = 0.5 over `seconds`
     of insertion into the arc at dt = 1 ms. The step time is that of the fastest block of BLOCK_S:
-    this machine runs the same steps at two speeds for seconds at a time (README, Speed), and, as
+    this machine runs the same steps at two speeds for seconds at a time (doc/speed.md), and, as
     Python's timeit says of its repeats, the fastest is the code's and the rest other load's."""
     overrides = {"instrument": {"elements": n_elements, "model": model_name}, "friction": {"mu": 0.5}}
     scenario = load_scenario(DEFAULT_SCENARIO, overrides)

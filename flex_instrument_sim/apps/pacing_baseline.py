@@ -30,7 +30,7 @@ from ..ros.messages import message_class, qos_profile
 from ..ros.plant_loop import take
 
 PERIOD_S = 1e-3
-#: The work standing in for a step, us (a 10-element step is 15 to 20 us on this machine: README, Speed).
+#: The work standing in for a step, us (a 10-element step is 15 to 20 us on this machine: doc/speed.md).
 WORK_US = 20.0
 _PUBLISHED = (port("joint_states"), port("proximal_wrench"))
 _COMMAND = port("position_cmd")

@@ -63,7 +63,7 @@ class RealtimePacer:
         """Wait until the next step may start (returns early if stop() turns true), sleeping, and
         over the last spin_s (s; math.inf: all the time) yielding the processor in a loop.
 
-        A core that idles between steps wakes up slowly on virtual machines (README, Speed), so
+        A core that idles between steps wakes up slowly on virtual machines (doc/ros-interface.md, Time modes), so
         spinning keeps the step time steady at the cost of a busy core. Other threads still run:
         each yield releases the interpreter.
         """

@@ -443,7 +443,7 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     Behind the entrance the centre line continues along the entry tangent: the instrument is
     guided from the drive to the channel. (MODEL.md §3 leaves nodes there free; that makes the
     unguided wire bow out by more than the clearance under the insertion force and re-enter the
-    tube with a force jump that Newton cannot follow, so this choice is changed, see README.)
+    tube with a force jump that Newton cannot follow, so this choice is changed, see doc/physics.md.)
     Beyond the exit there is no wall: inside is False and the node is free.
     """
     if seg_type.shape[0] == 0:

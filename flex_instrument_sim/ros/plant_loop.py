@@ -2,7 +2,7 @@
 and records, and serves the node's services and parameters between steps.
 
 One thread, because a second one (an executor spinning beside the loop) holds the interpreter
-between steps and makes them late (README, Speed). The loop reads its subscriptions itself (`take`) at step
+between steps and makes them late (doc/speed.md). The loop reads its subscriptions itself (`take`) at step
 boundaries, so commands act in order and between steps, and waking an executor per message is
 never paid.
 """

@@ -1,5 +1,5 @@
 """`bench --ros --only`, the pacing baseline and `bench --soak`, run briefly (the figures themselves
-are measured by `bench --ros` and `bench --soak`: README, Speed)."""
+are measured by `bench --ros` and `bench --soak`: doc/speed.md)."""
 
 import re
 import subprocess

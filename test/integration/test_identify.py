@@ -1,7 +1,7 @@
 """`identify` on a real Dask cluster (two worker processes): a "measured" run is a simulation of the
 packaged fine_arc_settled at a known friction (one cycle of the sine, recorded every 1 ms step so
 that its insertion replays exactly), and the fit must find it again. Small budgets and narrowed
-bounds keep each fit to seconds; README, Identification, has the full-budget runs."""
+bounds keep each fit to seconds; doc/identification.md has the full-budget runs."""
 
 import csv
 import json

@@ -33,7 +33,7 @@ def test_a_streamed_ramp_in_lockstep_pushes_with_the_bending_force_without_rippl
 @pytest.mark.parametrize("command_rate_hz", [100.0, 1000.0])
 def test_a_streamed_ramp_in_realtime_pushes_with_the_bending_force(command_rate_hz):
     """In realtime the ripple depends on how late steps and commands are on the machine, so the
-    0.25 mN bound is measured by `bench --ros` (README, Speed); here the bound is one that a
+    0.25 mN bound is measured by `bench --ros` (doc/speed.md); here the bound is one that a
     drive stopping on each command (2.2 mN of ripple and more) cannot meet even on a quiet
     machine, and a following one meets even on a loaded one."""
     result = streamed_ramp("realtime", command_rate_hz, seconds=2.0)
