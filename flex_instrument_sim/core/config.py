@@ -159,7 +159,11 @@ class _Section:
         return tuple(float(v) for v in value)
 
     def section(self, key: str, default: Any = _REQUIRED) -> Optional["_Section"]:
+        """A sub-mapping; an optional one (default None) given as null is absent, a required one
+        may not be null."""
         value = self.raw(key, default)
+        if value is None and default is _REQUIRED:
+            raise self.error(key, "is required and may not be null")
         return None if value is None else _Section(value, self._key(key), self.source)
 
     def items(self, key: str) -> list["_Section"]:
@@ -668,6 +672,15 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     return merge(_read(_extended(path, parent), chain + (path,)), data)
 
 
+#: The sections of a scenario (mappings), in the order they are read, and whether each is required:
+#: a required one has keys without a default and may not be null; an optional one left out or set
+#: to null is absent (its defaults; for tip_load, no load), the way an `extends` file drops one.
+SCENARIO_SECTIONS: dict[str, bool] = {
+    "instrument": True, "tube": True, "contact": True, "friction": True, "initial": False, "drive": True,
+    "tip_load": False, "solver": False, "output": False,
+}
+
+
 def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Optional[dict] = None) -> Scenario:
     """Validate a scenario given as a mapping (for example, a parsed YAML file)."""
     if overrides:
@@ -675,19 +688,23 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     root = _Section(data, "", source)
     name = root.text("name")
     description = root.text("description", "")
-    setup = _instrument(root.section("instrument"))
+
+    def section(key: str) -> Optional[_Section]:
+        return root.section(key, _REQUIRED if SCENARIO_SECTIONS[key] else None)
+
+    setup = _instrument(section("instrument"))
     instrument = setup.instrument
-    tube = _tube(root.section("tube"), setup.model)
+    tube = _tube(section("tube"), setup.model)
     if not instrument.section.diameter_m < 2.0 * tube.inner_offset_m:
         raise ConfigError(f"{source}: instrument.diameter_m = {instrument.section.diameter_m:g} must be smaller than "
                           f"tube.inner_diameter_m = {2.0 * tube.inner_offset_m:g}: the instrument must fit in the tube")
-    contact = _contact(root.section("contact"))
-    friction = _friction(root.section("friction"))
-    initial = _initial(root.section("initial", None))
-    drive, limits = _drive(root.section("drive"), initial.insertion_m, instrument, tube, setup.model)
-    tip_load = _tip_load(root.section("tip_load", None), setup.model)
-    solver = _solver(root.section("solver", None))
-    output = root.section("output", None)
+    contact = _contact(section("contact"))
+    friction = _friction(section("friction"))
+    initial = _initial(section("initial"))
+    drive, limits = _drive(section("drive"), initial.insertion_m, instrument, tube, setup.model)
+    tip_load = _tip_load(section("tip_load"), setup.model)
+    solver = _solver(section("solver"))
+    output = section("output")
     every = 10
     if output is not None:
         every = output.integer("every_n_steps", 10, low=1, high=10**6)

@@ -1,10 +1,12 @@
 """The scenario loader: every packaged case loads, and bad input is refused naming key, value and range."""
 
+import dataclasses
 from pathlib import Path
 
 import pytest
 
-from flex_instrument_sim.core.config import ConfigError, load_scenario, packaged_config_dir, parse_override
+from flex_instrument_sim.core.config import (SCENARIO_SECTIONS, ConfigError, load_scenario, packaged_config_dir,
+                                         parse_override, scenario_from_dict)
 from flex_instrument_sim.physics import FrictionModel, InitialShape
 from flex_instrument_sim.apps.study import PAPER_CASES
 
@@ -216,3 +218,58 @@ def test_drive_following_keys_have_defaults_and_are_checked(tmp_path):
     assert "drive.stream_smoothing_s = 0 is out of range: allowed (0, 10]" in \
         _refusal(tmp_path, "drive: {stream_smoothing_s: 0}")
     assert "drive.response_time_s" in _refusal(tmp_path, "drive: {response_time_s: fast}")
+
+
+def _every_section_given(tmp_path: Path) -> Path:
+    """A scenario that gives every section, none of them as its defaults (insertion_arc_mu0 has no
+    initial state nor tip load, and its output is the default's)."""
+    base = (packaged_config_dir() / "insertion_arc_mu0.yaml").resolve()
+    return _write(tmp_path, f"extends: {base}\ninitial: {{insertion_m: 0.05}}\ntip_load: {{force: {{force_n: [0.0, 0.01]}}}}\n"
+                            "solver: {max_iterations: 30}\noutput: {every_n_steps: 3}\n", "full.yaml")
+
+
+def test_the_section_list_is_every_section_the_loader_reads(tmp_path):
+    """SCENARIO_SECTIONS, which the tests below go over, is what the top level allows besides the
+    name and the description (the loader's own list of keys it read, in its refusal)."""
+    message = _load_error(_write(tmp_path, f"extends: {_every_section_given(tmp_path)}\nextra: {{}}\n"))
+    allowed = message.split("(allowed here: ")[1].rstrip(")").split(", ")
+    assert sorted(allowed) == sorted(["name", "description", *SCENARIO_SECTIONS])
+    assert set(load_scenario(_every_section_given(tmp_path)).data) == set(allowed)  # the base gives every one
+
+
+@pytest.mark.parametrize("section", [key for key, required in SCENARIO_SECTIONS.items() if required])
+def test_a_required_section_set_to_null_is_refused_naming_it(tmp_path, section):
+    path = _write(tmp_path, f"extends: {_every_section_given(tmp_path)}\n{section}: null\n")
+    assert _load_error(path) == f"{path}: {section} is required and may not be null"
+    # required because the loader needs keys of it that have no default: given empty, one is missing
+    empty = {**load_scenario(_every_section_given(tmp_path)).data, section: {}}
+    with pytest.raises(ConfigError, match=rf"^empty: {section}\.\w+ is missing$"):
+        scenario_from_dict(empty, "empty")
+
+
+@pytest.mark.parametrize("section", [key for key, required in SCENARIO_SECTIONS.items() if not required])
+def test_an_optional_section_set_to_null_is_absent(tmp_path, section):
+    """null in a file that extends one with the section drops it: the scenario is the one without it."""
+    full = load_scenario(_every_section_given(tmp_path))
+    path = _write(tmp_path, f"extends: {_every_section_given(tmp_path)}\n{section}: null\n")
+    dropped = load_scenario(path)
+    without = {key: value for key, value in full.data.items() if key != section}
+    absent = scenario_from_dict(without, str(path))
+    assert dropped.tube.segments == absent.tube.segments  # a Tube equals only itself
+    assert dataclasses.replace(dropped, tube=None) == dataclasses.replace(absent, tube=None)
+    assert dataclasses.replace(dropped, tube=None) != dataclasses.replace(full, tube=None, source=str(path))
+
+
+def test_a_nested_required_section_set_to_null_is_refused_naming_it(tmp_path):
+    path = _write(tmp_path, f"extends: {_every_section_given(tmp_path)}\ntip_load: {{force: null}}\n")
+    assert _load_error(path) == f"{path}: tip_load.force is required and may not be null"
+
+
+def test_cli_refuses_a_required_section_set_to_null_in_one_line_with_exit_2(tmp_path, capsys):
+    from flex_instrument_sim.apps.cli import main
+
+    path = _write(tmp_path, "extends: fine_arc_settled\ntube: null\n")
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err == f"flex-instrument-sim: {path}: tube is required and may not be null\n"
+    assert not (tmp_path / "out").exists()
