@@ -4,7 +4,7 @@ The proximal node sits in a straight guide (y = 0, phi = 0). Its axial motion is
 `DriveSetpoint`: a position (insertion, m, 0 = tip at the tube entrance), a velocity (m/s, held
 over the step) or an axial force (N, the node then moves freely along X).
 Profiles turn time into setpoints: the paper's insertion and sine inputs are built in, and a
-measured insertion can be replayed sample by sample (`SampledProfile`).
+measured insertion can be replayed through a cubic spline of its samples (`SampledProfile`).
 
 The spatial model is also driven about the axis: a setpoint's `rotation` part (`RotationSetpoint`:
 an angle in rad, a speed in rad/s or a torque in N m, about +X). The rotation phases
@@ -15,6 +15,7 @@ Planar setpoints have no rotation part.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, replace
 from enum import Enum
@@ -245,9 +246,13 @@ ROTATION_PHASES = (RotationProfile, RotationSineProfile, TorqueProfile)
 
 @dataclass(frozen=True, eq=False)
 class SampledProfile:
-    """A sampled insertion (a measured one, say): position setpoints (m) interpolated linearly
-    between the samples at time_s (s, from 0, increasing), the last one held after them. Not
-    chained (its positions are absolute); equal only to itself (it holds arrays)."""
+    """A sampled insertion (a measured one, say): position setpoints (m) on a C2 cubic spline
+    through the samples at time_s (s, from 0, increasing), the last one held after them. The
+    spline keeps the drive's velocity and acceleration continuous between the samples and through
+    reversals (linear interpolation held the velocity from one sample to the next, then jumped);
+    its ends are not-a-knot: a run's first and last samples may be in motion, so neither a zero
+    slope (clamped) nor a zero curvature (natural) is assumed. Two samples give a straight line.
+    Not chained (its positions are absolute); equal only to itself (it holds arrays)."""
 
     time_s: np.ndarray
     insertion_m: np.ndarray
@@ -268,16 +273,33 @@ class SampledProfile:
         if back.size:
             i = back[0] + 1
             raise ValueError(f"time_s[{i}] = {float(time_s[i])!r} does not come after time_s[{i - 1}] = {float(time_s[i - 1])!r}")
+        from scipy.interpolate import CubicSpline  # here: it takes seconds to import, and only a replay needs it
+
+        spline = CubicSpline(time_s, insertion_m, bc_type="not-a-knot")
         time_s.flags.writeable = insertion_m.flags.writeable = False
         object.__setattr__(self, "time_s", time_s)
         object.__setattr__(self, "insertion_m", insertion_m)
+        # Evaluated by hand (one step's call of the spline object costs ~0.1 ms, more than the step):
+        # each interval's start (s) and its cubic's coefficients, highest power first.
+        object.__setattr__(self, "_knots_s", time_s[:-1].tolist())
+        object.__setattr__(self, "_cubics", spline.c.T.tolist())
 
     @property
     def duration_s(self) -> float:
         return float(self.time_s[-1])
 
+    def position_m(self, time_s: float) -> float:
+        """The spline at time_s (s); the first sample before 0, the last one after the end."""
+        if time_s >= self.duration_s:
+            return float(self.insertion_m[-1])
+        t = max(time_s, 0.0)
+        i = max(bisect.bisect_right(self._knots_s, t) - 1, 0)
+        a, b, c, d = self._cubics[i]
+        u = t - self._knots_s[i]
+        return ((a * u + b) * u + c) * u + d
+
     def setpoint(self, time_s: float) -> DriveSetpoint:
-        return DriveSetpoint.position(float(np.interp(time_s, self.time_s, self.insertion_m)))
+        return DriveSetpoint.position(self.position_m(time_s))
 
 
 @dataclass(frozen=True)

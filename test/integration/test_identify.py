@@ -1,6 +1,6 @@
 """`identify` on a real Dask cluster (two worker processes): a "measured" run is a simulation of the
-packaged fine_arc_settled at a known friction (one cycle of the sine, recorded every 1 ms step so
-that its insertion replays exactly), and the fit must find it again. Small budgets and narrowed
+packaged fine_arc_settled at a known friction (one cycle of the sine, recorded every 1 ms step, or
+every 2 and 10 ms), and the fit must find it again. Small budgets and narrowed
 bounds keep each fit to seconds; README, Identification, has the full-budget runs."""
 
 import csv
@@ -21,6 +21,7 @@ MU = 0.35
 ONE_CYCLE = {"drive": {"profile": [{"sine": {"amplitude_m": 0.010, "frequency_hz": 1.0, "cycles": 1}}]},
              "output": {"every_n_steps": 1}}
 SMALL = FitSettings(population_per_key=6, generations=2, local_evaluations=15)
+TINY = FitSettings(population_per_key=4, generations=1, local_evaluations=8)
 
 
 @pytest.fixture(scope="module")
@@ -66,6 +67,22 @@ def test_mu_is_found_from_a_plant_recording(client, tmp_path):
     fit = prepare(recording, "fine_arc_settled", ["friction.mu"], ["friction.mu=0.2,0.5"])
     assert set(fit.measured.outputs()) == {"drive_force_n", "tip_travel_m"} and len(fit.measured.time_s) == 1001
     identified = run_fit(fit, client, SMALL)
+    assert identified.best.values["friction.mu"] == pytest.approx(MU, rel=0.02)
+
+
+@pytest.mark.parametrize("every_n_steps", [2, 10])
+def test_mu_is_found_from_a_csv_sampled_every_2_and_10_ms(client, tmp_path, every_n_steps):
+    """Sampled at 500 and 100 Hz, the measured insertion is replayed through its cubic spline
+    (linear interpolation held the drive's velocity between samples: mu 3.2 % off at 2 ms). On a
+    soft wall (3e4 N/m), whose drive force has no chaotic spikes for samples 10 ms apart to catch
+    at random: at the stiff wall the residual there is noise of +-0.05 around a hole at the true mu."""
+    measured = _measured_csv(tmp_path / "measured.csv", {"friction": {"mu": MU}, "contact": {"stiffness_n_m": 3e4},
+                                                         "output": {"every_n_steps": every_n_steps}})
+    base = tmp_path / "soft_base.yaml"
+    base.write_text("extends: fine_arc_settled\ncontact: {stiffness_n_m: 3.0e4}\n")
+    fit = prepare(measured, base, ["friction.mu"], ["friction.mu=0.3,0.4"])
+    assert len(fit.measured.time_s) == 1000 // every_n_steps + 1 and fit.driven.record_every_n_steps == every_n_steps
+    identified = run_fit(fit, client, TINY)
     assert identified.best.values["friction.mu"] == pytest.approx(MU, rel=0.02)
 
 

@@ -33,11 +33,36 @@ def _sine_rows(samples=50):
     return [[ti, 1.0 + 0.01 * math.sin(2 * math.pi * ti), 0.01 * math.cos(2 * math.pi * ti), 0.005 * ti] for ti in t]
 
 
-def test_a_sampled_profile_interpolates_linearly_and_holds_its_last_sample():
+def test_a_sampled_profile_replays_a_sine_sampled_at_100_hz_with_a_continuous_velocity():
+    """The case's sine (10 mm, 1 Hz about 1 m) sampled every 10 ms, read at the solver's 1 ms steps as
+    the drive reads it: positions within 1 nm of the sine, each step's velocity within 1 um/s of the
+    sine's over that step, and through the reversals (0.25 s, 0.75 s) the velocity changes from step
+    to step by no more than the sine's acceleration allows (within 1 %). Linear interpolation held
+    it for ten steps and then jumped by 3.9 mm/s."""
+    amplitude_m, omega, step_s = 0.010, 2.0 * math.pi, 0.001
+
+    def sine(t):
+        return 1.0 + amplitude_m * np.sin(omega * t)
+
+    samples_s = np.arange(0.0, 1.0 + 1e-9, 0.01)
+    profile = SampledProfile(samples_s, sine(samples_s))
+    steps_s = np.arange(0.0, 1.0 + 1e-9, step_s)
+    replayed = np.array([profile.setpoint(t).value for t in steps_s])
+    assert np.abs(replayed - sine(steps_s)).max() < 1e-9
+    velocity = np.diff(replayed) / step_s
+    assert np.abs(velocity - np.diff(sine(steps_s)) / step_s).max() < 1e-6
+    reversal = np.abs(steps_s[1:] - 0.25) < 0.05
+    assert velocity[reversal].max() > 0.0 > velocity[reversal].min()  # it turns there
+    assert np.abs(np.diff(velocity[reversal])).max() < 1.01 * amplitude_m * omega**2 * step_s
+
+
+def test_a_sampled_profile_holds_its_ends_and_draws_a_line_through_two_samples():
     profile = SampledProfile(np.array([0.0, 1.0, 3.0]), np.array([1.0, 1.2, 1.0]))
     assert profile.duration_s == 3.0
     assert profile.setpoint(0.5).mode is DriveMode.POSITION
-    assert [profile.setpoint(t).value for t in (0.0, 0.5, 2.0, 5.0)] == pytest.approx([1.0, 1.1, 1.1, 1.0])
+    assert [profile.setpoint(t).value for t in (-1.0, 0.0, 1.0, 3.0, 5.0)] == pytest.approx([1.0, 1.0, 1.2, 1.0, 1.0])
+    assert profile.setpoint(2.0).value == pytest.approx(1.2)  # three samples: the parabola through them
+    assert SampledProfile([0.0, 2.0], [1.0, 1.2]).setpoint(0.5).value == pytest.approx(1.05)
     assert not profile.time_s.flags.writeable
 
 
