@@ -1,9 +1,10 @@
 """Scenario files: YAML in, a validated `Scenario` of typed physics objects out.
 
 Validation happens once, here: an unknown key, a missing key, a wrong type or a value out of range
-raises `ConfigError` naming the file, the key, the value and what is allowed. A file may start
-from another with `extends: other.yaml` (a path relative to it, else a packaged scenario's name);
-mappings are merged key by key, everything else is replaced.
+raises `ConfigError` naming the file, the key, the value and what is allowed; a section set to
+null is absent where it is optional and refused where it is required (`SCENARIO_SECTIONS`). A file
+may start from another with `extends: other.yaml` (a path relative to it, else a packaged
+scenario's name); mappings are merged key by key, everything else is replaced.
 """
 
 from __future__ import annotations
