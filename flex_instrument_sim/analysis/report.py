@@ -110,12 +110,14 @@ def _line(topic: str, type_name: str, outcome: str) -> str:
     return f"{topic} {type_name}: {outcome}" if type_name else f"{topic}: {outcome}"
 
 
-def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[float]] = None) -> Report:
-    """Write one CSV per decodable topic, the figures and summary.json to out (nothing, not even
-    the folder, when no topic can be decoded)."""
+def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[float]] = None,
+           animation_frames: Optional[int] = None) -> Report:
+    """Write one CSV per decodable topic, the figures (with animation_frames, insertion.gif of
+    that many frames too) and summary.json to out (nothing, not even the folder, when no topic
+    can be decoded)."""
     streams = load(recording)
     plant = streams.plant
-    chosen = figures(shape_times_s)
+    chosen = figures(shape_times_s, animation_frames)
     drawable = [figure for figure in chosen if figure.drawable(plant)]
     summary: dict = {"recording": str(recording.path), "duration_s": (recording.end_ns - recording.start_ns) * 1e-9,
                      "messages": recording.counts, "csv": sorted(csv_name(topic) for topic in streams.decoded)}

@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..physics.spatial.model import roll_about_own_axis  # noqa: E402
+from .animation import FILE_NAME as ANIMATION_FILE, animate_recording  # noqa: E402
 from .figures import AXIS_NAMES, tube_outline, view_axes  # noqa: E402
 from .numbering import node_label, paper_number  # noqa: E402
 from .streams import PlantStreams  # noqa: E402
@@ -184,9 +185,13 @@ class Figure:
         return all(getattr(plant, name) is not None for name in self.needs) and (plant.spatial or not self.spatial)
 
 
-def figures(shape_times_s: Optional[Sequence[float]] = None) -> tuple[Figure, ...]:
-    """The report's figures in order (shape.png at shape_times_s)."""
+def figures(shape_times_s: Optional[Sequence[float]] = None, animation_frames: Optional[int] = None) -> tuple[Figure, ...]:
+    """The report's figures in order (shape.png at shape_times_s), and with animation_frames
+    insertion.gif of that many frames."""
     motion_needs = ("joint_states", "tip_pose")
+    animation = () if animation_frames is None else (
+        Figure(ANIMATION_FILE, partial(animate_recording, count=animation_frames),
+               ("nodes", "contact_forces", "proximal_wrench")),)
     return (
         Figure("motion.png", motion, motion_needs),
         Figure("hysteresis.png", hysteresis, motion_needs),
@@ -195,4 +200,5 @@ def figures(shape_times_s: Optional[Sequence[float]] = None) -> tuple[Figure, ..
         Figure("forces.png", forces, ("proximal_wrench", "tube_wrench")),
         Figure("node_forces.png", node_forces, ("contact_forces",)),
         Figure("shape.png", partial(shape, times_s=shape_times_s), ("nodes",)),
+        *animation,
     )

@@ -13,6 +13,7 @@ from ..core.config import Scenario
 from ..physics import RotationSineProfile, SineProfile
 from ..core.simulation import TimeSeries
 from . import figures
+from .animation import FILE_NAME as ANIMATION_FILE, animate, series_frames
 from .metrics import Hysteresis, hysteresis, peak
 from .numbering import DISTAL_NODES, node_index
 
@@ -139,14 +140,18 @@ def draw_run_figures(scenario: Scenario, series: TimeSeries, out: Path) -> list[
     return written
 
 
-def write_run(scenario: Scenario, series: TimeSeries, out: Path, extra: dict | None = None) -> dict:
-    """timeseries.csv, the figures and summary.json (with `extra` merged in) in out; returns the
-    summary. summary.json comes last, whole (written aside, then renamed): a folder that has it
-    has everything."""
+def write_run(scenario: Scenario, series: TimeSeries, out: Path, extra: dict | None = None,
+              animation_frames: int | None = None) -> dict:
+    """timeseries.csv, the figures (with animation_frames, insertion.gif of that many frames too)
+    and summary.json (with `extra` merged in) in out; returns the summary. summary.json comes
+    last, whole (written aside, then renamed): a folder that has it has everything."""
     out.mkdir(parents=True, exist_ok=True)
     series.write_csv(out / "timeseries.csv")
     summary = {**summarise(scenario, series), **(extra or {})}
     draw_run_figures(scenario, series, out)
+    if animation_frames is not None:
+        animate(series_frames(series, animation_frames), scenario.tube, out / ANIMATION_FILE,
+                f"{scenario.name}: instrument in the tube")
     partial = out / "summary.json.partial"
     partial.write_text(json.dumps(summary, indent=2) + "\n")
     partial.replace(out / "summary.json")

@@ -37,9 +37,10 @@ def simulate(args: argparse.Namespace) -> int:
         series = run_scenario(scenario, progress=lambda t: bar.update(round(t - bar.n, 3)))
         wall = time.perf_counter() - started
     simulated = float(series["time_s"][-1])
-    summary = write_run(scenario, series, out, {"wall_time_s": wall, "real_time_factor": simulated / wall})
+    summary = write_run(scenario, series, out, {"wall_time_s": wall, "real_time_factor": simulated / wall},
+                        args.frames if args.animate else None)
     print(json.dumps(summary, indent=2))
-    print(f"wrote timeseries.csv, summary.json and the figures to {out}")
+    print(f"wrote timeseries.csv, summary.json and the figures{' (insertion.gif too)' if args.animate else ''} to {out}")
     return 0
 
 
@@ -169,7 +170,7 @@ FORWARDED = {"drive": "driver_node", "record": "record", "replay": "replay"}
 def run_demo(args: argparse.Namespace) -> int:
     from .demo import run
 
-    return run(Path(args.out), args.time_mode)
+    return run(Path(args.out), args.time_mode, frames=args.frames)
 
 
 def run_resim(args: argparse.Namespace) -> int:
@@ -216,7 +217,7 @@ def run_report(args: argparse.Namespace) -> int:
     from ..analysis.report import report
     from ..bag.reader import open_recording
 
-    done = report(open_recording(args.recording), Path(args.out), args.shape_times)
+    done = report(open_recording(args.recording), Path(args.out), args.shape_times, args.frames if args.animate else None)
     summary, lines = done.summary, list(done.lines)
     if done.wrote_anything:
         print(json.dumps({k: v for k, v in summary.items() if k not in ("messages", "skipped")}, indent=2))
@@ -295,6 +296,24 @@ def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float
     return fastest * 1e6, dt / fastest, mean * 1e6, dt / mean
 
 
+def _frame_count(text: str) -> int:
+    from ..analysis.animation import MAX_FRAMES
+
+    value = int(text)
+    if not 1 <= value <= MAX_FRAMES:
+        raise argparse.ArgumentTypeError(f"{value} frames: an animation has 1 to {MAX_FRAMES}")
+    return value
+
+
+def _animation_options(command: argparse.ArgumentParser, always: bool = False) -> None:
+    """--animate (unless always) and --frames N: the run's insertion.gif."""
+    if not always:
+        command.add_argument("--animate", action="store_true", help="also write insertion.gif: the instrument in "
+                             "the tube over the run, the wall forces as arrows")
+    command.add_argument("--frames", type=_frame_count, default=100, metavar="N",
+                         help="frames of insertion.gif (default 100, at most 200)")
+
+
 def _cluster_options(command: argparse.ArgumentParser, workers_default: str) -> None:
     """--scheduler ADDRESS or --workers N: where the command's Dask tasks run."""
     where = command.add_mutually_exclusive_group()
@@ -312,6 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key, e.g. friction.mu=0.5")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    _animation_options(sim)
     sim.set_defaults(run=simulate)
     paper = commands.add_parser("study", help="run a whole study and write its report")
     paper.add_argument("study", choices=["paper", "spatial"], help="which study: the paper's ten cases, or the "
@@ -382,12 +402,14 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("recording")
     report.add_argument("--out", required=True, help="output folder")
     report.add_argument("--shape-times", type=float, nargs="+", metavar="S", help="times (s) of the shape figure")
+    _animation_options(report)
     report.set_defaults(run=run_report)
     demo = commands.add_parser("demo", help="plant and driver together on the packaged default, recorded and reported")
-    demo.add_argument("--out", required=True, help="output folder (run.mcap, report/)")
+    demo.add_argument("--out", required=True, help="output folder (run.mcap, insertion.gif, report/)")
     demo.add_argument("--time-mode", choices=["lockstep", "fast", "realtime"], default="lockstep",
                       help="lockstep: the plant waits for the driver's command each period (as fast as both go); "
                            "fast: the plant runs ahead of the driver; realtime: the insertion's 101 s")
+    _animation_options(demo, always=True)
     demo.set_defaults(run=run_demo)
     hyst = commands.add_parser("fit-hysteresis", help="fit an input-to-tip-travel hysteresis model and its inverse "
                                "(feed-forward compensation); test both on held-out motions of the plant")

@@ -1,7 +1,8 @@
 """`flex-instrument-sim demo`: the plant and the scenario driver together, as a user runs them, on
 the packaged default (the paper's insertion into the 90 deg arc): the plant records the run, the
-recording is turned into the report's figures, and the drive force while the tip is in the arc is
-compared with offline simulation of the same insertion (`drive_force_vs_offline.png`)."""
+recording is turned into the report's figures and the animation `insertion.gif`, and the drive
+force while the tip is in the arc is compared with offline simulation of the same insertion
+(`drive_force_vs_offline.png`)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import numpy as np
 from ..ros.graph import SubprocessPlant, cli_command, isolate_ros_traffic, isolated_domain_id
 
 
-def run(out: Path, time_mode: str = "lockstep", profile: tuple[str, ...] = ("insertion",)) -> int:
+def run(out: Path, time_mode: str = "lockstep", profile: tuple[str, ...] = ("insertion",), frames: int = 100) -> int:
     out.mkdir(parents=True, exist_ok=True)
     recording = out / "run.mcap"
     recording.unlink(missing_ok=True)
@@ -34,17 +35,21 @@ def run(out: Path, time_mode: str = "lockstep", profile: tuple[str, ...] = ("ins
         print(f"flex-instrument-sim demo: driver exited with {driver.returncode}, plant with {code}:\n{plant.output}",
               file=sys.stderr)
         return 1
+    from ..analysis.animation import FILE_NAME, animate_recording
     from ..analysis.report import report
+    from ..analysis.streams import load
     from ..bag.reader import open_recording
 
     source = open_recording(recording)
     summary = report(source, out / "report").summary
-    comparison = compare_with_offline(source, out / "report" / "drive_force_vs_offline.png")
+    plant_streams = load(source).plant
+    animation = animate_recording(plant_streams, out / FILE_NAME, frames).path
+    comparison = compare_with_offline(source, plant_streams, out / "report" / "drive_force_vs_offline.png")
     summary["drive_force_in_the_arc"] = asdict(comparison)
     (out / "report" / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps({k: v for k, v in summary.items() if k not in ("messages", "csv", "skipped")}, indent=2))
-    print(f"recording: {recording}\nfigures: {', '.join(str(out / 'report' / f) for f in summary['figures'])}, "
-          f"{out / 'report' / 'drive_force_vs_offline.png'}")
+    print(f"recording: {recording}\nanimation: {animation}\nfigures: "
+          f"{', '.join(str(out / 'report' / f) for f in summary['figures'])}, {out / 'report' / 'drive_force_vs_offline.png'}")
     return 0
 
 
@@ -74,19 +79,19 @@ def _first_arc_m(tube) -> tuple[float, float]:
     raise ValueError("the tube has no arc after its first lines")
 
 
-def compare_with_offline(source, figure_path: Path) -> OfflineComparison:
-    """Compare the recorded drive force in the arc with `simulate` of the recorded scenario."""
+def compare_with_offline(source, plant, figure_path: Path) -> OfflineComparison:
+    """Compare the recorded drive force in the arc (plant: the recording's PlantStreams) with
+    `simulate` of the recorded scenario."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from ..analysis.report_figures import travel
-    from ..analysis.streams import load, recorded_scenario
+    from ..analysis.streams import recorded_scenario
     from ..core.simulation import run_scenario
 
     scenario = recorded_scenario(source)
-    plant = load(source).plant
     motion = travel(plant)
     offline = run_scenario(scenario)
     start_m, end_m = _first_arc_m(scenario.tube)

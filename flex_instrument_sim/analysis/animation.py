@@ -1,0 +1,145 @@
+"""`insertion.gif`: the instrument in the tube over a run, with the wall's contact force on every
+node as an arrow scaled and coloured by its magnitude, and the time and drive force in a corner
+(matplotlib's animation, written by Pillow). Drawn from an offline run (`series_frames`) or from a
+recording's streams (`streams_frames`) in the view plane of the other figures (`view_axes`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+from matplotlib.colors import Normalize  # noqa: E402
+
+from ..core.simulation import TimeSeries  # noqa: E402
+from ..physics import Tube  # noqa: E402
+from .figures import AXIS_NAMES, tube_outline, view_axes  # noqa: E402
+from .streams import PlantStreams  # noqa: E402
+
+FILE_NAME = "insertion.gif"
+DEFAULT_FRAMES = 100
+MAX_FRAMES = 200
+#: The largest GIF allowed (bytes): the drawing's size and resolution keep 200 frames below it.
+MAX_BYTES = 5_000_000
+FRAMES_PER_S = 10
+#: The longest arrow (the run's largest node force) as a share of the drawing's larger extent.
+ARROW_SHARE = 0.12
+_INCH, _DPI = (5.5, 5.0), 72
+
+
+@dataclass(frozen=True)
+class Frames:
+    """What each frame draws: its time (s), the node positions (frames, nodes, 2 or 3; m, tube
+    frame, proximal node first), the wall's contact force on each node (same shape; N) and the
+    axial drive force (frames; N)."""
+
+    time_s: np.ndarray
+    node_positions_m: np.ndarray
+    contact_force_n: np.ndarray
+    drive_force_n: np.ndarray
+
+
+def frame_samples(time_s: np.ndarray, count: int) -> np.ndarray:
+    """Indices of the samples nearest to `count` evenly spaced times from the first sample's to
+    the last's (the last frame is the last sample), each sample once: fewer than count when the
+    run has fewer samples."""
+    if not 1 <= count <= MAX_FRAMES:
+        raise ValueError(f"{count} frames: an animation has 1 to {MAX_FRAMES}")
+    wanted = np.linspace(time_s[0], time_s[-1], count)
+    return np.unique(_nearest(time_s, wanted))
+
+
+def _nearest(time_s: np.ndarray, wanted_s: np.ndarray) -> np.ndarray:
+    """For each wanted time, the index of the nearest of the sorted times."""
+    right = np.clip(np.searchsorted(time_s, wanted_s), 1, len(time_s) - 1)
+    left = right - 1
+    return np.where(np.abs(time_s[left] - wanted_s) <= np.abs(time_s[right] - wanted_s), left, right) \
+        if len(time_s) > 1 else np.zeros(len(wanted_s), dtype=int)
+
+
+def series_frames(series: TimeSeries, count: int = DEFAULT_FRAMES) -> Frames:
+    """The frames of an offline run."""
+    chosen = frame_samples(series["time_s"], count)
+    return Frames(series["time_s"][chosen], series.node_positions_m[chosen], series.contact_force_n[chosen],
+                  series["drive_force_x_n"][chosen])
+
+
+def streams_frames(plant: PlantStreams, count: int = DEFAULT_FRAMES) -> Frames:
+    """The frames of a recording (needs instrument/nodes, contact/forces and proximal/wrench):
+    the nodes' samples, each with the contact forces and drive force recorded nearest in time."""
+    nodes, contact, drive = plant.nodes, plant.contact_forces, plant.proximal_wrench
+    chosen = frame_samples(nodes.time_s, count)
+    when = nodes.time_s[chosen]
+    return Frames(when, nodes.values[chosen, :, :3], contact.values[_nearest(contact.time_s, when), :, 3:6],
+                  drive.values[_nearest(drive.time_s, when), 0])
+
+
+@dataclass(frozen=True)
+class Drawn:
+    """An animation written: its file, its frame count, and its artists as the last frame left
+    them (the instrument's line, the force arrows)."""
+
+    path: Path
+    frames: int
+    instrument: matplotlib.lines.Line2D
+    arrows: matplotlib.quiver.Quiver
+
+
+def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "instrument in the tube") -> Drawn:
+    """Write the frames as a GIF to path (ValueError if it came out above MAX_BYTES)."""
+    first, second = (0, 1) if tube is None else view_axes(tube)
+    xy = frames.node_positions_m[..., [first, second]]
+    force = frames.contact_force_n[..., [first, second]]
+    magnitude = np.linalg.norm(frames.contact_force_n, axis=-1)
+    fig, ax = plt.subplots(figsize=_INCH)
+    if tube is not None:
+        tube_outline(ax, tube)
+    _fit_limits(ax, xy)
+    extent = max(np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim()))
+    largest = max(float(magnitude.max()), 1e-12)
+    scale = ARROW_SHARE * extent / largest
+    (instrument,) = ax.plot(xy[0, :, 0], xy[0, :, 1], "o-", color="tab:green", ms=2.5, lw=1.2, label="instrument")
+    arrows = ax.quiver(xy[0, :, 0], xy[0, :, 1], force[0, :, 0] * scale, force[0, :, 1] * scale, magnitude[0],
+                       cmap="plasma", norm=Normalize(0.0, largest), angles="xy", scale_units="xy", scale=1,
+                       width=0.006)
+    fig.colorbar(arrows, ax=ax, shrink=0.7, label="wall force on the node, N")
+    corner = ax.text(0.03, 0.97, "", transform=ax.transAxes, va="top", fontsize=9, family="monospace",
+                     bbox={"facecolor": "white", "edgecolor": "0.8", "alpha": 0.9})
+    ax.set(title=title, xlabel=f"{AXIS_NAMES[first]}, m", ylabel=f"{AXIS_NAMES[second]}, m", aspect="equal")
+    ax.legend(loc="lower right", fontsize=7)
+
+    def draw(k: int):
+        instrument.set_data(xy[k, :, 0], xy[k, :, 1])
+        arrows.set_offsets(xy[k])
+        arrows.set_UVC(force[k, :, 0] * scale, force[k, :, 1] * scale, magnitude[k])
+        corner.set_text(f"t = {frames.time_s[k]:7.2f} s\ndrive force = {frames.drive_force_n[k]:+.4f} N")
+        return instrument, arrows, corner
+
+    count = len(frames.time_s)
+    try:
+        FuncAnimation(fig, draw, frames=count, blit=False).save(path, writer=PillowWriter(fps=FRAMES_PER_S))
+    finally:
+        plt.close(fig)
+    size = path.stat().st_size
+    if size > MAX_BYTES:
+        raise ValueError(f"{path} came out {size} bytes, above the {MAX_BYTES} allowed: ask for fewer frames")
+    return Drawn(path, count, instrument, arrows)
+
+
+def animate_recording(plant: PlantStreams, path: Path, count: int = DEFAULT_FRAMES) -> Drawn:
+    """A recording's insertion.gif (see streams_frames for the streams it needs)."""
+    return animate(streams_frames(plant, count), plant.tube, path)
+
+
+def _fit_limits(ax, xy: np.ndarray) -> None:
+    """Limits that hold the tube (already drawn) and every frame's nodes, with a margin."""
+    ax.update_datalim(xy.reshape(-1, 2))
+    ax.margins(0.05)
+    ax.autoscale_view()
+    ax.set_autoscale_on(False)
