@@ -7,6 +7,9 @@ from setuptools import find_packages, setup
 PACKAGE = "flex_instrument_sim"
 #: ROS 2 Jazzy from PyPI: always the ros-jazzy-* names (the unpinned ros-* are a newer distribution).
 ROS = ["ros-jazzy-rclpy[fastrtps]>=7.1,<8", "ros-jazzy-common-interfaces>=5.3,<6"]
+#: `view` (ROS to the Foxglove app): the Foxglove WebSocket protocol served by Foxglove's own
+#: maintained server (advertisements, subscriptions, per-client queues) instead of one written here.
+VIEW = ["foxglove-sdk>=0.30,<0.31"]
 
 setup(
     name=PACKAGE,
@@ -17,6 +20,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/sweeps", glob("config/sweeps/*.yaml")),
+        (f"share/{PACKAGE}/config/foxglove", glob("config/foxglove/*.json")),
     ],
     python_requires=">=3.10",
     install_requires=[
@@ -36,12 +40,16 @@ setup(
         # sweeps and the paper study run their cases as tasks on a Dask cluster (an embedded
         # LocalCluster by default, or a scheduler's address); calendar versions, tested on 2026.11
         "dask[distributed]>=2024.1,<2027",
+        # insertion.gif: matplotlib's animation writes GIFs with Pillow (matplotlib needs it too)
+        "pillow>=10",
     ],
     extras_require={
-        "ros": ROS,
+        "ros": [*ROS, *VIEW],
         # the tests start the node, prove the colcon build, check the layers and lint
-        "test": [*ROS, "pytest>=8,<10", "pytest-xdist>=3.5,<4", "colcon-common-extensions>=0.3,<1", "import-linter>=2,<3",
-                 "ruff>=0.6,<1"],
+        # websockets: the view's tests speak the Foxglove WebSocket protocol from its specification
+        # with a plain WebSocket client, not with the SDK the server uses
+        "test": [*ROS, *VIEW, "pytest>=8,<10", "pytest-xdist>=3.5,<4", "colcon-common-extensions>=0.3,<1", "import-linter>=2,<3",
+                 "ruff>=0.6,<1", "websockets>=17,<18"],
     },
     zip_safe=False,
     maintainer="flex_instrument_sim maintainers",

@@ -164,7 +164,7 @@ def _forward(name: str, arguments: Sequence[str], ros_args: Sequence[str]) -> in
 
 
 #: Commands whose arguments go to their own module's parser untouched.
-FORWARDED = {"drive": "driver_node", "record": "record", "replay": "replay"}
+FORWARDED = {"drive": "driver_node", "record": "record", "replay": "replay", "view": "view"}
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -385,7 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
                       "[--help]"),
             ("record", "record topics of a running ROS graph to MCAP: record OUT.mcap [TOPIC ...] [--all]"),
             ("replay", "publish a recording on its topics: replay IN.mcap [--rate R] [--loop] [--topics ...] "
-                       "[--start S] [--end S] [--clock]")):
+                       "[--start S] [--end S] [--clock]"),
+            ("view", "serve a running plant's topics to the Foxglove app (Foxglove WebSocket): view [--namespace NS] "
+                     "[--host 127.0.0.1] [--port 8765]")):
         commands.add_parser(name, help=summary, add_help=False)
     resim = commands.add_parser("resim", help="feed a recording's commands into a fresh plant and record the result")
     resim.add_argument("recording", help="an MCAP file the plant recorded")
