@@ -28,6 +28,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from ..bag.schema import SchemaError, message_definition
+from ..core.config import packaged_config_dir
 from ..core.process import split_ros_args, stop_on_signals
 from ..interface.table import Direction, Port, model_ports
 from .messages import message_class, qos_profile, table_qos
@@ -37,6 +38,11 @@ VIEWED = (Direction.OUTPUT, Direction.MARKERS, Direction.LATCHED, Direction.STAT
 #: How often new topics are looked for in the ROS graph, s.
 DISCOVERY_PERIOD_S = 0.5
 DEFAULT_PORT = 8765
+
+
+def layout_path():
+    """The packaged Foxglove layout (3D panel, plots, diagnostics)."""
+    return packaged_config_dir() / "foxglove" / "flex_instrument.json"
 
 
 def viewed_ports(namespace: str) -> dict[str, Port]:
@@ -176,8 +182,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     url = f"ws://{args.host}:{server.port}"
     print(f"serving the plant's topics{' under ' + namespace if namespace else ''} on {url}\n"
-          f"open it in the Foxglove app (Open connection > Foxglove WebSocket > {url}) or at {server.app_url()}",
-          flush=True)
+          f"open it in the Foxglove app (Open connection > Foxglove WebSocket > {url}) or at {server.app_url()}\n"
+          f"the packaged layout (Layouts > Import from file): {layout_path()}", flush=True)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
