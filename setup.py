@@ -8,8 +8,10 @@ PACKAGE = "flex_instrument_sim"
 #: ROS 2 Jazzy from PyPI: always the ros-jazzy-* names (the unpinned ros-* are a newer distribution).
 ROS = ["ros-jazzy-rclpy[fastrtps]>=7.1,<8", "ros-jazzy-common-interfaces>=5.3,<6"]
 #: `view` (ROS to the Foxglove app): the Foxglove WebSocket protocol served by Foxglove's own
-#: maintained server (advertisements, subscriptions, per-client queues) instead of one written here.
-VIEW = ["foxglove-sdk>=0.30,<0.31"]
+#: maintained server (advertisements, subscriptions, per-client queues) instead of one written here;
+#: websockets: the client that `bench --ros`'s view part and the tests connect with, written from
+#: the protocol's specification on a plain WebSocket library (not with the SDK the server uses).
+VIEW = ["foxglove-sdk>=0.30,<0.31", "websockets>=17,<18"]
 
 setup(
     name=PACKAGE,
@@ -46,10 +48,8 @@ setup(
     extras_require={
         "ros": [*ROS, *VIEW],
         # the tests start the node, prove the colcon build, check the layers and lint
-        # websockets: the view's tests speak the Foxglove WebSocket protocol from its specification
-        # with a plain WebSocket client, not with the SDK the server uses
         "test": [*ROS, *VIEW, "pytest>=8,<10", "pytest-xdist>=3.5,<4", "colcon-common-extensions>=0.3,<1", "import-linter>=2,<3",
-                 "ruff>=0.6,<1", "websockets>=17,<18"],
+                 "ruff>=0.6,<1"],
     },
     zip_safe=False,
     maintainer="flex_instrument_sim maintainers",

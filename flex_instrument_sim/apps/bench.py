@@ -23,7 +23,12 @@ Each part starts the plant as a separate process (as users run it) in an isolate
   and ripple, the sine's backlash and peak force against offline;
 - lockstep: a Python controller in this process answering every joint_states at 100 Hz: simulated
   time over wall time;
-- report: `report` on 100 s of 1 kHz plant data (made offline): wall seconds.
+- report: `report` on 100 s of 1 kHz plant data (made offline): wall seconds;
+- view: realtime runs (as realtime) alternating without and with `view` beside the plant and one
+  Foxglove client in this process subscribed to joint_states, tip/pose, the wrenches and both
+  marker topics (VIEW_PAIRS of each): the median over the pairs of the deadline-miss difference in
+  percentage points, and the view's CPU share (% of one core, from /proc) during them and during a
+  run at the default publish rate (100 Hz).
 
 `--only NAME[,NAME]` runs some of them (PARTS). `bench --soak` is apps/soak.py.
 """
@@ -39,10 +44,10 @@ import sys
 import tempfile
 import threading
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager, nullcontext
 from pathlib import Path
 from dataclasses import dataclass
-from typing import Callable, Iterator, Optional, Sequence
+from typing import Callable, ContextManager, Iterator, Optional, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
@@ -135,16 +140,18 @@ def haptic_load(client: RosClient) -> Iterator[None]:
             sink.destroy_node()
 
 
-def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None) -> RealtimeResult:
-    """Realtime plant at 1 kHz, publishing at 1 kHz, with a haptic controller in this process
-    (haptic_load); its diagnostics over `seconds` of wall time."""
+def bench_realtime(seconds: float, extra_parameters: Optional[dict] = None,
+                   beside: Optional[Callable[[int], ContextManager]] = None) -> RealtimeResult:
+    """Realtime plant at 1 kHz, publishing at 1 kHz (unless extra_parameters say otherwise), with
+    a haptic controller in this process (haptic_load) and what beside(domain) runs; its
+    diagnostics over `seconds` of wall time."""
     domain = fresh_domain_id()
     plant = SubprocessPlant({"time_mode": "realtime", "physics_rate": 1000.0, "publish_rate": 1000.0,
                              **(extra_parameters or {})}, domain)
     client = RosClient(domain)
     try:
         diagnostics = client.subscribe("diagnostics", DiagnosticArray, timeout_s=60.0)
-        with haptic_load(client):
+        with haptic_load(client), (beside(domain) if beside else nullcontext()):
             diagnostics.wait_for(timeout_s=10.0)
             first = diagnostic_values(diagnostics.wait_for(after=len(diagnostics), timeout_s=5.0))
             started = time.monotonic()
@@ -564,6 +571,61 @@ def bench_report(seconds: float = 100.0) -> tuple[int, float]:
         return sum(recording.counts.values()), time.perf_counter() - started
 
 
+#: The topics the view part's Foxglove client subscribes to.
+VIEWED = tuple(port(name).full_topic("") for name in ("joint_states", "tip_pose", "tip_wrench", "proximal_wrench",
+                                                       "tube_wrench", "contact_markers", "tube_markers"))
+#: Realtime runs of the view part without and with the view (alternating).
+VIEW_PAIRS = 3
+
+
+class ViewBeside:
+    """`view` beside a plant with a Foxglove client in this process subscribed to VIEWED (reading
+    in a thread); after each use, the view's CPU share over it (% of one core)."""
+
+    def __init__(self) -> None:
+        self.cpu_percent: list[float] = []
+
+    @contextmanager
+    def __call__(self, domain: int) -> Iterator[None]:
+        from .foxglove_client import FoxgloveClient, ViewProcess
+
+        view = ViewProcess(domain)
+        stop = threading.Event()
+        reader = None
+        try:
+            with ExitStack() as connections:
+                client = FoxgloveClient(connections, view.url, keep=False)
+                client.wait(lambda: set(VIEWED) <= set(client.channels), "the plant's channels")
+                client.subscribe(*VIEWED)
+                client.wait(lambda: all(client.count(topic) for topic in VIEWED), "a message on every viewed topic")
+                reader = threading.Thread(target=client.read_until, args=(stop,), daemon=True)
+                cpu_s, started = view.cpu_s(), time.monotonic()
+                reader.start()
+                yield
+                self.cpu_percent.append(100.0 * (view.cpu_s() - cpu_s) / (time.monotonic() - started))
+                if view.process.poll() is not None:
+                    raise BenchError(f"view ended with exit code {view.process.returncode} during the run")
+                stop.set()
+                reader.join()
+        finally:
+            stop.set()
+            if reader is not None and reader.is_alive():
+                reader.join()
+            view.stop()
+
+
+def bench_view(seconds: float) -> tuple[list[RealtimeResult], list[RealtimeResult], list[float], float]:
+    """(the runs without the view, those with it, the view's CPU shares in those, its CPU share at
+    publish_rate 100 Hz): VIEW_PAIRS realtime runs of `seconds` each way, alternating."""
+    beside = ViewBeside()
+    without, viewed = [], []
+    for _ in range(VIEW_PAIRS):
+        without.append(bench_realtime(seconds))
+        viewed.append(bench_realtime(seconds, beside=beside))
+    bench_realtime(seconds, {"publish_rate": 100.0}, beside=beside)
+    return without, viewed, beside.cpu_percent[:-1], beside.cpu_percent[-1]
+
+
 #: The loop's realtime_priority in the *_fifo parts.
 FIFO_PRIORITY = 50
 
@@ -614,6 +676,21 @@ def _report(seconds: float) -> None:
     print(f"report simulated_s=100 rate_hz=1000 messages={messages} wall_s={wall:.1f}", flush=True)
 
 
+def _share(result: RealtimeResult) -> float:
+    return 100.0 * result.deadline_misses / max(result.steps, 1)
+
+
+def _view(seconds: float) -> None:
+    without, viewed, cpu_percent, cpu_percent_100_hz = bench_view(seconds)
+    for plain, watched in zip(without, viewed):
+        print(plain.line("view_without"), flush=True)
+        print(watched.line("view_with"), flush=True)
+    difference = statistics.median(_share(w) - _share(p) for p, w in zip(without, viewed))
+    print(f"view pairs={len(viewed)} miss_difference_median_pp={difference:+.3f} "
+          f"view_cpu_percent_publish_hz_1000={statistics.median(cpu_percent):.1f} "
+          f"view_cpu_percent_publish_hz_100={cpu_percent_100_hz:.1f}", flush=True)
+
+
 #: The parts of `bench --ros`, in the order they run; each prints its lines (seconds: the
 #: realtime runs' wall time).
 PARTS: dict[str, Callable[[float], None]] = {
@@ -622,6 +699,7 @@ PARTS: dict[str, Callable[[float], None]] = {
     "realtime_recording_fifo": lambda seconds: _realtime_recording(seconds, FIFO_PRIORITY),
     "pacing_baseline_fifo": lambda seconds: _pacing_baseline(seconds, FIFO_PRIORITY),
     "latency": _latency, "streamed": _streamed, "fast": _fast, "lockstep": _lockstep, "report": _report,
+    "view": _view,
 }
 
 

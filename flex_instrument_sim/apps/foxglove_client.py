@@ -26,6 +26,7 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 #: The binary opcode of Message Data: then uint32 subscription id, uint64 receive time (ns), payload.
 MESSAGE_DATA = 0x01
 _MESSAGE_HEADER = struct.Struct("<BIQ")
+_UNKNOWN_CHANNEL = re.compile(r"Unknown channel ID: (\d+)")
 TIMEOUT_S = 60.0
 
 
@@ -64,6 +65,13 @@ class FoxgloveClient:
         elif message["op"] == "unadvertise":
             gone = set(message["channelIds"])
             self.channels = {topic: c for topic, c in self.channels.items() if c["id"] not in gone}
+        elif message["op"] == "status" and (unknown := _UNKNOWN_CHANNEL.fullmatch(message["message"])):
+            # A subscription sent at once after the advertisement can reach the SDK's server before
+            # the channel is in its table for this client (it says so in a status): sent again.
+            channel_id = int(unknown.group(1))
+            again = [{"id": i, "channelId": channel_id} for i, topic in self._subscriptions.items()
+                     if self.channels.get(topic, {}).get("id") == channel_id]
+            self.socket.send(json.dumps({"op": "subscribe", "subscriptions": again}))
 
     def wait(self, condition: Callable[[], bool], what: str, timeout_s: float = TIMEOUT_S) -> None:
         """Read until condition holds; AssertionError naming `what` after timeout_s."""
@@ -110,13 +118,21 @@ class ViewProcess:
         env = {**os.environ, **isolate_ros_traffic(domain)}
         self.process = subprocess.Popen(cli_command("view", "--port", "0", *arguments), env=env,
                                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        first = self.process.stdout.readline()
-        found = re.search(r"ws://[\d.]+:\d+", first)
-        if not found:
-            self.stop()
-            raise AssertionError(f"view printed no URL: {first}{self.output}")
+        printed = []
+        for line in self.process.stdout:  # its log lines (topics it found) may come first
+            printed.append(line)
+            found = re.search(r"ws://[\d.]+:\d+", line)
+            if found:
+                break
+        else:
+            self.process.wait()
+            raise AssertionError(f"view printed no URL (exit code {self.process.returncode}): {''.join(printed)}")
         self.url = found.group(0)
         self.output = ""
+        self._printed = printed
+        # read on, so that a full pipe never blocks its logging
+        self._drain = threading.Thread(target=lambda: printed.extend(self.process.stdout), daemon=True)
+        self._drain.start()
 
     def cpu_s(self) -> float:
         """CPU seconds (user and system) the view has used so far (/proc/PID/stat)."""
@@ -129,9 +145,12 @@ class ViewProcess:
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
         try:
-            self.output, _ = self.process.communicate(timeout=timeout_s)
+            self.process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             self.process.kill()
-            self.output, _ = self.process.communicate()
+            self.process.wait()
             raise AssertionError(f"view did not end within {timeout_s:g} s of SIGINT") from None
+        finally:
+            self._drain.join(timeout=5.0)
+            self.output = "".join(self._printed)
         return self.process.returncode

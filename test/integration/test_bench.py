@@ -24,7 +24,7 @@ def test_only_names_the_parts_when_one_does_not_exist():
     assert run.returncode == 2 and run.stdout == ""
     assert run.stderr == ("flex-instrument-sim: bench --only: no part nope; the parts are realtime, realtime_recording, "
                           "pacing_baseline, realtime_fifo, realtime_recording_fifo, pacing_baseline_fifo, latency, "
-                          "streamed, fast, lockstep, report\n")
+                          "streamed, fast, lockstep, report, view\n")
 
 
 def test_a_part_refuses_to_wait_on_a_faulted_plant_and_names_the_fault():

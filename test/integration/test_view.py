@@ -58,7 +58,7 @@ def view():
     finally:
         if started.process.poll() is None:
             started.process.kill()
-            started.process.communicate()
+            started.process.wait()
 
 
 def test_view_serves_the_plant_to_two_clients_survives_one_vanishing_and_follows_a_restart(view):
