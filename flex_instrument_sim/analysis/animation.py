@@ -30,7 +30,8 @@ MAX_BYTES = 5_000_000
 FRAMES_PER_S = 10
 #: The longest arrow (the run's largest node force) as a share of the drawing's larger extent.
 ARROW_SHARE = 0.12
-_INCH, _DPI = (5.5, 5.0), 72
+#: The drawing's width (inches; its height follows the tube's shape) and resolution.
+WIDTH_IN, DOTS_PER_IN = 7.0, 90
 
 
 @dataclass(frozen=True)
@@ -97,28 +98,31 @@ def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "inst
     xy = frames.node_positions_m[..., [first, second]]
     force = frames.contact_force_n[..., [first, second]]
     magnitude = np.linalg.norm(frames.contact_force_n, axis=-1)
-    fig, ax = plt.subplots(figsize=_INCH)
+    fig, ax = plt.subplots(figsize=(WIDTH_IN, WIDTH_IN), dpi=DOTS_PER_IN)
     if tube is not None:
         tube_outline(ax, tube)
     _fit_limits(ax, xy)
-    extent = max(np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim()))
+    width, height = np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim())
+    fig.set_size_inches(WIDTH_IN, float(np.clip(0.8 * WIDTH_IN * height / width + 1.2, 3.0, WIDTH_IN)))
+    extent = max(width, height)
     largest = max(float(magnitude.max()), 1e-12)
     scale = ARROW_SHARE * extent / largest
     (instrument,) = ax.plot(xy[0, :, 0], xy[0, :, 1], "o-", color="tab:green", ms=2.5, lw=1.2, label="instrument")
     arrows = ax.quiver(xy[0, :, 0], xy[0, :, 1], force[0, :, 0] * scale, force[0, :, 1] * scale, magnitude[0],
                        cmap="plasma", norm=Normalize(0.0, largest), angles="xy", scale_units="xy", scale=1,
                        width=0.006)
-    fig.colorbar(arrows, ax=ax, shrink=0.7, label="wall force on the node, N")
+    fig.colorbar(arrows, ax=ax, shrink=0.8, label="wall force on the node, N")
     corner = ax.text(0.03, 0.97, "", transform=ax.transAxes, va="top", fontsize=9, family="monospace",
                      bbox={"facecolor": "white", "edgecolor": "0.8", "alpha": 0.9})
     ax.set(title=title, xlabel=f"{AXIS_NAMES[first]}, m", ylabel=f"{AXIS_NAMES[second]}, m", aspect="equal")
     ax.legend(loc="lower right", fontsize=7)
+    fig.tight_layout()
 
     def draw(k: int):
         instrument.set_data(xy[k, :, 0], xy[k, :, 1])
         arrows.set_offsets(xy[k])
         arrows.set_UVC(force[k, :, 0] * scale, force[k, :, 1] * scale, magnitude[k])
-        corner.set_text(f"t = {frames.time_s[k]:7.2f} s\ndrive force = {frames.drive_force_n[k]:+.4f} N")
+        corner.set_text(f"t = {frames.time_s[k]:7.2f} s\ndrive force = {1e3 * frames.drive_force_n[k]:+.2f} mN")
         return instrument, arrows, corner
 
     count = len(frames.time_s)

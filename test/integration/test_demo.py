@@ -4,6 +4,8 @@ the physics (the drive force in the arc is offline simulation's)."""
 import json
 import subprocess
 
+from PIL import Image
+
 from flex_instrument_sim.ros.graph import cli_command
 
 
@@ -17,3 +19,5 @@ def test_the_demo_drive_force_in_the_arc_is_offline_simulations(tmp_path):
     assert arc["difference_rms_n"] < 0.25e-3
     assert (tmp_path / "report" / "drive_force_vs_offline.png").is_file()
     assert {"motion.png", "forces.png", "shape.png"} <= set(summary["figures"])
+    with Image.open(tmp_path / "insertion.gif") as animation:  # the default --frames
+        assert animation.n_frames == 100
