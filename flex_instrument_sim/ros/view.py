@@ -60,7 +60,6 @@ class Viewed:
 
     port: Port
     topic: str
-    type_name: str
     channel: foxglove.Channel
     clients: set[int] = field(default_factory=set)
     subscription: Optional[object] = None
@@ -70,7 +69,7 @@ class Viewed:
 class ViewNode(Node):
     """Finds the plant's topics, advertises them to Foxglove clients and forwards their messages
     while a client subscribes. The server's listener calls (on its own threads) only queue a
-    request and wake this node's executor, which does the rest."""
+    request; serve_requests, called between the executor's turns, does the rest."""
 
     def __init__(self, namespace: str, context: foxglove.Context, **options):
         super().__init__("flex_instrument_view", **options)
@@ -92,11 +91,6 @@ class ViewNode(Node):
 
     # -- on the executor's thread -------------------------------------------------------------------
 
-    @property
-    def channels(self) -> dict[str, Viewed]:
-        """The topics advertised so far, by full name."""
-        return self._topics
-
     def discover(self) -> None:
         """Advertise the plant's topics that the graph shows and that are not channels yet."""
         for topic, types in self.get_topic_names_and_types():
@@ -110,7 +104,7 @@ class ViewNode(Node):
                 self.get_logger().warning(f"cannot serve {topic}: {error}", throttle_duration_sec=5.0)
                 continue
             channel = foxglove.Channel(topic, schema=schema, message_encoding="cdr", context=self._sink)
-            viewed = Viewed(port, topic, port.type_name, channel)
+            viewed = Viewed(port, topic, channel)
             self._topics[topic] = viewed
             self._channels[channel.id()] = viewed
             self.get_logger().info(f"serving {topic} ({port.type_name})")
@@ -137,7 +131,7 @@ class ViewNode(Node):
         viewed.clients.add(client)
         if viewed.subscription is None:
             viewed.subscription = self.create_subscription(
-                message_class(viewed.type_name), viewed.topic, lambda data, v=viewed: self._forward(v, data),
+                message_class(viewed.port.type_name), viewed.topic, lambda data, v=viewed: self._forward(v, data),
                 qos_profile(self._offered_qos(viewed)), raw=True)
         elif viewed.last is not None:
             viewed.channel.log(viewed.last, log_time=time.time_ns())

@@ -123,3 +123,10 @@ def test_view_serves_the_plant_to_two_clients_survives_one_vanishing_and_follows
         ros.close()
         plant.stop()
     assert view.stop() == 0
+
+
+def test_the_viewed_topics_are_what_the_plant_writes_under_its_namespace():
+    assert sorted(viewed_ports("/left")) == [
+        "/clock", "/left/contact/forces", "/left/contact/markers", "/left/diagnostics", "/left/instrument/nodes",
+        "/left/joint_states", "/left/proximal/wrench", "/left/tip/pose", "/left/tip/twist", "/left/tip/wrench",
+        "/left/tube/markers", "/left/tube/wrench"]  # no commands, no /parameter_events
