@@ -25,7 +25,7 @@ def test_only_names_the_parts_when_one_does_not_exist():
     assert run.stderr == f"flex-instrument-sim: bench --only: no part nope; the parts are {', '.join(PARTS)}\n"
     # realtime is the plant's defaults (SCHED_FIFO); the normal policy has lines of its own
     assert {"realtime", "realtime_recording", "pacing_baseline", "realtime_normal", "realtime_recording_normal",
-            "pacing_baseline_normal"} <= set(PARTS)
+            "pacing_baseline_normal", "view"} <= set(PARTS)
 
 
 def test_a_part_refuses_to_wait_on_a_faulted_plant_and_names_the_fault():
