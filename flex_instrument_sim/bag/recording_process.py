@@ -9,8 +9,11 @@ The writer reads what to write (path, metadata, topics) as one JSON line on stdi
 `ready` (or `error ...`) on stdout. It then drains the ring every POLL_S until its stdin ends:
 when the recorder closes it, or when the recording process dies (a SIGKILL too), so the file is
 finished either way and the writer never outlives its parent for longer than the last drain.
-It runs at SCHED_IDLE, so that it never preempts the loop, and at the normal policy (niceness
-WRITER_NICENESS) while it catches up with a ring filled beyond CATCH_UP_FILL. It ignores SIGINT
+Beside a realtime loop it runs at SCHED_IDLE, so that it never preempts the loop, and at the
+normal policy (niceness WRITER_NICENESS) while it catches up with a ring filled beyond
+CATCH_UP_FILL; beside a loop that waits for room (the other time modes) at the normal policy, since
+its pace is then the loop's. Once the plant has closed it, at niceness 0 (where permitted), so that
+a stopped plant's file is finished promptly on a busy machine. It ignores SIGINT
 and SIGTERM (a terminal's Ctrl-C reaches the whole process group: the plant closes the recording
 in order). At the end it adds a `flex_instrument_sim_recording` metadata record
 with the messages written and dropped, and answers `done`.
@@ -95,7 +98,7 @@ class RecordingProcess:
         self.process = subprocess.Popen([sys.executable, "-m", __name__, str(self.ring.fd), str(ring_bytes)],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(self.ring.fd,),
                                         text=True)
-        spec = {"path": str(self.path), "metadata": metadata,
+        spec = {"path": str(self.path), "metadata": metadata, "yield_to_the_loop": drop_when_full,
                 "topics": [dataclasses.asdict(topic) for topic in topics],
                 "outputs": None if outputs is None else outputs.to_json()}
         self.process.stdin.write(json.dumps(spec) + "\n")
@@ -144,6 +147,7 @@ class RecordingProcess:
         failed, or is not done within CLOSE_TIMEOUT_S (it then finishes on its own)."""
         if self.closed:
             return
+        finish_promptly(self.pid)
         self.process.stdin.close()
         try:
             self.process.wait(CLOSE_TIMEOUT_S)
@@ -189,19 +193,33 @@ def _catch_up(urgent: bool) -> None:
     os.sched_setscheduler(0, os.SCHED_OTHER if urgent else os.SCHED_IDLE, os.sched_param(0))
 
 
-def drain(ring: Ring, expander: _Expander, until_closed: IO) -> None:
+def finish_promptly(pid: int = 0) -> None:
+    """Once the producer has ended: the writer (pid; 0: this process) at the normal policy and
+    niceness 0 where the OS permits (leaving SCHED_IDLE and lowering a niceness need CAP_SYS_NICE
+    or an RLIMIT_NICE), since the one who waits for the file now is the user who stopped the
+    plant. On a busy machine a SCHED_IDLE writer would not even run to see the end for seconds."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
+        os.setpriority(os.PRIO_PROCESS, pid, 0)
+    except (PermissionError, ProcessLookupError):
+        pass
+
+
+def drain(ring: Ring, expander: _Expander, until_closed: IO, yield_to_the_loop: bool = True) -> None:
     """Write what the ring holds every POLL_S until until_closed is readable (its end: the
-    producer closed it or died), then what is left. Writes at SCHED_IDLE, and at the normal
-    policy while catching up: from a ring fuller than CATCH_UP_FILL until it is empty, and after
-    the end."""
+    producer closed it or died), then what is left. Yielding to a realtime loop, it writes at
+    SCHED_IDLE and at the normal policy while catching up (from a ring fuller than CATCH_UP_FILL
+    until it is empty); else (a loop that waits for room, which the writer's pace bounds) at the
+    normal policy throughout. After the end at niceness 0 where permitted (finish_promptly)."""
     urgent = False
     while True:
         ended = bool(select.select([until_closed], [], [], POLL_S)[0])
-        if ended or ring.used() > CATCH_UP_FILL * ring.capacity or (urgent and ring.used() > 0):
-            if not urgent:
-                _catch_up(urgent := True)
-        elif urgent:
-            _catch_up(urgent := False)
+        if ended:
+            finish_promptly()
+        elif yield_to_the_loop:
+            catching_up = ring.used() > CATCH_UP_FILL * ring.capacity or (urgent and ring.used() > 0)
+            if catching_up != urgent:
+                _catch_up(urgent := catching_up)
         while records := ring.take(BATCH_RECORDS):
             ring.count_written(sum(expander.write(*record) for record in records))
         if ended:
@@ -220,13 +238,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     fd, capacity = (int(a) for a in (sys.argv[1:] if argv is None else argv))
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, signal.SIG_IGN)
-    # The loop and its controllers come first (a SCHED_IDLE task never preempts them); the ring
-    # absorbs the writer's waits.
-    os.nice(WRITER_NICENESS)
-    _catch_up(False)
     ring = Ring.attach(fd, capacity)
     try:
         spec = json.loads(sys.stdin.readline())
+        if spec["yield_to_the_loop"]:
+            # A realtime loop and its controllers come first (a SCHED_IDLE task never preempts
+            # them); the ring absorbs the writer's waits.
+            os.nice(WRITER_NICENESS)
+            _catch_up(False)
         file = McapFile(spec["path"], spec["metadata"])
         channel_ids = [file.add_topic(_topic(t)) for t in spec["topics"]]
         outputs = None if spec["outputs"] is None else Outputs.from_json(spec["outputs"])
@@ -235,7 +254,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 1
     _answer("ready")
     try:
-        drain(ring, _Expander(file, channel_ids, outputs), sys.stdin)
+        drain(ring, _Expander(file, channel_ids, outputs), sys.stdin, spec["yield_to_the_loop"])
         file.add_metadata(RECORDING_METADATA_NAME, {"messages_written": str(ring.count(Counter.WRITTEN)),
                                                     "messages_dropped": str(ring.count(Counter.DROPPED))})
         file.finish()

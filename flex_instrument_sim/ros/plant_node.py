@@ -81,6 +81,11 @@ class ParameterSpec:
         return descriptor
 
 
+#: The default ring between the loop and the recording's writer, MB: about 2 s of 1 kHz outputs,
+#: and what a writer still draining it at the stop writes within about a second on a busy machine
+#: (16 MB took 15 s beside three CPU-bound processes).
+RECORD_BUFFER_MB = 4.0
+
 #: The node's parameters (the drive limits' defaults come from the config: see _declare_parameters).
 PARAMETERS = (
     ParameterSpec("config", DEFAULT_SCENARIO, "scenario YAML (a path, or a packaged name); fixed at start"),
@@ -91,7 +96,7 @@ PARAMETERS = (
     ParameterSpec("marker_rate", 30.0, "Hz of simulated time, contact/markers rate (at most publish_rate)", 0.1, 1000.0,
                   True),
     ParameterSpec("record_path", "", "MCAP file to record inputs and outputs to (empty: no recording); fixed at start"),
-    ParameterSpec("record_buffer_mb", 16.0, "MB (2^20 bytes), the buffer between the loop and the recording's writer "
+    ParameterSpec("record_buffer_mb", RECORD_BUFFER_MB, "MB (2^20 bytes), the buffer between the loop and the recording's writer "
                   "process; in realtime mode a message that finds it full is dropped and counted (diagnostics "
                   "recording_drops); fixed at start", 0.001, 4096.0),
     ParameterSpec("joint_states_qos", "reliable", "reliable | sensor_data: joint_states reliable (keep last 10) or "
