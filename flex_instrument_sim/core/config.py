@@ -144,6 +144,12 @@ class _Section:
             raise self.error(key, f"= {show_value(value)} is not one of {', '.join(options)}")
         return value
 
+    def flag(self, key: str, default: Any = _REQUIRED) -> bool:
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"= {show_value(value)} must be true or false")
+        return value
+
     def text(self, key: str, default: Any = _REQUIRED) -> str:
         value = self.raw(key, default)
         if not isinstance(value, str):
@@ -241,6 +247,96 @@ class DriveLimits:
 
 
 @dataclass(frozen=True)
+class SensorSpec:
+    """One measured quantity (`sensors:`; units those of the quantity: m, rad, m/s, rad/s, N, N m):
+    Gaussian white noise of noise_std, a constant bias, a random-walk drift of drift_std per
+    square root of a second, saturation to range (low, high; None: none), rounding to multiples of
+    quantization (0: none) and the sensor's own delay latency_s (s). All 0 / None: exact."""
+
+    noise_std: float = 0.0
+    quantization: float = 0.0
+    bias: float = 0.0
+    drift_std: float = 0.0
+    range: Optional[tuple[float, float]] = None
+    latency_s: float = 0.0
+
+    @property
+    def on(self) -> bool:
+        return self != SensorSpec()
+
+
+@dataclass(frozen=True)
+class WrenchSensor:
+    """The wrench sensors (proximal/wrench but its drive force x, and tip/wrench): white noise of
+    force_noise_std (N) and torque_noise_std (N m) per component, latency_s (s)."""
+
+    force_noise_std: float = 0.0
+    torque_noise_std: float = 0.0
+    latency_s: float = 0.0
+
+    @property
+    def on(self) -> bool:
+        return self != WrenchSensor()
+
+
+#: The measured quantities of `sensors:`, each a SensorSpec (tip_orientation: noise_std in rad of a
+#: small random rotation, and latency_s).
+SENSED_QUANTITIES = ("joint_position", "joint_velocity", "joint_effort", "tip_position", "tip_orientation")
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """`sensors:`: one seed for every random draw of the sensors and the link, and each quantity's
+    sensor (SENSED_QUANTITIES, wrench); absent: exact."""
+
+    seed: int = 0
+    joint_position: SensorSpec = SensorSpec()
+    joint_velocity: SensorSpec = SensorSpec()
+    joint_effort: SensorSpec = SensorSpec()
+    tip_position: SensorSpec = SensorSpec()
+    tip_orientation: SensorSpec = SensorSpec()
+    wrench: WrenchSensor = WrenchSensor()
+
+    @property
+    def on(self) -> bool:
+        return self.wrench.on or any(getattr(self, name).on for name in SENSED_QUANTITIES)
+
+
+@dataclass(frozen=True)
+class BurstLoss:
+    """A Gilbert-Elliott channel: the probability per message of entering the bad state (where
+    every message is lost) and of leaving it (mean burst length 1/exit messages)."""
+
+    enter: float = 0.0
+    exit: float = 1.0
+
+
+@dataclass(frozen=True)
+class LinkDirection:
+    """One direction of the link, in simulated time: each message delayed by delay_s plus a normal
+    jitter of std jitter_s (the total never below 0; no overtaking unless reorder), lost with
+    probability loss, and in bursts (burst_loss)."""
+
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    loss: float = 0.0
+    burst_loss: BurstLoss = BurstLoss()
+    reorder: bool = False
+
+    @property
+    def on(self) -> bool:
+        return self != LinkDirection()
+
+
+@dataclass(frozen=True)
+class Link:
+    """`link:`: controller -> plant (commands) and plant -> controller (outputs)."""
+
+    commands: LinkDirection = LinkDirection()
+    outputs: LinkDirection = LinkDirection()
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One validated scenario: the model's parts, its drive input and how often to record."""
 
@@ -266,6 +362,14 @@ class Scenario:
     poisson_ratio: float = DEFAULT_POISSON_RATIO
     #: EA, EI, EI, GJ of the spatial model (GJ from the Poisson ratio or section.torsional_stiffness_nm2)
     spatial_section: Optional[SpatialSection] = None
+    #: `sensors:` and `link:` (absent: exact, instantaneous, never lost)
+    sensors: Sensors = Sensors()
+    link: Link = Link()
+
+    @property
+    def impaired(self) -> bool:
+        """Whether any sensor or either direction of the link is on."""
+        return self.sensors.on or self.link.commands.on or self.link.outputs.on
 
     @property
     def duration_s(self) -> float:
@@ -593,6 +697,65 @@ def _solver(sec: Optional[_Section]) -> SolverSettings:
     return settings
 
 
+def _sensor(sec: Optional[_Section], orientation: bool = False) -> SensorSpec:
+    """One quantity of `sensors:` (tip_orientation: noise_std and latency_s alone)."""
+    if sec is None:
+        return SensorSpec()
+    spec = SensorSpec(noise_std=sec.number("noise_std", 0.0, low=0.0, high=1e6),
+                      latency_s=sec.number("latency_s", 0.0, low=0.0, high=10.0))
+    if not orientation:
+        sensor_range = None
+        if sec.raw("range", None) is not None:
+            sensor_range = sec.vector("range", ("[low, high]",), "the quantity's units")
+            if not sensor_range[0] < sensor_range[1]:
+                raise sec.error("range", f"= {list(sensor_range)} must have low < high")
+        spec = dataclasses.replace(spec, quantization=sec.number("quantization", 0.0, low=0.0, high=1e6),
+                                   bias=sec.number("bias", 0.0, low=-1e6, high=1e6),
+                                   drift_std=sec.number("drift_std", 0.0, low=0.0, high=1e6), range=sensor_range)
+    sec.close()
+    return spec
+
+
+def _sensors(sec: Optional[_Section]) -> Sensors:
+    if sec is None:
+        return Sensors()
+    seed = sec.integer("seed", 0, low=0, high=2**63 - 1)
+    quantities = {name: _sensor(sec.section(name, None), name == "tip_orientation") for name in SENSED_QUANTITIES}
+    wrench = WrenchSensor()
+    body = sec.section("wrench", None)
+    if body is not None:
+        wrench = WrenchSensor(body.number("force_noise_std", 0.0, low=0.0, high=1e6),
+                              body.number("torque_noise_std", 0.0, low=0.0, high=1e6),
+                              body.number("latency_s", 0.0, low=0.0, high=10.0))
+        body.close()
+    sec.close()
+    return Sensors(seed, **quantities, wrench=wrench)
+
+
+def _link_direction(sec: Optional[_Section]) -> LinkDirection:
+    if sec is None:
+        return LinkDirection()
+    burst = BurstLoss()
+    body = sec.section("burst_loss", None)
+    if body is not None:
+        burst = BurstLoss(body.number("enter", 0.0, low=0.0, high=1.0), body.number("exit", 1.0, low=0.0, high=1.0,
+                                                                                    low_open=True))
+        body.close()
+    direction = LinkDirection(sec.number("delay_s", 0.0, low=0.0, high=100.0),
+                              sec.number("jitter_s", 0.0, low=0.0, high=100.0),
+                              sec.number("loss", 0.0, low=0.0, high=1.0), burst, sec.flag("reorder", False))
+    sec.close()
+    return direction
+
+
+def _link(sec: Optional[_Section]) -> Link:
+    if sec is None:
+        return Link()
+    link = Link(_link_direction(sec.section("commands", None)), _link_direction(sec.section("outputs", None)))
+    sec.close()
+    return link
+
+
 # -- files ----------------------------------------------------------------------------------
 
 
@@ -692,9 +855,12 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     if output is not None:
         every = output.integer("every_n_steps", 10, low=1, high=10**6)
         output.close()
+    sensors = _sensors(root.section("sensors", None))
+    link = _link(root.section("link", None))
     root.close()
     return Scenario(name, description, source, instrument, setup.damping_s, tube, contact, friction, drive, limits,
-                    tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section)
+                    tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section,
+                    sensors, link)
 
 
 def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> Scenario:
