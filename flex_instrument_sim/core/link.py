@@ -1,0 +1,165 @@
+"""The link between a controller and the plant, in simulated time (`link:`; no ROS): each message
+delayed by delay_s plus a normal jitter (the total never below 0), lost with a probability, and
+in bursts (a Gilbert-Elliott channel), one random stream per direction keyed by the seed.
+
+`LinkChannel` draws, for each message of each of its streams (one stream of commands; one per
+output topic), whether it is lost and its delay; the draws are made in blocks of BLOCK_DRAWS, so
+that a draw costs an index, and are the same whatever the messages are used for. `DelayLine`
+holds what is in flight until it is due.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+from dataclasses import replace
+from typing import Any, Optional
+
+import numpy as np
+
+from .config import LinkDirection
+
+#: Draws made at once per stream (one per publish period, or per command).
+BLOCK_DRAWS = 256
+#: The random streams, each keyed by the seed and its index here (SeedSequence spawn_key): one per
+#: measured quantity and one per direction of the link. Adding one appends it here.
+STREAMS = ("joint_position", "joint_velocity", "joint_effort", "tip_position", "tip_orientation",
+           "wrench_force", "wrench_torque", "commands", "outputs")
+
+
+def random_stream(seed: int, name: str) -> np.random.Generator:
+    """The random stream `name` (one of STREAMS) of seed: the same numbers for the same seed,
+    whatever else draws."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(STREAMS.index(name),))))
+
+
+def due(due_s: float, now_s: float, time_step_s: float) -> bool:
+    """Whether something due at due_s (s) acts at the step starting at now_s: the first step at or
+    after due_s (within a thousandth of a step, for the rounding of the plant's clock)."""
+    return due_s <= now_s + 1e-3 * time_step_s
+
+
+class LinkChannel:
+    """One direction of the link over `width` message streams (see module doc). delay_s,
+    jitter_s (s) and loss may change at runtime (`set`), from the next draw on; the burst channel's
+    probabilities are fixed."""
+
+    def __init__(self, spec: LinkDirection, width: int, rng: np.random.Generator):
+        self.spec = spec
+        self.width = width
+        self._rng = rng
+        self._bad = np.zeros(width, dtype=bool)  # the burst channel's state of each stream
+        self._next = BLOCK_DRAWS
+        self._jitter = self._loss_draws = self._burst = None
+        self._delays = np.zeros((BLOCK_DRAWS, width))
+        self._lost = np.zeros((BLOCK_DRAWS, width), dtype=bool)
+        #: Messages drawn and lost so far.
+        self.messages = 0
+        self.lost = 0
+
+    def set(self, **changes: float) -> None:
+        """Change delay_s, jitter_s or loss (LinkDirection fields) from the next draw on."""
+        for name, value in changes.items():
+            if name not in ("delay_s", "jitter_s", "loss"):
+                raise ValueError(f"a link's {name} cannot change at runtime")
+            self.spec = replace(self.spec, **{name: float(value)})
+        if self._jitter is not None:
+            self._derive(self._next)
+
+    def draw(self) -> tuple[np.ndarray, np.ndarray]:
+        """The next message of every stream: its delay (s, >= 0) and whether it is lost, (width,)
+        each (read-only views; valid until the next draw)."""
+        if self._next == BLOCK_DRAWS:
+            self._refill()
+        k = self._next
+        self._next = k + 1
+        lost = self._lost[k]
+        self.messages += self.width
+        self.lost += int(np.count_nonzero(lost)) if self.spec.loss or self._burst is not None else 0
+        return self._delays[k], lost
+
+    def _refill(self) -> None:
+        shape = (BLOCK_DRAWS, self.width)
+        self._jitter = self._rng.standard_normal(shape)
+        self._loss_draws = self._rng.random(shape)
+        burst = self.spec.burst_loss
+        if burst.enter > 0.0:
+            changes = self._rng.random(shape)
+            bad = np.empty(shape, dtype=bool)
+            state = self._bad
+            for k in range(BLOCK_DRAWS):  # a Markov chain: sequential, once a block
+                state = np.where(state, changes[k] >= burst.exit, changes[k] < burst.enter)
+                bad[k] = state
+            self._bad = state
+            self._burst = bad
+        self._next = 0
+        self._derive(0)
+
+    def _derive(self, start: int) -> None:
+        """The delays and losses of the block's draws from `start` on, from its raw draws."""
+        spec = self.spec
+        delays = self._delays[start:]
+        np.multiply(self._jitter[start:], spec.jitter_s, out=delays)
+        delays += spec.delay_s
+        np.maximum(delays, 0.0, out=delays)
+        np.less(self._loss_draws[start:], spec.loss, out=self._lost[start:])
+        if self._burst is not None:
+            self._lost[start:] |= self._burst[start:]
+
+
+class DelayLine:
+    """Messages in flight, each due at a simulated time: `put` then `take(now_s)` the due ones in
+    order of due time (then of putting). Per stream (an index), a message is never due before the
+    one put before it unless `reorder`."""
+
+    def __init__(self, streams: int, reorder: bool = False):
+        self._heap: list = []
+        self._order = itertools.count()
+        self._last_due = [-math.inf] * streams
+        self.reorder = reorder
+        #: When the next message is due (s; inf: none in flight).
+        self.next_due_s = math.inf
+
+    def put(self, due_s: float, stream: int, item: Any) -> float:
+        """Put item of stream in flight, due at due_s (s; later if it would overtake); returns when it is due."""
+        if not self.reorder:
+            due_s = max(due_s, self._last_due[stream])
+            self._last_due[stream] = due_s
+        heapq.heappush(self._heap, (due_s, next(self._order), item))
+        if due_s < self.next_due_s:
+            self.next_due_s = due_s
+        return due_s
+
+    def take(self, now_s: float, time_step_s: float) -> list:
+        """The items due by the step starting at now_s (`due`), in order, and out of flight."""
+        heap, taken = self._heap, []
+        while heap and due(heap[0][0], now_s, time_step_s):
+            taken.append(heapq.heappop(heap)[2])
+        self.next_due_s = heap[0][0] if heap else math.inf
+        return taken
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+
+class CommandLink:
+    """The commands' direction: each command sent at a simulated time arrives delay later, or is
+    lost (one draw per command, in the order they are sent)."""
+
+    def __init__(self, spec: LinkDirection, seed: int):
+        self.channel = LinkChannel(spec, 1, random_stream(seed, "commands"))
+        self.line = DelayLine(1, spec.reorder)
+
+    def send(self, time_s: float, item: Any) -> Optional[float]:
+        """Send item at time_s (s): when it is due, or None if it is lost."""
+        delays, lost = self.channel.draw()
+        if lost[0]:
+            return None
+        return self.line.put(time_s + float(delays[0]), 0, item)
+
+    def arrived(self, now_s: float, time_step_s: float) -> list:
+        """The commands due by the step starting at now_s, in order."""
+        if not due(self.line.next_due_s, now_s, time_step_s):
+            return []
+        return self.line.take(now_s, time_step_s)

@@ -1,0 +1,185 @@
+"""Sensor models (`sensors:`; no ROS): what a measured value is, given the true one.
+
+Each quantity has its own random stream keyed by the seed (link.random_stream) and one draw per
+publish period, whoever listens: white noise of noise_std, a constant bias, a random walk of
+drift_std per square root of a second (0 at the first period), saturation to range, rounding to
+multiples of quantization; tip_orientation a small random rotation (a rotation vector of normal
+components of noise_std, rad) applied in the body frame. The draws are made in blocks of
+link.BLOCK_DRAWS periods and assembled per measured vector (a port's values), so that a period
+costs an index and one addition per vector.
+
+A vector's latency is the largest latency_s of the quantities it carries: its values describe the
+state at the period's time (its stamp) and reach the controller latency_s later (the output link
+adds its own delay).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .config import SensorSpec, Sensors
+from .link import BLOCK_DRAWS, random_stream
+
+
+def quantity_spec(sensors: Sensors, quantity: str) -> SensorSpec:
+    """The sensor of a quantity: a Sensors field, or wrench_force / wrench_torque (noise and
+    latency of the wrench sensors)."""
+    if quantity in ("wrench_force", "wrench_torque"):
+        wrench = sensors.wrench
+        std = wrench.force_noise_std if quantity == "wrench_force" else wrench.torque_noise_std
+        return SensorSpec(noise_std=std, latency_s=wrench.latency_s)
+    return getattr(sensors, quantity)
+
+
+class QuantitySensor:
+    """The additive part of one quantity's sensor over `width` components (bias + noise + drift),
+    a block of BLOCK_DRAWS periods at a time."""
+
+    def __init__(self, spec: SensorSpec, width: int, period_s: float, rng: np.random.Generator):
+        self.spec = spec
+        self.width = width
+        self.period_s = period_s
+        self._rng = rng
+        self._random = spec.noise_std > 0.0 or spec.drift_std > 0.0
+        self._drift = np.zeros(width)  # the walk before the block's first period
+        self._walk = np.zeros((BLOCK_DRAWS, width))  # before each of the block's periods
+        self._walk_end = self._drift
+        self._draws: Optional[np.ndarray] = None  # (2, BLOCK_DRAWS, width): noise, drift steps
+        #: The additive offsets of the block's periods, (BLOCK_DRAWS, width).
+        self.offsets = np.full((BLOCK_DRAWS, width), spec.bias)
+
+    def refill(self) -> None:
+        """Draw the next block (the walk goes on from the last one's end)."""
+        if not self._random:
+            return
+        self._drift = self._walk_end
+        self._draws = self._rng.standard_normal((2, BLOCK_DRAWS, self.width))
+        self.derive(0)
+
+    def derive(self, start: int) -> None:
+        """The offsets of the block's periods from `start` on (after a change of period_s)."""
+        if self._draws is None or start >= BLOCK_DRAWS:
+            return
+        spec = self.spec
+        offsets = self.offsets[start:]
+        np.multiply(self._draws[0, start:], spec.noise_std, out=offsets)
+        offsets += spec.bias
+        if spec.drift_std > 0.0:
+            steps = self._draws[1, start:] * (spec.drift_std * math.sqrt(self.period_s))
+            walked = (self._drift if start == 0 else self._walk[start]) + np.cumsum(steps, axis=0)
+            self._walk[start:] = walked - steps  # before each period's step: 0 at the very first period
+            self._walk_end = walked[-1]
+            offsets += self._walk[start:]
+
+
+@dataclass(frozen=True)
+class Part:
+    """Columns of a measured vector and the quantity (with its components) that measures them."""
+
+    quantity: str
+    columns: tuple[int, ...]
+    components: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class VectorLayout:
+    """A measured vector of `width` values: its parts, and where an (x, y, z, w) orientation
+    measured by tip_orientation starts (None: none)."""
+
+    width: int
+    parts: tuple[Part, ...]
+    orientation_column: Optional[int] = None
+
+
+class SensorSuite:
+    """The sensors of several vectors (see module doc): `advance()` once a publish period, then
+    `measure(i, values)` for any of them. widths: each quantity's components."""
+
+    def __init__(self, sensors: Sensors, widths: dict[str, int], layouts: Sequence[VectorLayout], period_s: float):
+        self.layouts = tuple(layouts)
+        specs = {q: quantity_spec(sensors, q) for q in widths}
+        self._quantities = {q: QuantitySensor(specs[q], w, period_s, random_stream(sensors.seed, q))
+                            for q, w in widths.items() if specs[q].on}
+        orientation = specs.get("tip_orientation", SensorSpec())
+        self._orientation_std = orientation.noise_std
+        self._orientation_rng = random_stream(sensors.seed, "tip_orientation")
+        self._rotations = np.tile([0.0, 0.0, 0.0, 1.0], (BLOCK_DRAWS, 1))
+        self.latencies_s = []
+        self._offsets, self._clips, self._steps = [], [], []
+        for layout in self.layouts:
+            quantities = [p.quantity for p in layout.parts] + (["tip_orientation"] if layout.orientation_column is not None
+                                                               else [])
+            self.latencies_s.append(max([specs[q].latency_s for q in quantities], default=0.0))
+            low, high, step = np.full(layout.width, -np.inf), np.full(layout.width, np.inf), np.zeros(layout.width)
+            for part in layout.parts:
+                spec = specs[part.quantity]
+                if spec.range is not None:
+                    low[list(part.columns)], high[list(part.columns)] = spec.range
+                step[list(part.columns)] = spec.quantization
+            self._offsets.append(np.zeros((BLOCK_DRAWS, layout.width)))
+            self._clips.append((low, high) if np.isfinite(low).any() or np.isfinite(high).any() else None)
+            quantized = np.flatnonzero(step)
+            self._steps.append((quantized, step[quantized]) if quantized.size else None)
+        self._next = BLOCK_DRAWS
+
+    def set_period(self, period_s: float) -> None:
+        """A new publish period (s), from the next period on (the drift's steps scale with it)."""
+        for quantity in self._quantities.values():
+            quantity.period_s = period_s
+            quantity.derive(self._next + 1)
+        self._assemble(self._next + 1)
+
+    def advance(self) -> None:
+        """The next publish period's draws (every quantity's, whatever is measured)."""
+        self._next += 1
+        if self._next >= BLOCK_DRAWS:
+            for quantity in self._quantities.values():
+                quantity.refill()
+            if self._orientation_std > 0.0:
+                self._rotations = small_rotations(self._orientation_rng.standard_normal((BLOCK_DRAWS, 3))
+                                                  * self._orientation_std)
+            self._assemble(0)
+            self._next = 0
+
+    def _assemble(self, start: int) -> None:
+        if start >= BLOCK_DRAWS:
+            return
+        for layout, offsets in zip(self.layouts, self._offsets):
+            for part in layout.parts:
+                quantity = self._quantities.get(part.quantity)
+                if quantity is not None:
+                    offsets[start:, list(part.columns)] = quantity.offsets[start:, list(part.components)]
+
+    def measure(self, index: int, values: np.ndarray) -> np.ndarray:
+        """The measured values of vector `index` this period, given its true ones."""
+        measured = values + self._offsets[index][self._next]
+        clip = self._clips[index]
+        if clip is not None:
+            np.clip(measured, clip[0], clip[1], out=measured)
+        steps = self._steps[index]
+        if steps is not None:
+            columns, step = steps
+            measured[columns] = np.round(measured[columns] / step) * step
+        column = self.layouts[index].orientation_column
+        if column is not None and self._orientation_std > 0.0:
+            measured[column:column + 4] = rotated(measured[column:column + 4], self._rotations[self._next])
+        return measured
+
+
+def small_rotations(vectors: np.ndarray) -> np.ndarray:
+    """(n, 4) unit quaternions (x, y, z, w) of rotation vectors (n, 3), rad."""
+    angles = np.linalg.norm(vectors, axis=1)
+    scale = np.where(angles > 0.0, np.sin(0.5 * angles) / np.where(angles > 0.0, angles, 1.0), 0.5)
+    return np.column_stack([vectors * scale[:, None], np.cos(0.5 * angles)])
+
+
+def rotated(q: np.ndarray, d: np.ndarray) -> list[float]:
+    """q d: the (x, y, z, w) quaternion q turned by d in its own frame."""
+    qx, qy, qz, qw = q.tolist()
+    dx, dy, dz, dw = d.tolist()
+    return [qw * dx + qx * dw + qy * dz - qz * dy, qw * dy - qx * dz + qy * dw + qz * dx,
+            qw * dz + qx * dy - qy * dx + qz * dw, qw * dw - qx * dx - qy * dy - qz * dz]

@@ -1,0 +1,169 @@
+"""The sensor and link models against known answers: losses in their binomial interval, burst
+lengths 1/exit, noise std in its chi-square interval, quantized multiples, bias, drift variance
+linear in time, the same seed the same draws."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from flex_instrument_sim.core.config import BurstLoss, LinkDirection, SensorSpec, Sensors
+from flex_instrument_sim.core.link import CommandLink, DelayLine, LinkChannel, random_stream
+from flex_instrument_sim.core.sensors import Part, QuantitySensor, SensorSuite, VectorLayout
+
+PERIOD_S = 0.01
+N = 4000  # draws: at least 2000 messages for every statistical check
+
+
+def _suite(sensors: Sensors, width: int = 1, orientation: bool = False) -> SensorSuite:
+    layout = VectorLayout(width + 4 * orientation, (Part("joint_position", tuple(range(width)), tuple(range(width))),),
+                          width if orientation else None)
+    widths = {"joint_position": width, "tip_orientation": 3} if orientation else {"joint_position": width}
+    return SensorSuite(sensors, widths, [layout], PERIOD_S)
+
+
+def _measured(suite: SensorSuite, true: np.ndarray, periods: int = N) -> np.ndarray:
+    rows = []
+    for _ in range(periods):
+        suite.advance()
+        rows.append(suite.measure(0, true))
+    return np.array(rows)
+
+
+def _binomial_interval(n: int, p: float) -> tuple[float, float]:
+    return stats.binom.interval(0.999, n, p)
+
+
+@pytest.mark.parametrize("loss", [0.02, 0.1, 0.5])
+def test_share_lost_lies_in_its_binomial_interval(loss):
+    channel = LinkChannel(LinkDirection(loss=loss), 3, random_stream(1, "outputs"))
+    lost = np.array([channel.draw()[1].copy() for _ in range(N)])
+    low, high = _binomial_interval(N, loss)
+    for column in lost.T:  # each stream on its own
+        assert low <= column.sum() <= high
+    assert channel.messages == 3 * N and channel.lost == lost.sum()
+
+
+def test_burst_lengths_average_one_over_exit():
+    enter, exit_ = 0.02, 0.25
+    channel = LinkChannel(LinkDirection(burst_loss=BurstLoss(enter, exit_)), 1, random_stream(2, "commands"))
+    lost = np.array([channel.draw()[1][0] for _ in range(40 * N)])
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], lost.astype(int), [0]])))
+    lengths = edges[1::2] - edges[::2]
+    assert len(lengths) > 500
+    # geometric lengths: mean 1/exit, std sqrt(1 - exit)/exit; 99.9 % normal interval of the mean
+    half_width = 3.29 * math.sqrt(1.0 - exit_) / exit_ / math.sqrt(len(lengths))
+    assert abs(lengths.mean() - 1.0 / exit_) < half_width
+
+
+def test_delay_and_jitter_never_below_zero_and_no_overtaking():
+    channel = LinkChannel(LinkDirection(delay_s=0.001, jitter_s=0.002), 1, random_stream(3, "commands"))
+    delays = np.array([channel.draw()[0][0] for _ in range(N)])
+    assert delays.min() == 0.0 and (delays == 0.0).mean() > 0.2  # N(1, 2) ms: 31 % below 0, clipped
+    line = DelayLine(1)
+    due = [line.put(0.001 * k + d, 0, k) for k, d in enumerate(delays)]
+    assert np.all(np.diff(due) >= 0.0)
+    assert line.take(10.0, 0.001) == list(range(N))  # in the order sent
+    reordered = DelayLine(1, reorder=True)
+    for k, d in enumerate(delays):
+        reordered.put(0.001 * k + d, 0, k)
+    taken = reordered.take(10.0, 0.001)
+    assert sorted(taken) == list(range(N)) and taken != list(range(N))
+
+
+def test_a_command_arrives_at_the_first_step_at_or_after_its_delay():
+    link = CommandLink(LinkDirection(delay_s=0.05), seed=0)
+    assert link.send(0.2, "v") == pytest.approx(0.25)
+    step = 0.001
+    arrivals = [t for t in np.arange(0.2, 0.3, step) if link.arrived(round(t, 6), step)]
+    assert arrivals == [pytest.approx(0.25)]
+
+
+def test_runtime_change_of_delay_and_loss_applies_from_the_next_draw():
+    channel = LinkChannel(LinkDirection(delay_s=0.01), 1, random_stream(4, "outputs"))
+    assert channel.draw()[0][0] == 0.01
+    channel.set(delay_s=0.03, loss=1.0)
+    delays, lost = channel.draw()
+    assert delays[0] == 0.03 and lost[0]
+
+
+@pytest.mark.parametrize("std", [2e-6, 1e-3])
+def test_noise_std_lies_in_its_chi_square_interval(std):
+    measured = _measured(_suite(Sensors(seed=5, joint_position=SensorSpec(noise_std=std))), np.array([0.3]))
+    variance = measured[:, 0].var(ddof=1)
+    low, high = stats.chi2.interval(0.999, N - 1)
+    assert low <= (N - 1) * variance / std**2 <= high
+
+
+def test_quantized_values_are_whole_multiples_of_the_step():
+    step = 1e-6
+    measured = _measured(_suite(Sensors(joint_position=SensorSpec(noise_std=5e-6, quantization=step))),
+                         np.array([0.123456789]), 500)[:, 0]
+    multiples = measured / step
+    assert np.max(np.abs(multiples - np.round(multiples))) < 1e-6
+    assert len(np.unique(np.round(multiples))) > 10  # the noise still shows, in steps
+
+
+def test_range_saturates():
+    measured = _measured(_suite(Sensors(joint_position=SensorSpec(noise_std=0.1, range=(-0.05, 0.05)))),
+                         np.array([0.0]), 500)[:, 0]
+    assert measured.min() == -0.05 and measured.max() == 0.05
+
+
+def test_a_bias_moves_the_value_by_exactly_itself():
+    true = np.array([0.25, -0.5])
+    measured = _measured(_suite(Sensors(joint_position=SensorSpec(bias=2e-4)), width=2), true, 10)
+    assert np.all(measured == true + 2e-4)
+
+
+def test_drift_variance_grows_linearly_in_time():
+    drift_std = 1e-5  # per sqrt(s)
+    walks = 4000  # independent components, each a walk
+    sensor = QuantitySensor(SensorSpec(drift_std=drift_std), walks, PERIOD_S, random_stream(6, "joint_effort"))
+    sensor.refill()
+    first = sensor.offsets.copy()
+    sensor.refill()
+    offsets = np.concatenate([first, sensor.offsets])  # 512 periods: across two blocks
+    assert np.all(offsets[0] == 0.0)  # no drift yet at the first period
+    low, high = stats.chi2.interval(0.999, walks)
+    for period in (10, 100, 300, 500):
+        expected = drift_std**2 * period * PERIOD_S
+        assert low <= walks * np.mean(offsets[period] ** 2) / expected <= high
+
+
+def test_orientation_noise_is_a_small_rotation_of_the_given_std():
+    std = 0.002
+    suite = _suite(Sensors(seed=9, tip_orientation=SensorSpec(noise_std=std)), orientation=True)
+    true = np.array([0.0, 0.0, math.sin(0.3), math.cos(0.3)])  # planar: about Z
+    measured = _measured(suite, np.concatenate([[0.1], true]), N)[:, 1:]
+    assert np.allclose(np.linalg.norm(measured, axis=1), 1.0, atol=1e-12)
+    # the relative rotation true^-1 measured: its vector part is half the small rotation vector
+    w = true[3] * measured[:, 3] + true[:3] @ measured[:, :3].T
+    angles = 2.0 * np.arccos(np.clip(np.abs(w), -1.0, 1.0))
+    # |rotation vector|^2 / std^2 ~ chi-square with 3 degrees of freedom, summed over N draws
+    low, high = stats.chi2.interval(0.999, 3 * N)
+    assert low <= np.sum(angles**2) / std**2 <= high
+
+
+def test_the_same_seed_gives_the_same_draws_another_seed_others():
+    spec = SensorSpec(noise_std=1e-4, drift_std=1e-5)
+    runs = [_measured(_suite(Sensors(seed=seed, joint_position=spec)), np.array([0.1]), 300) for seed in (7, 7, 8)]
+    assert np.array_equal(runs[0], runs[1])
+    assert not np.any(runs[0] == runs[2])
+    links = [LinkChannel(LinkDirection(jitter_s=0.01), 2, random_stream(seed, "outputs")).draw()[0].copy()
+             for seed in (7, 7, 8)]
+    assert np.array_equal(links[0], links[1]) and not np.array_equal(links[0], links[2])
+
+
+def test_a_change_of_publish_period_keeps_the_walk_continuous():
+    spec = SensorSpec(drift_std=1e-3)
+    suite = _suite(Sensors(seed=3, joint_position=spec))
+    before = _measured(suite, np.array([0.0]), 20)[:, 0]
+    suite.set_period(4 * PERIOD_S)
+    after = _measured(suite, np.array([0.0]), 200)[:, 0]
+    steps_before, steps_after = np.diff(before), np.diff(after)
+    # the first step after the change is still of the old period; then twice the size (sqrt 4)
+    assert abs(after[0] - before[-1]) < 5 * 1e-3 * math.sqrt(PERIOD_S)
+    ratio = steps_after[1:].std() / steps_before.std()
+    assert 1.5 < ratio < 2.7
