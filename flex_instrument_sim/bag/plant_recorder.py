@@ -16,6 +16,7 @@ import yaml
 from ..core.config import DEFAULT_SCENARIO, DriveLimits, Scenario, load_scenario
 from ..core.plant import Plant
 from ..interface.cdr import nanoseconds
+from ..interface.impairments import impaired_outputs
 from ..interface.step_record import StepRecord
 from ..interface.table import PARAMETER_EVENTS, Direction, OutputEncoder, Port, port, ports, ports_for
 from ..physics import DriveMode, StepOutput
@@ -53,9 +54,16 @@ class PlantRecorder:
         self._encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
         # The clock the plant follows in external mode is another node's: not recorded.
         chosen = ports_for(time_mode, spatial=scenario.spatial) if plant_ports is None else plant_ports
-        recorded = [p for p in chosen if p.direction is not Direction.CLOCK_IN] + [PARAMETER_EVENTS]
+        # With sensors or a link the measured outputs are written as they reach the controller
+        # (`write`), the exact ones beside them on ground_truth/... (from each step's outputs).
+        truth = ports(Direction.GROUND_TRUTH, spatial=scenario.spatial) if scenario.impaired else ()
+        recorded = [p for p in chosen if p.direction not in (Direction.CLOCK_IN, Direction.GROUND_TRUTH)] + \
+            list(truth) + [PARAMETER_EVENTS]
         topics = [Topic(p.full_topic(namespace), p.type_name, (p.qos,)) for p in recorded]
-        self._outputs = [p for p in ports(Direction.OUTPUT, spatial=scenario.spatial) if p.name in {r.name for r in recorded}]
+        names = {r.name for r in recorded}
+        measured = {p.name for p in impaired_outputs(scenario.spatial)} if scenario.impaired else set()
+        self._outputs = [p for p in ports(Direction.OUTPUT, Direction.GROUND_TRUTH, spatial=scenario.spatial)
+                         if p.name in names and p.name not in measured]
         self.writer: Union[BagWriter, RecordingProcess]
         if ring_bytes is None:
             self.writer = BagWriter(path, metadata)

@@ -13,8 +13,9 @@ from typing import Callable, Optional
 from ..core.config import load_scenario, merge, scenario_from_dict
 from ..core.plant import CommandRefused, Plant, steps_per_output
 from ..interface.cdr import nanoseconds
-from ..interface.table import (LIMIT_PARAMETERS, PARAMETER_EVENTS, RESIMULATED_PARAMETERS, Direction, Port, apply_command,
-                               ports, relative_topic, set_physics_parameter)
+from ..interface.impairments import Impairments
+from ..interface.table import (LIMIT_PARAMETERS, LINK_PARAMETERS, PARAMETER_EVENTS, RESIMULATED_PARAMETERS, Direction,
+                               OutputEncoder, Port, apply_command, ports, relative_topic, set_physics_parameter)
 from .plant_recorder import PlantRecorder, recorded_limits
 from .parameter_events import recorded_parameter_changes
 from .reader import Recording, RecordingError
@@ -63,9 +64,29 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     made = {name for name in RESIMULATED_PARAMETERS if name not in LIMIT_PARAMETERS or LIMIT_PARAMETERS[name] in kept}
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
                              plant.shaper.timeout_s, plant.limits)
+    # the sensors and the link, drawn from the recorded seed as the plant drew them
+    impairments = Impairments(scenario, plant.time_step_s, every * plant.time_step_s) if scenario.impaired else None
+    encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
+
+    def publish(published: bool) -> None:
+        if published:
+            output = plant.output()
+            recorder.outputs(output)
+            if impairments is not None:
+                impairments.capture(output)
+        if impairments is not None:
+            for port_, values, stamp_s in impairments.outputs_due(plant.time_s):
+                recorder.write(port_, encoder.encode_values(port_, values, stamp_s), plant.time_s)
+
+    def apply(port_: Port, data: bytes) -> int:
+        try:
+            return apply_command(plant, port_, data)
+        except CommandRefused:
+            return 0  # refused then, refused now: the same reading and the same shaper
+
     applied = 0
     try:
-        recorder.outputs(plant.output())
+        publish(True)
         next_command = next_change = 0
         while nanoseconds(plant.time_s) < end_ns:
             now = nanoseconds(plant.time_s)
@@ -75,23 +96,30 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
                 for name, value in changed:
                     if name == "publish_rate":
                         every = steps_per_output(plant.time_step_s, value)
+                        if impairments is not None:
+                            impairments.set_publish_period(every * plant.time_step_s)
+                    elif name in LINK_PARAMETERS:
+                        if impairments is not None:
+                            impairments.set_link(name, value)
                     elif name in made:
                         set_physics_parameter(plant, name, value)
                 next_change += 1
             while next_command < len(commands) and commands[next_command][0] <= now:
                 _, port, data = commands[next_command]
                 recorder.write(port, data, plant.time_s)
-                try:
-                    applied += apply_command(plant, port, data)
-                except CommandRefused:
-                    pass  # refused then, refused now: the same reading and the same shaper
+                if impairments is None:
+                    applied += apply(port, data)
+                else:
+                    impairments.send(plant.time_s, (port, data))
                 next_command += 1
+            if impairments is not None:
+                for port, data in impairments.commands_due(plant.time_s):
+                    applied += apply(port, data)
             if not plant.step():
                 raise RecordingError(f"the re-simulation failed at t = {plant.time_s:.6f} s: {plant.fault}")
-            if plant.steps % every == 0:
-                recorder.outputs(plant.output())
-                if progress is not None:
-                    progress(plant.time_s)
+            publish(plant.steps % every == 0)
+            if plant.steps % every == 0 and progress is not None:
+                progress(plant.time_s)
     finally:
         recorder.close()
     return applied

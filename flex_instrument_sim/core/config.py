@@ -365,11 +365,10 @@ class Scenario:
     #: `sensors:` and `link:` (absent: exact, instantaneous, never lost)
     sensors: Sensors = Sensors()
     link: Link = Link()
-
-    @property
-    def impaired(self) -> bool:
-        """Whether any sensor or either direction of the link is on."""
-        return self.sensors.on or self.link.commands.on or self.link.outputs.on
+    #: Whether the file has a `sensors:` or `link:` section (even one that changes nothing): the
+    #: plant then measures its outputs and passes both directions through the link, whose
+    #: delays and losses may change at runtime.
+    impaired: bool = False
 
     @property
     def duration_s(self) -> float:
@@ -855,12 +854,13 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     if output is not None:
         every = output.integer("every_n_steps", 10, low=1, high=10**6)
         output.close()
+    impaired = root.has("sensors") or root.has("link")
     sensors = _sensors(root.section("sensors", None))
     link = _link(root.section("link", None))
     root.close()
     return Scenario(name, description, source, instrument, setup.damping_s, tube, contact, friction, drive, limits,
                     tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section,
-                    sensors, link)
+                    sensors, link, impaired)
 
 
 def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> Scenario:

@@ -44,6 +44,7 @@ class Direction(enum.Enum):
     COMMAND = "command"        # read before each step: a drive command
     CLOCK_IN = "clock_in"      # read in external mode: the time to step to
     OUTPUT = "output"          # written at publish_rate
+    GROUND_TRUTH = "ground_truth"  # an output's exact values at publish_rate, beside the measured ones (sensors:)
     MARKERS = "markers"        # written at marker_rate
     LATCHED = "latched"        # written once (transient local)
     STATUS = "status"          # written once a wall second (diagnostics)
@@ -252,7 +253,17 @@ def _contact_layout(n_nodes: int) -> cdr.Layout:
     return cdr.float64_multi_array([("node", n_nodes, width * n_nodes), (CONTACT_LABEL, width, width)])
 
 
-PORTS: tuple[Port, ...] = (
+#: The topics under which the plant publishes the exact values of the measured outputs.
+GROUND_TRUTH_NAMESPACE = "ground_truth"
+
+
+def ground_truth(outputs) -> tuple[Port, ...]:
+    """The ground-truth copies of outputs: ground_truth_{name} on ground_truth/{topic}."""
+    return tuple(replace(p, name=f"ground_truth_{p.name}", topic=f"{GROUND_TRUTH_NAMESPACE}/{p.topic}",
+                         direction=Direction.GROUND_TRUTH) for p in outputs)
+
+
+_MEASURED: tuple[Port, ...] = (
     _float64_port("position_cmd", "insertion/position_cmd", "position_m", DriveMode.POSITION),
     _float64_port("velocity_cmd", "insertion/velocity_cmd", "velocity_m_s", DriveMode.VELOCITY),
     _float64_port("force_cmd", "insertion/force_cmd", "force_n", DriveMode.FORCE),
@@ -278,6 +289,10 @@ PORTS: tuple[Port, ...] = (
     Port("joint_states", "joint_states", "sensor_msgs/msg/JointState", Direction.OUTPUT, RELIABLE,
          lambda n: cdr.joint_state(JOINT_NAMES, FRAME_ID), _joint_states,
          fixed("position_m", "velocity_m_s", "effort_n")),
+)
+#: The outputs whose exact values are published beside the measured ones (publish_ground_truth).
+GROUND_TRUTH_OF = ("joint_states", "tip_pose", "proximal_wrench", "tip_wrench")
+PORTS: tuple[Port, ...] = _MEASURED + ground_truth(p for p in _MEASURED if p.name in GROUND_TRUTH_OF) + (
     Port("clock", "/clock", "rosgraph_msgs/msg/Clock", Direction.OUTPUT, RELIABLE,
          lambda n: cdr.clock(), _no_values, fixed()),
     Port("contact_markers", "contact/markers", "visualization_msgs/msg/MarkerArray", Direction.MARKERS, RELIABLE),
@@ -295,9 +310,19 @@ LIMIT_PARAMETERS = {"max_speed": "max_speed_m_s", "max_accel": "max_accel_m_s2",
                     "max_rotation_speed": "max_rotation_speed_rad_s", "max_rotation_accel": "max_rotation_accel_rad_s2"}
 
 
+#: The node parameters that change the link at runtime (s, s, probability): the direction
+#: (`link:`'s commands or outputs) and the LinkDirection field each one sets.
+LINK_PARAMETERS = {
+    "link_command_delay": ("commands", "delay_s"), "link_command_jitter": ("commands", "jitter_s"),
+    "link_command_loss": ("commands", "loss"),
+    "link_output_delay": ("outputs", "delay_s"), "link_output_jitter": ("outputs", "jitter_s"),
+    "link_output_loss": ("outputs", "loss"),
+}
+
+
 #: The runtime parameters whose changes resim makes again, at the step they acted from; the plant's
 #: loop makes them itself, before the commands of that step.
-RESIMULATED_PARAMETERS = ("publish_rate", "command_timeout", *LIMIT_PARAMETERS)
+RESIMULATED_PARAMETERS = ("publish_rate", "command_timeout", *LIMIT_PARAMETERS, *LINK_PARAMETERS)
 
 
 def set_physics_parameter(plant: Plant, name: str, value: float) -> None:
@@ -325,6 +350,7 @@ _SPATIAL_VERSIONS = {
                             columns=fixed("insertion_position_m", "rotation_position_rad", "insertion_velocity_m_s",
                                           "rotation_velocity_rad_s", "insertion_effort_n", "rotation_effort_nm")),
 }
+_SPATIAL_VERSIONS["ground_truth_joint_states"] = ground_truth([_SPATIAL_VERSIONS["joint_states"]])[0]
 
 
 def port(name: str) -> Port:
@@ -375,11 +401,15 @@ def ports_for(time_mode: str, joint_states_sensor_data: bool = False, spatial: b
 
 
 def relative_topic(recorded: str, port_: Port) -> Optional[str]:
-    """The namespace under which `recorded` is port_'s topic ('' at the root), or None."""
+    """The namespace under which `recorded` is port_'s topic ('' at the root), or None (also for a
+    ground-truth topic, ground_truth/..., which is not a measured port's under a namespace)."""
     if port_.topic.startswith("/"):
         return "" if recorded == port_.topic else None
     suffix = "/" + port_.topic
-    return recorded[: -len(suffix)] if recorded.endswith(suffix) else None
+    if not recorded.endswith(suffix):
+        return None
+    namespace = recorded[: -len(suffix)]
+    return None if namespace.rsplit("/", 1)[-1] == GROUND_TRUTH_NAMESPACE else namespace
 
 
 class OutputEncoder:
@@ -392,3 +422,7 @@ class OutputEncoder:
     def encode(self, port_: Port, out: StepOutput) -> bytes:
         """port_'s message for out, stamped with out.time_s."""
         return self._layouts[port_.name].encode(port_.values(out), out.time_s)
+
+    def encode_values(self, port_: Port, values: np.ndarray, stamp_s: float) -> bytes:
+        """port_'s message of values (in its layout's order), stamped stamp_s (s)."""
+        return self._layouts[port_.name].encode(values, stamp_s)

@@ -25,8 +25,9 @@ from rclpy.serialization import serialize_message
 from ..bag.parameter_events import serialize_parameter_event
 from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
 from ..core.plant import CommandRefused, Plant, steps_per_output
-from ..interface.table import (PARAMETER_EVENTS, RESIMULATED_PARAMETERS, OutputEncoder, Port, apply_command, port,
-                               set_physics_parameter)
+from ..interface.impairments import Impairments
+from ..interface.table import (LINK_PARAMETERS, PARAMETER_EVENTS, RESIMULATED_PARAMETERS, OutputEncoder, Port,
+                               apply_command, port, set_physics_parameter)
 from .messages import ContactMarkers, diagnostic_array, time_of
 
 if TYPE_CHECKING:
@@ -126,6 +127,10 @@ class PlantLoop:
         self._stats = LoopStatistics()
         self._encoder = OutputEncoder(node.scenario.instrument.n_nodes, node.scenario.spatial)
         self._markers = ContactMarkers(node.scenario.instrument.n_nodes)
+        #: The sensors and the link (`sensors:`, `link:`), or None: exact outputs, at once.
+        self.impairments = Impairments(node.scenario, plant.time_step_s, plant.time_step_s) \
+            if node.scenario.impaired else None
+        self._measured: dict[str, tuple] = {}  # impaired: each measured output's (publisher, has a subscriber)
         self._clock_target_s: Optional[float] = None
         self._last_markers_s = -1e9
         self._last_service_s = 0.0
@@ -151,11 +156,16 @@ class PlantLoop:
 
     def set_publish_rate(self, publish_rate_hz: float) -> None:
         self.publish_every = steps_per_output(self.plant.time_step_s, publish_rate_hz)
+        if self.impairments is not None:
+            self.impairments.set_publish_period(self.publish_every * self.plant.time_step_s)
 
     def make_parameter(self, name: str, value: float) -> None:
         """Make one of RESIMULATED_PARAMETERS take value from the next step (as resim does)."""
         if name == "publish_rate":
             self.set_publish_rate(value)
+        elif name in LINK_PARAMETERS:
+            if self.impairments is not None:
+                self.impairments.set_link(name, value)
         else:
             set_physics_parameter(self.plant, name, value)
 
@@ -290,13 +300,19 @@ class PlantLoop:
         pending, due_by_s = self._pending, self.plant.time_s + 0.5 * self.plant.time_step_s
         while pending and pending[0][0] <= due_by_s:
             _, command, data = pending.popleft()
-            self._record(command, data)
-            try:
-                self.accepted_commands += apply_command(self.plant, command, data)
-            except CommandRefused as refusal:
-                self.refused_commands += 1
-                self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "
-                                               "command", throttle_duration_sec=1.0)
+            self._record(command, data)  # as it arrived: resim passes it through the link again
+            if self.impairments is None:
+                self._apply(command, data)
+            else:
+                self.impairments.send(self.plant.time_s, (command, data))
+
+    def _apply(self, command: Port, data: bytes) -> None:
+        try:
+            self.accepted_commands += apply_command(self.plant, command, data)
+        except CommandRefused as refusal:
+            self.refused_commands += 1
+            self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "
+                                           "command", throttle_duration_sec=1.0)
 
     def _lockstep_period(self) -> None:
         """Wait until a command arrives after the last outputs were published, or lockstep_timeout_s
@@ -349,6 +365,10 @@ class PlantLoop:
         if self.time_mode == "realtime" or self.time_mode == "external" or (
                 self.time_mode == "fast" and self.plant.steps % self.publish_every == 0):
             self._take_commands()
+        impairments = self.impairments
+        if impairments is not None:
+            for command, data in impairments.commands_due(self.plant.time_s):
+                self._apply(command, data)
         started = time.perf_counter()
         if not self.plant.step():
             self.node.get_logger().error(f"physics step failed, holding the last good state until reset: "
@@ -358,6 +378,8 @@ class PlantLoop:
         self._stats.add(time.perf_counter() - started, self.plant.model.newton_iterations)
         if self.plant.steps % self.publish_every == 0:
             self._publish()
+        elif impairments is not None:
+            self._send_measured()
 
     def _publish(self, markers: bool = False) -> None:
         """Publish the outputs that someone listens to (the rest cost time and reach nobody) and
@@ -369,12 +391,18 @@ class PlantLoop:
         markers = markers or time_s - self._last_markers_s >= self.marker_period_s - 1e-9
         markers_publisher = self.node.output_publishers[_CONTACT_MARKERS.name]
         markers_heard = markers and markers_heard
-        if not recording and not markers_heard and not any(listened for _, _, listened in heard):
+        impairments = self.impairments
+        if impairments is None and not recording and not markers_heard and not any(l for _, _, l in heard):
             return
         out = self.plant.output()
         self._burst_outputs += 1
+        if impairments is not None:
+            # every period's draws, whoever listens; the messages built for those who do or the recording
+            measured = self._measured
+            impairments.capture(out, None if recording else [measured[p.name][1] for p in impairments.ports])
+            self._send_measured()
         for output, publisher, listened in heard:
-            if listened:
+            if listened and (impairments is None or output.name not in self._measured):
                 self._send(publisher, self._encoder.encode(output, out))  # serialized bytes: published as they are
         if recording:
             self.recorder.outputs(out)  # the writer process serializes them
@@ -384,6 +412,17 @@ class PlantLoop:
                 self._send(markers_publisher, data)
             self._record(_CONTACT_MARKERS, data)
             self._last_markers_s = time_s
+
+    def _send_measured(self) -> None:
+        """Publish (and record) the measured outputs that reach the controller at this step."""
+        recording = self.recorder is not None
+        for output, values, stamp_s in self.impairments.outputs_due(self.plant.time_s):
+            publisher, listened = self._measured[output.name]
+            if listened or recording:
+                data = self._encoder.encode_values(output, values, stamp_s)
+                if listened:
+                    self._send(publisher, data)
+                self._record(output, data)
 
     def _send(self, publisher, data: bytes) -> None:
         """Publish now, or in fast mode with the burst under way (FAST_BURST_OUTPUTS)."""
@@ -410,6 +449,10 @@ class PlantLoop:
             publishers = self.node.output_publishers
             self._heard = [(p, publishers[p.name], publishers[p.name].get_subscription_count() > 0)
                            for p in self.node.outputs]
+            if self.impairments is not None:
+                impaired = {p.name for p in self.impairments.ports}
+                self._measured = {p.name: (publisher, listened) for p, publisher, listened in self._heard
+                                  if p.name in impaired}
             self._markers_heard = publishers[_CONTACT_MARKERS.name].get_subscription_count() > 0
             self._listeners_asked_s = now
         return self._heard, self._markers_heard
@@ -448,6 +491,7 @@ class PlantLoop:
             "recording_drops": self._recording_drops(),
             "paused": self.paused,
             "fault": self.plant.fault or "",
+            **({} if self.impairments is None else self.impairments.diagnostics()),
         }
 
     def _recording_drops(self) -> int:

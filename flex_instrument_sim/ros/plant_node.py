@@ -28,7 +28,8 @@ from ..bag.plant_recorder import PlantRecorder
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..core.plant import Plant
 from ..core.process import parent_gone, stop_on_signals
-from ..interface.table import LIMIT_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port, ports_for
+from ..interface.table import (LIMIT_PARAMETERS, LINK_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port,
+                               ports_for)
 from .messages import message_class, qos_profile, tube_markers
 from .plant_loop import PlantLoop
 
@@ -62,6 +63,7 @@ class StartSettings:
     spin_wait: bool
     joint_states_sensor_data: bool
     realtime_priority: int
+    publish_ground_truth: bool
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,19 @@ PARAMETERS = (
                   "config's drive.max_rotation_speed_deg_s)", 1e-6, 2000.0, True),
     ParameterSpec("max_rotation_accel", None, "rad/s^2, spatial model only: rotation acceleration limit (default "
                   "from the config's drive.max_rotation_accel_deg_s2)", 1e-6, 2e5, True),
+    ParameterSpec("publish_ground_truth", False, "also publish the exact values of the measured outputs on "
+                  "ground_truth/joint_states, ground_truth/tip/pose, ground_truth/proximal/wrench, "
+                  "ground_truth/tip/wrench (never delayed, lost or noisy); fixed at start"),
+    ParameterSpec("link_command_delay", None, "s, delay of each command (default: the config's "
+                  "link.commands.delay_s; declared when the config has sensors: or link:)", 0.0, 100.0, True),
+    ParameterSpec("link_command_jitter", None, "s, std of each command's normal jitter (link.commands.jitter_s)",
+                  0.0, 100.0, True),
+    ParameterSpec("link_command_loss", None, "probability of losing each command (link.commands.loss)", 0.0, 1.0, True),
+    ParameterSpec("link_output_delay", None, "s, delay of each periodic output (link.outputs.delay_s)", 0.0, 100.0,
+                  True),
+    ParameterSpec("link_output_jitter", None, "s, std of each output's normal jitter (link.outputs.jitter_s)",
+                  0.0, 100.0, True),
+    ParameterSpec("link_output_loss", None, "probability of losing each output (link.outputs.loss)", 0.0, 1.0, True),
 )
 RUNTIME_PARAMETERS = tuple(spec.name for spec in PARAMETERS if spec.at_runtime)
 #: Those that the planar model, driven in insertion alone, does not declare.
@@ -131,7 +146,10 @@ class PlantNode(Node):
         plant = Plant(self.scenario, 1.0 / self.settings.physics_rate_hz, self.get_parameter("command_timeout").value)
         self.get_logger().info(f"physics loaded in {time.monotonic() - loading_s:.1f} s")
         self._declare_limit_parameters()
-        self.ports = ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data, self.scenario.spatial)
+        self._declare_link_parameters()
+        self.ports = tuple(p for p in ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data,
+                                                self.scenario.spatial)
+                           if p.direction is not Direction.GROUND_TRUTH or self.settings.publish_ground_truth)
         recorder = None
         if self.settings.record_path:
             recorder = PlantRecorder(self.settings.record_path, self.scenario, self.settings.physics_rate_hz,
@@ -176,7 +194,8 @@ class PlantNode(Node):
         return StartSettings(self.get_parameter("config").value, time_mode,
                              float(self.get_parameter("physics_rate").value), self.get_parameter("record_path").value,
                              round(self.get_parameter("record_buffer_mb").value * (1 << 20)),
-                             bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data", priority)
+                             bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data", priority,
+                             bool(self.get_parameter("publish_ground_truth").value))
 
     def _outputs_per_command(self) -> int:
         value = self.get_parameter("lockstep_outputs_per_command").value
@@ -190,6 +209,17 @@ class PlantNode(Node):
         for spec in PARAMETERS:
             if spec.name in LIMIT_PARAMETERS and (self.scenario.spatial or spec.name not in ROTATION_LIMIT_PARAMETERS):
                 self.declare_parameter(spec.name, getattr(self.scenario.limits, LIMIT_PARAMETERS[spec.name]),
+                                       spec.descriptor())
+
+    def _declare_link_parameters(self) -> None:
+        """The link's delays, jitters and losses, whose defaults are the config's (when it has
+        sensors: or link:; else the plant has no link to change)."""
+        if not self.scenario.impaired:
+            return
+        for spec in PARAMETERS:
+            if spec.name in LINK_PARAMETERS:
+                direction, field = LINK_PARAMETERS[spec.name]
+                self.declare_parameter(spec.name, getattr(getattr(self.scenario.link, direction), field),
                                        spec.descriptor())
 
     def _limit_parameters(self) -> dict[str, float]:
@@ -240,8 +270,8 @@ class PlantNode(Node):
         taken = TakenByTheLoop()
         self.output_publishers = {p.name: self._publisher(p) for p in table
                                   if p.direction not in (Direction.COMMAND, Direction.CLOCK_IN)}
-        #: The outputs published at publish_rate, in table order.
-        self.outputs: list[Port] = [p for p in table if p.direction is Direction.OUTPUT]
+        #: The outputs published at publish_rate (ground truth too, if published), in table order.
+        self.outputs: list[Port] = [p for p in table if p.direction in (Direction.OUTPUT, Direction.GROUND_TRUTH)]
         self.command_subscriptions = [(self._loop_subscription(p, taken), p) for p in table
                                       if p.direction is Direction.COMMAND]
         clock_in = [p for p in table if p.direction is Direction.CLOCK_IN]

@@ -20,8 +20,9 @@ def test_absent_sections_are_off():
     scenario = load_scenario(BASE)
     assert scenario.sensors == Sensors() and scenario.link == Link()
     assert not scenario.impaired
-    # a seed alone turns nothing on
-    assert not _load("sensors.seed=7").impaired
+    # a seed alone turns nothing on, but the plant goes through the (exact) sensors and link
+    seeded = _load("sensors.seed=7")
+    assert not seeded.sensors.on and not seeded.link.commands.on and seeded.impaired
 
 
 def test_the_issue_example_loads_key_by_key_with_set():

@@ -1,0 +1,128 @@
+"""What a controller really gets (`sensors:` and `link:`), per port of the interface table: the
+measured values of each periodic output, when each reaches the controller (or that it is lost),
+and when each command acts. The node's loop and resim both go through `Impairments`, so that a
+recording re-simulates bit for bit; with both sections absent nobody builds one.
+
+Stamps: an output's stamp is the simulated time of the state its values describe (the publish
+period's); it is published at stamp + its sensor latency + the output link's delay. Which
+quantity measures which values is `sensor_layouts`.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+from ..core.config import Scenario
+from ..core.link import CommandLink, DelayLine, LinkChannel, random_stream
+from ..core.sensors import Part, SensorSuite, VectorLayout
+from ..physics import StepOutput
+from .table import LINK_PARAMETERS, Direction, Port, ports
+
+
+def sensor_layouts(spatial: bool) -> tuple[dict[str, int], dict[str, VectorLayout]]:
+    """(each quantity's components, the measured vector of each sensed port by name). joint_effort
+    is the one sensor of joint_states' effort and proximal/wrench's force x (the same draw); the
+    wrench sensors' components: proximal's 0-2, tip's 3-5."""
+    j = 2 if spatial else 1
+    joints = tuple(range(j))
+    widths = {"joint_position": j, "joint_velocity": j, "joint_effort": j, "tip_position": 3, "tip_orientation": 3,
+              "wrench_force": 6, "wrench_torque": 6}
+    layouts = {
+        "joint_states": VectorLayout(3 * j, (Part("joint_position", joints, joints),
+                                             Part("joint_velocity", tuple(range(j, 2 * j)), joints),
+                                             Part("joint_effort", tuple(range(2 * j, 3 * j)), joints))),
+        "tip_pose": VectorLayout(7, (Part("tip_position", (0, 1, 2), (0, 1, 2)),), orientation_column=3),
+        "proximal_wrench": VectorLayout(6, (Part("joint_effort", (0,), (0,)), Part("wrench_force", (1, 2), (1, 2)),
+                                            Part("wrench_torque", (3, 4, 5), (0, 1, 2)))),
+        "tip_wrench": VectorLayout(6, (Part("wrench_force", (0, 1, 2), (3, 4, 5)),
+                                       Part("wrench_torque", (3, 4, 5), (3, 4, 5)))),
+    }
+    return widths, layouts
+
+
+def impaired_outputs(spatial: bool) -> tuple[Port, ...]:
+    """The periodic outputs the sensors and the output link act on: every OUTPUT but /clock."""
+    return tuple(p for p in ports(Direction.OUTPUT, spatial=spatial) if p.name != "clock")
+
+
+class Impairments:
+    """The sensors and both directions of the link of a scenario's plant (see module doc).
+
+    Outputs: `capture(out, wanted)` once a publish period (every draw is made whatever is wanted),
+    then `outputs_due(now_s)` at every step. Commands: `send(time_s, item)` as each arrives, then
+    `commands_due(now_s)` before every step.
+    """
+
+    def __init__(self, scenario: Scenario, time_step_s: float, publish_period_s: float):
+        self.time_step_s = time_step_s
+        self.ports = impaired_outputs(scenario.spatial)
+        widths, layouts = sensor_layouts(scenario.spatial)
+        sensed = [(i, layouts[p.name]) for i, p in enumerate(self.ports) if p.name in layouts]
+        self.sensors = SensorSuite(scenario.sensors, widths, [layout for _, layout in sensed], publish_period_s)
+        #: Per port: its index among the suite's vectors (None: not measured) and its latency (s).
+        self._vector: list[Optional[int]] = [None] * len(self.ports)
+        self.latencies_s = [0.0] * len(self.ports)
+        for vector, (i, _) in enumerate(sensed):
+            self._vector[i] = vector
+            self.latencies_s[i] = self.sensors.latencies_s[vector]
+        self._latencies = np.array(self.latencies_s)
+        seed, link = scenario.sensors.seed, scenario.link
+        self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
+        self.output_line = DelayLine(len(self.ports), link.outputs.reorder)
+        self.command_link = CommandLink(link.commands, seed)
+
+    def set_publish_period(self, period_s: float) -> None:
+        self.sensors.set_period(period_s)
+
+    def set_link(self, name: str, value: float) -> None:
+        """A runtime link parameter (LINK_PARAMETERS) from the next message on."""
+        direction, field = LINK_PARAMETERS[name]
+        channel = self.command_link.channel if direction == "commands" else self.output_link
+        channel.set(**{field: value})
+
+    def capture(self, out: StepOutput, wanted: Optional[Sequence[bool]] = None) -> None:
+        """One publish period's outputs at out.time_s: measured, and put in flight unless lost;
+        wanted: which ports' messages to build (default all; the draws are the same either way)."""
+        self.sensors.advance()
+        delays, lost = self.output_link.draw()
+        time_s = out.time_s
+        due_s = (time_s + self._latencies + delays).tolist()
+        lost = lost.tolist()
+        line, measure = self.output_line, self.sensors.measure
+        for i, port in enumerate(self.ports):
+            if lost[i] or (wanted is not None and not wanted[i]):
+                continue
+            vector = self._vector[i]
+            values = port.values(out) if vector is None else measure(vector, port.values(out))
+            line.put(due_s[i], i, (port, values, time_s))
+
+    def outputs_due(self, now_s: float) -> list[tuple[Port, np.ndarray, float]]:
+        """The outputs that reach the controller at the step that ends at now_s: (port, values,
+        stamp s), in order."""
+        line = self.output_line
+        if line.next_due_s > now_s + 1e-3 * self.time_step_s:
+            return []
+        return line.take(now_s, self.time_step_s)
+
+    def send(self, time_s: float, item) -> Optional[float]:
+        """A command that arrived at time_s (s): when it acts, or None if the link loses it."""
+        return self.command_link.send(time_s, item)
+
+    def commands_due(self, now_s: float) -> list:
+        """The commands that act from the step starting at now_s, in order."""
+        return self.command_link.arrived(now_s, self.time_step_s)
+
+    def diagnostics(self) -> dict[str, object]:
+        """What is on and what was lost (diagnostics keys)."""
+        commands, outputs = self.command_link.channel, self.output_link
+        return {
+            "link_command_delay_s": f"{commands.spec.delay_s:g}", "link_command_jitter_s": f"{commands.spec.jitter_s:g}",
+            "link_command_loss": f"{commands.spec.loss:g}", "commands_lost": commands.lost,
+            "commands_in_flight": len(self.command_link.line),
+            "link_output_delay_s": f"{outputs.spec.delay_s:g}", "link_output_jitter_s": f"{outputs.spec.jitter_s:g}",
+            "link_output_loss": f"{outputs.spec.loss:g}", "link_outputs_dropped": outputs.lost,
+            "outputs_in_flight": len(self.output_line),
+            "sensor_latencies_s": ", ".join(f"{p.topic} {lat:g}" for p, lat in zip(self.ports, self.latencies_s) if lat),
+        }

@@ -1,0 +1,149 @@
+"""Sensors and link in a running plant (lockstep, so that every run is exact in simulated time):
+a delayed command acts from the first step at or after its delay, each output's age is its
+latency plus the link's delay, the same seed twice gives the same messages, resim gives them
+again bit for bit, and the truth is recorded beside the measurement."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from flex_instrument_sim.bag.reader import open_recording
+from flex_instrument_sim.bag.resim import resimulate
+from flex_instrument_sim.interface.table import port
+from flex_instrument_sim.ros.messages import time_of
+from flex_instrument_sim.testing import plant_session
+
+BASE = "insertion_arc_mu05.yaml"
+MEASURED = ("/joint_states", "/tip/pose", "/proximal/wrench", "/tip/wrench", "/tube/wrench", "/contact/forces")
+
+
+def _config(tmp_path: Path, text: str) -> str:
+    path = tmp_path / "impaired.yaml"
+    path.write_text(f"extends: {BASE}\n{text}")
+    return str(path)
+
+
+class ClockedCommands:
+    """A controller clocked on /clock (not on joint_states, which may be late or lost): at each
+    clock tick t it sends velocity(t) (m/s)."""
+
+    def __init__(self, node, velocity):
+        self.velocity = velocity
+        self.command = node.create_publisher(Float64, "insertion/velocity_cmd", 10)
+        node.create_subscription(Clock, "/clock", self._on_clock, 10)
+
+    def _on_clock(self, message: Clock) -> None:
+        self.command.publish(Float64(data=self.velocity(time_of(message.clock))))
+
+
+def _run(config: str, record: Path, publish_rate_hz: float, until_s: float, velocity, **parameters) -> dict:
+    """A lockstep run to until_s with a clocked controller, recorded; returns the plant's diagnostics."""
+    with plant_session({"time_mode": "lockstep", "config": config, "publish_rate": publish_rate_hz,
+                        "lockstep_timeout": 30.0, "record_path": str(record), **parameters}) as session:
+        client = session.client
+        clock = client.subscribe("/clock", Clock)
+        controller = ClockedCommands(client.node, velocity)
+        controller.command = client.publisher("insertion/velocity_cmd", Float64)  # matched: the kick arrives
+        controller.command.publish(Float64(data=velocity(0.0)))  # answers the initial outputs
+        clock.wait_for(lambda m: time_of(m.clock) >= until_s, timeout_s=120.0)
+        loop = session.node.loop
+        assert loop.lockstep_timeouts == 0
+        return loop.diagnostics_values()
+
+
+_NAMES = {"/joint_states": "joint_states", "/tip/pose": "tip_pose", "/proximal/wrench": "proximal_wrench",
+          "/tip/wrench": "tip_wrench", "/tube/wrench": "tube_wrench"}
+
+
+def _decoded(recording, topic: str):
+    """(log times s, stamps s, values) of a fixed-shape output (ground_truth/... too) in a recording."""
+    name = topic.removeprefix("/ground_truth")
+    times, payloads = recording.payloads(topic)
+    decoded = port(_NAMES[name]).layout(0).decode(payloads)
+    return times, decoded.stamp_s, decoded.values
+
+
+def test_a_delayed_command_acts_at_its_delay_and_each_output_is_latency_plus_delay_old(tmp_path):
+    """publish_rate = physics rate (1 kHz): a velocity command sent at t = 0.1 s acts from the step
+    starting at 0.1 + 0.05 s; joint_states (latency 2 ms) reaches the controller 2 + 10 ms after its
+    state, tip/pose (30 ms) 40 ms after, tube/wrench (no sensor) 10 ms after, within one step."""
+    config = _config(tmp_path, "sensors: {joint_position: {latency_s: 0.002}, tip_position: {latency_s: 0.03}}\n"
+                               "link: {commands: {delay_s: 0.05}, outputs: {delay_s: 0.01}}\n")
+    record = tmp_path / "run.mcap"
+    values = _run(config, record, 1000.0, 0.2, lambda t: 0.01 if t >= 0.1 - 1e-9 else 0.0)
+    assert values["link_command_delay_s"] == "0.05" and values["link_output_delay_s"] == "0.01"
+    recording = open_recording(record)
+    # the truth: the drive is at rest up to the state at 0.150 s and moves in the step after
+    _, stamps, truth = _decoded(recording, "/ground_truth/joint_states")
+    speed = dict(zip(np.round(stamps * 1000).astype(int), truth[:, 1]))
+    assert all(abs(speed[ms]) < 1e-12 for ms in range(100, 151))
+    assert speed[151] > 1e-7
+    for topic, age_s in (("/joint_states", 0.012), ("/tip/pose", 0.04), ("/tube/wrench", 0.01)):
+        times, stamps, _ = _decoded(recording, topic)
+        assert len(times) > 100, topic
+        assert np.all(np.abs(times - stamps - age_s) <= 1e-3 + 1e-9), topic
+    # the recorded commands are as they arrived: the first moving one at 0.1 s
+    times, payloads = recording.payloads("/insertion/velocity_cmd")
+    moving = [t for t, data in zip(times, payloads) if port("velocity_cmd").layout(0).values_of(data)[0] > 0.0]
+    assert abs(moving[0] - 0.1) < 1e-9
+
+
+IMPAIRED = """sensors:
+  seed: 7
+  joint_position: {noise_std: 2.0e-6, quantization: 1.0e-6, range: [-0.1, 1.2]}
+  joint_velocity: {noise_std: 1.0e-4}
+  joint_effort: {noise_std: 1.0e-4, bias: 2.0e-4, drift_std: 1.0e-5, latency_s: 0.02}
+  tip_position: {noise_std: 5.0e-5, latency_s: 0.03}
+  tip_orientation: {noise_std: 0.002}
+  wrench: {force_noise_std: 1.0e-4, torque_noise_std: 1.0e-6}
+link:
+  commands: {delay_s: 0.05, jitter_s: 0.005, loss: 0.1}
+  outputs: {delay_s: 0.02, jitter_s: 0.003, loss: 0.1, burst_loss: {enter: 0.05, exit: 0.5}}
+"""
+
+
+def _velocity(t: float) -> float:
+    return 0.02 if t < 0.3 else -0.01
+
+
+def test_the_same_seed_twice_is_identical_and_resim_gives_every_message_bit_for_bit(tmp_path):
+    config = _config(tmp_path, IMPAIRED)
+    first, second = tmp_path / "first.mcap", tmp_path / "second.mcap"
+    diagnostics = _run(config, first, 100.0, 0.6, _velocity)
+    _run(config, second, 100.0, 0.6, _velocity)
+    assert int(diagnostics["commands_lost"]) > 0 and int(diagnostics["link_outputs_dropped"]) > 0
+    runs = [open_recording(path) for path in (first, second)]
+    again = tmp_path / "again.mcap"
+    resimulate(runs[0], again)
+    resimulated = open_recording(again)
+    seeded = tmp_path / "seed8.mcap"
+    resimulate(runs[0], seeded, overrides={"sensors": {"seed": 8}})
+    other_seed = open_recording(seeded)
+    end_s = 0.55  # before the runs' ends, which differ by the last few periods
+    for topic in MEASURED + ("/ground_truth/joint_states", "/ground_truth/tip/pose", "/insertion/velocity_cmd"):
+        recorded = [(t, data) for t, data in zip(*runs[0].payloads(topic)) if t <= end_s]
+        assert len(recorded) > 10, topic
+        assert [(t, data) for t, data in zip(*runs[1].payloads(topic)) if t <= end_s] == recorded, topic
+        assert [(t, data) for t, data in zip(*resimulated.payloads(topic)) if t <= end_s] == recorded, topic
+    # measured is not the truth: fewer (lost, still in flight), noisy, the bias in the effort
+    _, stamps, measured = _decoded(runs[0], "/joint_states")
+    _, true_stamps, truth = _decoded(runs[0], "/ground_truth/joint_states")
+    assert len(stamps) < 0.9 * len(true_stamps)
+    by_stamp = dict(zip(np.round(true_stamps, 6), truth))
+    error = np.array([m - by_stamp[s] for s, m in zip(np.round(stamps, 6), measured)])
+    steps = measured[:, 0] / 1e-6  # joint_position quantized to 1 um
+    assert np.all(np.abs(steps - np.round(steps)) < 1e-6)
+    assert 0.0 < np.abs(error[:, 0]).max() < 1e-5 and 0.0 < np.abs(error[:, 1]).max() < 1e-3
+    assert np.mean(error[:, 2]) == pytest.approx(2e-4, abs=1e-4)
+    # joint_effort is the one sensor of the drive force: joint_states' effort is proximal/wrench's fx
+    _, wrench_stamps, wrench = _decoded(runs[0], "/proximal/wrench")
+    effort = dict(zip(np.round(stamps, 6), measured[:, 2]))
+    shared = [(effort[s], fx) for s, fx in zip(np.round(wrench_stamps, 6), wrench[:, 0]) if s in effort]
+    assert len(shared) > 10 and all(a == b for a, b in shared)
+    # another seed: other noise (and other commands lost, so another motion)
+    _, _, other = _decoded(other_seed, "/joint_states")
+    assert not np.array_equal(other[:10, 1], measured[:10, 1])
