@@ -392,7 +392,7 @@ class PlantLoop:
         markers_publisher = self.node.output_publishers[_CONTACT_MARKERS.name]
         markers_heard = markers and markers_heard
         impairments = self.impairments
-        if impairments is None and not recording and not markers_heard and not any(l for _, _, l in heard):
+        if impairments is None and not recording and not markers_heard and not any(heard_ for _, _, heard_ in heard):
             return
         out = self.plant.output()
         self._burst_outputs += 1

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from flex_instrument_sim.bag.reader import open_recording

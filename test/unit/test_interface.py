@@ -26,6 +26,11 @@ CONTRACT = {
     ("contact/forces", "std_msgs/msg/Float64MultiArray", "output", "reliable", "volatile", 10),
     ("instrument/nodes", "geometry_msgs/msg/PoseArray", "output", "reliable", "volatile", 10),
     ("joint_states", "sensor_msgs/msg/JointState", "output", "reliable", "volatile", 10),
+    # the exact values beside the measured ones (publish_ground_truth; recorded with sensors: or link:)
+    ("ground_truth/joint_states", "sensor_msgs/msg/JointState", "ground_truth", "reliable", "volatile", 10),
+    ("ground_truth/tip/pose", "geometry_msgs/msg/PoseStamped", "ground_truth", "reliable", "volatile", 10),
+    ("ground_truth/proximal/wrench", "geometry_msgs/msg/WrenchStamped", "ground_truth", "reliable", "volatile", 10),
+    ("ground_truth/tip/wrench", "geometry_msgs/msg/WrenchStamped", "ground_truth", "reliable", "volatile", 10),
     ("/clock", "rosgraph_msgs/msg/Clock", "output", "reliable", "volatile", 10),
     ("contact/markers", "visualization_msgs/msg/MarkerArray", "markers", "reliable", "volatile", 10),
     ("tube/markers", "visualization_msgs/msg/MarkerArray", "latched", "reliable", "transient_local", 1),
