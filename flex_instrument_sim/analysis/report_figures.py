@@ -170,6 +170,68 @@ def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = 
     plt.close(fig)
 
 
+#: sensors.png's panels: (measured port, column) of each quantity drawn, measured against true.
+SENSED_COLUMNS = (("joint_states", None), ("tip_pose", (0, 1, 2)), ("proximal_wrench", (0, 1, 2)),
+                  ("tip_wrench", (0, 1, 2)))
+
+
+def sensors(plant: PlantStreams, path: Path) -> None:
+    """Each measured quantity against the truth, over the simulated time its values describe (the
+    stamps, s): the truth a line, the measured values dots."""
+    panels = []
+    for name, columns in SENSED_COLUMNS:
+        measured, truth = getattr(plant, name), plant.ground_truth.get(name)
+        if measured is None or truth is None:
+            continue
+        panels += [(measured, truth, column) for column in (columns or range(len(measured.columns)))]
+    rows = (len(panels) + 2) // 3
+    fig, axes = plt.subplots(rows, 3, figsize=(12, 2.2 * rows), squeeze=False)
+    for ax, (measured, truth, column) in zip(axes.ravel(), panels):
+        ax.plot(truth.stamp_s, truth.table()[:, column], "-", lw=0.8, label="true")
+        ax.plot(measured.stamp_s, measured.table()[:, column], ".", ms=2, label="measured")
+        ax.set_title(f"{measured.topic} {measured.columns[column]}", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.ravel()[len(panels):]:
+        ax.set_visible(False)
+    axes[0, 0].legend(fontsize=7)
+    fig.supxlabel("stamp (simulated time of the state), s", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def link(plant: PlantStreams, path: Path) -> None:
+    """What the link did to each periodic output: its age when it reached the controller (publish
+    time minus stamp, s: sensor latency plus link delay and jitter) and the messages lost so far
+    (the publish periods, ground_truth/joint_states' stamps, that never arrived; those that may
+    still have been in flight at the end are not counted)."""
+    periods = plant.ground_truth["joint_states"].stamp_s
+    fig, (ages, losses) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for name in PLANT_OUTPUT_NAMES:
+        stream = getattr(plant, name)
+        if stream is None or stream.stamp_s is None:
+            continue
+        age = stream.time_s - stream.stamp_s
+        ages.plot(stream.stamp_s, age * 1e3, ".", ms=2, label=stream.topic)
+        arrived_by = stream.time_s[-1] - age.max()
+        expected = periods[periods <= arrived_by + 1e-9]
+        lost = ~np.isin(np.round(expected, 9), np.round(stream.stamp_s, 9))
+        losses.plot(expected, np.cumsum(lost), "-", lw=0.8,
+                    label=f"{stream.topic}: {lost.sum()} of {len(expected)} ({100.0 * lost.mean():.1f} %)")
+    ages.set(title="age on arrival (publish time - stamp)", ylabel="ms")
+    losses.set(title="outputs lost", xlabel="stamp, s", ylabel="messages lost so far")
+    ages.legend(fontsize=7)
+    losses.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+#: The measured periodic outputs link.png draws, in the table's order.
+PLANT_OUTPUT_NAMES = ("tip_pose", "tip_twist", "tip_wrench", "proximal_wrench", "tube_wrench", "contact_forces",
+                      "nodes", "joint_states")
+
+
 @dataclass(frozen=True)
 class Figure:
     """One figure of the report: its file name, how it is drawn, and the PlantStreams fields it needs."""
@@ -195,4 +257,6 @@ def figures(shape_times_s: Optional[Sequence[float]] = None) -> tuple[Figure, ..
         Figure("forces.png", forces, ("proximal_wrench", "tube_wrench")),
         Figure("node_forces.png", node_forces, ("contact_forces",)),
         Figure("shape.png", partial(shape, times_s=shape_times_s), ("nodes",)),
+        Figure("sensors.png", sensors, ("joint_states", "ground_truth")),
+        Figure("link.png", link, ("joint_states", "ground_truth")),
     )

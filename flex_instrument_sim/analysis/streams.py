@@ -39,6 +39,8 @@ class Stream:
     time_s: np.ndarray
     columns: tuple[str, ...]
     values: np.ndarray
+    #: The messages' header stamps (s: the simulated time of the state they describe), if they have one.
+    stamp_s: Optional[np.ndarray] = None
 
     def table(self) -> np.ndarray:
         """The values as (samples, columns)."""
@@ -60,6 +62,9 @@ class PlantStreams:
     tube_wrench: Optional[Stream] = None
     contact_forces: Optional[Stream] = None    # values (samples, nodes, 8): x, y, z, fx, fy, fz, fn, ft
     nodes: Optional[Stream] = None             # values (samples, nodes, 7): x, y, z, qx, qy, qz, qw
+    #: The exact values beside the measured ones (ground_truth/..., recorded with sensors: or link:)
+    #: by measured port name, or None.
+    ground_truth: Optional[dict[str, Stream]] = None
 
     @property
     def spatial(self) -> bool:
@@ -68,7 +73,9 @@ class PlantStreams:
 
 
 #: The port names that PlantStreams has a field for.
-PLANT_OUTPUTS = tuple(f.name for f in dataclasses.fields(PlantStreams) if f.name not in ("namespace", "tube"))
+PLANT_OUTPUTS = tuple(f.name for f in dataclasses.fields(PlantStreams)
+                      if f.name not in ("namespace", "tube", "ground_truth"))
+_TRUTH = "ground_truth_"
 
 
 @dataclass(frozen=True)
@@ -181,7 +188,7 @@ def _port_stream(port: Port, topic: str, type_name: str, times: np.ndarray, payl
         columns, values = ("stamp_s",), decoded.stamp_s[:, None]
     if port.columns.per_node:
         values = values.reshape(len(payloads), n_nodes, len(port.columns.names))
-    return Stream(topic, type_name, times, columns, values)
+    return Stream(topic, type_name, times, columns, values, decoded.stamp_s)
 
 
 def _agrees(decoded: Decoded, index: int, reference: list[float]) -> bool:
@@ -249,4 +256,5 @@ def _plant_streams(found: dict[str, dict[str, Stream]], tube: Optional[Tube]) ->
         return PlantStreams(tube=tube)
     namespace = max(sorted(found), key=lambda ns: sum(name in PLANT_OUTPUTS for name in found[ns]))
     outputs = {name: stream for name, stream in found[namespace].items() if name in PLANT_OUTPUTS}
-    return PlantStreams(namespace, tube, **outputs)
+    truth = {name.removeprefix(_TRUTH): stream for name, stream in found[namespace].items() if name.startswith(_TRUTH)}
+    return PlantStreams(namespace, tube, **outputs, ground_truth=truth or None)

@@ -11,6 +11,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from flex_instrument_sim.bag.reader import open_recording
+from flex_instrument_sim.analysis.report import report
+from flex_instrument_sim.analysis.streams import load
 from flex_instrument_sim.bag.resim import resimulate
 from flex_instrument_sim.interface.table import port
 from flex_instrument_sim.ros.messages import time_of
@@ -143,6 +145,11 @@ def test_the_same_seed_twice_is_identical_and_resim_gives_every_message_bit_for_
     effort = dict(zip(np.round(stamps, 6), measured[:, 2]))
     shared = [(effort[s], fx) for s, fx in zip(np.round(wrench_stamps, 6), wrench[:, 0]) if s in effort]
     assert len(shared) > 10 and all(a == b for a, b in shared)
+    # the report finds the plant at the root (not under ground_truth) and draws measured against true
+    drawn = report(runs[0], tmp_path / "report")
+    assert {"sensors.png", "link.png", "motion.png"} <= set(drawn.summary["figures"])
+    assert load(runs[0]).plant.namespace == "" and set(load(runs[0]).plant.ground_truth) == {
+        "joint_states", "tip_pose", "proximal_wrench", "tip_wrench"}
     # another seed: other noise (and other commands lost, so another motion)
     _, _, other = _decoded(other_seed, "/joint_states")
     assert not np.array_equal(other[:10, 1], measured[:10, 1])

@@ -164,3 +164,11 @@ def test_decoding_refuses_another_shape_instead_of_misreading_it():
     with pytest.raises(cdr.LayoutMismatch, match="lengths"):
         layout.decode([cdr.pose_array(2, "tube").encode(np.zeros(14), 1.0)])
 
+
+
+def test_a_ground_truth_topic_is_no_namespace_of_the_measured_port():
+    from flex_instrument_sim.interface.table import relative_topic
+    assert relative_topic("/ground_truth/joint_states", port("joint_states")) is None
+    assert relative_topic("/left/ground_truth/tip/pose", port("tip_pose")) is None
+    assert relative_topic("/left/ground_truth/tip/pose", port("ground_truth_tip_pose")) == "/left"
+    assert relative_topic("/left/joint_states", port("joint_states")) == "/left"
