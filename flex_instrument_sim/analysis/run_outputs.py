@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.config import Scenario
 from ..physics import RotationSineProfile, SineProfile
-from ..core.simulation import TimeSeries
+from ..core.simulation import TimeSeries, measured_columns
 from . import figures
 from .metrics import Hysteresis, hysteresis, peak
 from .numbering import DISTAL_NODES, node_index
@@ -144,7 +144,8 @@ def write_run(scenario: Scenario, series: TimeSeries, out: Path, extra: dict | N
     summary. summary.json comes last, whole (written aside, then renamed): a folder that has it
     has everything."""
     out.mkdir(parents=True, exist_ok=True)
-    series.write_csv(out / "timeseries.csv")
+    measured = measured_columns(series, scenario.sensors, scenario.solver.time_step_s * scenario.record_every_n_steps)
+    series.write_csv(out / "timeseries.csv", measured)
     summary = {**summarise(scenario, series), **(extra or {})}
     draw_run_figures(scenario, series, out)
     partial = out / "summary.json.partial"

@@ -9,7 +9,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .config import InstrumentModel, Scenario
+from .config import InstrumentModel, Scenario, Sensors
+from .sensors import Part, SensorSuite, VectorLayout, quantity_spec
 from ..physics import InstrumentInTube, StepOutput
 from ..physics.spatial.model import SpatialInstrumentInTube, SpatialStepOutput
 
@@ -63,20 +64,58 @@ class TimeSeries:
             return np.linalg.norm(self.contact_force_n, axis=-1)
         return np.hypot(self.contact_force_n[..., 0], self.contact_force_n[..., 1])
 
-    def write_csv(self, path: Path) -> None:
+    def write_csv(self, path: Path, measured: Optional[dict[str, np.ndarray]] = None) -> None:
         """One row per sample: the scalar columns (with a spatial run's), then fn_i, ft_i per node
-        (i from the proximal end)."""
+        (i from the proximal end); `measured` (`measured_columns`) replaces those columns, whose
+        true values follow as true_{column}."""
+        measured = measured or {}
         n_nodes = self.normal_force_n.shape[1]
         columns = list(scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR))
-        header = columns + [f"{kind}_{i}_n" for i in range(n_nodes) for kind in ("fn", "ft")]
+        header = columns + [f"{kind}_{i}_n" for i in range(n_nodes) for kind in ("fn", "ft")] + \
+            [f"true_{c}" for c in measured]
         table = np.column_stack(
-            [self.scalars[c] for c in columns]
+            [measured.get(c, self.scalars[c]) for c in columns]
             + [np.stack([self.normal_force_n, self.tangential_force_n], axis=2).reshape(len(self), -1)]
+            + [self.scalars[c] for c in measured]
         )
         with open(path, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(header)
             writer.writerows(table.tolist())
+
+
+#: The time series' columns a sensor measures (`sensors:`): the quantity and its component (the
+#: wrench sensors': proximal 0-2, tip 3-5, as the plant's). tip_angle_rad is not measured.
+SENSED_COLUMNS = {
+    "insertion_m": ("joint_position", 0), "drive_rotation_rad": ("joint_position", 1),
+    "drive_velocity_m_s": ("joint_velocity", 0), "drive_force_x_n": ("joint_effort", 0),
+    "drive_torque_nm": ("joint_effort", 1), "tip_x_m": ("tip_position", 0), "tip_y_m": ("tip_position", 1),
+    "tip_z_m": ("tip_position", 2), "drive_force_y_n": ("wrench_force", 1), "drive_moment_z_nm": ("wrench_torque", 2),
+    "tip_load_force_x_n": ("wrench_force", 3), "tip_load_force_y_n": ("wrench_force", 4),
+}
+
+
+def measured_columns(series: TimeSeries, sensors: Sensors, sample_period_s: float) -> dict[str, np.ndarray]:
+    """The columns of series that a sensor of `sensors` measures, as measured (one draw per sample,
+    sample_period_s apart; a latency delays a column by whole samples, the first value held before)."""
+    chosen = [(c, q, k) for c, (q, k) in SENSED_COLUMNS.items() if c in series.scalars and quantity_spec(sensors, q).on]
+    if not chosen:
+        return {}
+    widths = {"joint_position": 2, "joint_velocity": 1, "joint_effort": 2, "tip_position": 3, "wrench_force": 6,
+              "wrench_torque": 6}
+    layout = VectorLayout(len(chosen), tuple(Part(q, (i,), (k,)) for i, (_, q, k) in enumerate(chosen)))
+    suite = SensorSuite(sensors, widths, [layout], sample_period_s)
+    true = np.column_stack([series.scalars[c] for c, _, _ in chosen])
+    for i, (_, q, _) in enumerate(chosen):
+        lag = round(quantity_spec(sensors, q).latency_s / sample_period_s)
+        if lag:
+            true[:, i] = np.concatenate([np.full(min(lag, len(true)), true[0, i]), true[:-lag, i]])
+    rows = []
+    for values in true:
+        suite.advance()
+        rows.append(suite.measure(0, values))
+    measured = np.array(rows)
+    return {c: measured[:, i] for i, (c, _, _) in enumerate(chosen)}
 
 
 class Recorder:

@@ -167,3 +167,24 @@ def test_a_change_of_publish_period_keeps_the_walk_continuous():
     assert abs(after[0] - before[-1]) < 5 * 1e-3 * math.sqrt(PERIOD_S)
     ratio = steps_after[1:].std() / steps_before.std()
     assert 1.5 < ratio < 2.7
+
+
+def test_simulate_measures_its_csv_columns_and_keeps_the_truth_beside(tmp_path):
+    from flex_instrument_sim.core.simulation import SCALAR_COLUMNS, TimeSeries, measured_columns
+    samples, nodes = 50, 3
+    scalars = {c: np.linspace(0.0, 1.0, samples) * (i + 1) for i, c in enumerate(SCALAR_COLUMNS)}
+    series = TimeSeries(scalars, np.zeros((samples, nodes, 2)), np.zeros((samples, nodes)), np.zeros((samples, nodes)),
+                        np.zeros((samples, nodes, 2)))
+    sensors = Sensors(joint_position=SensorSpec(bias=1e-3, latency_s=0.02), joint_effort=SensorSpec(noise_std=1e-4))
+    measured = measured_columns(series, sensors, 0.01)
+    assert set(measured) == {"insertion_m", "drive_force_x_n"}
+    insertion = scalars["insertion_m"]
+    # 20 ms late at 10 ms a sample: two samples behind, the first value held; then the bias
+    assert np.array_equal(measured["insertion_m"], np.concatenate([[insertion[0]] * 2, insertion[:-2]]) + 1e-3)
+    assert 0.0 < np.std(measured["drive_force_x_n"] - scalars["drive_force_x_n"]) < 2e-4
+    series.write_csv(tmp_path / "timeseries.csv", measured)
+    header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
+    table = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
+    assert header[-2:] == ["true_insertion_m", "true_drive_force_x_n"]
+    assert np.array_equal(table[:, header.index("true_insertion_m")], insertion)
+    assert np.array_equal(table[:, header.index("insertion_m")], measured["insertion_m"])
