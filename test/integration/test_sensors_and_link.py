@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from flex_instrument_sim.bag.reader import open_recording
@@ -153,3 +154,33 @@ def test_the_same_seed_twice_is_identical_and_resim_gives_every_message_bit_for_
     # another seed: other noise (and other commands lost, so another motion)
     _, _, other = _decoded(other_seed, "/joint_states")
     assert not np.array_equal(other[:10, 1], measured[:10, 1])
+
+
+#: The closed-loop story (doc/sensors-and-link.md): the README's example controller, gain 5 1/s,
+#: answering every joint_states (100 Hz, lockstep), with this round trip (all of it on the
+#: command link, so that every joint_states still arrives and is answered at once).
+ROUND_TRIP_S = 0.2
+
+
+@pytest.mark.parametrize("round_trip_s", [0.0, ROUND_TRIP_S])
+def test_the_example_controller_settles_without_delay_and_overshoots_with_a_round_trip(tmp_path, round_trip_s):
+    """At 0 the controller reaches 10 mm without overshoot (at most 10.05 mm); at a 0.2 s round trip
+    (gain x delay = 1, past the 1/e of a delayed integrator's critical damping) it overshoots to
+    more than 15 mm and swings back below 7 mm: it oscillates."""
+    from test_example_controller import InsertionController
+
+    config = _config(tmp_path, f"link: {{commands: {{delay_s: {round_trip_s}}}}}\n")
+    with plant_session({"time_mode": "lockstep", "config": config, "lockstep_timeout": 30.0}) as session:
+        client = session.client
+        joints = client.subscribe("joint_states", JointState)
+        InsertionController(client.node, target_m=0.010)
+        # answers the initial outputs, published before the controller subscribed
+        client.publisher("insertion/velocity_cmd", Float64).publish(Float64(data=0.0))
+        joints.wait_for(lambda m: time_of(m.header.stamp) >= 1.5, timeout_s=120.0)
+        assert session.node.loop.lockstep_timeouts == 0
+    positions = np.array([m.position[0] for m in joints.messages if time_of(m.header.stamp) <= 1.5])
+    peak = int(np.argmax(positions))
+    if round_trip_s == 0.0:
+        assert positions[peak] < 0.01005 and abs(positions[-1] - 0.010) < 1e-4
+    else:
+        assert positions[peak] > 0.015 and positions[peak:].min() < 0.007
