@@ -15,7 +15,7 @@ from flex_instrument_sim.bag.reader import open_recording
 from flex_instrument_sim.analysis.report import report
 from flex_instrument_sim.analysis.streams import load
 from flex_instrument_sim.bag.resim import resimulate
-from flex_instrument_sim.interface.table import port
+from flex_instrument_sim.interface.table import NODE_NAME, port
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.testing import plant_session
 
@@ -184,3 +184,32 @@ def test_the_example_controller_settles_without_delay_and_overshoots_with_a_roun
         assert positions[peak] < 0.01005 and abs(positions[-1] - 0.010) < 1e-4
     else:
         assert positions[peak] > 0.015 and positions[peak:].min() < 0.007
+
+
+def test_a_runtime_change_of_the_link_acts_from_the_next_period_and_resim_makes_it_again(tmp_path):
+    config = _config(tmp_path, "link: {outputs: {delay_s: 0.01}}\n")
+    record, again = tmp_path / "run.mcap", tmp_path / "again.mcap"
+    with plant_session({"time_mode": "lockstep", "config": config, "publish_rate": 100.0, "lockstep_timeout": 30.0,
+                        "record_path": str(record)}) as session:
+        client = session.client
+        clock = client.subscribe("/clock", Clock)
+        controller = ClockedCommands(client.node, _velocity)
+        controller.command = client.publisher("insertion/velocity_cmd", Float64)
+        controller.command.publish(Float64(data=0.0))
+        clock.wait_for(lambda m: time_of(m.clock) >= 0.2, timeout_s=60.0)
+        (result,) = client.set_parameters(NODE_NAME, {"link_output_delay": 0.03})
+        assert result.successful
+        changed_s = session.node.plant.time_s
+        clock.wait_for(lambda m: time_of(m.clock) >= changed_s + 0.2, timeout_s=60.0)
+        assert session.node.loop.lockstep_timeouts == 0
+        assert session.node.diagnostics_values()["link_output_delay_s"] == "0.03"
+    source = open_recording(record)
+    assert source.counts["/parameter_events"] == 1
+    times, stamps, _ = _decoded(source, "/joint_states")
+    ages = np.round((times - stamps) * 1000.0, 6)
+    assert set(ages[stamps < 0.2 - 1e-9]) == {10.0}
+    assert set(ages[stamps > changed_s + 0.01]) == {30.0}
+    resimulate(source, again)
+    resimulated = open_recording(again)
+    for topic in MEASURED:
+        assert resimulated.payloads(topic)[1] == source.payloads(topic)[1], topic
