@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
+import numpy as np
+
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, parse_override
 from ..physics import StepFailure
 from ..bag.reader import RecordingError
@@ -261,7 +263,70 @@ def bench(args: argparse.Namespace) -> int:
             label = "" if model_name == "planar" else f"model={model_name} "
             print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
                   f"mean_rtf={mean_rtf:.1f}", flush=True)
+    off_us, on_us, added_us, spread_us = _time_impairments()
+    print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
+          f"added_spread_us={spread_us:.2f}", flush=True)
     return 0
+
+
+#: bench's sensors_and_link line: every sensor and both directions of the link on (the values of
+#: doc/sensors-and-link.md's example).
+BENCH_IMPAIRMENTS = {
+    "sensors": {"seed": 7, "joint_position": {"noise_std": 2e-6, "quantization": 1e-6, "range": [-0.1, 1.2]},
+                "joint_velocity": {"noise_std": 1e-4},
+                "joint_effort": {"noise_std": 1e-4, "bias": 2e-4, "drift_std": 1e-5, "latency_s": 0.002},
+                "tip_position": {"noise_std": 5e-5, "latency_s": 0.03}, "tip_orientation": {"noise_std": 0.002},
+                "wrench": {"force_noise_std": 1e-4, "torque_noise_std": 1e-6}},
+    "link": {"commands": {"delay_s": 0.05, "jitter_s": 0.005, "loss": 0.01,
+                          "burst_loss": {"enter": 0.001, "exit": 0.5}},
+             "outputs": {"delay_s": 0.02, "jitter_s": 0.002, "loss": 0.1, "burst_loss": {"enter": 0.01, "exit": 0.5}}},
+}
+
+
+def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, float, float, float]:
+    """(us per published step of its outputs with everything off, with every sensor and both
+    directions of the link on, the median of the paired differences, and their interquartile
+    range): `pairs` alternating blocks of `periods` publish periods (100 Hz) each, in this
+    process. Off: every periodic output serialized from the step's outputs, as the loop does when
+    each has a subscriber; on: the same outputs measured, put in flight and serialized when they
+    arrive, and one command sent through the command link and taken when due."""
+    from dataclasses import replace
+
+    from ..interface.impairments import Impairments, impaired_outputs
+    from ..interface.table import OutputEncoder
+
+    scenario = load_scenario(DEFAULT_SCENARIO, BENCH_IMPAIRMENTS)
+    model = scenario.build_model()
+    outputs = impaired_outputs(scenario.spatial)
+    encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
+    period_s = 0.01
+    impairments = Impairments(scenario, 1e-3, period_s)
+    first = model.output()
+    outs = [replace(first, time_s=k * period_s) for k in range(pairs * periods + 1)]
+
+    def off(block: int) -> float:
+        started = time.perf_counter()
+        for out in outs[block * periods:(block + 1) * periods]:
+            for output in outputs:
+                encoder.encode(output, out)
+        return time.perf_counter() - started
+
+    def on(block: int) -> float:
+        started = time.perf_counter()
+        for out in outs[block * periods:(block + 1) * periods]:
+            now_s = out.time_s
+            impairments.send(now_s, None)
+            impairments.commands_due(now_s)
+            impairments.capture(out)
+            for output, values, stamp_s in impairments.outputs_due(now_s):
+                encoder.encode_values(output, values, stamp_s)
+        return time.perf_counter() - started
+
+    off(0), on(0)  # warm up
+    timings = np.array([(off(block), on(block)) for block in range(pairs)]) / periods * 1e6
+    added = timings[:, 1] - timings[:, 0]
+    low, high = np.percentile(added, [25, 75])
+    return float(np.median(timings[:, 0])), float(np.median(timings[:, 1])), float(np.median(added)), float(high - low)
 
 
 #: Simulated seconds per timed block of `_time_steps`.

@@ -49,7 +49,7 @@ class LinkChannel:
         self.spec = spec
         self.width = width
         self._rng = rng
-        self._bad = np.zeros(width, dtype=bool)  # the burst channel's state of each stream
+        self._bad = [False] * width  # the burst channel's state of each stream
         self._next = BLOCK_DRAWS
         self._jitter = self._loss_draws = self._burst = None
         self._delays = np.zeros((BLOCK_DRAWS, width))
@@ -67,17 +67,16 @@ class LinkChannel:
         if self._jitter is not None:
             self._derive(self._next)
 
-    def draw(self) -> tuple[np.ndarray, np.ndarray]:
-        """The next message of every stream: its delay (s, >= 0) and whether it is lost, (width,)
-        each (read-only views; valid until the next draw)."""
+    def draw(self) -> tuple[list[float], list[bool]]:
+        """The next message of every stream: its delay (s, >= 0) and whether it is lost, `width`
+        each."""
         if self._next == BLOCK_DRAWS:
             self._refill()
         k = self._next
         self._next = k + 1
-        lost = self._lost[k]
         self.messages += self.width
-        self.lost += int(np.count_nonzero(lost)) if self.spec.loss or self._burst is not None else 0
-        return self._delays[k], lost
+        self.lost += self._lost_counts[k]
+        return self._delay_rows[k], self._lost_rows[k]
 
     def _refill(self) -> None:
         shape = (BLOCK_DRAWS, self.width)
@@ -85,14 +84,16 @@ class LinkChannel:
         self._loss_draws = self._rng.random(shape)
         burst = self.spec.burst_loss
         if burst.enter > 0.0:
-            changes = self._rng.random(shape)
-            bad = np.empty(shape, dtype=bool)
+            # a Markov chain, sequential: over plain lists (a numpy call per draw costs more)
+            changes = self._rng.random(shape).tolist()
             state = self._bad
-            for k in range(BLOCK_DRAWS):  # a Markov chain: sequential, once a block
-                state = np.where(state, changes[k] >= burst.exit, changes[k] < burst.enter)
-                bad[k] = state
+            bad = []
+            enter, leave = burst.enter, burst.exit
+            for row in changes:
+                state = [change >= leave if was else change < enter for was, change in zip(state, row)]
+                bad.append(state)
             self._bad = state
-            self._burst = bad
+            self._burst = np.array(bad, dtype=bool)
         self._next = 0
         self._derive(0)
 
@@ -106,6 +107,9 @@ class LinkChannel:
         np.less(self._loss_draws[start:], spec.loss, out=self._lost[start:])
         if self._burst is not None:
             self._lost[start:] |= self._burst[start:]
+        self._delay_rows = self._delays.tolist()
+        self._lost_rows = self._lost.tolist()
+        self._lost_counts = np.count_nonzero(self._lost, axis=1).tolist()
 
 
 class DelayLine:

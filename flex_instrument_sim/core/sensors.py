@@ -107,23 +107,21 @@ class SensorSuite:
         orientation = specs.get("tip_orientation", SensorSpec())
         self._orientation_std = orientation.noise_std
         self._orientation_rng = random_stream(sensors.seed, "tip_orientation")
-        self._rotations = np.tile([0.0, 0.0, 0.0, 1.0], (BLOCK_DRAWS, 1))
+        self._rotation_rows: list = []  # the block's small rotations (x, y, z, w)
         self.latencies_s = []
-        self._offsets, self._clips, self._steps = [], [], []
+        self._offsets, self._limits = [], []
         for layout in self.layouts:
             quantities = [p.quantity for p in layout.parts] + (["tip_orientation"] if layout.orientation_column is not None
                                                                else [])
             self.latencies_s.append(max([specs[q].latency_s for q in quantities], default=0.0))
-            low, high, step = np.full(layout.width, -np.inf), np.full(layout.width, np.inf), np.zeros(layout.width)
+            limits = []  # (column, low, high, quantization step) of each column saturated or quantized
             for part in layout.parts:
                 spec = specs[part.quantity]
-                if spec.range is not None:
-                    low[list(part.columns)], high[list(part.columns)] = spec.range
-                step[list(part.columns)] = spec.quantization
+                if spec.range is not None or spec.quantization > 0.0:
+                    low, high = spec.range or (-math.inf, math.inf)
+                    limits += [(column, low, high, spec.quantization) for column in part.columns]
             self._offsets.append(np.zeros((BLOCK_DRAWS, layout.width)))
-            self._clips.append((low, high) if np.isfinite(low).any() or np.isfinite(high).any() else None)
-            quantized = np.flatnonzero(step)
-            self._steps.append((quantized, step[quantized]) if quantized.size else None)
+            self._limits.append(limits)
         self._next = BLOCK_DRAWS
 
     def set_period(self, period_s: float) -> None:
@@ -140,8 +138,8 @@ class SensorSuite:
             for quantity in self._quantities.values():
                 quantity.refill()
             if self._orientation_std > 0.0:
-                self._rotations = small_rotations(self._orientation_rng.standard_normal((BLOCK_DRAWS, 3))
-                                                  * self._orientation_std)
+                self._rotation_rows = small_rotations(self._orientation_rng.standard_normal((BLOCK_DRAWS, 3))
+                                                      * self._orientation_std).tolist()
             self._assemble(0)
             self._next = 0
 
@@ -154,19 +152,16 @@ class SensorSuite:
                 if quantity is not None:
                     offsets[start:, list(part.columns)] = quantity.offsets[start:, list(part.components)]
 
-    def measure(self, index: int, values: np.ndarray) -> np.ndarray:
-        """The measured values of vector `index` this period, given its true ones."""
-        measured = values + self._offsets[index][self._next]
-        clip = self._clips[index]
-        if clip is not None:
-            np.clip(measured, clip[0], clip[1], out=measured)
-        steps = self._steps[index]
-        if steps is not None:
-            columns, step = steps
-            measured[columns] = np.round(measured[columns] / step) * step
+    def measure(self, index: int, values: np.ndarray) -> list[float]:
+        """The measured values of vector `index` this period, given its true ones (a short
+        vector: the saturation, rounding and rotation on Python floats cost less than numpy's calls)."""
+        measured = (values + self._offsets[index][self._next]).tolist()
+        for column, low, high, step in self._limits[index]:
+            value = min(max(measured[column], low), high)
+            measured[column] = round(value / step) * step if step else value
         column = self.layouts[index].orientation_column
         if column is not None and self._orientation_std > 0.0:
-            measured[column:column + 4] = rotated(measured[column:column + 4], self._rotations[self._next])
+            measured[column:column + 4] = rotated(measured[column:column + 4], self._rotation_rows[self._next])
         return measured
 
 
@@ -177,9 +172,9 @@ def small_rotations(vectors: np.ndarray) -> np.ndarray:
     return np.column_stack([vectors * scale[:, None], np.cos(0.5 * angles)])
 
 
-def rotated(q: np.ndarray, d: np.ndarray) -> list[float]:
+def rotated(q: Sequence[float], d: Sequence[float]) -> list[float]:
     """q d: the (x, y, z, w) quaternion q turned by d in its own frame."""
-    qx, qy, qz, qw = q.tolist()
-    dx, dy, dz, dw = d.tolist()
+    qx, qy, qz, qw = q
+    dx, dy, dz, dw = d
     return [qw * dx + qx * dw + qy * dz - qz * dy, qw * dy - qx * dz + qy * dw + qz * dx,
             qw * dz + qx * dy - qy * dx + qz * dw, qw * dw - qx * dx - qy * dy - qz * dz]

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from typing import Optional, Sequence
 
-import numpy as np
 
 from ..core.config import Scenario
 from ..core.link import CommandLink, DelayLine, LinkChannel, random_stream
@@ -67,7 +66,6 @@ class Impairments:
         for vector, (i, _) in enumerate(sensed):
             self._vector[i] = vector
             self.latencies_s[i] = self.sensors.latencies_s[vector]
-        self._latencies = np.array(self.latencies_s)
         seed, link = scenario.sensors.seed, scenario.link
         self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
         self.output_line = DelayLine(len(self.ports), link.outputs.reorder)
@@ -88,17 +86,14 @@ class Impairments:
         self.sensors.advance()
         delays, lost = self.output_link.draw()
         time_s = out.time_s
-        due_s = (time_s + self._latencies + delays).tolist()
-        lost = lost.tolist()
         line, measure = self.output_line, self.sensors.measure
-        for i, port in enumerate(self.ports):
+        for i, (port, vector, latency_s, delay_s) in enumerate(zip(self.ports, self._vector, self.latencies_s, delays)):
             if lost[i] or (wanted is not None and not wanted[i]):
                 continue
-            vector = self._vector[i]
             values = port.values(out) if vector is None else measure(vector, port.values(out))
-            line.put(due_s[i], i, (port, values, time_s))
+            line.put(time_s + latency_s + delay_s, i, (port, values, time_s))
 
-    def outputs_due(self, now_s: float) -> list[tuple[Port, np.ndarray, float]]:
+    def outputs_due(self, now_s: float) -> list[tuple[Port, Sequence[float], float]]:
         """The outputs that reach the controller at the step that ends at now_s: (port, values,
         stamp s), in order."""
         line = self.output_line
