@@ -145,7 +145,8 @@ def report(recording: Recording, out: Path, shape_times_s: Optional[Sequence[flo
             outcome = f"skipped, {streams.skipped[topic]}"
         lines.append(_line(topic, type_name, outcome))
     if drawable:
-        lines += [f"{figure.file}: not drawn, needs {_topics(figure.needs)}" for figure in chosen if figure not in drawable]
+        lines += [f"{figure.file}: not drawn, needs {_topics(figure.needs)}" for figure in chosen
+                  if figure not in drawable and figure.applies(plant)]
     if streams.decoded:
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return Report(summary, tuple(lines), _problem(recording, streams.decoded, streams.skipped, bool(drawable)))

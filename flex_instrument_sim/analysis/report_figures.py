@@ -241,9 +241,17 @@ class Figure:
     needs: tuple[str, ...]
     #: drawn for recordings of the spatial model only
     spatial: bool = False
+    #: drawn for recordings with the ground truth (of a plant with sensors: or link:) only
+    ground_truth: bool = False
 
     def drawable(self, plant: PlantStreams) -> bool:
-        return all(getattr(plant, name) is not None for name in self.needs) and (plant.spatial or not self.spatial)
+        return all(getattr(plant, name) is not None for name in self.needs) and (plant.spatial or not self.spatial) \
+            and (plant.ground_truth is not None or not self.ground_truth)
+
+    def applies(self, plant: PlantStreams) -> bool:
+        """Whether the recording is of the kind the figure is for (a figure of the ground truth is
+        not missed in a recording without one)."""
+        return plant.ground_truth is not None or not self.ground_truth
 
 
 def figures(shape_times_s: Optional[Sequence[float]] = None) -> tuple[Figure, ...]:
@@ -257,6 +265,6 @@ def figures(shape_times_s: Optional[Sequence[float]] = None) -> tuple[Figure, ..
         Figure("forces.png", forces, ("proximal_wrench", "tube_wrench")),
         Figure("node_forces.png", node_forces, ("contact_forces",)),
         Figure("shape.png", partial(shape, times_s=shape_times_s), ("nodes",)),
-        Figure("sensors.png", sensors, ("joint_states", "ground_truth")),
-        Figure("link.png", link, ("joint_states", "ground_truth")),
+        Figure("sensors.png", sensors, ("joint_states",), ground_truth=True),
+        Figure("link.png", link, ("joint_states",), ground_truth=True),
     )
