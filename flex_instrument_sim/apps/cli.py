@@ -293,11 +293,13 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
     from dataclasses import replace
 
     from ..interface.impairments import Impairments, impaired_outputs
-    from ..interface.table import OutputEncoder
+    from ..interface.table import OutputEncoder, port
 
     scenario = load_scenario(DEFAULT_SCENARIO, BENCH_IMPAIRMENTS)
     model = scenario.build_model()
     outputs = impaired_outputs(scenario.spatial)
+    velocity_cmd = port("velocity_cmd")
+    command = velocity_cmd.layout(0).encode([0.01])
     encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
     period_s = 0.01
     impairments = Impairments(scenario, 1e-3, period_s)
@@ -315,7 +317,7 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
         started = time.perf_counter()
         for out in outs[block * periods:(block + 1) * periods]:
             now_s = out.time_s
-            impairments.send(now_s, None)
+            impairments.send(now_s, velocity_cmd, command)
             impairments.commands_due(now_s)
             impairments.capture(out)
             for output, values, stamp_s in impairments.outputs_due(now_s):

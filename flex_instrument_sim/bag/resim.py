@@ -110,7 +110,7 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
                 if impairments is None:
                     applied += apply(port, data)
                 else:
-                    impairments.send(plant.time_s, (port, data))
+                    impairments.send(plant.time_s, port, data)
                 next_command += 1
             if impairments is not None:
                 for port, data in impairments.commands_due(plant.time_s):

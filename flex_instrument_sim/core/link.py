@@ -28,10 +28,11 @@ STREAMS = ("joint_position", "joint_velocity", "joint_effort", "tip_position", "
            "wrench_force", "wrench_torque", "commands", "outputs")
 
 
-def random_stream(seed: int, name: str) -> np.random.Generator:
-    """The random stream `name` (one of STREAMS) of seed: the same numbers for the same seed,
-    whatever else draws."""
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(STREAMS.index(name),))))
+def random_stream(seed: int, name: str, index: int = 0) -> np.random.Generator:
+    """The random stream `name` (one of STREAMS; index: its sub-stream, such as a command topic's)
+    of seed: the same numbers for the same seed, whatever else draws."""
+    key = (STREAMS.index(name),) if index == 0 else (STREAMS.index(name), index)
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
 
 
 def due(due_s: float, now_s: float, time_step_s: float) -> bool:
@@ -148,19 +149,34 @@ class DelayLine:
 
 
 class CommandLink:
-    """The commands' direction: each command sent at a simulated time arrives delay later, or is
-    lost (one draw per command, in the order they are sent)."""
+    """The commands' direction over `topics` command topics: each command sent at a simulated time
+    arrives delay later, or is lost; each topic its own random stream (one draw per command, in
+    the order its commands are sent) and its own order (never overtaking unless reorder)."""
 
-    def __init__(self, spec: LinkDirection, seed: int):
-        self.channel = LinkChannel(spec, 1, random_stream(seed, "commands"))
-        self.line = DelayLine(1, spec.reorder)
+    def __init__(self, spec: LinkDirection, seed: int, topics: int = 1):
+        self.channels = [LinkChannel(spec, 1, random_stream(seed, "commands", topic)) for topic in range(topics)]
+        self.line = DelayLine(topics, spec.reorder)
 
-    def send(self, time_s: float, item: Any) -> Optional[float]:
-        """Send item at time_s (s): when it is due, or None if it is lost."""
-        delays, lost = self.channel.draw()
+    def set(self, **changes: float) -> None:
+        """Change delay_s, jitter_s or loss of every topic from its next command on."""
+        for channel in self.channels:
+            channel.set(**changes)
+
+    @property
+    def spec(self) -> LinkDirection:
+        return self.channels[0].spec
+
+    @property
+    def lost(self) -> int:
+        """Commands lost so far."""
+        return sum(channel.lost for channel in self.channels)
+
+    def send(self, time_s: float, item: Any, topic: int = 0) -> Optional[float]:
+        """Send item on a topic (its index) at time_s (s): when it is due, or None if it is lost."""
+        delays, lost = self.channels[topic].draw()
         if lost[0]:
             return None
-        return self.line.put(time_s + float(delays[0]), 0, item)
+        return self.line.put(time_s + delays[0], topic, item)
 
     def arrived(self, now_s: float, time_step_s: float) -> list:
         """The commands due by the step starting at now_s, in order."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Optional, Sequence
 
 
-from ..core.config import Scenario
+from ..core.config import SENSED_QUANTITIES, Scenario
 from ..core.link import CommandLink, DelayLine, LinkChannel, random_stream
 from ..core.sensors import Part, SensorSuite, VectorLayout
 from ..physics import StepOutput
@@ -50,8 +50,8 @@ class Impairments:
     """The sensors and both directions of the link of a scenario's plant (see module doc).
 
     Outputs: `capture(out, wanted)` once a publish period (every draw is made whatever is wanted),
-    then `outputs_due(now_s)` at every step. Commands: `send(time_s, item)` as each arrives, then
-    `commands_due(now_s)` before every step.
+    then `outputs_due(now_s)` at every step. Commands: `send(time_s, port, data)` as each arrives,
+    then `commands_due(now_s)` before every step.
     """
 
     def __init__(self, scenario: Scenario, time_step_s: float, publish_period_s: float):
@@ -66,10 +66,15 @@ class Impairments:
         for vector, (i, _) in enumerate(sensed):
             self._vector[i] = vector
             self.latencies_s[i] = self.sensors.latencies_s[vector]
-        seed, link = scenario.sensors.seed, scenario.link
+        sensors = scenario.sensors
+        self._sensors_on = [name for name in SENSED_QUANTITIES if getattr(sensors, name).on] + \
+            (["wrench"] if sensors.wrench.on else [])
+        seed, link = sensors.seed, scenario.link
         self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
         self.output_line = DelayLine(len(self.ports), link.outputs.reorder)
-        self.command_link = CommandLink(link.commands, seed)
+        commands = ports(Direction.COMMAND, spatial=scenario.spatial)
+        self._command_topics = {p.name: i for i, p in enumerate(commands)}
+        self.command_link = CommandLink(link.commands, seed, len(commands))
 
     def set_publish_period(self, period_s: float) -> None:
         self.sensors.set_period(period_s)
@@ -77,7 +82,7 @@ class Impairments:
     def set_link(self, name: str, value: float) -> None:
         """A runtime link parameter (LINK_PARAMETERS) from the next message on."""
         direction, field = LINK_PARAMETERS[name]
-        channel = self.command_link.channel if direction == "commands" else self.output_link
+        channel = self.command_link if direction == "commands" else self.output_link
         channel.set(**{field: value})
 
     def capture(self, out: StepOutput, wanted: Optional[Sequence[bool]] = None) -> None:
@@ -101,18 +106,20 @@ class Impairments:
             return []
         return line.take(now_s, self.time_step_s)
 
-    def send(self, time_s: float, item) -> Optional[float]:
-        """A command that arrived at time_s (s): when it acts, or None if the link loses it."""
-        return self.command_link.send(time_s, item)
+    def send(self, time_s: float, command: Port, data: bytes) -> Optional[float]:
+        """A command on port `command` that arrived at time_s (s): when it acts, or None if the link
+        loses it."""
+        return self.command_link.send(time_s, (command, data), self._command_topics[command.name])
 
-    def commands_due(self, now_s: float) -> list:
-        """The commands that act from the step starting at now_s, in order."""
+    def commands_due(self, now_s: float) -> list[tuple[Port, bytes]]:
+        """The commands (port, serialized bytes) that act from the step starting at now_s, in order."""
         return self.command_link.arrived(now_s, self.time_step_s)
 
     def diagnostics(self) -> dict[str, object]:
         """What is on and what was lost (diagnostics keys)."""
-        commands, outputs = self.command_link.channel, self.output_link
+        commands, outputs = self.command_link, self.output_link
         return {
+            "sensors_on": ", ".join(self._sensors_on),
             "link_command_delay_s": f"{commands.spec.delay_s:g}", "link_command_jitter_s": f"{commands.spec.jitter_s:g}",
             "link_command_loss": f"{commands.spec.loss:g}", "commands_lost": commands.lost,
             "commands_in_flight": len(self.command_link.line),

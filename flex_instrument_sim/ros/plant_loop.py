@@ -304,7 +304,7 @@ class PlantLoop:
             if self.impairments is None:
                 self._apply(command, data)
             else:
-                self.impairments.send(self.plant.time_s, (command, data))
+                self.impairments.send(self.plant.time_s, command, data)
 
     def _apply(self, command: Port, data: bytes) -> None:
         try:

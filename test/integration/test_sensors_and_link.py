@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -54,6 +55,7 @@ def _run(config: str, record: Path, publish_rate_hz: float, until_s: float, velo
         clock.wait_for(lambda m: time_of(m.clock) >= until_s, timeout_s=120.0)
         loop = session.node.loop
         assert loop.lockstep_timeouts == 0
+        assert loop._level() == (DiagnosticStatus.OK, "running")  # the impairments were asked for
         return loop.diagnostics_values()
 
 
@@ -118,6 +120,8 @@ def test_the_same_seed_twice_is_identical_and_resim_gives_every_message_bit_for_
     diagnostics = _run(config, first, 100.0, 0.6, _velocity)
     _run(config, second, 100.0, 0.6, _velocity)
     assert int(diagnostics["commands_lost"]) > 0 and int(diagnostics["link_outputs_dropped"]) > 0
+    assert diagnostics["sensors_on"] == ("joint_position, joint_velocity, joint_effort, tip_position, tip_orientation, "
+                                         "wrench")
     runs = [open_recording(path) for path in (first, second)]
     again = tmp_path / "again.mcap"
     resimulate(runs[0], again)

@@ -188,3 +188,12 @@ def test_simulate_measures_its_csv_columns_and_keeps_the_truth_beside(tmp_path):
     assert header[-2:] == ["true_insertion_m", "true_drive_force_x_n"]
     assert np.array_equal(table[:, header.index("true_insertion_m")], insertion)
     assert np.array_equal(table[:, header.index("insertion_m")], measured["insertion_m"])
+
+
+def test_each_command_topic_draws_from_its_own_stream_whatever_the_order_across_topics():
+    spec = LinkDirection(delay_s=0.01, jitter_s=0.004, loss=0.2)
+    first, second = CommandLink(spec, seed=3, topics=2), CommandLink(spec, seed=3, topics=2)
+    one = [(first.send(0.001 * k, ("a", k), 0), first.send(0.001 * k, ("b", k), 1)) for k in range(200)]
+    other = [(second.send(0.001 * k, ("b", k), 1), second.send(0.001 * k, ("a", k), 0))[::-1] for k in range(200)]
+    assert one == other
+    assert any(a != b for a, b in one)  # the topics' draws differ
