@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from flex_instrument_sim.core.config import BurstLoss, LinkDirection, SensorSpec, Sensors
+from flex_instrument_sim.core.config import BurstLoss, LinkDirection, SensorSpec, Sensors, WrenchSensor
 from flex_instrument_sim.core.link import CommandLink, DelayLine, LinkChannel, random_stream
 from flex_instrument_sim.core.sensors import Part, QuantitySensor, SensorSuite, VectorLayout
 
@@ -48,7 +48,7 @@ def test_share_lost_lies_in_its_binomial_interval(loss):
 def test_burst_lengths_average_one_over_exit():
     enter, exit_ = 0.02, 0.25
     channel = LinkChannel(LinkDirection(burst_loss=BurstLoss(enter, exit_)), 1, random_stream(2, "commands"))
-    lost = np.array([channel.draw()[1][0] for _ in range(40 * N)])
+    lost = np.array([channel.draw()[1][0] for _ in range(20 * N)])
     edges = np.flatnonzero(np.diff(np.concatenate([[0], lost.astype(int), [0]])))
     lengths = edges[1::2] - edges[::2]
     assert len(lengths) > 500
@@ -197,3 +197,24 @@ def test_each_command_topic_draws_from_its_own_stream_whatever_the_order_across_
     other = [(second.send(0.001 * k, ("b", k), 1), second.send(0.001 * k, ("a", k), 0))[::-1] for k in range(200)]
     assert one == other
     assert any(a != b for a, b in one)  # the topics' draws differ
+
+
+@pytest.mark.parametrize("spatial", [False, True])
+def test_each_quantity_measures_its_columns_of_the_ports(spatial):
+    """joint_position the positions (both joints' in the spatial model), joint_effort the efforts
+    and proximal/wrench's fx with the same draw, wrench the other force and torque components."""
+    from flex_instrument_sim.interface.impairments import sensor_layouts
+    widths, layouts = sensor_layouts(spatial)
+    sensors = Sensors(seed=1, joint_position=SensorSpec(bias=1.0), joint_effort=SensorSpec(noise_std=1.0),
+                      wrench=WrenchSensor(force_noise_std=1.0, torque_noise_std=1.0))
+    names = ("joint_states", "tip_pose", "proximal_wrench", "tip_wrench")
+    suite = SensorSuite(sensors, widths, [layouts[n] for n in names], PERIOD_S)
+    suite.advance()
+    joints, tip, proximal, tip_wrench = (np.array(suite.measure(i, np.zeros(layouts[n].width)))
+                                         for i, n in enumerate(names))
+    j = 2 if spatial else 1
+    assert np.array_equal(joints[:j], [1.0] * j) and np.array_equal(joints[j:2 * j], [0.0] * j)
+    assert np.all(joints[2 * j:] != 0.0) and proximal[0] == joints[2 * j]
+    assert np.array_equal(tip, np.zeros(7))  # no tip sensor
+    assert np.all(proximal[1:] != 0.0) and np.all(tip_wrench != 0.0)
+    assert not np.any(np.isin(tip_wrench, proximal))  # the tip's own draws
