@@ -263,7 +263,7 @@ def bench(args: argparse.Namespace) -> int:
             label = "" if model_name == "planar" else f"model={model_name} "
             print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
                   f"mean_rtf={mean_rtf:.1f}", flush=True)
-    off_us, on_us, added_us, spread_us = _time_impairments()
+    off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * (args.seconds or 5.0))))
     print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
           f"added_spread_us={spread_us:.2f}", flush=True)
     return 0

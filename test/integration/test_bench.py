@@ -61,8 +61,13 @@ def test_a_short_soak_prints_a_sample_per_period_and_the_slopes():
 def test_the_step_bench_prints_the_fastest_block_beside_the_mean_for_each_model():
     run = _bench("--elements", "3", "--spatial-elements", "3", "--seconds", "1")
     assert run.returncode == 0, run.stderr
-    lines = run.stdout.splitlines()
+    *lines, impairments = run.stdout.splitlines()
     assert [line.split(" step_us=")[0] for line in lines] == ["elements=3", "model=spatial elements=3"]
+    # the cost of the sensors and the link: paired timings of a published step's outputs, off and on
+    assert impairments.startswith("sensors_and_link ")
+    costs = {key: float(value) for key, value in re.findall(r"(\w+)=([-\d.]+)", impairments)}
+    assert set(costs) == {"outputs_off_us", "outputs_on_us", "added_us", "added_spread_us"}
+    assert costs["outputs_off_us"] > 0.0 and costs["outputs_on_us"] > 0.0 and costs["added_spread_us"] >= 0.0
     for line in lines:
         figures = {key: float(value) for key, value in re.findall(r"(\w+)=([\d.]+)", line)}
         assert set(figures) >= {"step_us", "rtf", "mean_step_us", "mean_rtf"}
