@@ -217,3 +217,23 @@ def test_a_runtime_change_of_the_link_acts_from_the_next_period_and_resim_makes_
     resimulated = open_recording(again)
     for topic in MEASURED:
         assert resimulated.payloads(topic)[1] == source.payloads(topic)[1], topic
+
+
+def test_in_realtime_the_delays_are_paced_on_the_simulated_clock(tmp_path):
+    """The plant's own clock decides when a delayed output goes out: each joint_states is published
+    at the step 50 ms of simulated time after its state, however the wall clock went."""
+    config = _config(tmp_path, "link: {outputs: {delay_s: 0.05}}\n")
+    record = tmp_path / "realtime.mcap"
+    with plant_session({"config": config, "publish_rate": 100.0, "record_path": str(record),
+                        "publish_ground_truth": True}) as session:
+        joints = session.client.subscribe("joint_states", JointState)
+        truth = session.client.subscribe("ground_truth/joint_states", JointState)
+        joints.wait_for(lambda m: time_of(m.header.stamp) >= 0.5, timeout_s=30.0)
+    times, stamps, _ = _decoded(open_recording(record), "/joint_states")
+    assert len(times) >= 50
+    assert np.all(np.abs(times - stamps - 0.05) <= 1e-3 + 1e-9)
+    # the truth, published at once beside: without sensors the same values under the same stamps
+    exact = {(m.header.stamp.sec, m.header.stamp.nanosec): list(m.position) + list(m.velocity) for m in truth.messages}
+    seen = [list(m.position) + list(m.velocity) == exact[(m.header.stamp.sec, m.header.stamp.nanosec)]
+            for m in joints.messages if (m.header.stamp.sec, m.header.stamp.nanosec) in exact]
+    assert len(seen) >= 20 and all(seen)
