@@ -228,7 +228,8 @@ def test_in_realtime_the_delays_are_paced_on_the_simulated_clock(tmp_path):
                         "publish_ground_truth": True}) as session:
         joints = session.client.subscribe("joint_states", JointState)
         truth = session.client.subscribe("ground_truth/joint_states", JointState)
-        joints.wait_for(lambda m: time_of(m.header.stamp) >= 0.5, timeout_s=30.0)
+        first_s = time_of(truth.wait_for(timeout_s=10.0).header.stamp)
+        joints.wait_for(lambda m: time_of(m.header.stamp) >= max(first_s + 0.3, 0.5), timeout_s=30.0)
     times, stamps, _ = _decoded(open_recording(record), "/joint_states")
     assert len(times) >= 50
     assert np.all(np.abs(times - stamps - 0.05) <= 1e-3 + 1e-9)
