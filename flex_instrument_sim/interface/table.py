@@ -11,6 +11,10 @@ The spatial model (`instrument.model: spatial`) has the same ports plus the rota
 (`model_ports(True)`, `ports_for(..., spatial=True)`); the planar model's ports are `PORTS`,
 unchanged. Poses carry the node frames' orientations: about Z from the heading in the planar
 model, the full 3-D one in the spatial model.
+
+With `sensors:` or `link:` (interface/impairments.py) the periodic outputs are measured, delayed
+and lost; the GROUND_TRUTH rows (`ground_truth/...`, copies of the measured outputs' rows) carry
+their exact values beside them.
 """
 
 from __future__ import annotations
@@ -263,7 +267,7 @@ def ground_truth(outputs) -> tuple[Port, ...]:
                          direction=Direction.GROUND_TRUTH) for p in outputs)
 
 
-_MEASURED: tuple[Port, ...] = (
+_INPUTS_AND_OUTPUTS: tuple[Port, ...] = (
     _float64_port("position_cmd", "insertion/position_cmd", "position_m", DriveMode.POSITION),
     _float64_port("velocity_cmd", "insertion/velocity_cmd", "velocity_m_s", DriveMode.VELOCITY),
     _float64_port("force_cmd", "insertion/force_cmd", "force_n", DriveMode.FORCE),
@@ -292,7 +296,7 @@ _MEASURED: tuple[Port, ...] = (
 )
 #: The outputs whose exact values are published beside the measured ones (publish_ground_truth).
 GROUND_TRUTH_OF = ("joint_states", "tip_pose", "proximal_wrench", "tip_wrench")
-PORTS: tuple[Port, ...] = _MEASURED + ground_truth(p for p in _MEASURED if p.name in GROUND_TRUTH_OF) + (
+PORTS: tuple[Port, ...] = _INPUTS_AND_OUTPUTS + ground_truth(p for p in _INPUTS_AND_OUTPUTS if p.name in GROUND_TRUTH_OF) + (
     Port("clock", "/clock", "rosgraph_msgs/msg/Clock", Direction.OUTPUT, RELIABLE,
          lambda n: cdr.clock(), _no_values, fixed()),
     Port("contact_markers", "contact/markers", "visualization_msgs/msg/MarkerArray", Direction.MARKERS, RELIABLE),
