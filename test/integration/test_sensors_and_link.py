@@ -34,24 +34,23 @@ class ClockedCommands:
     """A controller clocked on /clock (not on joint_states, which may be late or lost): at each
     clock tick t it sends velocity(t) (m/s)."""
 
-    def __init__(self, node, velocity):
+    def __init__(self, client, velocity):
         self.velocity = velocity
-        self.command = node.create_publisher(Float64, "insertion/velocity_cmd", 10)
-        node.create_subscription(Clock, "/clock", self._on_clock, 10)
+        self.command = client.publisher("insertion/velocity_cmd", Float64)  # matched: the first command arrives
+        client.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+        self.command.publish(Float64(data=velocity(0.0)))  # answers the outputs published before we listened
 
     def _on_clock(self, message: Clock) -> None:
         self.command.publish(Float64(data=self.velocity(time_of(message.clock))))
 
 
-def _run(config: str, record: Path, publish_rate_hz: float, until_s: float, velocity, **parameters) -> dict:
+def _run(config: str, record: Path, publish_rate_hz: float, until_s: float, velocity) -> dict:
     """A lockstep run to until_s with a clocked controller, recorded; returns the plant's diagnostics."""
     with plant_session({"time_mode": "lockstep", "config": config, "publish_rate": publish_rate_hz,
-                        "lockstep_timeout": 30.0, "record_path": str(record), **parameters}) as session:
+                        "lockstep_timeout": 30.0, "record_path": str(record)}) as session:
         client = session.client
         clock = client.subscribe("/clock", Clock)
-        controller = ClockedCommands(client.node, velocity)
-        controller.command = client.publisher("insertion/velocity_cmd", Float64)  # matched: the kick arrives
-        controller.command.publish(Float64(data=velocity(0.0)))  # answers the initial outputs
+        ClockedCommands(client, velocity)
         clock.wait_for(lambda m: time_of(m.clock) >= until_s, timeout_s=120.0)
         loop = session.node.loop
         assert loop.lockstep_timeouts == 0
@@ -197,9 +196,7 @@ def test_a_runtime_change_of_the_link_acts_from_the_next_period_and_resim_makes_
                         "record_path": str(record)}) as session:
         client = session.client
         clock = client.subscribe("/clock", Clock)
-        controller = ClockedCommands(client.node, _velocity)
-        controller.command = client.publisher("insertion/velocity_cmd", Float64)
-        controller.command.publish(Float64(data=0.0))
+        ClockedCommands(client, _velocity)
         clock.wait_for(lambda m: time_of(m.clock) >= 0.2, timeout_s=60.0)
         (result,) = client.set_parameters(NODE_NAME, {"link_output_delay": 0.03})
         assert result.successful
