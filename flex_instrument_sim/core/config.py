@@ -840,7 +840,7 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
 #: to null is absent (its defaults; for tip_load, no load), the way an `extends` file drops one.
 SCENARIO_SECTIONS: dict[str, bool] = {
     "instrument": True, "tube": True, "contact": True, "friction": True, "initial": False, "drive": True,
-    "tip_load": False, "solver": False, "output": False,
+    "tip_load": False, "solver": False, "output": False, "sensors": False, "link": False,
 }
 
 
@@ -872,9 +872,9 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     if output is not None:
         every = output.integer("every_n_steps", 10, low=1, high=10**6)
         output.close()
-    impaired = root.has("sensors") or root.has("link")
-    sensors = _sensors(root.section("sensors", None))
-    link = _link(root.section("link", None))
+    sensors_section, link_section = section("sensors"), section("link")
+    impaired = sensors_section is not None or link_section is not None
+    sensors, link = _sensors(sensors_section), _link(link_section)
     root.close()
     return Scenario(name, description, source, instrument, setup.damping_s, tube, contact, friction, drive, limits,
                     tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section,

@@ -225,7 +225,8 @@ def _every_section_given(tmp_path: Path) -> Path:
     initial state nor tip load, and its output is the default's)."""
     base = (packaged_config_dir() / "insertion_arc_mu0.yaml").resolve()
     return _write(tmp_path, f"extends: {base}\ninitial: {{insertion_m: 0.05}}\ntip_load: {{force: {{force_n: [0.0, 0.01]}}}}\n"
-                            "solver: {max_iterations: 30}\noutput: {every_n_steps: 3}\n", "full.yaml")
+                            "solver: {max_iterations: 30}\noutput: {every_n_steps: 3}\n"
+                            "sensors: {seed: 3}\nlink: {commands: {delay_s: 0.01}}\n", "full.yaml")
 
 
 def test_the_section_list_is_every_section_the_loader_reads(tmp_path):
