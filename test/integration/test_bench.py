@@ -57,6 +57,7 @@ def test_the_realtime_part_s_controller_deserializes_the_plant_s_outputs_and_com
     assert "controller_commands_hz=" in result.line()
 
 
+@pytest.mark.wall_clock   # a realtime recording at 1 kHz: beside the other worker, its writer may drop (counted)
 def test_a_short_soak_prints_a_sample_per_period_and_the_slopes():
     run = _bench("--soak", "0.05", "--soak-sample-s", "1")
     assert run.returncode == 0, run.stdout + run.stderr

@@ -18,7 +18,7 @@ from flex_instrument_sim.analysis.streams import load
 from flex_instrument_sim.bag.resim import resimulate
 from flex_instrument_sim.interface.table import NODE_NAME, port
 from flex_instrument_sim.ros.messages import time_of
-from flex_instrument_sim.testing import plant_session
+from flex_instrument_sim.testing import plant_session, wait_until
 
 BASE = "insertion_arc_mu05.yaml"
 MEASURED = ("/joint_states", "/tip/pose", "/proximal/wrench", "/tip/wrench", "/tube/wrench", "/contact/forces")
@@ -177,8 +177,13 @@ def test_the_example_controller_settles_without_delay_and_overshoots_with_a_roun
         client = session.client
         joints = client.subscribe("joint_states", JointState)
         InsertionController(client.node, target_m=0.010)
-        # answers the initial outputs, published before the controller subscribed
-        client.publisher("insertion/velocity_cmd", Float64).publish(Float64(data=0.0))
+        first = client.publisher("insertion/velocity_cmd", Float64)
+        # a best-effort command that arrives before the plant has matched its publisher is lost, and
+        # a lockstep plant then waits: both publishers (this one and the controller's) matched first
+        subscription = next(sub for sub, port in session.node.command_subscriptions
+                            if port.topic == "insertion/velocity_cmd")
+        wait_until(lambda: subscription.get_publisher_count() >= 2, 30.0, "the plant matching both publishers")
+        first.publish(Float64(data=0.0))    # answers the initial outputs, published before the controller subscribed
         joints.wait_for(lambda m: time_of(m.header.stamp) >= 1.5, timeout_s=120.0)
         assert session.node.loop.lockstep_timeouts == 0
     positions = np.array([m.position[0] for m in joints.messages if time_of(m.header.stamp) <= 1.5])
