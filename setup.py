@@ -36,6 +36,10 @@ setup(
         # sweeps and the paper study run their cases as tasks on a Dask cluster (an embedded
         # LocalCluster by default, or a scheduler's address); calendar versions, tested on 2026.11
         "dask[distributed]>=2024.1,<2027",
+        # the learning environments (flex_instrument_sim/gym): the interface learning libraries
+        # (Stable-Baselines3, CleanRL, TorchRL, RLlib) take, with its env checker and vector API;
+        # writing a look-alike here would fit none of them
+        "gymnasium>=1.0,<2",
     ],
     extras_require={
         "ros": ROS,

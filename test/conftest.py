@@ -85,13 +85,17 @@ _PLANTS = ("insertion_arc_mu0", "spatial_arc_rotation_mu05")
 
 
 def _compile_kernels() -> None:
-    """Before the xdist workers start, fill numba's cache with the kernels of both models, one
-    process each, side by side (about 30 s and 70 s on a clean clone). Otherwise both workers, and
-    the plants and benches they start as processes, compile the same kernels at the same time."""
+    """Before the xdist workers start, fill numba's cache with the kernels of both models and of the
+    learning environments' batched step, one process each, side by side (about 30 s, 70 s and 20 s on
+    a clean clone). Otherwise both workers, and the plants and benches they start as processes,
+    compile the same kernels at the same time."""
     code = ("import sys; from flex_instrument_sim.core.config import load_scenario; "
             "from flex_instrument_sim.core.plant import Plant; s = load_scenario(sys.argv[1]); "
             "Plant(s, s.solver.time_step_s)")
     compiling = [subprocess.Popen([sys.executable, "-c", code, name]) for name in _PLANTS]
+    compiling.append(subprocess.Popen([sys.executable, "-c", "import gymnasium; e = gymnasium.make("
+                                       "'flex_instrument_sim.gym:flex_instrument_sim/ReachTip-v0'); e.reset(seed=0); "
+                                       "e.step(e.action_space.sample())"]))
     for process in compiling:
         process.wait()  # a failure shows again, with its message, in the tests that make that plant
 

@@ -1,0 +1,215 @@
+"""Many planar instruments in the same tube stepped at once: one compiled call advances all of
+them by a number of physics steps, in parallel over the instruments (numba prange), each under its
+own velocity command followed by a jerk-limited drive.
+
+The learning environments (`flex_instrument_sim.gym`) use it for one instrument as for many, so a
+single environment and a batch of them step with the same arithmetic. Each instrument's arrays are
+those of `kernels.Workspace`, stacked along a first axis; the step is `kernels.dynamic_step`, the
+same as `InstrumentInTube.step`'s, with the same halving of a step that does not converge
+(`model.advance_in_halves`), written as a loop in the kernel.
+
+The drive (`follow_velocity`) is the motor drive of a velocity command as a compiled follower,
+not the Python command shaper of the plant (`core.plant.CommandShaper`): its reference speed
+ramps to the command, the acceleration changing at most at max_jerk up to max_accel and easing
+off so as to meet the command exactly, without overshoot, and it slows down near the ends of the insertion range as it
+could still stop there at max_accel (the position is then held inside the range).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from enum import auto
+
+import numpy as np
+from numba import njit, prange
+
+from . import kernels as K
+from .beam import DOFS_PER_NODE, NodeDof
+from .jit import inline_kernel
+from .layout import Indices
+from .drive import DriveMode
+from .model import InitialShape, InstrumentInTube
+
+
+class Reference(Indices):
+    """Entries of a drive's reference state: insertion (m), speed (m/s), acceleration (m/s^2)."""
+
+    X = auto()
+    V = auto()
+    A = auto()
+
+
+N_REFERENCE = len(Reference)
+
+
+class FollowerLimit(Indices):
+    """Entries of the follower's limits: speed (m/s), acceleration (m/s^2), jerk (m/s^3) and the
+    insertion range (m)."""
+
+    MAX_SPEED = auto()
+    MAX_ACCEL = auto()
+    MAX_JERK = auto()
+    MIN_X = auto()
+    MAX_X = auto()
+
+
+N_FOLLOWER_LIMITS = len(FollowerLimit)
+
+
+@inline_kernel
+def follow_velocity(reference, command_m_s, limits, h):
+    """Advance the drive's reference (Reference: m, m/s, m/s^2) by h (s) toward the speed
+    command_m_s (m/s), jerk-limited (FollowerLimit)."""
+    max_speed, max_accel = limits[FollowerLimit.MAX_SPEED], limits[FollowerLimit.MAX_ACCEL]
+    max_jerk = limits[FollowerLimit.MAX_JERK]
+    low, high = limits[FollowerLimit.MIN_X], limits[FollowerLimit.MAX_X]
+    x, v, a = reference[Reference.X], reference[Reference.V], reference[Reference.A]
+    goal = min(max(command_m_s, -max_speed), max_speed)
+    # the fastest speed from which the drive still stops at the end it moves toward
+    goal = min(goal, math.sqrt(2.0 * max_accel * max(high - x, 0.0)))
+    goal = max(goal, -math.sqrt(2.0 * max_accel * max(x - low, 0.0)))
+    gap = goal - v
+    if abs(gap) <= 0.5 * max_jerk * h * h and abs(a) <= max_jerk * h:
+        a_new = 0.0
+        v_new = goal
+        x_new = x + 0.5 * (v + goal) * h
+    else:
+        # The acceleration a_new to end this step with: the speed still to gain after it, gap - h (a +
+        # a_new) / 2, is what easing a_new off to 0 at max_jerk gains, a_new^2 / (2 max_jerk) + h a_new / 2
+        # (steps of h, trapezoidal): the goal is met without overshoot. Worked with |gap| (sign).
+        sign = 1.0 if gap > 0.0 else -1.0
+        along = sign * a
+        rest = max(abs(gap) - 0.5 * h * along, 0.0)
+        wanted = min(0.5 * (math.sqrt(max_jerk * max_jerk * h * h + 8.0 * max_jerk * rest) - max_jerk * h), max_accel)
+        a_new = sign * min(max(wanted, along - max_jerk * h), along + max_jerk * h)
+        v_new = v + 0.5 * (a + a_new) * h
+        x_new = x + v * h + h * h * (a / 3.0 + a_new / 6.0)
+    if x_new > high or x_new < low:
+        x_new, v_new, a_new = min(max(x_new, low), high), 0.0, 0.0
+    reference[Reference.X], reference[Reference.V], reference[Reference.A] = x_new, v_new, a_new
+
+
+@inline_kernel
+def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+             h, drive_x, max_iterations, max_halvings):
+    """dynamic_step of h (s) to the drive position drive_x (m); if it does not converge, in halves
+    as model.advance_in_halves does (a failed piece halved again, the targets interpolated) down
+    to h / 2^max_halvings. Returns the Newton iterations, or -1 (the step not completed)."""
+    done = K.dynamic_step(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
+                          node_jac, h, drive_x, max_iterations)
+    if done >= 0:
+        return done
+    ticks = 1 << max_halvings  # the step in the smallest pieces
+    start = dofs[K._STATE + K.StateRow.Q, K.DRIVE_DOF]
+    at, size, iterations = 0, ticks // 2, 0
+    while at < ticks:
+        target = start + (drive_x - start) * ((at + size) / ticks)
+        done = K.dynamic_step(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
+                              node_jac, h * size / ticks, target, max_iterations)
+        if done < 0:
+            size //= 2
+            if size == 0:
+                return -1
+            continue
+        iterations += done
+        at += size
+        while 2 * size < ticks and at % (2 * size) == 0:  # both halves of a piece done: back to its size
+            size *= 2
+    return iterations
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, parallel=True)
+def step_batch(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+               reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings):
+    """Advance every instrument i but those where skip[i] by steps physics steps of h (s), its drive
+    following command_m_s[i] (m/s; follow_velocity) and held at the reference's position at the
+    end of each step. The per-instrument arrays have the instrument first; fixed, prm, l0 and the
+    tube are shared. failed[i]: whether a step did not converge even in the smallest pieces (the
+    instrument then stopped part way)."""
+    for i in prange(dofs.shape[0]):
+        failed[i] = False
+        if skip[i]:
+            continue
+        for _ in range(steps):
+            follow_velocity(reference[i], command_m_s[i], limits, h)
+            drive_x = step[i, K.StepSetting.DRIVE_ORIGIN] + reference[i, Reference.X]
+            if _advance(dofs[i], fixed, prm, l0, seg_type, seg_par, step[i], band[i], scratch[i], node_out[i],
+                        node_trig[i], node_jac[i], h, drive_x, max_iterations, max_halvings) < 0:
+                failed[i] = True
+                break
+
+
+class InstrumentBatch:
+    """n instruments like `template` (a planar InstrumentInTube in a tube), each placed by `place`
+    and stepped together by `advance`. Readings are arrays over the instruments: insertion_m,
+    drive_speed_m_s (the proximal node's), drive_force_n (the axial force the drive applies),
+    tip_xy_m."""
+
+    def __init__(self, template: InstrumentInTube, n: int, limits: np.ndarray):
+        if template.tube is None:
+            raise ValueError("an InstrumentBatch needs a tube")
+        self.template = template
+        self.n = n
+        self.limits = np.ascontiguousarray(limits, dtype=float)
+        ws = template._ws
+        stacked = lambda array: np.repeat(array[None], n, axis=0)  # noqa: E731
+        self.dofs, self.band, self.scratch = stacked(ws.dofs), stacked(ws.band), stacked(ws.scratch)
+        self.node_out, self.node_trig, self.node_jac = stacked(ws.node_out), stacked(ws.node_trig), stacked(ws.node_jac)
+        self.step_settings = stacked(template._step)
+        self.reference = np.zeros((n, N_REFERENCE))
+        self.failed = np.zeros(n, dtype=np.bool_)
+        self._fixed = template._fixed_masks[DriveMode.POSITION]  # the drive holds x at the reference
+        self._tip = DOFS_PER_NODE * template.instrument.n_elements
+
+    def place(self, i: int, insertion_m: float) -> None:
+        """Instrument i at rest on the centre line with its tip at arc length insertion_m (m),
+        settled to static equilibrium, its drive holding there."""
+        model = self.template
+        model.initial = replace(model.initial, shape=InitialShape.CENTRE_LINE, insertion_m=float(insertion_m))
+        model.reset()
+        self.dofs[i] = model._ws.dofs
+        self.step_settings[i] = model._step
+        self.reference[i] = (insertion_m, 0.0, 0.0)
+
+    def advance(self, command_m_s: np.ndarray, h: float, steps: int, skip: np.ndarray) -> None:
+        """steps physics steps of h (s) of every instrument but those where skip, under its speed
+        command (m/s); `failed` tells which did not complete them."""
+        model = self.template
+        solver = model.solver
+        step_batch(self.dofs, self._fixed, model._prm, model._l0, model._seg_type, model._seg_par, self.step_settings,
+                   self.band, self.scratch, self.node_out, self.node_trig, self.node_jac, self.reference, self.limits,
+                   np.ascontiguousarray(command_m_s, dtype=float), skip, self.failed, float(h), int(steps),
+                   int(solver.max_iterations), int(solver.max_substep_halvings))
+
+    @property
+    def insertion_m(self) -> np.ndarray:
+        return self.dofs[:, K._STATE + K.StateRow.Q, K.DRIVE_DOF] - self.step_settings[:, K.StepSetting.DRIVE_ORIGIN]
+
+    @property
+    def drive_speed_m_s(self) -> np.ndarray:
+        return self.dofs[:, K._STATE + K.StateRow.V, K.DRIVE_DOF].copy()
+
+    @property
+    def drive_force_n(self) -> np.ndarray:
+        return self.dofs[:, K._REACTION, K.DRIVE_DOF].copy()
+
+    @property
+    def tip_xy_m(self) -> np.ndarray:
+        q = self.dofs[:, K._STATE + K.StateRow.Q]
+        return np.column_stack([q[:, self._tip + NodeDof.X], q[:, self._tip + NodeDof.Y]])
+
+    def node_xy_m(self, i: int) -> np.ndarray:
+        """(n_nodes, 2) node positions (m) of instrument i."""
+        q = self.dofs[i, K._STATE + K.StateRow.Q]
+        return np.column_stack([q[NodeDof.X :: DOFS_PER_NODE], q[NodeDof.Y :: DOFS_PER_NODE]])
+
+
+def follower_limits(max_speed_m_s: float, max_accel_m_s2: float, max_jerk_m_s3: float, min_insertion_m: float,
+                    max_insertion_m: float) -> np.ndarray:
+    """The follower's limits (FollowerLimit) as the kernel takes them."""
+    limits = np.zeros(N_FOLLOWER_LIMITS)
+    limits[[FollowerLimit.MAX_SPEED, FollowerLimit.MAX_ACCEL, FollowerLimit.MAX_JERK, FollowerLimit.MIN_X,
+            FollowerLimit.MAX_X]] = (max_speed_m_s, max_accel_m_s2, max_jerk_m_s3, min_insertion_m, max_insertion_m)
+    return limits
+

@@ -1,0 +1,175 @@
+"""The learning environments: the compiled drive and the batched step against known answers, the
+Gymnasium contract (env_checker without warnings), seeding, reward and termination, the batched
+environment against single ones, and the frame."""
+
+import math
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode
+
+import flex_instrument_sim.gym as fgym
+from flex_instrument_sim.core.config import load_scenario
+from flex_instrument_sim.physics import DriveSetpoint
+from flex_instrument_sim.physics.batch import InstrumentBatch, Reference, follow_velocity, follower_limits
+
+REACH, TRACK = fgym.TASKS
+#: A short TimeLimit for the tests that need episodes to end (control periods).
+SHORT = 6
+
+
+def _steps(env, actions):
+    """(obs, reward, terminated, truncated) of each action in turn."""
+    return [env.step(action)[:4] for action in actions]
+
+
+def test_follower_ramps_within_accel_and_jerk_to_the_command_exactly_and_stops_at_the_range_end():
+    limits, h = follower_limits(0.1, 1.0, 100.0, -0.1, 0.2), 1e-3
+    reference, speeds, accels = np.zeros(3), [], []
+    for _ in range(300):
+        follow_velocity(reference, 0.08, limits, h)
+        speeds.append(reference[Reference.V])
+        accels.append(reference[Reference.A])
+    jerks = np.diff([0.0, *accels]) / h
+    assert max(np.abs(accels)) <= 1.0 + 1e-12 and max(np.abs(jerks)) <= 100.0 * (1 + 1e-9)
+    assert max(speeds) <= 0.08 + 1e-12  # no overshoot of the command
+    assert speeds[-1] == 0.08 and accels[-1] == 0.0  # reached exactly, in about 0.08 / 1 + 1 / 100 s
+    assert 0.08 <= next(i for i, v in enumerate(speeds) if v == 0.08) * h <= 0.1
+    for _ in range(5000):  # toward the end at 0.2 m: it brakes and holds there
+        follow_velocity(reference, 0.1, limits, h)
+        assert reference[Reference.X] <= 0.2
+    assert reference[Reference.X] > 0.2 - 1e-3 and abs(reference[Reference.V]) < 0.05
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    # few Newton iterations: steps must be halved, so that the kernel's halving is compared too
+    return load_scenario("fine_bezier_mu05", {"solver": {"max_iterations": 3}})
+
+
+def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings_included(scenario):
+    limits = scenario.limits
+    model = scenario.build_model()
+    batch = InstrumentBatch(scenario.build_model(), 2, follower_limits(
+        limits.max_speed_m_s, limits.max_accel_m_s2, limits.max_jerk_m_s3, limits.min_insertion_m,
+        limits.max_insertion_m))
+    batch.place(0, 0.45)
+    batch.place(1, 0.5)
+    model.initial = batch.template.initial  # the same placing: centre line, tip at 0.5 m, settled
+    model.reset()
+    halved = 0
+    for period in range(20):
+        commands = np.array([-0.05, 0.1 if period < 10 else -0.1])
+        positions = []
+        reference = batch.reference[1].copy()
+        for _ in range(5):
+            follow_velocity(reference, commands[1], batch.limits, 1e-3)
+            positions.append(reference[Reference.X])
+        batch.advance(commands, 1e-3, 5, np.zeros(2, dtype=np.bool_))
+        for position in positions:
+            model.step(DriveSetpoint.position(position), 1e-3)
+            halved += model.output().substeps > 1
+        assert not batch.failed.any()
+        # Not bit for bit where halved: the pieces' targets are interpolated in absolute x here, in
+        # insertion there (1 ulp apart), and Newton stops elsewhere within its tolerance (1e-9 N).
+        state, expected = batch.dofs[1], model._ws.dofs
+        np.testing.assert_allclose(state[0], expected[0], rtol=0, atol=1e-12)  # coordinates, m and rad
+        np.testing.assert_allclose(state[1], expected[1], rtol=0, atol=1e-9)  # velocities
+        # accelerations: 1 ulp of x over h^2 is about 1e-10 m/s^2
+        np.testing.assert_allclose(state[2:4], expected[2:4], rtol=1e-6, atol=1e-7)
+        assert batch.drive_force_n[1] == pytest.approx(model.drive_axial_force_n, rel=1e-9, abs=1e-12)
+    assert halved > 0
+
+
+@pytest.mark.parametrize("env_id", fgym.TASKS)
+def test_each_id_passes_the_env_checker_without_warnings(env_id):
+    env = gymnasium.make(f"flex_instrument_sim.gym:{env_id}", render_mode="rgb_array")
+    assert env.spec.max_episode_steps == 1000  # 10 s of 10 ms control periods
+    assert env.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (360, 640, 3) and frame.dtype == np.uint8
+    blue = np.all(np.abs(frame.astype(int) - (31, 119, 180)) < 8, axis=-1)  # tab:blue, the instrument
+    assert blue.sum() > 50
+
+
+def test_the_same_seed_gives_the_same_episode_bit_for_bit_and_another_seed_another():
+    env = gymnasium.make(REACH)
+    actions = np.random.default_rng(3).uniform(-1, 1, (8, 1)).astype(np.float32)
+    first = (env.reset(seed=7)[0], _steps(env, actions))
+    again = (env.reset(seed=7)[0], _steps(env, actions))
+    other = (env.reset(seed=8)[0], _steps(env, actions))
+    np.testing.assert_array_equal(first[0], again[0])
+    for a, b in zip(first[1], again[1]):
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:] == b[1:]
+    assert not np.array_equal(first[0], other[0])
+
+
+def test_reach_rewards_minus_the_error_and_the_force_penalty_and_ends_after_0_2_s_within_half_a_mm():
+    settings = fgym.TaskSettings(force_limit_n=0.02, force_penalty_per_n=0.5)
+    env = gymnasium.make(REACH, settings=settings)
+    obs, info = env.reset(seed=2)
+    assert obs[fgym.Obs.ERROR] == info["error_m"] == info["target_travel_m"] - info["tip_travel_m"]
+    errors, penalised = [], 0
+    for _ in range(1000):
+        action = np.clip([30.0 * obs[fgym.Obs.ERROR] / 0.1], -1, 1).astype(np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        excess = max(abs(info["drive_force_n"]) - 0.02, 0.0)
+        penalised += excess > 0
+        assert reward == pytest.approx(-abs(info["error_m"]) - 0.5 * excess, abs=1e-15)
+        errors.append(abs(info["error_m"]))
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and penalised > 0
+    assert max(errors[-20:]) < 0.5e-3 and errors[-21] >= 0.5e-3  # exactly 20 periods of 10 ms inside
+
+
+def test_track_follows_the_fine_manipulation_sine_and_is_only_truncated():
+    env = gymnasium.make(TRACK, max_episode_steps=SHORT)
+    _, info = env.reset(seed=0)
+    start = info["target_travel_m"]
+    for k in range(1, SHORT + 1):
+        _, reward, terminated, truncated, info = env.step(np.zeros(1, dtype=np.float32))
+        assert info["target_travel_m"] == pytest.approx(start + 0.01 * math.sin(2 * math.pi * 0.01 * k), abs=1e-12)
+        assert reward == -abs(info["error_m"]) and not terminated
+    assert truncated
+
+
+def test_batched_env_equals_single_envs_with_the_same_seeds_through_autoreset():
+    n, seed = 3, 11
+    vector = gymnasium.make_vec(REACH, num_envs=n, vectorization_mode="vector_entry_point", max_episode_steps=SHORT)
+    assert vector.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+    singles = [gymnasium.make(REACH, max_episode_steps=SHORT) for _ in range(n)]
+    obs = vector.reset(seed=seed)[0]
+    single_obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(singles)]
+    np.testing.assert_allclose(obs, single_obs, rtol=0, atol=1e-9)
+    rng, done, resets = np.random.default_rng(0), np.zeros(n, dtype=bool), 0
+    for _ in range(2 * SHORT + 2):
+        actions = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+        obs, reward, terminated, truncated, _ = vector.step(actions)
+        for i, env in enumerate(singles):
+            if done[i]:  # next-step autoreset: the vector env resets it in this step
+                expected, resets = (env.reset()[0], 0.0, False, False), resets + 1
+            else:
+                expected = env.step(actions[i])[:4]
+            np.testing.assert_allclose(obs[i], expected[0], rtol=0, atol=1e-9)
+            assert (reward[i], terminated[i], truncated[i]) == pytest.approx(expected[1:], abs=1e-9)
+        done = terminated | truncated
+    assert resets == 2 * n
+
+
+def test_bad_arguments_are_refused_in_one_line():
+    with pytest.raises(ValueError, match=r"control_period_s = 0.0105 must be a whole number of the scenario's time "
+                                         r"steps \(solver.time_step_s = 0.001 s\)"):
+        gymnasium.make(REACH, control_period_s=0.0105)
+    with pytest.raises(ValueError, match="planar model"):
+        gymnasium.make(REACH, scenario="spatial_arc_rotation_mu05")
+    env = gymnasium.make(REACH, overrides={"friction.mu": 0.2})
+    assert env.unwrapped.instruments.scenario.friction.kinetic_coefficient == 0.2
