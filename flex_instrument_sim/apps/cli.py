@@ -255,6 +255,10 @@ def bench(args: argparse.Namespace) -> int:
         from .bench import run
 
         return run(args.seconds or 60.0, args.only.split(",") if args.only else None)
+    if args.gym:
+        from .gym_bench import run as run_gym
+
+        return run_gym(args.seconds or 5.0)
     for model_name, sizes in (("planar", args.elements), ("spatial", args.spatial_elements)):
         for n_elements in sizes:
             step_us, rtf, mean_step_us, mean_rtf = _time_steps(model_name, n_elements, args.seconds or 5.0)
@@ -405,9 +409,11 @@ def build_parser() -> argparse.ArgumentParser:
     timing.add_argument("--spatial-elements", type=int, nargs="*", default=[10, 50],
                         help="sizes of the spatial model timed after the planar ones (model=spatial lines)")
     timing.add_argument("--seconds", type=float, help="simulated seconds timed per size (default 5), or with --ros "
-                        "the wall seconds of the realtime run (default 60)")
+                        "the wall seconds of the realtime run (default 60), with --gym per environment (default 5)")
     timing.add_argument("--ros", action="store_true", help="time the plant node: realtime deadline misses, "
                         "command latency, fast-mode real-time factor")
+    timing.add_argument("--gym", action="store_true", help="env-steps per second of the learning environments: one "
+                        "env, SyncVectorEnv of 16, batched 16 and 64 (--seconds of wall time each, default 5)")
     timing.add_argument("--only", metavar="NAME[,NAME]", help="with --ros, only these parts (e.g. "
                         "realtime,realtime_recording,pacing_baseline; a wrong name is answered with the list)")
     timing.add_argument("--soak", type=float, metavar="MINUTES", help="run the plant in realtime at 1 kHz with "

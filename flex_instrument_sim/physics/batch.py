@@ -11,8 +11,10 @@ same as `InstrumentInTube.step`'s, with the same halving of a step that does not
 The drive (`follow_velocity`) is the motor drive of a velocity command as a compiled follower,
 not the Python command shaper of the plant (`core.plant.CommandShaper`): its reference speed
 ramps to the command, the acceleration changing at most at max_jerk up to max_accel and easing
-off so as to meet the command exactly, without overshoot, and it slows down near the ends of the insertion range as it
-could still stop there at max_accel (the position is then held inside the range).
+off so as to meet the command exactly, without overshoot; near the ends of the insertion range it
+slows down as it could still stop there at max_accel (the position is then held inside the range).
+One instrument is stepped in one thread (`step_each`), many in parallel (`step_batch`): the same
+compiled work per instrument (`_step_instrument`).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from numba import njit, prange
 
 from . import kernels as K
 from .beam import DOFS_PER_NODE, NodeDof
-from .jit import inline_kernel
+from .jit import inline_kernel, kernel
 from .layout import Indices
 from .drive import DriveMode
 from .model import InitialShape, InstrumentInTube
@@ -119,6 +121,22 @@ def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_
     return iterations
 
 
+@inline_kernel
+def _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+                     reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings):
+    """step_batch's work on instrument i."""
+    failed[i] = False
+    if skip[i]:
+        return
+    for _ in range(steps):
+        follow_velocity(reference[i], command_m_s[i], limits, h)
+        drive_x = step[i, K.StepSetting.DRIVE_ORIGIN] + reference[i, Reference.X]
+        if _advance(dofs[i], fixed, prm, l0, seg_type, seg_par, step[i], band[i], scratch[i], node_out[i],
+                    node_trig[i], node_jac[i], h, drive_x, max_iterations, max_halvings) < 0:
+            failed[i] = True
+            return
+
+
 @njit(cache=True, error_model="numpy", _nrt=False, parallel=True)
 def step_batch(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
                reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings):
@@ -128,16 +146,18 @@ def step_batch(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, nod
     tube are shared. failed[i]: whether a step did not converge even in the smallest pieces (the
     instrument then stopped part way)."""
     for i in prange(dofs.shape[0]):
-        failed[i] = False
-        if skip[i]:
-            continue
-        for _ in range(steps):
-            follow_velocity(reference[i], command_m_s[i], limits, h)
-            drive_x = step[i, K.StepSetting.DRIVE_ORIGIN] + reference[i, Reference.X]
-            if _advance(dofs[i], fixed, prm, l0, seg_type, seg_par, step[i], band[i], scratch[i], node_out[i],
-                        node_trig[i], node_jac[i], h, drive_x, max_iterations, max_halvings) < 0:
-                failed[i] = True
-                break
+        _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
+                         node_jac, reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings)
+
+
+@kernel
+def step_each(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+              reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings):
+    """step_batch in one thread: for a single instrument, which gains nothing from the threads and
+    would wait for them at every call."""
+    for i in range(dofs.shape[0]):
+        _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
+                         node_jac, reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings)
 
 
 class InstrumentBatch:
@@ -177,10 +197,11 @@ class InstrumentBatch:
         command (m/s); `failed` tells which did not complete them."""
         model = self.template
         solver = model.solver
-        step_batch(self.dofs, self._fixed, model._prm, model._l0, model._seg_type, model._seg_par, self.step_settings,
-                   self.band, self.scratch, self.node_out, self.node_trig, self.node_jac, self.reference, self.limits,
-                   np.ascontiguousarray(command_m_s, dtype=float), skip, self.failed, float(h), int(steps),
-                   int(solver.max_iterations), int(solver.max_substep_halvings))
+        advance = step_each if self.n == 1 else step_batch
+        advance(self.dofs, self._fixed, model._prm, model._l0, model._seg_type, model._seg_par, self.step_settings,
+                self.band, self.scratch, self.node_out, self.node_trig, self.node_jac, self.reference, self.limits,
+                np.ascontiguousarray(command_m_s, dtype=float), skip, self.failed, float(h), int(steps),
+                int(solver.max_iterations), int(solver.max_substep_halvings))
 
     @property
     def insertion_m(self) -> np.ndarray:

@@ -155,6 +155,7 @@ class Tube:
             self._segment_types, self._segment_params = self._pack()
             self._arc_table = self._build_arc_length_table()
             self.length_m = float(self._arc_table[0][-1])
+            self._segment_arc_tables = self._split_arc_length_table()
         else:
             self.length_m = self.chain.length_m
         self.min_radius_of_curvature_m = self._check_curvature()
@@ -230,6 +231,16 @@ class Tube:
             total = float(cumulative[-1])
         return np.array(lengths), np.array(segs), np.array(params)
 
+    def _split_arc_length_table(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The arc length table of each segment: (parameters from 0, arc lengths), once, since
+        finding a segment's rows in the whole table costs most of an arc length query."""
+        lengths, segs, params = self._arc_table
+        tables = []
+        for segment in range(len(self.segments)):
+            rows = np.flatnonzero(segs == segment)
+            tables.append((np.concatenate([[0.0], params[rows]]), lengths[np.concatenate([[rows[0] - 1], rows])]))
+        return tables
+
     def _check_curvature(self) -> float:
         smallest = math.inf
         for index, segment in enumerate(self.segments):
@@ -266,13 +277,10 @@ class Tube:
     def _arc_lengths(self, segments: np.ndarray, us: np.ndarray, alongs_m: np.ndarray) -> np.ndarray:
         """Arc length (m) of closest points given as (segment, parameter u, distance along the
         tangent); behind the entrance u is the (negative) distance itself."""
-        lengths, segs, params = self._arc_table
         result = np.empty(len(us))
         for segment in np.unique(segments):
             chosen = segments == segment
-            rows = np.flatnonzero(segs == segment)
-            result[chosen] = np.interp(us[chosen], np.concatenate([[0.0], params[rows]]),
-                                       lengths[np.concatenate([[rows[0] - 1], rows])])
+            result[chosen] = np.interp(us[chosen], *self._segment_arc_tables[segment])
             if segment == len(self.segments) - 1:
                 beyond = chosen & (us == 1.0)
                 result[beyond] += np.maximum(alongs_m[beyond], 0.0)

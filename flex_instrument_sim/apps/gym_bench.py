@@ -1,0 +1,69 @@
+"""`flex-instrument-sim bench --gym`: env-steps per second of the learning environments, one
+instrument, gymnasium's SyncVectorEnv of 16 and the batched environment of 16 and 64, from one
+run, under a random policy (autoreset included)."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import gymnasium
+import numpy as np
+
+from ..gym import TASKS
+
+REACH = next(iter(TASKS))
+#: Control periods per timed block; the rate is that of the fastest block (as `bench`'s step time:
+#: this machine runs the same code at two speeds for seconds at a time), and the mean.
+BLOCK_PERIODS = 20
+
+
+def _single() -> tuple[Callable[[np.ndarray], None], int, Callable[[np.random.Generator], np.ndarray]]:
+    env = gymnasium.make(REACH)
+    env.reset(seed=0)
+
+    def step(action: np.ndarray) -> None:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+
+    return step, 1, lambda rng: rng.uniform(-1.0, 1.0, 1).astype(np.float32)
+
+
+def _vector(num_envs: int, mode: str):
+    env = gymnasium.make_vec(REACH, num_envs=num_envs, vectorization_mode=mode)
+    env.reset(seed=0)
+    return env.step, num_envs, lambda rng: rng.uniform(-1.0, 1.0, (num_envs, 1)).astype(np.float32)
+
+
+def env_steps_per_s(make, seconds: float) -> tuple[float, float]:
+    """(fastest block's, mean) env-steps per second of an environment over `seconds` of wall time."""
+    step, num_envs, actions = make()
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # warm: the kernels loaded
+        step(actions(rng))
+    blocks, started = [], time.perf_counter()
+    while time.perf_counter() - started < seconds:
+        drawn = [actions(rng) for _ in range(BLOCK_PERIODS)]
+        began = time.perf_counter()
+        for action in drawn:
+            step(action)
+        blocks.append(time.perf_counter() - began)
+    per_block = BLOCK_PERIODS * num_envs
+    return per_block / min(blocks), per_block * len(blocks) / sum(blocks)
+
+
+def run(seconds: float) -> int:
+    """Print one line per environment and the two ratios the goals are stated in."""
+    cases = (("single", 1, _single), ("sync_vector", 16, lambda: _vector(16, "sync")),
+             ("batched", 16, lambda: _vector(16, "vector_entry_point")),
+             ("batched", 64, lambda: _vector(64, "vector_entry_point")))
+    rates = {}
+    for name, num_envs, make in cases:
+        fastest, mean = env_steps_per_s(make, seconds)
+        rates[name, num_envs] = fastest
+        print(f"gym env={name} num_envs={num_envs} env_steps_per_s={fastest:.0f} mean_env_steps_per_s={mean:.0f}",
+              flush=True)
+    print(f"gym batched16_over_sync16={rates['batched', 16] / rates['sync_vector', 16]:.2f} "
+          f"batched64_over_single={rates['batched', 64] / rates['single', 1]:.2f}", flush=True)
+    return 0
