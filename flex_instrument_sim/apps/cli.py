@@ -245,6 +245,17 @@ def run_fit_hysteresis(args: argparse.Namespace) -> int:
     return 0
 
 
+def gym_example(args: argparse.Namespace) -> int:
+    """The learning environments' worked example: a proportional controller and a random policy on ReachTip-v0."""
+    from .gym_example import run as run_example
+
+    if args.episodes < 1:
+        print(f"flex-instrument-sim: --episodes {args.episodes}: must be at least 1", file=sys.stderr)
+        return 2
+    run_example(args.episodes, args.seed, args.gain)
+    return 0
+
+
 def bench(args: argparse.Namespace) -> int:
     """Time the step during insertion with contact and friction (dt = 1 ms), or the ROS node."""
     if args.soak is not None:
@@ -404,6 +415,13 @@ def build_parser() -> argparse.ArgumentParser:
     hyst.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key of the scenarios loaded by "
                       "name (a scenario SOURCE, --plant, the one summary.json names), e.g. friction.mu=0.5")
     hyst.set_defaults(run=run_fit_hysteresis)
+    example = commands.add_parser("gym-example", help="a proportional controller and a random policy on the learning "
+                                  "environment ReachTip-v0: success rate and mean time to target")
+    example.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
+    example.add_argument("--seed", type=int, default=0, help="episode i is seeded SEED + i (default 0)")
+    example.add_argument("--gain", type=float, default=30.0, help="the proportional controller's gain, m/s of speed "
+                         "command per m of tip error (default 30)")
+    example.set_defaults(run=gym_example)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
     timing.add_argument("--spatial-elements", type=int, nargs="*", default=[10, 50],

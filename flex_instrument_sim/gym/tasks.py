@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..core.config import load_scenario, merge, nest
+from ..physics import StepFailure
 from ..physics.batch import InstrumentBatch, follower_limits
 from ..physics.layout import Indices
 
@@ -28,6 +29,13 @@ DEFAULT_SCENARIO = "fine_bezier_mu05"
 DEFAULT_CONTROL_PERIOD_S = 0.01
 #: Episode length (s) of the registered ids' TimeLimit.
 EPISODE_S = 10.0
+
+
+#: Where the static settling of a start does not converge (about one draw in a thousand: a narrow
+#: band of insertions, 10 um wide, in the Bezier tube), the start is moved on by this (m), at most
+#: this many times: deterministic, so a seed still gives one episode.
+PLACING_NUDGE_M = 1e-4
+PLACING_ATTEMPTS = 5
 
 
 class Obs(Indices):
@@ -126,7 +134,14 @@ class Instruments:
     def reset(self, i: int, rng: np.random.Generator) -> None:
         """A new episode of instrument i, everything random drawn from rng."""
         settings = self.settings
-        self.batch.place(i, float(rng.uniform(*settings.start_insertion_m)))
+        start = float(rng.uniform(*settings.start_insertion_m))
+        for attempt in range(PLACING_ATTEMPTS):
+            try:
+                self.batch.place(i, start + attempt * PLACING_NUDGE_M)
+                break
+            except StepFailure:
+                if attempt == PLACING_ATTEMPTS - 1:
+                    raise
         travel = float(self.tube.arc_lengths(self.batch.tip_xy_m[i : i + 1])[0])
         self.start_travel_m[i] = self.tip_travel_m[i] = travel
         offset = float(rng.uniform(-settings.target_offset_m, settings.target_offset_m)) if self.task == "reach" else 0.0

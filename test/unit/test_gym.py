@@ -173,3 +173,30 @@ def test_bad_arguments_are_refused_in_one_line():
         gymnasium.make(REACH, scenario="spatial_arc_rotation_mu05")
     env = gymnasium.make(REACH, overrides={"friction.mu": 0.2})
     assert env.unwrapped.instruments.scenario.friction.kinetic_coefficient == 0.2
+
+
+def test_worked_example_counts_successes_and_times_to_target_as_single_envs_give_them():
+    from flex_instrument_sim.apps.gym_example import proportional, run_policy
+
+    result = run_policy("p", proportional(30.0), 3, seed=5)
+    times = []
+    for i in range(3):  # the same episodes one by one: time of termination less the 0.2 s hold
+        env = gymnasium.make(REACH)
+        obs, _ = env.reset(seed=5 + i)
+        for _ in range(1000):
+            obs, _, terminated, truncated, info = env.step(np.clip([30.0 * obs[fgym.Obs.ERROR] / 0.1], -1, 1)
+                                                           .astype(np.float32))
+            if terminated or truncated:
+                break
+        assert terminated
+        times.append(info["time_s"] - 0.2)
+    assert result.success_rate == 1.0 and result.episodes == 3
+    assert result.mean_time_to_target_s == pytest.approx(np.mean(times), abs=1e-12)
+    assert result.line() == f"policy=p episodes=3 success_rate=1.00 mean_time_to_target_s={np.mean(times):.3f}"
+
+
+def test_a_start_whose_static_settling_fails_is_moved_on_by_a_tenth_of_a_mm():
+    env = gymnasium.make(REACH, settings=fgym.TaskSettings(start_insertion_m=(0.50277, 0.50277)))
+    _, info = env.reset(seed=0)
+    # 0.50277 m does not settle (a known case of the static solve from the centre line); 0.50287 does
+    assert info["insertion_m"] == pytest.approx(0.50287, abs=1e-9)
