@@ -200,3 +200,10 @@ def test_a_start_whose_static_settling_fails_is_moved_on_by_a_tenth_of_a_mm():
     _, info = env.reset(seed=0)
     # 0.50277 m does not settle (a known case of the static solve from the centre line); 0.50287 does
     assert info["insertion_m"] == pytest.approx(0.50287, abs=1e-9)
+
+
+def test_gym_example_refuses_no_episodes_in_one_line(capsys):
+    from flex_instrument_sim.apps.cli import main
+
+    assert main(["gym-example", "--episodes", "0"]) == 2
+    assert capsys.readouterr().err == "flex-instrument-sim: --episodes 0: must be at least 1\n"
