@@ -16,7 +16,8 @@ from gymnasium.vector.utils import batch_space
 from .render import draw_instrument
 from .tasks import DEFAULT_CONTROL_PERIOD_S, DEFAULT_SCENARIO, DEFAULT_SETTINGS, Instruments, TaskSettings
 
-_METADATA = {"render_modes": ["rgb_array"], "render_fps": 25, "autoreset_mode": AutoresetMode.NEXT_STEP}
+#: render_fps: one frame per control period at the default period (10 ms)
+_METADATA = {"render_modes": ["rgb_array"], "render_fps": 100, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
 
 class InstrumentEnv(gymnasium.Env):
