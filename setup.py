@@ -44,6 +44,10 @@ setup(
         "dask[distributed]>=2024.1,<2027",
         # insertion.gif: matplotlib's animation writes GIFs with Pillow (matplotlib needs it too)
         "pillow>=10",
+        # the learning environments (flex_instrument_sim/gym): the interface learning libraries
+        # (Stable-Baselines3, CleanRL, TorchRL, RLlib) take, with its env checker and vector API;
+        # writing a look-alike here would fit none of them
+        "gymnasium>=1.0,<2",
     ],
     extras_require={
         "ros": [*ROS, *VIEW],
