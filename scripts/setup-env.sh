@@ -18,3 +18,5 @@ if [ ! -x .venv/bin/python ]; then
   .venv/bin/python -m pip install --quiet --upgrade pip
 fi
 .venv/bin/python -m pip install --quiet -e '.[test]'
+# crtk_msgs (the CRTK state topics' messages), built from msg_packages/ where cmake and a compiler are present
+bash scripts/build-crtk-msgs.sh
