@@ -87,7 +87,7 @@ class PlantSession:
         subscription has matched the publisher (a best-effort subscription drops what arrives
         before it has, although the publisher's side already counts it: `client.publish` waits
         for that side only, enough for a stream, not for a single command), and again every
-        COMMAND_RESEND_S until the plant has taken it (accepted or refused): best effort may
+        COMMAND_RESEND_S until the plant has taken it (accepted or refused, also as disabled): best effort may
         also lose it on a busy machine."""
         publisher = self.client.publisher(topic, type(message), timeout_s=timeout_s)
         subscription = next(sub for sub, command in self.node.command_subscriptions if command.topic == topic)
@@ -95,7 +95,7 @@ class PlantSession:
         loop = self.node.loop
 
         def taken() -> int:
-            return loop.accepted_commands + loop.refused_commands
+            return loop.accepted_commands + loop.refused_commands + loop.disabled_refusals
 
         before, give_up_s = taken(), time.monotonic() + timeout_s
         while True:

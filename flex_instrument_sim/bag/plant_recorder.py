@@ -37,7 +37,7 @@ class PlantRecorder:
                  namespace: str = "", command_timeout_s: float = 0.5, limits: Optional[DriveLimits] = None,
                  plant_ports: Optional[Sequence[Port]] = None, ring_bytes: Optional[int] = None):
         """limits: the drive's limits at the start (default: the scenario's), recorded for resim;
-        plant_ports: the plant's ports (default: those of time_mode), whose QoS is recorded;
+        plant_ports: the plant's ports (default: those of time_mode without CRTK's), whose QoS is recorded;
         ring_bytes: record through a writer process with a ring of this size (in realtime mode a
         message that finds it full is dropped and counted, otherwise the loop waits for room), or
         None: through a BagWriter in this process."""
@@ -52,7 +52,7 @@ class PlantRecorder:
         }}
         self._encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
         # The clock the plant follows in external mode is another node's: not recorded.
-        chosen = ports_for(time_mode, spatial=scenario.spatial) if plant_ports is None else plant_ports
+        chosen = ports_for(time_mode, spatial=scenario.spatial, crtk=False) if plant_ports is None else plant_ports
         recorded = [p for p in chosen if p.direction is not Direction.CLOCK_IN] + [PARAMETER_EVENTS]
         topics = [Topic(p.full_topic(namespace), p.type_name, (p.qos,)) for p in recorded]
         self._outputs = [p for p in ports(Direction.OUTPUT, spatial=scenario.spatial) if p.name in {r.name for r in recorded}]

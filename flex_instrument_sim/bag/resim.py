@@ -2,8 +2,10 @@
 and the result recorded ("the same hand motion, with friction 0.5"), with the runtime changes of
 the drive limits, command_timeout and publish_rate made at the steps they were made at (before
 that step's commands). With the recording's own config and no changes, the outputs are the recorded ones, bit
-for bit. Resets and pauses made through the services are not in the recording and are not
-replayed. Needs no ROS."""
+for bit. CRTK's state_command is made again too (enable, disable, reset; a pause stopped simulated
+time, so there is nothing to make again), and the CRTK outputs are recorded where the recording had
+them (operating_state, like diagnostics, is not re-simulated). Resets and pauses made through the
+services are not in the recording and are not replayed. Needs no ROS."""
 
 from __future__ import annotations
 
@@ -14,19 +16,20 @@ from ..core.config import load_scenario, merge, scenario_from_dict
 from ..core.plant import CommandRefused, Plant, steps_per_output
 from ..interface.cdr import nanoseconds
 from ..interface.table import (LIMIT_PARAMETERS, PARAMETER_EVENTS, RESIMULATED_PARAMETERS, Direction, Port, apply_command,
-                               ports, relative_topic, set_physics_parameter)
+                               apply_state_command, ports, ports_for, relative_topic, set_physics_parameter,
+                               state_command)
 from .plant_recorder import PlantRecorder, recorded_limits
 from .parameter_events import recorded_parameter_changes
 from .reader import Recording, RecordingError
 
 
 def recorded_commands(source: Recording, spatial: bool = False) -> tuple[str, list[tuple[int, Port, bytes]]]:
-    """(the plant's namespace, every recorded command of a plant of the planar or spatial model as
-    (log time ns, port, serialized bytes) in time order)."""
+    """(the plant's namespace, every recorded command (state_command too) of a plant of the planar or
+    spatial model as (log time ns, port, serialized bytes) in time order)."""
     commands: list[tuple[int, Port, bytes]] = []
     namespace = ""
     for topic in source.topics:
-        for port in ports(Direction.COMMAND, spatial=spatial):
+        for port in ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=spatial):
             found = relative_topic(topic, port)
             if found is None:
                 continue
@@ -61,8 +64,10 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     # A spatial recording re-simulated with a planar config drops the rotation's limits, as at the start.
     kept = recorded_limits(scenario.spatial)
     made = {name for name in RESIMULATED_PARAMETERS if name not in LIMIT_PARAMETERS or LIMIT_PARAMETERS[name] in kept}
+    recorded_ports = [p for p in ports_for("resim", spatial=scenario.spatial)
+                      if not p.crtk or p.full_topic(namespace) in source.topics]
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
-                             plant.shaper.timeout_s, plant.limits)
+                             plant.shaper.timeout_s, plant.limits, recorded_ports)
     applied = 0
     try:
         recorder.outputs(plant.output())
@@ -82,7 +87,10 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
                 _, port, data = commands[next_command]
                 recorder.write(port, data, plant.time_s)
                 try:
-                    applied += apply_command(plant, port, data)
+                    if port.direction is Direction.STATE_COMMAND:
+                        apply_state_command(plant, state_command(data))
+                    else:
+                        applied += apply_command(plant, port, data)
                 except CommandRefused:
                     pass  # refused then, refused now: the same reading and the same shaper
                 next_command += 1

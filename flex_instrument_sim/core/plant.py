@@ -17,6 +17,8 @@ import math
 from dataclasses import dataclass, replace
 from typing import Optional
 
+import numpy as np
+
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from .config import DriveLimits, Scenario
@@ -29,6 +31,10 @@ from ..physics.spatial.model import SpatialInstrumentInTube
 
 class CommandRefused(ValueError):
     """A command that was not applied; the message says which value and why."""
+
+
+class Disabled(CommandRefused):
+    """A motion command refused because the drive is disabled (`Plant.disable`)."""
 
 
 @dataclass(frozen=True)
@@ -60,12 +66,14 @@ _AS_ROTATION = {DriveMode.POSITION: RotationSetpoint.position, DriveMode.FORCE: 
 class Command:
     """An accepted insertion command: mode, value (m, m/s or N), when it arrived (plant time, s)
     and whether a velocity command expires after the shaper's timeout (else it holds until the
-    next command, as a stream that is sent only when it changes needs)."""
+    next command, as a stream that is sent only when it changes needs); move: a position goal
+    reached as one move of its own, not as part of a stream (CRTK's move_jp)."""
 
     mode: DriveMode
     value: float
     received_s: float
     expires: bool = True
+    move: bool = False
 
 
 class _StreamFit:
@@ -204,8 +212,14 @@ class CommandShaper:
         self._arrived = False  # whether the move under way has reached its goal (in the goal's frame)
         self._stream.clear()
 
-    def accept(self, mode: DriveMode, value: float, now_s: float, expires: bool = True) -> Command:
-        """Take a new command, or raise CommandRefused naming the value and the limit."""
+    @property
+    def moving(self) -> bool:
+        """Whether a move (a command accepted with move=True) is under way: its goal not reached yet."""
+        return self.command is not None and self.command.move and not self._arrived
+
+    def accept(self, mode: DriveMode, value: float, now_s: float, expires: bool = True, move: bool = False) -> Command:
+        """Take a new command, or raise CommandRefused naming the value and the limit; move: a
+        position command is a lone goal, reached as one move (never joined to a stream)."""
         limits, words = self.limits, self.words
         if not math.isfinite(value):
             raise CommandRefused(f"{words.mode(mode)} command {value} is not a finite number")
@@ -219,11 +233,14 @@ class CommandShaper:
             raise CommandRefused(f"{words.mode(mode)} command {value:g} {words.load_unit} exceeds {words.load_limit} "
                                  f"{limits.max_force_n:g} {words.load_unit}")
         if mode is DriveMode.POSITION:
-            if self.command is None or self.command.mode is not DriveMode.POSITION or self._jumps(value, now_s):
+            if move or self.command is None or self.command.mode is not DriveMode.POSITION \
+                    or self.command.move or self._jumps(value, now_s):
                 self._stream.clear()  # a jump is a new lone target, not a fast part of the stream
             self._stream.add(now_s, value, limits.stream_smoothing_s)
+        if move:
+            self._goal, self._arrived = None, False  # planned anew: under way until it arrives
         self._held_at_m = None
-        self.command = Command(mode, value, now_s, expires)
+        self.command = Command(mode, value, now_s, expires, move and mode is DriveMode.POSITION)
         return self.command
 
     def _jumps(self, value_m: float, now_s: float) -> bool:
@@ -440,6 +457,8 @@ class Plant:
                                                  self.model.rotation_rad, ROTATION)
         self.steps = 0
         self.fault: Optional[str] = None
+        #: Whether the drive takes motion commands (disable() holds it and refuses them).
+        self.enabled = True
 
     @property
     def time_s(self) -> float:
@@ -468,17 +487,41 @@ class Plant:
         if self.rotation_shaper is not None:
             self.rotation_shaper.timeout_s = timeout_s
 
-    def command(self, mode: DriveMode | RotationMode, value: float, expires: bool = True) -> Command:
+    def command(self, mode: DriveMode | RotationMode, value: float, expires: bool = True, move: bool = False) -> Command:
         """Apply an insertion command (DriveMode) or a rotation command (RotationMode; the
         Command has it in the insertion's terms, a torque as FORCE) from the next step on (raises
-        CommandRefused); expires=False: a velocity command holds until the next one instead of
-        timing out."""
+        CommandRefused, Disabled while disabled); expires=False: a velocity command holds until the
+        next one instead of timing out; move: a position goal reached as one move (`moving` until
+        it arrives)."""
+        if not self.enabled:
+            raise Disabled(f"{mode.value} command {value:g} refused: the drive is disabled (enable it first)")
         if isinstance(mode, RotationMode):
             if self.rotation_shaper is None:
                 raise CommandRefused(f"rotation {mode.value} command {value:g}: the planar model has no drive about "
                                      "the axis (instrument.model: spatial has)")
-            return self.rotation_shaper.accept(_AS_INSERTION[mode], value, self.time_s, expires)
-        return self.shaper.accept(mode, value, self.time_s, expires)
+            return self.rotation_shaper.accept(_AS_INSERTION[mode], value, self.time_s, expires, move)
+        return self.shaper.accept(mode, value, self.time_s, expires, move)
+
+    @property
+    def shapers(self) -> tuple[CommandShaper, ...]:
+        """The drive's shapers: the insertion's, then the rotation's (spatial model)."""
+        return (self.shaper,) if self.rotation_shaper is None else (self.shaper, self.rotation_shaper)
+
+    def disable(self) -> None:
+        """Bring each axis to rest where it is (within its limits) and hold it there, refusing motion
+        commands (Disabled) until enable()."""
+        for shaper in self.shapers:
+            shaper.accept(DriveMode.VELOCITY, 0.0, self.time_s, expires=False)
+        self.enabled = False
+
+    def enable(self) -> None:
+        """Take motion commands again (the drive holds until the next one)."""
+        self.enabled = True
+
+    @property
+    def moving(self) -> bool:
+        """Whether a move (command(..., move=True)) is under way on either axis."""
+        return any(shaper.moving for shaper in self.shapers)
 
     def step(self) -> bool:
         """One physics step; False (and nothing changes) if the plant is faulted or the step fails."""
@@ -512,5 +555,11 @@ class Plant:
         self.fault = None
 
     def output(self) -> StepOutput:
-        """The outputs at the current state, stamped with the plant's clock."""
-        return self.model.output()
+        """The outputs at the current state, stamped with the plant's clock, with the drive's
+        setpoint of each axis (its shaper's reference position and speed; its force or torque
+        command while force-driven, else what the drive applies)."""
+        out = self.model.output()
+        efforts = (out.drive_force_n[0], getattr(out, "drive_torque_nm", 0.0))
+        return replace(out, drive_setpoint=np.array([
+            (shaper.reference_m, shaper.reference_speed_m_s, effort if shaper.force_n is None else shaper.force_n)
+            for shaper, effort in zip(self.shapers, efforts)]))

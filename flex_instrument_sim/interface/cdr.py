@@ -269,3 +269,13 @@ def read_joint_state(data: bytes) -> JointStateFields:
         return JointStateFields(names, reader.doubles(), reader.doubles(), reader.doubles())
     except (struct.error, UnicodeDecodeError) as error:
         raise LayoutMismatch(f"not a sensor_msgs/JointState ({error})") from None
+
+
+def read_string_stamped(data: bytes) -> str:
+    """The string of a serialized crtk_msgs/StringStamped (header, string; LayoutMismatch if it is not one)."""
+    try:
+        reader = _Reader(data)
+        reader.uint32(), reader.uint32(), reader.string()  # header: stamp, frame_id
+        return reader.string()
+    except (struct.error, UnicodeDecodeError) as error:
+        raise LayoutMismatch(f"not a crtk_msgs/StringStamped ({error})") from None

@@ -6,6 +6,10 @@ The node, the recorder, re-simulation, the report, the benchmarks, the harness a
 read this table. Adding an output is one `Port` row plus its `values` function (and, for a message
 type not used yet, its layout in `cdr.py`).
 
+Beside the plant's own ports, the CRTK ones (`Port.crtk`, `CRTK_PORTS`: the names and payloads
+of the Collaborative Robotics Toolkit that dVRK-style teleoperation code uses; node parameter
+crtk_interface) read and write the same things under CRTK's names.
+
 The spatial model (`instrument.model: spatial`) has the same ports plus the rotation commands
 (`ROTATION_PORTS`), and its joint_states and joint_commands carry a second joint, `rotation`
 (`model_ports(True)`, `ports_for(..., spatial=True)`); the planar model's ports are `PORTS`,
@@ -21,7 +25,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..core.plant import CommandRefused, Plant
+from ..core.plant import CommandRefused, Disabled, Plant
 from ..physics import DriveMode, RotationMode, StepOutput
 from ..physics.spatial.model import SpatialStepOutput
 from ..physics.spatial.rotation import Quaternion
@@ -48,6 +52,8 @@ class Direction(enum.Enum):
     LATCHED = "latched"        # written once (transient local)
     STATUS = "status"          # written once a wall second (diagnostics)
     PARAMETERS = "parameters"  # rclpy's /parameter_events: recorded when a runtime parameter changes
+    STATE = "state"            # written on every change of the operating state and once a wall second
+    STATE_COMMAND = "state_command"  # read before each step: a change of the operating state
 
 
 
@@ -86,7 +92,8 @@ class Port:
     columns of those numbers. command: an input's commands (one per joint it sets, each a mode and a
     value) from its serialized bytes (raises CommandRefused saying why there is none). held: its
     velocity commands hold until the next command instead of expiring after command_timeout (a
-    stream sent only on change).
+    stream sent only on change). move: its positions are goals, each reached as one move (CRTK's
+    move_jp). crtk: part of the CRTK interface (left out with crtk_interface false).
     """
 
     name: str
@@ -99,6 +106,8 @@ class Port:
     columns: Optional[Columns] = None
     command: Optional[Callable[[bytes], tuple[AxisCommand, ...]]] = None
     held: bool = False
+    move: bool = False
+    crtk: bool = False
 
     def full_topic(self, namespace: str) -> str:
         """The absolute topic name in namespace ('' or '/left')."""
@@ -169,6 +178,11 @@ def _spatial_joint_states(out: SpatialStepOutput) -> np.ndarray:
                      out.node_angular_velocities_rad_s[0, 0], out.drive_force_n[0], out.drive_torque_nm])
 
 
+def _setpoint_js(out: StepOutput) -> np.ndarray:
+    """The drive's setpoint of each joint: positions, then velocities, then efforts (layout order)."""
+    return out.drive_setpoint.T.ravel()
+
+
 def _no_values(out: StepOutput) -> np.ndarray:
     return np.zeros(0)
 
@@ -217,14 +231,76 @@ def joint_command(data: bytes, joints: tuple[str, ...] = JOINT_NAMES) -> tuple[A
     return tuple(commands)
 
 
+#: The field of a CRTK joint command, by its index in _JOINT_MODES' tuples.
+_CRTK_FIELDS = ("position", "velocity", "effort")
+
+
+def crtk_command(data: bytes, field: int, topic: str, joints: tuple[str, ...] = JOINT_NAMES) -> tuple[AxisCommand, ...]:
+    """A CRTK joint command (servo_jp, move_jp: field 0, positions; servo_jv: 1, velocities;
+    servo_jf: 2, efforts) from a sensor_msgs/JointState: its values for `joints` in that order
+    (measured_js') when it names no joint, as crtk_python_client sends them, else for the joints
+    it names (each one of `joints`); as many values as joints either way."""
+    try:
+        fields = cdr.read_joint_state(data)
+    except cdr.LayoutMismatch as error:
+        raise CommandRefused(str(error)) from None
+    values = (fields.position, fields.velocity, fields.effort)[field]
+    names = fields.names or joints
+    unknown = [name for name in names if name not in joints]
+    if unknown:
+        raise CommandRefused(f"{topic} names {unknown}; the joints are {', '.join(joints)}")
+    if len(values) != len(names):
+        which = f"the {len(names)} joints it names" if fields.names else \
+            f"the {len(joints)} of measured_js ({', '.join(joints)})"
+        raise CommandRefused(f"{topic} has {len(values)} {_CRTK_FIELDS[field]} values for {which}")
+    return tuple((_JOINT_MODES[name][field], value) for name, value in zip(names, values))
+
+
+#: What CRTK's state_command asks: enable, disable (hold and refuse motion), pause and resume (the
+#: plant's pause), home (answered: the plant is always homed), reset (the plant's reset: clears a fault).
+STATE_COMMANDS = ("enable", "disable", "pause", "resume", "home", "reset")
+
+
+def state_command(data: bytes) -> str:
+    """The word of a serialized crtk_msgs/StringStamped state_command (CommandRefused if it is not one of STATE_COMMANDS)."""
+    try:
+        word = cdr.read_string_stamped(data)
+    except cdr.LayoutMismatch as error:
+        raise CommandRefused(str(error)) from None
+    if word not in STATE_COMMANDS:
+        raise CommandRefused(f"state_command {word!r} is not one of {', '.join(STATE_COMMANDS)}")
+    return word
+
+
+def apply_state_command(plant: Plant, word: str) -> None:
+    """What a state_command does to the plant itself (pause, resume and home change nothing here)."""
+    if word == "enable":
+        plant.enable()
+    elif word == "disable":
+        plant.disable()
+    elif word == "reset":
+        plant.reset()
+
+
+def operating_state(plant: Plant, paused: bool) -> str:
+    """CRTK's operating state of the plant: FAULT, DISABLED, PAUSED or ENABLED (in that precedence)."""
+    if plant.fault is not None:
+        return "FAULT"
+    if not plant.enabled:
+        return "DISABLED"
+    return "PAUSED" if paused else "ENABLED"
+
+
 def apply_command(plant: Plant, port_: Port, data: bytes) -> int:
     """Apply an input's serialized command(s) to the plant; returns how many it applied. Each
     joint's command is applied or refused on its own: CommandRefused (after the others were
-    applied) names the refused ones."""
+    applied) names the refused ones; Disabled, for all of them, while the drive is disabled."""
+    if not plant.enabled:
+        raise Disabled(f"the drive is disabled: {port_.topic} refused (state_command enable enables it)")
     refused, applied = [], 0
     for mode, value in port_.command(data):
         try:
-            plant.command(mode, value, expires=not port_.held)
+            plant.command(mode, value, expires=not port_.held, move=port_.move)
             applied += 1
         except CommandRefused as refusal:
             refused.append(str(refusal))
@@ -285,6 +361,39 @@ PORTS: tuple[Port, ...] = (
     Port("diagnostics", "diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Direction.STATUS, RELIABLE),
 )
 
+
+def _crtk_ports(joints: tuple[str, ...], own: dict[str, Port]) -> tuple[Port, ...]:
+    """The CRTK ports of a plant with these joints, given its own ports by name (measured_* carry
+    the values of joint_states and tip/*, from the same rows)."""
+    def joint_command(name: str, field: int, held: bool, move: bool = False) -> Port:
+        return Port(name, name, "sensor_msgs/msg/JointState", Direction.COMMAND, BEST_EFFORT,
+                    command=lambda data: crtk_command(data, field, name, joints), held=held, move=move, crtk=True)
+
+    def renamed(name: str, of: str) -> Port:
+        return replace(own[of], name=name, topic=name, crtk=True)
+
+    return (
+        Port("state_command", "state_command", "crtk_msgs/msg/StringStamped", Direction.STATE_COMMAND,
+             Qos(durability="transient_local", depth=10), crtk=True),
+        joint_command("servo_jp", 0, held=True),
+        joint_command("servo_jv", 1, held=False),  # expires after command_timeout: a dead client stops the drive
+        joint_command("servo_jf", 2, held=True),
+        joint_command("move_jp", 0, held=True, move=True),
+        renamed("measured_js", "joint_states"),
+        Port("setpoint_js", "setpoint_js", "sensor_msgs/msg/JointState", Direction.OUTPUT, RELIABLE,
+             lambda n: cdr.joint_state(joints, FRAME_ID), _setpoint_js, own["joint_states"].columns, crtk=True),
+        renamed("measured_cp", "tip_pose"),
+        renamed("measured_cv", "tip_twist"),
+        renamed("measured_cf", "tip_wrench"),
+        Port("operating_state", "operating_state", "crtk_msgs/msg/OperatingState", Direction.STATE, RELIABLE,
+             crtk=True),
+    )
+
+
+#: The CRTK interface of the planar model, after the plant's own ports in the table.
+CRTK_PORTS = _crtk_ports(JOINT_NAMES, {p.name: p for p in PORTS})
+PORTS += CRTK_PORTS
+
 #: Not the contract's: rclpy publishes every node's parameter changes on /parameter_events (reliable,
 #: keep last 1000). The plant records its own runtime changes there, so that resim makes them again.
 PARAMETER_EVENTS = Port("parameter_events", "/parameter_events", "rcl_interfaces/msg/ParameterEvent",
@@ -325,6 +434,8 @@ _SPATIAL_VERSIONS = {
                             columns=fixed("insertion_position_m", "rotation_position_rad", "insertion_velocity_m_s",
                                           "rotation_velocity_rad_s", "insertion_effort_n", "rotation_effort_nm")),
 }
+_SPATIAL_VERSIONS.update((p.name, p) for p in _crtk_ports(SPATIAL_JOINT_NAMES, {**_BY_NAME, **_SPATIAL_VERSIONS})
+                         if p.name in ("servo_jp", "servo_jv", "servo_jf", "move_jp", "measured_js", "setpoint_js"))
 
 
 def port(name: str) -> Port:
@@ -364,11 +475,12 @@ def port_versions(name: str) -> tuple[Port, ...]:
     return (found, _SPATIAL_VERSIONS[name]) if name in _SPATIAL_VERSIONS else (found,)
 
 
-def ports_for(time_mode: str, joint_states_sensor_data: bool = False, spatial: bool = False) -> tuple[Port, ...]:
+def ports_for(time_mode: str, joint_states_sensor_data: bool = False, spatial: bool = False,
+              crtk: bool = True) -> tuple[Port, ...]:
     """The ports a plant of the planar or spatial model in this time mode has: the clock either
-    out or in; joint_states with SENSOR_DATA QoS if asked."""
+    out or in; joint_states with SENSOR_DATA QoS if asked; the CRTK ports unless crtk is false."""
     excluded = "external_clock" if owns_clock(time_mode) else "clock"
-    chosen = tuple(p for p in model_ports(spatial) if p.name != excluded)
+    chosen = tuple(p for p in model_ports(spatial) if p.name != excluded and (crtk or not p.crtk))
     if joint_states_sensor_data:
         chosen = tuple(replace(p, qos=SENSOR_DATA) if p.name == "joint_states" else p for p in chosen)
     return chosen

@@ -158,6 +158,9 @@ class StepOutput:
     max_bending_stress_pa: float
     newton_iterations: int
     substeps: int
+    #: (axes, 3): each drive axis' setpoint (insertion, then the spatial model's rotation): position
+    #: (m, rad), velocity (m/s, rad/s), effort (N, N m). Zeros from the model; core.Plant fills it.
+    drive_setpoint: np.ndarray = None
 
     @property
     def tip_position_m(self) -> np.ndarray:
@@ -547,4 +550,5 @@ class InstrumentInTube(BoundKernels):
             max_bending_stress_pa=self.instrument.section.bending_stress_pa(largest_curvature),
             newton_iterations=self._iterations,
             substeps=self._substeps,
+            drive_setpoint=np.zeros((1, 3)),
         )

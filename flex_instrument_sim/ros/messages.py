@@ -33,6 +33,15 @@ def message_class(type_name: str):
         raise SchemaError(f"message type {type_name} is not installed (no {package}.msg.{name})") from None
 
 
+def operating_state_message(stamp_ns: int, state: str, busy: bool):
+    """crtk_msgs/OperatingState: state (ENABLED, DISABLED, PAUSED, FAULT), homed, busy while a move
+    is under way, stamped stamp_ns (simulated time, ns)."""
+    message = message_class("crtk_msgs/msg/OperatingState")(state=state, is_homed=True, is_busy=busy)
+    message.header.stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+    message.header.frame_id = FRAME_ID
+    return message
+
+
 def qos_profile(qos: Qos) -> QoSProfile:
     """The rclpy profile of an interface-table QoS."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos.depth,

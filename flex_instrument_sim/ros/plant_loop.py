@@ -24,10 +24,11 @@ from rclpy.serialization import serialize_message
 
 from ..bag.parameter_events import serialize_parameter_event
 from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
-from ..core.plant import CommandRefused, Plant, steps_per_output
-from ..interface.table import (PARAMETER_EVENTS, RESIMULATED_PARAMETERS, OutputEncoder, Port, apply_command, port,
-                               set_physics_parameter)
-from .messages import ContactMarkers, diagnostic_array, time_of
+from ..core.plant import CommandRefused, Disabled, Plant, steps_per_output
+from ..interface.cdr import nanoseconds
+from ..interface.table import (PARAMETER_EVENTS, RESIMULATED_PARAMETERS, Direction, OutputEncoder, Port, apply_command,
+                               apply_state_command, operating_state, port, set_physics_parameter, state_command)
+from .messages import ContactMarkers, diagnostic_array, operating_state_message, time_of
 
 if TYPE_CHECKING:
     from .plant_node import PlantNode
@@ -113,6 +114,8 @@ class PlantLoop:
         self.paused = False
         self.refused_commands = 0
         self.accepted_commands = 0
+        #: Motion commands refused because the drive was disabled (not counted as refused).
+        self.disabled_refusals = 0
         self.publish_every = 1
         self.marker_period_s = 1.0
         self.lockstep_timeout_s = 1.0
@@ -142,6 +145,10 @@ class PlantLoop:
         if recorder is not None:
             serialize_parameter_event(self._node_name, 0.0, [])  # the first takes milliseconds
         self._markers_heard = False
+        #: CRTK's operating_state (None without it): the port, the last (state, busy) sent and its stamp (ns).
+        self._operating_state = next((p for p in node.ports if p.direction is Direction.STATE), None)
+        self._state_sent: Optional[tuple[str, bool]] = None
+        self._state_stamp_ns = -1
         self._stop = threading.Event()
         self._executor = SingleThreadedExecutor(context=node.context)
         self._executor.add_node(node)
@@ -184,6 +191,7 @@ class PlantLoop:
         self.node.output_publishers[_TUBE_MARKERS.name].publish(markers)
         self._record_message(_TUBE_MARKERS, markers, 0.0)
         self._publish(markers=True)
+        self._publish_operating_state(always=True)
         self._pacer.restart()
         self._thread.start()
 
@@ -244,6 +252,9 @@ class PlantLoop:
         self._serve(now)
         if now - self._stats.started_s >= DIAGNOSTICS_PERIOD_S:
             self._publish_diagnostics()
+            self._publish_operating_state(always=True)
+        else:
+            self._publish_operating_state()
 
     def _serve(self, now_s: float) -> None:
         """Every SERVICE_PERIOD_S of wall time (FAST_SERVICE_PERIOD_S in fast mode), the services
@@ -291,12 +302,51 @@ class PlantLoop:
         while pending and pending[0][0] <= due_by_s:
             _, command, data = pending.popleft()
             self._record(command, data)
+            if command.direction is Direction.STATE_COMMAND:
+                self._state_command(data)
+                continue
             try:
                 self.accepted_commands += apply_command(self.plant, command, data)
+                if command.move:
+                    self._publish_operating_state()  # busy from now, however short the move
+            except Disabled as refusal:
+                self.disabled_refusals += 1
+                self.node.get_logger().warning(f"refused on {command.topic}: {refusal}", throttle_duration_sec=1.0)
             except CommandRefused as refusal:
                 self.refused_commands += 1
                 self.node.get_logger().warning(f"refused on {command.topic}: {refusal}; keeping the last good "
                                                "command", throttle_duration_sec=1.0)
+
+    def _state_command(self, data: bytes) -> None:
+        """Make a CRTK state_command and answer with the operating state (even if unchanged)."""
+        try:
+            word = state_command(data)
+        except CommandRefused as refusal:
+            self.refused_commands += 1
+            self.node.get_logger().warning(f"refused on state_command: {refusal}", throttle_duration_sec=1.0)
+            return
+        if word in ("pause", "resume"):
+            self.pause(word == "pause")
+        elif word == "reset":
+            self.reset()
+        else:
+            apply_state_command(self.plant, word)
+        self._publish_operating_state(always=True)
+
+    def _publish_operating_state(self, always: bool = False) -> None:
+        """CRTK's operating_state when it has changed (always: also when not), stamped with
+        simulated time, or a nanosecond after the last stamp while that stands still (clients keep
+        only newer states)."""
+        if self._operating_state is None:
+            return
+        state = (operating_state(self.plant, self.paused), self.plant.moving)
+        if state == self._state_sent and not always:
+            return
+        self._state_sent = state
+        self._state_stamp_ns = max(nanoseconds(self.plant.time_s), self._state_stamp_ns + 1)
+        message = operating_state_message(self._state_stamp_ns, *state)
+        self.node.output_publishers[self._operating_state.name].publish(message)
+        self._record_message(self._operating_state, message, self.plant.time_s)
 
     def _lockstep_period(self) -> None:
         """Wait until a command arrives after the last outputs were published, or lockstep_timeout_s
@@ -444,6 +494,8 @@ class PlantLoop:
             "solver_iterations_mean": f"{stats.iterations / max(stats.steps, 1):.2f}",
             "accepted_commands": self.accepted_commands,
             "refused_commands": self.refused_commands,
+            "disabled_refusals": self.disabled_refusals,
+            "operating_state": operating_state(self.plant, self.paused),
             "lockstep_timeouts": self.lockstep_timeouts,
             "recording_drops": self._recording_drops(),
             "paused": self.paused,

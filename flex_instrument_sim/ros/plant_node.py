@@ -26,6 +26,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..bag.plant_recorder import PlantRecorder
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
+from ..bag.schema import SchemaError
 from ..core.plant import Plant
 from ..core.process import parent_gone, stop_on_signals
 from ..interface.table import LIMIT_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port, ports_for
@@ -62,6 +63,7 @@ class StartSettings:
     spin_wait: bool
     joint_states_sensor_data: bool
     realtime_priority: int
+    crtk_interface: bool
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,8 @@ PARAMETERS = (
     ParameterSpec("realtime_priority", 0, "realtime mode: SCHED_FIFO priority of the loop's thread, 1 to 99 (it then "
                   "sleeps until shortly before each step instead of spinning throughout); 0: the normal policy. Needs "
                   "CAP_SYS_NICE or an rtprio limit, else a warning and the normal policy; fixed at start"),
+    ParameterSpec("crtk_interface", True, "also the CRTK topics (measured_js, servo_jp, move_jp, operating_state ...) "
+                  "beside the plant's own; fixed at start"),
     ParameterSpec("command_timeout", 0.5, "s, a velocity command older than this brings the drive to rest", 0.001,
                   3600.0, True),
     ParameterSpec("lockstep_timeout", 1.0, "wall s, lockstep mode: how long a publish period waits for a command "
@@ -131,7 +135,8 @@ class PlantNode(Node):
         plant = Plant(self.scenario, 1.0 / self.settings.physics_rate_hz, self.get_parameter("command_timeout").value)
         self.get_logger().info(f"physics loaded in {time.monotonic() - loading_s:.1f} s")
         self._declare_limit_parameters()
-        self.ports = ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data, self.scenario.spatial)
+        self.ports = self._installed(ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data,
+                                               self.scenario.spatial, self.settings.crtk_interface))
         recorder = None
         if self.settings.record_path:
             recorder = PlantRecorder(self.settings.record_path, self.scenario, self.settings.physics_rate_hz,
@@ -176,7 +181,25 @@ class PlantNode(Node):
         return StartSettings(self.get_parameter("config").value, time_mode,
                              float(self.get_parameter("physics_rate").value), self.get_parameter("record_path").value,
                              round(self.get_parameter("record_buffer_mb").value * (1 << 20)),
-                             bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data", priority)
+                             bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data", priority,
+                             bool(self.get_parameter("crtk_interface").value))
+
+    def _installed(self, table: tuple[Port, ...]) -> tuple[Port, ...]:
+        """The ports whose message types are installed; one warning naming those left out (the CRTK
+        state topics where crtk_msgs was not built)."""
+        kept, missing = [], []
+        for p in table:
+            try:
+                message_class(p.type_name)
+                kept.append(p)
+            except SchemaError:
+                missing.append(p)
+        if missing:
+            self.get_logger().warning(
+                f"no {', '.join(sorted({p.type_name for p in missing}))} installed: running without "
+                f"{', '.join(p.topic for p in missing)} (scripts/setup-env.sh builds crtk_msgs where cmake and a "
+                "C++ compiler are present)")
+        return tuple(kept)
 
     def _outputs_per_command(self) -> int:
         value = self.get_parameter("lockstep_outputs_per_command").value
@@ -239,11 +262,11 @@ class PlantNode(Node):
         table = self.ports
         taken = TakenByTheLoop()
         self.output_publishers = {p.name: self._publisher(p) for p in table
-                                  if p.direction not in (Direction.COMMAND, Direction.CLOCK_IN)}
+                                  if p.direction not in (Direction.COMMAND, Direction.STATE_COMMAND, Direction.CLOCK_IN)}
         #: The outputs published at publish_rate, in table order.
         self.outputs: list[Port] = [p for p in table if p.direction is Direction.OUTPUT]
         self.command_subscriptions = [(self._loop_subscription(p, taken), p) for p in table
-                                      if p.direction is Direction.COMMAND]
+                                      if p.direction in (Direction.COMMAND, Direction.STATE_COMMAND)]
         clock_in = [p for p in table if p.direction is Direction.CLOCK_IN]
         self.clock_subscription = self._loop_subscription(clock_in[0], taken) if clock_in else None
         self.create_service(Trigger, "reset", self._on_reset)

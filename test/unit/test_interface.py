@@ -1,15 +1,18 @@
 """The interface table against a literal copy of the contract (INTERFACE.md), and the CDR layouts
 against rosbags' independent serializer (no ROS)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from flex_instrument_sim.core.config import DEFAULT_SCENARIO, load_scenario
 from flex_instrument_sim.interface import cdr
 from flex_instrument_sim.core.plant import CommandRefused
-from flex_instrument_sim.interface.table import PORTS, SENSOR_DATA, Direction, joint_command, port, ports_for
-from flex_instrument_sim.physics import DriveMode
+from flex_instrument_sim.interface.table import (PORTS, SENSOR_DATA, SPATIAL_JOINT_NAMES, Direction, crtk_command,
+                                                joint_command, port, ports_for, state_command)
+from flex_instrument_sim.physics import DriveMode, RotationMode
 
 #: INTERFACE.md, written out again by hand: (relative topic, type, direction, reliability, durability, depth).
 CONTRACT = {
@@ -30,9 +33,22 @@ CONTRACT = {
     ("contact/markers", "visualization_msgs/msg/MarkerArray", "markers", "reliable", "volatile", 10),
     ("tube/markers", "visualization_msgs/msg/MarkerArray", "latched", "reliable", "transient_local", 1),
     ("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "status", "reliable", "volatile", 10),
+    # CRTK (doc/crtk.md): crtk_python_client's names and QoS
+    ("state_command", "crtk_msgs/msg/StringStamped", "state_command", "reliable", "transient_local", 10),
+    ("servo_jp", "sensor_msgs/msg/JointState", "command", "best_effort", "volatile", 10),
+    ("servo_jv", "sensor_msgs/msg/JointState", "command", "best_effort", "volatile", 10),
+    ("servo_jf", "sensor_msgs/msg/JointState", "command", "best_effort", "volatile", 10),
+    ("move_jp", "sensor_msgs/msg/JointState", "command", "best_effort", "volatile", 10),
+    ("measured_js", "sensor_msgs/msg/JointState", "output", "reliable", "volatile", 10),
+    ("setpoint_js", "sensor_msgs/msg/JointState", "output", "reliable", "volatile", 10),
+    ("measured_cp", "geometry_msgs/msg/PoseStamped", "output", "reliable", "volatile", 10),
+    ("measured_cv", "geometry_msgs/msg/TwistStamped", "output", "reliable", "volatile", 10),
+    ("measured_cf", "geometry_msgs/msg/WrenchStamped", "output", "reliable", "volatile", 10),
+    ("operating_state", "crtk_msgs/msg/OperatingState", "state", "reliable", "volatile", 10),
 }
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_the_table_is_the_contract():
@@ -73,6 +89,44 @@ def test_a_ros2_control_joint_command_gives_the_filled_interface_of_the_insertio
         joint_command(_joint_state_bytes(["insertion"]))
     with pytest.raises(CommandRefused, match="JointState"):
         joint_command(b"\x00\x01\x00\x00\xff")
+
+
+def test_a_crtk_joint_command_is_read_by_order_without_names_and_by_name_with_them():
+    assert crtk_command(_joint_state_bytes([], [0.25], [0.5]), 0, "servo_jp") == ((DriveMode.POSITION, 0.25),)
+    assert crtk_command(_joint_state_bytes([], [], [0.01]), 1, "servo_jv") == ((DriveMode.VELOCITY, 0.01),)
+    assert crtk_command(_joint_state_bytes([], [0.1, 0.2], [], [0.3, 0.4]), 2, "servo_jf", SPATIAL_JOINT_NAMES) == (
+        (DriveMode.FORCE, 0.3), (RotationMode.TORQUE, 0.4))
+    assert crtk_command(_joint_state_bytes(["rotation", "insertion"], [0.1, 0.2]), 0, "servo_jp", SPATIAL_JOINT_NAMES) \
+        == ((RotationMode.POSITION, 0.1), (DriveMode.POSITION, 0.2))
+    with pytest.raises(CommandRefused, match="servo_jp has 2 position values for the 1 of measured_js"):
+        crtk_command(_joint_state_bytes([], [0.1, 0.2]), 0, "servo_jp")
+    with pytest.raises(CommandRefused, match="servo_jp has 1 position values for the 2 of measured_js"):
+        crtk_command(_joint_state_bytes([], [0.1]), 0, "servo_jp", SPATIAL_JOINT_NAMES)
+    with pytest.raises(CommandRefused, match=r"move_jp names \['elbow'\]"):
+        crtk_command(_joint_state_bytes(["elbow"], [0.1]), 0, "move_jp")
+    assert port("move_jp").move and port("servo_jv").held is False and port("servo_jp").held
+
+
+def test_a_state_command_is_read_from_its_string_stamped_and_an_unknown_word_refused():
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg((REPO / "msg_packages/crtk_msgs/msg/StringStamped.msg").read_text(),
+                                      "crtk_msgs/msg/StringStamped"))
+
+    def serialized(word: str) -> bytes:
+        message = store.types["crtk_msgs/msg/StringStamped"](header=_header(store.types, 3, 4), string=word)
+        return bytes(store.serialize_cdr(message, "crtk_msgs/msg/StringStamped"))
+
+    assert state_command(serialized("disable")) == "disable"
+    with pytest.raises(CommandRefused, match="state_command 'unhome' is not one of enable, disable"):
+        state_command(serialized("unhome"))
+
+
+def test_crtk_interface_false_leaves_out_exactly_the_crtk_ports():
+    with_crtk, without = ports_for("realtime"), ports_for("realtime", crtk=False)
+    assert {p.name for p in with_crtk} - {p.name for p in without} == {
+        "state_command", "servo_jp", "servo_jv", "servo_jf", "move_jp", "measured_js", "setpoint_js", "measured_cp",
+        "measured_cv", "measured_cf", "operating_state"}
+    assert port("measured_cp").layout(3) == port("tip_pose").layout(3) and port("measured_cp").values is port("tip_pose").values
 
 
 def test_every_output_has_a_layout_values_and_columns_that_agree():

@@ -15,7 +15,7 @@ from flex_instrument_sim.core.pacing import RealtimePacer
 from flex_instrument_sim.core.simulation import Recorder, run_scenario
 from flex_instrument_sim.physics import PAPER_MATERIALS, DriveMode, WireSection
 from flex_instrument_sim.core import plant as plant_module
-from flex_instrument_sim.core.plant import CommandRefused, CommandShaper, Plant
+from flex_instrument_sim.core.plant import CommandRefused, CommandShaper, Disabled, Plant
 
 LIMITS = DriveLimits(max_speed_m_s=0.1, max_accel_m_s2=1.0, min_insertion_m=-0.1, max_insertion_m=2.0, max_force_n=1.0)
 
@@ -418,6 +418,45 @@ def test_plant_clock_is_monotonic_across_reset_and_a_fault_holds_until_reset():
     assert plant.fault is None and plant.time_s == held.time_s
     assert plant.step() and plant.time_s > held.time_s
     assert plant.output().insertion_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_move_is_busy_until_it_arrives_without_overshoot_and_setpoint_js_is_the_shapers_reference():
+    plant = Plant(load_scenario("insertion_arc_mu0.yaml"), 1e-3)
+    plant.command(DriveMode.POSITION, 0.010, move=True)
+    assert plant.moving
+    references, setpoints = [], []
+    while plant.moving:
+        assert plant.step() and plant.steps < 1000
+        references.append(plant.shaper.reference_m)
+        setpoints.append(plant.output().drive_setpoint[0])
+    # 10 mm at 1 m/s^2 (max 0.1 m/s, 100 m/s^3): 0.21 s; never past the goal; the drive's reference
+    assert 0.2 < plant.time_s < 0.25 and max(references) == 0.010 and references[-1] == 0.010
+    assert [s[0] for s in setpoints] == references and setpoints[-1][1] == 0.0
+    assert setpoints[-1][2] == plant.output().drive_force_n[0]  # position-driven: the effort is the drive's force
+    plant.command(DriveMode.POSITION, 0.012)  # a stream's command is no move
+    assert not plant.moving
+
+
+def test_disable_holds_where_the_drive_is_and_refuses_motion_until_enable():
+    plant = Plant(load_scenario("insertion_arc_mu0.yaml"), 1e-3)
+    plant.command(DriveMode.VELOCITY, 0.02)
+    for _ in range(100):
+        plant.step()
+    plant.disable()
+    with pytest.raises(Disabled, match="disabled"):
+        plant.command(DriveMode.POSITION, 0.0)
+    for _ in range(300):
+        plant.step()
+    held = plant.output().insertion_m
+    for _ in range(100):
+        plant.step()
+    # braked from 20 mm/s within 1 m/s^2 (0.2 mm further at most) and held there
+    assert 0.002 < held < 0.0023 and plant.output().insertion_m == held
+    plant.enable()
+    plant.command(DriveMode.POSITION, 0.0)
+    for _ in range(500):
+        plant.step()
+    assert abs(plant.output().insertion_m) < 1e-9
 
 
 class FakeClock:

@@ -426,6 +426,7 @@ class SpatialInstrumentInTube(BoundKernels):
             max_bending_stress_pa=self.instrument.section.bending_stress_pa(self.max_curvature_1_m()),
             newton_iterations=self._iterations,
             substeps=self._substeps,
+            drive_setpoint=np.zeros((2, 3)),
             node_orientations=self._quat[0].copy(),
             drive_rotation_rad=self.rotation_rad,
             drive_torque_nm=self.drive_torque_nm,
