@@ -271,7 +271,7 @@ class PlantLoop:
 
     def _take_commands(self) -> int:
         """Take every command that has arrived, in order of topic then arrival, and apply those that
-        are due; returns how many arrived (refused ones included).
+        are due; returns how many motion commands arrived (refused ones included).
 
         In realtime mode a command is due at the plant time its arrival had on the pacer's schedule:
         when the loop was held up and catches up, the commands that arrived meanwhile act at the
@@ -289,7 +289,7 @@ class PlantLoop:
         paced = self.time_mode == "realtime" and not self.paused
         for subscription, command in self.node.command_subscriptions:
             for data, arrival_s in take_with_arrival(subscription, raw=True):
-                arrived += 1
+                arrived += command.direction is Direction.COMMAND  # a state_command answers no outputs
                 due_s = self.plant.time_s + max(self._pacer.lag_s(arrival_s), 0.0) * self._pacer.real_time_factor \
                     if paced else -math.inf
                 self._pending.append((due_s, command, data))

@@ -13,6 +13,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from flex_instrument_sim.bag.reader import open_recording
+from flex_instrument_sim.analysis.report import report
 from flex_instrument_sim.bag.resim import resimulate
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.testing import plant_session, wait_until
@@ -74,7 +75,7 @@ def test_a_200_hz_servo_jp_sine_is_followed_within_0_2_mm_and_resim_gives_the_cr
     """Lockstep at 200 Hz: every measured_js is answered by the next servo_jp of a 5 mm, 0.5 Hz
     sine (positions alone, as crtk_servo_jp_example sends them). After the drive's response time
     the insertion is within 0.2 mm of the sine (85 um at most, here); the recording has the CRTK
-    topics and resim reproduces measured_js and setpoint_js bit for bit."""
+    topics, resim reproduces measured_js and setpoint_js bit for bit, and report writes their CSVs."""
     recorded, again = tmp_path / "servo.mcap", tmp_path / "again.mcap"
     amplitude_m, frequency_hz, rate_hz = 0.005, 0.5, 200.0
 
@@ -108,6 +109,12 @@ def test_a_200_hz_servo_jp_sine_is_followed_within_0_2_mm_and_resim_gives_the_cr
         times, payloads = source.payloads(topic)
         resim_times, resim_payloads = resimulated.payloads(topic)
         assert list(resim_times) == list(times) and resim_payloads == payloads, topic
+    written = report(source, tmp_path / "report")
+    assert written.problem is None
+    for name in ("measured_js", "setpoint_js", "servo_jp", "operating_state"):  # state_command has no numbers
+        assert (tmp_path / "report" / f"{name}.csv").is_file(), written.lines
+    header = (tmp_path / "report" / "setpoint_js.csv").read_text().splitlines()[0]
+    assert header == "time_s,position_m,velocity_m_s,effort_n"
 
 
 def test_move_jp_is_busy_until_it_arrives_without_overshoot_and_operating_state_stamps_increase():
@@ -235,3 +242,19 @@ def test_a_leader_follower_teleoperation_in_lockstep_tracks_the_leaders_x_within
     assert len(after_first_second) >= 199
     assert max(abs(x - master.x_m(t)) for t, x in after_first_second) < 1e-3
     assert max(x for _, x in after_first_second) > 0.009  # the follower went the leader's whole way
+
+
+def test_operating_state_stamps_increase_while_simulated_time_stands_still():
+    """Lockstep without a motion command: simulated time stays at 0 (a state_command answers no
+    outputs), and each answer is stamped a nanosecond after the last."""
+    with plant_session(LOCKSTEP) as session:
+        crtk = _crtk(session)
+        states = session.client.subscribe("operating_state", crtk_msgs.OperatingState, qos=CRTK_QOS)
+        for word, state in (("pause", "PAUSED"), ("resume", "ENABLED"), ("home", "ENABLED")):
+            seen = len(states)
+            crtk.state_command(word)
+            states.wait_for(lambda m, state=state: m.state == state, after=seen, timeout_s=10.0)
+        assert session.node.plant.time_s == 0.0
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in states.messages]
+    assert len(stamps) >= 3 and all(b > a for a, b in zip(stamps, stamps[1:])) and stamps[-1] < 1000
+    assert all(m.is_homed and not m.is_busy for m in states.messages)
