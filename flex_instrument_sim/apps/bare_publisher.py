@@ -37,7 +37,7 @@ def run(seconds: float, physics_steps: int = 0) -> float:
     returns simulated over wall time."""
     rclpy.init()
     node = Node(NODE_NAME)
-    outputs = [p for p in ports_for("fast") if p.direction is Direction.OUTPUT]
+    outputs = [p for p in ports_for("fast", crtk=False) if p.direction is Direction.OUTPUT]  # as bench's STREAMED
     publishers = {p.name: node.create_publisher(message_class(p.type_name), p.topic, qos_profile(p.qos))
                   for p in outputs + [port("contact_markers")]}
     scenario = load_scenario(DEFAULT_SCENARIO)

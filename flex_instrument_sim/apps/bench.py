@@ -62,8 +62,9 @@ from .errors import BenchError
 from .pacing_baseline import WORK_US
 
 
-#: The plant's outputs at publish_rate and marker_rate (each gets a subscriber in the fast bench).
-STREAMED = ports(Direction.OUTPUT, Direction.MARKERS)
+#: The plant's own outputs at publish_rate and marker_rate (each gets a subscriber in the fast bench);
+#: not the CRTK ones, which carry the same values, so that the numbers compare with earlier runs.
+STREAMED = tuple(p for p in ports(Direction.OUTPUT, Direction.MARKERS) if not p.crtk)
 
 
 @dataclass

@@ -559,7 +559,9 @@ class Plant:
         setpoint of each axis (its shaper's reference position and speed; its force or torque
         command while force-driven, else what the drive applies)."""
         out = self.model.output()
-        efforts = (out.drive_force_n[0], getattr(out, "drive_torque_nm", 0.0))
-        return replace(out, drive_setpoint=np.array([
-            (shaper.reference_m, shaper.reference_speed_m_s, effort if shaper.force_n is None else shaper.force_n)
-            for shaper, effort in zip(self.shapers, efforts)]))
+        efforts = (float(out.drive_force_n[0]), getattr(out, "drive_torque_nm", 0.0))
+        setpoint = [(shaper.reference_m, shaper.reference_speed_m_s, effort if shaper.force_n is None else shaper.force_n)
+                    for shaper, effort in zip(self.shapers, efforts)]
+        # set on the new, unshared output: dataclasses.replace would cost 20 us, a physics step's time
+        object.__setattr__(out, "drive_setpoint", np.array(setpoint))
+        return out

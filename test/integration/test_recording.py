@@ -1,6 +1,7 @@
 """Recordings read back with independent code (rosbags, the mcap reader with CRCs), replay, resim,
 interruption and recovery, and reports."""
 
+import importlib.util
 import json
 import os
 import re
@@ -38,6 +39,14 @@ PLANT_TYPES = {
     "/insertion/position_cmd": "std_msgs/msg/Float64", "/insertion/velocity_cmd": "std_msgs/msg/Float64",
     "/insertion/force_cmd": "std_msgs/msg/Float64", "/joint_commands": "sensor_msgs/msg/JointState",
     "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
+    # the CRTK topics (doc/crtk.md), on by default; the state topics where crtk_msgs is built
+    "/servo_jp": "sensor_msgs/msg/JointState", "/servo_jv": "sensor_msgs/msg/JointState",
+    "/servo_jf": "sensor_msgs/msg/JointState", "/move_jp": "sensor_msgs/msg/JointState",
+    "/measured_js": "sensor_msgs/msg/JointState", "/setpoint_js": "sensor_msgs/msg/JointState",
+    "/measured_cp": "geometry_msgs/msg/PoseStamped", "/measured_cv": "geometry_msgs/msg/TwistStamped",
+    "/measured_cf": "geometry_msgs/msg/WrenchStamped",
+    **({"/operating_state": "crtk_msgs/msg/OperatingState", "/state_command": "crtk_msgs/msg/StringStamped"}
+       if importlib.util.find_spec("crtk_msgs") else {}),
 }
 #: The drive's speed limit of the recorded move, m/s: before it starts, and changed while it goes;
 #: then the publish rate (Hz, from 100).
