@@ -16,6 +16,8 @@ from flex_instrument_sim.core.simulation import Recorder, run_scenario
 from flex_instrument_sim.physics import PAPER_MATERIALS, DriveMode, WireSection
 from flex_instrument_sim.core import plant as plant_module
 from flex_instrument_sim.core.plant import CommandRefused, CommandShaper, Disabled, Plant
+from flex_instrument_sim.interface import cdr
+from flex_instrument_sim.interface.table import apply_command, port
 
 LIMITS = DriveLimits(max_speed_m_s=0.1, max_accel_m_s2=1.0, min_insertion_m=-0.1, max_insertion_m=2.0, max_force_n=1.0)
 
@@ -457,6 +459,24 @@ def test_disable_holds_where_the_drive_is_and_refuses_motion_until_enable():
     for _ in range(500):
         plant.step()
     assert abs(plant.output().insertion_m) < 1e-9
+
+
+def _unnamed_joint_state(velocities) -> bytes:
+    """A sensor_msgs/JointState as crtk_python_client fills servo_jv: no names, velocities alone."""
+    layout = cdr.LayoutBuilder().header("").uint32(0).uint32(0).uint32(len(velocities)).doubles(len(velocities)) \
+        .uint32(0).build()
+    return layout.encode(velocities, 0.0)
+
+
+def test_servo_jv_expires_after_command_timeout_as_insertion_velocity_cmd_does():
+    plant = Plant(load_scenario("insertion_arc_mu0.yaml"), 1e-3, command_timeout_s=0.1)
+    assert apply_command(plant, port("servo_jv"), _unnamed_joint_state([0.01])) == 1
+    for _ in range(80):
+        plant.step()
+    assert plant.output().node_velocities_m_s[0, 0] == pytest.approx(0.01, abs=1e-9)
+    for _ in range(300):
+        plant.step()
+    assert plant.output().node_velocities_m_s[0, 0] == 0.0  # a client that died leaves no drive moving
 
 
 class FakeClock:
