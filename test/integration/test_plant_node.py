@@ -14,7 +14,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
-from flex_instrument_sim.ros.messages import stamp, time_of
+from flex_instrument_sim.ros.messages import message_class, stamp, time_of
 from flex_instrument_sim.core.config import packaged_config_dir
 from flex_instrument_sim.testing import LATCHED, plant_session, wait_until
 
@@ -281,3 +281,42 @@ def test_an_error_in_the_loop_faults_the_plant_instead_of_ending_the_loop():
         assert node.plant.time_s == failures[0]  # held where it failed
         assert client.call("reset", Trigger, Trigger.Request()).success
         wait_until(lambda: node.plant.time_s > failures[0] + 0.1, 10.0, "the loop stepping again after the reset")
+
+
+def test_without_crtk_msgs_the_plant_runs_without_the_crtk_state_topics_and_warns_once(monkeypatch):
+    """Where crtk_msgs could not be built (no compiler): operating_state and state_command are left
+    out, one warning names them, and the other CRTK topics still work."""
+    from flex_instrument_sim.bag.schema import SchemaError
+    from flex_instrument_sim.ros import plant_node
+
+    def without_crtk_msgs(type_name: str):
+        if type_name.startswith("crtk_msgs/"):
+            raise SchemaError(f"message type {type_name} is not installed")
+        return message_class(type_name)
+
+    warnings = []
+    monkeypatch.setattr(plant_node, "message_class", without_crtk_msgs)
+    monkeypatch.setattr(plant_node.PlantNode, "get_logger", lambda self: _Warnings(warnings))
+    with plant_session({"time_mode": "fast"}) as session:
+        topics = {p.topic for p in session.node.ports}
+        measured = session.client.subscribe("measured_js", JointState)
+        session.command("servo_jp", JointState(position=[0.002]))
+        measured.wait_for(lambda m: abs(m.position[0] - 0.002) < 1e-9, timeout_s=10.0)
+    assert "servo_jp" in topics and not topics & {"operating_state", "state_command"}
+    crtk_warnings = [w for w in warnings if "crtk_msgs" in w]
+    assert len(crtk_warnings) == 1 and "operating_state" in crtk_warnings[0] and "state_command" in crtk_warnings[0]
+
+
+class _Warnings:
+    """A logger that keeps the warnings (and drops the rest)."""
+
+    def __init__(self, kept: list):
+        self.kept = kept
+
+    def warning(self, text: str, **_) -> None:
+        self.kept.append(text)
+
+    def info(self, text: str, **_) -> None:
+        pass
+
+    error = info

@@ -11,6 +11,8 @@ import pytest
 from flex_instrument_sim.core.config import load_scenario
 from flex_instrument_sim.core.plant import CommandRefused, Plant
 from flex_instrument_sim.core.simulation import SCALAR_COLUMNS, SPATIAL_COLUMNS, run_scenario
+from flex_instrument_sim.interface import cdr
+from flex_instrument_sim.interface.table import OutputEncoder, apply_command, model_ports
 from flex_instrument_sim.physics import DriveMode, RotationMode
 from flex_instrument_sim.physics.spatial.model import SpatialInstrumentInTube
 
@@ -131,3 +133,19 @@ def test_a_planar_run_keeps_its_columns(tmp_path):
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
     n = scenario.instrument.n_nodes
     assert header == list(SCALAR_COLUMNS) + [f"{kind}_{i}_n" for i in range(n) for kind in ("fn", "ft")]
+
+
+def test_a_crtk_move_jp_without_names_moves_insertion_and_rotation_and_setpoint_js_has_both():
+    """crtk_python_client's move_jp: positions in measured_js' order (insertion m, rotation rad)."""
+    plant = _plant()
+    goal = (plant.output().insertion_m - 0.004, 0.2)
+    ports = {p.name: p for p in model_ports(True)}
+    unnamed = cdr.LayoutBuilder().header("").uint32(0).uint32(2).doubles(2).uint32(0).uint32(0).build()
+    assert apply_command(plant, ports["move_jp"], unnamed.encode(goal, 0.0)) == 2
+    while plant.moving:
+        assert plant.step() and plant.steps < 2000
+    out = plant.output()
+    assert out.insertion_m == pytest.approx(goal[0], abs=1e-12) and out.drive_rotation_rad == pytest.approx(0.2, abs=1e-12)
+    setpoint = cdr.read_joint_state(OutputEncoder(plant.scenario.instrument.n_nodes, True).encode(ports["setpoint_js"], out))
+    assert setpoint.names == ("insertion", "rotation") and setpoint.position == goal
+    assert setpoint.velocity == (0.0, 0.0)
