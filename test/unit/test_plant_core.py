@@ -17,7 +17,7 @@ from flex_instrument_sim.physics import PAPER_MATERIALS, DriveMode, WireSection
 from flex_instrument_sim.core import plant as plant_module
 from flex_instrument_sim.core.plant import CommandRefused, CommandShaper, Disabled, Plant
 from flex_instrument_sim.interface import cdr
-from flex_instrument_sim.interface.table import apply_command, port
+from flex_instrument_sim.interface.table import apply_command, apply_state_command, operating_state, port
 
 LIMITS = DriveLimits(max_speed_m_s=0.1, max_accel_m_s2=1.0, min_insertion_m=-0.1, max_insertion_m=2.0, max_force_n=1.0)
 
@@ -459,6 +459,20 @@ def test_disable_holds_where_the_drive_is_and_refuses_motion_until_enable():
     for _ in range(500):
         plant.step()
     assert abs(plant.output().insertion_m) < 1e-9
+
+
+def test_crtk_operating_state_is_fault_on_a_fault_and_a_reset_state_command_clears_it():
+    scenario = load_scenario("insertion_arc_mu0.yaml", {"solver": {"max_iterations": 1, "max_substep_halvings": 0}})
+    plant = Plant(scenario, 1e-3)
+    assert operating_state(plant, paused=False) == "ENABLED" and operating_state(plant, paused=True) == "PAUSED"
+    plant.command(DriveMode.FORCE, 1.0)  # 1 N on a free wire: Newton cannot converge in one iteration
+    while plant.step():
+        assert plant.steps < 1000
+    assert operating_state(plant, paused=False) == "FAULT"
+    apply_state_command(plant, "reset")
+    assert plant.fault is None and operating_state(plant, paused=False) == "ENABLED"
+    apply_state_command(plant, "disable")
+    assert operating_state(plant, paused=True) == "DISABLED"
 
 
 def _unnamed_joint_state(velocities) -> bytes:
