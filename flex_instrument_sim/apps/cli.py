@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
+import numpy as np
+
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, parse_override
 from ..physics import StepFailure
 from ..bag.reader import RecordingError
@@ -37,9 +39,10 @@ def simulate(args: argparse.Namespace) -> int:
         series = run_scenario(scenario, progress=lambda t: bar.update(round(t - bar.n, 3)))
         wall = time.perf_counter() - started
     simulated = float(series["time_s"][-1])
-    summary = write_run(scenario, series, out, {"wall_time_s": wall, "real_time_factor": simulated / wall})
+    summary = write_run(scenario, series, out, {"wall_time_s": wall, "real_time_factor": simulated / wall},
+                        args.frames if args.animate else None)
     print(json.dumps(summary, indent=2))
-    print(f"wrote timeseries.csv, summary.json and the figures to {out}")
+    print(f"wrote timeseries.csv, summary.json and the figures{' (insertion.gif too)' if args.animate else ''} to {out}")
     return 0
 
 
@@ -163,13 +166,13 @@ def _forward(name: str, arguments: Sequence[str], ros_args: Sequence[str]) -> in
 
 
 #: Commands whose arguments go to their own module's parser untouched.
-FORWARDED = {"drive": "driver_node", "record": "record", "replay": "replay"}
+FORWARDED = {"drive": "driver_node", "record": "record", "replay": "replay", "view": "view"}
 
 
 def run_demo(args: argparse.Namespace) -> int:
     from .demo import run
 
-    return run(Path(args.out), args.time_mode)
+    return run(Path(args.out), args.time_mode, frames=args.frames)
 
 
 def run_resim(args: argparse.Namespace) -> int:
@@ -216,7 +219,7 @@ def run_report(args: argparse.Namespace) -> int:
     from ..analysis.report import report
     from ..bag.reader import open_recording
 
-    done = report(open_recording(args.recording), Path(args.out), args.shape_times)
+    done = report(open_recording(args.recording), Path(args.out), args.shape_times, args.frames if args.animate else None)
     summary, lines = done.summary, list(done.lines)
     if done.wrote_anything:
         print(json.dumps({k: v for k, v in summary.items() if k not in ("messages", "skipped")}, indent=2))
@@ -261,7 +264,72 @@ def bench(args: argparse.Namespace) -> int:
             label = "" if model_name == "planar" else f"model={model_name} "
             print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
                   f"mean_rtf={mean_rtf:.1f}", flush=True)
+    off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * (args.seconds or 5.0))))
+    print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
+          f"added_spread_us={spread_us:.2f}", flush=True)
     return 0
+
+
+#: bench's sensors_and_link line: every sensor and both directions of the link on (the values of
+#: doc/sensors-and-link.md's example).
+BENCH_IMPAIRMENTS = {
+    "sensors": {"seed": 7, "joint_position": {"noise_std": 2e-6, "quantization": 1e-6, "range": [-0.1, 1.2]},
+                "joint_velocity": {"noise_std": 1e-4},
+                "joint_effort": {"noise_std": 1e-4, "bias": 2e-4, "drift_std": 1e-5, "latency_s": 0.002},
+                "tip_position": {"noise_std": 5e-5, "latency_s": 0.03}, "tip_orientation": {"noise_std": 0.002},
+                "wrench": {"force_noise_std": 1e-4, "torque_noise_std": 1e-6}},
+    "link": {"commands": {"delay_s": 0.05, "jitter_s": 0.005, "loss": 0.01,
+                          "burst_loss": {"enter": 0.001, "exit": 0.5}},
+             "outputs": {"delay_s": 0.02, "jitter_s": 0.002, "loss": 0.1, "burst_loss": {"enter": 0.01, "exit": 0.5}}},
+}
+
+
+def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, float, float, float]:
+    """(us per published step of its outputs with everything off, with every sensor and both
+    directions of the link on, the median of the paired differences, and their interquartile
+    range): `pairs` alternating blocks of `periods` publish periods (100 Hz) each, in this
+    process. Off: every periodic output serialized from the step's outputs, as the loop does when
+    each has a subscriber; on: the same outputs measured, put in flight and serialized when they
+    arrive, and one command sent through the command link and taken when due."""
+    from dataclasses import replace
+
+    from ..interface.impairments import Impairments, impaired_outputs
+    from ..interface.table import OutputEncoder, port
+
+    scenario = load_scenario(DEFAULT_SCENARIO, BENCH_IMPAIRMENTS)
+    model = scenario.build_model()
+    outputs = impaired_outputs(scenario.spatial)
+    velocity_cmd = port("velocity_cmd")
+    command = velocity_cmd.layout(0).encode([0.01])
+    encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
+    period_s = 0.01
+    impairments = Impairments(scenario, 1e-3, period_s)
+    first = model.output()
+    outs = [replace(first, time_s=k * period_s) for k in range(pairs * periods + 1)]
+
+    def off(block: int) -> float:
+        started = time.perf_counter()
+        for out in outs[block * periods:(block + 1) * periods]:
+            for output in outputs:
+                encoder.encode(output, out)
+        return time.perf_counter() - started
+
+    def on(block: int) -> float:
+        started = time.perf_counter()
+        for out in outs[block * periods:(block + 1) * periods]:
+            now_s = out.time_s
+            impairments.send(now_s, velocity_cmd, command)
+            impairments.commands_due(now_s)
+            impairments.capture(out)
+            for output, values, stamp_s in impairments.outputs_due(now_s):
+                encoder.encode_values(output, values, stamp_s)
+        return time.perf_counter() - started
+
+    off(0), on(0)  # warm up
+    timings = np.array([(off(block), on(block)) for block in range(pairs)]) / periods * 1e6
+    added = timings[:, 1] - timings[:, 0]
+    low, high = np.percentile(added, [25, 75])
+    return float(np.median(timings[:, 0])), float(np.median(timings[:, 1])), float(np.median(added)), float(high - low)
 
 
 #: Simulated seconds per timed block of `_time_steps`.
@@ -272,7 +340,7 @@ def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float
     """(step time in us, real-time factor, mean step time in us, mean real-time factor) of the
     default case's model (instrument.model model_name) with n_elements and mu = 0.5 over `seconds`
     of insertion into the arc at dt = 1 ms. The step time is that of the fastest block of BLOCK_S:
-    this machine runs the same steps at two speeds for seconds at a time (README, Speed), and, as
+    this machine runs the same steps at two speeds for seconds at a time (doc/speed.md), and, as
     Python's timeit says of its repeats, the fastest is the code's and the rest other load's."""
     overrides = {"instrument": {"elements": n_elements, "model": model_name}, "friction": {"mu": 0.5}}
     scenario = load_scenario(DEFAULT_SCENARIO, overrides)
@@ -295,6 +363,24 @@ def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float
     return fastest * 1e6, dt / fastest, mean * 1e6, dt / mean
 
 
+def _frame_count(text: str) -> int:
+    from ..analysis.animation import MAX_FRAMES
+
+    value = int(text)
+    if not 1 <= value <= MAX_FRAMES:
+        raise argparse.ArgumentTypeError(f"{value} frames: an animation has 1 to {MAX_FRAMES}")
+    return value
+
+
+def _animation_options(command: argparse.ArgumentParser, always: bool = False) -> None:
+    """--animate (unless always) and --frames N: the run's insertion.gif."""
+    if not always:
+        command.add_argument("--animate", action="store_true", help="also write insertion.gif: the instrument in "
+                             "the tube over the run, the wall forces as arrows")
+    command.add_argument("--frames", type=_frame_count, default=100, metavar="N",
+                         help="frames of insertion.gif (default 100, at most 200)")
+
+
 def _cluster_options(command: argparse.ArgumentParser, workers_default: str) -> None:
     """--scheduler ADDRESS or --workers N: where the command's Dask tasks run."""
     where = command.add_mutually_exclusive_group()
@@ -312,6 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key, e.g. friction.mu=0.5")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    _animation_options(sim)
     sim.set_defaults(run=simulate)
     paper = commands.add_parser("study", help="run a whole study and write its report")
     paper.add_argument("study", choices=["paper", "spatial"], help="which study: the paper's ten cases, or the "
@@ -365,7 +452,9 @@ def build_parser() -> argparse.ArgumentParser:
                       "[--help]"),
             ("record", "record topics of a running ROS graph to MCAP: record OUT.mcap [TOPIC ...] [--all]"),
             ("replay", "publish a recording on its topics: replay IN.mcap [--rate R] [--loop] [--topics ...] "
-                       "[--start S] [--end S] [--clock]")):
+                       "[--start S] [--end S] [--clock]"),
+            ("view", "serve a running plant's topics to the Foxglove app (Foxglove WebSocket): view [--namespace NS] "
+                     "[--host 127.0.0.1] [--port 8765]")):
         commands.add_parser(name, help=summary, add_help=False)
     resim = commands.add_parser("resim", help="feed a recording's commands into a fresh plant and record the result")
     resim.add_argument("recording", help="an MCAP file the plant recorded")
@@ -382,12 +471,14 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("recording")
     report.add_argument("--out", required=True, help="output folder")
     report.add_argument("--shape-times", type=float, nargs="+", metavar="S", help="times (s) of the shape figure")
+    _animation_options(report)
     report.set_defaults(run=run_report)
     demo = commands.add_parser("demo", help="plant and driver together on the packaged default, recorded and reported")
-    demo.add_argument("--out", required=True, help="output folder (run.mcap, report/)")
+    demo.add_argument("--out", required=True, help="output folder (run.mcap, insertion.gif, report/)")
     demo.add_argument("--time-mode", choices=["lockstep", "fast", "realtime"], default="lockstep",
                       help="lockstep: the plant waits for the driver's command each period (as fast as both go); "
                            "fast: the plant runs ahead of the driver; realtime: the insertion's 101 s")
+    _animation_options(demo, always=True)
     demo.set_defaults(run=run_demo)
     hyst = commands.add_parser("fit-hysteresis", help="fit an input-to-tip-travel hysteresis model and its inverse "
                                "(feed-forward compensation); test both on held-out motions of the plant")

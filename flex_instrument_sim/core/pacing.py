@@ -11,6 +11,9 @@ from typing import Callable, Optional
 #: How long before each step a loop under SCHED_FIFO stops sleeping and spins, s: spinning all the
 #: time, it would be throttled by the kernel (sched_rt_runtime_us: 50 ms in every second).
 FIFO_SPIN_S = 2e-4
+#: The realtime loop's SCHED_FIFO priority by default, the one ros2_control's controller manager
+#: runs its loop at.
+DEFAULT_REALTIME_PRIORITY = 50
 
 
 def use_fifo_scheduling(priority: int) -> Optional[str]:
@@ -63,7 +66,7 @@ class RealtimePacer:
         """Wait until the next step may start (returns early if stop() turns true), sleeping, and
         over the last spin_s (s; math.inf: all the time) yielding the processor in a loop.
 
-        A core that idles between steps wakes up slowly on virtual machines (README, Speed), so
+        A core that idles between steps wakes up slowly on virtual machines (doc/ros-interface.md, Time modes), so
         spinning keeps the step time steady at the cost of a busy core. Other threads still run:
         each yield releases the interpreter.
         """

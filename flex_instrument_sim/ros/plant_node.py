@@ -28,8 +28,10 @@ from ..bag.plant_recorder import PlantRecorder
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario
 from ..bag.schema import SchemaError
 from ..core.plant import Plant
+from ..core.pacing import DEFAULT_REALTIME_PRIORITY
 from ..core.process import parent_gone, stop_on_signals
-from ..interface.table import LIMIT_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port, ports_for
+from ..interface.table import (LIMIT_PARAMETERS, LINK_PARAMETERS, NODE_NAME, RESIMULATED_PARAMETERS, Direction, Port,
+                               ports_for)
 from .messages import message_class, qos_profile, tube_markers
 from .plant_loop import PlantLoop
 
@@ -63,6 +65,7 @@ class StartSettings:
     spin_wait: bool
     joint_states_sensor_data: bool
     realtime_priority: int
+    publish_ground_truth: bool
     crtk_interface: bool
 
 
@@ -82,6 +85,11 @@ class ParameterSpec:
         return descriptor
 
 
+#: The default ring between the loop and the recording's writer, MB: about 2 s of 1 kHz outputs,
+#: and what a writer still draining it at the stop writes within about a second on a busy machine
+#: (16 MB took 15 s beside three CPU-bound processes).
+RECORD_BUFFER_MB = 4.0
+
 #: The node's parameters (the drive limits' defaults come from the config: see _declare_parameters).
 PARAMETERS = (
     ParameterSpec("config", DEFAULT_SCENARIO, "scenario YAML (a path, or a packaged name); fixed at start"),
@@ -92,16 +100,17 @@ PARAMETERS = (
     ParameterSpec("marker_rate", 30.0, "Hz of simulated time, contact/markers rate (at most publish_rate)", 0.1, 1000.0,
                   True),
     ParameterSpec("record_path", "", "MCAP file to record inputs and outputs to (empty: no recording); fixed at start"),
-    ParameterSpec("record_buffer_mb", 16.0, "MB (2^20 bytes), the buffer between the loop and the recording's writer "
+    ParameterSpec("record_buffer_mb", RECORD_BUFFER_MB, "MB (2^20 bytes), the buffer between the loop and the recording's writer "
                   "process; in realtime mode a message that finds it full is dropped and counted (diagnostics "
                   "recording_drops); fixed at start", 0.001, 4096.0),
     ParameterSpec("joint_states_qos", "reliable", "reliable | sensor_data: joint_states reliable (keep last 10) or "
                   "best effort (keep last 5, as rclpy's qos_profile_sensor_data); fixed at start"),
     ParameterSpec("spin_wait", True, "realtime mode: keep the loop's core busy between steps instead of sleeping "
                   "(steadier step times, costs one core); fixed at start"),
-    ParameterSpec("realtime_priority", 0, "realtime mode: SCHED_FIFO priority of the loop's thread, 1 to 99 (it then "
-                  "sleeps until shortly before each step instead of spinning throughout); 0: the normal policy. Needs "
-                  "CAP_SYS_NICE or an rtprio limit, else a warning and the normal policy; fixed at start"),
+    ParameterSpec("realtime_priority", DEFAULT_REALTIME_PRIORITY, "realtime mode: SCHED_FIFO priority of the loop's "
+                  "thread, 1 to 99 (it then sleeps until shortly before each step instead of spinning throughout); 0: "
+                  "the normal policy. Needs CAP_SYS_NICE or an rtprio limit, else one warning and the normal policy; "
+                  "fixed at start"),
     ParameterSpec("crtk_interface", True, "also the CRTK topics (measured_js, servo_jp, move_jp, operating_state ...) "
                   "beside the plant's own; fixed at start"),
     ParameterSpec("command_timeout", 0.5, "s, a velocity command older than this brings the drive to rest", 0.001,
@@ -116,6 +125,19 @@ PARAMETERS = (
                   "config's drive.max_rotation_speed_deg_s)", 1e-6, 2000.0, True),
     ParameterSpec("max_rotation_accel", None, "rad/s^2, spatial model only: rotation acceleration limit (default "
                   "from the config's drive.max_rotation_accel_deg_s2)", 1e-6, 2e5, True),
+    ParameterSpec("publish_ground_truth", False, "also publish the exact values of the measured outputs on "
+                  "ground_truth/joint_states, ground_truth/tip/pose, ground_truth/proximal/wrench, "
+                  "ground_truth/tip/wrench (never delayed, lost or noisy); fixed at start"),
+    ParameterSpec("link_command_delay", None, "s, delay of each command (default: the config's "
+                  "link.commands.delay_s; declared when the config has sensors: or link:)", 0.0, 100.0, True),
+    ParameterSpec("link_command_jitter", None, "s, std of each command's normal jitter (link.commands.jitter_s)",
+                  0.0, 100.0, True),
+    ParameterSpec("link_command_loss", None, "probability of losing each command (link.commands.loss)", 0.0, 1.0, True),
+    ParameterSpec("link_output_delay", None, "s, delay of each periodic output (link.outputs.delay_s)", 0.0, 100.0,
+                  True),
+    ParameterSpec("link_output_jitter", None, "s, std of each output's normal jitter (link.outputs.jitter_s)",
+                  0.0, 100.0, True),
+    ParameterSpec("link_output_loss", None, "probability of losing each output (link.outputs.loss)", 0.0, 1.0, True),
 )
 RUNTIME_PARAMETERS = tuple(spec.name for spec in PARAMETERS if spec.at_runtime)
 #: Those that the planar model, driven in insertion alone, does not declare.
@@ -135,8 +157,11 @@ class PlantNode(Node):
         plant = Plant(self.scenario, 1.0 / self.settings.physics_rate_hz, self.get_parameter("command_timeout").value)
         self.get_logger().info(f"physics loaded in {time.monotonic() - loading_s:.1f} s")
         self._declare_limit_parameters()
-        self.ports = self._installed(ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data,
-                                               self.scenario.spatial, self.settings.crtk_interface))
+        self._declare_link_parameters()
+        self.ports = self._installed(tuple(
+            p for p in ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data, self.scenario.spatial,
+                                 self.settings.crtk_interface)
+            if p.direction is not Direction.GROUND_TRUTH or self.settings.publish_ground_truth))
         recorder = None
         if self.settings.record_path:
             recorder = PlantRecorder(self.settings.record_path, self.scenario, self.settings.physics_rate_hz,
@@ -182,6 +207,7 @@ class PlantNode(Node):
                              float(self.get_parameter("physics_rate").value), self.get_parameter("record_path").value,
                              round(self.get_parameter("record_buffer_mb").value * (1 << 20)),
                              bool(self.get_parameter("spin_wait").value), joint_states_qos == "sensor_data", priority,
+                             bool(self.get_parameter("publish_ground_truth").value),
                              bool(self.get_parameter("crtk_interface").value))
 
     def _installed(self, table: tuple[Port, ...]) -> tuple[Port, ...]:
@@ -213,6 +239,17 @@ class PlantNode(Node):
         for spec in PARAMETERS:
             if spec.name in LIMIT_PARAMETERS and (self.scenario.spatial or spec.name not in ROTATION_LIMIT_PARAMETERS):
                 self.declare_parameter(spec.name, getattr(self.scenario.limits, LIMIT_PARAMETERS[spec.name]),
+                                       spec.descriptor())
+
+    def _declare_link_parameters(self) -> None:
+        """The link's delays, jitters and losses, whose defaults are the config's (when it has
+        sensors: or link:; else the plant has no link to change)."""
+        if not self.scenario.impaired:
+            return
+        for spec in PARAMETERS:
+            if spec.name in LINK_PARAMETERS:
+                direction, field = LINK_PARAMETERS[spec.name]
+                self.declare_parameter(spec.name, getattr(getattr(self.scenario.link, direction), field),
                                        spec.descriptor())
 
     def _limit_parameters(self) -> dict[str, float]:
@@ -263,8 +300,8 @@ class PlantNode(Node):
         taken = TakenByTheLoop()
         self.output_publishers = {p.name: self._publisher(p) for p in table
                                   if p.direction not in (Direction.COMMAND, Direction.STATE_COMMAND, Direction.CLOCK_IN)}
-        #: The outputs published at publish_rate, in table order.
-        self.outputs: list[Port] = [p for p in table if p.direction is Direction.OUTPUT]
+        #: The outputs published at publish_rate (ground truth too, if published), in table order.
+        self.outputs: list[Port] = [p for p in table if p.direction in (Direction.OUTPUT, Direction.GROUND_TRUTH)]
         self.command_subscriptions = [(self._loop_subscription(p, taken), p) for p in table
                                       if p.direction in (Direction.COMMAND, Direction.STATE_COMMAND)]
         clock_in = [p for p in table if p.direction is Direction.CLOCK_IN]
