@@ -49,8 +49,9 @@ def layout_path():
 
 def viewed_ports(namespace: str) -> dict[str, Port]:
     """The plant's written topics under namespace ('' or '/left'), by full name (the planar and
-    spatial model's ports share topics and types)."""
-    return {p.full_topic(namespace): p for p in model_ports(True) if p.direction in VIEWED}
+    spatial model's ports share topics and types); not the CRTK ones, which carry the same values
+    under CRTK's names."""
+    return {p.full_topic(namespace): p for p in model_ports(True) if p.direction in VIEWED and not p.crtk}
 
 
 @dataclass

@@ -4,6 +4,7 @@ reliable, keep last 10, volatile, state_command latched) drive the plant by CRTK
 
 import math
 
+import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -15,6 +16,7 @@ from std_msgs.msg import Float64
 from flex_instrument_sim.bag.reader import open_recording
 from flex_instrument_sim.analysis.report import report
 from flex_instrument_sim.bag.resim import resimulate
+from flex_instrument_sim.interface.table import port
 from flex_instrument_sim.ros.messages import time_of
 from flex_instrument_sim.testing import plant_session, wait_until
 
@@ -258,3 +260,49 @@ def test_operating_state_stamps_increase_while_simulated_time_stands_still():
     stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in states.messages]
     assert len(stamps) >= 3 and all(b > a for a, b in zip(stamps, stamps[1:])) and stamps[-1] < 1000
     assert all(m.is_homed and not m.is_busy for m in states.messages)
+
+
+def test_servo_jp_through_a_delayed_command_link_acts_after_the_delay_and_measured_js_is_the_measured_joint_states(
+        tmp_path):
+    """Lockstep at the physics rate (1 kHz) with a 50 ms command link and a noisy position sensor:
+    a servo_jp step sent at t = 0.1 s moves the drive's setpoint from the step starting at 0.15 s
+    (setpoint_js unchanged through the state at 0.150 s, moved at 0.151 s); measured_js has the
+    same stamps and values as joint_states, which are the truth plus the sensor's noise (std 2 um)."""
+    config = tmp_path / "impaired.yaml"
+    config.write_text("extends: insertion_arc_mu05.yaml\nsensors: {seed: 3, joint_position: {noise_std: 2.0e-6}}\n"
+                      "link: {commands: {delay_s: 0.05}}\n")
+    record = tmp_path / "run.mcap"
+    with plant_session({**LOCKSTEP, "config": str(config), "publish_rate": 1000.0,
+                        "record_path": str(record)}) as session:
+        start_m = session.node.plant.output().insertion_m  # lockstep: at rest until the first command
+
+        def target_m(time_s: float) -> float:
+            return start_m + (0.005 if time_s >= 0.1 - 1e-9 else 0.0)
+
+        crtk = _crtk(session)
+        clock = session.client.subscribe("/clock", Clock)
+        session.client.node.create_subscription(Clock, "/clock", lambda m: crtk.servo_jp([target_m(time_of(m.clock))]),
+                                                CRTK_QOS)
+        wait_until(lambda: session.node.output_publishers["clock"].get_subscription_count() >= 2, 10.0,
+                   "the answering subscription")
+        crtk.servo_jp([start_m])  # answers the initial outputs
+        clock.wait_for(lambda m: time_of(m.clock) >= 0.25, timeout_s=120.0)
+        assert session.node.loop.lockstep_timeouts == 0 and session.node.loop.refused_commands == 0
+    recording = open_recording(record)
+
+    def decoded(topic: str, name: str):
+        decoded_ = port(name).layout(0).decode(recording.payloads(topic)[1])
+        return np.round(decoded_.stamp_s * 1000).astype(int), decoded_.values
+
+    stamps_ms, setpoint = decoded("/setpoint_js", "setpoint_js")
+    position = dict(zip(stamps_ms, setpoint[:, 0]))
+    assert all(position[ms] == start_m for ms in range(100, 151))
+    assert position[151] > start_m + 1e-12
+    measured_ms, measured = decoded("/measured_js", "measured_js")
+    own_ms, own = decoded("/joint_states", "joint_states")
+    assert len(measured_ms) >= 240 and np.array_equal(measured_ms, own_ms) and np.array_equal(measured, own)
+    truth_ms, truth = decoded("/ground_truth/joint_states", "joint_states")
+    true_position = dict(zip(truth_ms, truth[:, 0]))
+    noise = measured[:, 0] - np.array([true_position[ms] for ms in measured_ms])
+    assert 1.5e-6 < noise.std() < 2.5e-6 and abs(noise.mean()) < 5e-7
+    assert np.array_equal(measured[:, 1:], np.array([truth[list(truth_ms).index(ms), 1:] for ms in measured_ms]))

@@ -218,3 +218,44 @@ def test_each_quantity_measures_its_columns_of_the_ports(spatial):
     assert np.array_equal(tip, np.zeros(7))  # no tip sensor
     assert np.all(proximal[1:] != 0.0) and np.all(tip_wrench != 0.0)
     assert not np.any(np.isin(tip_wrench, proximal))  # the tip's own draws
+
+
+@pytest.mark.parametrize("spatial", [False, True])
+def test_the_crtk_ports_compose_with_the_sensors_and_both_links(spatial):
+    """measured_js, measured_cp, measured_cf carry the same measurement as joint_states, tip/pose,
+    tip/wrench (one draw; noisy, not the truth); setpoint_js and every CRTK output go through the
+    output link, each its own stream; servo_jp, move_jp and state_command through the command link."""
+    from flex_instrument_sim.core.config import DEFAULT_SCENARIO, load_scenario
+    from flex_instrument_sim.core.plant import Plant
+    from flex_instrument_sim.interface.impairments import Impairments
+    from flex_instrument_sim.interface.table import port
+    model = {"instrument": {"model": "spatial"}} if spatial else {}
+    scenario = load_scenario(DEFAULT_SCENARIO, {**model, "sensors": {
+        "seed": 4, "joint_position": {"noise_std": 1e-3}, "joint_effort": {"noise_std": 1e-3},
+        "tip_position": {"noise_std": 1e-3}, "tip_orientation": {"noise_std": 1e-2},
+        "wrench": {"force_noise_std": 1e-3, "torque_noise_std": 1e-3}},
+        "link": {"commands": {"delay_s": 0.05}, "outputs": {"delay_s": 0.02, "jitter_s": 0.004}}})
+    out = Plant(scenario, 1e-3).output()
+    impairments = Impairments(scenario, 1e-3, 0.01)
+    impairments.capture(out)
+    arrived = impairments.outputs_due(1.0)
+    values = {p.name: np.array(v) for p, v, _ in arrived}
+    assert len(values) == len(impairments.ports) == len(arrived)  # each port once: nothing lost
+    for crtk_name, own in (("measured_js", "joint_states"), ("measured_cp", "tip_pose"), ("measured_cf", "tip_wrench")):
+        assert np.array_equal(values[crtk_name], values[own]), crtk_name
+        assert not np.allclose(values[own], impairments.ports[[p.name for p in impairments.ports].index(own)].values(out),
+                               rtol=0.0, atol=1e-9), own  # measured, not exact
+    setpoint_js = next(p for p in impairments.ports if p.name == "setpoint_js")
+    assert np.array_equal(values["setpoint_js"], setpoint_js.values(out))  # no sensor
+    # the output link: each CRTK output its own delay draw (jitter 4 ms: no two equal)
+    impairments = Impairments(scenario, 1e-3, 0.01)
+    impairments.capture(out)
+    due_s = {}
+    for step in range(100):
+        for p, _, _ in impairments.outputs_due(0.001 * step):
+            due_s[p.name] = 0.001 * step
+    crtk_outputs = ("measured_js", "setpoint_js", "measured_cp", "measured_cv", "measured_cf")
+    assert set(crtk_outputs) <= set(due_s) and all(0.0 < due_s[name] < 0.04 for name in crtk_outputs)
+    assert len({due_s[name] for name in crtk_outputs}) > 1
+    for name in ("servo_jp", "servo_jv", "servo_jf", "move_jp", "state_command"):
+        assert impairments.send(0.1, port(name), b"") == pytest.approx(0.15, abs=1e-12), name
