@@ -3,6 +3,7 @@ lengths 1/exit, noise std in its chi-square interval, quantized multiples, bias,
 linear in time, the same seed the same draws."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -259,3 +260,17 @@ def test_the_crtk_ports_compose_with_the_sensors_and_both_links(spatial):
     assert len({due_s[name] for name in crtk_outputs}) > 1
     for name in ("servo_jp", "servo_jv", "servo_jf", "move_jp", "state_command"):
         assert impairments.send(0.1, port(name), b"") == pytest.approx(0.15, abs=1e-12), name
+    # a plant without the CRTK topics (crtk_interface false) builds none of them, and its own outputs
+    # get the same measurements and delays
+    with_crtk, without = Impairments(scenario, 1e-3, 0.01), Impairments(scenario, 1e-3, 0.01)
+    for period in range(3):
+        later = replace(out, time_s=0.01 * period)
+        with_crtk.capture(later)
+        without.capture(later, [not p.crtk for p in without.ports])
+
+    def arrivals(impairments_, crtk: bool) -> list:
+        return [(step, p.name, list(v), stamp) for step in range(100)
+                for p, v, stamp in impairments_.outputs_due(0.001 * step) if p.crtk == crtk]
+
+    own = arrivals(with_crtk, False)
+    assert len(own) == 3 * 8 and own == arrivals(without, False) and not arrivals(without, True)
