@@ -2,7 +2,8 @@
 <package format="3">
   <!-- crtk_msgs 1.3.0 (collaborative-robotics/crtk_msgs, MIT: see LICENSE): its message and service
        definitions unchanged, with build files for the ROS 2 Jazzy generators alone (upstream's
-       CMakeLists also needs rclcpp, which these messages do not use). -->
+       CMakeLists also needs rclcpp, which these messages do not use), and of those only the C and
+       Python ones rclpy needs. -->
   <name>crtk_msgs</name>
   <version>1.3.0</version>
   <description>CRTK (Collaborative Robotics Toolkit) messages and services</description>
@@ -13,7 +14,12 @@
   <url type="website">https://crtk-robotics.readthedocs.io/en/latest/</url>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
-  <build_depend>rosidl_default_generators</build_depend>
+  <build_depend>rosidl_cmake</build_depend>
+  <build_depend>rosidl_generator_c</build_depend>
+  <build_depend>rosidl_typesupport_c</build_depend>
+  <build_depend>rosidl_typesupport_introspection_c</build_depend>
+  <build_depend>rosidl_typesupport_fastrtps_c</build_depend>
+  <build_depend>rosidl_generator_py</build_depend>
   <depend>builtin_interfaces</depend>
   <depend>std_msgs</depend>
   <depend>geometry_msgs</depend>
