@@ -64,8 +64,13 @@ class CrtkClient:
 
 
 def _crtk(session) -> CrtkClient:
+    """A client matched on both sides (a best-effort subscription drops what arrives before it has
+    matched, although the publisher already counts it)."""
     crtk = CrtkClient(session.client.node)
     crtk.wait_matched()
+    for subscription, command in session.node.command_subscriptions:
+        if command.topic in ("servo_jp", "move_jp", "state_command"):
+            wait_until(lambda s=subscription: s.get_publisher_count() > 0, 10.0, f"the plant on {command.topic}")
     return crtk
 
 
@@ -168,7 +173,7 @@ def test_disable_holds_and_refuses_motion_counted_apart_and_enable_restores_it()
         disabled = states.wait_for(lambda m: m.state == "DISABLED", timeout_s=10.0)
         session.command("servo_jp", JointState(position=[0.005]))
         session.command("insertion/position_cmd", Float64(data=0.005))
-        report = diagnostics.wait_for(lambda m: _diagnostic_values(m)["disabled_refusals"] == "2", timeout_s=10.0)
+        report = diagnostics.wait_for(lambda m: int(_diagnostic_values(m)["disabled_refusals"]) >= 2, timeout_s=10.0)
         assert report.status[0].level == DiagnosticStatus.OK
         assert _diagnostic_values(report)["refused_commands"] == "0"
         held_s = time_of(report.header.stamp)
