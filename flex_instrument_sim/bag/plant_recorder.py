@@ -38,7 +38,7 @@ class PlantRecorder:
                  namespace: str = "", command_timeout_s: float = 0.5, limits: Optional[DriveLimits] = None,
                  plant_ports: Optional[Sequence[Port]] = None, ring_bytes: Optional[int] = None):
         """limits: the drive's limits at the start (default: the scenario's), recorded for resim;
-        plant_ports: the plant's ports (default: those of time_mode), whose QoS is recorded;
+        plant_ports: the plant's ports (default: those of time_mode without CRTK's), whose QoS is recorded;
         ring_bytes: record through a writer process with a ring of this size (in realtime mode a
         message that finds it full is dropped and counted, otherwise the loop waits for room), or
         None: through a BagWriter in this process."""
@@ -53,7 +53,7 @@ class PlantRecorder:
         }}
         self._encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
         # The clock the plant follows in external mode is another node's: not recorded.
-        chosen = ports_for(time_mode, spatial=scenario.spatial) if plant_ports is None else plant_ports
+        chosen = ports_for(time_mode, spatial=scenario.spatial, crtk=False) if plant_ports is None else plant_ports
         # With sensors or a link the measured outputs are written as they reach the controller
         # (`write`), the exact ones beside them on ground_truth/... (from each step's outputs).
         truth = ports(Direction.GROUND_TRUTH, spatial=scenario.spatial) if scenario.impaired else ()

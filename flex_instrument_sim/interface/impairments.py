@@ -42,7 +42,8 @@ def sensor_layouts(spatial: bool) -> tuple[dict[str, int], dict[str, VectorLayou
 
 
 def impaired_outputs(spatial: bool) -> tuple[Port, ...]:
-    """The periodic outputs the sensors and the output link act on: every OUTPUT but /clock."""
+    """The periodic outputs the sensors and the output link act on: every OUTPUT but /clock (the CRTK
+    ones too, whether or not the plant has them, so that the draws do not depend on crtk_interface)."""
     return tuple(p for p in ports(Direction.OUTPUT, spatial=spatial) if p.name != "clock")
 
 
@@ -58,21 +59,23 @@ class Impairments:
         self.time_step_s = time_step_s
         self.ports = impaired_outputs(scenario.spatial)
         widths, layouts = sensor_layouts(scenario.spatial)
-        sensed = [(i, layouts[p.name]) for i, p in enumerate(self.ports) if p.name in layouts]
-        self.sensors = SensorSuite(scenario.sensors, widths, [layout for _, layout in sensed], publish_period_s)
+        # one measured vector per sensed output, shared by the ports that carry its values (CRTK's measured_*)
+        sources = [p.values_of or p.name for p in self.ports]
+        vectors: dict[str, int] = {}
+        for source in sources:
+            if source in layouts:
+                vectors.setdefault(source, len(vectors))
+        self.sensors = SensorSuite(scenario.sensors, widths, [layouts[source] for source in vectors], publish_period_s)
         #: Per port: its index among the suite's vectors (None: not measured) and its latency (s).
-        self._vector: list[Optional[int]] = [None] * len(self.ports)
-        self.latencies_s = [0.0] * len(self.ports)
-        for vector, (i, _) in enumerate(sensed):
-            self._vector[i] = vector
-            self.latencies_s[i] = self.sensors.latencies_s[vector]
+        self._vector: list[Optional[int]] = [vectors.get(source) for source in sources]
+        self.latencies_s = [0.0 if vector is None else self.sensors.latencies_s[vector] for vector in self._vector]
         sensors = scenario.sensors
         self._sensors_on = [name for name in SENSED_QUANTITIES if getattr(sensors, name).on] + \
             (["wrench"] if sensors.wrench.on else [])
         seed, link = sensors.seed, scenario.link
         self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
         self.output_line = DelayLine(len(self.ports), link.outputs.reorder)
-        commands = ports(Direction.COMMAND, spatial=scenario.spatial)
+        commands = ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=scenario.spatial)
         self._command_topics = {p.name: i for i, p in enumerate(commands)}
         self.command_link = CommandLink(link.commands, seed, len(commands))
 
