@@ -85,16 +85,8 @@ class LinkChannel:
         self._loss_draws = self._rng.random(shape)
         burst = self.spec.burst_loss
         if burst.enter > 0.0:
-            # a Markov chain, sequential: over plain lists (a numpy call per draw costs more)
-            changes = self._rng.random(shape).tolist()
-            state = self._bad
-            bad = []
-            enter, leave = burst.enter, burst.exit
-            for row in changes:
-                state = [change >= leave if was else change < enter for was, change in zip(state, row)]
-                bad.append(state)
-            self._bad = state
-            self._burst = np.array(bad, dtype=bool)
+            self._burst = gilbert_elliott(self._rng.random(shape), np.array(self._bad), burst.enter, burst.exit)
+            self._bad = self._burst[-1].tolist()
         self._next = 0
         self._derive(0)
 
@@ -113,6 +105,24 @@ class LinkChannel:
         self._lost_counts = np.count_nonzero(self._lost, axis=1).tolist()
 
 
+def gilbert_elliott(changes: np.ndarray, bad: np.ndarray, enter: float, leave: float) -> np.ndarray:
+    """The states (True: bad) of a Gilbert-Elliott channel over rows of uniform draws `changes`
+    (draws, streams), from the states `bad` before the first row: a good stream turns bad where its
+    draw < enter, a bad one good where its draw >= leave. Without a loop over the draws: a draw that
+    gives the same state from either state resets the chain, one that gives the other state from
+    either flips it, and the rest hold it."""
+    if_good, if_bad = changes < enter, changes >= leave
+    resets, flips = if_good == if_bad, if_good & ~if_bad
+    flipped = np.cumsum(flips, axis=0)
+    rows = np.arange(len(changes))[:, None]
+    last_reset = np.maximum.accumulate(np.where(resets, rows, -1), axis=0)
+    since = np.maximum(last_reset, 0)
+    columns = np.arange(changes.shape[1])
+    start = np.where(last_reset >= 0, if_good[since, columns], bad)
+    flips_since = flipped - np.where(last_reset >= 0, flipped[since, columns], 0)
+    return start ^ (flips_since % 2 == 1)
+
+
 class DelayLine:
     """Messages in flight, each due at a simulated time: `put` then `take(now_s)` the due ones in
     order of due time (then of putting). Per stream (an index), a message is never due before the
@@ -129,8 +139,11 @@ class DelayLine:
     def put(self, due_s: float, stream: int, item: Any) -> float:
         """Put item of stream in flight, due at due_s (s; later if it would overtake); returns when it is due."""
         if not self.reorder:
-            due_s = max(due_s, self._last_due[stream])
-            self._last_due[stream] = due_s
+            last_due_s = self._last_due[stream]
+            if due_s < last_due_s:
+                due_s = last_due_s
+            else:
+                self._last_due[stream] = due_s
         heapq.heappush(self._heap, (due_s, next(self._order), item))
         if due_s < self.next_due_s:
             self.next_due_s = due_s
@@ -138,9 +151,10 @@ class DelayLine:
 
     def take(self, now_s: float, time_step_s: float) -> list:
         """The items due by the step starting at now_s (`due`), in order, and out of flight."""
-        heap, taken = self._heap, []
-        while heap and due(heap[0][0], now_s, time_step_s):
-            taken.append(heapq.heappop(heap)[2])
+        heap, taken, pop = self._heap, [], heapq.heappop
+        by_s = now_s + 1e-3 * time_step_s  # as `due`
+        while heap and heap[0][0] <= by_s:
+            taken.append(pop(heap)[2])
         self.next_due_s = heap[0][0] if heap else math.inf
         return taken
 

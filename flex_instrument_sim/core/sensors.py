@@ -97,7 +97,11 @@ class VectorLayout:
 
 class SensorSuite:
     """The sensors of several vectors (see module doc): `advance()` once a publish period, then
-    `measure(i, values)` for any of them. widths: each quantity's components."""
+    `measure(values)` of all of them at once. widths: each quantity's components.
+
+    The vectors are measured as one flat array (their values one after the other): one numpy
+    addition a period for all of them; the few saturated, rounded or turned values on Python
+    floats (numpy's calls on a handful of values cost more)."""
 
     def __init__(self, sensors: Sensors, widths: dict[str, int], layouts: Sequence[VectorLayout], period_s: float):
         self.layouts = tuple(layouts)
@@ -109,19 +113,25 @@ class SensorSuite:
         self._orientation_rng = random_stream(sensors.seed, "tip_orientation")
         self._rotation_rows: list = []  # the block's small rotations (x, y, z, w)
         self.latencies_s = []
-        self._offsets, self._limits = [], []
+        #: Where each vector starts and ends in the flat array.
+        self._bounds: list[tuple[int, int]] = []
+        self._orientation_columns: list[int] = []  # flat columns where a measured orientation starts
+        self._limits = []  # (flat column, low, high, quantization step) of each column saturated or quantized
+        start = 0
         for layout in self.layouts:
             quantities = [p.quantity for p in layout.parts] + (["tip_orientation"] if layout.orientation_column is not None
                                                                else [])
             self.latencies_s.append(max([specs[q].latency_s for q in quantities], default=0.0))
-            limits = []  # (column, low, high, quantization step) of each column saturated or quantized
             for part in layout.parts:
                 spec = specs[part.quantity]
                 if spec.range is not None or spec.quantization > 0.0:
                     low, high = spec.range or (-math.inf, math.inf)
-                    limits += [(column, low, high, spec.quantization) for column in part.columns]
-            self._offsets.append(np.zeros((BLOCK_DRAWS, layout.width)))
-            self._limits.append(limits)
+                    self._limits += [(start + column, low, high, spec.quantization) for column in part.columns]
+            if layout.orientation_column is not None and self._orientation_std > 0.0:
+                self._orientation_columns.append(start + layout.orientation_column)
+            self._bounds.append((start, start + layout.width))
+            start += layout.width
+        self._offsets = np.zeros((BLOCK_DRAWS, start))  # the flat array's additive offsets, per period of the block
         self._next = BLOCK_DRAWS
 
     def set_period(self, period_s: float) -> None:
@@ -146,23 +156,24 @@ class SensorSuite:
     def _assemble(self, start: int) -> None:
         if start >= BLOCK_DRAWS:
             return
-        for layout, offsets in zip(self.layouts, self._offsets):
+        for layout, (first, _) in zip(self.layouts, self._bounds):
             for part in layout.parts:
                 quantity = self._quantities.get(part.quantity)
                 if quantity is not None:
-                    offsets[start:, list(part.columns)] = quantity.offsets[start:, list(part.components)]
+                    self._offsets[start:, [first + c for c in part.columns]] = \
+                        quantity.offsets[start:, list(part.components)]
 
-    def measure(self, index: int, values: np.ndarray) -> list[float]:
-        """The measured values of vector `index` this period, given its true ones (a short
-        vector: the saturation, rounding and rotation on Python floats cost less than numpy's calls)."""
-        measured = (values + self._offsets[index][self._next]).tolist()
-        for column, low, high, step in self._limits[index]:
-            value = min(max(measured[column], low), high)
-            measured[column] = round(value / step) * step if step else value
-        column = self.layouts[index].orientation_column
-        if column is not None and self._orientation_std > 0.0:
-            measured[column:column + 4] = rotated(measured[column:column + 4], self._rotation_rows[self._next])
-        return measured
+    def measure(self, values: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """The measured values of every vector this period, given their true ones (in layouts'
+        order): views of one flat array. Saturated, then rounded, then the orientation turned."""
+        flat = np.concatenate(values) if len(values) > 1 else np.array(values[0], dtype=float)
+        flat += self._offsets[self._next]
+        for column, low, high, step in self._limits:
+            value = min(max(flat.item(column), low), high)
+            flat[column] = round(value / step) * step if step else value
+        for column in self._orientation_columns:
+            flat[column:column + 4] = rotated(flat[column:column + 4].tolist(), self._rotation_rows[self._next])
+        return [flat[first:last] for first, last in self._bounds]
 
 
 def small_rotations(vectors: np.ndarray) -> np.ndarray:

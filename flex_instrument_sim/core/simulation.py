@@ -113,7 +113,7 @@ def measured_columns(series: TimeSeries, sensors: Sensors, sample_period_s: floa
     rows = []
     for values in true:
         suite.advance()
-        rows.append(suite.measure(0, values))
+        rows.append(suite.measure([values])[0])
     measured = np.array(rows)
     return {c: measured[:, i] for i, (c, _, _) in enumerate(chosen)}
 

@@ -63,6 +63,7 @@ class Impairments:
         #: Per port: its index among the suite's vectors (None: not measured) and its latency (s).
         self._vector: list[Optional[int]] = [None] * len(self.ports)
         self.latencies_s = [0.0] * len(self.ports)
+        self._sensed = [i for i, _ in sensed]
         for vector, (i, _) in enumerate(sensed):
             self._vector[i] = vector
             self.latencies_s[i] = self.sensors.latencies_s[vector]
@@ -88,15 +89,20 @@ class Impairments:
     def capture(self, out: StepOutput, wanted: Optional[Sequence[bool]] = None) -> None:
         """One publish period's outputs at out.time_s: measured, and put in flight unless lost;
         wanted: which ports' messages to build (default all; the draws are the same either way)."""
-        self.sensors.advance()
+        sensors = self.sensors
+        sensors.advance()
         delays, lost = self.output_link.draw()
         time_s = out.time_s
-        line, measure = self.output_line, self.sensors.measure
-        for i, (port, vector, latency_s, delay_s) in enumerate(zip(self.ports, self._vector, self.latencies_s, delays)):
-            if lost[i] or (wanted is not None and not wanted[i]):
-                continue
-            values = port.values(out) if vector is None else measure(vector, port.values(out))
-            line.put(time_s + latency_s + delay_s, i, (port, values, time_s))
+        ports, vectors, latencies_s = self.ports, self._vector, self.latencies_s
+        built = [not gone and (wanted is None or wanted[i]) for i, gone in enumerate(lost)]
+        measured = sensors.measure([ports[i].values(out) for i in self._sensed]) \
+            if any(built[i] for i in self._sensed) else ()
+        put = self.output_line.put
+        for i, port in enumerate(ports):
+            if built[i]:
+                vector = vectors[i]
+                put(time_s + latencies_s[i] + delays[i], i, (port, port.values(out) if vector is None else measured[vector],
+                                                             time_s))
 
     def outputs_due(self, now_s: float) -> list[tuple[Port, Sequence[float], float]]:
         """The outputs that reach the controller at the step that ends at now_s: (port, values,

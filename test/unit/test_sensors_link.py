@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 from flex_instrument_sim.core.config import BurstLoss, LinkDirection, SensorSpec, Sensors, WrenchSensor
-from flex_instrument_sim.core.link import CommandLink, DelayLine, LinkChannel, random_stream
+from flex_instrument_sim.core.link import CommandLink, DelayLine, LinkChannel, gilbert_elliott, random_stream
 from flex_instrument_sim.core.sensors import Part, QuantitySensor, SensorSuite, VectorLayout
 
 PERIOD_S = 0.01
@@ -27,7 +27,7 @@ def _measured(suite: SensorSuite, true: np.ndarray, periods: int = N) -> np.ndar
     rows = []
     for _ in range(periods):
         suite.advance()
-        rows.append(suite.measure(0, true))
+        rows.append(suite.measure([true])[0])
     return np.array(rows)
 
 
@@ -55,6 +55,18 @@ def test_burst_lengths_average_one_over_exit():
     # geometric lengths: mean 1/exit, std sqrt(1 - exit)/exit; 99.9 % normal interval of the mean
     half_width = 3.29 * math.sqrt(1.0 - exit_) / exit_ / math.sqrt(len(lengths))
     assert abs(lengths.mean() - 1.0 / exit_) < half_width
+
+
+@pytest.mark.parametrize("enter, leave", [(0.01, 0.5), (0.3, 0.2), (0.9, 0.95), (0.5, 0.5)])
+def test_the_burst_channel_without_a_loop_is_the_chain_step_by_step(enter, leave):
+    """gilbert_elliott against the chain walked one draw at a time (the states exactly equal)."""
+    rng = np.random.default_rng(3)
+    changes, bad = rng.random((300, 6)), rng.random(6) < 0.5
+    state, expected = bad.tolist(), []
+    for row in changes.tolist():
+        state = [change >= leave if was else change < enter for was, change in zip(state, row)]
+        expected.append(state)
+    assert np.array_equal(gilbert_elliott(changes, bad, enter, leave), expected)
 
 
 def test_delay_and_jitter_never_below_zero_and_no_overtaking():
@@ -210,8 +222,7 @@ def test_each_quantity_measures_its_columns_of_the_ports(spatial):
     names = ("joint_states", "tip_pose", "proximal_wrench", "tip_wrench")
     suite = SensorSuite(sensors, widths, [layouts[n] for n in names], PERIOD_S)
     suite.advance()
-    joints, tip, proximal, tip_wrench = (np.array(suite.measure(i, np.zeros(layouts[n].width)))
-                                         for i, n in enumerate(names))
+    joints, tip, proximal, tip_wrench = suite.measure([np.zeros(layouts[n].width) for n in names])
     j = 2 if spatial else 1
     assert np.array_equal(joints[:j], [1.0] * j) and np.array_equal(joints[j:2 * j], [0.0] * j)
     assert np.all(joints[2 * j:] != 0.0) and proximal[0] == joints[2 * j]
