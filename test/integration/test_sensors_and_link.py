@@ -17,8 +17,8 @@ from flex_instrument_sim.analysis.report import report
 from flex_instrument_sim.analysis.streams import load
 from flex_instrument_sim.bag.resim import resimulate
 from flex_instrument_sim.interface.table import NODE_NAME, port
-from flex_instrument_sim.ros.messages import time_of
-from flex_instrument_sim.testing import plant_session
+from flex_instrument_sim.ros.messages import stamp, time_of
+from flex_instrument_sim.testing import plant_session, wait_until
 
 BASE = "insertion_arc_mu05.yaml"
 MEASURED = ("/joint_states", "/tip/pose", "/proximal/wrench", "/tip/wrench", "/tube/wrench", "/contact/forces")
@@ -157,6 +157,38 @@ def test_the_same_seed_twice_is_identical_and_resim_gives_every_message_bit_for_
     # another seed: other noise (and other commands lost, so another motion)
     _, _, other = _decoded(other_seed, "/joint_states")
     assert not np.array_equal(other[:10, 1], measured[:10, 1])
+
+
+def _uncommanded_run(config: str, record: Path, time_mode: str, until_s: float) -> None:
+    """A recorded run without commands to until_s of simulated time: fast, or external with /clock
+    ticks of 10 ms, each sent once the plant has reached the last."""
+    with plant_session({"time_mode": time_mode, "config": config, "publish_rate": 100.0,
+                        "record_path": str(record)}) as session:
+        node = session.node
+        if time_mode == "external":
+            clock = session.client.publisher("/clock", Clock)
+            for tick in range(1, round(until_s / 0.01) + 1):
+                clock.publish(Clock(clock=stamp(tick * 0.01)))
+                wait_until(lambda target=tick * 0.01: node.plant.time_s >= target - 1e-9, 30.0, f"the plant at {tick * 0.01:g} s")
+        else:
+            wait_until(lambda: node.plant.time_s >= until_s, 60.0, f"the plant at {until_s:g} s")
+
+
+def test_fast_and_external_modes_give_the_same_measured_outputs_bit_for_bit(tmp_path):
+    """The same seed in fast and in external mode: every measured output (lost, delayed, noisy) the
+    same bytes at the same simulated time, the losses too."""
+    config = _config(tmp_path, IMPAIRED)
+    runs = {}
+    for time_mode in ("fast", "external"):
+        _uncommanded_run(config, tmp_path / f"{time_mode}.mcap", time_mode, 0.5)
+        runs[time_mode] = open_recording(tmp_path / f"{time_mode}.mcap")
+    end_s = 0.45  # before the runs' ends
+    for topic in MEASURED:
+        fast, external = ([(t, data) for t, data in zip(*runs[mode].payloads(topic)) if t <= end_s] for mode in runs)
+        assert len(fast) > 10 and fast == external, topic
+    _, stamps, _ = _decoded(runs["fast"], "/joint_states")
+    _, true_stamps, _ = _decoded(runs["fast"], "/ground_truth/joint_states")
+    assert np.count_nonzero(stamps <= end_s) < 0.95 * np.count_nonzero(true_stamps <= end_s)  # some were lost
 
 
 #: The closed-loop story (doc/sensors-and-link.md): the README's example controller, gain 5 1/s,
