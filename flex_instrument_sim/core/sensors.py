@@ -21,6 +21,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from ..physics.jit import compiled_entry, kernel
 from .config import SensorSpec, Sensors
 from .link import BLOCK_DRAWS, random_stream
 
@@ -99,9 +100,9 @@ class SensorSuite:
     """The sensors of several vectors (see module doc): `advance()` once a publish period, then
     `measure(values)` of all of them at once. widths: each quantity's components.
 
-    The vectors are measured as one flat array (their values one after the other): one numpy
-    addition a period for all of them; the few saturated, rounded or turned values on Python
-    floats (numpy's calls on a handful of values cost more)."""
+    The vectors are measured as one flat array (their values one after the other), in one compiled
+    call a period (a numpy call on a handful of values costs about a microsecond, the whole
+    measurement in Python floats several)."""
 
     def __init__(self, sensors: Sensors, widths: dict[str, int], layouts: Sequence[VectorLayout], period_s: float):
         self.layouts = tuple(layouts)
@@ -111,12 +112,12 @@ class SensorSuite:
         orientation = specs.get("tip_orientation", SensorSpec())
         self._orientation_std = orientation.noise_std
         self._orientation_rng = random_stream(sensors.seed, "tip_orientation")
-        self._rotation_rows: list = []  # the block's small rotations (x, y, z, w)
+        self._rotations = np.zeros((BLOCK_DRAWS, 4))  # the block's small rotations (x, y, z, w)
         self.latencies_s = []
         #: Where each vector starts and ends in the flat array.
         self._bounds: list[tuple[int, int]] = []
         self._orientation_columns: list[int] = []  # flat columns where a measured orientation starts
-        self._limits = []  # (flat column, low, high, quantization step) of each column saturated or quantized
+        limits = []  # (flat column, low, high, quantization step) of each column saturated or quantized
         start = 0
         for layout in self.layouts:
             quantities = [p.quantity for p in layout.parts] + (["tip_orientation"] if layout.orientation_column is not None
@@ -126,12 +127,17 @@ class SensorSuite:
                 spec = specs[part.quantity]
                 if spec.range is not None or spec.quantization > 0.0:
                     low, high = spec.range or (-math.inf, math.inf)
-                    self._limits += [(start + column, low, high, spec.quantization) for column in part.columns]
+                    limits += [(start + column, low, high, spec.quantization) for column in part.columns]
             if layout.orientation_column is not None and self._orientation_std > 0.0:
                 self._orientation_columns.append(start + layout.orientation_column)
             self._bounds.append((start, start + layout.width))
             start += layout.width
         self._offsets = np.zeros((BLOCK_DRAWS, start))  # the flat array's additive offsets, per period of the block
+        self._limit_columns = np.array([c for c, _, _, _ in limits], dtype=np.int64)
+        self._limit_values = np.array([limit[1:] for limit in limits]).reshape(-1, 3)  # low, high, step
+        self._orientation_at = np.array(self._orientation_columns, dtype=np.int64)
+        self._kernel = compiled_entry(_measured, (np.zeros(start), self._offsets, 0, self._limit_columns,
+                                                  self._limit_values, self._orientation_at, self._rotations))
         self._next = BLOCK_DRAWS
 
     def set_period(self, period_s: float) -> None:
@@ -148,8 +154,8 @@ class SensorSuite:
             for quantity in self._quantities.values():
                 quantity.refill()
             if self._orientation_std > 0.0:
-                self._rotation_rows = small_rotations(self._orientation_rng.standard_normal((BLOCK_DRAWS, 3))
-                                                      * self._orientation_std).tolist()
+                self._rotations = small_rotations(self._orientation_rng.standard_normal((BLOCK_DRAWS, 3))
+                                                  * self._orientation_std)
             self._assemble(0)
             self._next = 0
 
@@ -167,13 +173,30 @@ class SensorSuite:
         """The measured values of every vector this period, given their true ones (in layouts'
         order): views of one flat array. Saturated, then rounded, then the orientation turned."""
         flat = np.concatenate(values) if len(values) > 1 else np.array(values[0], dtype=float)
-        flat += self._offsets[self._next]
-        for column, low, high, step in self._limits:
-            value = min(max(flat.item(column), low), high)
-            flat[column] = round(value / step) * step if step else value
-        for column in self._orientation_columns:
-            flat[column:column + 4] = rotated(flat[column:column + 4].tolist(), self._rotation_rows[self._next])
+        self._kernel(flat, self._offsets, self._next, self._limit_columns, self._limit_values, self._orientation_at,
+                     self._rotations)
         return [flat[first:last] for first, last in self._bounds]
+
+
+@kernel
+def _measured(flat, offsets, period, limit_columns, limits, orientation_columns, rotations):  # pragma: no cover
+    """flat (in place) measured: plus the period's offsets, saturated and rounded at limit_columns
+    (low, high, step of each; step 0: not rounded), the orientation at each orientation column
+    turned in its own frame by the period's rotation d (q d, quaternions x, y, z, w)."""
+    for i in range(flat.size):
+        flat[i] += offsets[period, i]
+    for j in range(limit_columns.size):
+        column = limit_columns[j]
+        value = min(max(flat[column], limits[j, 0]), limits[j, 1])
+        step = limits[j, 2]
+        flat[column] = np.rint(value / step) * step if step > 0.0 else value
+    dx, dy, dz, dw = rotations[period, 0], rotations[period, 1], rotations[period, 2], rotations[period, 3]
+    for column in orientation_columns:
+        qx, qy, qz, qw = flat[column], flat[column + 1], flat[column + 2], flat[column + 3]
+        flat[column] = qw * dx + qx * dw + qy * dz - qz * dy
+        flat[column + 1] = qw * dy - qx * dz + qy * dw + qz * dx
+        flat[column + 2] = qw * dz + qx * dy - qy * dx + qz * dw
+        flat[column + 3] = qw * dw - qx * dx - qy * dy - qz * dz
 
 
 def small_rotations(vectors: np.ndarray) -> np.ndarray:
@@ -181,11 +204,3 @@ def small_rotations(vectors: np.ndarray) -> np.ndarray:
     angles = np.linalg.norm(vectors, axis=1)
     scale = np.where(angles > 0.0, np.sin(0.5 * angles) / np.where(angles > 0.0, angles, 1.0), 0.5)
     return np.column_stack([vectors * scale[:, None], np.cos(0.5 * angles)])
-
-
-def rotated(q: Sequence[float], d: Sequence[float]) -> list[float]:
-    """q d: the (x, y, z, w) quaternion q turned by d in its own frame."""
-    qx, qy, qz, qw = q
-    dx, dy, dz, dw = d
-    return [qw * dx + qx * dw + qy * dz - qz * dy, qw * dy - qx * dz + qy * dw + qz * dx,
-            qw * dz + qx * dy - qy * dx + qz * dw, qw * dw - qx * dx - qy * dy - qz * dz]
