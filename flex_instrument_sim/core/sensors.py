@@ -5,8 +5,8 @@ publish period, whoever listens: white noise of noise_std, a constant bias, a ra
 drift_std per square root of a second (0 at the first period), saturation to range, rounding to
 multiples of quantization; tip_orientation a small random rotation (a rotation vector of normal
 components of noise_std, rad) applied in the body frame. The draws are made in blocks of
-link.BLOCK_DRAWS periods and assembled per measured vector (a port's values), so that a period
-costs an index and one addition per vector.
+link.BLOCK_DRAWS periods and assembled into the offsets of one flat array of every measured vector
+(a port's values), so that a period costs an index and one compiled call for all of them.
 
 A vector's latency is the largest latency_s of the quantities it carries: its values describe the
 state at the period's time (its stamp) and reach the controller latency_s later (the output link
@@ -172,7 +172,7 @@ class SensorSuite:
     def measure(self, values: Sequence[np.ndarray]) -> list[np.ndarray]:
         """The measured values of every vector this period, given their true ones (in layouts'
         order): views of one flat array. Saturated, then rounded, then the orientation turned."""
-        flat = np.concatenate(values) if len(values) > 1 else np.array(values[0], dtype=float)
+        flat = np.concatenate(values, dtype=float)  # a new array, of the kernel's type
         self._kernel(flat, self._offsets, self._next, self._limit_columns, self._limit_values, self._orientation_at,
                      self._rotations)
         return [flat[first:last] for first, last in self._bounds]
