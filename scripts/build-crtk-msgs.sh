@@ -7,6 +7,10 @@
 # already imports (also from a sourced ROS installation, which is then the one used).
 # Without cmake, make or a C/C++ compiler it prints one warning and exits 0: the plant then runs
 # without the CRTK state topics (operating_state, state_command).
+# A build is kept as a tarball of its installed files in the user's cache
+# (${XDG_CACHE_HOME:-~/.cache}/flex_instrument_sim/, keyed by the message sources, this script and
+# the venv's Python, numpy and rclpy), as pip keeps the wheels it built: the next venv on the same
+# machine (another clone, a CI run) unpacks it in a second instead of building again (about 70 s).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="$PWD/.venv"
@@ -15,6 +19,13 @@ SOURCE="$PWD/msg_packages/crtk_msgs"
 BUILD="$VENV/build/crtk_msgs"
 
 if "$PY" -c 'import crtk_msgs.msg, crtk_msgs.srv' >/dev/null 2>&1; then
+  exit 0
+fi
+versions=$("$PY" -c 'import sys, numpy, importlib.metadata as m; print(sys.version, numpy.__version__, m.version("ros-jazzy-rclpy"))')
+key=$( { find "$SOURCE" -type f | sort | xargs cat; cat "$0"; echo "$versions"; } | sha256sum | cut -c1-16)
+CACHE="${XDG_CACHE_HOME:-$HOME/.cache}/flex_instrument_sim/crtk_msgs-$key.tar.gz"
+if [ -f "$CACHE" ] && tar -xzf "$CACHE" -C "$VENV" && "$PY" -c 'import crtk_msgs.msg, crtk_msgs.srv' >/dev/null 2>&1; then
+  echo "crtk_msgs installed into $VENV from the build cache ($CACHE)"
   exit 0
 fi
 missing=()
@@ -85,3 +96,6 @@ if ! "$PY" -c 'import crtk_msgs.msg, crtk_msgs.srv' 2>"$BUILD/import.log"; then
   exit 0
 fi
 echo "crtk_msgs built and installed into $VENV in $((SECONDS - started)) s"
+mkdir -p "$(dirname "$CACHE")"
+sed "s#^$VENV/##" "$BUILD/install_manifest.txt" | tar -czf "$CACHE.part" -C "$VENV" -T - && mv "$CACHE.part" "$CACHE" \
+  || echo "warning: could not keep the crtk_msgs build in $CACHE (it builds again next time)" >&2
