@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
-from ..core.config import ConfigError, Scenario, load_scenario, nest
+from ..core.config import ConfigError, Scenario, key_parts, load_scenario, nest
 from .errors import IdentifyError
 
 
@@ -129,7 +129,10 @@ def fit_keys(base_path: Path, base: Scenario, keys: Sequence[str], given: Mappin
 def _has_number(data: Mapping[str, Any], key: str) -> bool:
     """Whether the dotted key names a number in the scenario's mapping."""
     value: Any = data
-    for part in key.split("."):
+    for part in key_parts(key):
+        if isinstance(part, int) and isinstance(value, list) and 0 <= part < len(value):
+            value = value[part]
+            continue
         if not isinstance(value, Mapping) or part not in value:
             return False
         value = value[part]

@@ -52,6 +52,7 @@ from ..physics import (
     TubeError,
     WireSection,
 )
+from ..physics.contact import DEFAULT_FRICTION_BLEND_M
 from ..physics.drive import TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
 from ..physics.spatial import SpatialInstrumentInTube, SpatialSection, SpatialTipLoad
@@ -350,14 +351,17 @@ def _plane_rad(body: _Section) -> float:
     return math.radians(body.number("plane_deg", 0.0, low=-360.0, high=360.0))
 
 
-def _tube(sec: _Section, model: InstrumentModel) -> Tube:
+def _tube(sec: _Section, model: InstrumentModel) -> tuple[Tube, list[Optional[_Section]]]:
+    """The tube, and each segment's own `friction:` section (None where it has none)."""
     inner = sec.number("inner_diameter_m", low=0.0, high=1.0, low_open=True)
     outer = sec.number("outer_diameter_m", low=0.0, high=1.0, low_open=True)
     if not outer > inner:
         raise sec.error("outer_diameter_m", f"= {outer:g} must be larger than inner_diameter_m = {inner:g}")
     segments = []
+    frictions: list[Optional[_Section]] = []
     for item in sec.items("segments"):
         kind, body = item.only_key(("line", "arc", "bezier", "helix"))
+        frictions.append(body.section("friction", None))
         if kind == "line":
             segments.append(Line(body.number("length_m", low=0.0, low_open=True)))
         elif kind == "arc":
@@ -389,7 +393,7 @@ def _tube(sec: _Section, model: InstrumentModel) -> Tube:
             tube.require_planar()
         except TubeError as error:
             raise ConfigError(f"{sec.source}: {error}; {SPATIAL_NEEDED}") from None
-    return tube
+    return tube, frictions
 
 
 def _contact(sec: _Section) -> ContactLaw:
@@ -401,7 +405,35 @@ def _contact(sec: _Section) -> ContactLaw:
     return law
 
 
-def _friction(sec: _Section) -> FrictionLaw:
+def _friction(sec: _Section, segments: list[Optional[_Section]]) -> FrictionLaw:
+    """The top-level friction section, with the segments' own sections merged key by key over it
+    (only the coefficients may change along the tube)."""
+    blend = sec.number("friction_blend_m", DEFAULT_FRICTION_BLEND_M, low=0.0, high=1.0, low_open=True)
+    law = _friction_law(sec)
+    if all(own is None for own in segments):
+        return dataclasses.replace(law, blend_m=blend)
+    top = {key: value for key, value in sec.data.items() if key != "friction_blend_m"}
+    pairs = []
+    for own in segments:
+        if own is None:
+            pairs.append((law.kinetic_coefficient, law.static_coefficient))
+            continue
+        if own.has("friction_blend_m"):
+            raise own.error("friction_blend_m", "belongs to the top-level friction section (one blend for the tube)")
+        if own.has("model") and own.data["model"] != top.get("model"):
+            raise own.error("model", f"= {show_value(own.data['model'])} differs from the top-level friction section's "
+                            f"{show_value(top.get('model'))}: only the coefficients (mu; mu_c, mu_s) may change along the tube")
+        merged = _friction_law(_Section(merge(top, own.data), own.path, own.source))
+        for key, mine, theirs in (("regularisation_s_m", merged.regularisation_s_m, law.regularisation_s_m),
+                                  ("stribeck_speed_m_s", merged.stribeck_speed_m_s, law.stribeck_speed_m_s)):
+            if mine != theirs:
+                raise own.error(key, f"= {mine:g} differs from the top-level friction section's: only the coefficients "
+                                "(mu; mu_c, mu_s) may change along the tube")
+        pairs.append((merged.kinetic_coefficient, merged.static_coefficient))
+    return dataclasses.replace(law, segment_coefficients=tuple(pairs), blend_m=blend)
+
+
+def _friction_law(sec: _Section) -> FrictionLaw:
     model = sec.choice("model", ("coulomb", "stribeck"))
     regularisation = sec.number("regularisation_s_m", low=0.0, high=1e9, low_open=True)
     if model == "coulomb":
@@ -597,10 +629,28 @@ def _solver(sec: Optional[_Section]) -> SolverSettings:
 
 
 def merge(base: dict, override: dict) -> dict:
-    """Mappings merged key by key (override wins); anything else is replaced."""
+    """Mappings merged key by key (override wins); anything else is replaced. A mapping of whole
+    numbers over a list (what `nest` makes of `segments[1]`) merges into those items of the list."""
     merged = dict(base)
     for key, value in override.items():
-        merged[key] = merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
+        old = merged.get(key)
+        if isinstance(value, dict) and isinstance(old, list) and value and all(isinstance(i, int) for i in value):
+            merged[key] = _merge_items(key, old, value)
+        elif isinstance(value, dict) and isinstance(old, dict):
+            merged[key] = merge(old, value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _merge_items(key: str, items: list, override: dict) -> list:
+    """The list with the override's numbered items merged over its own."""
+    merged = list(items)
+    for index, value in override.items():
+        if not 0 <= index < len(merged):
+            raise ConfigError(f"override {key}[{index}]: {key} has {len(merged)} items (indices 0 .. {len(merged) - 1})")
+        old = merged[index]
+        merged[index] = merge(old, value) if isinstance(value, dict) and isinstance(old, dict) else value
     return merged
 
 
@@ -677,12 +727,12 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     description = root.text("description", "")
     setup = _instrument(root.section("instrument"))
     instrument = setup.instrument
-    tube = _tube(root.section("tube"), setup.model)
+    tube, segment_frictions = _tube(root.section("tube"), setup.model)
     if not instrument.section.diameter_m < 2.0 * tube.inner_offset_m:
         raise ConfigError(f"{source}: instrument.diameter_m = {instrument.section.diameter_m:g} must be smaller than "
                           f"tube.inner_diameter_m = {2.0 * tube.inner_offset_m:g}: the instrument must fit in the tube")
     contact = _contact(root.section("contact"))
-    friction = _friction(root.section("friction"))
+    friction = _friction(root.section("friction"), segment_frictions)
     initial = _initial(root.section("initial", None))
     drive, limits = _drive(root.section("drive"), initial.insertion_m, instrument, tube, setup.model)
     tip_load = _tip_load(root.section("tip_load", None), setup.model)
@@ -703,11 +753,29 @@ def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> S
     return scenario_from_dict(_read(resolved.resolve()), str(resolved), overrides)
 
 
+_ITEM = re.compile(r"^([^\[\]]+)((?:\[\d+\])*)$")
+
+
+def key_parts(key: str) -> list[Union[str, int]]:
+    """A dotted key's parts, a list index `[i]` as the whole number i:
+    `tube.segments[1].arc.friction.mu` is ["tube", "segments", 1, "arc", "friction", "mu"]."""
+    parts: list[Union[str, int]] = []
+    for part in key.strip().split("."):
+        match = _ITEM.match(part)
+        if match is None:
+            raise ConfigError(f"key {key!r}: {part!r} is neither a name nor a name with list indices (segments[1])")
+        parts.append(match.group(1))
+        parts.extend(int(i) for i in re.findall(r"\d+", match.group(2)))
+    return parts
+
+
 def nest(key: str, value: Any) -> dict:
     """A dotted key and its value as a nested mapping: `nest("friction.mu", 0.5)` is
-    {"friction": {"mu": 0.5}}, the override `friction.mu=0.5`."""
+    {"friction": {"mu": 0.5}}, the override `friction.mu=0.5`; a list index is a whole-number key
+    (`nest("tube.segments[1].arc.angle_deg", 45)` is {"tube": {"segments": {1: {"arc": ...}}}}),
+    which `merge` applies to that item of the list."""
     nested: Any = value
-    for part in reversed(key.strip().split(".")):
+    for part in reversed(key_parts(key)):
         nested = {part: nested}
     return nested
 

@@ -24,9 +24,11 @@ from .jit import inline_kernel, kernel
 from .beam import (
     DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, PHI_P, PHI_Q, NodeDof, element_first_order, element_hessian,
 )
-from .contact import ContactRegion, friction_ratio, normal_force
+from .bezier import cubic
+from .contact import N_ALONG, AlongColumn, ContactRegion, coefficients_along, friction_ratio, friction_ratio_weights, normal_force
 from .layout import Indices, pack_blocks
-from .tube import QUINTIC_COEFFS, closest_point_kernel
+from .segments import SegmentKind
+from .tube import QUINTIC_COEFFS, BezierPar, closest_point_kernel
 
 
 class Param(Indices):
@@ -53,6 +55,8 @@ class Param(Indices):
     TIP_X = auto()  #: tip spring anchor (m)
     TIP_Y = auto()
     DRIVE_FORCE = auto()  #: axial force on the proximal node when force-driven (N)
+    FRICTION_ALONG = auto()  #: 1: the coefficients vary along the tube (contact.AlongColumn columns in seg_par)
+    FRICTION_BLEND_M = auto()  #: their blend across a segment boundary (m)
 
 
 N_PARAMS = len(Param)
@@ -309,6 +313,24 @@ def _band_add(band, i, j, value):
 
 
 @inline_kernel
+def _foot_parameter_length(seg, u, seg_type, seg_par):
+    """(sigma, dsigma/ds) of a foot point at parameter u of segment seg: sigma = S0 + u L, the arc
+    length along lines and arcs, and along a Bezier its parameter scaled to its length; behind
+    the entrance (u < 0, in m) the arc length u."""
+    if u < 0.0:
+        return u, 1.0
+    first = seg_par.shape[1] - N_ALONG
+    par = seg_par[seg]
+    length = par[first + AlongColumn.LENGTH]
+    sigma = par[first + AlongColumn.S0] + u * length
+    if seg_type[seg] != SegmentKind.BEZIER:
+        return sigma, 1.0
+    _, dx, _ = cubic(par[BezierPar.P1X], par[BezierPar.P2X], par[BezierPar.P3X], par[BezierPar.P4X], u)
+    _, dy, _ = cubic(par[BezierPar.P1Y], par[BezierPar.P2Y], par[BezierPar.P3Y], par[BezierPar.P4Y], u)
+    return sigma, length / math.sqrt(dx * dx + dy * dy)
+
+
+@inline_kernel
 def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     """Wall force on one node: fills the row out (NodeOut: fx, fy, mz, F_n, F_t, region) and
     jac (NodeDof x ContactWrt): d(fx, fy, mz)/d(px, py, vx, vy)."""
@@ -316,7 +338,7 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
         out[r] = 0.0
     out[NodeOut.REGION] = _OUTSIDE
     jac[:, :] = 0.0
-    inside, cx, cy, tx, ty, kappa, _, _ = closest_point_kernel(px, py, seg_type, seg_par, quintic)
+    inside, cx, cy, tx, ty, kappa, seg, u = closest_point_kernel(px, py, seg_type, seg_par, quintic)
     if not inside:
         return
     a, b = prm[Param.WALL_A], prm[Param.WALL_B]
@@ -334,7 +356,14 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     fn, dfn_dx, dfn_dv = normal_force(offset, vn, a, b, prm[Param.WALL_K], prm[Param.WALL_C])
     if fn >= 0.0:
         return  # wall damping would pull the node into the wall: clipped (MODEL.md §4)
-    g, dg = friction_ratio(vt, int(prm[Param.FRICTION_MODEL]), prm[Param.MU_C], prm[Param.MU_S], prm[Param.V_S], prm[Param.C_V])
+    model, v_s, c_v = int(prm[Param.FRICTION_MODEL]), prm[Param.V_S], prm[Param.C_V]
+    mu_c, mu_s, dmu_c, dmu_s = prm[Param.MU_C], prm[Param.MU_S], 0.0, 0.0
+    sigma_per_s = 1.0
+    if prm[Param.FRICTION_ALONG] != 0.0:
+        sigma, sigma_per_s = _foot_parameter_length(seg, u, seg_type, seg_par)
+        mu_c, mu_s, dmu_c, dmu_s = coefficients_along(sigma, seg_par, seg_par.shape[1] - N_ALONG,
+                                                      prm[Param.FRICTION_BLEND_M])
+    g, dg = friction_ratio(vt, model, mu_c, mu_s, v_s, c_v)
     ft = fn * g
     ro = prm[Param.WIRE_RADIUS]
     out[NodeOut.FX] = fn * enx + ft * tx
@@ -354,8 +383,13 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
         dfn_dv * eny,
     )
     dvt = (scale * vnor * tx, scale * vnor * ty, tx, ty)
+    dg_ds = 0.0  # through the coefficients, where they change along the tube: dg/ds, ds = T.dP / (1 - kappa w)
+    if dmu_c != 0.0 or dmu_s != 0.0:
+        w_c, w_s, t, _ = friction_ratio_weights(vt, model, v_s, c_v)
+        dg_ds = (w_c * dmu_c + w_s * dmu_s) * t * sigma_per_s / (1.0 - kappa * w)
+    dg_dp = (dg_ds * tx, dg_ds * ty, 0.0, 0.0)
     for c in range(N_CONTACT_WRT):
-        dft = g * dfn[c] + fn * dg * dvt[c]
+        dft = g * dfn[c] + fn * dg * dvt[c] + fn * dg_dp[c]
         jac[NodeDof.X, c] = enx * dfn[c] + tx * dft
         jac[NodeDof.Y, c] = eny * dfn[c] + ty * dft
         jac[NodeDof.PHI, c] = -sg * ro * dft

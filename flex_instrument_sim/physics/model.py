@@ -19,7 +19,7 @@ from . import kernels as K
 from .jit import BoundKernels, compiled_entry
 from .outputs import NodeScalar, NodeVector, Total, fill_outputs
 from .beam import DOFS_PER_NODE, Instrument, NodeDof
-from .contact import ContactLaw, FrictionLaw
+from .contact import N_ALONG, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
 from .tube import SEGMENT_PARAMS, Tube
 
@@ -205,9 +205,10 @@ class InstrumentInTube(BoundKernels):
         self._ws = ws = K.Workspace(instrument.n_dofs)
         self._mass[:] = instrument.lumped_mass()
         if tube is None:
-            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS))
+            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS + N_ALONG))
         else:
-            self._seg_type, self._seg_par = tube.segment_types, tube.segment_params
+            self._seg_type, self._seg_par = tube.segment_types, with_friction_along(
+                tube.segment_params, friction, tube.segment_lengths_m)
         self._prm = self._pack_parameters()
         self.set_tip_load(tip_load)
         self._step = np.zeros(K.N_STEP)
@@ -253,6 +254,8 @@ class InstrumentInTube(BoundKernels):
         prm[P.MU_S] = self.friction.static_coefficient
         prm[P.V_S] = self.friction.stribeck_speed_m_s
         prm[P.C_V] = self.friction.regularisation_s_m
+        prm[P.FRICTION_ALONG] = float(self.tube is not None and self.friction.varies_along)
+        prm[P.FRICTION_BLEND_M] = self.friction.blend_m
         prm[P.WIRE_RADIUS] = section.radius_m
         return prm
 
@@ -274,6 +277,8 @@ class InstrumentInTube(BoundKernels):
     def set_friction(self, friction: FrictionLaw) -> None:
         """Change the friction law (takes effect from the next step)."""
         self.friction = friction
+        if self.tube is not None:
+            update_friction_along(self._seg_par, friction, self.tube.segment_lengths_m)
         self._prm[:] = self._pack_parameters()
         self.set_tip_load(self.tip_load)
 

@@ -18,6 +18,7 @@ from typing import Sequence
 import numpy as np
 from .bezier import QUINTIC_COEFFS, cubic, nearest_parameter
 from .jit import inline_kernel, kernel
+from .centre_line import TAIL, SegmentTail
 from .chain import CentreLine, ClosestPoint3d
 from .layout import Indices
 from .segments import Arc, Helix, Line, Segment, SegmentKind, TubeError, planar_violation, segment_name
@@ -158,6 +159,12 @@ class Tube:
         else:
             self.length_m = self.chain.length_m
         self.min_radius_of_curvature_m = self._check_curvature()
+
+    @property
+    def segment_lengths_m(self) -> np.ndarray:
+        """The length (m) of each segment along the centre line."""
+        starts = self.chain.segment_params[:, TAIL + SegmentTail.S0]
+        return np.diff(np.append(starts, self.chain.length_m))
 
     def require_planar(self) -> None:
         """TubeError naming the first segment that leaves the XY plane, if one does."""

@@ -1,10 +1,11 @@
 """The scenario loader: every packaged case loads, and bad input is refused naming key, value and range."""
 
+import math
 from pathlib import Path
 
 import pytest
 
-from flex_instrument_sim.core.config import ConfigError, load_scenario, packaged_config_dir, parse_override
+from flex_instrument_sim.core.config import ConfigError, load_scenario, merge, packaged_config_dir, parse_override
 from flex_instrument_sim.physics import FrictionModel, InitialShape
 from flex_instrument_sim.apps.study import PAPER_CASES
 
@@ -216,3 +217,53 @@ def test_drive_following_keys_have_defaults_and_are_checked(tmp_path):
     assert "drive.stream_smoothing_s = 0 is out of range: allowed (0, 10]" in \
         _refusal(tmp_path, "drive: {stream_smoothing_s: 0}")
     assert "drive.response_time_s" in _refusal(tmp_path, "drive: {response_time_s: fast}")
+
+
+def _two_arcs(tmp_path, segment_friction: str = "{mu: 0.6}", extra: str = "") -> Path:
+    """insertion_arc_mu0 with mu 0.2 and its arc given segment_friction."""
+    path = tmp_path / "two.yaml"
+    path.write_text(f"extends: insertion_arc_mu0.yaml\nname: two\nfriction: {{mu: 0.2{extra}}}\ntube:\n"
+                    "  inner_diameter_m: 0.004\n  outer_diameter_m: 0.005\n  segments:\n"
+                    "    - line: {length_m: 0.1}\n"
+                    f"    - arc: {{radius_m: 0.5, angle_deg: -90, friction: {segment_friction}}}\n"
+                    "    - line: {length_m: 0.3}\n")
+    return path
+
+
+def test_segment_friction_merges_over_the_top_level_section(tmp_path):
+    """A segment's friction: gives only mu; the others keep the top-level pair; the blend defaults
+    to 5 mm and is set in the top-level section; a uniform tube has no pairs (the uniform path)."""
+    scenario = load_scenario(_two_arcs(tmp_path))
+    law = scenario.friction
+    assert law.segment_coefficients == ((0.2, 0.2), (0.6, 0.6), (0.2, 0.2)) and law.varies_along
+    assert law.blend_m == 0.005 and law.regularisation_s_m == 1e3
+    assert load_scenario(_two_arcs(tmp_path, extra=", friction_blend_m: 0.01")).friction.blend_m == 0.01
+    plain = load_scenario("fine_arc_mu02.yaml").friction
+    assert plain.segment_coefficients == () and not plain.varies_along
+
+
+def test_set_reaches_list_items():
+    """--set tube.segments[1].arc.friction.mu=0.6 (and the arc's angle) on a packaged scenario."""
+    overrides = parse_override("tube.segments[1].arc.friction.mu=0.6")
+    assert overrides == {"tube": {"segments": {1: {"arc": {"friction": {"mu": 0.6}}}}}}
+    overrides = merge(overrides, parse_override("tube.segments[1].arc.angle_deg=-45"))
+    scenario = load_scenario("fine_arc_mu02.yaml", overrides)
+    assert scenario.friction.segment_coefficients == ((0.2, 0.2), (0.6, 0.6), (0.2, 0.2))
+    assert scenario.tube.segments[1].angle_rad == pytest.approx(-math.pi / 4)
+    with pytest.raises(ConfigError, match=r"override segments\[5\]: segments has 3 items \(indices 0 \.\. 2\)"):
+        load_scenario("fine_arc_mu02.yaml", parse_override("tube.segments[5].line.length_m=0.2"))
+    with pytest.raises(ConfigError, match=r"'segments\[x\]' is neither a name nor a name with list indices"):
+        parse_override("tube.segments[x].line.length_m=0.2")
+
+
+@pytest.mark.parametrize("segment_friction, expected", [
+    ("{model: stribeck, mu_c: 0.1, mu_s: 0.2, stribeck_speed_m_s: 0.001}",
+     r"tube\.segments\[1\]\.arc\.friction\.model = 'stribeck' differs from the top-level friction section's 'coulomb'"),
+    ("{regularisation_s_m: 1.0e4}", r"tube\.segments\[1\]\.arc\.friction\.regularisation_s_m = 10000 differs"),
+    ("{friction_blend_m: 0.01}", r"tube\.segments\[1\]\.arc\.friction\.friction_blend_m belongs to the top-level"),
+    ("{mu: 11}", r"tube\.segments\[1\]\.arc\.friction\.mu = 11 is out of range: allowed \[0, 10\]"),
+    ("{mu_c: 0.3}", r"unknown key tube\.segments\[1\]\.arc\.friction\.mu_c"),
+])
+def test_bad_segment_friction_is_refused_naming_the_key(tmp_path, segment_friction, expected):
+    with pytest.raises(ConfigError, match=expected):
+        load_scenario(_two_arcs(tmp_path, segment_friction))

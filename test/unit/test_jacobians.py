@@ -175,6 +175,47 @@ def test_node_contact_jacobian(curved_contact, segment, region, offset, side, fr
             assert relative_error(jac[row], numeric[row]) < TOL, (speed, row.name)
 
 
+#: Coefficients per segment of the curved_contact tube (line, arc, Bezier, line): each boundary a jump.
+ALONG_COEFFICIENTS = {
+    "coulomb": ((0.2, 0.2), (0.6, 0.6), (0.1, 0.1), (0.9, 0.9)),
+    "stribeck": ((0.2, 0.3), (0.6, 0.9), (0.1, 0.2), (0.5, 0.6)),
+}
+
+
+def _blend_points(tube: Tube) -> dict[str, tuple[float, int]]:
+    """Arc lengths (m) inside the 5 mm blend of each boundary, off its centre, and the boundary's index."""
+    ends = np.cumsum(tube.segment_lengths_m)
+    return {"line_arc": (ends[0] + 1e-3, 1), "arc_bezier": (ends[1] - 1.5e-3, 2), "bezier_line": (ends[2] - 1e-3, 3)}
+
+
+@pytest.mark.parametrize("friction", sorted(FRICTION_LAWS))
+@pytest.mark.parametrize("boundary", ["line_arc", "arc_bezier", "bezier_line"])
+def test_node_contact_jacobian_across_a_friction_blend(curved_contact, boundary, friction):
+    """Within friction_blend_m of a boundary between segments of different coefficients the node's
+    coefficients follow its foot point: jac against differences as above (full contact, left,
+    sliding and near stick), and the sliding friction lies strictly between the two segments'."""
+    model = curved_contact
+    law = FRICTION_LAWS[friction]
+    model.set_friction(FrictionLaw(law.model, law.kinetic_coefficient, law.static_coefficient, law.stribeck_speed_m_s,
+                                   law.regularisation_s_m, ALONG_COEFFICIENTS[friction], 0.005))
+    try:
+        arc_length, index = _blend_points(model.tube)[boundary]
+        point, tangent, normal = _pose(model.tube, arc_length, REGION_3)
+        steps = np.array([H_LENGTH, H_LENGTH, H_SPEED, H_SPEED])
+        for name, speed in TANGENTIAL_SPEEDS.items():
+            x = np.array([*(point), *(speed * tangent + 0.01 * normal)])
+            out, jac = _node_contact(model, x)
+            numeric = central_difference(lambda y: _node_contact(model, y)[0][: DOFS_PER_NODE], x, steps)
+            for row in NodeDof:
+                assert relative_error(jac[row], numeric[row]) < TOL, (name, row.name)
+            if name == "sliding":
+                ratio = abs(out[K.NodeOut.FT] / out[K.NodeOut.FN])
+                low, high = sorted((ALONG_COEFFICIENTS[friction][index - 1][0], ALONG_COEFFICIENTS[friction][index][0]))
+                assert low + 0.01 < ratio < high - 0.01
+    finally:
+        model.set_friction(law)
+
+
 # -- friction ---------------------------------------------------------------------------------
 
 

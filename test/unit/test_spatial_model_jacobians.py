@@ -21,6 +21,7 @@ from flex_instrument_sim.physics.drive import TipSpring
 from flex_instrument_sim.physics.materials import PAPER_MATERIALS, WireSection
 from flex_instrument_sim.physics.model import InitialShape, InitialState, SolverSettings
 from flex_instrument_sim.physics.spatial import kernels as K
+from flex_instrument_sim.physics.contact import with_friction_along
 from flex_instrument_sim.physics.spatial.contact import N_CONTACT_OUT, ContactOut, N_CONTACT_WORK, N_CONTACT_WRT, node_contact
 from flex_instrument_sim.physics.spatial.element import DOFS_PER_NODE, P_ROT
 from flex_instrument_sim.physics.spatial.model import SpatialInstrumentInTube
@@ -148,13 +149,40 @@ def test_model_jacobian_check_catches_a_missing_left_jacobian(disturbed_jacobian
     assert np.abs(wrong - numeric[:, c]).max() > TOL * np.abs(numeric[:, c]).max()
 
 
-def _contact(p, v, w):
+#: STRIBECK with coefficients per segment of TUBE (line, arc, line), blended over 5 mm.
+ALONG = FrictionLaw(FrictionModel.STRIBECK, 0.3, 0.4, 1e-3, 1e3, ((0.3, 0.4), (0.6, 0.9), (0.1, 0.2)), 0.005)
+ALONG_TABLE = with_friction_along(TUBE.segment_params_3d, ALONG, TUBE.segment_lengths_m)
+
+
+def _contact(p, v, w, along=False):
     foot = np.zeros(CLOSEST_3D)
     closest_point_3d_kernel(p[0], p[1], p[2], TUBE.segment_types_3d, TUBE.segment_params_3d, np.zeros(6), foot)
-    prm = np.array([0.002, 0.0025, 1e6, 10.0, int(STRIBECK.model), 0.3, 0.4, 1e-3, 1e3, 0.25e-3])
+    prm = np.array([0.002, 0.0025, 1e6, 10.0, int(STRIBECK.model), 0.3, 0.4, 1e-3, 1e3, 0.25e-3, float(along), 0.005])
     jac, out = np.zeros((6, N_CONTACT_WRT)), np.zeros(N_CONTACT_OUT)
-    node_contact(p, v, w, foot, prm, jac, np.zeros((N_CONTACT_WORK, N_CONTACT_WRT)), out)
-    return out[:6].copy(), jac
+    table = ALONG_TABLE if along else TUBE.segment_params_3d
+    node_contact(p, v, w, foot, prm, table, jac, np.zeros((N_CONTACT_WORK, N_CONTACT_WRT)), out)
+    return out.copy(), jac
+
+
+@pytest.mark.parametrize("arc_length_m", [0.1 + 1e-3, 0.1 + 0.5 * math.pi / 2 - 1.5e-3])
+def test_contact_jacobian_across_a_friction_blend(arc_length_m):
+    """Within 5 mm of a boundary between segments of different coefficients (line to arc, arc to
+    line): the Jacobian against central differences, and the sliding friction's ratio |F_t| / |F_n|
+    strictly between the two segments' mu_c (slip far above the Stribeck speed)."""
+    centre, frame = TUBE.pose_at_3d(arc_length_m)
+    p = centre + 0.0024 * (math.cos(0.4) * frame[:, 1] + math.sin(0.4) * frame[:, 2])
+    v, w = 0.05 * frame[:, 0] + np.array([1e-3, -2e-3, 0.5e-3]), np.array([3.0, -1.0, 2.0])
+    state = np.concatenate([p, v, w])
+    split = lambda x: (x[:3], x[3:6], x[6:])
+    out, analytic = _contact(*split(state), along=True)
+    numeric = _central(lambda x: _contact(*split(x), along=True)[0][:6], state, np.array([H_LENGTH] * 3 + [1e-8] * 6))
+    for rows in (slice(0, 3), slice(3, 6)):
+        for cols in (slice(0, 3), slice(3, 6), slice(6, 9)):
+            scale = np.abs(numeric[rows, cols]).max()
+            assert np.abs(analytic[rows, cols] - numeric[rows, cols]).max() <= TOL * scale, (rows, cols)
+    ratio = abs(out[ContactOut.FT] / out[ContactOut.FN])
+    other = 0.3 if arc_length_m < 0.2 else 0.1  # the line's before the arc, the one's after it
+    assert other + 0.01 < ratio < 0.6 - 0.01
 
 
 @pytest.mark.parametrize("offset_m", [0.00205, 0.0024, 0.0027])
@@ -167,7 +195,7 @@ def test_contact_jacobian_matches_central_differences(offset_m):
     state = np.concatenate([p, v, w])
     split = lambda x: (x[:3], x[3:6], x[6:])
     _, analytic = _contact(*split(state))
-    numeric = _central(lambda x: _contact(*split(x))[0], state, np.array([H_LENGTH] * 3 + [1e-8] * 6))
+    numeric = _central(lambda x: _contact(*split(x))[0][:6], state, np.array([H_LENGTH] * 3 + [1e-8] * 6))
     for rows in (slice(0, 3), slice(3, 6)):
         for cols in (slice(0, 3), slice(3, 6), slice(6, 9)):
             scale = np.abs(numeric[rows, cols]).max()

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from enum import auto
 
-from ..contact import ContactRegion, friction_ratio, normal_force
+from ..contact import N_ALONG, ContactRegion, coefficients_along, friction_ratio, friction_ratio_weights, normal_force
 from ..jit import inline_kernel, kernel
 from ..layout import Indices
 from ..centre_line import Closest3d as Foot
@@ -81,11 +81,13 @@ def _cross(a, b):
 
 
 @kernel
-def node_contact(p, v, w, foot, prm_wall, jac, work, out):
+def node_contact(p, v, w, foot, prm_wall, seg_par, jac, work, out):
     """Wall force and moment on a node at p (3,) with velocity v and angular velocity w (tube
     frame) whose closest centre-line point is foot (centre_line.Closest3d): fills out (ContactOut) and, where there is a
     force, jac (6, 9): d(force, moment)/d(p, v, w). prm_wall: (a, b, k, c_w, friction model, mu_c,
-    mu_s, v_s, c_v, r_o) as WallParam. work: scratch (N_CONTACT_WORK, 9)."""
+    mu_s, v_s, c_v, r_o, along, blend) as WallParam; where along is set, the coefficients are those at
+    the foot's arc length from the last contact.AlongColumn columns of seg_par (the packed segment
+    table). work: scratch (N_CONTACT_WORK, 9)."""
     for r in range(N_CONTACT_OUT):
         out[r] = 0.0
     out[ContactOut.REGION] = _FREE
@@ -106,6 +108,10 @@ def node_contact(p, v, w, foot, prm_wall, jac, work, out):
     speed = (vs[0] * vs[0] + vs[1] * vs[1] + vs[2] * vs[2]) ** 0.5
     model = int(prm_wall[WallParam.FRICTION_MODEL])
     mu_c, mu_s, v_s, c_v = prm_wall[WallParam.MU_C], prm_wall[WallParam.MU_S], prm_wall[WallParam.V_S], prm_wall[WallParam.C_V]
+    dmu_c = dmu_s = 0.0
+    if prm_wall[WallParam.FRICTION_ALONG] != 0.0:
+        mu_c, mu_s, dmu_c, dmu_s = coefficients_along(foot[Foot.S], seg_par, seg_par.shape[1] - N_ALONG,
+                                                      prm_wall[WallParam.FRICTION_BLEND_M])
     g, dg = friction_ratio(speed, model, mu_c, mu_s, v_s, c_v)
     if speed > 0.0:
         ratio = g / speed  # F_t = F_n ratio v_s
@@ -147,11 +153,17 @@ def node_contact(p, v, w, foot, prm_wall, jac, work, out):
     for j in range(3):
         dfn[ContactWrt.P + j] = dfn_dx * en[j] + dfn_dv * (v[0] * den[0, j] + v[1] * den[1, j] + v[2] * den[2, j])
         dfn[ContactWrt.V + j] = dfn_dv * en[j]
+    dratio_ds = 0.0  # through the coefficients, where they change along the tube (ds = foot_scale t . dp)
+    if dmu_c != 0.0 or dmu_s != 0.0:
+        w_c, w_s, _, per_speed = friction_ratio_weights(speed, model, v_s, c_v)
+        dratio_ds = (w_c * dmu_c + w_s * dmu_s) * per_speed * foot_scale
     for c in range(N_CONTACT_WRT):
         # d F_t = ratio v_s dF_n + F_n (ratio I + turn v_s v_s^T) d v_s
         vs_dvs = vs[0] * dvs[0, c] + vs[1] * dvs[1, c] + vs[2] * dvs[2, c]
         for i in range(3):
             dft[i, c] = ratio * vs[i] * dfn[c] + fn * (ratio * dvs[i, c] + turn * vs[i] * vs_dvs)
+            if c < ContactWrt.V:
+                dft[i, c] += fn * dratio_ds * vs[i] * t[c]
         for i in range(3):
             jac[i, c] = en[i] * dfn[c] + fn * den[i, c] + dft[i, c]
         # d M = r_o (d e_n x F_t + e_n x d F_t)
@@ -166,7 +178,8 @@ def node_contact(p, v, w, foot, prm_wall, jac, work, out):
 class WallParam(Indices):
     """The wall and friction entries node_contact reads, in this order (a slice of the model's
     parameter vector): offsets a < b (m), stiffness (N/m), damping (N s/m), a FrictionModel code,
-    mu_c, mu_s, Stribeck speed (m/s), c_v (s/m), the wire's radius r_o (m)."""
+    mu_c, mu_s, Stribeck speed (m/s), c_v (s/m), the wire's radius r_o (m), whether the coefficients
+    vary along the tube (1) and their blend across a segment boundary (m)."""
 
     A = auto()
     B = auto()
@@ -178,6 +191,8 @@ class WallParam(Indices):
     V_S = auto()
     C_V = auto()
     WIRE_RADIUS = auto()
+    FRICTION_ALONG = auto()
+    FRICTION_BLEND_M = auto()
 
 
 N_WALL_PARAMS = len(WallParam)

@@ -57,6 +57,8 @@ class Param(Indices):
     V_S = auto()  #: Stribeck speed (m/s)
     C_V = auto()  #: friction regularisation (s/m)
     WIRE_RADIUS = auto()  #: r_o, the contact point's distance from the axis (m)
+    FRICTION_ALONG = auto()  #: 1: the coefficients vary along the tube (contact.AlongColumn columns in seg_par)
+    FRICTION_BLEND_M = auto()  #: their blend across a segment boundary (m)
     DAMPING_S = auto()  #: material damping time (s)
     POLAR_EXTRA = auto()  #: kappa = polar / transverse rotary inertia - 1
     TIP_FX = auto()  #: dead tip force (N) and moment (N m), tube frame
@@ -232,7 +234,7 @@ def assemble_residual(dofs, pos, frames, prm, l0, seg_type, seg_par, views, node
         if not inside:
             out[:] = 0.0
             continue
-        node_contact(x[node], v[base : base + 3], v[base + P_ROT : base + P_ROT + 3], foot, wall, node_jac[node],
+        node_contact(x[node], v[base : base + 3], v[base + P_ROT : base + P_ROT + 3], foot, wall, seg_par, node_jac[node],
                      cwork, out)
         if out[ContactOut.FN] != 0.0:
             for r in range(N_CONTACT_ROWS):

@@ -15,7 +15,7 @@ from typing import Optional
 import numpy as np
 
 from ..beam import Instrument
-from ..contact import ContactLaw, FrictionLaw
+from ..contact import N_ALONG, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
 from ..drive import ConstantTipForce, DriveMode, DriveSetpoint, RotationMode, RotationSetpoint, TipLoad, TipSpring
 from ..model import (
     DEFAULT_MATERIAL_DAMPING_S, STATIC_MAX_ITERATIONS, GeneralizedAlpha, InitialShape, InitialState, SolverSettings,
@@ -122,9 +122,10 @@ class SpatialInstrumentInTube(BoundKernels):
         self._node_jac = np.zeros((n, N_CONTACT_ROWS, N_CONTACT_WRT))
         self._dofs[K.Row.MASS] = self._lumped_mass()
         if tube is None:
-            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS_3D))
+            self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS_3D + N_ALONG))
         else:
-            self._seg_type, self._seg_par = tube.segment_types_3d, tube.segment_params_3d
+            self._seg_type, self._seg_par = tube.segment_types_3d, with_friction_along(
+                tube.segment_params_3d, friction, tube.segment_lengths_m)
         self._prm = np.zeros(K.N_PARAMS)
         self._pack_parameters()
         self.set_tip_load(tip_load)
@@ -168,6 +169,8 @@ class SpatialInstrumentInTube(BoundKernels):
         prm[P.MU_S] = self.friction.static_coefficient
         prm[P.V_S] = self.friction.stribeck_speed_m_s
         prm[P.C_V] = self.friction.regularisation_s_m
+        prm[P.FRICTION_ALONG] = float(self.tube is not None and self.friction.varies_along)
+        prm[P.FRICTION_BLEND_M] = self.friction.blend_m
         prm[P.WIRE_RADIUS] = self.instrument.section.radius_m
         prm[P.DAMPING_S] = self.material_damping_s
         prm[P.POLAR_EXTRA] = ROUND_POLAR_RATIO - 1.0
@@ -175,6 +178,8 @@ class SpatialInstrumentInTube(BoundKernels):
     def set_friction(self, friction: FrictionLaw) -> None:
         """Change the friction law (takes effect from the next step)."""
         self.friction = friction
+        if self.tube is not None:
+            update_friction_along(self._seg_par, friction, self.tube.segment_lengths_m)
         self._pack_parameters()
 
     def set_tip_load(self, tip_load: SpatialLoad) -> None:
