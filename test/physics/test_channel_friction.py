@@ -61,7 +61,7 @@ def test_straight_tube_friction_only_in_its_rough_half(tip_m, expected_pull_n):
     friction acts only on nodes there and the pull is 0.5 F within 2 % (the wall also carries the
     bent wire's touch-down force, about EI a / l^3 ~ 1e-5 N)."""
     tube = Tube([Line(0.5), Line(0.5)], 2e-3, 2.5e-3)
-    model = InstrumentInTube(Instrument(0.5, 50, STEEL), tube, PAPER_WALL, _coulomb_along((0.0, 0.5), 1e3),
+    model = InstrumentInTube(Instrument(0.5, 50, STEEL), tube, PAPER_WALL, _coulomb_along((0.0, 0.5)),
                              tip_load=ConstantTipForce((0.0, -0.01)), initial=InitialState(InitialShape.STRAIGHT, tip_m),
                              material_damping_s=1e-4)
     pulls = []
