@@ -53,6 +53,7 @@ from ..physics import (
     WireSection,
 )
 from ..physics.contact import DEFAULT_FRICTION_BLEND_M
+from ..physics.segments import BendingSection
 from ..physics.drive import TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
 from ..physics.spatial import SpatialInstrumentInTube, SpatialSection, SpatialTipLoad
@@ -267,6 +268,8 @@ class Scenario:
     poisson_ratio: float = DEFAULT_POISSON_RATIO
     #: EA, EI, EI, GJ of the spatial model (GJ from the Poisson ratio or section.torsional_stiffness_nm2)
     spatial_section: Optional[SpatialSection] = None
+    #: the tube's steerable bending section (tube.segments holds it at its angle_deg), if it has one
+    bending: Optional[BendingSection] = None
 
     @property
     def duration_s(self) -> float:
@@ -351,18 +354,55 @@ def _plane_rad(body: _Section) -> float:
     return math.radians(body.number("plane_deg", 0.0, low=-360.0, high=360.0))
 
 
-def _tube(sec: _Section, model: InstrumentModel) -> tuple[Tube, list[Optional[_Section]]]:
-    """The tube, and each segment's own `friction:` section (None where it has none)."""
+def _bending(body: _Section, index: int, outer_offset_m: float) -> BendingSection:
+    """A `bending:` segment: its limits hold its angle, and at every angle within them its radius
+    length / angle exceeds the outer offset Db/2."""
+    length = body.number("length_m", low=0.0, high=100.0, low_open=True)
+    low = body.number("min_angle_deg", -180.0, low=-359.999, high=359.999)
+    high = body.number("max_angle_deg", 180.0, low=low, high=359.999)
+    angle = body.number("angle_deg", 0.0, low=low, high=high)
+    rate = body.number("max_rate_deg_s", 90.0, low=0.0, high=1e5, low_open=True)
+    steepest_deg = max(abs(low), abs(high))
+    if steepest_deg > 0.0 and not length / math.radians(steepest_deg) > outer_offset_m:
+        key = "max_angle_deg" if abs(high) >= abs(low) else "min_angle_deg"
+        raise body.error(key, f"= {high if key == 'max_angle_deg' else low:g} bends it to a radius length_m / angle = "
+                         f"{length / math.radians(steepest_deg):.4g} m, which must exceed Db/2 = {outer_offset_m:g} m")
+    return BendingSection(index, length, math.radians(angle), math.radians(low), math.radians(high), math.radians(rate),
+                          _plane_rad(body))
+
+
+@dataclass(frozen=True)
+class _TubeSetup:
+    tube: Tube
+    #: each segment's own `friction:` section (None where it has none)
+    frictions: list[Optional[_Section]]
+    bending: Optional[BendingSection]
+
+
+def _tube(sec: _Section, model: InstrumentModel) -> _TubeSetup:
     inner = sec.number("inner_diameter_m", low=0.0, high=1.0, low_open=True)
     outer = sec.number("outer_diameter_m", low=0.0, high=1.0, low_open=True)
     if not outer > inner:
         raise sec.error("outer_diameter_m", f"= {outer:g} must be larger than inner_diameter_m = {inner:g}")
     segments = []
     frictions: list[Optional[_Section]] = []
-    for item in sec.items("segments"):
-        kind, body = item.only_key(("line", "arc", "bezier", "helix"))
+    bending: Optional[BendingSection] = None
+    for index, item in enumerate(sec.items("segments")):
+        kind, body = item.only_key(("line", "arc", "bezier", "helix", "bending"))
         frictions.append(body.section("friction", None))
-        if kind == "line":
+        if bending is not None and kind in ("bezier", "helix", "bending"):
+            raise ConfigError(f"{sec.source}: {item.path} ({kind}) follows the bending section {sec.path}.segments"
+                              f"[{bending.segment_index}]: only lines and arcs can move with it")
+        if kind == "bending":
+            if index == 0:
+                raise ConfigError(f"{sec.source}: {item.path} (bending) is the first segment: a bending section needs "
+                                  "a segment before it (the entry straight guides the proximal end)")
+            bending = _bending(body, index, outer / 2.0)
+            if model is InstrumentModel.PLANAR and bending.plane_rad != 0.0:
+                raise body.error("plane_deg", f"= {math.degrees(bending.plane_rad):g} turns it out of the XY plane: "
+                                 f"{SPATIAL_NEEDED}")
+            segments.append(bending.segment_at(bending.angle_rad))
+        elif kind == "line":
             segments.append(Line(body.number("length_m", low=0.0, low_open=True)))
         elif kind == "arc":
             angle = body.number("angle_deg", low=-359.999, high=359.999)
@@ -393,7 +433,7 @@ def _tube(sec: _Section, model: InstrumentModel) -> tuple[Tube, list[Optional[_S
             tube.require_planar()
         except TubeError as error:
             raise ConfigError(f"{sec.source}: {error}; {SPATIAL_NEEDED}") from None
-    return tube, frictions
+    return _TubeSetup(tube, frictions, bending)
 
 
 def _contact(sec: _Section) -> ContactLaw:
@@ -727,12 +767,13 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     description = root.text("description", "")
     setup = _instrument(root.section("instrument"))
     instrument = setup.instrument
-    tube, segment_frictions = _tube(root.section("tube"), setup.model)
+    tube_setup = _tube(root.section("tube"), setup.model)
+    tube = tube_setup.tube
     if not instrument.section.diameter_m < 2.0 * tube.inner_offset_m:
         raise ConfigError(f"{source}: instrument.diameter_m = {instrument.section.diameter_m:g} must be smaller than "
                           f"tube.inner_diameter_m = {2.0 * tube.inner_offset_m:g}: the instrument must fit in the tube")
     contact = _contact(root.section("contact"))
-    friction = _friction(root.section("friction"), segment_frictions)
+    friction = _friction(root.section("friction"), tube_setup.frictions)
     initial = _initial(root.section("initial", None))
     drive, limits = _drive(root.section("drive"), initial.insertion_m, instrument, tube, setup.model)
     tip_load = _tip_load(root.section("tip_load", None), setup.model)
@@ -744,7 +785,8 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
         output.close()
     root.close()
     return Scenario(name, description, source, instrument, setup.damping_s, tube, contact, friction, drive, limits,
-                    tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section)
+                    tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section,
+                    tube_setup.bending)
 
 
 def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> Scenario:

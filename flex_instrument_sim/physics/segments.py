@@ -73,6 +73,33 @@ class Helix:
 Segment = Union[Line, Arc, Bezier, Helix]
 
 
+@dataclass(frozen=True)
+class BendingSection:
+    """A steerable bending section, segment `segment_index` of its tube: a fixed length (m) of
+    constant curvature whose angle (rad) is an input, within [min_angle_rad, max_angle_rad] and at
+    most max_rate_rad_s fast. At angle theta it is an arc of radius length / theta bending in the
+    plane plane_rad (as Arc's), straight at 0; the segments after it move rigidly with its end."""
+
+    segment_index: int
+    length_m: float
+    angle_rad: float
+    min_angle_rad: float
+    max_angle_rad: float
+    max_rate_rad_s: float
+    plane_rad: float = 0.0
+
+    def segment_at(self, angle_rad: float) -> Segment:
+        """The segment it is at that angle (rad): a Line at 0, else an Arc."""
+        if angle_rad == 0.0:
+            return Line(self.length_m)
+        return Arc(self.length_m / abs(angle_rad), angle_rad, self.plane_rad)
+
+    def segments_at(self, segments: tuple[Segment, ...], angle_rad: float) -> tuple[Segment, ...]:
+        """A tube's segments with this section at that angle (rad)."""
+        i = self.segment_index
+        return (*segments[:i], self.segment_at(angle_rad), *segments[i + 1 :])
+
+
 def segment_name(index: int, segment: Segment) -> str:
     """How messages name a segment: `tube segment 2 (arc)`."""
     return f"tube segment {index} ({type(segment).__name__.lower()})"

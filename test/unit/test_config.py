@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from flex_instrument_sim.core.config import ConfigError, load_scenario, merge, packaged_config_dir, parse_override
-from flex_instrument_sim.physics import FrictionModel, InitialShape
+from flex_instrument_sim.physics import FrictionModel, InitialShape, Line
 from flex_instrument_sim.apps.study import PAPER_CASES
 
 
@@ -267,3 +267,45 @@ def test_set_reaches_list_items():
 def test_bad_segment_friction_is_refused_naming_the_key(tmp_path, segment_friction, expected):
     with pytest.raises(ConfigError, match=expected):
         load_scenario(_two_arcs(tmp_path, segment_friction))
+
+
+def _bent(body: str, after: str = "{line: {length_m: 0.3}}", first: str = "{line: {length_m: 0.1}}") -> dict:
+    return parse_override(f"tube.segments=[{first}, {{bending: {body}}}, {after}]")
+
+
+def test_bending_section_is_an_arc_of_radius_length_over_angle():
+    """bending: at angle_deg -90 an arc of radius L / theta, straight at 0; the segments after it
+    follow its end; --set reaches its angle; limits and rate are kept in radians."""
+    length = 0.5 * math.pi / 2
+    scenario = load_scenario("fine_arc_settled", _bent(f"{{length_m: {length}, angle_deg: -90, max_rate_deg_s: 45}}"))
+    arc = scenario.tube.segments[1]
+    assert arc.radius_m == pytest.approx(0.5, rel=1e-12) and arc.angle_rad == pytest.approx(-math.pi / 2)
+    assert scenario.tube.length_m == pytest.approx(0.1 + length + 0.3, rel=1e-6)
+    bending = scenario.bending
+    assert bending.segment_index == 1 and bending.max_rate_rad_s == pytest.approx(math.pi / 4)
+    assert (bending.min_angle_rad, bending.max_angle_rad) == pytest.approx((-math.pi, math.pi))
+    end, _ = scenario.tube.pose_at(0.1 + length)
+    assert end == pytest.approx([0.6, -0.5], abs=1e-6)  # the quarter circle of radius 0.5 from (0.1, 0)
+    straight = load_scenario("fine_arc_settled", merge(_bent(f"{{length_m: {length}, angle_deg: -90}}"),
+                                                       parse_override("tube.segments[1].bending.angle_deg=0")))
+    assert straight.tube.segments[1] == Line(length)
+    assert load_scenario("fine_arc_mu02").bending is None
+
+
+@pytest.mark.parametrize("override, expected", [
+    (_bent("{length_m: 0.001, angle_deg: 10}"),
+     r"tube\.segments\[1\]\.bending\.max_angle_deg = 180 bends it to a radius length_m / angle = 0\.0003183 m, "
+     r"which must exceed Db/2 = 0\.0025 m"),
+    (_bent("{length_m: 0.3}", "{helix: {radius_m: 0.1, pitch_m: 0.01, turns: 1}}"),
+     r"tube\.segments\[2\] \(helix\) follows the bending section tube\.segments\[1\]: only lines and arcs"),
+    (_bent("{length_m: 0.3}", "{bezier: {control_points_m: [[0, 0], [1, 0], [2, 0], [3, 0]]}}"),
+     r"tube\.segments\[2\] \(bezier\) follows the bending section"),
+    (_bent("{length_m: 0.3, angle_deg: 200}"), r"tube\.segments\[1\]\.bending\.angle_deg = 200 is out of range: allowed "
+                                               r"\[-180, 180\]"),
+    (_bent("{length_m: 0.3, plane_deg: 20}"), r"tube\.segments\[1\]\.bending\.plane_deg = 20 turns it out of the XY plane"),
+    (parse_override("tube.segments=[{bending: {length_m: 0.3}}, {line: {length_m: 0.3}}]"),
+     r"tube\.segments\[0\] \(bending\) is the first segment"),
+])
+def test_bad_bending_section_is_refused_in_one_line(override, expected):
+    with pytest.raises(ConfigError, match=expected):
+        load_scenario("fine_arc_settled", override)
