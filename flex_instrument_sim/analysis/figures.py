@@ -165,3 +165,16 @@ def velocities(time_s: np.ndarray, v_in: np.ndarray, v_out: np.ndarray, path: Pa
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
+
+
+def against(x: np.ndarray, curves: list[tuple[str, np.ndarray]], path: Path, title: str, xlabel: str) -> None:
+    """Quantities against one parameter, one panel per (label with unit, values) curve, sharing x."""
+    fig, axes = plt.subplots(len(curves), 1, figsize=(6, 2.4 * len(curves)), sharex=True, squeeze=False)
+    for ax, (label, values) in zip(axes[:, 0], curves):
+        ax.plot(x, values, "o-", lw=0.9)
+        ax.set(ylabel=label)
+        ax.grid(True, lw=0.3)
+    axes[0, 0].set_title(title)
+    axes[-1, 0].set_xlabel(xlabel)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)

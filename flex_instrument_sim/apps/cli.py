@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, parse_override
+from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, nest, parse_override
 from ..physics import StepFailure
 from ..bag.reader import RecordingError
 from ..core.process import split_ros_args
@@ -48,24 +48,29 @@ def study(args: argparse.Namespace) -> int:
 
     from .study import PAPER_CASES, run_cases, write_report
     from .study_spatial import SpatialStudy, run_spatial_study, write_spatial_report
+    from .study_steering import SteeringStudy, run_steering_study, write_steering_report
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    spatial = SpatialStudy()
-    total = len(spatial.grid()) if args.study == "spatial" else len(PAPER_CASES)
+    spatial, steering = SpatialStudy(), SteeringStudy()
+    total = {"spatial": len(spatial.grid()), "steering": len(steering.angles_deg)}.get(args.study, len(PAPER_CASES))
+    if args.study != "paper" and args.until is not None:
+        raise SystemExit(f"study {args.study}: --until is for the paper study (the loops need whole cycles)")
     with tqdm(total=total, unit="case", desc=f"{args.study} study", disable=args.quiet) as bar:
         def progress(name: str, summary: dict) -> None:
             bar.write(f"{name}: {summary['simulated_s']:.1f} sim s in {summary['wall_time_s']:.1f} s")
             bar.update(1)
 
         if args.study == "spatial":
-            if args.until is not None:
-                raise SystemExit("study spatial: --until is for the paper study (the loops need whole cycles)")
             results = run_spatial_study(out, spatial, jobs=args.jobs, progress=progress, scheduler=args.scheduler)
+        elif args.study == "steering":
+            results = run_steering_study(out, steering, jobs=args.jobs, progress=progress, scheduler=args.scheduler)
         else:
             results = run_cases(out, jobs=args.jobs, until_s=args.until, progress=progress, scheduler=args.scheduler)
     if args.study == "spatial":
         report = write_spatial_report(results, out, spatial)
+    elif args.study == "steering":
+        report = write_steering_report(results, out, steering)
     else:
         report = write_report(results, out, cut_short_s=args.until)
     print(f"wrote {report}")
@@ -261,6 +266,12 @@ def bench(args: argparse.Namespace) -> int:
             label = "" if model_name == "planar" else f"model={model_name} "
             print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
                   f"mean_rtf={mean_rtf:.1f}", flush=True)
+    # The same at 10 elements with the friction varying along the tube (mu 0.5 in the arc, 0.3 in the straights):
+    # against the elements=10 line, the cost of per-segment friction.
+    along = merge(nest("friction.mu", 0.3), nest("tube.segments[1].arc.friction.mu", 0.5))
+    step_us, rtf, mean_step_us, mean_rtf = _time_steps("planar", 10, args.seconds or 5.0, along)
+    print(f"friction=along elements=10 step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
+          f"mean_rtf={mean_rtf:.1f}", flush=True)
     return 0
 
 
@@ -268,13 +279,16 @@ def bench(args: argparse.Namespace) -> int:
 BLOCK_S = 0.25
 
 
-def _time_steps(model_name: str, n_elements: int, seconds: float) -> tuple[float, float, float, float]:
+def _time_steps(model_name: str, n_elements: int, seconds: float,
+                extra_overrides: Optional[dict] = None) -> tuple[float, float, float, float]:
     """(step time in us, real-time factor, mean step time in us, mean real-time factor) of the
-    default case's model (instrument.model model_name) with n_elements and mu = 0.5 over `seconds`
-    of insertion into the arc at dt = 1 ms. The step time is that of the fastest block of BLOCK_S:
-    this machine runs the same steps at two speeds for seconds at a time (README, Speed), and, as
-    Python's timeit says of its repeats, the fastest is the code's and the rest other load's."""
-    overrides = {"instrument": {"elements": n_elements, "model": model_name}, "friction": {"mu": 0.5}}
+    default case's model (instrument.model model_name) with n_elements and mu = 0.5 (then
+    extra_overrides) over `seconds` of insertion into the arc at dt = 1 ms. The step time is that
+    of the fastest block of BLOCK_S: this machine runs the same steps at two speeds for seconds at
+    a time (README, Speed), and, as Python's timeit says of its repeats, the fastest is the code's
+    and the rest other load's."""
+    overrides = merge({"instrument": {"elements": n_elements, "model": model_name}, "friction": {"mu": 0.5}},
+                      extra_overrides or {})
     scenario = load_scenario(DEFAULT_SCENARIO, overrides)
     model = scenario.build_model()
     dt = scenario.solver.time_step_s
@@ -314,8 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(run=simulate)
     paper = commands.add_parser("study", help="run a whole study and write its report")
-    paper.add_argument("study", choices=["paper", "spatial"], help="which study: the paper's ten cases, or the "
-                       "spatial model's rotational hysteresis against mu and the arc's radius")
+    paper.add_argument("study", choices=["paper", "spatial", "steering"], help="which study: the paper's ten cases, "
+                       "the spatial model's rotational hysteresis against mu and the arc's radius, or fine manipulation "
+                       "through a bending section held at angles 0 to 180 deg")
     paper.add_argument("--out", required=True, help="output folder (report.md, figures, one folder per case)")
     where = paper.add_mutually_exclusive_group()
     where.add_argument("--jobs", type=_positive, default=os.cpu_count() or 1,
