@@ -298,7 +298,7 @@ class Scenario:
     def build_model(self) -> Union[InstrumentInTube, SpatialInstrumentInTube]:
         """The model instrument.model names: the planar InstrumentInTube or the spatial one."""
         model = SpatialInstrumentInTube if self.model is InstrumentModel.SPATIAL else InstrumentInTube
-        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {}
+        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {"bending": self.bending}
         return model(
             self.instrument, self.tube, self.contact, self.friction,
             tip_load=self.tip_load, solver=self.solver, initial=self.initial,

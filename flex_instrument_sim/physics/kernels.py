@@ -57,6 +57,13 @@ class Param(Indices):
     DRIVE_FORCE = auto()  #: axial force on the proximal node when force-driven (N)
     FRICTION_ALONG = auto()  #: 1: the coefficients vary along the tube (contact.AlongColumn columns in seg_par)
     FRICTION_BLEND_M = auto()  #: their blend across a segment boundary (m)
+    BEND_SEGMENT = auto()  #: the index of the moving bending section, -1 if the tube does not move
+    BEND_ANGLE = auto()  #: its angle theta (rad)
+    BEND_RATE = auto()  #: d theta / dt (rad/s): the wall moves
+    BEND_LENGTH = auto()  #: its length L_b (m)
+    BEND_X0 = auto()  #: where it starts (m) and its heading there (rad)
+    BEND_Y0 = auto()
+    BEND_HEADING0 = auto()
 
 
 N_PARAMS = len(Param)
@@ -313,6 +320,62 @@ def _band_add(band, i, j, value):
 
 
 @inline_kernel
+def _bend_shape_rates(phi):
+    """(S', C') at phi = theta sigma, the derivatives of S = sin(phi) / phi and C = (1 - cos phi) / phi:
+    a bending section's point at sigma is P0 + L_b sigma (S t0 + C n0), so d/dtheta of it is
+    L_b sigma^2 (S' t0 + C' n0)."""
+    if abs(phi) < 1e-4:
+        return -phi / 3.0, 0.5 - phi * phi / 8.0
+    c, s = math.cos(phi), math.sin(phi)
+    return (phi * c - s) / (phi * phi), (phi * s - 1.0 + c) / (phi * phi)
+
+
+@inline_kernel
+def bend_wall_point_rate(sigma, prm):
+    """(dx/dtheta, dy/dtheta, dheading/dtheta) of the wall's material point at sigma in [0, 1] along
+    the bending section (sigma > 1: rigidly beyond it, at its end)."""
+    theta, length, h0 = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH], prm[Param.BEND_HEADING0]
+    sigma = min(sigma, 1.0)
+    ds, dc = _bend_shape_rates(theta * sigma)
+    t0x, t0y = math.cos(h0), math.sin(h0)
+    scale = length * sigma * sigma
+    return scale * (ds * t0x - dc * t0y), scale * (ds * t0y + dc * t0x), sigma
+
+
+@inline_kernel
+def _wall_velocity(px, py, cx, cy, tx, ty, kappa, w, seg, u, prm):
+    """Velocity (m/s) of the wall's material point at the node (px, py), whose foot is (cx, cy) at
+    parameter u of segment seg, and its gradient d(vw)/d(px, py) (j00, j01, j10, j11). In the
+    bending section (sigma = u): theta' (dc/dtheta + sigma z x (p - c)); after it, rigidly with its
+    end E: theta' (dE/dtheta + z x (p - E)); before it, at rest."""
+    bend = int(prm[Param.BEND_SEGMENT])
+    rate = prm[Param.BEND_RATE]
+    if bend < 0 or seg < bend or u < 0.0 or rate == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if seg == bend:
+        dcx, dcy, spin = bend_wall_point_rate(u, prm)
+        # d sigma / dp = t / (L_b (1 - kappa w)); z x (p - c) = -w t; the dc/dsigma terms cancel.
+        per = -w / (prm[Param.BEND_LENGTH] * (1.0 - kappa * w))
+        return (rate * (dcx - spin * (py - cy)), rate * (dcy + spin * (px - cx)),
+                rate * per * tx * tx, rate * (per * tx * ty - spin), rate * (per * ty * tx + spin), rate * per * ty * ty)
+    dex, dey, _ = bend_wall_point_rate(1.0, prm)
+    ex, ey = bend_end_point(prm)
+    return rate * (dex - (py - ey)), rate * (dey + (px - ex)), 0.0, -rate, rate, 0.0
+
+
+@inline_kernel
+def bend_end_point(prm):
+    """The bending section's end (m) at its angle."""
+    theta, length, h0 = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH], prm[Param.BEND_HEADING0]
+    if abs(theta) < 1e-8:
+        along, side = length, 0.5 * length * theta
+    else:
+        along, side = length * math.sin(theta) / theta, length * (1.0 - math.cos(theta)) / theta
+    t0x, t0y = math.cos(h0), math.sin(h0)
+    return prm[Param.BEND_X0] + along * t0x - side * t0y, prm[Param.BEND_Y0] + along * t0y + side * t0x
+
+
+@inline_kernel
 def _foot_parameter_length(seg, u, seg_type, seg_par):
     """(sigma, dsigma/ds) of a foot point at parameter u of segment seg: sigma = S0 + u L, the arc
     length along lines and arcs, and along a Bezier its parameter scaled to its length; behind
@@ -351,6 +414,9 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     out[NodeOut.REGION] = _TRANSITION if offset <= b else _FULL
     sg = 1.0 if w >= 0.0 else -1.0
     enx, eny = sg * nx, sg * ny
+    # Relative to the wall, which moves where a bending section is being steered.
+    vwx, vwy, j00, j01, j10, j11 = _wall_velocity(px, py, cx, cy, tx, ty, kappa, w, seg, u, prm)
+    vx, vy = vx - vwx, vy - vwy
     vn = enx * vx + eny * vy
     vt = tx * vx + ty * vy
     fn, dfn_dx, dfn_dv = normal_force(offset, vn, a, b, prm[Param.WALL_K], prm[Param.WALL_C])
@@ -377,12 +443,12 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     vnor = nx * vx + ny * vy
     # Gradients over the columns ContactWrt (px, py, vx, vy).
     dfn = (
-        dfn_dx * enx - dfn_dv * sg * scale * vt * tx,
-        dfn_dx * eny - dfn_dv * sg * scale * vt * ty,
+        dfn_dx * enx - dfn_dv * sg * scale * vt * tx - dfn_dv * (enx * j00 + eny * j10),
+        dfn_dx * eny - dfn_dv * sg * scale * vt * ty - dfn_dv * (enx * j01 + eny * j11),
         dfn_dv * enx,
         dfn_dv * eny,
     )
-    dvt = (scale * vnor * tx, scale * vnor * ty, tx, ty)
+    dvt = (scale * vnor * tx - (tx * j00 + ty * j10), scale * vnor * ty - (tx * j01 + ty * j11), tx, ty)
     dg_ds = 0.0  # through the coefficients, where they change along the tube: dg/ds, ds = T.dP / (1 - kappa w)
     if dmu_c != 0.0 or dmu_s != 0.0:
         w_c, w_s, t, _ = friction_ratio_weights(vt, model, v_s, c_v)

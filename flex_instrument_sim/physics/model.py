@@ -21,7 +21,8 @@ from .outputs import NodeScalar, NodeVector, Total, fill_outputs
 from .beam import DOFS_PER_NODE, Instrument, NodeDof
 from .contact import N_ALONG, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
-from .tube import SEGMENT_PARAMS, Tube
+from .segments import BendingSection
+from .tube import QUINTIC_COEFFS, SEGMENT_PARAMS, Tube, TubeError, pack_planar, segment_point_tangent
 
 
 #: End curvatures of an element from (e2, e3): kappa l0^2 = (4 e2 - 2 e3, -2 e2 + 4 e3).
@@ -192,11 +193,17 @@ class InstrumentInTube(BoundKernels):
         solver: SolverSettings = SolverSettings(),
         initial: InitialState = InitialState(),
         material_damping_s: float = DEFAULT_MATERIAL_DAMPING_S,
+        bending: Optional[BendingSection] = None,
     ):
         self.instrument = instrument
-        self.tube = tube
+        self._tube = tube
+        #: the segments of the steered tube, until `tube` builds its Tube (set_bend only packs them)
+        self._bent_segments: Optional[tuple] = None
         self.contact = contact
         self.friction = friction
+        #: the tube's steerable bending section (segment bending.segment_index of tube), if it has one
+        self.bending = bending
+        self._bend = (bending.angle_rad, 0.0) if bending is not None else (0.0, 0.0)  # angle (rad), rate (rad/s)
         self.solver = solver
         self.initial = initial
         self.material_damping_s = material_damping_s
@@ -207,7 +214,7 @@ class InstrumentInTube(BoundKernels):
         if tube is None:
             self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS + N_ALONG))
         else:
-            self._seg_type, self._seg_par = tube.segment_types, with_friction_along(
+            self._seg_type, self._seg_par = tube.segment_types.copy(), with_friction_along(
                 tube.segment_params, friction, tube.segment_lengths_m)
         self._prm = self._pack_parameters()
         self.set_tip_load(tip_load)
@@ -257,7 +264,78 @@ class InstrumentInTube(BoundKernels):
         prm[P.FRICTION_ALONG] = float(self.tube is not None and self.friction.varies_along)
         prm[P.FRICTION_BLEND_M] = self.friction.blend_m
         prm[P.WIRE_RADIUS] = section.radius_m
+        prm[P.BEND_SEGMENT] = -1.0
+        if self.bending is not None and self.tube is not None:
+            index = self.bending.segment_index
+            start, tangent = segment_point_tangent(self.tube.segment_types[index], self.tube.segment_params[index], 0.0)
+            prm[P.BEND_SEGMENT] = index
+            prm[P.BEND_ANGLE], prm[P.BEND_RATE] = self._bend
+            prm[P.BEND_LENGTH] = self.bending.length_m
+            prm[P.BEND_X0], prm[P.BEND_Y0] = start
+            prm[P.BEND_HEADING0] = math.atan2(tangent[1], tangent[0])
         return prm
+
+    @property
+    def tube(self) -> Optional[Tube]:
+        """The tube, at the bending section's current angle."""
+        if self._bent_segments is not None:
+            self._tube = Tube(self._bent_segments, self._tube.inner_offset_m, self._tube.outer_offset_m)
+            self._bent_segments = None
+        return self._tube
+
+    @property
+    def bend_angle_rad(self) -> float:
+        """The bending section's angle (rad; 0 without one)."""
+        return self._bend[0]
+
+    @property
+    def bend_rate_rad_s(self) -> float:
+        """How fast the bending section is being steered (rad/s) over the last step."""
+        return self._bend[1]
+
+    def set_bend(self, angle_rad: float, rate_rad_s: float = 0.0) -> None:
+        """Steer the bending section: the tube at angle_rad (rad) at the end of the next step,
+        its wall moving at rate_rad_s (rad/s) over it (contact damping and friction act on the
+        velocity relative to the wall). TubeError if the section's radius would not exceed b."""
+        if self.bending is None or self._tube is None:
+            raise ValueError("set_bend: this model's tube has no bending section")
+        radius = self.bending.length_m / abs(angle_rad) if angle_rad else math.inf
+        if not radius > self._tube.outer_offset_m:
+            raise TubeError(f"bending section: at {angle_rad:g} rad its radius {radius:g} m does not exceed the outer "
+                            f"offset b = {self._tube.outer_offset_m:g} m")
+        self._bent_segments = self.bending.segments_at(self._tube.segments, angle_rad)
+        self._seg_type[:], self._seg_par[:, :SEGMENT_PARAMS] = pack_planar(self._bent_segments)
+        self._bend = (float(angle_rad), float(rate_rad_s))
+        P = K.Param
+        self._prm[P.BEND_ANGLE], self._prm[P.BEND_RATE] = self._bend
+
+    def bend_moment_nm(self) -> float:
+        """The moment (N m) the bending section's drive applies to hold it at its angle against the
+        instrument, positive toward larger angles: by virtual work, the wall's force and moment on
+        each node times the rate of the wall's material point there per unit angle (MODEL.md §10)."""
+        if self.bending is None or self._tube is None:
+            return 0.0
+        prm, out = self._prm, self._ws.node_out
+        quintic = np.empty(QUINTIC_COEFFS)
+        moment = 0.0
+        for node in range(self.instrument.n_nodes):
+            if out[node, K.NodeOut.FN] == 0.0:
+                continue
+            base = DOFS_PER_NODE * node
+            px, py = self.q[base + NodeDof.X], self.q[base + NodeDof.Y]
+            _, cx, cy, _, _, _, seg, u = K.closest_point_kernel(px, py, self._seg_type, self._seg_par, quintic)
+            index = self.bending.segment_index
+            if seg < index or u < 0.0:
+                continue
+            if seg == index:
+                dx, dy, spin = K.bend_wall_point_rate(u, prm)
+                dx, dy = dx - spin * (py - cy), dy + spin * (px - cx)
+            else:
+                dx, dy, spin = K.bend_wall_point_rate(1.0, prm)
+                ex, ey = K.bend_end_point(prm)
+                dx, dy, spin = dx - (py - ey), dy + (px - ex), 1.0
+            moment += out[node, K.NodeOut.FX] * dx + out[node, K.NodeOut.FY] * dy + out[node, K.NodeOut.MZ] * spin
+        return float(moment)
 
     def set_tip_load(self, tip_load: TipLoad) -> None:
         """Change the load on the tip (takes effect from the next step)."""

@@ -187,40 +187,7 @@ class Tube:
 
     def _pack(self) -> tuple[np.ndarray, np.ndarray]:
         """The planar packing (the chain was validated by `CentreLine`)."""
-        types = np.empty(len(self.segments), dtype=np.int64)
-        params = np.zeros((len(self.segments), SEGMENT_PARAMS))
-        position = np.zeros(2)
-        heading = 0.0
-        for index, segment in enumerate(self.segments):
-            row = params[index]
-            if isinstance(segment, Line):
-                direction = _rot(heading)
-                types[index] = SegmentKind.LINE
-                row[LinePar.X], row[LinePar.Y] = position
-                row[LinePar.TX], row[LinePar.TY] = direction
-                row[LinePar.LENGTH] = segment.length_m
-                position = position + segment.length_m * direction
-            elif isinstance(segment, Arc):
-                turn = math.copysign(1.0, segment.angle_rad)
-                centre = position + turn * segment.radius_m * _rot(heading + 0.5 * math.pi)
-                start_angle = math.atan2(position[1] - centre[1], position[0] - centre[0])
-                types[index] = SegmentKind.ARC
-                row[ArcPar.CX], row[ArcPar.CY] = centre
-                row[ArcPar.RADIUS], row[ArcPar.START], row[ArcPar.SWEEP] = segment.radius_m, start_angle, segment.angle_rad
-                row[ArcPar.P0X], row[ArcPar.P0Y], row[ArcPar.T0X], row[ArcPar.T0Y] = _arc_frame(row, 0.0)
-                row[ArcPar.P1X], row[ArcPar.P1Y], row[ArcPar.T1X], row[ArcPar.T1Y] = _arc_frame(row, 1.0)
-                position = centre + segment.radius_m * _rot(start_angle + segment.angle_rad)
-                heading += segment.angle_rad
-            else:
-                points = np.array([p[:2] for p in segment.control_points_m], dtype=float)
-                end_tangent = points[3] - points[2]
-                types[index] = SegmentKind.BEZIER
-                row[BezierPar.P1X : BezierPar.P4Y + 1] = points.ravel()
-                position = points[3].copy()
-                heading = math.atan2(end_tangent[1], end_tangent[0])
-            row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.Y_MIN] = _segment_extremes(types[index], row).min(axis=0)
-            row[_BOX + SegmentBox.X_MAX], row[_BOX + SegmentBox.Y_MAX] = _segment_extremes(types[index], row).max(axis=0)
-        return types, params
+        return pack_planar(self.segments)
 
     def _build_arc_length_table(self, samples_per_segment: int = 2001):
         """Cumulative arc length against (segment, parameter), for poses along the centre line."""
@@ -303,14 +270,14 @@ class Tube:
             return np.array([arc_length_m, 0.0]), 0.0
         if arc_length_m >= self.length_m:
             end = len(self.segments) - 1
-            point, tangent = _segment_point_tangent(self.segment_types[end], self.segment_params[end], 1.0)
+            point, tangent = segment_point_tangent(self.segment_types[end], self.segment_params[end], 1.0)
             return point + (arc_length_m - self.length_m) * tangent, math.atan2(tangent[1], tangent[0])
         j = int(np.searchsorted(lengths, arc_length_m))
         fraction = (arc_length_m - lengths[j - 1]) / (lengths[j] - lengths[j - 1])
         seg = int(segs[j])
         u0 = params[j - 1] if segs[j - 1] == seg else 0.0
         u = u0 + fraction * (params[j] - u0)
-        point, tangent = _segment_point_tangent(self.segment_types[seg], self.segment_params[seg], u)
+        point, tangent = segment_point_tangent(self.segment_types[seg], self.segment_params[seg], u)
         return point, math.atan2(tangent[1], tangent[0])
 
     def centre_line(self, spacing_m: float = 1e-3) -> np.ndarray:
@@ -375,10 +342,10 @@ def _segment_extremes(kind: int, par: np.ndarray) -> np.ndarray:
 
 
 def _segment_point(kind: int, par: np.ndarray, u: float) -> np.ndarray:
-    return _segment_point_tangent(kind, par, u)[0]
+    return segment_point_tangent(kind, par, u)[0]
 
 
-def _segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.ndarray, np.ndarray]:
+def segment_point_tangent(kind: int, par: np.ndarray, u: float) -> tuple[np.ndarray, np.ndarray]:
     """Point and unit tangent at parameter u in [0, 1] of one packed segment."""
     if kind == SegmentKind.LINE:
         start = np.array([par[LinePar.X], par[LinePar.Y]])
@@ -513,3 +480,42 @@ def _closest_parameters(points, seg_type, seg_par, coeffs, out):
         out[i, _Foot.SEGMENT] = segment
         out[i, _Foot.U] = u
         out[i, _Foot.ALONG] = (points[i, 0] - cx) * tx + (points[i, 1] - cy) * ty
+
+
+def pack_planar(segments: Sequence[Segment]) -> tuple[np.ndarray, np.ndarray]:
+    """Segment type codes (n,) and the planar packed table (n, SEGMENT_PARAMS) of a chain in the XY
+    plane (validated by the caller: `Tube`), starting at O along +X."""
+    types = np.empty(len(segments), dtype=np.int64)
+    params = np.zeros((len(segments), SEGMENT_PARAMS))
+    position = np.zeros(2)
+    heading = 0.0
+    for index, segment in enumerate(segments):
+        row = params[index]
+        if isinstance(segment, Line):
+            direction = _rot(heading)
+            types[index] = SegmentKind.LINE
+            row[LinePar.X], row[LinePar.Y] = position
+            row[LinePar.TX], row[LinePar.TY] = direction
+            row[LinePar.LENGTH] = segment.length_m
+            position = position + segment.length_m * direction
+        elif isinstance(segment, Arc):
+            turn = math.copysign(1.0, segment.angle_rad)
+            centre = position + turn * segment.radius_m * _rot(heading + 0.5 * math.pi)
+            start_angle = math.atan2(position[1] - centre[1], position[0] - centre[0])
+            types[index] = SegmentKind.ARC
+            row[ArcPar.CX], row[ArcPar.CY] = centre
+            row[ArcPar.RADIUS], row[ArcPar.START], row[ArcPar.SWEEP] = segment.radius_m, start_angle, segment.angle_rad
+            row[ArcPar.P0X], row[ArcPar.P0Y], row[ArcPar.T0X], row[ArcPar.T0Y] = _arc_frame(row, 0.0)
+            row[ArcPar.P1X], row[ArcPar.P1Y], row[ArcPar.T1X], row[ArcPar.T1Y] = _arc_frame(row, 1.0)
+            position = centre + segment.radius_m * _rot(start_angle + segment.angle_rad)
+            heading += segment.angle_rad
+        else:
+            points = np.array([p[:2] for p in segment.control_points_m], dtype=float)
+            end_tangent = points[3] - points[2]
+            types[index] = SegmentKind.BEZIER
+            row[BezierPar.P1X : BezierPar.P4Y + 1] = points.ravel()
+            position = points[3].copy()
+            heading = math.atan2(end_tangent[1], end_tangent[0])
+        row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.Y_MIN] = _segment_extremes(types[index], row).min(axis=0)
+        row[_BOX + SegmentBox.X_MAX], row[_BOX + SegmentBox.Y_MAX] = _segment_extremes(types[index], row).max(axis=0)
+    return types, params
