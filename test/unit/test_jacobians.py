@@ -26,6 +26,7 @@ from flex_instrument_sim.physics import (
 from flex_instrument_sim.physics import kernels as K
 from flex_instrument_sim.physics.beam import DOFS_PER_NODE, NodeDof, element_deformation
 from flex_instrument_sim.physics.contact import ContactRegion, friction_ratio
+from flex_instrument_sim.physics.segments import BendingSection
 from flex_instrument_sim.physics.tube import QUINTIC_COEFFS, SegmentKind, closest_point_kernel
 
 TOL = 1e-6  #: largest difference allowed, relative to the largest entry of the block
@@ -214,6 +215,40 @@ def test_node_contact_jacobian_across_a_friction_blend(curved_contact, boundary,
                 assert low + 0.01 < ratio < high - 0.01
     finally:
         model.set_friction(law)
+
+
+@pytest.fixture(scope="module")
+def steered_contact():
+    """curved_contact's wire and wall in a tube whose arc is a bending section (kappa = 25 1/m at
+    1.2 rad) being steered at 0.05 rad/s: its wall and the line after it move (a few mm/s)."""
+    length = 0.048
+    bending = BendingSection(1, length, 1.2, -3.0, 3.0, 1.0)
+    tube = Tube(bending.segments_at((Line(0.05), Line(length), Line(0.1)), 1.2), INNER, OUTER)
+    section = WireSection(1.0, 1e-3, 1e-3, 1e-9, 2e-3)
+    model = InstrumentInTube(Instrument(0.1, 2, section), tube, ContactLaw(100.0, 1.0), FRICTION_LAWS["coulomb"],
+                             bending=bending)
+    model.set_bend(1.2, 0.05)
+    return model
+
+
+@pytest.mark.parametrize("friction", sorted(FRICTION_LAWS))
+@pytest.mark.parametrize("side", [1.0, -1.0], ids=["left", "right"])
+@pytest.mark.parametrize("where_m", [0.05 + 0.03, 0.05 + 0.048 + 0.02], ids=["in_the_section", "after_it"])
+def test_node_contact_jacobian_on_a_moving_wall(steered_contact, where_m, side, friction):
+    """With the wall moving (the section steered), jac against differences as above: the wall's
+    velocity at the node depends on where its foot is and, after the section, on the node's
+    position (the rigid rotation about the section's end)."""
+    model = steered_contact
+    model.set_friction(FRICTION_LAWS[friction])
+    point, tangent, normal = _pose(model.tube, where_m, side * REGION_3)
+    steps = np.array([H_LENGTH, H_LENGTH, H_SPEED, H_SPEED])
+    for speed in TANGENTIAL_SPEEDS.values():
+        x = np.array([*point, *(speed * tangent + side * 0.01 * normal)])
+        out, jac = _node_contact(model, x)
+        assert out[K.NodeOut.FN] < 0.0
+        numeric = central_difference(lambda y: _node_contact(model, y)[0][: DOFS_PER_NODE], x, steps)
+        for row in NodeDof:
+            assert relative_error(jac[row], numeric[row]) < TOL, (speed, row.name)
 
 
 # -- friction ---------------------------------------------------------------------------------

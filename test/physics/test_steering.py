@@ -1,0 +1,111 @@
+"""A bending section steered while the instrument is inside (MODEL.md §10), through the planar
+model's set_bend, against known answers: quasi-static steering passes through the static
+equilibria, the holding moment is dU/dtheta (EI theta / L_b for a wire along the section), and
+friction acts on the slip over the moving wall."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flex_instrument_sim.core.config import load_scenario, merge, parse_override
+from flex_instrument_sim.physics import DriveSetpoint
+
+PAPER_SECTION_M = 0.5 * math.pi / 2  #: the paper's 90 deg arc of radius 0.5 m, as a bending section
+
+
+def _scenario(angle_deg: float, mu: float = 0.0, length_m: float = PAPER_SECTION_M, elements: int = 10,
+              diameters_m: tuple[float, float] = (0.004, 0.005)):
+    """fine_arc_settled (SS, settled on the centre line) with its arc a bending section at angle_deg
+    (turning right for angle_deg < 0), the wire long enough to reach 0.1 m into the exit."""
+    wire = 0.2 + length_m
+    overrides = parse_override(
+        f"tube={{inner_diameter_m: {diameters_m[0]}, outer_diameter_m: {diameters_m[1]}, segments: [{{line: "
+        f"{{length_m: 0.1}}}}, {{bending: {{length_m: {length_m!r}, angle_deg: {angle_deg!r}}}}}, {{line: {{length_m: "
+        "0.3}}]}")
+    for text in (f"friction.mu={mu}", f"instrument.elements={elements}", f"instrument.length_m={wire!r}",
+                 f"initial.insertion_m={wire!r}"):
+        overrides = merge(overrides, parse_override(text))
+    return load_scenario("fine_arc_settled", overrides)
+
+
+def _steer(model, end_rad: float, duration_s: float, dt: float = 1e-3, every: int = 1):
+    """Bend from the model's angle to end_rad over duration_s along a half cosine (no jolt at
+    either end), the drive held where it is; yields (angle, model) after each `every` steps."""
+    start, held = model.bend_angle_rad, model.insertion_m
+    steps = int(round(duration_s / dt))
+    for k in range(1, steps + 1):
+        phase = math.pi * k / steps
+        angle = start + (end_rad - start) * 0.5 * (1.0 - math.cos(phase))
+        rate = (end_rad - start) * 0.5 * math.pi / duration_s * math.sin(phase)
+        model.set_bend(angle, rate)
+        model.step(DriveSetpoint.position(held), dt)
+        if k % every == 0:
+            yield angle, model
+
+
+def test_quasi_static_steering_passes_through_the_static_equilibria():
+    """Frictionless, the paper's arc length as a section bent from 0 to 90 deg over 10 s with the
+    drive held: at 30, 60 and 90 deg the drive force and the total wall force equal those of a
+    static run at that angle, started from the centre line, within 3 % or 2e-5 N."""
+    model = _scenario(0.0).build_model()
+    seen = {}
+    for angle, steered in _steer(model, math.radians(-90.0), 10.0):
+        degrees = round(-math.degrees(angle), 6)
+        for target in (30.0, 60.0, 90.0):
+            if target not in seen and degrees >= target - 1e-6:
+                seen[target] = (steered.drive_axial_force_n, float(np.hypot(*steered.output().wall_force_n[:2])),
+                                -math.degrees(angle))
+    assert sorted(seen) == [30.0, 60.0, 90.0]
+    for target, (drive_n, wall_n, at_deg) in seen.items():
+        static = _scenario(-at_deg).build_model()
+        for steered_value, static_value in ((drive_n, static.drive_axial_force_n),
+                                            (wall_n, float(np.hypot(*static.output().wall_force_n[:2])))):
+            assert steered_value == pytest.approx(static_value, rel=0.03, abs=2e-5), target
+    assert seen[90.0][1] > 5e-3  # the wall does hold the wire in the bend
+
+
+def test_holding_moment_is_ei_theta_over_length():
+    """A wire along a 0.3 m section at 90 deg: joint bend's effort (bend_moment_nm) is dU/dtheta,
+    by central differences of static runs at 90 +- 0.5 deg within 0.1 % (the paper's tube), and
+    EI theta / L_b = 3.21e-3 N m within 5 % where the clearance is small against the section
+    (Da 0.6 mm, Db 0.8 mm for the 0.5 mm wire; with the paper's 4 mm it is 9 % lower: the wire
+    spreads the bend beyond the section's ends over about sqrt(clearance R))."""
+    section_m, elements = 0.3, 60
+    ei = _scenario(90.0, length_m=section_m).instrument.section.bending_stiffness_nm2
+    expected = ei * (math.pi / 2) / section_m
+    assert expected == pytest.approx(3.21e-3, rel=2e-3)
+    model = _scenario(90.0, length_m=section_m, elements=elements).build_model()
+    energies = [_scenario(90.0 + d, length_m=section_m, elements=elements).build_model().strain_energy_j()
+                for d in (0.5, -0.5)]
+    assert model.bend_moment_nm() == pytest.approx((energies[0] - energies[1]) / math.radians(1.0), rel=1e-3)
+    tight = _scenario(90.0, length_m=section_m, elements=elements, diameters_m=(0.0006, 0.0008)).build_model()
+    assert tight.bend_moment_nm() == pytest.approx(expected, rel=0.05)
+
+
+def test_friction_opposes_the_slip_over_the_moving_wall():
+    """mu 0.2, the drive held, the section bent from 0 to 90 deg in 2 s: on every node in contact,
+    friction opposes the node's slip over the wall, the slip taken against the wall's material
+    point under it, found from the tube's shape at two angles (the wall point at the node's arc
+    length s and offset w from the centre line, not the contact kernel's velocity). (A wire on the
+    inner wall of a tightening bend finds that wall shortening under it: held at the drive, it
+    slides distally over it, and friction pulls it back.)"""
+    model = _scenario(0.0, mu=0.2).build_model()
+    checked, step_deg = 0, 1e-3
+    for angle, steered in _steer(model, math.radians(-90.0), 2.0, every=250):
+        out = steered.output()
+        rate = steered.bend_rate_rad_s
+        now, later = _scenario(math.degrees(angle)).tube, _scenario(math.degrees(angle) - step_deg).tube
+        for node in np.flatnonzero(np.abs(out.tangential_force_n) > 1e-6):
+            p = out.node_positions_m[node, :2]
+            s = float(now.arc_lengths(p[None, :])[0])
+            point, heading = now.pose_at(s)
+            t, n = np.array([math.cos(heading), math.sin(heading)]), np.array([-math.sin(heading), math.cos(heading)])
+            w = float((p - point) @ n)
+            moved, moved_heading = later.pose_at(s)
+            wall = (moved + w * np.array([-math.sin(moved_heading), math.cos(moved_heading)]) - p) / math.radians(-step_deg)
+            slip = float(t @ out.node_velocities_m_s[node, :2] - rate * (t @ wall))
+            if abs(slip) > 1e-4:
+                assert np.sign(out.tangential_force_n[node]) == -np.sign(slip), (math.degrees(angle), node)
+                checked += 1
+    assert checked >= 10
