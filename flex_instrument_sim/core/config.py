@@ -54,7 +54,7 @@ from ..physics import (
 )
 from ..physics.contact import DEFAULT_FRICTION_BLEND_M
 from ..physics.segments import BendingSection
-from ..physics.drive import TipLoad, chain_positions, chain_rotations
+from ..physics.drive import BendProfile, TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
 from ..physics.spatial import SpatialInstrumentInTube, SpatialSection, SpatialTipLoad
 from ..physics.spatial.section import DEFAULT_POISSON_RATIO
@@ -270,6 +270,8 @@ class Scenario:
     spatial_section: Optional[SpatialSection] = None
     #: the tube's steerable bending section (tube.segments holds it at its angle_deg), if it has one
     bending: Optional[BendingSection] = None
+    #: its angle over the run (`tube_profile:`), if given
+    tube_profile: Optional[BendProfile] = None
 
     @property
     def duration_s(self) -> float:
@@ -605,6 +607,46 @@ def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube,
     return ProfileSequence(*chain_rotations(chained)), limits
 
 
+_BEND_PHASES: dict[str, Callable[[_Section], tuple]] = {
+    "bend": lambda s: ("bend", math.radians(s.number("angle_deg", low=-359.999, high=359.999)),
+                       s.number("duration_s", low=0.0, high=1e6, low_open=True)),
+    "bend_sine": lambda s: ("bend_sine", math.radians(s.number("amplitude_deg", low=0.0, high=359.999)),
+                            s.number("frequency_hz", low=0.0, high=1e3, low_open=True),
+                            s.number("cycles", low=0.0, high=1e6, low_open=True)),
+    "hold": lambda s: ("hold", s.number("duration_s", low=0.0, high=1e6, low_open=True)),
+}
+
+
+def _tube_profile(root: _Section, bending: Optional[BendingSection], model: InstrumentModel) -> Optional[BendProfile]:
+    """`tube_profile:` (a list of bend, bend_sine and hold phases) for the bending section: within
+    its angle limits and its max_rate_deg_s."""
+    items = root.raw("tube_profile", None)
+    if items is None:
+        return None
+    if bending is None:
+        raise root.error("tube_profile", "steers a bending section, and the tube has none (a segment bending: {...})")
+    if model is InstrumentModel.SPATIAL:
+        raise root.error("tube_profile", "steers the bending section in the planar model only (the spatial model holds "
+                         "it at its angle_deg): this needs instrument.model: planar")
+    phases = []
+    for item in root.items("tube_profile"):
+        kind, body = item.only_key(tuple(_BEND_PHASES))
+        phases.append(_BEND_PHASES[kind](body))
+        body.close()
+    profile = BendProfile(bending.angle_rad, tuple(phases))
+    low, high, fastest = profile.extremes_rad()
+    index = bending.segment_index
+    if low < bending.min_angle_rad - 1e-12 or high > bending.max_angle_rad + 1e-12:
+        raise root.error("tube_profile", f"reaches {math.degrees(low if low < bending.min_angle_rad else high):g} deg, "
+                         f"outside the section's limits: allowed [{math.degrees(bending.min_angle_rad):g}, "
+                         f"{math.degrees(bending.max_angle_rad):g}] deg (tube.segments[{index}].bending.min_angle_deg .. "
+                         "max_angle_deg)")
+    if fastest > bending.max_rate_rad_s * (1.0 + 1e-12):
+        raise root.error("tube_profile", f"moves the section at up to {math.degrees(fastest):g} deg/s, faster than its "
+                         f"max_rate_deg_s = {math.degrees(bending.max_rate_rad_s):g} (tube.segments[{index}].bending)")
+    return profile
+
+
 def _load_vector(body: _Section, key: str, planar: str, spatial: str, unit: str, model: InstrumentModel) -> tuple[float, ...]:
     """A planar vector, or for the spatial model either that or a 3-D one (refused for the planar)."""
     value = body.raw(key)
@@ -777,6 +819,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     initial = _initial(root.section("initial", None))
     drive, limits = _drive(root.section("drive"), initial.insertion_m, instrument, tube, setup.model)
     tip_load = _tip_load(root.section("tip_load", None), setup.model)
+    tube_profile = _tube_profile(root, tube_setup.bending, setup.model)
     solver = _solver(root.section("solver", None))
     output = root.section("output", None)
     every = 10
@@ -786,7 +829,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     root.close()
     return Scenario(name, description, source, instrument, setup.damping_s, tube, contact, friction, drive, limits,
                     tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section,
-                    tube_setup.bending)
+                    tube_setup.bending, tube_profile)
 
 
 def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> Scenario:

@@ -26,9 +26,16 @@ SCALAR_COLUMNS = (
 SPATIAL_COLUMNS = ("drive_rotation_rad", "drive_torque_nm", "tip_rotation_rad", "tip_z_m", "wall_force_z_n")
 
 
-def scalar_columns(model: InstrumentModel) -> tuple[str, ...]:
-    """The time series' scalar columns of a run of this model (planar runs keep their columns)."""
-    return SCALAR_COLUMNS + SPATIAL_COLUMNS if model is InstrumentModel.SPATIAL else SCALAR_COLUMNS
+#: What a tube with a steerable bending section adds last: its angle (rad) and the moment holding it
+#: there (N m, positive toward larger angles).
+BENDING_COLUMNS = ("tube_bend_rad", "bend_moment_nm")
+
+
+def scalar_columns(model: InstrumentModel, bending: bool = False) -> tuple[str, ...]:
+    """The time series' scalar columns of a run of this model (planar runs keep their columns),
+    with BENDING_COLUMNS where the tube has a bending section that the run steers."""
+    columns = SCALAR_COLUMNS + SPATIAL_COLUMNS if model is InstrumentModel.SPATIAL else SCALAR_COLUMNS
+    return columns + BENDING_COLUMNS if bending else columns
 
 
 def _spatial_scalars(out: SpatialStepOutput) -> tuple[float, ...]:
@@ -67,7 +74,8 @@ class TimeSeries:
         """One row per sample: the scalar columns (with a spatial run's), then fn_i, ft_i per node
         (i from the proximal end)."""
         n_nodes = self.normal_force_n.shape[1]
-        columns = list(scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR))
+        columns = list(scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR,
+                                      BENDING_COLUMNS[0] in self.scalars))
         header = columns + [f"{kind}_{i}_n" for i in range(n_nodes) for kind in ("fn", "ft")]
         table = np.column_stack(
             [self.scalars[c] for c in columns]
@@ -87,7 +95,8 @@ class Recorder:
         self.count = 0
         n = model.instrument.n_nodes
         self.spatial = isinstance(model, SpatialInstrumentInTube)
-        self.columns = scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR)
+        self.bending = not self.spatial and model.bending is not None
+        self.columns = scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR, self.bending)
         self._dims = 3 if self.spatial else 2
         self._scalars = np.zeros((capacity, len(self.columns)))
         self._positions = np.zeros((capacity, n, self._dims))
@@ -103,8 +112,10 @@ class Recorder:
     def add(self, out: StepOutput) -> None:
         if self.count == len(self._scalars):
             self._grow()
-        tube = self.model.tube
-        if tube is None:
+        tube = None if self.bending else self.model.tube
+        if self.bending:
+            arc = self.model.foot_arc_length_m(out.tip_position_m)
+        elif tube is None:
             arc = np.nan
         elif self.spatial:
             arc = tube.closest_point_3d(out.tip_position_m).arc_length_m
@@ -120,6 +131,8 @@ class Recorder:
         )
         if self.spatial:
             row[len(SCALAR_COLUMNS):] = _spatial_scalars(out)
+        if self.bending:
+            row[-len(BENDING_COLUMNS):] = self.model.bend_angle_rad, self.model.bend_moment_nm()
         self._positions[self.count] = out.node_positions_m[:, : self._dims]
         self._normal[self.count] = out.normal_force_n
         self._tangential[self.count] = out.tangential_force_n
@@ -150,7 +163,10 @@ def run_scenario(
     every = scenario.record_every_n_steps
     recorder = Recorder(model, steps // every + 2)
     recorder.add(model.output())
+    steer = scenario.tube_profile.at if scenario.tube_profile is not None and not scenario.spatial else None
     for k in range(1, steps + 1):
+        if steer is not None:
+            model.set_bend(*steer(k * dt))
         model.step(scenario.drive.setpoint(k * dt), dt)
         if k % every == 0 or k == steps:
             recorder.add(model.output())

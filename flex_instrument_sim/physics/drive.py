@@ -374,3 +374,60 @@ class TipSpring:
 
 
 TipLoad = Union[None, ConstantTipForce, TipSpring]
+
+
+@dataclass(frozen=True)
+class BendProfile:
+    """The bending section's angle over a run (`tube_profile:`): phases one after another from
+    start_rad, each ("bend", target angle rad, duration s) moving it along a half cosine (no jolt
+    at either end), ("bend_sine", amplitude rad, frequency Hz, cycles) about where it is, or
+    ("hold", duration s); after the last it stays."""
+
+    start_rad: float
+    phases: tuple[tuple, ...]
+
+    @property
+    def duration_s(self) -> float:
+        return sum(_bend_phase_duration(phase) for phase in self.phases)
+
+    def at(self, time_s: float) -> tuple[float, float]:
+        """(angle rad, rate rad/s) at time_s (s)."""
+        angle = self.start_rad
+        for phase in self.phases:
+            length = _bend_phase_duration(phase)
+            if time_s < length:
+                return _bend_phase_at(phase, angle, max(time_s, 0.0))
+            angle = _bend_phase_at(phase, angle, length)[0]
+            time_s -= length
+        return angle, 0.0
+
+    def extremes_rad(self) -> tuple[float, float, float]:
+        """(lowest, highest angle, fastest rate) the profile reaches (rad, rad/s)."""
+        low = high = angle = self.start_rad
+        fastest = 0.0
+        for phase in self.phases:
+            if phase[0] == "bend":
+                fastest = max(fastest, 0.5 * math.pi * abs(phase[1] - angle) / phase[2])
+                angle = phase[1]
+                low, high = min(low, angle), max(high, angle)
+            elif phase[0] == "bend_sine":
+                low, high = min(low, angle - phase[1]), max(high, angle + phase[1])
+                fastest = max(fastest, 2.0 * math.pi * phase[2] * phase[1])
+        return low, high, fastest
+
+
+def _bend_phase_duration(phase: tuple) -> float:
+    return phase[3] / phase[2] if phase[0] == "bend_sine" else phase[-1]
+
+
+def _bend_phase_at(phase: tuple, start_rad: float, time_s: float) -> tuple[float, float]:
+    if phase[0] == "bend":
+        _, target, duration = phase
+        along = math.pi * time_s / duration
+        return (start_rad + (target - start_rad) * 0.5 * (1.0 - math.cos(along)),
+                (target - start_rad) * 0.5 * math.pi / duration * math.sin(along))
+    if phase[0] == "bend_sine":
+        _, amplitude, frequency, _ = phase
+        omega = 2.0 * math.pi * frequency
+        return start_rad + amplitude * math.sin(omega * time_s), amplitude * omega * math.cos(omega * time_s)
+    return start_rad, 0.0

@@ -19,7 +19,7 @@ from . import kernels as K
 from .jit import BoundKernels, compiled_entry
 from .outputs import NodeScalar, NodeVector, Total, fill_outputs
 from .beam import DOFS_PER_NODE, Instrument, NodeDof
-from .contact import N_ALONG, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
+from .contact import N_ALONG, AlongColumn, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
 from .segments import BendingSection
 from .tube import QUINTIC_COEFFS, SEGMENT_PARAMS, Tube, TubeError, pack_planar, segment_point_tangent
@@ -308,6 +308,17 @@ class InstrumentInTube(BoundKernels):
         self._bend = (float(angle_rad), float(rate_rad_s))
         P = K.Param
         self._prm[P.BEND_ANGLE], self._prm[P.BEND_RATE] = self._bend
+
+    def foot_arc_length_m(self, point_m: np.ndarray) -> float:
+        """Arc length (m) along the tube, at the bending section's current angle, of the closest
+        centre-line point to point_m ((x, y), m; < 0 behind the entrance; along a Bezier its
+        parameter scaled to its length)."""
+        _, _, _, _, _, _, seg, u = K.closest_point_kernel(float(point_m[0]), float(point_m[1]), self._seg_type,
+                                                          self._seg_par, np.empty(QUINTIC_COEFFS))
+        if u < 0.0:
+            return float(u)
+        row = self._seg_par[seg, self._seg_par.shape[1] - N_ALONG :]
+        return float(row[AlongColumn.S0] + u * row[AlongColumn.LENGTH])
 
     def bend_moment_nm(self) -> float:
         """The moment (N m) the bending section's drive applies to hold it at its angle against the
