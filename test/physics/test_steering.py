@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from flex_instrument_sim.core.config import load_scenario, merge, parse_override
+from flex_instrument_sim.core.simulation import run_scenario
 from flex_instrument_sim.physics import DriveSetpoint
 
 PAPER_SECTION_M = 0.5 * math.pi / 2  #: the paper's 90 deg arc of radius 0.5 m, as a bending section
@@ -18,6 +19,11 @@ def _scenario(angle_deg: float, mu: float = 0.0, length_m: float = PAPER_SECTION
               diameters_m: tuple[float, float] = (0.004, 0.005)):
     """fine_arc_settled (SS, settled on the centre line) with its arc a bending section at angle_deg
     (turning right for angle_deg < 0), the wire long enough to reach 0.1 m into the exit."""
+    return load_scenario("fine_arc_settled", _scenario_overrides(angle_deg, mu, length_m, elements, diameters_m))
+
+
+def _scenario_overrides(angle_deg: float = 0.0, mu: float = 0.0, length_m: float = PAPER_SECTION_M, elements: int = 10,
+                        diameters_m: tuple[float, float] = (0.004, 0.005)) -> dict:
     wire = 0.2 + length_m
     overrides = parse_override(
         f"tube={{inner_diameter_m: {diameters_m[0]}, outer_diameter_m: {diameters_m[1]}, segments: [{{line: "
@@ -26,7 +32,7 @@ def _scenario(angle_deg: float, mu: float = 0.0, length_m: float = PAPER_SECTION
     for text in (f"friction.mu={mu}", f"instrument.elements={elements}", f"instrument.length_m={wire!r}",
                  f"initial.insertion_m={wire!r}"):
         overrides = merge(overrides, parse_override(text))
-    return load_scenario("fine_arc_settled", overrides)
+    return overrides
 
 
 def _steer(model, end_rad: float, duration_s: float, dt: float = 1e-3, every: int = 1):
@@ -109,3 +115,19 @@ def test_friction_opposes_the_slip_over_the_moving_wall():
                 assert np.sign(out.tangential_force_n[node]) == -np.sign(slip), (math.degrees(angle), node)
                 checked += 1
     assert checked >= 10
+
+
+def test_an_offline_run_follows_the_tube_profile_and_records_the_bend(tmp_path):
+    """run_scenario steers the section by tube_profile: tube_bend_rad is the profile's angle at
+    every sample (to round-off), bend_moment_nm holds it (negative for a section bent to negative
+    angles), and both are columns of the CSV."""
+    scenario = load_scenario("fine_arc_settled", merge(
+        _scenario_overrides(), parse_override("tube_profile=[{bend: {angle_deg: -60, duration_s: 1.5}}]")))
+    series = run_scenario(scenario, until_s=1.5)
+    expected = [scenario.tube_profile.at(t)[0] for t in series["time_s"]]
+    assert series["tube_bend_rad"] == pytest.approx(expected, abs=1e-12)
+    assert series["tube_bend_rad"][-1] == pytest.approx(math.radians(-60.0))
+    assert series["bend_moment_nm"][-1] < -1e-4
+    series.write_csv(tmp_path / "run.csv")
+    header = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
+    assert header[20:22] == ["tube_bend_rad", "bend_moment_nm"]

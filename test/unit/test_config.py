@@ -309,3 +309,37 @@ def test_bending_section_is_an_arc_of_radius_length_over_angle():
 def test_bad_bending_section_is_refused_in_one_line(override, expected):
     with pytest.raises(ConfigError, match=expected):
         load_scenario("fine_arc_settled", override)
+
+
+def _steered(profile: str, rate_deg_s: float = 120.0) -> dict:
+    return merge(_bent(f"{{length_m: 0.785, max_rate_deg_s: {rate_deg_s}}}"), parse_override(f"tube_profile={profile}"))
+
+
+def test_tube_profile_steers_the_bending_section_smoothly():
+    """bend: a half cosine from the section's angle (no jolt at either end), then bend_sine about
+    where it is, hold, and after the last phase it stays."""
+    profile = load_scenario("fine_arc_settled", _steered(
+        "[{bend: {angle_deg: -90, duration_s: 2}}, {bend_sine: {amplitude_deg: 10, frequency_hz: 0.5, cycles: 1}}, "
+        "{hold: {duration_s: 1}}]")).tube_profile
+    assert profile.duration_s == pytest.approx(5.0)
+    assert profile.at(0.0) == pytest.approx((0.0, 0.0)) and profile.at(2.0 - 1e-9)[1] == pytest.approx(0.0, abs=1e-6)
+    assert profile.at(1.0) == pytest.approx((-math.pi / 4, -math.pi / 2 * 0.5 * math.pi / 2))
+    assert profile.at(2.5) == pytest.approx((-math.pi / 2 + math.radians(10.0), 0.0), abs=1e-12)
+    assert profile.at(9.0) == pytest.approx((-math.pi / 2, 0.0), abs=1e-12)
+
+
+@pytest.mark.parametrize("override, expected", [
+    (_steered("[{bend: {angle_deg: -200, duration_s: 2}}]"),
+     r"tube_profile reaches -200 deg, outside the section's limits: allowed \[-180, 180\] deg"),
+    (_steered("[{bend: {angle_deg: -120, duration_s: 0.5}}]"),
+     r"tube_profile moves the section at up to 376\.991 deg/s, faster than its max_rate_deg_s = 120"),
+    (_steered("[{bend_sine: {amplitude_deg: 30, frequency_hz: 1, cycles: 2}}]"),
+     r"tube_profile moves the section at up to 188\.496 deg/s"),
+    (parse_override("tube_profile=[{hold: {duration_s: 1}}]"), r"tube_profile steers a bending section, and the tube has none"),
+    (merge(_steered("[{hold: {duration_s: 1}}]"), parse_override("instrument.model=spatial")),
+     r"tube_profile steers the bending section in the planar model only"),
+    (_steered("[{turn: {duration_s: 1}}]"), r"tube_profile\[0\] must have exactly one of bend, bend_sine, hold"),
+])
+def test_bad_tube_profile_is_refused_in_one_line(override, expected):
+    with pytest.raises(ConfigError, match=expected):
+        load_scenario("fine_arc_settled", override)
