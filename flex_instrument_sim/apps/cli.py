@@ -53,7 +53,7 @@ def study(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     spatial, steering = SpatialStudy(), SteeringStudy()
-    total = {"spatial": len(spatial.grid()), "steering": len(steering.angles_deg)}.get(args.study, len(PAPER_CASES))
+    total = {"spatial": len(spatial.grid()), "steering": len(steering.angles_deg) + 1}.get(args.study, len(PAPER_CASES))
     if args.study != "paper" and args.until is not None:
         raise SystemExit(f"study {args.study}: --until is for the paper study (the loops need whole cycles)")
     with tqdm(total=total, unit="case", desc=f"{args.study} study", disable=args.quiet) as bar:
