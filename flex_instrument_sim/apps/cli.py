@@ -272,6 +272,16 @@ def bench(args: argparse.Namespace) -> int:
     step_us, rtf, mean_step_us, mean_rtf = _time_steps("planar", 10, args.seconds or 5.0, along)
     print(f"friction=along elements=10 step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
           f"mean_rtf={mean_rtf:.1f}", flush=True)
+    # And with the arc a bending section steered (+-10 deg at 0.5 Hz about -90 deg) while timed: against the
+    # elements=10 line (the fixed tube), the cost of a steerable section.
+    steered = {"tube": {"segments": [{"line": {"length_m": 0.1}},
+                                     {"bending": {"length_m": 0.25 * math.pi, "angle_deg": -90.0}},
+                                     {"line": {"length_m": 0.3}}]},
+               "tube_profile": [{"hold": {"duration_s": 25.0}},
+                                {"bend_sine": {"amplitude_deg": 10.0, "frequency_hz": 0.5, "cycles": 1000}}]}
+    step_us, rtf, mean_step_us, mean_rtf = _time_steps("planar", 10, args.seconds or 5.0, steered)
+    print(f"tube=steered elements=10 step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
+          f"mean_rtf={mean_rtf:.1f}", flush=True)
     return 0
 
 
@@ -283,7 +293,8 @@ def _time_steps(model_name: str, n_elements: int, seconds: float,
                 extra_overrides: Optional[dict] = None) -> tuple[float, float, float, float]:
     """(step time in us, real-time factor, mean step time in us, mean real-time factor) of the
     default case's model (instrument.model model_name) with n_elements and mu = 0.5 (then
-    extra_overrides) over `seconds` of insertion into the arc at dt = 1 ms. The step time is that
+    extra_overrides; a tube_profile among them steers the bending section each step) over
+    `seconds` of insertion into the arc at dt = 1 ms. The step time is that
     of the fastest block of BLOCK_S: this machine runs the same steps at two speeds for seconds at
     a time (README, Speed), and, as Python's timeit says of its repeats, the fastest is the code's
     and the rest other load's."""
@@ -292,18 +303,27 @@ def _time_steps(model_name: str, n_elements: int, seconds: float,
     scenario = load_scenario(DEFAULT_SCENARIO, overrides)
     model = scenario.build_model()
     dt = scenario.solver.time_step_s
+    steer = scenario.tube_profile
     # Warm up into the arc (compiles the kernels, brings the wire into contact).
     steps_to_arc = int(25.0 / dt)
     for k in range(1, steps_to_arc + 1):
         model.step(scenario.drive.setpoint(k * dt), dt)
     per_block = max(1, int(round(BLOCK_S / dt)))
     blocks = max(1, int(round(seconds / BLOCK_S)))
-    setpoints = [scenario.drive.setpoint(k * dt) for k in range(steps_to_arc + 1, steps_to_arc + blocks * per_block + 1)]
+    timed = range(steps_to_arc + 1, steps_to_arc + blocks * per_block + 1)
+    setpoints = [scenario.drive.setpoint(k * dt) for k in timed]
+    bends = [steer.at(k * dt) for k in timed] if steer is not None else []
     block_s = []
     for block in range(blocks):
+        chosen = slice(block * per_block, (block + 1) * per_block)
         started = time.perf_counter()
-        for setpoint in setpoints[block * per_block:(block + 1) * per_block]:  # the profile is evaluated beforehand
-            model.step(setpoint, dt)
+        if steer is None:
+            for setpoint in setpoints[chosen]:  # the profile is evaluated beforehand
+                model.step(setpoint, dt)
+        else:
+            for setpoint, bend in zip(setpoints[chosen], bends[chosen]):
+                model.set_bend(*bend)
+                model.step(setpoint, dt)
         block_s.append(time.perf_counter() - started)
     fastest, mean = min(block_s) / per_block, sum(block_s) / (blocks * per_block)
     return fastest * 1e6, dt / fastest, mean * 1e6, dt / mean
