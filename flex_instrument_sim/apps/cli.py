@@ -266,9 +266,9 @@ def bench(args: argparse.Namespace) -> int:
             label = "" if model_name == "planar" else f"model={model_name} "
             print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
                   f"mean_rtf={mean_rtf:.1f}", flush=True)
-    # The same at 10 elements with the friction varying along the tube (mu 0.5 in the arc, 0.3 in the straights):
-    # against the elements=10 line, the cost of per-segment friction.
-    along = merge(nest("friction.mu", 0.3), nest("tube.segments[1].arc.friction.mu", 0.5))
+    # The same at 10 elements with the friction varying along the tube (mu 0.4 in the exit straight, which the
+    # timed insertion does not reach, so that the motion is the elements=10 line's): the cost of the lookup.
+    along = nest("tube.segments[2].line.friction.mu", 0.4)
     step_us, rtf, mean_step_us, mean_rtf = _time_steps("planar", 10, args.seconds or 5.0, along)
     print(f"friction=along elements=10 step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
           f"mean_rtf={mean_rtf:.1f}", flush=True)

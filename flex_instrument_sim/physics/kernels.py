@@ -28,7 +28,7 @@ from .bezier import cubic
 from .contact import N_ALONG, AlongColumn, ContactRegion, coefficients_along, friction_ratio, friction_ratio_weights, normal_force
 from .layout import Indices, pack_blocks
 from .segments import SegmentKind
-from .tube import QUINTIC_COEFFS, BezierPar, closest_point_kernel
+from .tube import QUINTIC_COEFFS, SEGMENT_PARAMS, ArcPar, BezierPar, LinePar, SegmentBox, _arc_frame, closest_point_kernel
 
 
 class Param(Indices):
@@ -373,6 +373,56 @@ def bend_end_point(prm):
         along, side = length * math.sin(theta) / theta, length * (1.0 - math.cos(theta)) / theta
     t0x, t0y = math.cos(h0), math.sin(h0)
     return prm[Param.BEND_X0] + along * t0x - side * t0y, prm[Param.BEND_Y0] + along * t0y + side * t0x
+
+
+_BOX = SEGMENT_PARAMS - len(SegmentBox)
+
+
+@kernel
+def repack_from_bend(seg_type, seg_par, prm):
+    """Repack the planar segment table from the bending section on, for its angle prm[BEND_ANGLE]:
+    the section a line (|theta| < 1e-9) or an arc of radius L_b / |theta|, each line and arc after
+    it chained from its end with its own length, or radius and sweep (as tube.pack_planar)."""
+    bend = int(prm[Param.BEND_SEGMENT])
+    x, y, heading = prm[Param.BEND_X0], prm[Param.BEND_Y0], prm[Param.BEND_HEADING0]
+    theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
+    for i in range(bend, seg_type.shape[0]):
+        row = seg_par[i]
+        if i == bend:
+            if abs(theta) < 1e-9:
+                seg_type[i] = SegmentKind.LINE
+                row[LinePar.LENGTH] = length
+            else:
+                seg_type[i] = SegmentKind.ARC
+                row[ArcPar.RADIUS], row[ArcPar.SWEEP] = length / abs(theta), theta
+        tx, ty = math.cos(heading), math.sin(heading)
+        if seg_type[i] == SegmentKind.LINE:
+            row[LinePar.X], row[LinePar.Y], row[LinePar.TX], row[LinePar.TY] = x, y, tx, ty
+            ex, ey = x + row[LinePar.LENGTH] * tx, y + row[LinePar.LENGTH] * ty
+            row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.X_MAX] = min(x, ex), max(x, ex)
+            row[_BOX + SegmentBox.Y_MIN], row[_BOX + SegmentBox.Y_MAX] = min(y, ey), max(y, ey)
+            x, y = ex, ey
+            continue
+        radius, sweep = row[ArcPar.RADIUS], row[ArcPar.SWEEP]
+        turn = 1.0 if sweep > 0.0 else -1.0
+        cx, cy = x - turn * radius * ty, y + turn * radius * tx
+        start = math.atan2(y - cy, x - cx)
+        row[ArcPar.CX], row[ArcPar.CY], row[ArcPar.START] = cx, cy, start
+        row[ArcPar.P0X], row[ArcPar.P0Y], row[ArcPar.T0X], row[ArcPar.T0Y] = _arc_frame(row, 0.0)
+        row[ArcPar.P1X], row[ArcPar.P1Y], row[ArcPar.T1X], row[ArcPar.T1Y] = _arc_frame(row, 1.0)
+        x, y = row[ArcPar.P1X], row[ArcPar.P1Y]
+        heading += sweep
+        # The box: both ends and the circle's points at the headings of 0, 90, 180, 270 deg it passes.
+        low, high = min(start, start + sweep), max(start, start + sweep)
+        x_min, x_max = min(row[ArcPar.P0X], x), max(row[ArcPar.P0X], x)
+        y_min, y_max = min(row[ArcPar.P0Y], y), max(row[ArcPar.P0Y], y)
+        quarter = math.ceil(low / (0.5 * math.pi))
+        while quarter * 0.5 * math.pi <= high:
+            qx, qy = cx + radius * math.cos(quarter * 0.5 * math.pi), cy + radius * math.sin(quarter * 0.5 * math.pi)
+            x_min, x_max, y_min, y_max = min(x_min, qx), max(x_max, qx), min(y_min, qy), max(y_max, qy)
+            quarter += 1
+        row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.X_MAX] = x_min, x_max
+        row[_BOX + SegmentBox.Y_MIN], row[_BOX + SegmentBox.Y_MAX] = y_min, y_max
 
 
 @inline_kernel

@@ -22,7 +22,7 @@ from .beam import DOFS_PER_NODE, Instrument, NodeDof
 from .contact import N_ALONG, AlongColumn, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
 from .segments import BendingSection
-from .tube import QUINTIC_COEFFS, SEGMENT_PARAMS, Tube, TubeError, pack_planar, segment_point_tangent
+from .tube import QUINTIC_COEFFS, SEGMENT_PARAMS, Tube, TubeError, segment_point_tangent
 
 
 #: End curvatures of an element from (e2, e3): kappa l0^2 = (4 e2 - 2 e3, -2 e2 + 4 e3).
@@ -180,7 +180,7 @@ class StepOutput:
 class InstrumentInTube(BoundKernels):
     """The planar flexible instrument driven into a rigid tube (tube=None: free space)."""
 
-    COMPILED = ("_drive_step", "_fill_outputs")
+    COMPILED = ("_drive_step", "_fill_outputs", "_repack")
 
     def __init__(
         self,
@@ -241,6 +241,7 @@ class InstrumentInTube(BoundKernels):
         compiled_entry)."""
         drive_code, drive_value, h, max_iterations = 0, 0.0, 0.0, 0
         self._drive_step = compiled_entry(K.drive_step, (*self._step_arrays, drive_code, drive_value, h, max_iterations))
+        self._repack = compiled_entry(K.repack_from_bend, (self._seg_type, self._seg_par, self._prm))
         n, ws = self.instrument.n_nodes, self._ws
         self._fill_outputs = compiled_entry(fill_outputs, (
             ws.state, ws.node_out, self._l0, ws.scratch, ws.node_trig, np.zeros((len(NodeVector), n, 3)),
@@ -304,10 +305,10 @@ class InstrumentInTube(BoundKernels):
             raise TubeError(f"bending section: at {angle_rad:g} rad its radius {radius:g} m does not exceed the outer "
                             f"offset b = {self._tube.outer_offset_m:g} m")
         self._bent_segments = self.bending.segments_at(self._tube.segments, angle_rad)
-        self._seg_type[:], self._seg_par[:, :SEGMENT_PARAMS] = pack_planar(self._bent_segments)
         self._bend = (float(angle_rad), float(rate_rad_s))
         P = K.Param
         self._prm[P.BEND_ANGLE], self._prm[P.BEND_RATE] = self._bend
+        self._repack(self._seg_type, self._seg_par, self._prm)
 
     def foot_arc_length_m(self, point_m: np.ndarray) -> float:
         """Arc length (m) along the tube, at the bending section's current angle, of the closest
