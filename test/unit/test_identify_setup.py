@@ -130,7 +130,8 @@ def test_keys_take_their_default_bounds_or_those_given(base):
 
 @pytest.mark.parametrize("keys, bounds, message", [
     (["friction.muu"], [], "--fit friction.muu: unknown key"),
-    (["friction.muu"], ["friction.muu=0,1"], "unknown key friction.muu (allowed here: friction_blend_m, model, mu, regularisation_s_m)"),
+    (["friction.muu"], ["friction.muu=0,1"], "unknown key friction.muu (allowed here: "
+     "friction_blend_m, model, mu, regularisation_s_m)"),
     (["friction.regularisation_s_m"], [], "--fit friction.regularisation_s_m has no default bounds; give them: "
                                           "--bounds friction.regularisation_s_m=LO,HI"),
     (["friction.mu"], ["friction.mu=0.5,0.5"], "--bounds 'friction.mu=0.5,0.5': LO = 0.5 must be below HI = 0.5"),
