@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
+import numpy as np
+
 from ..core.config import DEFAULT_SCENARIO, ConfigError, load_scenario, merge, nest, parse_override
 from ..physics import StepFailure
 from ..bag.reader import RecordingError
@@ -37,9 +39,10 @@ def simulate(args: argparse.Namespace) -> int:
         series = run_scenario(scenario, progress=lambda t: bar.update(round(t - bar.n, 3)))
         wall = time.perf_counter() - started
     simulated = float(series["time_s"][-1])
-    summary = write_run(scenario, series, out, {"wall_time_s": wall, "real_time_factor": simulated / wall})
+    summary = write_run(scenario, series, out, {"wall_time_s": wall, "real_time_factor": simulated / wall},
+                        args.frames if args.animate else None)
     print(json.dumps(summary, indent=2))
-    print(f"wrote timeseries.csv, summary.json and the figures to {out}")
+    print(f"wrote timeseries.csv, summary.json and the figures{' (insertion.gif too)' if args.animate else ''} to {out}")
     return 0
 
 
@@ -168,13 +171,13 @@ def _forward(name: str, arguments: Sequence[str], ros_args: Sequence[str]) -> in
 
 
 #: Commands whose arguments go to their own module's parser untouched.
-FORWARDED = {"drive": "driver_node", "record": "record", "replay": "replay"}
+FORWARDED = {"drive": "driver_node", "record": "record", "replay": "replay", "view": "view"}
 
 
 def run_demo(args: argparse.Namespace) -> int:
     from .demo import run
 
-    return run(Path(args.out), args.time_mode)
+    return run(Path(args.out), args.time_mode, frames=args.frames)
 
 
 def run_resim(args: argparse.Namespace) -> int:
@@ -221,7 +224,7 @@ def run_report(args: argparse.Namespace) -> int:
     from ..analysis.report import report
     from ..bag.reader import open_recording
 
-    done = report(open_recording(args.recording), Path(args.out), args.shape_times)
+    done = report(open_recording(args.recording), Path(args.out), args.shape_times, args.frames if args.animate else None)
     summary, lines = done.summary, list(done.lines)
     if done.wrote_anything:
         print(json.dumps({k: v for k, v in summary.items() if k not in ("messages", "skipped")}, indent=2))
@@ -250,6 +253,17 @@ def run_fit_hysteresis(args: argparse.Namespace) -> int:
     return 0
 
 
+def gym_example(args: argparse.Namespace) -> int:
+    """The learning environments' worked example: a proportional controller and a random policy on ReachTip-v0."""
+    from .gym_example import run as run_example
+
+    if args.episodes < 1:
+        print(f"flex-instrument-sim: --episodes {args.episodes}: must be at least 1", file=sys.stderr)
+        return 2
+    run_example(args.episodes, args.seed, args.gain)
+    return 0
+
+
 def bench(args: argparse.Namespace) -> int:
     """Time the step during insertion with contact and friction (dt = 1 ms), or the ROS node."""
     if args.soak is not None:
@@ -260,6 +274,10 @@ def bench(args: argparse.Namespace) -> int:
         from .bench import run
 
         return run(args.seconds or 60.0, args.only.split(",") if args.only else None)
+    if args.gym:
+        from .gym_bench import run as run_gym
+
+        return run_gym(args.seconds or 5.0)
     for model_name, sizes in (("planar", args.elements), ("spatial", args.spatial_elements)):
         for n_elements in sizes:
             step_us, rtf, mean_step_us, mean_rtf = _time_steps(model_name, n_elements, args.seconds or 5.0)
@@ -282,7 +300,72 @@ def bench(args: argparse.Namespace) -> int:
     step_us, rtf, mean_step_us, mean_rtf = _time_steps("planar", 10, args.seconds or 5.0, steered)
     print(f"tube=steered elements=10 step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
           f"mean_rtf={mean_rtf:.1f}", flush=True)
+    off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * (args.seconds or 5.0))))
+    print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
+          f"added_spread_us={spread_us:.2f}", flush=True)
     return 0
+
+
+#: bench's sensors_and_link line: every sensor and both directions of the link on (the values of
+#: doc/sensors-and-link.md's example).
+BENCH_IMPAIRMENTS = {
+    "sensors": {"seed": 7, "joint_position": {"noise_std": 2e-6, "quantization": 1e-6, "range": [-0.1, 1.2]},
+                "joint_velocity": {"noise_std": 1e-4},
+                "joint_effort": {"noise_std": 1e-4, "bias": 2e-4, "drift_std": 1e-5, "latency_s": 0.002},
+                "tip_position": {"noise_std": 5e-5, "latency_s": 0.03}, "tip_orientation": {"noise_std": 0.002},
+                "wrench": {"force_noise_std": 1e-4, "torque_noise_std": 1e-6}},
+    "link": {"commands": {"delay_s": 0.05, "jitter_s": 0.005, "loss": 0.01,
+                          "burst_loss": {"enter": 0.001, "exit": 0.5}},
+             "outputs": {"delay_s": 0.02, "jitter_s": 0.002, "loss": 0.1, "burst_loss": {"enter": 0.01, "exit": 0.5}}},
+}
+
+
+def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, float, float, float]:
+    """(us per published step of its outputs with everything off, with every sensor and both
+    directions of the link on, the median of the paired differences, and their interquartile
+    range): `pairs` alternating blocks of `periods` publish periods (100 Hz) each, in this
+    process. Off: every periodic output serialized from the step's outputs, as the loop does when
+    each has a subscriber; on: the same outputs measured, put in flight and serialized when they
+    arrive, and one command sent through the command link and taken when due."""
+    from dataclasses import replace
+
+    from ..interface.impairments import Impairments, impaired_outputs
+    from ..interface.table import OutputEncoder, port
+
+    scenario = load_scenario(DEFAULT_SCENARIO, BENCH_IMPAIRMENTS)
+    model = scenario.build_model()
+    outputs = impaired_outputs(scenario.spatial)
+    velocity_cmd = port("velocity_cmd")
+    command = velocity_cmd.layout(0).encode([0.01])
+    encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
+    period_s = 0.01
+    impairments = Impairments(scenario, 1e-3, period_s)
+    first = model.output()
+    outs = [replace(first, time_s=k * period_s) for k in range(pairs * periods + 1)]
+
+    def off(block: int) -> float:
+        started = time.perf_counter()
+        for out in outs[block * periods:(block + 1) * periods]:
+            for output in outputs:
+                encoder.encode(output, out)
+        return time.perf_counter() - started
+
+    def on(block: int) -> float:
+        started = time.perf_counter()
+        for out in outs[block * periods:(block + 1) * periods]:
+            now_s = out.time_s
+            impairments.send(now_s, velocity_cmd, command)
+            impairments.commands_due(now_s)
+            impairments.capture(out)
+            for output, values, stamp_s in impairments.outputs_due(now_s):
+                encoder.encode_values(output, values, stamp_s)
+        return time.perf_counter() - started
+
+    off(0), on(0)  # warm up
+    timings = np.array([(off(block), on(block)) for block in range(pairs)]) / periods * 1e6
+    added = timings[:, 1] - timings[:, 0]
+    low, high = np.percentile(added, [25, 75])
+    return float(np.median(timings[:, 0])), float(np.median(timings[:, 1])), float(np.median(added)), float(high - low)
 
 
 #: Simulated seconds per timed block of `_time_steps`.
@@ -296,7 +379,7 @@ def _time_steps(model_name: str, n_elements: int, seconds: float,
     extra_overrides; a tube_profile among them steers the bending section each step) over
     `seconds` of insertion into the arc at dt = 1 ms. The step time is that
     of the fastest block of BLOCK_S: this machine runs the same steps at two speeds for seconds at
-    a time (README, Speed), and, as Python's timeit says of its repeats, the fastest is the code's
+    a time (doc/speed.md), and, as Python's timeit says of its repeats, the fastest is the code's
     and the rest other load's."""
     overrides = merge({"instrument": {"elements": n_elements, "model": model_name}, "friction": {"mu": 0.5}},
                       extra_overrides or {})
@@ -329,6 +412,24 @@ def _time_steps(model_name: str, n_elements: int, seconds: float,
     return fastest * 1e6, dt / fastest, mean * 1e6, dt / mean
 
 
+def _frame_count(text: str) -> int:
+    from ..analysis.animation import MAX_FRAMES
+
+    value = int(text)
+    if not 1 <= value <= MAX_FRAMES:
+        raise argparse.ArgumentTypeError(f"{value} frames: an animation has 1 to {MAX_FRAMES}")
+    return value
+
+
+def _animation_options(command: argparse.ArgumentParser, always: bool = False) -> None:
+    """--animate (unless always) and --frames N: the run's insertion.gif."""
+    if not always:
+        command.add_argument("--animate", action="store_true", help="also write insertion.gif: the instrument in "
+                             "the tube over the run, the wall forces as arrows")
+    command.add_argument("--frames", type=_frame_count, default=100, metavar="N",
+                         help="frames of insertion.gif (default 100, at most 200)")
+
+
 def _cluster_options(command: argparse.ArgumentParser, workers_default: str) -> None:
     """--scheduler ADDRESS or --workers N: where the command's Dask tasks run."""
     where = command.add_mutually_exclusive_group()
@@ -346,6 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key, e.g. friction.mu=0.5")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    _animation_options(sim)
     sim.set_defaults(run=simulate)
     paper = commands.add_parser("study", help="run a whole study and write its report")
     paper.add_argument("study", choices=["paper", "spatial", "steering"], help="which study: the paper's ten cases, "
@@ -400,7 +502,9 @@ def build_parser() -> argparse.ArgumentParser:
                       "[--help]"),
             ("record", "record topics of a running ROS graph to MCAP: record OUT.mcap [TOPIC ...] [--all]"),
             ("replay", "publish a recording on its topics: replay IN.mcap [--rate R] [--loop] [--topics ...] "
-                       "[--start S] [--end S] [--clock]")):
+                       "[--start S] [--end S] [--clock]"),
+            ("view", "serve a running plant's topics to the Foxglove app (Foxglove WebSocket): view [--namespace NS] "
+                     "[--host 127.0.0.1] [--port 8765]")):
         commands.add_parser(name, help=summary, add_help=False)
     resim = commands.add_parser("resim", help="feed a recording's commands into a fresh plant and record the result")
     resim.add_argument("recording", help="an MCAP file the plant recorded")
@@ -417,12 +521,14 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("recording")
     report.add_argument("--out", required=True, help="output folder")
     report.add_argument("--shape-times", type=float, nargs="+", metavar="S", help="times (s) of the shape figure")
+    _animation_options(report)
     report.set_defaults(run=run_report)
     demo = commands.add_parser("demo", help="plant and driver together on the packaged default, recorded and reported")
-    demo.add_argument("--out", required=True, help="output folder (run.mcap, report/)")
+    demo.add_argument("--out", required=True, help="output folder (run.mcap, insertion.gif, report/)")
     demo.add_argument("--time-mode", choices=["lockstep", "fast", "realtime"], default="lockstep",
                       help="lockstep: the plant waits for the driver's command each period (as fast as both go); "
                            "fast: the plant runs ahead of the driver; realtime: the insertion's 101 s")
+    _animation_options(demo, always=True)
     demo.set_defaults(run=run_demo)
     hyst = commands.add_parser("fit-hysteresis", help="fit an input-to-tip-travel hysteresis model and its inverse "
                                "(feed-forward compensation); test both on held-out motions of the plant")
@@ -435,14 +541,23 @@ def build_parser() -> argparse.ArgumentParser:
     hyst.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key of the scenarios loaded by "
                       "name (a scenario SOURCE, --plant, the one summary.json names), e.g. friction.mu=0.5")
     hyst.set_defaults(run=run_fit_hysteresis)
+    example = commands.add_parser("gym-example", help="a proportional controller and a random policy on the learning "
+                                  "environment ReachTip-v0: success rate and mean time to target")
+    example.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
+    example.add_argument("--seed", type=int, default=0, help="episode i is seeded SEED + i (default 0)")
+    example.add_argument("--gain", type=float, default=30.0, help="the proportional controller's gain, m/s of speed "
+                         "command per m of tip error (default 30)")
+    example.set_defaults(run=gym_example)
     timing = commands.add_parser("bench", help="time the physics step during insertion with contact and friction")
     timing.add_argument("--elements", type=int, nargs="+", default=[10, 50, 100, 200])
     timing.add_argument("--spatial-elements", type=int, nargs="*", default=[10, 50],
                         help="sizes of the spatial model timed after the planar ones (model=spatial lines)")
     timing.add_argument("--seconds", type=float, help="simulated seconds timed per size (default 5), or with --ros "
-                        "the wall seconds of the realtime run (default 60)")
+                        "the wall seconds of the realtime run (default 60), with --gym per environment (default 5)")
     timing.add_argument("--ros", action="store_true", help="time the plant node: realtime deadline misses, "
                         "command latency, fast-mode real-time factor")
+    timing.add_argument("--gym", action="store_true", help="env-steps per second of the learning environments: one "
+                        "env, SyncVectorEnv of 16, batched 16 and 64 (--seconds of wall time each, default 5)")
     timing.add_argument("--only", metavar="NAME[,NAME]", help="with --ros, only these parts (e.g. "
                         "realtime,realtime_recording,pacing_baseline; a wrong name is answered with the list)")
     timing.add_argument("--soak", type=float, metavar="MINUTES", help="run the plant in realtime at 1 kHz with "

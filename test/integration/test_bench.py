@@ -1,5 +1,5 @@
 """`bench --ros --only`, the pacing baseline and `bench --soak`, run briefly (the figures themselves
-are measured by `bench --ros` and `bench --soak`: README, Speed)."""
+are measured by `bench --ros` and `bench --soak`: doc/speed.md)."""
 
 import re
 import subprocess
@@ -25,7 +25,7 @@ def test_only_names_the_parts_when_one_does_not_exist():
     assert run.stderr == f"flex-instrument-sim: bench --only: no part nope; the parts are {', '.join(PARTS)}\n"
     # realtime is the plant's defaults (SCHED_FIFO); the normal policy has lines of its own
     assert {"realtime", "realtime_recording", "pacing_baseline", "realtime_normal", "realtime_recording_normal",
-            "pacing_baseline_normal"} <= set(PARTS)
+            "pacing_baseline_normal", "view"} <= set(PARTS)
 
 
 def test_a_part_refuses_to_wait_on_a_faulted_plant_and_names_the_fault():
@@ -57,6 +57,7 @@ def test_the_realtime_part_s_controller_deserializes_the_plant_s_outputs_and_com
     assert "controller_commands_hz=" in result.line()
 
 
+@pytest.mark.wall_clock   # a realtime recording at 1 kHz: beside the other worker, its writer may drop (counted)
 def test_a_short_soak_prints_a_sample_per_period_and_the_slopes():
     run = _bench("--soak", "0.05", "--soak-sample-s", "1")
     assert run.returncode == 0, run.stdout + run.stderr
@@ -76,8 +77,13 @@ def test_a_short_soak_prints_a_sample_per_period_and_the_slopes():
 def test_the_step_bench_prints_the_fastest_block_beside_the_mean_for_each_model():
     run = _bench("--elements", "3", "--spatial-elements", "3", "--seconds", "1")
     assert run.returncode == 0, run.stderr
-    lines = run.stdout.splitlines()
+    *lines, impairments = run.stdout.splitlines()
     assert [line.split(" step_us=")[0] for line in lines] == ["elements=3", "model=spatial elements=3"]
+    # the cost of the sensors and the link: paired timings of a published step's outputs, off and on
+    assert impairments.startswith("sensors_and_link ")
+    costs = {key: float(value) for key, value in re.findall(r"(\w+)=([-\d.]+)", impairments)}
+    assert set(costs) == {"outputs_off_us", "outputs_on_us", "added_us", "added_spread_us"}
+    assert costs["outputs_off_us"] > 0.0 and costs["outputs_on_us"] > 0.0 and costs["added_spread_us"] >= 0.0
     for line in lines:
         figures = {key: float(value) for key, value in re.findall(r"(\w+)=([\d.]+)", line)}
         assert set(figures) >= {"step_us", "rtf", "mean_step_us", "mean_rtf"}

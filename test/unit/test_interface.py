@@ -26,6 +26,11 @@ CONTRACT = {
     ("contact/forces", "std_msgs/msg/Float64MultiArray", "output", "reliable", "volatile", 10),
     ("instrument/nodes", "geometry_msgs/msg/PoseArray", "output", "reliable", "volatile", 10),
     ("joint_states", "sensor_msgs/msg/JointState", "output", "reliable", "volatile", 10),
+    # the exact values beside the measured ones (publish_ground_truth; recorded with sensors: or link:)
+    ("ground_truth/joint_states", "sensor_msgs/msg/JointState", "ground_truth", "reliable", "volatile", 10),
+    ("ground_truth/tip/pose", "geometry_msgs/msg/PoseStamped", "ground_truth", "reliable", "volatile", 10),
+    ("ground_truth/proximal/wrench", "geometry_msgs/msg/WrenchStamped", "ground_truth", "reliable", "volatile", 10),
+    ("ground_truth/tip/wrench", "geometry_msgs/msg/WrenchStamped", "ground_truth", "reliable", "volatile", 10),
     ("/clock", "rosgraph_msgs/msg/Clock", "output", "reliable", "volatile", 10),
     ("contact/markers", "visualization_msgs/msg/MarkerArray", "markers", "reliable", "volatile", 10),
     ("tube/markers", "visualization_msgs/msg/MarkerArray", "latched", "reliable", "transient_local", 1),
@@ -159,3 +164,11 @@ def test_decoding_refuses_another_shape_instead_of_misreading_it():
     with pytest.raises(cdr.LayoutMismatch, match="lengths"):
         layout.decode([cdr.pose_array(2, "tube").encode(np.zeros(14), 1.0)])
 
+
+
+def test_a_ground_truth_topic_is_no_namespace_of_the_measured_port():
+    from flex_instrument_sim.interface.table import relative_topic
+    assert relative_topic("/ground_truth/joint_states", port("joint_states")) is None
+    assert relative_topic("/left/ground_truth/tip/pose", port("tip_pose")) is None
+    assert relative_topic("/left/ground_truth/tip/pose", port("ground_truth_tip_pose")) == "/left"
+    assert relative_topic("/left/joint_states", port("joint_states")) == "/left"
