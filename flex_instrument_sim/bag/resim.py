@@ -2,8 +2,10 @@
 and the result recorded ("the same hand motion, with friction 0.5"), with the runtime changes of
 the drive limits, command_timeout and publish_rate made at the steps they were made at (before
 that step's commands). With the recording's own config and no changes, the outputs are the recorded ones, bit
-for bit. Resets and pauses made through the services are not in the recording and are not
-replayed. Needs no ROS."""
+for bit. CRTK's state_command is made again too (enable, disable, reset; a pause stopped simulated
+time, so there is nothing to make again), and the CRTK outputs are recorded where the recording had
+them (operating_state, like diagnostics, is not re-simulated). Resets and pauses made through the
+services are not in the recording and are not replayed. Needs no ROS."""
 
 from __future__ import annotations
 
@@ -15,19 +17,20 @@ from ..core.plant import CommandRefused, Plant, steps_per_output
 from ..interface.cdr import nanoseconds
 from ..interface.impairments import Impairments
 from ..interface.table import (LIMIT_PARAMETERS, LINK_PARAMETERS, PARAMETER_EVENTS, RESIMULATED_PARAMETERS, Direction,
-                               OutputEncoder, Port, apply_command, ports, relative_topic, set_physics_parameter)
+                               OutputEncoder, Port, apply_command, apply_state_command, ports, ports_for,
+                               relative_topic, set_physics_parameter, state_command)
 from .plant_recorder import PlantRecorder, recorded_limits
 from .parameter_events import recorded_parameter_changes
 from .reader import Recording, RecordingError
 
 
 def recorded_commands(source: Recording, spatial: bool = False) -> tuple[str, list[tuple[int, Port, bytes]]]:
-    """(the plant's namespace, every recorded command of a plant of the planar or spatial model as
-    (log time ns, port, serialized bytes) in time order)."""
+    """(the plant's namespace, every recorded command (state_command too) of a plant of the planar or
+    spatial model as (log time ns, port, serialized bytes) in time order)."""
     commands: list[tuple[int, Port, bytes]] = []
     namespace = ""
     for topic in source.topics:
-        for port in ports(Direction.COMMAND, spatial=spatial):
+        for port in ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=spatial):
             found = relative_topic(topic, port)
             if found is None:
                 continue
@@ -62,10 +65,15 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     # A spatial recording re-simulated with a planar config drops the rotation's limits, as at the start.
     kept = recorded_limits(scenario.spatial)
     made = {name for name in RESIMULATED_PARAMETERS if name not in LIMIT_PARAMETERS or LIMIT_PARAMETERS[name] in kept}
+    recorded_ports = [p for p in ports_for("resim", spatial=scenario.spatial)
+                      if not p.crtk or p.full_topic(namespace) in source.topics]
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
-                             plant.shaper.timeout_s, plant.limits)
+                             plant.shaper.timeout_s, plant.limits, recorded_ports)
     # the sensors and the link, drawn from the recorded seed as the plant drew them
     impairments = Impairments(scenario, plant.time_step_s, every * plant.time_step_s) if scenario.impaired else None
+    # the measured outputs the recording has (not the CRTK ones of a plant without them)
+    recorded_names = {p.name for p in recorded_ports}
+    wanted = None if impairments is None else [p.name in recorded_names for p in impairments.ports]
     encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
 
     def publish(published: bool) -> None:
@@ -73,13 +81,16 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
             output = plant.output()
             recorder.outputs(output)
             if impairments is not None:
-                impairments.capture(output)
+                impairments.capture(output, wanted)
         if impairments is not None:
             for port_, values, stamp_s in impairments.outputs_due(plant.time_s):
                 recorder.write(port_, encoder.encode_values(port_, values, stamp_s), plant.time_s)
 
     def apply(port_: Port, data: bytes) -> int:
         try:
+            if port_.direction is Direction.STATE_COMMAND:
+                apply_state_command(plant, state_command(data))
+                return 0
             return apply_command(plant, port_, data)
         except CommandRefused:
             return 0  # refused then, refused now: the same reading and the same shaper

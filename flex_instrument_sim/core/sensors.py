@@ -5,8 +5,8 @@ publish period, whoever listens: white noise of noise_std, a constant bias, a ra
 drift_std per square root of a second (0 at the first period), saturation to range, rounding to
 multiples of quantization; tip_orientation a small random rotation (a rotation vector of normal
 components of noise_std, rad) applied in the body frame. The draws are made in blocks of
-link.BLOCK_DRAWS periods and assembled per measured vector (a port's values), so that a period
-costs an index and one addition per vector.
+link.BLOCK_DRAWS periods and assembled into the offsets of one flat array of every measured vector
+(a port's values), so that a period costs an index and one compiled call for all of them.
 
 A vector's latency is the largest latency_s of the quantities it carries: its values describe the
 state at the period's time (its stamp) and reach the controller latency_s later (the output link
@@ -21,6 +21,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from ..physics.jit import compiled_entry, kernel
 from .config import SensorSpec, Sensors
 from .link import BLOCK_DRAWS, random_stream
 
@@ -97,7 +98,11 @@ class VectorLayout:
 
 class SensorSuite:
     """The sensors of several vectors (see module doc): `advance()` once a publish period, then
-    `measure(i, values)` for any of them. widths: each quantity's components."""
+    `measure(values)` of all of them at once. widths: each quantity's components.
+
+    The vectors are measured as one flat array (their values one after the other), in one compiled
+    call a period (a numpy call on a handful of values costs about a microsecond, the whole
+    measurement in Python floats several)."""
 
     def __init__(self, sensors: Sensors, widths: dict[str, int], layouts: Sequence[VectorLayout], period_s: float):
         self.layouts = tuple(layouts)
@@ -107,21 +112,32 @@ class SensorSuite:
         orientation = specs.get("tip_orientation", SensorSpec())
         self._orientation_std = orientation.noise_std
         self._orientation_rng = random_stream(sensors.seed, "tip_orientation")
-        self._rotation_rows: list = []  # the block's small rotations (x, y, z, w)
+        self._rotations = np.zeros((BLOCK_DRAWS, 4))  # the block's small rotations (x, y, z, w)
         self.latencies_s = []
-        self._offsets, self._limits = [], []
+        #: Where each vector starts and ends in the flat array.
+        self._bounds: list[tuple[int, int]] = []
+        self._orientation_columns: list[int] = []  # flat columns where a measured orientation starts
+        limits = []  # (flat column, low, high, quantization step) of each column saturated or quantized
+        start = 0
         for layout in self.layouts:
             quantities = [p.quantity for p in layout.parts] + (["tip_orientation"] if layout.orientation_column is not None
                                                                else [])
             self.latencies_s.append(max([specs[q].latency_s for q in quantities], default=0.0))
-            limits = []  # (column, low, high, quantization step) of each column saturated or quantized
             for part in layout.parts:
                 spec = specs[part.quantity]
                 if spec.range is not None or spec.quantization > 0.0:
                     low, high = spec.range or (-math.inf, math.inf)
-                    limits += [(column, low, high, spec.quantization) for column in part.columns]
-            self._offsets.append(np.zeros((BLOCK_DRAWS, layout.width)))
-            self._limits.append(limits)
+                    limits += [(start + column, low, high, spec.quantization) for column in part.columns]
+            if layout.orientation_column is not None and self._orientation_std > 0.0:
+                self._orientation_columns.append(start + layout.orientation_column)
+            self._bounds.append((start, start + layout.width))
+            start += layout.width
+        self._offsets = np.zeros((BLOCK_DRAWS, start))  # the flat array's additive offsets, per period of the block
+        self._limit_columns = np.array([c for c, _, _, _ in limits], dtype=np.int64)
+        self._limit_values = np.array([limit[1:] for limit in limits]).reshape(-1, 3)  # low, high, step
+        self._orientation_at = np.array(self._orientation_columns, dtype=np.int64)
+        self._kernel = compiled_entry(_measured, (np.zeros(start), self._offsets, 0, self._limit_columns,
+                                                  self._limit_values, self._orientation_at, self._rotations))
         self._next = BLOCK_DRAWS
 
     def set_period(self, period_s: float) -> None:
@@ -138,31 +154,49 @@ class SensorSuite:
             for quantity in self._quantities.values():
                 quantity.refill()
             if self._orientation_std > 0.0:
-                self._rotation_rows = small_rotations(self._orientation_rng.standard_normal((BLOCK_DRAWS, 3))
-                                                      * self._orientation_std).tolist()
+                self._rotations = small_rotations(self._orientation_rng.standard_normal((BLOCK_DRAWS, 3))
+                                                  * self._orientation_std)
             self._assemble(0)
             self._next = 0
 
     def _assemble(self, start: int) -> None:
         if start >= BLOCK_DRAWS:
             return
-        for layout, offsets in zip(self.layouts, self._offsets):
+        for layout, (first, _) in zip(self.layouts, self._bounds):
             for part in layout.parts:
                 quantity = self._quantities.get(part.quantity)
                 if quantity is not None:
-                    offsets[start:, list(part.columns)] = quantity.offsets[start:, list(part.components)]
+                    self._offsets[start:, [first + c for c in part.columns]] = \
+                        quantity.offsets[start:, list(part.components)]
 
-    def measure(self, index: int, values: np.ndarray) -> list[float]:
-        """The measured values of vector `index` this period, given its true ones (a short
-        vector: the saturation, rounding and rotation on Python floats cost less than numpy's calls)."""
-        measured = (values + self._offsets[index][self._next]).tolist()
-        for column, low, high, step in self._limits[index]:
-            value = min(max(measured[column], low), high)
-            measured[column] = round(value / step) * step if step else value
-        column = self.layouts[index].orientation_column
-        if column is not None and self._orientation_std > 0.0:
-            measured[column:column + 4] = rotated(measured[column:column + 4], self._rotation_rows[self._next])
-        return measured
+    def measure(self, values: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """The measured values of every vector this period, given their true ones (in layouts'
+        order): views of one flat array. Saturated, then rounded, then the orientation turned."""
+        flat = np.concatenate(values, dtype=float)  # a new array, of the kernel's type
+        self._kernel(flat, self._offsets, self._next, self._limit_columns, self._limit_values, self._orientation_at,
+                     self._rotations)
+        return [flat[first:last] for first, last in self._bounds]
+
+
+@kernel
+def _measured(flat, offsets, period, limit_columns, limits, orientation_columns, rotations):  # pragma: no cover
+    """flat (in place) measured: plus the period's offsets, saturated and rounded at limit_columns
+    (low, high, step of each; step 0: not rounded), the orientation at each orientation column
+    turned in its own frame by the period's rotation d (q d, quaternions x, y, z, w)."""
+    for i in range(flat.size):
+        flat[i] += offsets[period, i]
+    for j in range(limit_columns.size):
+        column = limit_columns[j]
+        value = min(max(flat[column], limits[j, 0]), limits[j, 1])
+        step = limits[j, 2]
+        flat[column] = np.rint(value / step) * step if step > 0.0 else value
+    dx, dy, dz, dw = rotations[period, 0], rotations[period, 1], rotations[period, 2], rotations[period, 3]
+    for column in orientation_columns:
+        qx, qy, qz, qw = flat[column], flat[column + 1], flat[column + 2], flat[column + 3]
+        flat[column] = qw * dx + qx * dw + qy * dz - qz * dy
+        flat[column + 1] = qw * dy - qx * dz + qy * dw + qz * dx
+        flat[column + 2] = qw * dz + qx * dy - qy * dx + qz * dw
+        flat[column + 3] = qw * dw - qx * dx - qy * dy - qz * dz
 
 
 def small_rotations(vectors: np.ndarray) -> np.ndarray:
@@ -170,11 +204,3 @@ def small_rotations(vectors: np.ndarray) -> np.ndarray:
     angles = np.linalg.norm(vectors, axis=1)
     scale = np.where(angles > 0.0, np.sin(0.5 * angles) / np.where(angles > 0.0, angles, 1.0), 0.5)
     return np.column_stack([vectors * scale[:, None], np.cos(0.5 * angles)])
-
-
-def rotated(q: Sequence[float], d: Sequence[float]) -> list[float]:
-    """q d: the (x, y, z, w) quaternion q turned by d in its own frame."""
-    qx, qy, qz, qw = q
-    dx, dy, dz, dw = d
-    return [qw * dx + qx * dw + qy * dz - qz * dy, qw * dy - qx * dz + qy * dw + qz * dx,
-            qw * dz + qx * dy - qy * dx + qz * dw, qw * dw - qx * dx - qy * dy - qz * dz]

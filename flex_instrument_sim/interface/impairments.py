@@ -42,7 +42,8 @@ def sensor_layouts(spatial: bool) -> tuple[dict[str, int], dict[str, VectorLayou
 
 
 def impaired_outputs(spatial: bool) -> tuple[Port, ...]:
-    """The periodic outputs the sensors and the output link act on: every OUTPUT but /clock."""
+    """The periodic outputs the sensors and the output link act on: every OUTPUT but /clock (the CRTK
+    ones too, whether or not the plant has them, so that the draws do not depend on crtk_interface)."""
     return tuple(p for p in ports(Direction.OUTPUT, spatial=spatial) if p.name != "clock")
 
 
@@ -58,21 +59,25 @@ class Impairments:
         self.time_step_s = time_step_s
         self.ports = impaired_outputs(scenario.spatial)
         widths, layouts = sensor_layouts(scenario.spatial)
-        sensed = [(i, layouts[p.name]) for i, p in enumerate(self.ports) if p.name in layouts]
-        self.sensors = SensorSuite(scenario.sensors, widths, [layout for _, layout in sensed], publish_period_s)
+        # one measured vector per sensed output, shared by the ports that carry its values (CRTK's measured_*)
+        sources = [p.values_of or p.name for p in self.ports]
+        vectors: dict[str, int] = {}
+        for source in sources:
+            if source in layouts:
+                vectors.setdefault(source, len(vectors))
+        self.sensors = SensorSuite(scenario.sensors, widths, [layouts[source] for source in vectors], publish_period_s)
         #: Per port: its index among the suite's vectors (None: not measured) and its latency (s).
-        self._vector: list[Optional[int]] = [None] * len(self.ports)
-        self.latencies_s = [0.0] * len(self.ports)
-        for vector, (i, _) in enumerate(sensed):
-            self._vector[i] = vector
-            self.latencies_s[i] = self.sensors.latencies_s[vector]
+        self._vector: list[Optional[int]] = [vectors.get(source) for source in sources]
+        self.latencies_s = [0.0 if vector is None else self.sensors.latencies_s[vector] for vector in self._vector]
+        #: Per measured vector, the first port that carries its values (the suite measures each once a period).
+        self._sensed = [sources.index(source) for source in vectors]
         sensors = scenario.sensors
         self._sensors_on = [name for name in SENSED_QUANTITIES if getattr(sensors, name).on] + \
             (["wrench"] if sensors.wrench.on else [])
         seed, link = sensors.seed, scenario.link
         self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
         self.output_line = DelayLine(len(self.ports), link.outputs.reorder)
-        commands = ports(Direction.COMMAND, spatial=scenario.spatial)
+        commands = ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=scenario.spatial)
         self._command_topics = {p.name: i for i, p in enumerate(commands)}
         self.command_link = CommandLink(link.commands, seed, len(commands))
 
@@ -88,15 +93,20 @@ class Impairments:
     def capture(self, out: StepOutput, wanted: Optional[Sequence[bool]] = None) -> None:
         """One publish period's outputs at out.time_s: measured, and put in flight unless lost;
         wanted: which ports' messages to build (default all; the draws are the same either way)."""
-        self.sensors.advance()
+        sensors = self.sensors
+        sensors.advance()
         delays, lost = self.output_link.draw()
         time_s = out.time_s
-        line, measure = self.output_line, self.sensors.measure
-        for i, (port, vector, latency_s, delay_s) in enumerate(zip(self.ports, self._vector, self.latencies_s, delays)):
-            if lost[i] or (wanted is not None and not wanted[i]):
-                continue
-            values = port.values(out) if vector is None else measure(vector, port.values(out))
-            line.put(time_s + latency_s + delay_s, i, (port, values, time_s))
+        ports, vectors, latencies_s = self.ports, self._vector, self.latencies_s
+        built = [not gone and (wanted is None or wanted[i]) for i, gone in enumerate(lost)]
+        measured = sensors.measure([ports[i].values(out) for i in self._sensed]) \
+            if any(is_built and vector is not None for is_built, vector in zip(built, vectors)) else ()
+        put = self.output_line.put
+        for i, port in enumerate(ports):
+            if built[i]:
+                vector = vectors[i]
+                put(time_s + latencies_s[i] + delays[i], i, (port, port.values(out) if vector is None else measured[vector],
+                                                             time_s))
 
     def outputs_due(self, now_s: float) -> list[tuple[Port, Sequence[float], float]]:
         """The outputs that reach the controller at the step that ends at now_s: (port, values,

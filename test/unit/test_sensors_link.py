@@ -3,13 +3,14 @@ lengths 1/exit, noise std in its chi-square interval, quantized multiples, bias,
 linear in time, the same seed the same draws."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from scipy import stats
 
 from flex_instrument_sim.core.config import BurstLoss, LinkDirection, SensorSpec, Sensors, WrenchSensor
-from flex_instrument_sim.core.link import CommandLink, DelayLine, LinkChannel, random_stream
+from flex_instrument_sim.core.link import CommandLink, DelayLine, LinkChannel, gilbert_elliott, random_stream
 from flex_instrument_sim.core.sensors import Part, QuantitySensor, SensorSuite, VectorLayout
 
 PERIOD_S = 0.01
@@ -27,7 +28,7 @@ def _measured(suite: SensorSuite, true: np.ndarray, periods: int = N) -> np.ndar
     rows = []
     for _ in range(periods):
         suite.advance()
-        rows.append(suite.measure(0, true))
+        rows.append(suite.measure([true])[0])
     return np.array(rows)
 
 
@@ -55,6 +56,18 @@ def test_burst_lengths_average_one_over_exit():
     # geometric lengths: mean 1/exit, std sqrt(1 - exit)/exit; 99.9 % normal interval of the mean
     half_width = 3.29 * math.sqrt(1.0 - exit_) / exit_ / math.sqrt(len(lengths))
     assert abs(lengths.mean() - 1.0 / exit_) < half_width
+
+
+@pytest.mark.parametrize("enter, leave", [(0.01, 0.5), (0.3, 0.2), (0.9, 0.95), (0.5, 0.5)])
+def test_the_burst_channel_without_a_loop_is_the_chain_step_by_step(enter, leave):
+    """gilbert_elliott against the chain walked one draw at a time (the states exactly equal)."""
+    rng = np.random.default_rng(3)
+    changes, bad = rng.random((300, 6)), rng.random(6) < 0.5
+    state, expected = bad.tolist(), []
+    for row in changes.tolist():
+        state = [change >= leave if was else change < enter for was, change in zip(state, row)]
+        expected.append(state)
+    assert np.array_equal(gilbert_elliott(changes, bad, enter, leave), expected)
 
 
 def test_delay_and_jitter_never_below_zero_and_no_overtaking():
@@ -210,11 +223,65 @@ def test_each_quantity_measures_its_columns_of_the_ports(spatial):
     names = ("joint_states", "tip_pose", "proximal_wrench", "tip_wrench")
     suite = SensorSuite(sensors, widths, [layouts[n] for n in names], PERIOD_S)
     suite.advance()
-    joints, tip, proximal, tip_wrench = (np.array(suite.measure(i, np.zeros(layouts[n].width)))
-                                         for i, n in enumerate(names))
+    joints, tip, proximal, tip_wrench = suite.measure([np.zeros(layouts[n].width) for n in names])
     j = 2 if spatial else 1
     assert np.array_equal(joints[:j], [1.0] * j) and np.array_equal(joints[j:2 * j], [0.0] * j)
     assert np.all(joints[2 * j:] != 0.0) and proximal[0] == joints[2 * j]
     assert np.array_equal(tip, np.zeros(7))  # no tip sensor
     assert np.all(proximal[1:] != 0.0) and np.all(tip_wrench != 0.0)
     assert not np.any(np.isin(tip_wrench, proximal))  # the tip's own draws
+
+
+@pytest.mark.parametrize("spatial", [False, True])
+def test_the_crtk_ports_compose_with_the_sensors_and_both_links(spatial):
+    """measured_js, measured_cp, measured_cf carry the same measurement as joint_states, tip/pose,
+    tip/wrench (one draw; noisy, not the truth); setpoint_js and every CRTK output go through the
+    output link, each its own stream; servo_jp, move_jp and state_command through the command link."""
+    from flex_instrument_sim.core.config import DEFAULT_SCENARIO, load_scenario
+    from flex_instrument_sim.core.plant import Plant
+    from flex_instrument_sim.interface.impairments import Impairments
+    from flex_instrument_sim.interface.table import port
+    model = {"instrument": {"model": "spatial"}} if spatial else {}
+    scenario = load_scenario(DEFAULT_SCENARIO, {**model, "sensors": {
+        "seed": 4, "joint_position": {"noise_std": 1e-3}, "joint_effort": {"noise_std": 1e-3},
+        "tip_position": {"noise_std": 1e-3}, "tip_orientation": {"noise_std": 1e-2},
+        "wrench": {"force_noise_std": 1e-3, "torque_noise_std": 1e-3}},
+        "link": {"commands": {"delay_s": 0.05}, "outputs": {"delay_s": 0.02, "jitter_s": 0.004}}})
+    out = Plant(scenario, 1e-3).output()
+    impairments = Impairments(scenario, 1e-3, 0.01)
+    impairments.capture(out)
+    arrived = impairments.outputs_due(1.0)
+    values = {p.name: np.array(v) for p, v, _ in arrived}
+    assert len(values) == len(impairments.ports) == len(arrived)  # each port once: nothing lost
+    for crtk_name, own in (("measured_js", "joint_states"), ("measured_cp", "tip_pose"), ("measured_cf", "tip_wrench")):
+        assert np.array_equal(values[crtk_name], values[own]), crtk_name
+        assert not np.allclose(values[own], impairments.ports[[p.name for p in impairments.ports].index(own)].values(out),
+                               rtol=0.0, atol=1e-9), own  # measured, not exact
+    setpoint_js = next(p for p in impairments.ports if p.name == "setpoint_js")
+    assert np.array_equal(values["setpoint_js"], setpoint_js.values(out))  # no sensor
+    # the output link: each CRTK output its own delay draw (jitter 4 ms: no two equal)
+    impairments = Impairments(scenario, 1e-3, 0.01)
+    impairments.capture(out)
+    due_s = {}
+    for step in range(100):
+        for p, _, _ in impairments.outputs_due(0.001 * step):
+            due_s[p.name] = 0.001 * step
+    crtk_outputs = ("measured_js", "setpoint_js", "measured_cp", "measured_cv", "measured_cf")
+    assert set(crtk_outputs) <= set(due_s) and all(0.0 < due_s[name] < 0.04 for name in crtk_outputs)
+    assert len({due_s[name] for name in crtk_outputs}) > 1
+    for name in ("servo_jp", "servo_jv", "servo_jf", "move_jp", "state_command"):
+        assert impairments.send(0.1, port(name), b"") == pytest.approx(0.15, abs=1e-12), name
+    # a plant without the CRTK topics (crtk_interface false) builds none of them, and its own outputs
+    # get the same measurements and delays
+    with_crtk, without = Impairments(scenario, 1e-3, 0.01), Impairments(scenario, 1e-3, 0.01)
+    for period in range(3):
+        later = replace(out, time_s=0.01 * period)
+        with_crtk.capture(later)
+        without.capture(later, [not p.crtk for p in without.ports])
+
+    def arrivals(impairments_, crtk: bool) -> list:
+        return [(step, p.name, list(v), stamp) for step in range(100)
+                for p, v, stamp in impairments_.outputs_due(0.001 * step) if p.crtk == crtk]
+
+    own = arrivals(with_crtk, False)
+    assert len(own) == 3 * 8 and own == arrivals(without, False) and not arrivals(without, True)
