@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import flex_instrument_sim.gym as fgym
-from flex_instrument_sim.core.config import load_scenario
+from flex_instrument_sim.core.config import load_scenario, nest
 from flex_instrument_sim.physics import DriveSetpoint
 from flex_instrument_sim.physics.batch import InstrumentBatch, Reference, follow_velocity, follower_limits
 
@@ -50,7 +50,9 @@ def scenario():
     return load_scenario("fine_bezier_mu05", {"solver": {"max_iterations": 3}})
 
 
-def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings_included(scenario):
+def _batch_beside_model(scenario, periods: int = 20):
+    """Instrument 1 of a batch of two and a model stepped to the same drive positions, 5 steps of
+    1 ms a period: yields (batch, model, the model's halved steps in the period) after each period."""
     limits = scenario.limits
     model = scenario.build_model()
     batch = InstrumentBatch(scenario.build_model(), 2, follower_limits(
@@ -60,19 +62,26 @@ def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings
     batch.place(1, 0.5)
     model.initial = batch.template.initial  # the same placing: centre line, tip at 0.5 m, settled
     model.reset()
-    halved = 0
-    for period in range(20):
-        commands = np.array([-0.05, 0.1 if period < 10 else -0.1])
+    for period in range(periods):
+        commands = np.array([-0.05, 0.1 if period < periods // 2 else -0.1])
         positions = []
         reference = batch.reference[1].copy()
         for _ in range(5):
             follow_velocity(reference, commands[1], batch.limits, 1e-3)
             positions.append(reference[Reference.X])
         batch.advance(commands, 1e-3, 5, np.zeros(2, dtype=np.bool_))
+        halved = 0
         for position in positions:
             model.step(DriveSetpoint.position(position), 1e-3)
             halved += model.output().substeps > 1
         assert not batch.failed.any()
+        yield batch, model, halved
+
+
+def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings_included(scenario):
+    halved = 0
+    for batch, model, halved_now in _batch_beside_model(scenario):
+        halved += halved_now
         # Not bit for bit where halved: the pieces' targets are interpolated in absolute x here, in
         # insertion there (1 ulp apart), and Newton stops elsewhere within its tolerance (1e-9 N).
         state, expected = batch.dofs[1], model._ws.dofs
@@ -82,6 +91,18 @@ def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings
         np.testing.assert_allclose(state[2:4], expected[2:4], rtol=1e-6, atol=1e-7)
         assert batch.drive_force_n[1] == pytest.approx(model.drive_axial_force_n, rel=1e-9, abs=1e-12)
     assert halved > 0
+
+
+def test_batched_step_takes_the_friction_along_the_tube_bit_for_bit():
+    """The first bend's mu 0.8 beside 0.5 elsewhere, no step halved: the batch's state is the
+    model's bit for bit, and differs from the uniform tube's (so the batch read the coefficients)."""
+    along = load_scenario("fine_bezier_mu05", nest("tube.segments[1].bezier.friction.mu", 0.8))
+    assert along.friction.varies_along
+    for batch, model, halved in _batch_beside_model(along):
+        assert halved == 0
+        np.testing.assert_array_equal(batch.dofs[1], model._ws.dofs)
+    *_, (_, uniform_model, _) = _batch_beside_model(load_scenario("fine_bezier_mu05"))
+    assert np.abs(model._ws.dofs[0] - uniform_model._ws.dofs[0]).max() > 1e-5  # about 0.1 mm apart
 
 
 @pytest.mark.parametrize("env_id", fgym.TASKS)
