@@ -53,7 +53,9 @@ from ..physics import (
     TubeError,
     WireSection,
 )
-from ..physics.drive import TipLoad, chain_positions, chain_rotations
+from ..physics.contact import DEFAULT_FRICTION_BLEND_M
+from ..physics.segments import BendingSection
+from ..physics.drive import BendProfile, TipLoad, chain_positions, chain_rotations
 from ..physics.model import DEFAULT_MATERIAL_DAMPING_S
 from ..physics.spatial import SpatialInstrumentInTube, SpatialSection, SpatialTipLoad
 from ..physics.spatial.section import DEFAULT_POISSON_RATIO
@@ -374,6 +376,10 @@ class Scenario:
     #: plant then measures its outputs and passes both directions through the link, whose
     #: delays and losses may change at runtime.
     impaired: bool = False
+    #: the tube's steerable bending section (tube.segments holds it at its angle_deg), if it has one
+    bending: Optional[BendingSection] = None
+    #: its angle over the run (`tube_profile:`), if given
+    tube_profile: Optional[BendProfile] = None
 
     @property
     def duration_s(self) -> float:
@@ -402,7 +408,7 @@ class Scenario:
     def build_model(self) -> Union[InstrumentInTube, SpatialInstrumentInTube]:
         """The model instrument.model names: the planar InstrumentInTube or the spatial one."""
         model = SpatialInstrumentInTube if self.model is InstrumentModel.SPATIAL else InstrumentInTube
-        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {}
+        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {"bending": self.bending}
         return model(
             self.instrument, self.tube, self.contact, self.friction,
             tip_load=self.tip_load, solver=self.solver, initial=self.initial,
@@ -458,15 +464,55 @@ def _plane_rad(body: _Section) -> float:
     return math.radians(body.number("plane_deg", 0.0, low=-360.0, high=360.0))
 
 
-def _tube(sec: _Section, model: InstrumentModel) -> Tube:
+def _bending(body: _Section, index: int, outer_offset_m: float) -> BendingSection:
+    """A `bending:` segment: its limits hold its angle, and at every angle within them its radius
+    length / angle exceeds the outer offset Db/2."""
+    length = body.number("length_m", low=0.0, high=100.0, low_open=True)
+    low = body.number("min_angle_deg", -180.0, low=-359.999, high=359.999)
+    high = body.number("max_angle_deg", 180.0, low=low, high=359.999)
+    angle = body.number("angle_deg", 0.0, low=low, high=high)
+    rate = body.number("max_rate_deg_s", 90.0, low=0.0, high=1e5, low_open=True)
+    steepest_deg = max(abs(low), abs(high))
+    if steepest_deg > 0.0 and not length / math.radians(steepest_deg) > outer_offset_m:
+        key = "max_angle_deg" if abs(high) >= abs(low) else "min_angle_deg"
+        raise body.error(key, f"= {high if key == 'max_angle_deg' else low:g} bends it to a radius length_m / angle = "
+                         f"{length / math.radians(steepest_deg):.4g} m, which must exceed Db/2 = {outer_offset_m:g} m")
+    return BendingSection(index, length, math.radians(angle), math.radians(low), math.radians(high), math.radians(rate),
+                          _plane_rad(body))
+
+
+@dataclass(frozen=True)
+class _TubeSetup:
+    tube: Tube
+    #: each segment's own `friction:` section (None where it has none)
+    frictions: list[Optional[_Section]]
+    bending: Optional[BendingSection]
+
+
+def _tube(sec: _Section, model: InstrumentModel) -> _TubeSetup:
     inner = sec.number("inner_diameter_m", low=0.0, high=1.0, low_open=True)
     outer = sec.number("outer_diameter_m", low=0.0, high=1.0, low_open=True)
     if not outer > inner:
         raise sec.error("outer_diameter_m", f"= {outer:g} must be larger than inner_diameter_m = {inner:g}")
     segments = []
-    for item in sec.items("segments"):
-        kind, body = item.only_key(("line", "arc", "bezier", "helix"))
-        if kind == "line":
+    frictions: list[Optional[_Section]] = []
+    bending: Optional[BendingSection] = None
+    for index, item in enumerate(sec.items("segments")):
+        kind, body = item.only_key(("line", "arc", "bezier", "helix", "bending"))
+        frictions.append(body.section("friction", None))
+        if bending is not None and kind in ("bezier", "helix", "bending"):
+            raise ConfigError(f"{sec.source}: {item.path} ({kind}) follows the bending section {sec.path}.segments"
+                              f"[{bending.segment_index}]: only lines and arcs can move with it")
+        if kind == "bending":
+            if index == 0:
+                raise ConfigError(f"{sec.source}: {item.path} (bending) is the first segment: a bending section needs "
+                                  "a segment before it (the entry straight guides the proximal end)")
+            bending = _bending(body, index, outer / 2.0)
+            if model is InstrumentModel.PLANAR and bending.plane_rad != 0.0:
+                raise body.error("plane_deg", f"= {math.degrees(bending.plane_rad):g} turns it out of the XY plane: "
+                                 f"{SPATIAL_NEEDED}")
+            segments.append(bending.segment_at(bending.angle_rad))
+        elif kind == "line":
             segments.append(Line(body.number("length_m", low=0.0, low_open=True)))
         elif kind == "arc":
             angle = body.number("angle_deg", low=-359.999, high=359.999)
@@ -497,7 +543,7 @@ def _tube(sec: _Section, model: InstrumentModel) -> Tube:
             tube.require_planar()
         except TubeError as error:
             raise ConfigError(f"{sec.source}: {error}; {SPATIAL_NEEDED}") from None
-    return tube
+    return _TubeSetup(tube, frictions, bending)
 
 
 def _contact(sec: _Section) -> ContactLaw:
@@ -509,7 +555,35 @@ def _contact(sec: _Section) -> ContactLaw:
     return law
 
 
-def _friction(sec: _Section) -> FrictionLaw:
+def _friction(sec: _Section, segments: list[Optional[_Section]]) -> FrictionLaw:
+    """The top-level friction section, with the segments' own sections merged key by key over it
+    (only the coefficients may change along the tube)."""
+    blend = sec.number("friction_blend_m", DEFAULT_FRICTION_BLEND_M, low=0.0, high=1.0, low_open=True)
+    law = _friction_law(sec)
+    if all(own is None for own in segments):
+        return dataclasses.replace(law, blend_m=blend)
+    top = {key: value for key, value in sec.data.items() if key != "friction_blend_m"}
+    pairs = []
+    for own in segments:
+        if own is None:
+            pairs.append((law.kinetic_coefficient, law.static_coefficient))
+            continue
+        if own.has("friction_blend_m"):
+            raise own.error("friction_blend_m", "belongs to the top-level friction section (one blend for the tube)")
+        if own.has("model") and own.data["model"] != top.get("model"):
+            raise own.error("model", f"= {show_value(own.data['model'])} differs from the top-level friction section's "
+                            f"{show_value(top.get('model'))}: only the coefficients (mu; mu_c, mu_s) may change along the tube")
+        merged = _friction_law(_Section(merge(top, own.data), own.path, own.source))
+        for key, mine, theirs in (("regularisation_s_m", merged.regularisation_s_m, law.regularisation_s_m),
+                                  ("stribeck_speed_m_s", merged.stribeck_speed_m_s, law.stribeck_speed_m_s)):
+            if mine != theirs:
+                raise own.error(key, f"= {mine:g} differs from the top-level friction section's: only the coefficients "
+                                "(mu; mu_c, mu_s) may change along the tube")
+        pairs.append((merged.kinetic_coefficient, merged.static_coefficient))
+    return dataclasses.replace(law, segment_coefficients=tuple(pairs), blend_m=blend)
+
+
+def _friction_law(sec: _Section) -> FrictionLaw:
     model = sec.choice("model", ("coulomb", "stribeck"))
     regularisation = sec.number("regularisation_s_m", low=0.0, high=1e9, low_open=True)
     if model == "coulomb":
@@ -641,6 +715,46 @@ def _drive(sec: _Section, start_m: float, instrument: Instrument, tube: Tube,
     return ProfileSequence(*chain_rotations(chained)), limits
 
 
+_BEND_PHASES: dict[str, Callable[[_Section], tuple]] = {
+    "bend": lambda s: ("bend", math.radians(s.number("angle_deg", low=-359.999, high=359.999)),
+                       s.number("duration_s", low=0.0, high=1e6, low_open=True)),
+    "bend_sine": lambda s: ("bend_sine", math.radians(s.number("amplitude_deg", low=0.0, high=359.999)),
+                            s.number("frequency_hz", low=0.0, high=1e3, low_open=True),
+                            s.number("cycles", low=0.0, high=1e6, low_open=True)),
+    "hold": lambda s: ("hold", s.number("duration_s", low=0.0, high=1e6, low_open=True)),
+}
+
+
+def _tube_profile(root: _Section, bending: Optional[BendingSection], model: InstrumentModel) -> Optional[BendProfile]:
+    """`tube_profile:` (a list of bend, bend_sine and hold phases) for the bending section: within
+    its angle limits and its max_rate_deg_s."""
+    items = root.raw("tube_profile", None)
+    if items is None:
+        return None
+    if bending is None:
+        raise root.error("tube_profile", "steers a bending section, and the tube has none (a segment bending: {...})")
+    if model is InstrumentModel.SPATIAL:
+        raise root.error("tube_profile", "steers the bending section in the planar model only (the spatial model holds "
+                         "it at its angle_deg): this needs instrument.model: planar")
+    phases = []
+    for item in root.items("tube_profile"):
+        kind, body = item.only_key(tuple(_BEND_PHASES))
+        phases.append(_BEND_PHASES[kind](body))
+        body.close()
+    profile = BendProfile(bending.angle_rad, tuple(phases))
+    low, high, fastest = profile.extremes_rad()
+    index = bending.segment_index
+    if low < bending.min_angle_rad - 1e-12 or high > bending.max_angle_rad + 1e-12:
+        raise root.error("tube_profile", f"reaches {math.degrees(low if low < bending.min_angle_rad else high):g} deg, "
+                         f"outside the section's limits: allowed [{math.degrees(bending.min_angle_rad):g}, "
+                         f"{math.degrees(bending.max_angle_rad):g}] deg (tube.segments[{index}].bending.min_angle_deg .. "
+                         "max_angle_deg)")
+    if fastest > bending.max_rate_rad_s * (1.0 + 1e-12):
+        raise root.error("tube_profile", f"moves the section at up to {math.degrees(fastest):g} deg/s, faster than its "
+                         f"max_rate_deg_s = {math.degrees(bending.max_rate_rad_s):g} (tube.segments[{index}].bending)")
+    return profile
+
+
 def _load_vector(body: _Section, key: str, planar: str, spatial: str, unit: str, model: InstrumentModel) -> tuple[float, ...]:
     """A planar vector, or for the spatial model either that or a 3-D one (refused for the planar)."""
     value = body.raw(key)
@@ -764,10 +878,28 @@ def _link(sec: Optional[_Section]) -> Link:
 
 
 def merge(base: dict, override: dict) -> dict:
-    """Mappings merged key by key (override wins); anything else is replaced."""
+    """Mappings merged key by key (override wins); anything else is replaced. A mapping of whole
+    numbers over a list (what `nest` makes of `segments[1]`) merges into those items of the list."""
     merged = dict(base)
     for key, value in override.items():
-        merged[key] = merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
+        old = merged.get(key)
+        if isinstance(value, dict) and isinstance(old, list) and value and all(isinstance(i, int) for i in value):
+            merged[key] = _merge_items(key, old, value)
+        elif isinstance(value, dict) and isinstance(old, dict):
+            merged[key] = merge(old, value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _merge_items(key: str, items: list, override: dict) -> list:
+    """The list with the override's numbered items merged over its own."""
+    merged = list(items)
+    for index, value in override.items():
+        if not 0 <= index < len(merged):
+            raise ConfigError(f"override {key}[{index}]: {key} has {len(merged)} items (indices 0 .. {len(merged) - 1})")
+        old = merged[index]
+        merged[index] = merge(old, value) if isinstance(value, dict) and isinstance(old, dict) else value
     return merged
 
 
@@ -835,12 +967,13 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     return merge(_read(_extended(path, parent), chain + (path,)), data)
 
 
-#: The sections of a scenario (mappings), in the order they are read, and whether each is required:
-#: a required one has keys without a default and may not be null; an optional one left out or set
-#: to null is absent (its defaults; for tip_load, no load), the way an `extends` file drops one.
+#: The sections of a scenario (mappings, but for tube_profile, a list of phases), in the order they
+#: are read, and whether each is required: a required one has keys without a default and may not be
+#: null; an optional one left out or set to null is absent (its defaults; for tip_load, no load; for
+#: tube_profile, the bending section held at its angle_deg), the way an `extends` file drops one.
 SCENARIO_SECTIONS: dict[str, bool] = {
     "instrument": True, "tube": True, "contact": True, "friction": True, "initial": False, "drive": True,
-    "tip_load": False, "solver": False, "output": False, "sensors": False, "link": False,
+    "tip_load": False, "tube_profile": False, "solver": False, "output": False, "sensors": False, "link": False,
 }
 
 
@@ -857,15 +990,17 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
 
     setup = _instrument(section("instrument"))
     instrument = setup.instrument
-    tube = _tube(section("tube"), setup.model)
+    tube_setup = _tube(section("tube"), setup.model)
+    tube = tube_setup.tube
     if not instrument.section.diameter_m < 2.0 * tube.inner_offset_m:
         raise ConfigError(f"{source}: instrument.diameter_m = {instrument.section.diameter_m:g} must be smaller than "
                           f"tube.inner_diameter_m = {2.0 * tube.inner_offset_m:g}: the instrument must fit in the tube")
     contact = _contact(section("contact"))
-    friction = _friction(section("friction"))
+    friction = _friction(section("friction"), tube_setup.frictions)
     initial = _initial(section("initial"))
     drive, limits = _drive(section("drive"), initial.insertion_m, instrument, tube, setup.model)
     tip_load = _tip_load(section("tip_load"), setup.model)
+    tube_profile = _tube_profile(root, tube_setup.bending, setup.model)
     solver = _solver(section("solver"))
     output = section("output")
     every = 10
@@ -878,7 +1013,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", overrides: Option
     root.close()
     return Scenario(name, description, source, instrument, setup.damping_s, tube, contact, friction, drive, limits,
                     tip_load, initial, solver, every, data, setup.model, setup.poisson_ratio, setup.spatial_section,
-                    sensors, link, impaired)
+                    sensors, link, impaired, tube_setup.bending, tube_profile)
 
 
 def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> Scenario:
@@ -887,11 +1022,29 @@ def load_scenario(path: Union[str, Path], overrides: Optional[dict] = None) -> S
     return scenario_from_dict(_read(resolved.resolve()), str(resolved), overrides)
 
 
+_ITEM = re.compile(r"^([^\[\]]+)((?:\[\d+\])*)$")
+
+
+def key_parts(key: str) -> list[Union[str, int]]:
+    """A dotted key's parts, a list index `[i]` as the whole number i:
+    `tube.segments[1].arc.friction.mu` is ["tube", "segments", 1, "arc", "friction", "mu"]."""
+    parts: list[Union[str, int]] = []
+    for part in key.strip().split("."):
+        match = _ITEM.match(part)
+        if match is None:
+            raise ConfigError(f"key {key!r}: {part!r} is neither a name nor a name with list indices (segments[1])")
+        parts.append(match.group(1))
+        parts.extend(int(i) for i in re.findall(r"\d+", match.group(2)))
+    return parts
+
+
 def nest(key: str, value: Any) -> dict:
     """A dotted key and its value as a nested mapping: `nest("friction.mu", 0.5)` is
-    {"friction": {"mu": 0.5}}, the override `friction.mu=0.5`."""
+    {"friction": {"mu": 0.5}}, the override `friction.mu=0.5`; a list index is a whole-number key
+    (`nest("tube.segments[1].arc.angle_deg", 45)` is {"tube": {"segments": {1: {"arc": ...}}}}),
+    which `merge` applies to that item of the list."""
     nested: Any = value
-    for part in reversed(key.strip().split(".")):
+    for part in reversed(key_parts(key)):
         nested = {part: nested}
     return nested
 

@@ -24,9 +24,11 @@ from .jit import inline_kernel, kernel
 from .beam import (
     DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, PHI_P, PHI_Q, NodeDof, element_first_order, element_hessian,
 )
-from .contact import ContactRegion, friction_ratio, normal_force
+from .bezier import cubic
+from .contact import N_ALONG, AlongColumn, ContactRegion, coefficients_along, friction_ratio, friction_ratio_weights, normal_force
 from .layout import Indices, pack_blocks
-from .tube import QUINTIC_COEFFS, closest_point_kernel
+from .segments import SegmentKind
+from .tube import QUINTIC_COEFFS, SEGMENT_PARAMS, ArcPar, BezierPar, LinePar, SegmentBox, _arc_frame, closest_point_kernel
 
 
 class Param(Indices):
@@ -53,6 +55,15 @@ class Param(Indices):
     TIP_X = auto()  #: tip spring anchor (m)
     TIP_Y = auto()
     DRIVE_FORCE = auto()  #: axial force on the proximal node when force-driven (N)
+    FRICTION_ALONG = auto()  #: 1: the coefficients vary along the tube (contact.AlongColumn columns in seg_par)
+    FRICTION_BLEND_M = auto()  #: their blend across a segment boundary (m)
+    BEND_SEGMENT = auto()  #: the index of the moving bending section, -1 if the tube does not move
+    BEND_ANGLE = auto()  #: its angle theta (rad)
+    BEND_RATE = auto()  #: d theta / dt (rad/s): the wall moves
+    BEND_LENGTH = auto()  #: its length L_b (m)
+    BEND_X0 = auto()  #: where it starts (m) and its heading there (rad)
+    BEND_Y0 = auto()
+    BEND_HEADING0 = auto()
 
 
 N_PARAMS = len(Param)
@@ -309,6 +320,130 @@ def _band_add(band, i, j, value):
 
 
 @inline_kernel
+def _bend_shape_rates(phi):
+    """(S', C') at phi = theta sigma, the derivatives of S = sin(phi) / phi and C = (1 - cos phi) / phi:
+    a bending section's point at sigma is P0 + L_b sigma (S t0 + C n0), so d/dtheta of it is
+    L_b sigma^2 (S' t0 + C' n0)."""
+    if abs(phi) < 1e-4:
+        return -phi / 3.0, 0.5 - phi * phi / 8.0
+    c, s = math.cos(phi), math.sin(phi)
+    return (phi * c - s) / (phi * phi), (phi * s - 1.0 + c) / (phi * phi)
+
+
+@inline_kernel
+def bend_wall_point_rate(sigma, prm):
+    """(dx/dtheta, dy/dtheta, dheading/dtheta) of the wall's material point at sigma in [0, 1] along
+    the bending section (sigma > 1: rigidly beyond it, at its end)."""
+    theta, length, h0 = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH], prm[Param.BEND_HEADING0]
+    sigma = min(sigma, 1.0)
+    ds, dc = _bend_shape_rates(theta * sigma)
+    t0x, t0y = math.cos(h0), math.sin(h0)
+    scale = length * sigma * sigma
+    return scale * (ds * t0x - dc * t0y), scale * (ds * t0y + dc * t0x), sigma
+
+
+@inline_kernel
+def _wall_velocity(px, py, cx, cy, tx, ty, kappa, w, seg, u, prm):
+    """Velocity (m/s) of the wall's material point at the node (px, py), whose foot is (cx, cy) at
+    parameter u of segment seg, and its gradient d(vw)/d(px, py) (j00, j01, j10, j11). In the
+    bending section (sigma = u): theta' (dc/dtheta + sigma z x (p - c)); after it, rigidly with its
+    end E: theta' (dE/dtheta + z x (p - E)); before it, at rest."""
+    bend = int(prm[Param.BEND_SEGMENT])
+    rate = prm[Param.BEND_RATE]
+    if bend < 0 or seg < bend or u < 0.0 or rate == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if seg == bend:
+        dcx, dcy, spin = bend_wall_point_rate(u, prm)
+        # d sigma / dp = t / (L_b (1 - kappa w)); z x (p - c) = -w t; the dc/dsigma terms cancel.
+        per = -w / (prm[Param.BEND_LENGTH] * (1.0 - kappa * w))
+        return (rate * (dcx - spin * (py - cy)), rate * (dcy + spin * (px - cx)),
+                rate * per * tx * tx, rate * (per * tx * ty - spin), rate * (per * ty * tx + spin), rate * per * ty * ty)
+    dex, dey, _ = bend_wall_point_rate(1.0, prm)
+    ex, ey = bend_end_point(prm)
+    return rate * (dex - (py - ey)), rate * (dey + (px - ex)), 0.0, -rate, rate, 0.0
+
+
+@inline_kernel
+def bend_end_point(prm):
+    """The bending section's end (m) at its angle."""
+    theta, length, h0 = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH], prm[Param.BEND_HEADING0]
+    if abs(theta) < 1e-8:
+        along, side = length, 0.5 * length * theta
+    else:
+        along, side = length * math.sin(theta) / theta, length * (1.0 - math.cos(theta)) / theta
+    t0x, t0y = math.cos(h0), math.sin(h0)
+    return prm[Param.BEND_X0] + along * t0x - side * t0y, prm[Param.BEND_Y0] + along * t0y + side * t0x
+
+
+_BOX = SEGMENT_PARAMS - len(SegmentBox)
+
+
+@kernel
+def repack_from_bend(seg_type, seg_par, prm):
+    """Repack the planar segment table from the bending section on, for its angle prm[BEND_ANGLE]:
+    the section a line (|theta| < 1e-9) or an arc of radius L_b / |theta|, each line and arc after
+    it chained from its end with its own length, or radius and sweep (as tube.pack_planar)."""
+    bend = int(prm[Param.BEND_SEGMENT])
+    x, y, heading = prm[Param.BEND_X0], prm[Param.BEND_Y0], prm[Param.BEND_HEADING0]
+    theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
+    for i in range(bend, seg_type.shape[0]):
+        row = seg_par[i]
+        if i == bend:
+            if abs(theta) < 1e-9:
+                seg_type[i] = SegmentKind.LINE
+                row[LinePar.LENGTH] = length
+            else:
+                seg_type[i] = SegmentKind.ARC
+                row[ArcPar.RADIUS], row[ArcPar.SWEEP] = length / abs(theta), theta
+        tx, ty = math.cos(heading), math.sin(heading)
+        if seg_type[i] == SegmentKind.LINE:
+            row[LinePar.X], row[LinePar.Y], row[LinePar.TX], row[LinePar.TY] = x, y, tx, ty
+            ex, ey = x + row[LinePar.LENGTH] * tx, y + row[LinePar.LENGTH] * ty
+            row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.X_MAX] = min(x, ex), max(x, ex)
+            row[_BOX + SegmentBox.Y_MIN], row[_BOX + SegmentBox.Y_MAX] = min(y, ey), max(y, ey)
+            x, y = ex, ey
+            continue
+        radius, sweep = row[ArcPar.RADIUS], row[ArcPar.SWEEP]
+        turn = 1.0 if sweep > 0.0 else -1.0
+        cx, cy = x - turn * radius * ty, y + turn * radius * tx
+        start = math.atan2(y - cy, x - cx)
+        row[ArcPar.CX], row[ArcPar.CY], row[ArcPar.START] = cx, cy, start
+        row[ArcPar.P0X], row[ArcPar.P0Y], row[ArcPar.T0X], row[ArcPar.T0Y] = _arc_frame(row, 0.0)
+        row[ArcPar.P1X], row[ArcPar.P1Y], row[ArcPar.T1X], row[ArcPar.T1Y] = _arc_frame(row, 1.0)
+        x, y = row[ArcPar.P1X], row[ArcPar.P1Y]
+        heading += sweep
+        # The box: both ends and the circle's points at the headings of 0, 90, 180, 270 deg it passes.
+        low, high = min(start, start + sweep), max(start, start + sweep)
+        x_min, x_max = min(row[ArcPar.P0X], x), max(row[ArcPar.P0X], x)
+        y_min, y_max = min(row[ArcPar.P0Y], y), max(row[ArcPar.P0Y], y)
+        quarter = math.ceil(low / (0.5 * math.pi))
+        while quarter * 0.5 * math.pi <= high:
+            qx, qy = cx + radius * math.cos(quarter * 0.5 * math.pi), cy + radius * math.sin(quarter * 0.5 * math.pi)
+            x_min, x_max, y_min, y_max = min(x_min, qx), max(x_max, qx), min(y_min, qy), max(y_max, qy)
+            quarter += 1
+        row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.X_MAX] = x_min, x_max
+        row[_BOX + SegmentBox.Y_MIN], row[_BOX + SegmentBox.Y_MAX] = y_min, y_max
+
+
+@inline_kernel
+def _foot_parameter_length(seg, u, seg_type, seg_par):
+    """(sigma, dsigma/ds) of a foot point at parameter u of segment seg: sigma = S0 + u L, the arc
+    length along lines and arcs, and along a Bezier its parameter scaled to its length; behind
+    the entrance (u < 0, in m) the arc length u."""
+    if u < 0.0:
+        return u, 1.0
+    first = seg_par.shape[1] - N_ALONG
+    par = seg_par[seg]
+    length = par[first + AlongColumn.LENGTH]
+    sigma = par[first + AlongColumn.S0] + u * length
+    if seg_type[seg] != SegmentKind.BEZIER:
+        return sigma, 1.0
+    _, dx, _ = cubic(par[BezierPar.P1X], par[BezierPar.P2X], par[BezierPar.P3X], par[BezierPar.P4X], u)
+    _, dy, _ = cubic(par[BezierPar.P1Y], par[BezierPar.P2Y], par[BezierPar.P3Y], par[BezierPar.P4Y], u)
+    return sigma, length / math.sqrt(dx * dx + dy * dy)
+
+
+@inline_kernel
 def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     """Wall force on one node: fills the row out (NodeOut: fx, fy, mz, F_n, F_t, region) and
     jac (NodeDof x ContactWrt): d(fx, fy, mz)/d(px, py, vx, vy)."""
@@ -316,7 +451,7 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
         out[r] = 0.0
     out[NodeOut.REGION] = _OUTSIDE
     jac[:, :] = 0.0
-    inside, cx, cy, tx, ty, kappa, _, _ = closest_point_kernel(px, py, seg_type, seg_par, quintic)
+    inside, cx, cy, tx, ty, kappa, seg, u = closest_point_kernel(px, py, seg_type, seg_par, quintic)
     if not inside:
         return
     a, b = prm[Param.WALL_A], prm[Param.WALL_B]
@@ -329,12 +464,22 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     out[NodeOut.REGION] = _TRANSITION if offset <= b else _FULL
     sg = 1.0 if w >= 0.0 else -1.0
     enx, eny = sg * nx, sg * ny
+    # Relative to the wall, which moves where a bending section is being steered.
+    vwx, vwy, j00, j01, j10, j11 = _wall_velocity(px, py, cx, cy, tx, ty, kappa, w, seg, u, prm)
+    vx, vy = vx - vwx, vy - vwy
     vn = enx * vx + eny * vy
     vt = tx * vx + ty * vy
     fn, dfn_dx, dfn_dv = normal_force(offset, vn, a, b, prm[Param.WALL_K], prm[Param.WALL_C])
     if fn >= 0.0:
         return  # wall damping would pull the node into the wall: clipped (MODEL.md §4)
-    g, dg = friction_ratio(vt, int(prm[Param.FRICTION_MODEL]), prm[Param.MU_C], prm[Param.MU_S], prm[Param.V_S], prm[Param.C_V])
+    model, v_s, c_v = int(prm[Param.FRICTION_MODEL]), prm[Param.V_S], prm[Param.C_V]
+    mu_c, mu_s, dmu_c, dmu_s = prm[Param.MU_C], prm[Param.MU_S], 0.0, 0.0
+    sigma_per_s = 1.0
+    if prm[Param.FRICTION_ALONG] != 0.0:
+        sigma, sigma_per_s = _foot_parameter_length(seg, u, seg_type, seg_par)
+        mu_c, mu_s, dmu_c, dmu_s = coefficients_along(sigma, seg_par, seg_par.shape[1] - N_ALONG,
+                                                      prm[Param.FRICTION_BLEND_M])
+    g, dg = friction_ratio(vt, model, mu_c, mu_s, v_s, c_v)
     ft = fn * g
     ro = prm[Param.WIRE_RADIUS]
     out[NodeOut.FX] = fn * enx + ft * tx
@@ -348,14 +493,19 @@ def node_contact(px, py, vx, vy, prm, seg_type, seg_par, quintic, jac, out):
     vnor = nx * vx + ny * vy
     # Gradients over the columns ContactWrt (px, py, vx, vy).
     dfn = (
-        dfn_dx * enx - dfn_dv * sg * scale * vt * tx,
-        dfn_dx * eny - dfn_dv * sg * scale * vt * ty,
+        dfn_dx * enx - dfn_dv * sg * scale * vt * tx - dfn_dv * (enx * j00 + eny * j10),
+        dfn_dx * eny - dfn_dv * sg * scale * vt * ty - dfn_dv * (enx * j01 + eny * j11),
         dfn_dv * enx,
         dfn_dv * eny,
     )
-    dvt = (scale * vnor * tx, scale * vnor * ty, tx, ty)
+    dvt = (scale * vnor * tx - (tx * j00 + ty * j10), scale * vnor * ty - (tx * j01 + ty * j11), tx, ty)
+    dg_ds = 0.0  # through the coefficients, where they change along the tube: dg/ds, ds = T.dP / (1 - kappa w)
+    if dmu_c != 0.0 or dmu_s != 0.0:
+        w_c, w_s, t, _ = friction_ratio_weights(vt, model, v_s, c_v)
+        dg_ds = (w_c * dmu_c + w_s * dmu_s) * t * sigma_per_s / (1.0 - kappa * w)
+    dg_dp = (dg_ds * tx, dg_ds * ty, 0.0, 0.0)
     for c in range(N_CONTACT_WRT):
-        dft = g * dfn[c] + fn * dg * dvt[c]
+        dft = g * dfn[c] + fn * dg * dvt[c] + fn * dg_dp[c]
         jac[NodeDof.X, c] = enx * dfn[c] + tx * dft
         jac[NodeDof.Y, c] = eny * dfn[c] + ty * dft
         jac[NodeDof.PHI, c] = -sg * ro * dft

@@ -1,13 +1,14 @@
 """The scenario loader: every packaged case loads, and bad input is refused naming key, value and range."""
 
 import dataclasses
+import math
 from pathlib import Path
 
 import pytest
 
-from flex_instrument_sim.core.config import (SCENARIO_SECTIONS, ConfigError, load_scenario, packaged_config_dir,
+from flex_instrument_sim.core.config import (SCENARIO_SECTIONS, ConfigError, load_scenario, merge, packaged_config_dir,
                                          parse_override, scenario_from_dict)
-from flex_instrument_sim.physics import FrictionModel, InitialShape
+from flex_instrument_sim.physics import FrictionModel, InitialShape, Line
 from flex_instrument_sim.apps.study import PAPER_CASES
 
 
@@ -220,11 +221,140 @@ def test_drive_following_keys_have_defaults_and_are_checked(tmp_path):
     assert "drive.response_time_s" in _refusal(tmp_path, "drive: {response_time_s: fast}")
 
 
+def _two_arcs(tmp_path, segment_friction: str = "{mu: 0.6}", extra: str = "") -> Path:
+    """insertion_arc_mu0 with mu 0.2 and its arc given segment_friction."""
+    path = tmp_path / "two.yaml"
+    path.write_text(f"extends: insertion_arc_mu0.yaml\nname: two\nfriction: {{mu: 0.2{extra}}}\ntube:\n"
+                    "  inner_diameter_m: 0.004\n  outer_diameter_m: 0.005\n  segments:\n"
+                    "    - line: {length_m: 0.1}\n"
+                    f"    - arc: {{radius_m: 0.5, angle_deg: -90, friction: {segment_friction}}}\n"
+                    "    - line: {length_m: 0.3}\n")
+    return path
+
+
+def test_segment_friction_merges_over_the_top_level_section(tmp_path):
+    """A segment's friction: gives only mu; the others keep the top-level pair; the blend defaults
+    to 5 mm and is set in the top-level section; a uniform tube has no pairs (the uniform path)."""
+    scenario = load_scenario(_two_arcs(tmp_path))
+    law = scenario.friction
+    assert law.segment_coefficients == ((0.2, 0.2), (0.6, 0.6), (0.2, 0.2)) and law.varies_along
+    assert law.blend_m == 0.005 and law.regularisation_s_m == 1e3
+    assert load_scenario(_two_arcs(tmp_path, extra=", friction_blend_m: 0.01")).friction.blend_m == 0.01
+    plain = load_scenario("fine_arc_mu02.yaml").friction
+    assert plain.segment_coefficients == () and not plain.varies_along
+
+
+def test_set_reaches_list_items():
+    """--set tube.segments[1].arc.friction.mu=0.6 (and the arc's angle) on a packaged scenario."""
+    overrides = parse_override("tube.segments[1].arc.friction.mu=0.6")
+    assert overrides == {"tube": {"segments": {1: {"arc": {"friction": {"mu": 0.6}}}}}}
+    overrides = merge(overrides, parse_override("tube.segments[1].arc.angle_deg=-45"))
+    scenario = load_scenario("fine_arc_mu02.yaml", overrides)
+    assert scenario.friction.segment_coefficients == ((0.2, 0.2), (0.6, 0.6), (0.2, 0.2))
+    assert scenario.tube.segments[1].angle_rad == pytest.approx(-math.pi / 4)
+    with pytest.raises(ConfigError, match=r"override segments\[5\]: segments has 3 items \(indices 0 \.\. 2\)"):
+        load_scenario("fine_arc_mu02.yaml", parse_override("tube.segments[5].line.length_m=0.2"))
+    with pytest.raises(ConfigError, match=r"'segments\[x\]' is neither a name nor a name with list indices"):
+        parse_override("tube.segments[x].line.length_m=0.2")
+
+
+@pytest.mark.parametrize("segment_friction, expected", [
+    ("{model: stribeck, mu_c: 0.1, mu_s: 0.2, stribeck_speed_m_s: 0.001}",
+     r"tube\.segments\[1\]\.arc\.friction\.model = 'stribeck' differs from the top-level friction section's 'coulomb'"),
+    ("{regularisation_s_m: 1.0e4}", r"tube\.segments\[1\]\.arc\.friction\.regularisation_s_m = 10000 differs"),
+    ("{friction_blend_m: 0.01}", r"tube\.segments\[1\]\.arc\.friction\.friction_blend_m belongs to the top-level"),
+    ("{mu: 11}", r"tube\.segments\[1\]\.arc\.friction\.mu = 11 is out of range: allowed \[0, 10\]"),
+    ("{mu_c: 0.3}", r"unknown key tube\.segments\[1\]\.arc\.friction\.mu_c"),
+])
+def test_bad_segment_friction_is_refused_naming_the_key(tmp_path, segment_friction, expected):
+    with pytest.raises(ConfigError, match=expected):
+        load_scenario(_two_arcs(tmp_path, segment_friction))
+
+
+def _bent(body: str, after: str = "{line: {length_m: 0.3}}", first: str = "{line: {length_m: 0.1}}") -> dict:
+    return parse_override(f"tube.segments=[{first}, {{bending: {body}}}, {after}]")
+
+
+def test_bending_section_is_an_arc_of_radius_length_over_angle():
+    """bending: at angle_deg -90 an arc of radius L / theta, straight at 0; the segments after it
+    follow its end; --set reaches its angle; limits and rate are kept in radians."""
+    length = 0.5 * math.pi / 2
+    scenario = load_scenario("fine_arc_settled", _bent(f"{{length_m: {length}, angle_deg: -90, max_rate_deg_s: 45}}"))
+    arc = scenario.tube.segments[1]
+    assert arc.radius_m == pytest.approx(0.5, rel=1e-12) and arc.angle_rad == pytest.approx(-math.pi / 2)
+    assert scenario.tube.length_m == pytest.approx(0.1 + length + 0.3, rel=1e-6)
+    bending = scenario.bending
+    assert bending.segment_index == 1 and bending.max_rate_rad_s == pytest.approx(math.pi / 4)
+    assert (bending.min_angle_rad, bending.max_angle_rad) == pytest.approx((-math.pi, math.pi))
+    end, _ = scenario.tube.pose_at(0.1 + length)
+    assert end == pytest.approx([0.6, -0.5], abs=1e-6)  # the quarter circle of radius 0.5 from (0.1, 0)
+    straight = load_scenario("fine_arc_settled", merge(_bent(f"{{length_m: {length}, angle_deg: -90}}"),
+                                                       parse_override("tube.segments[1].bending.angle_deg=0")))
+    assert straight.tube.segments[1] == Line(length)
+    assert load_scenario("fine_arc_mu02").bending is None
+
+
+@pytest.mark.parametrize("override, expected", [
+    (_bent("{length_m: 0.001, angle_deg: 10}"),
+     r"tube\.segments\[1\]\.bending\.max_angle_deg = 180 bends it to a radius length_m / angle = 0\.0003183 m, "
+     r"which must exceed Db/2 = 0\.0025 m"),
+    (_bent("{length_m: 0.3}", "{helix: {radius_m: 0.1, pitch_m: 0.01, turns: 1}}"),
+     r"tube\.segments\[2\] \(helix\) follows the bending section tube\.segments\[1\]: only lines and arcs"),
+    (_bent("{length_m: 0.3}", "{bezier: {control_points_m: [[0, 0], [1, 0], [2, 0], [3, 0]]}}"),
+     r"tube\.segments\[2\] \(bezier\) follows the bending section"),
+    (_bent("{length_m: 0.3, angle_deg: 200}"), r"tube\.segments\[1\]\.bending\.angle_deg = 200 is out of range: allowed "
+                                               r"\[-180, 180\]"),
+    (_bent("{length_m: 0.3, plane_deg: 20}"), r"tube\.segments\[1\]\.bending\.plane_deg = 20 turns it out of the XY plane"),
+    (parse_override("tube.segments=[{bending: {length_m: 0.3}}, {line: {length_m: 0.3}}]"),
+     r"tube\.segments\[0\] \(bending\) is the first segment"),
+])
+def test_bad_bending_section_is_refused_in_one_line(override, expected):
+    with pytest.raises(ConfigError, match=expected):
+        load_scenario("fine_arc_settled", override)
+
+
+def _steered(profile: str, rate_deg_s: float = 120.0) -> dict:
+    return merge(_bent(f"{{length_m: 0.785, max_rate_deg_s: {rate_deg_s}}}"), parse_override(f"tube_profile={profile}"))
+
+
+def test_tube_profile_steers_the_bending_section_smoothly():
+    """bend: a half cosine from the section's angle (no jolt at either end), then bend_sine about
+    where it is, hold, and after the last phase it stays."""
+    profile = load_scenario("fine_arc_settled", _steered(
+        "[{bend: {angle_deg: -90, duration_s: 2}}, {bend_sine: {amplitude_deg: 10, frequency_hz: 0.5, cycles: 1}}, "
+        "{hold: {duration_s: 1}}]")).tube_profile
+    assert profile.duration_s == pytest.approx(5.0)
+    assert profile.at(0.0) == pytest.approx((0.0, 0.0)) and profile.at(2.0 - 1e-9)[1] == pytest.approx(0.0, abs=1e-6)
+    assert profile.at(1.0) == pytest.approx((-math.pi / 4, -math.pi / 2 * 0.5 * math.pi / 2))
+    assert profile.at(2.5) == pytest.approx((-math.pi / 2 + math.radians(10.0), 0.0), abs=1e-12)
+    assert profile.at(9.0) == pytest.approx((-math.pi / 2, 0.0), abs=1e-12)
+
+
+@pytest.mark.parametrize("override, expected", [
+    (_steered("[{bend: {angle_deg: -200, duration_s: 2}}]"),
+     r"tube_profile reaches -200 deg, outside the section's limits: allowed \[-180, 180\] deg"),
+    (_steered("[{bend: {angle_deg: -120, duration_s: 0.5}}]"),
+     r"tube_profile moves the section at up to 376\.991 deg/s, faster than its max_rate_deg_s = 120"),
+    (_steered("[{bend_sine: {amplitude_deg: 30, frequency_hz: 1, cycles: 2}}]"),
+     r"tube_profile moves the section at up to 188\.496 deg/s"),
+    (parse_override("tube_profile=[{hold: {duration_s: 1}}]"), r"tube_profile steers a bending section, and the tube has none"),
+    (merge(_steered("[{hold: {duration_s: 1}}]"), parse_override("instrument.model=spatial")),
+     r"tube_profile steers the bending section in the planar model only"),
+    (_steered("[{turn: {duration_s: 1}}]"), r"tube_profile\[0\] must have exactly one of bend, bend_sine, hold"),
+])
+def test_bad_tube_profile_is_refused_in_one_line(override, expected):
+    with pytest.raises(ConfigError, match=expected):
+        load_scenario("fine_arc_settled", override)
+
+
 def _every_section_given(tmp_path: Path) -> Path:
     """A scenario that gives every section, none of them as its defaults (insertion_arc_mu0 has no
-    initial state nor tip load, and its output is the default's)."""
+    initial state nor tip load, its output is the default's, and its arc here is a bending section
+    that a tube_profile steers)."""
     base = (packaged_config_dir() / "insertion_arc_mu0.yaml").resolve()
     return _write(tmp_path, f"extends: {base}\ninitial: {{insertion_m: 0.05}}\ntip_load: {{force: {{force_n: [0.0, 0.01]}}}}\n"
+                            "tube: {segments: [{line: {length_m: 0.1}}, {bending: {length_m: 0.785, angle_deg: -90}}, "
+                            "{line: {length_m: 0.3}}]}\ntube_profile: [{bend: {angle_deg: -80, duration_s: 2}}]\n"
                             "solver: {max_iterations: 30}\noutput: {every_n_steps: 3}\n"
                             "sensors: {seed: 3}\nlink: {commands: {delay_s: 0.01}}\n", "full.yaml")
 
