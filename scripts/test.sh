@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup-env.sh
 first=0
-FLEX_TESTS_WALL_CLOCK=skip .venv/bin/python -m pytest -q -n 2 --dist worksteal "$@" || first=$?
+FLEX_TESTS_WALL_CLOCK=skip .venv/bin/python -m pytest -q -n 2 --dist worksteal --durations=15 "$@" || first=$?
 second=0
 FLEX_TESTS_WALL_CLOCK=only .venv/bin/python -m pytest -q "$@" -n 0 || second=$?
 if [ "$first" -eq 5 ] && [ "$second" -eq 5 ]; then exit 5; fi
