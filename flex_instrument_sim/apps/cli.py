@@ -278,29 +278,29 @@ def bench(args: argparse.Namespace) -> int:
         from .gym_bench import run as run_gym
 
         return run_gym(args.seconds or 5.0)
+    seconds = args.seconds or 5.0
+
+    def timed(label: str, model_name: str, n_elements: int, overrides: Optional[dict] = None) -> None:
+        step_us, rtf, mean_step_us, mean_rtf = _time_steps(model_name, n_elements, seconds, overrides)
+        print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
+              f"mean_rtf={mean_rtf:.1f}", flush=True)
+
     for model_name, sizes in (("planar", args.elements), ("spatial", args.spatial_elements)):
         for n_elements in sizes:
-            step_us, rtf, mean_step_us, mean_rtf = _time_steps(model_name, n_elements, args.seconds or 5.0)
-            label = "" if model_name == "planar" else f"model={model_name} "
-            print(f"{label}elements={n_elements} step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
-                  f"mean_rtf={mean_rtf:.1f}", flush=True)
-    # The same at 10 elements with the friction varying along the tube (mu 0.4 in the exit straight, which the
-    # timed insertion does not reach, so that the motion is the elements=10 line's): the cost of the lookup.
-    along = nest("tube.segments[2].line.friction.mu", 0.4)
-    step_us, rtf, mean_step_us, mean_rtf = _time_steps("planar", 10, args.seconds or 5.0, along)
-    print(f"friction=along elements=10 step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
-          f"mean_rtf={mean_rtf:.1f}", flush=True)
-    # And with the arc a bending section steered (+-10 deg at 0.5 Hz about -90 deg) while timed: against the
-    # elements=10 line (the fixed tube), the cost of a steerable section.
-    steered = {"tube": {"segments": [{"line": {"length_m": 0.1}},
-                                     {"bending": {"length_m": 0.25 * math.pi, "angle_deg": -90.0}},
-                                     {"line": {"length_m": 0.3}}]},
-               "tube_profile": [{"hold": {"duration_s": 25.0}},
-                                {"bend_sine": {"amplitude_deg": 10.0, "frequency_hz": 0.5, "cycles": 1000}}]}
-    step_us, rtf, mean_step_us, mean_rtf = _time_steps("planar", 10, args.seconds or 5.0, steered)
-    print(f"tube=steered elements=10 step_us={step_us:.1f} rtf={rtf:.1f} mean_step_us={mean_step_us:.1f} "
-          f"mean_rtf={mean_rtf:.1f}", flush=True)
-    off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * (args.seconds or 5.0))))
+            timed("" if model_name == "planar" else f"model={model_name} ", model_name, n_elements)
+    # Beside the first planar size's line (10 elements by default): the same with the friction varying along
+    # the tube (mu 0.4 in the exit straight, which the timed insertion does not reach, so that the motion is
+    # the same): the cost of the lookup; and with the arc a bending section steered (+-10 deg at 0.5 Hz about
+    # -90 deg) while timed: the cost of a steerable section against the fixed tube.
+    if args.elements:
+        timed("friction=along ", "planar", args.elements[0], nest("tube.segments[2].line.friction.mu", 0.4))
+        steered = {"tube": {"segments": [{"line": {"length_m": 0.1}},
+                                         {"bending": {"length_m": 0.25 * math.pi, "angle_deg": -90.0}},
+                                         {"line": {"length_m": 0.3}}]},
+                   "tube_profile": [{"hold": {"duration_s": 25.0}},
+                                    {"bend_sine": {"amplitude_deg": 10.0, "frequency_hz": 0.5, "cycles": 1000}}]}
+        timed("tube=steered ", "planar", args.elements[0], steered)
+    off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * seconds)))
     print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
           f"added_spread_us={spread_us:.2f}", flush=True)
     return 0

@@ -78,7 +78,9 @@ def test_the_step_bench_prints_the_fastest_block_beside_the_mean_for_each_model(
     run = _bench("--elements", "3", "--spatial-elements", "3", "--seconds", "1")
     assert run.returncode == 0, run.stderr
     *lines, impairments = run.stdout.splitlines()
-    assert [line.split(" step_us=")[0] for line in lines] == ["elements=3", "model=spatial elements=3"]
+    # each size of each model, then the first planar size with friction along the tube and with a steered section
+    assert [line.split(" step_us=")[0] for line in lines] == ["elements=3", "model=spatial elements=3",
+                                                              "friction=along elements=3", "tube=steered elements=3"]
     # the cost of the sensors and the link: paired timings of a published step's outputs, off and on
     assert impairments.startswith("sensors_and_link ")
     costs = {key: float(value) for key, value in re.findall(r"(\w+)=([-\d.]+)", impairments)}

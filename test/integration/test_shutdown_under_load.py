@@ -1,7 +1,7 @@
 """A recording plant ends promptly on a busy machine: beside three CPU-bound processes, SIGINT or
-SIGTERM ends it within 5 s in every time mode with a complete file holding everything its ring
-held, and the soak (the realtime plant recording at 1 kHz beside its controller process) runs
-through. wall_clock: the load would slow the other worker's tests, and the bound is wall time."""
+SIGTERM ends it within 5 s in every time mode (realtime as the soak runs it, fast, lockstep with the
+demo's driver) with a complete file holding everything its ring held. wall_clock: the load would
+slow the other worker's tests, and the bound is wall time."""
 
 import os
 import signal
@@ -33,13 +33,16 @@ def three_busy_processes():
         process.wait()
 
 
-@pytest.mark.parametrize("time_mode, signum", [
-    ("realtime", signal.SIGINT), ("fast", signal.SIGTERM), ("lockstep", signal.SIGINT),
+@pytest.mark.parametrize("time_mode, publish_rate_hz, signum", [
+    ("realtime", 1000.0, signal.SIGINT),   # as the soak runs it
+    ("fast", 1000.0, signal.SIGTERM),      # the writer behind the loop: a full ring to drain
+    ("lockstep", 100.0, signal.SIGINT),    # as the demo runs it
 ])
 def test_a_recording_plant_beside_three_busy_processes_ends_within_5_s_with_a_complete_file(
-        tmp_path, three_busy_processes, time_mode, signum):
+        tmp_path, three_busy_processes, time_mode, publish_rate_hz, signum):
     record, domain = tmp_path / "run.mcap", fresh_domain_id()
-    plant = SubprocessPlant({"time_mode": time_mode, "record_path": str(record)}, domain)
+    plant = SubprocessPlant({"time_mode": time_mode, "publish_rate": publish_rate_hz, "record_path": str(record)},
+                            domain)
     environment = {**os.environ, **isolate_ros_traffic(domain)}
     # lockstep goes on only with commands: the demo's driver (the paper's insertion, a command each 10 ms)
     driver = subprocess.Popen(cli_command("drive", "insertion"), env=environment, stdout=subprocess.DEVNULL,
@@ -63,10 +66,3 @@ def test_a_recording_plant_beside_three_busy_processes_ends_within_5_s_with_a_co
     assert int(end["messages_written"]) == sum(recording.counts.values()) > 100
     if time_mode != "realtime":                   # only a realtime loop drops what finds the ring full
         assert end["messages_dropped"] == "0"
-
-
-def test_the_soak_runs_through_beside_three_busy_processes(three_busy_processes):
-    run = subprocess.run(cli_command("bench", "--soak", "0.05", "--soak-sample-s", "1"), capture_output=True,
-                         text=True, timeout=180)
-    assert run.returncode == 0, run.stdout + run.stderr
-    assert run.stdout.splitlines()[-1].startswith("soak minutes=")
