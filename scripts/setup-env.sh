@@ -17,6 +17,12 @@ if [ ! -x .venv/bin/python ]; then
   "$(find_python)" -m venv .venv
   .venv/bin/python -m pip install --quiet --upgrade pip
 fi
-.venv/bin/python -m pip install --quiet -e '.[test]'
+# uv installs the package's ~200 dependencies from its cache in about 10 s where pip takes about
+# a minute (CI sets up from nothing every run, inside a 10-minute budget); pip where uv is not to be had.
+if .venv/bin/python -m pip install --quiet 'uv>=0.5,<1' && .venv/bin/python -m uv --version >/dev/null 2>&1; then
+  .venv/bin/python -m uv pip install --python .venv/bin/python --quiet -e '.[test]'
+else
+  .venv/bin/python -m pip install --quiet -e '.[test]'
+fi
 # crtk_msgs (the CRTK state topics' messages), built from msg_packages/ where cmake and a compiler are present
 bash scripts/build-crtk-msgs.sh

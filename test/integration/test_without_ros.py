@@ -19,8 +19,12 @@ def ros_free_cli(tmp_path_factory) -> Path:
     """flex-instrument-sim from a fresh venv with `pip install .` only."""
     venv = tmp_path_factory.mktemp("without_ros") / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
-    subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(ROOT)], check=True,
-                   timeout=900)
+    python = str(venv / "bin" / "python")
+    # the installer setup-env.sh used: uv where it is there (seconds from its cache), else pip
+    has_uv = subprocess.run([sys.executable, "-m", "uv", "--version"], capture_output=True).returncode == 0
+    installer = [sys.executable, "-m", "uv", "pip", "install", "--python", python] if has_uv else \
+        [python, "-m", "pip", "install"]
+    subprocess.run([*installer, "--quiet", str(ROOT)], check=True, timeout=900)
     probe = subprocess.run([str(venv / "bin" / "python"), "-c", "import rclpy"], capture_output=True)
     assert probe.returncode != 0, "rclpy is importable: the venv is not ROS-free"
     return venv / "bin" / "flex-instrument-sim"
