@@ -2,10 +2,11 @@
 
 from typing import Callable
 
+import numpy as np
 import pytest
 
 from flex_instrument_sim.physics import (
-    PAPER_MATERIALS, ContactLaw, FrictionLaw, FrictionModel, Instrument, InstrumentInTube, WireSection,
+    PAPER_MATERIALS, ContactLaw, DriveSetpoint, FrictionLaw, FrictionModel, Instrument, InstrumentInTube, WireSection,
 )
 
 
@@ -37,3 +38,17 @@ def free_beam(steel, paper_contact, coulomb) -> Callable[..., InstrumentInTube]:
         kwargs.setdefault("material_damping_s", 0.0)  # the energy-conservation checks need an undamped beam
         return InstrumentInTube(Instrument(length_m, n_elements, steel), None, paper_contact, coulomb(0.0), **kwargs)
     return build
+
+
+@pytest.fixture(scope="session")
+def mean_pull_n() -> Callable[..., float]:
+    """mean_pull_n(model): the drive's mean pull (N) over the last 1000 of 5000 steps pulling the
+    wire back at 2 mm/s, as the capstan checks measure it (either model)."""
+    def pull(model) -> float:
+        forces = []
+        for k in range(5000):
+            model.step(DriveSetpoint.velocity(-2e-3))
+            if k >= 4000:
+                forces.append(-model.drive_axial_force_n)
+        return float(np.mean(forces))
+    return pull

@@ -26,7 +26,7 @@ def _coulomb_along(pairs: tuple[float, ...], regularisation_s_m: float = 1e4) ->
 
 
 @pytest.mark.parametrize("model_kind, mu1, mu2", [("planar", 0.2, 0.6), ("planar", 0.6, 0.2), ("spatial", 0.2, 0.6)])
-def test_capstan_over_two_arcs_of_different_friction(model_kind, mu1, mu2):
+def test_capstan_over_two_arcs_of_different_friction(model_kind, mu1, mu2, mean_pull_n):
     """A nylon wire pulled slowly back around two 90 deg arcs (a U-turn) of mu1 and mu2 against a
     tip tension along the exit tangent: pull / tension = exp((mu1 + mu2) pi / 2) = 3.514 within
     2 %, either order (the set-up of test_paper_checks' capstan check, one arc more)."""
@@ -43,14 +43,9 @@ def test_capstan_over_two_arcs_of_different_friction(model_kind, mu1, mu2):
         model = SpatialInstrumentInTube(Instrument(0.75, 150, NYLON), tube, PAPER_WALL, friction,
                                         tip_load=SpatialTipLoad(force_n=(-tension, 0.0, 0.0)), initial=initial,
                                         material_damping_s=1e-4)
-    forces = []
-    for k in range(5000):
-        model.step(DriveSetpoint.velocity(-2e-3))
-        if k >= 4000:
-            forces.append(-model.drive_axial_force_n)
     expected = math.exp((mu1 + mu2) * quarter)
     assert expected == pytest.approx(3.514, abs=1e-3)
-    assert np.mean(forces) / tension == pytest.approx(expected, rel=0.02)
+    assert mean_pull_n(model) / tension == pytest.approx(expected, rel=0.02)
 
 
 @pytest.mark.parametrize("tip_m, expected_pull_n", [(0.4, 0.0), (0.9, 0.5 * 0.01)])

@@ -35,7 +35,7 @@ ARC_THETA = math.pi / 2
         (1.0, 4.8105),
     ],
 )
-def test_capstan_pulling_force_ratio(mu, ratio, paper_contact, coulomb):
+def test_capstan_pulling_force_ratio(mu, ratio, paper_contact, coulomb, mean_pull_n):
     """A nylon wire (EI/(T R^2) ~ 1e-3) pulled slowly back around a 90 deg arc against a tip load
     T_out: the pulling force is T_out exp(mu theta), within 2 %.
 
@@ -58,12 +58,7 @@ def test_capstan_pulling_force_ratio(mu, ratio, paper_contact, coulomb):
         initial=InitialState(InitialShape.CENTRE_LINE, entry_m + radius_m * ARC_THETA + exit_m),
         material_damping_s=1e-4,
     )
-    forces = []
-    for k in range(5000):
-        model.step(DriveSetpoint.velocity(-2e-3))
-        if k >= 4000:
-            forces.append(-model.output().drive_axial_force_n)
-    assert np.mean(forces) / tension == pytest.approx(ratio, rel=0.02)
+    assert mean_pull_n(model) / tension == pytest.approx(ratio, rel=0.02)
 
 
 @pytest.fixture(scope="module")

@@ -187,7 +187,7 @@ def test_planar_reduction_of_each_paper_case(case):
 
 
 @pytest.mark.parametrize("mu, ratio", [(0.2, 1.3691), (0.5, 2.1933), (1.0, 4.8105)])
-def test_capstan_in_an_arc_bending_toward_z(mu, ratio):
+def test_capstan_in_an_arc_bending_toward_z(mu, ratio, mean_pull_n):
     """The planar capstan check (test_paper_checks) in an arc with plane_deg 90: a nylon wire pulled
     slowly back around 90 deg against a tip load T_out along the exit tangent (+Z): pulling force /
     T_out = exp(mu theta) within 2 %."""
@@ -200,13 +200,8 @@ def test_capstan_in_an_arc_bending_toward_z(mu, ratio):
         tip_load=SpatialTipLoad(force_n=(0.0, 0.0, tension)),
         initial=InitialState(InitialShape.CENTRE_LINE, entry_m + radius_m * math.pi / 2 + exit_m),
         material_damping_s=1e-4)
-    forces = []
-    for k in range(5000):
-        model.step(DriveSetpoint.velocity(-2e-3))
-        if k >= 4000:
-            forces.append(-model.drive_axial_force_n)
-    print("capstan", mu, np.mean(forces) / tension, ratio)
-    assert np.mean(forces) / tension == pytest.approx(ratio, rel=0.02)
+    print("capstan", mu, mean_pull_n(model) / tension, ratio)
+    assert mean_pull_n(model) / tension == pytest.approx(ratio, rel=0.02)
 
 
 # -- spinning a tensioned wire in an arc -----------------------------------------------------------
