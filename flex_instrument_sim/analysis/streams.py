@@ -23,6 +23,7 @@ from ..interface.cdr import Decoded, LayoutMismatch
 from ..interface.table import PARAMETER_EVENTS, Direction, Port, model_ports, port_versions, relative_topic
 from ..physics import Tube
 
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 #: A generic topic with more numeric fields than this per message is not written as CSV.
 MAX_COLUMNS = 10_000
 #: Every port of either model, the planar model's version first where the spatial one differs.
@@ -132,6 +133,9 @@ def _decode(recording: Recording, topic: str, type_name: str, types: StoredTypes
     if topic == PARAMETER_EVENTS.topic and type_name == PARAMETER_EVENTS.type_name:
         # field by field, the parameters' names (strings) would be lost and their values mixed up
         raise Undecodable("parameter changes, listed by name in summary.json (parameter_changes), not a CSV")
+    if type_name == MARKER_ARRAY:
+        # thousands of columns of colours and points, a third of a long report's time
+        raise Undecodable("markers: drawings of contact/forces and of the recorded tube, not a CSV")
     deserialize = types.deserializer(topic)
     times, payloads = recording.payloads(topic)
     notes = []

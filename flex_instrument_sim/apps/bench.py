@@ -336,15 +336,6 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
             joints = client.subscribe(port("joint_states").topic, JointState, timeout_s=60.0)
             tips = client.subscribe(port("tip_pose").topic, PoseStamped)
             command = client.publisher(port("position_cmd").topic, Float64)
-            # In lockstep the plant waits for an answer to the outputs it sent before we listened;
-            # the first best-effort command after discovery may be lost, so ask until it answers.
-            for _ in range(200):
-                command.publish(Float64(data=target_m(0.0)))
-                try:
-                    joints.wait_for(timeout_s=0.05)
-                    break
-                except HarnessTimeout:
-                    continue
             start_s = 0.0  # realtime: the plant's time of the first output after the stream began
             if lockstep:
                 def answer(message: JointState) -> None:
@@ -352,8 +343,21 @@ def stream_positions(scenario_yaml: str, time_mode: str, command_rate_hz: float,
                     if round(stamp_s * publish_rate_hz) % outputs_per_command == 0:
                         command.publish(Float64(data=target_m(stamp_s)))
 
-                client.node.create_subscription(JointState, client.name(port("joint_states").topic), answer, 10)
-            else:
+                answering = client.node.create_subscription(JointState, client.name(port("joint_states").topic),
+                                                            answer, 10)
+                wait_until(lambda: answering.get_publisher_count() > 0, 60.0, "the plant's joint_states answered")
+            # In lockstep the plant waits for an answer to the outputs it sent before we listened,
+            # and the first command after discovery may be lost: ask until the plant has moved on
+            # from time 0 (from then on `answer` keeps it going). Not at once again: a second
+            # command arriving after the plant moved would put it one period ahead of the answers.
+            for _ in range(60):
+                command.publish(Float64(data=target_m(0.0)))
+                try:
+                    joints.wait_for(lambda m: time_of(m.header.stamp) > 0.0, timeout_s=0.5)
+                    break
+                except HarnessTimeout:
+                    continue
+            if not lockstep:
                 # The controller in a process of its own, as users run one: beside this process's
                 # subscriptions (2 kHz of messages) a thread here stalled up to 31 ms between sends.
                 streamer = spawn.Process(target=_stream, args=(domain, port("position_cmd").topic, target_m,
