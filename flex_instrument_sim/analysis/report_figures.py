@@ -98,9 +98,12 @@ def hysteresis(plant: PlantStreams, path: Path) -> None:
 def velocities(plant: PlantStreams, path: Path) -> None:
     """Input and tip velocity (m/s) over time (s): stick-slip."""
     moved = travel(plant)
-    v_out = np.gradient(moved.x_out_m, moved.time_s) if len(moved.time_s) > 1 else np.zeros_like(moved.time_s)
+    # outputs that a delayed link delivers in the same step share a time: one sample of each
+    later = np.concatenate([[True], np.diff(moved.time_s) > 0.0])
+    t_s, x_out_m = moved.time_s[later], moved.x_out_m[later]
+    v_out = np.gradient(x_out_m, t_s) if len(t_s) > 1 else np.zeros_like(t_s)
     _figure(path, "input and tip velocity (stick-slip)", "time, s", "m/s",
-            [(moved.time_s, moved.v_in_m_s, "v in", "-"), (moved.time_s, v_out, "v out", "-")])
+            [(moved.time_s, moved.v_in_m_s, "v in", "-"), (t_s, v_out, "v out", "-")])
 
 
 def rotation(plant: PlantStreams, path: Path) -> None:
