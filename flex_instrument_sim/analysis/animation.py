@@ -1,8 +1,9 @@
 """`insertion.gif`: the instrument in the tube over a run, with the wall's contact force on every
-node as an arrow scaled and coloured by its magnitude, and the time and drive force in a corner
-(drawn by matplotlib, written by Pillow; the still parts are drawn once and each frame redraws only
-what moves, ten times faster than matplotlib's FuncAnimation, which redraws the whole figure). Drawn from an offline run (`series_frames`) or from a
-recording's streams (`streams_frames`) in the view plane of the other figures (`view_axes`)."""
+node as an arrow scaled and coloured by its magnitude, and the time and drive force in a corner.
+Drawn by matplotlib and written by Pillow: the still parts once, then each frame redraws only what
+moves (FuncAnimation would redraw the whole figure, ten times slower). From an offline run
+(`series_frames`) or a recording's streams (`streams_frames`), in the view plane of the other
+figures (`view_axes`)."""
 
 from __future__ import annotations
 
