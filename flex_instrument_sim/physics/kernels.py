@@ -64,6 +64,13 @@ class Param(Indices):
     BEND_X0 = auto()  #: where it starts (m) and its heading there (rad)
     BEND_Y0 = auto()
     BEND_HEADING0 = auto()
+    BEND_T0X = auto()  #: the unit tangent there (cos, sin of the heading)
+    BEND_T0Y = auto()
+    BEND_PACKED = auto()  #: the angle (rad) the segment table is packed at (NaN: not yet); by repack_from_bend:
+    BEND_END_X = auto()  #: the section's end at it (m)
+    BEND_END_Y = auto()
+    BEND_END_DX = auto()  #: and the end's rate d/dtheta (m/rad)
+    BEND_END_DY = auto()
 
 
 N_PARAMS = len(Param)
@@ -334,10 +341,10 @@ def _bend_shape_rates(phi):
 def bend_wall_point_rate(sigma, prm):
     """(dx/dtheta, dy/dtheta, dheading/dtheta) of the wall's material point at sigma in [0, 1] along
     the bending section (sigma > 1: rigidly beyond it, at its end)."""
-    theta, length, h0 = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH], prm[Param.BEND_HEADING0]
+    theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
     sigma = min(sigma, 1.0)
     ds, dc = _bend_shape_rates(theta * sigma)
-    t0x, t0y = math.cos(h0), math.sin(h0)
+    t0x, t0y = prm[Param.BEND_T0X], prm[Param.BEND_T0Y]
     scale = length * sigma * sigma
     return scale * (ds * t0x - dc * t0y), scale * (ds * t0y + dc * t0x), sigma
 
@@ -358,20 +365,20 @@ def _wall_velocity(px, py, cx, cy, tx, ty, kappa, w, seg, u, prm):
         per = -w / (prm[Param.BEND_LENGTH] * (1.0 - kappa * w))
         return (rate * (dcx - spin * (py - cy)), rate * (dcy + spin * (px - cx)),
                 rate * per * tx * tx, rate * (per * tx * ty - spin), rate * (per * ty * tx + spin), rate * per * ty * ty)
-    dex, dey, _ = bend_wall_point_rate(1.0, prm)
-    ex, ey = bend_end_point(prm)
-    return rate * (dex - (py - ey)), rate * (dey + (px - ex)), 0.0, -rate, rate, 0.0
+    ex, ey = prm[Param.BEND_END_X], prm[Param.BEND_END_Y]
+    return (rate * (prm[Param.BEND_END_DX] - (py - ey)), rate * (prm[Param.BEND_END_DY] + (px - ex)),
+            0.0, -rate, rate, 0.0)
 
 
 @inline_kernel
 def bend_end_point(prm):
     """The bending section's end (m) at its angle."""
-    theta, length, h0 = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH], prm[Param.BEND_HEADING0]
+    theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
     if abs(theta) < 1e-8:
         along, side = length, 0.5 * length * theta
     else:
         along, side = length * math.sin(theta) / theta, length * (1.0 - math.cos(theta)) / theta
-    t0x, t0y = math.cos(h0), math.sin(h0)
+    t0x, t0y = prm[Param.BEND_T0X], prm[Param.BEND_T0Y]
     return prm[Param.BEND_X0] + along * t0x - side * t0y, prm[Param.BEND_Y0] + along * t0y + side * t0x
 
 
@@ -382,8 +389,12 @@ _BOX = SEGMENT_PARAMS - len(SegmentBox)
 def repack_from_bend(seg_type, seg_par, prm):
     """Repack the planar segment table from the bending section on, for its angle prm[BEND_ANGLE]:
     the section a line (|theta| < 1e-9) or an arc of radius L_b / |theta|, each line and arc after
-    it chained from its end with its own length, or radius and sweep (as tube.pack_planar)."""
+    it chained from its end with its own length, or radius and sweep (as tube.pack_planar); and
+    what the wall's velocity needs at that angle (BEND_PACKED, BEND_END_*)."""
     bend = int(prm[Param.BEND_SEGMENT])
+    prm[Param.BEND_PACKED] = prm[Param.BEND_ANGLE]
+    prm[Param.BEND_END_X], prm[Param.BEND_END_Y] = bend_end_point(prm)
+    prm[Param.BEND_END_DX], prm[Param.BEND_END_DY], _ = bend_wall_point_rate(1.0, prm)
     x, y, heading = prm[Param.BEND_X0], prm[Param.BEND_Y0], prm[Param.BEND_HEADING0]
     theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
     for i in range(bend, seg_type.shape[0]):
@@ -423,6 +434,14 @@ def repack_from_bend(seg_type, seg_par, prm):
             quarter += 1
         row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.X_MAX] = x_min, x_max
         row[_BOX + SegmentBox.Y_MIN], row[_BOX + SegmentBox.Y_MAX] = y_min, y_max
+
+
+@kernel
+def repack_if_bent(seg_type, seg_par, prm):
+    """repack_from_bend where the tube has a bending section whose angle changed since the
+    segment table was packed (a few comparisons otherwise)."""
+    if prm[Param.BEND_SEGMENT] >= 0.0 and prm[Param.BEND_ANGLE] != prm[Param.BEND_PACKED]:
+        repack_from_bend(seg_type, seg_par, prm)
 
 
 @inline_kernel
@@ -657,7 +676,9 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
     Returns the number of Newton iterations, or -1 if it did not converge.
     On success the trial rows hold the new state, the reaction row the residual at the fixed dofs
     (the force the supports apply), and node_out the contact forces at the new coordinates.
+    A bending section steered since the last solve is repacked first (repack_if_bent).
     """
+    repack_if_bent(seg_type, seg_par, prm)
     state, trial = dofs[_STATE:_TRIAL], dofs[_TRIAL:_MASS]
     q, v, a, abar = state[StateRow.Q], state[StateRow.V], state[StateRow.A], state[StateRow.ABAR]
     q_new, v_new, a_new, abar_new = trial[StateRow.Q], trial[StateRow.V], trial[StateRow.A], trial[StateRow.ABAR]

@@ -22,7 +22,8 @@ from .beam import DOFS_PER_NODE, Instrument, NodeDof
 from .contact import N_ALONG, AlongColumn, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
 from .segments import BendingSection
-from .tube import QUINTIC_COEFFS, SEGMENT_PARAMS, Tube, TubeError, segment_point_tangent
+from .steering import SteerableTube
+from .tube import QUINTIC_COEFFS, SEGMENT_PARAMS, Tube, segment_point_tangent
 
 
 #: End curvatures of an element from (e2, e3): kappa l0^2 = (4 e2 - 2 e3, -2 e2 + 4 e3).
@@ -180,10 +181,11 @@ class StepOutput:
         return float(self.drive_force_n[0])
 
 
-class InstrumentInTube(BoundKernels):
+class InstrumentInTube(SteerableTube, BoundKernels):
     """The planar flexible instrument driven into a rigid tube (tube=None: free space)."""
 
     COMPILED = ("_drive_step", "_fill_outputs", "_repack")
+    BEND_SLOTS = (int(K.Param.BEND_ANGLE), int(K.Param.BEND_RATE), None, None)
 
     def __init__(
         self,
@@ -199,14 +201,9 @@ class InstrumentInTube(BoundKernels):
         bending: Optional[BendingSection] = None,
     ):
         self.instrument = instrument
-        self._tube = tube
-        #: the segments of the steered tube, until `tube` builds its Tube (set_bend only packs them)
-        self._bent_segments: Optional[tuple] = None
+        self._init_steering(tube, bending)
         self.contact = contact
         self.friction = friction
-        #: the tube's steerable bending section (segment bending.segment_index of tube), if it has one
-        self.bending = bending
-        self._bend = (bending.angle_rad, 0.0) if bending is not None else (0.0, 0.0)  # angle (rad), rate (rad/s)
         self.solver = solver
         self.initial = initial
         self.material_damping_s = material_damping_s
@@ -235,6 +232,7 @@ class InstrumentInTube(BoundKernels):
         self._step_arrays = (ws.dofs, fixed_by_code, self._prm, self._l0, self._seg_type, self._seg_par, self._step,
                              ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
         self._bind_kernels()
+        self._repack(self._seg_type, self._seg_par, self._prm)  # the kernel's packing at every angle, the first too
         self.reset()
 
     # -- set-up ------------------------------------------------------------------------------
@@ -244,7 +242,7 @@ class InstrumentInTube(BoundKernels):
         compiled_entry)."""
         drive_code, drive_value, h, max_iterations = 0, 0.0, 0.0, 0
         self._drive_step = compiled_entry(K.drive_step, (*self._step_arrays, drive_code, drive_value, h, max_iterations))
-        self._repack = compiled_entry(K.repack_from_bend, (self._seg_type, self._seg_par, self._prm))
+        self._repack = compiled_entry(K.repack_if_bent, (self._seg_type, self._seg_par, self._prm))
         n, ws = self.instrument.n_nodes, self._ws
         self._fill_outputs = compiled_entry(fill_outputs, (
             ws.state, ws.node_out, self._l0, ws.scratch, ws.node_trig, np.zeros((len(NodeVector), n, 3)),
@@ -277,46 +275,15 @@ class InstrumentInTube(BoundKernels):
             prm[P.BEND_LENGTH] = self.bending.length_m
             prm[P.BEND_X0], prm[P.BEND_Y0] = start
             prm[P.BEND_HEADING0] = math.atan2(tangent[1], tangent[0])
+            prm[P.BEND_T0X], prm[P.BEND_T0Y] = math.cos(prm[P.BEND_HEADING0]), math.sin(prm[P.BEND_HEADING0])
+            prm[P.BEND_PACKED] = math.nan
         return prm
-
-    @property
-    def tube(self) -> Optional[Tube]:
-        """The tube, at the bending section's current angle."""
-        if self._bent_segments is not None:
-            self._tube = Tube(self._bent_segments, self._tube.inner_offset_m, self._tube.outer_offset_m)
-            self._bent_segments = None
-        return self._tube
-
-    @property
-    def bend_angle_rad(self) -> float:
-        """The bending section's angle (rad; 0 without one)."""
-        return self._bend[0]
-
-    @property
-    def bend_rate_rad_s(self) -> float:
-        """How fast the bending section is being steered (rad/s) over the last step."""
-        return self._bend[1]
-
-    def set_bend(self, angle_rad: float, rate_rad_s: float = 0.0) -> None:
-        """Steer the bending section: the tube at angle_rad (rad) at the end of the next step,
-        its wall moving at rate_rad_s (rad/s) over it (contact damping and friction act on the
-        velocity relative to the wall). TubeError if the section's radius would not exceed b."""
-        if self.bending is None or self._tube is None:
-            raise ValueError("set_bend: this model's tube has no bending section")
-        radius = self.bending.length_m / abs(angle_rad) if angle_rad else math.inf
-        if not radius > self._tube.outer_offset_m:
-            raise TubeError(f"bending section: at {angle_rad:g} rad its radius {radius:g} m does not exceed the outer "
-                            f"offset b = {self._tube.outer_offset_m:g} m")
-        self._bent_segments = self.bending.segments_at(self._tube.segments, angle_rad)
-        self._bend = (float(angle_rad), float(rate_rad_s))
-        P = K.Param
-        self._prm[P.BEND_ANGLE], self._prm[P.BEND_RATE] = self._bend
-        self._repack(self._seg_type, self._seg_par, self._prm)
 
     def foot_arc_length_m(self, point_m: np.ndarray) -> float:
         """Arc length (m) along the tube, at the bending section's current angle, of the closest
         centre-line point to point_m ((x, y), m; < 0 behind the entrance; along a Bezier its
         parameter scaled to its length)."""
+        self._repack(self._seg_type, self._seg_par, self._prm)
         _, _, _, _, _, _, seg, u = K.closest_point_kernel(float(point_m[0]), float(point_m[1]), self._seg_type,
                                                           self._seg_par, np.empty(QUINTIC_COEFFS))
         if u < 0.0:
@@ -328,8 +295,9 @@ class InstrumentInTube(BoundKernels):
         """The moment (N m) the bending section's drive applies to hold it at its angle against the
         instrument, positive toward larger angles: by virtual work, the wall's force and moment on
         each node times the rate of the wall's material point there per unit angle (MODEL.md §10)."""
-        if self.bending is None or self._tube is None:
+        if self.bending is None:
             return 0.0
+        self._repack(self._seg_type, self._seg_par, self._prm)
         prm, out = self._prm, self._ws.node_out
         quintic = np.empty(QUINTIC_COEFFS)
         moment = 0.0
@@ -374,6 +342,7 @@ class InstrumentInTube(BoundKernels):
             update_friction_along(self._seg_par, friction, self.tube.segment_lengths_m)
         self._prm[:] = self._pack_parameters()
         self.set_tip_load(self.tip_load)
+        self._repack(self._seg_type, self._seg_par, self._prm)
 
     def initial_coordinates(self) -> np.ndarray:
         """Nodal coordinates (x, y, phi per node) of the configured initial state."""
@@ -566,6 +535,7 @@ class InstrumentInTube(BoundKernels):
         """Residual and static tangent (into the workspace) at the current coordinates."""
         ws = self._ws
         ws.band[:, :] = 0.0
+        self._repack(self._seg_type, self._seg_par, self._prm)
         K.assemble(self.q, velocities, self._prm, self._l0, self._seg_type, self._seg_par, 1.0, 0.0,
                    ws.residual, ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import auto
-from typing import Union
+from typing import Optional, Union
 
 from .layout import Indices
 
@@ -88,16 +88,18 @@ class BendingSection:
     max_rate_rad_s: float
     plane_rad: float = 0.0
 
-    def segment_at(self, angle_rad: float) -> Segment:
-        """The segment it is at that angle (rad): a Line at 0, else an Arc."""
+    def segment_at(self, angle_rad: float, plane_rad: Optional[float] = None) -> Segment:
+        """The segment it is at that angle (rad) and plane (rad; None: plane_rad): a Line at 0,
+        else an Arc."""
         if angle_rad == 0.0:
             return Line(self.length_m)
-        return Arc(self.length_m / abs(angle_rad), angle_rad, self.plane_rad)
+        return Arc(self.length_m / abs(angle_rad), angle_rad, self.plane_rad if plane_rad is None else plane_rad)
 
-    def segments_at(self, segments: tuple[Segment, ...], angle_rad: float) -> tuple[Segment, ...]:
-        """A tube's segments with this section at that angle (rad)."""
+    def segments_at(self, segments: tuple[Segment, ...], angle_rad: float,
+                    plane_rad: Optional[float] = None) -> tuple[Segment, ...]:
+        """A tube's segments with this section at that angle and plane (rad; None: plane_rad)."""
         i = self.segment_index
-        return (*segments[:i], self.segment_at(angle_rad), *segments[i + 1 :])
+        return (*segments[:i], self.segment_at(angle_rad, plane_rad), *segments[i + 1 :])
 
 
 def segment_name(index: int, segment: Segment) -> str:
