@@ -408,11 +408,11 @@ class Scenario:
     def build_model(self) -> Union[InstrumentInTube, SpatialInstrumentInTube]:
         """The model instrument.model names: the planar InstrumentInTube or the spatial one."""
         model = SpatialInstrumentInTube if self.model is InstrumentModel.SPATIAL else InstrumentInTube
-        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {"bending": self.bending}
+        options = {"section": self.spatial_section} if self.model is InstrumentModel.SPATIAL else {}
         return model(
             self.instrument, self.tube, self.contact, self.friction,
             tip_load=self.tip_load, solver=self.solver, initial=self.initial,
-            material_damping_s=self.material_damping_s, **options,
+            material_damping_s=self.material_damping_s, bending=self.bending, **options,
         )
 
 
@@ -722,26 +722,28 @@ _BEND_PHASES: dict[str, Callable[[_Section], tuple]] = {
                             s.number("frequency_hz", low=0.0, high=1e3, low_open=True),
                             s.number("cycles", low=0.0, high=1e6, low_open=True)),
     "hold": lambda s: ("hold", s.number("duration_s", low=0.0, high=1e6, low_open=True)),
+    "bend_plane": lambda s: ("bend_plane", math.radians(s.number("plane_deg", low=-360.0, high=360.0)),
+                             s.number("duration_s", low=0.0, high=1e6, low_open=True)),
 }
 
 
 def _tube_profile(root: _Section, bending: Optional[BendingSection], model: InstrumentModel) -> Optional[BendProfile]:
-    """`tube_profile:` (a list of bend, bend_sine and hold phases) for the bending section: within
-    its angle limits and its max_rate_deg_s."""
+    """`tube_profile:` (a list of bend, bend_sine, hold and, in the spatial model, bend_plane
+    phases) for the bending section: within its angle limits and its max_rate_deg_s."""
     items = root.raw("tube_profile", None)
     if items is None:
         return None
     if bending is None:
         raise root.error("tube_profile", "steers a bending section, and the tube has none (a segment bending: {...})")
-    if model is InstrumentModel.SPATIAL:
-        raise root.error("tube_profile", "steers the bending section in the planar model only (the spatial model holds "
-                         "it at its angle_deg): this needs instrument.model: planar")
     phases = []
     for item in root.items("tube_profile"):
         kind, body = item.only_key(tuple(_BEND_PHASES))
+        if kind == "bend_plane" and model is InstrumentModel.PLANAR:
+            raise ConfigError(f"{root.source}: {item.path} (bend_plane) turns the section out of the XY plane: "
+                              f"{SPATIAL_NEEDED}")
         phases.append(_BEND_PHASES[kind](body))
         body.close()
-    profile = BendProfile(bending.angle_rad, tuple(phases))
+    profile = BendProfile(bending.angle_rad, tuple(phases), bending.plane_rad)
     low, high, fastest = profile.extremes_rad()
     index = bending.segment_index
     if low < bending.min_angle_rad - 1e-12 or high > bending.max_angle_rad + 1e-12:

@@ -30,13 +30,16 @@ SPATIAL_COLUMNS = ("drive_rotation_rad", "drive_torque_nm", "tip_rotation_rad", 
 #: What a tube with a steerable bending section adds last: its angle (rad) and the moment holding it
 #: there (N m, positive toward larger angles).
 BENDING_COLUMNS = ("tube_bend_rad", "bend_moment_nm")
+#: and, in a spatial run, the plane it bends in (rad)
+SPATIAL_BENDING_COLUMNS = ("tube_bend_plane_rad",)
 
 
 def scalar_columns(model: InstrumentModel, bending: bool = False) -> tuple[str, ...]:
     """The time series' scalar columns of a run of this model (planar runs keep their columns),
     with BENDING_COLUMNS where the tube has a bending section that the run steers."""
-    columns = SCALAR_COLUMNS + SPATIAL_COLUMNS if model is InstrumentModel.SPATIAL else SCALAR_COLUMNS
-    return columns + BENDING_COLUMNS if bending else columns
+    if model is InstrumentModel.SPATIAL:
+        return SCALAR_COLUMNS + SPATIAL_COLUMNS + (BENDING_COLUMNS + SPATIAL_BENDING_COLUMNS if bending else ())
+    return SCALAR_COLUMNS + BENDING_COLUMNS if bending else SCALAR_COLUMNS
 
 
 def _spatial_scalars(out: SpatialStepOutput) -> tuple[float, ...]:
@@ -134,7 +137,7 @@ class Recorder:
         self.count = 0
         n = model.instrument.n_nodes
         self.spatial = isinstance(model, SpatialInstrumentInTube)
-        self.bending = not self.spatial and model.bending is not None
+        self.bending = model.bending is not None
         self.columns = scalar_columns(InstrumentModel.SPATIAL if self.spatial else InstrumentModel.PLANAR, self.bending)
         self._dims = 3 if self.spatial else 2
         self._scalars = np.zeros((capacity, len(self.columns)))
@@ -169,9 +172,12 @@ class Recorder:
             out.newton_iterations, out.substeps,
         )
         if self.spatial:
-            row[len(SCALAR_COLUMNS):] = _spatial_scalars(out)
+            row[len(SCALAR_COLUMNS):len(SCALAR_COLUMNS) + len(SPATIAL_COLUMNS)] = _spatial_scalars(out)
         if self.bending:
-            row[-len(BENDING_COLUMNS):] = self.model.bend_angle_rad, self.model.bend_moment_nm()
+            first = len(SCALAR_COLUMNS) + (len(SPATIAL_COLUMNS) if self.spatial else 0)
+            row[first:first + len(BENDING_COLUMNS)] = self.model.bend_angle_rad, self.model.bend_moment_nm()
+            if self.spatial:
+                row[first + len(BENDING_COLUMNS)] = self.model.bend_plane_rad
         self._positions[self.count] = out.node_positions_m[:, : self._dims]
         self._normal[self.count] = out.normal_force_n
         self._tangential[self.count] = out.tangential_force_n
@@ -202,10 +208,14 @@ def run_scenario(
     every = scenario.record_every_n_steps
     recorder = Recorder(model, steps // every + 2)
     recorder.add(model.output())
-    steer = scenario.tube_profile.at if scenario.tube_profile is not None and not scenario.spatial else None
+    profile = scenario.tube_profile
+    steer = profile.at if profile is not None else None
+    turn = profile.plane_at if profile is not None and profile.turns_plane else None
     for k in range(1, steps + 1):
         if steer is not None:
             model.set_bend(*steer(k * dt))
+        if turn is not None:
+            model.set_bend_plane(*turn(k * dt))
         model.step(scenario.drive.setpoint(k * dt), dt)
         if k % every == 0 or k == steps:
             recorder.add(model.output())

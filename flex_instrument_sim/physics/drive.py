@@ -403,10 +403,29 @@ class BendProfile:
     """The bending section's angle over a run (`tube_profile:`): phases one after another from
     start_rad, each ("bend", target angle rad, duration s) moving it along a half cosine (no jolt
     at either end), ("bend_sine", amplitude rad, frequency Hz, cycles) about where it is, or
-    ("hold", duration s); after the last it stays."""
+    ("hold", duration s); after the last it stays. ("bend_plane", target plane rad, duration s)
+    turns the plane it bends in from start_plane_rad, along a half cosine, the angle held."""
 
     start_rad: float
     phases: tuple[tuple, ...]
+    start_plane_rad: float = 0.0
+
+    @property
+    def turns_plane(self) -> bool:
+        """Whether a phase turns the section's plane."""
+        return any(phase[0] == "bend_plane" for phase in self.phases)
+
+    def plane_at(self, time_s: float) -> tuple[float, float]:
+        """(plane rad, its rate rad/s) at time_s (s)."""
+        plane = self.start_plane_rad
+        for phase in self.phases:
+            length = _bend_phase_duration(phase)
+            moves = phase[0] == "bend_plane"
+            if time_s < length:
+                return _half_cosine(plane, phase[1], phase[2], max(time_s, 0.0)) if moves else (plane, 0.0)
+            plane = phase[1] if moves else plane
+            time_s -= length
+        return plane, 0.0
 
     @property
     def duration_s(self) -> float:
@@ -442,12 +461,16 @@ def _bend_phase_duration(phase: tuple) -> float:
     return phase[3] / phase[2] if phase[0] == "bend_sine" else phase[-1]
 
 
+def _half_cosine(start: float, target: float, duration_s: float, time_s: float) -> tuple[float, float]:
+    """(value, rate) at time_s of a move from start to target along a half cosine over duration_s."""
+    along = math.pi * time_s / duration_s
+    return (start + (target - start) * 0.5 * (1.0 - math.cos(along)),
+            (target - start) * 0.5 * math.pi / duration_s * math.sin(along))
+
+
 def _bend_phase_at(phase: tuple, start_rad: float, time_s: float) -> tuple[float, float]:
     if phase[0] == "bend":
-        _, target, duration = phase
-        along = math.pi * time_s / duration
-        return (start_rad + (target - start_rad) * 0.5 * (1.0 - math.cos(along)),
-                (target - start_rad) * 0.5 * math.pi / duration * math.sin(along))
+        return _half_cosine(start_rad, phase[1], phase[2], time_s)
     if phase[0] == "bend_sine":
         _, amplitude, frequency, _ = phase
         omega = 2.0 * math.pi * frequency

@@ -327,7 +327,7 @@ def _band_add(band, i, j, value):
 
 
 @inline_kernel
-def _bend_shape_rates(phi):
+def bend_shape_rates(phi):
     """(S', C') at phi = theta sigma, the derivatives of S = sin(phi) / phi and C = (1 - cos phi) / phi:
     a bending section's point at sigma is P0 + L_b sigma (S t0 + C n0), so d/dtheta of it is
     L_b sigma^2 (S' t0 + C' n0)."""
@@ -343,7 +343,7 @@ def bend_wall_point_rate(sigma, prm):
     the bending section (sigma > 1: rigidly beyond it, at its end)."""
     theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
     sigma = min(sigma, 1.0)
-    ds, dc = _bend_shape_rates(theta * sigma)
+    ds, dc = bend_shape_rates(theta * sigma)
     t0x, t0y = prm[Param.BEND_T0X], prm[Param.BEND_T0Y]
     scale = length * sigma * sigma
     return scale * (ds * t0x - dc * t0y), scale * (ds * t0y + dc * t0x), sigma

@@ -36,6 +36,7 @@ from .element import (
     DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, N_SECTION_STIFFNESS, P_POS, P_ROT, Q_POS, Q_ROT, Deformation, SpatialDof,
     element_deformation, element_stresses, stress_force_tangent,
 )
+from .bending import N_BEND_PARAMS, wall_velocity
 from .rotation import left_jacobian, quaternion_to_matrix, rotate_quaternion
 
 
@@ -73,9 +74,12 @@ class Param(Indices):
     TIP_Z = auto()
     DRIVE_FORCE = auto()  #: axial force on the proximal node when force-driven (N)
     DRIVE_TORQUE = auto()  #: torque about X on the proximal node when torque-driven (N m)
+    BEND = auto()  #: the first of the bending section's N_BEND_PARAMS entries (bending.BendParam)
 
 
-N_PARAMS = len(Param)
+N_PARAMS = len(Param) - 1 + N_BEND_PARAMS
+_BEND_FIRST = int(Param.BEND)
+_BEND_LAST = _BEND_FIRST + N_BEND_PARAMS
 _STIFFNESS = slice(int(Param.EA), int(Param.EA) + N_SECTION_STIFFNESS)
 _WALL_FIRST = int(Param.WALL_A)
 _WALL_LAST = _WALL_FIRST + N_WALL_PARAMS
@@ -147,11 +151,12 @@ SCRATCH = pack_blocks((
     ("D", (N_DEFORMATIONS, ELEMENT_DOFS)), ("H", (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)),
     ("SD", (N_DEFORMATIONS, ELEMENT_DOFS)), ("f", (ELEMENT_DOFS,)), ("K", (ELEMENT_DOFS, ELEMENT_DOFS)),
     ("G", (N_DEFORMATIONS, ELEMENT_DOFS)), ("contact", (N_CONTACT_WORK, N_CONTACT_WRT)), ("foot", (CLOSEST_3D,)),
-    ("quintic", (QUINTIC_COEFFS,)), ("J", (2, 3, 3)),
+    ("quintic", (QUINTIC_COEFFS,)), ("J", (2, 3, 3)), ("wall_v", (2, 3)), ("wall_dv", (3, 3)),
 ))
 _OFF = SCRATCH.offsets
-_E, _STRAIN, _S, _D, _H, _SD, _F, _K, _G, _CW, _FOOT, _QUINTIC, _J = (
-    _OFF[name] for name in ("e", "strain", "s", "D", "H", "SD", "f", "K", "G", "contact", "foot", "quintic", "J"))
+_E, _STRAIN, _S, _D, _H, _SD, _F, _K, _G, _CW, _FOOT, _QUINTIC, _J, _WV, _WDV = (
+    _OFF[name] for name in ("e", "strain", "s", "D", "H", "SD", "f", "K", "G", "contact", "foot", "quintic", "J",
+                            "wall_v", "wall_dv"))
 SCRATCH_SIZE = SCRATCH.size
 _D_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
 _H_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)
@@ -165,12 +170,13 @@ _CW_SHAPE = (N_CONTACT_WORK, N_CONTACT_WRT)
 @kernel
 def scratch_views(scratch):
     """The scratch blocks as arrays of their shapes: e, strain, s, D, H, SD, f, K, G, contact,
-    foot, quintic, J."""
+    foot, quintic, J, wall_v (the wall's velocity, the node's relative to it), wall_dv."""
     return (
         scratch[_E:_STRAIN], scratch[_STRAIN:_S], scratch[_S:_D], scratch[_D:_H].reshape(_D_SHAPE),
         scratch[_H:_SD].reshape(_H_SHAPE), scratch[_SD:_F].reshape(_D_SHAPE), scratch[_F:_K],
         scratch[_K:_G].reshape(_K_SHAPE), scratch[_G:_CW].reshape(_D_SHAPE), scratch[_CW:_FOOT].reshape(_CW_SHAPE),
-        scratch[_FOOT:_QUINTIC], scratch[_QUINTIC:_J], scratch[_J:SCRATCH_SIZE].reshape((2, 3, 3)),
+        scratch[_FOOT:_QUINTIC], scratch[_QUINTIC:_J], scratch[_J:_WV].reshape((2, 3, 3)),
+        scratch[_WV:_WDV].reshape((2, 3)), scratch[_WDV:SCRATCH_SIZE].reshape((3, 3)),
     )
 
 
@@ -207,7 +213,7 @@ def _element_strain(v, base, damping, e, D, strain):
 def assemble_residual(dofs, pos, frames, prm, l0, seg_type, seg_par, views, node_out, node_jac):
     """Row RESIDUAL = f_int - f_ext (N, N m; no inertia) at the trial nodes (pos[1], frames) and
     velocities (row TRIAL_V); node_out (ContactOut) and node_jac the contact at each node."""
-    e, strain, s, D, H, _, _, _, _, cwork, foot, quintic, _ = views
+    e, strain, s, D, H, _, _, _, _, cwork, foot, quintic, _, wall_v, wall_dv = views
     residual, v = dofs[Row.RESIDUAL], dofs[Row.TRIAL_V]
     n_nodes = pos.shape[1]
     residual[:] = 0.0
@@ -225,7 +231,8 @@ def assemble_residual(dofs, pos, frames, prm, l0, seg_type, seg_par, views, node
                 acc += D[r, i] * s[r]
             residual[base + i] += acc
 
-    wall = prm[_WALL_FIRST:_WALL_LAST]
+    wall, bend = prm[_WALL_FIRST:_WALL_LAST], prm[_BEND_FIRST:_BEND_LAST]
+    relative = wall_v[1]
     for node in range(n_nodes):
         base = DOFS_PER_NODE * node
         out = node_out[node]
@@ -234,11 +241,20 @@ def assemble_residual(dofs, pos, frames, prm, l0, seg_type, seg_par, views, node
         if not inside:
             out[:] = 0.0
             continue
-        node_contact(x[node], v[base : base + 3], v[base + P_ROT : base + P_ROT + 3], foot, wall, seg_par, node_jac[node],
-                     cwork, out)
+        # Relative to the wall, which moves where a bending section is being steered.
+        moving = wall_velocity(x[node], foot, bend, wall_v[0], wall_dv)
+        for k in range(3):
+            relative[k] = v[base + k] - wall_v[0, k] if moving else v[base + k]
+        jac = node_jac[node]
+        node_contact(x[node], relative, v[base + P_ROT : base + P_ROT + 3], foot, wall, seg_par, jac, cwork, out)
         if out[ContactOut.FN] != 0.0:
             for r in range(N_CONTACT_ROWS):
                 residual[base + r] -= out[ContactOut.FX + r]
+            if moving:  # d/dp through the relative velocity: - d/dv . d v_wall / dp
+                for r in range(N_CONTACT_ROWS):
+                    jv0, jv1, jv2 = jac[r, ContactWrt.V], jac[r, ContactWrt.V + 1], jac[r, ContactWrt.V + 2]
+                    for k in range(3):
+                        jac[r, ContactWrt.P + k] -= jv0 * wall_dv[0, k] + jv1 * wall_dv[1, k] + jv2 * wall_dv[2, k]
 
     tip = DOFS_PER_NODE * (n_nodes - 1)
     k_tip = prm[Param.TIP_K]
@@ -304,7 +320,7 @@ def _hessian_times_rates(H, v, base, G):
 def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node_jac):
     """band += d(residual)/d(Delta) with the velocities' share scaled by coef_c = d v / d Delta
     (0 in a static solve), at the state of the last assemble_residual."""
-    e, strain, s, D, H, SD, f, K, G, _, _, _, J = views
+    e, strain, s, D, H, SD, f, K, G, _, _, _, J, _, _ = views
     v = dofs[Row.TRIAL_V]
     n_nodes = pos.shape[1]
     stiffness = prm[_STIFFNESS]
@@ -490,6 +506,8 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
     target step[DRIVE_ANGLE] (from step[ANGLE] at t_n).
     Returns the Newton iterations, or -1 if it did not converge. On success the row REACTION holds
     the residual at the held dofs (what the supports apply), node_out the contact forces.
+    The segment table must be packed at the bending section's angle and plane (the model's
+    set_bend and set_bend_plane repack it).
     """
     views = scratch_views(scratch)
     n = dofs.shape[1]

@@ -21,10 +21,14 @@ from ..model import (
     DEFAULT_MATERIAL_DAMPING_S, STATIC_MAX_ITERATIONS, GeneralizedAlpha, InitialShape, InitialState, SolverSettings,
     StepFailure, StepOutput, advance_in_halves, ramp_load,
 )
-from ..centre_line import SEGMENT_PARAMS_3D
+from ..centre_line import CLOSEST_3D, SEGMENT_PARAMS_3D, TAIL, ArcPar3, Closest3d, LinePar3, SegmentTail
+from ..centre_line import closest_point_3d_kernel
 from ..jit import BoundKernels, compiled_entry
-from ..tube import Tube
+from ..segments import BendingSection, SegmentKind
+from ..steering import SteerableTube
+from ..tube import QUINTIC_COEFFS, Tube
 from . import kernels as K
+from .bending import N_BEND_PARAMS, BendParam, holding_moment, repack_if_moved
 from .cantilever import SpatialTipLoad, node_frames
 from .contact import N_CONTACT_OUT, N_CONTACT_ROWS, N_CONTACT_WRT, ContactOut
 from .element import DOFS_PER_NODE, N_DEFORMATIONS, P_ROT, SpatialDof
@@ -80,11 +84,14 @@ def roll_about_own_axis(reference: np.ndarray, current: np.ndarray) -> float:
     return math.remainder(angle, 2.0 * math.pi)
 
 
-class SpatialInstrumentInTube(BoundKernels):
+class SpatialInstrumentInTube(SteerableTube, BoundKernels):
     """The flexible instrument in 3-D driven into a rigid tube (tube=None: free space; any 3-D
-    tube), in insertion and in rotation about the entry tangent."""
+    tube, a steerable bending section in any plane among its segments), in insertion and in
+    rotation about the entry tangent."""
 
-    COMPILED = ("_drive_step", "_solve")
+    COMPILED = ("_drive_step", "_solve", "_repack", "_holding_moment")
+    BEND_SLOTS = tuple(int(K.Param.BEND) + slot for slot in (BendParam.ANGLE, BendParam.RATE, BendParam.PLANE,
+                                                               BendParam.PLANE_RATE))
 
     def __init__(
         self,
@@ -99,9 +106,10 @@ class SpatialInstrumentInTube(BoundKernels):
         material_damping_s: float = DEFAULT_MATERIAL_DAMPING_S,
         poisson_ratio: float = DEFAULT_POISSON_RATIO,
         section: Optional[SpatialSection] = None,
+        bending: Optional[BendingSection] = None,
     ):
         self.instrument = instrument
-        self.tube = tube
+        self._init_steering(tube, bending)
         self.contact = contact
         self.friction = friction
         self.solver = solver
@@ -124,10 +132,12 @@ class SpatialInstrumentInTube(BoundKernels):
         if tube is None:
             self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS_3D + N_ALONG))
         else:
-            self._seg_type, self._seg_par = tube.segment_types_3d, with_friction_along(
+            self._seg_type, self._seg_par = tube.segment_types_3d.copy(), with_friction_along(
                 tube.segment_params_3d, friction, tube.segment_lengths_m)
         self._prm = np.zeros(K.N_PARAMS)
         self._pack_parameters()
+        self._bend_ref = self._pack_bending()
+        self._bend_scratch = (np.zeros(QUINTIC_COEFFS), np.zeros(CLOSEST_3D))
         self.set_tip_load(tip_load)
         self._step = np.zeros(K.N_STEP)
         S = K.StepSetting
@@ -137,16 +147,87 @@ class SpatialInstrumentInTube(BoundKernels):
         self._arrays = (self._dofs, self._pos, self._quat, self._frames, self._prm, self._l0, self._seg_type,
                         self._seg_par, self._step, self._band, self._scratch, self._node_out, self._node_jac)
         self._bind_kernels()
+        self._repack_bend()
         self.reset()
 
     # -- set-up ------------------------------------------------------------------------------
 
     def _bind_kernels(self) -> None:
-        """drive_step and solve_piece compiled for the types of this model's arguments (see
-        compiled_entry)."""
+        """drive_step, solve_piece and the bending section's kernels compiled for the types of
+        this model's arguments (see compiled_entry)."""
         code, value, h, max_iterations = 0, 0.0, 0.0, 0
         self._drive_step = compiled_entry(K.drive_step, (*self._arrays, code, value, code, value, h, max_iterations))
         self._solve = compiled_entry(K.solve_piece, (*self._arrays, code, value, code, value, True, h, max_iterations))
+        self._repack = compiled_entry(repack_if_moved, (self._seg_type, self._seg_par, self._bend_ref, self._bend_prm))
+        self._holding_moment = compiled_entry(holding_moment, (
+            self._pos[0], self._node_out, self._seg_type, self._seg_par, self._bend_prm, *self._bend_scratch))
+
+    @property
+    def _bend_prm(self) -> np.ndarray:
+        """The bending section's entries of the parameters (bending.BendParam), a view."""
+        return self._prm[K.Param.BEND : K.Param.BEND + N_BEND_PARAMS]
+
+    def _pack_bending(self) -> np.ndarray:
+        """The bending section's start, frame, length, angle and plane into the parameters, and
+        the rows of the segments after it in its end frame (the `ref` of bending.repack_bend)."""
+        bend, B = self._bend_prm, BendParam
+        bend[B.SEGMENT] = -1.0
+        ref = np.zeros_like(self._seg_par[:, :SEGMENT_PARAMS_3D])
+        if self.bending is None:
+            return ref
+        tube, index = self._tube, self.bending.segment_index
+        kinds = self._seg_type
+        if any(kind not in (SegmentKind.LINE, SegmentKind.ARC) for kind in kinds[index + 1 :]):
+            raise ValueError(f"tube segment {index} (bending): only lines and arcs can follow a bending section")
+        rows = tube.segment_params_3d
+        start_point, _ = tube.pose_at_3d(float(rows[index, TAIL + SegmentTail.S0]))
+        bend[B.SEGMENT], bend[B.LENGTH] = index, self.bending.length_m
+        bend[B.ANGLE], bend[B.PLANE] = self._bend[0], self._bend_plane[0]
+        bend[B.PACKED_ANGLE] = bend[B.PACKED_PLANE] = math.nan
+        bend[B.P0 : B.P0 + 3] = start_point
+        frame = tube.chain.start_frames[index]
+        bend[B.T0 : B.T0 + 3], bend[B.N0 : B.N0 + 3], bend[B.B0 : B.B0 + 3] = frame.T
+        if index + 1 < len(kinds):
+            end_point, end_frame = tube.pose_at_3d(float(rows[index + 1, TAIL + SegmentTail.S0]))
+            ref[:] = rows
+            for j in range(index + 1, len(kinds)):
+                points, vectors = ((LinePar3.X,), (LinePar3.TX,)) if kinds[j] == SegmentKind.LINE else (
+                    (ArcPar3.CX,), (ArcPar3.E1X, ArcPar3.E2X))
+                for at in points:
+                    ref[j, at : at + 3] = end_frame.T @ (rows[j, at : at + 3] - end_point)
+                for at in vectors:
+                    ref[j, at : at + 3] = end_frame.T @ rows[j, at : at + 3]
+        return ref
+
+    def _repack_bend(self) -> None:
+        self._repack(self._seg_type, self._seg_par, self._bend_ref, self._bend_prm)
+
+    def set_bend(self, angle_rad: float, rate_rad_s: float = 0.0) -> None:
+        """SteerableTube.set_bend (angle rad, rate rad/s), the segment table repacked at once."""
+        super().set_bend(angle_rad, rate_rad_s)
+        self._repack_bend()
+
+    def set_bend_plane(self, plane_rad: float, rate_rad_s: float = 0.0) -> None:
+        """SteerableTube.set_bend_plane (plane rad, rate rad/s), the segment table repacked at once."""
+        super().set_bend_plane(plane_rad, rate_rad_s)
+        self._repack_bend()
+
+    def bend_moment_nm(self) -> float:
+        """The moment (N m) the bending section's drive applies to hold it at its angle against the
+        instrument, positive toward larger angles: by virtual work, the wall's force and moment on
+        each node times the rate of the wall's material point there per unit angle (MODEL.md §10)."""
+        if self.bending is None:
+            return 0.0
+        return float(self._holding_moment(self._pos[0], self._node_out, self._seg_type, self._seg_par, self._bend_prm,
+                                          *self._bend_scratch))
+
+    def foot_arc_length_m(self, point_m: np.ndarray) -> float:
+        """Arc length (m) along the tube, at the bending section's current angle and plane, of the
+        closest centre-line point to point_m ((x, y, z), m; < 0 behind the entrance)."""
+        quintic, foot = self._bend_scratch
+        closest_point_3d_kernel(float(point_m[0]), float(point_m[1]), float(point_m[2]), self._seg_type,
+                                self._seg_par, quintic, foot)
+        return float(foot[Closest3d.S])
 
     def _lumped_mass(self) -> np.ndarray:
         """Half of each element's mass and transverse rotary inertia at each of its nodes (kg; kg m^2)."""
