@@ -20,6 +20,7 @@ from flex_instrument_sim.physics.contact import ContactLaw, ContactRegion, Frict
 from flex_instrument_sim.physics.drive import TipSpring
 from flex_instrument_sim.physics.materials import PAPER_MATERIALS, WireSection
 from flex_instrument_sim.physics.model import InitialShape, InitialState, SolverSettings
+from flex_instrument_sim.physics.segments import BendingSection
 from flex_instrument_sim.physics.spatial import kernels as K
 from flex_instrument_sim.physics.contact import with_friction_along
 from flex_instrument_sim.physics.spatial.contact import N_CONTACT_OUT, ContactOut, N_CONTACT_WORK, N_CONTACT_WRT, node_contact
@@ -42,12 +43,22 @@ STRIBECK = FrictionLaw(FrictionModel.STRIBECK, 0.3, 0.4, 1e-3, 1e3)
 SOFT = SpatialSection(1e-6, 1.3e-12, 1e-12, 1e-12)
 
 
-def _model(soft: bool = False) -> SpatialInstrumentInTube:
+#: A bending section of 0.2 m in the plane PLANE_RAD at -1 rad, between the two lines of TUBE.
+BENDING = BendingSection(1, 0.2, -1.0, -3.0, 3.0, 10.0, PLANE_RAD)
+
+
+def _model(soft: bool = False, steered: bool = False) -> SpatialInstrumentInTube:
     section = WireSection.round_wire(PAPER_MATERIALS["stainless_steel"], 0.0005)
-    return SpatialInstrumentInTube(
-        Instrument(0.5, 5, section), TUBE, ContactLaw(1e6, 10.0), STRIBECK, tip_load=TipSpring(3.0, (0.3, -0.1)),
+    tube = Tube(BENDING.segments_at((Line(0.1), Line(0.2), Line(0.3)), BENDING.angle_rad), 0.002, 0.0025) \
+        if steered else TUBE
+    model = SpatialInstrumentInTube(
+        Instrument(0.5, 5, section), tube, ContactLaw(1e6, 10.0), STRIBECK, tip_load=TipSpring(3.0, (0.3, -0.1)),
         solver=SolverSettings(spectral_radius=0.6), initial=InitialState(InitialShape.STRAIGHT, 0.4),
-        material_damping_s=1e-3, section=SOFT if soft else None)
+        material_damping_s=1e-3, section=SOFT if soft else None, bending=BENDING if steered else None)
+    if steered:  # the wall moves at up to ~0.2 m/s where the wire touches it
+        model.set_bend(BENDING.angle_rad, 0.7)
+        model.set_bend_plane(PLANE_RAD, -0.4)
+    return model
 
 
 def _disturbed(model: SpatialInstrumentInTube, rng: np.random.Generator, spin_rad_s: float, walls: bool) -> None:
@@ -100,12 +111,13 @@ def _central(f, x: np.ndarray, steps: np.ndarray) -> np.ndarray:
     return np.stack(columns, axis=-1)
 
 
-@pytest.fixture(scope="module", params=["walls", "inertia"])
+@pytest.fixture(scope="module", params=["walls", "inertia", "steered"])
 def disturbed_jacobians(request) -> tuple[np.ndarray, np.ndarray, SpatialInstrumentInTube]:
     """walls: the paper's wire pressed into the wall; inertia: a soft wire spinning fast (the
-    rotary inertia's blocks then dominate)."""
+    rotary inertia's blocks then dominate); steered: walls, in a bending section whose angle and
+    plane turn (the wall's velocity, in the section and after it, depends on where the node is)."""
     soft = request.param == "inertia"
-    model = _model(soft)
+    model = _model(soft, steered=request.param == "steered")
     _disturbed(model, np.random.default_rng(7), 1e3 if soft else 2.0, walls=not soft)
     increment = np.random.default_rng(8).normal(scale=1e-4, size=model.n_dofs)
     steps = np.tile([H_LENGTH] * 3 + [H_ANGLE] * 3, model.n_nodes)
@@ -119,6 +131,10 @@ def test_the_disturbed_state_touches_the_wall_in_both_regions(disturbed_jacobian
         pytest.skip("the soft wire is kept off the wall")
     regions = set(model._node_out[:, ContactOut.REGION].astype(int))
     assert {ContactRegion.TRANSITION, ContactRegion.FULL} <= regions, regions
+    if model.bending is not None:  # nodes touch the moving wall in the section and after it
+        touching = np.flatnonzero(model._node_out[:, ContactOut.FN] != 0.0)
+        arc_lengths = [model.tube.closest_point_3d(model._pos[1, node]).arc_length_m for node in touching]
+        assert any(0.1 < s < 0.3 for s in arc_lengths) and any(s > 0.3 for s in arc_lengths), arc_lengths
 
 
 @pytest.mark.parametrize("rows", ["translation", "rotation"])
