@@ -131,3 +131,98 @@ def test_an_offline_run_follows_the_tube_profile_and_records_the_bend(tmp_path):
     series.write_csv(tmp_path / "run.csv")
     header = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
     assert header[20:22] == ["tube_bend_rad", "bend_moment_nm"]
+
+
+# -- the spatial model: the section in any plane, the plane turned at run time ---------------------------------
+
+
+def _spatial(angle_deg: float, plane_deg: float = 0.0, **options):
+    """_scenario's case in the spatial model, its section bending in the plane plane_deg."""
+    overrides = merge(_scenario_overrides(angle_deg, **options), parse_override("instrument.model=spatial"))
+    return load_scenario("fine_arc_settled", merge(overrides, {"tube": {"segments": [
+        {"line": {"length_m": 0.1}},
+        {"bending": {"length_m": options.get("length_m", PAPER_SECTION_M), "angle_deg": angle_deg,
+                     "plane_deg": plane_deg}},
+        {"line": {"length_m": 0.3}}]}}))
+
+
+def _about_x(plane_rad: float) -> np.ndarray:
+    c, s = math.cos(plane_rad), math.sin(plane_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def test_spatial_model_in_plane_0_steers_as_the_planar_one():
+    """plane_deg 0, both models settled at -30 deg and bent to -60 deg in 1 s, the drive held.
+    Frictionless: the spatial model's drive force, bend moment and every node's position equal the
+    planar model's within 1e-4 relative (1e-9 N, 1e-12 N m, 1e-7 m absolute), z = 0 within 1e-12 m.
+    With mu 0.2 the drive force and bend moment within 2 % (the spatial model's slip includes the
+    wire's spin, r_o omega, as in the planar reduction of the paper's cases)."""
+    for mu, rel, abs_m in ((0.0, 1e-4, 1e-7), (0.2, 0.02, 1e-4)):
+        models = [scenario.build_model() for scenario in (_scenario(-30.0, mu=mu), _spatial(-30.0, mu=mu))]
+        for model in models:
+            for _ in _steer(model, math.radians(-60.0), 1.0, every=1000):
+                pass
+        planar, spatial = models
+        assert spatial.bend_angle_rad == planar.bend_angle_rad == pytest.approx(math.radians(-60.0))
+        assert spatial.drive_axial_force_n == pytest.approx(planar.drive_axial_force_n, rel=rel, abs=1e-9), mu
+        assert spatial.bend_moment_nm() == pytest.approx(planar.bend_moment_nm(), rel=rel, abs=1e-12), mu
+        assert abs(planar.bend_moment_nm()) > 1e-4
+        positions = spatial.output().node_positions_m
+        assert positions[:, :2] == pytest.approx(planar.output().node_positions_m[:, :2], abs=abs_m), mu
+        assert np.abs(positions[:, 2]).max() < 1e-12
+
+
+def test_spatial_plane_turned_turns_the_instrument_about_the_tube_axis():
+    """Frictionless, the section at -60 deg: its plane turned from 0 to 90 deg over 2 s
+    (set_bend_plane, along a half cosine), the drive held. Every node ends where the settled
+    plane-0 wire's node is turned by 90 deg about the entry axis X (the section's start tangent):
+    within 1 mm at once (the tip travels 0.53 m; the rest is the wire's lag behind the wall), and
+    within 1e-9 m once settled (solve_static), with the drive force and the holding moment those of
+    the plane-0 wire within 1e-6."""
+    model = _spatial(-60.0).build_model()
+    start = model.output().node_positions_m
+    force, moment = model.drive_axial_force_n, model.bend_moment_nm()
+    held, duration_s, steps = model.insertion_m, 2.0, 2000
+    for k in range(1, steps + 1):
+        phase = math.pi * k / steps
+        model.set_bend_plane(0.25 * math.pi * (1.0 - math.cos(phase)), 0.25 * math.pi ** 2 / duration_s * math.sin(phase))
+        model.step(DriveSetpoint.position(held), 1e-3)
+    assert model.bend_plane_rad == pytest.approx(0.5 * math.pi)
+    turned = start @ _about_x(0.5 * math.pi).T
+    assert np.linalg.norm(turned[-1] - start[-1]) > 0.5
+    assert np.abs(model.output().node_positions_m - turned).max() < 1e-3
+    model.solve_static()
+    assert np.abs(model.output().node_positions_m - turned).max() < 1e-9
+    assert model.drive_axial_force_n == pytest.approx(force, rel=1e-6)
+    assert model.bend_moment_nm() == pytest.approx(moment, rel=1e-6)
+
+
+def test_spatial_holding_moment_is_ei_theta_over_length():
+    """As the planar check: a 0.5 mm wire through a 0.3 m section at 90 deg bending in the plane
+    45 deg, the tube tight (Da 0.6 mm, Db 0.8 mm): bend_moment_nm is EI theta / L_b within 5 %."""
+    section_m = 0.3
+    model = _spatial(90.0, 45.0, length_m=section_m, elements=60, diameters_m=(0.0006, 0.0008)).build_model()
+    expected = model.instrument.section.bending_stiffness_nm2 * (math.pi / 2) / section_m
+    assert model.bend_moment_nm() == pytest.approx(expected, rel=0.05)
+
+
+def test_spatial_quasi_static_steering_passes_through_the_static_equilibria():
+    """The planar check in the plane 90 deg (toward +Z, out of the XY plane): bent from 0 to 90
+    deg over 10 s, frictionless, the drive held; at 30, 60 and 90 deg the drive force and the
+    total wall force equal those of a static spatial run at that angle within 3 % or 2e-5 N."""
+    model = _spatial(0.0, 90.0).build_model()
+    seen = {}
+    for angle, steered in _steer(model, math.radians(-90.0), 10.0):
+        degrees = round(-math.degrees(angle), 6)
+        for target in (30.0, 60.0, 90.0):
+            if target not in seen and degrees >= target - 1e-6:
+                seen[target] = (steered.drive_axial_force_n, float(np.linalg.norm(steered.output().wall_force_n)),
+                                -math.degrees(angle))
+    assert sorted(seen) == [30.0, 60.0, 90.0]
+    for target, (drive_n, wall_n, at_deg) in seen.items():
+        static = _spatial(-at_deg, 90.0).build_model()
+        for steered_value, static_value in ((drive_n, static.drive_axial_force_n),
+                                            (wall_n, float(np.linalg.norm(static.output().wall_force_n)))):
+            assert steered_value == pytest.approx(static_value, rel=0.03, abs=2e-5), target
+    assert seen[90.0][1] > 5e-3
+    assert abs(model.output().node_positions_m[-1, 1]) < 1e-9  # it bent toward -Z, out of the XY plane

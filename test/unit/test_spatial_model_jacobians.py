@@ -23,6 +23,7 @@ from flex_instrument_sim.physics.model import InitialShape, InitialState, Solver
 from flex_instrument_sim.physics.segments import BendingSection
 from flex_instrument_sim.physics.spatial import kernels as K
 from flex_instrument_sim.physics.contact import with_friction_along
+from flex_instrument_sim.physics.spatial.bending import wall_velocity
 from flex_instrument_sim.physics.spatial.contact import N_CONTACT_OUT, ContactOut, N_CONTACT_WORK, N_CONTACT_WRT, node_contact
 from flex_instrument_sim.physics.spatial.element import DOFS_PER_NODE, P_ROT
 from flex_instrument_sim.physics.spatial.model import SpatialInstrumentInTube
@@ -216,3 +217,38 @@ def test_contact_jacobian_matches_central_differences(offset_m):
         for cols in (slice(0, 3), slice(3, 6), slice(6, 9)):
             scale = np.abs(numeric[rows, cols]).max()
             assert np.abs(analytic[rows, cols] - numeric[rows, cols]).max() <= TOL * scale, (rows, cols)
+
+
+@pytest.mark.parametrize("arc_length_m", [0.22, 0.37], ids=["in_the_section", "after_it"])
+@pytest.mark.parametrize("which", ["angle", "plane"])
+def test_wall_velocity_is_the_rate_of_the_walls_material_point(arc_length_m, which):
+    """bending.wall_velocity at a point off the centre line (2.2 mm, toward a direction off n and
+    b) with a unit rate of the angle or of the plane, against central differences (1e-6 rad) of
+    that material point (its arc length and its offset in the carried frame kept) on the tubes
+    the chain packs at the neighbouring angles or planes: within 1e-7 relative."""
+    model = _model(steered=True)
+    segments, angle, plane = model.tube.segments, BENDING.angle_rad, PLANE_RAD
+    point, frame = model.tube.pose_at_3d(arc_length_m)
+    local = np.array([0.0, 0.0022 * math.cos(0.7), 0.0022 * math.sin(0.7)])
+    p = point + frame @ local
+
+    def material_point(angle_rad: float, plane_rad: float) -> np.ndarray:
+        moved, moved_frame = Tube(BENDING.segments_at(segments, angle_rad, plane_rad), 0.002, 0.0025).pose_at_3d(
+            arc_length_m)
+        return moved + moved_frame @ local
+
+    step = 1e-6
+    if which == "angle":
+        model.set_bend(angle, 1.0)
+        model.set_bend_plane(plane, 0.0)
+        expected = (material_point(angle + step, plane) - material_point(angle - step, plane)) / (2 * step)
+    else:
+        model.set_bend(angle, 0.0)
+        model.set_bend_plane(plane, 1.0)
+        expected = (material_point(angle, plane + step) - material_point(angle, plane - step)) / (2 * step)
+    foot = np.zeros(CLOSEST_3D)
+    closest_point_3d_kernel(p[0], p[1], p[2], model._seg_type, model._seg_par, np.zeros(6), foot)
+    velocity, gradient = np.zeros(3), np.zeros((3, 3))
+    assert wall_velocity(p, foot, model._bend_prm, velocity, gradient)
+    assert np.linalg.norm(expected) > 1e-3
+    assert np.abs(velocity - expected).max() < 1e-7 * np.linalg.norm(expected)
