@@ -226,3 +226,23 @@ def test_spatial_quasi_static_steering_passes_through_the_static_equilibria():
             assert steered_value == pytest.approx(static_value, rel=0.03, abs=2e-5), target
     assert seen[90.0][1] > 5e-3
     assert abs(model.output().node_positions_m[-1, 1]) < 1e-9  # it bent toward -Z, out of the XY plane
+
+
+def test_an_offline_spatial_run_follows_the_tube_profile_and_records_the_plane(tmp_path):
+    """run_scenario steers the spatial model's section by tube_profile (bend, then bend_plane):
+    tube_bend_rad and tube_bend_plane_rad are the profile's at every sample (to round-off), the
+    tip ends bent toward -Z (angle < 0 in the plane 90 deg), and the CSV has both columns."""
+    scenario = load_scenario("fine_arc_settled", merge(merge(_scenario_overrides(), parse_override(
+        "tube_profile=[{bend: {angle_deg: -60, duration_s: 1.2}}, {bend_plane: {plane_deg: 90, duration_s: 0.5}}]")),
+        parse_override("instrument.model=spatial")))
+    series = run_scenario(scenario, until_s=1.7)
+    times = series["time_s"]
+    assert series["tube_bend_rad"] == pytest.approx([scenario.tube_profile.at(t)[0] for t in times], abs=1e-12)
+    assert series["tube_bend_plane_rad"] == pytest.approx([scenario.tube_profile.plane_at(t)[0] for t in times],
+                                                          abs=1e-12)
+    assert series["tube_bend_plane_rad"][-1] == pytest.approx(math.pi / 2)
+    assert series["bend_moment_nm"][-1] < -1e-4
+    assert series["tip_z_m"][-1] < -0.1
+    series.write_csv(tmp_path / "run.csv")
+    header = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
+    assert {"tube_bend_rad", "bend_moment_nm", "tube_bend_plane_rad"} <= set(header)

@@ -330,6 +330,20 @@ def test_tube_profile_steers_the_bending_section_smoothly():
     assert profile.at(9.0) == pytest.approx((-math.pi / 2, 0.0), abs=1e-12)
 
 
+def test_tube_profile_turns_the_spatial_sections_plane():
+    """bend_plane (spatial model): the plane along a half cosine from the section's plane_deg, the
+    angle held meanwhile; bend then moves the angle, the plane held."""
+    profile = load_scenario("fine_arc_settled", merge(_steered(
+        "[{bend_plane: {plane_deg: 90, duration_s: 2}}, {bend: {angle_deg: -90, duration_s: 2}}]"),
+        parse_override("instrument.model=spatial"))).tube_profile
+    assert profile.turns_plane and profile.duration_s == pytest.approx(4.0)
+    assert profile.plane_at(0.0) == pytest.approx((0.0, 0.0))
+    assert profile.plane_at(1.0) == pytest.approx((math.pi / 4, math.pi ** 2 / 8))
+    assert profile.at(1.0) == pytest.approx((0.0, 0.0))
+    assert profile.plane_at(3.0) == pytest.approx((math.pi / 2, 0.0)) and profile.at(3.0)[0] == pytest.approx(-math.pi / 4)
+    assert profile.plane_at(9.0) == pytest.approx((math.pi / 2, 0.0))
+
+
 @pytest.mark.parametrize("override, expected", [
     (_steered("[{bend: {angle_deg: -200, duration_s: 2}}]"),
      r"tube_profile reaches -200 deg, outside the section's limits: allowed \[-180, 180\] deg"),
@@ -338,8 +352,8 @@ def test_tube_profile_steers_the_bending_section_smoothly():
     (_steered("[{bend_sine: {amplitude_deg: 30, frequency_hz: 1, cycles: 2}}]"),
      r"tube_profile moves the section at up to 188\.496 deg/s"),
     (parse_override("tube_profile=[{hold: {duration_s: 1}}]"), r"tube_profile steers a bending section, and the tube has none"),
-    (merge(_steered("[{hold: {duration_s: 1}}]"), parse_override("instrument.model=spatial")),
-     r"tube_profile steers the bending section in the planar model only"),
+    (_steered("[{bend_plane: {plane_deg: 90, duration_s: 1}}]"),
+     r"tube_profile\[0\] \(bend_plane\) turns the section out of the XY plane: this needs instrument\.model: spatial"),
     (_steered("[{turn: {duration_s: 1}}]"), r"tube_profile\[0\] must have exactly one of bend, bend_sine, hold"),
 ])
 def test_bad_tube_profile_is_refused_in_one_line(override, expected):
