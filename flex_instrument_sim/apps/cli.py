@@ -11,7 +11,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -291,15 +291,15 @@ def bench(args: argparse.Namespace) -> int:
     # Beside the first planar size's line (10 elements by default): the same with the friction varying along
     # the tube (mu 0.4 in the exit straight, which the timed insertion does not reach, so that the motion is
     # the same): the cost of the lookup; and with the arc a bending section steered (+-10 deg at 0.5 Hz about
-    # -90 deg) while timed: the cost of a steerable section against the fixed tube.
+    # -90 deg) while timed: the cost of a steerable section against the fixed tube, timed in blocks
+    # alternating with the fixed tube's (added_pct: the median of the pairs' ratios).
     if args.elements:
         timed("friction=along ", "planar", args.elements[0], nest("tube.segments[2].line.friction.mu", 0.4))
-        steered = {"tube": {"segments": [{"line": {"length_m": 0.1}},
-                                         {"bending": {"length_m": 0.25 * math.pi, "angle_deg": -90.0}},
-                                         {"line": {"length_m": 0.3}}]},
-                   "tube_profile": [{"hold": {"duration_s": 25.0}},
-                                    {"bend_sine": {"amplitude_deg": 10.0, "frequency_hz": 0.5, "cycles": 1000}}]}
-        timed("tube=steered ", "planar", args.elements[0], steered)
+        n_elements = args.elements[0]
+        steered, fixed = _time_steps("planar", n_elements, seconds, STEERED_BENCH, paired_with={})
+        print(f"tube=steered elements={n_elements} step_us={steered[0]:.1f} rtf={steered[1]:.1f} "
+              f"mean_step_us={steered[2]:.1f} mean_rtf={steered[3]:.1f} fixed_step_us={fixed[0]:.1f} "
+              f"added_pct={fixed[4]:.1f}", flush=True)
     off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * seconds)))
     print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
           f"added_spread_us={spread_us:.2f}", flush=True)
@@ -370,17 +370,24 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
 
 #: Simulated seconds per timed block of `_time_steps`.
 BLOCK_S = 0.25
+#: Blocks per BLOCK_S of a paired timing: short blocks, so that other load falls on both of a pair.
+PAIRED_SPLIT = 5
+
+#: bench's tube=steered line: the default case's arc a bending section of its length, held while the
+#: wire goes in, then steered +-10 deg at 0.5 Hz about -90 deg while timed.
+STEERED_BENCH = {"tube": {"segments": [{"line": {"length_m": 0.1}},
+                                       {"bending": {"length_m": 0.25 * math.pi, "angle_deg": -90.0}},
+                                       {"line": {"length_m": 0.3}}]},
+                 "tube_profile": [{"hold": {"duration_s": 25.0}},
+                                  {"bend_sine": {"amplitude_deg": 10.0, "frequency_hz": 0.5, "cycles": 1000}}]}
 
 
-def _time_steps(model_name: str, n_elements: int, seconds: float,
-                extra_overrides: Optional[dict] = None) -> tuple[float, float, float, float]:
-    """(step time in us, real-time factor, mean step time in us, mean real-time factor) of the
-    default case's model (instrument.model model_name) with n_elements and mu = 0.5 (then
-    extra_overrides; a tube_profile among them steers the bending section each step) over
-    `seconds` of insertion into the arc at dt = 1 ms. The step time is that
-    of the fastest block of BLOCK_S: this machine runs the same steps at two speeds for seconds at
-    a time (doc/speed.md), and, as Python's timeit says of its repeats, the fastest is the code's
-    and the rest other load's."""
+def _block_stepper(model_name: str, n_elements: int, seconds: float, extra_overrides: Optional[dict],
+                   per_block: int) -> tuple[Callable[[int], float], int, float]:
+    """(run, blocks, dt): run(block) steps block `block` of per_block steps of the default case's
+    model (instrument.model model_name) with n_elements and mu = 0.5 (then extra_overrides; a
+    tube_profile among them steers the bending section each step) and returns its seconds; the
+    blocks cover `seconds` of insertion into the arc at dt = 1 ms, after 25 s of it untimed."""
     overrides = merge({"instrument": {"elements": n_elements, "model": model_name}, "friction": {"mu": 0.5}},
                       extra_overrides or {})
     scenario = load_scenario(DEFAULT_SCENARIO, overrides)
@@ -391,13 +398,12 @@ def _time_steps(model_name: str, n_elements: int, seconds: float,
     steps_to_arc = int(25.0 / dt)
     for k in range(1, steps_to_arc + 1):
         model.step(scenario.drive.setpoint(k * dt), dt)
-    per_block = max(1, int(round(BLOCK_S / dt)))
-    blocks = max(1, int(round(seconds / BLOCK_S)))
+    blocks = max(1, int(round(seconds / (per_block * dt))))
     timed = range(steps_to_arc + 1, steps_to_arc + blocks * per_block + 1)
     setpoints = [scenario.drive.setpoint(k * dt) for k in timed]
     bends = [steer.at(k * dt) for k in timed] if steer is not None else []
-    block_s = []
-    for block in range(blocks):
+
+    def run(block: int) -> float:
         chosen = slice(block * per_block, (block + 1) * per_block)
         started = time.perf_counter()
         if steer is None:
@@ -407,8 +413,37 @@ def _time_steps(model_name: str, n_elements: int, seconds: float,
             for setpoint, bend in zip(setpoints[chosen], bends[chosen]):
                 model.set_bend(*bend)
                 model.step(setpoint, dt)
-        block_s.append(time.perf_counter() - started)
-    fastest, mean = min(block_s) / per_block, sum(block_s) / (blocks * per_block)
+        return time.perf_counter() - started
+
+    return run, blocks, dt
+
+
+def _time_steps(model_name: str, n_elements: int, seconds: float, extra_overrides: Optional[dict] = None,
+                paired_with: Optional[dict] = None):
+    """(step time in us, real-time factor, mean step time in us, mean real-time factor) of
+    _block_stepper's steps. The step time is that of the fastest block of BLOCK_S: this machine
+    runs the same steps at two speeds for seconds at a time (doc/speed.md), and, as Python's timeit
+    says of its repeats, the fastest is the code's and the rest other load's.
+
+    paired_with (overrides of a second model): both timed in alternating blocks of BLOCK_S /
+    PAIRED_SPLIT (the fastest of those); returns the four figures of each, the second's followed by
+    the median over the pairs of how much longer (%) the first's block took than the second's."""
+    per_block = int(round(BLOCK_S / 1e-3))
+    if paired_with is None:
+        run, blocks, dt = _block_stepper(model_name, n_elements, seconds, extra_overrides, per_block)
+        return _step_figures(np.array([run(block) for block in range(blocks)]), dt, per_block)
+    per_block //= PAIRED_SPLIT
+    (run_a, blocks, dt), (run_b, _, _) = [_block_stepper(model_name, n_elements, seconds, overrides, per_block)
+                                          for overrides in (extra_overrides, paired_with)]
+    pairs = np.array([(run_a(block), run_b(block)) for block in range(blocks)])
+    added_pct = 100.0 * (float(np.median(pairs[:, 0] / pairs[:, 1])) - 1.0)
+    return _step_figures(pairs[:, 0], dt, per_block), (*_step_figures(pairs[:, 1], dt, per_block), added_pct)
+
+
+def _step_figures(block_s: np.ndarray, dt: float, per_block: int) -> tuple[float, float, float, float]:
+    """(fastest step us, its real-time factor, mean step us, mean real-time factor) of timed
+    blocks (s) of per_block steps of dt (s)."""
+    fastest, mean = float(block_s.min()) / per_block, float(block_s.mean()) / per_block
     return fastest * 1e6, dt / fastest, mean * 1e6, dt / mean
 
 
