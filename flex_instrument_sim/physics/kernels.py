@@ -66,7 +66,7 @@ class Param(Indices):
     BEND_HEADING0 = auto()
     BEND_T0X = auto()  #: the unit tangent there (cos, sin of the heading)
     BEND_T0Y = auto()
-    BEND_PACKED = auto()  #: the angle (rad) the segment table is packed at (NaN: not yet); by repack_from_bend:
+    BEND_PACKED = auto()  #: the angle (rad) the segment table is packed at; then, by bend_cache:
     BEND_END_X = auto()  #: the section's end at it (m)
     BEND_END_Y = auto()
     BEND_END_DX = auto()  #: and the end's rate d/dtheta (m/rad)
@@ -386,15 +386,22 @@ _BOX = SEGMENT_PARAMS - len(SegmentBox)
 
 
 @kernel
+def bend_cache(prm):
+    """What the wall's velocity needs of the bending section at its angle prm[BEND_ANGLE]
+    (BEND_END_*), and that angle as the one the segment table is packed at (BEND_PACKED)."""
+    prm[Param.BEND_PACKED] = prm[Param.BEND_ANGLE]
+    prm[Param.BEND_END_X], prm[Param.BEND_END_Y] = bend_end_point(prm)
+    prm[Param.BEND_END_DX], prm[Param.BEND_END_DY], _ = bend_wall_point_rate(1.0, prm)
+
+
+@kernel
 def repack_from_bend(seg_type, seg_par, prm):
     """Repack the planar segment table from the bending section on, for its angle prm[BEND_ANGLE]:
     the section a line (|theta| < 1e-9) or an arc of radius L_b / |theta|, each line and arc after
     it chained from its end with its own length, or radius and sweep (as tube.pack_planar); and
-    what the wall's velocity needs at that angle (BEND_PACKED, BEND_END_*)."""
+    bend_cache."""
     bend = int(prm[Param.BEND_SEGMENT])
-    prm[Param.BEND_PACKED] = prm[Param.BEND_ANGLE]
-    prm[Param.BEND_END_X], prm[Param.BEND_END_Y] = bend_end_point(prm)
-    prm[Param.BEND_END_DX], prm[Param.BEND_END_DY], _ = bend_wall_point_rate(1.0, prm)
+    bend_cache(prm)
     x, y, heading = prm[Param.BEND_X0], prm[Param.BEND_Y0], prm[Param.BEND_HEADING0]
     theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
     for i in range(bend, seg_type.shape[0]):

@@ -232,7 +232,7 @@ class InstrumentInTube(SteerableTube, BoundKernels):
         self._step_arrays = (ws.dofs, fixed_by_code, self._prm, self._l0, self._seg_type, self._seg_par, self._step,
                              ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
         self._bind_kernels()
-        self._repack(self._seg_type, self._seg_par, self._prm)  # the kernel's packing at every angle, the first too
+        self._cache_bend()  # the table is the Tube's, at the section's angle
         self.reset()
 
     # -- set-up ------------------------------------------------------------------------------
@@ -276,8 +276,12 @@ class InstrumentInTube(SteerableTube, BoundKernels):
             prm[P.BEND_X0], prm[P.BEND_Y0] = start
             prm[P.BEND_HEADING0] = math.atan2(tangent[1], tangent[0])
             prm[P.BEND_T0X], prm[P.BEND_T0Y] = math.cos(prm[P.BEND_HEADING0]), math.sin(prm[P.BEND_HEADING0])
-            prm[P.BEND_PACKED] = math.nan
         return prm
+
+    def _cache_bend(self) -> None:
+        """The bending section's quantities at its angle, the segment table taken as packed at it."""
+        if self.bending is not None:
+            K.bend_cache(self._prm)
 
     def foot_arc_length_m(self, point_m: np.ndarray) -> float:
         """Arc length (m) along the tube, at the bending section's current angle, of the closest
@@ -338,11 +342,12 @@ class InstrumentInTube(SteerableTube, BoundKernels):
     def set_friction(self, friction: FrictionLaw) -> None:
         """Change the friction law (takes effect from the next step)."""
         self.friction = friction
+        self._repack(self._seg_type, self._seg_par, self._prm)  # at the section's angle before the cache below
         if self.tube is not None:
             update_friction_along(self._seg_par, friction, self.tube.segment_lengths_m)
         self._prm[:] = self._pack_parameters()
         self.set_tip_load(self.tip_load)
-        self._repack(self._seg_type, self._seg_par, self._prm)
+        self._cache_bend()
 
     def initial_coordinates(self) -> np.ndarray:
         """Nodal coordinates (x, y, phi per node) of the configured initial state."""
