@@ -327,14 +327,22 @@ def _band_add(band, i, j, value):
 
 
 @inline_kernel
-def bend_shape_rates(phi):
-    """(S', C') at phi = theta sigma, the derivatives of S = sin(phi) / phi and C = (1 - cos phi) / phi:
-    a bending section's point at sigma is P0 + L_b sigma (S t0 + C n0), so d/dtheta of it is
-    L_b sigma^2 (S' t0 + C' n0)."""
+def bend_shape_rates(phi, c, s):
+    """(S', C') at phi = theta sigma (c, s: its cosine and sine), the derivatives of S = sin(phi) / phi
+    and C = (1 - cos phi) / phi: a bending section's point at sigma is P0 + L_b sigma (S t0 + C n0),
+    so d/dtheta of it is L_b sigma^2 (S' t0 + C' n0)."""
     if abs(phi) < 1e-4:
         return -phi / 3.0, 0.5 - phi * phi / 8.0
-    c, s = math.cos(phi), math.sin(phi)
     return (phi * c - s) / (phi * phi), (phi * s - 1.0 + c) / (phi * phi)
+
+
+@inline_kernel
+def bend_end_offset(theta, length, c, s):
+    """(along, side) (m): the end of a bending section of length L_b at angle theta (c, s: its cosine
+    and sine) from its start, along its start tangent and toward the side it bends to: L_b (S, C)."""
+    if abs(theta) < 1e-8:
+        return length, 0.5 * length * theta
+    return length * s / theta, length * (1.0 - c) / theta
 
 
 @inline_kernel
@@ -343,7 +351,8 @@ def bend_wall_point_rate(sigma, prm):
     the bending section (sigma > 1: rigidly beyond it, at its end)."""
     theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
     sigma = min(sigma, 1.0)
-    ds, dc = bend_shape_rates(theta * sigma)
+    phi = theta * sigma
+    ds, dc = bend_shape_rates(phi, math.cos(phi), math.sin(phi))
     t0x, t0y = prm[Param.BEND_T0X], prm[Param.BEND_T0Y]
     scale = length * sigma * sigma
     return scale * (ds * t0x - dc * t0y), scale * (ds * t0y + dc * t0x), sigma
@@ -370,28 +379,24 @@ def _wall_velocity(px, py, cx, cy, tx, ty, kappa, w, seg, u, prm):
             0.0, -rate, rate, 0.0)
 
 
-@inline_kernel
-def bend_end_point(prm):
-    """The bending section's end (m) at its angle."""
-    theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
-    if abs(theta) < 1e-8:
-        along, side = length, 0.5 * length * theta
-    else:
-        along, side = length * math.sin(theta) / theta, length * (1.0 - math.cos(theta)) / theta
-    t0x, t0y = prm[Param.BEND_T0X], prm[Param.BEND_T0Y]
-    return prm[Param.BEND_X0] + along * t0x - side * t0y, prm[Param.BEND_Y0] + along * t0y + side * t0x
-
-
 _BOX = SEGMENT_PARAMS - len(SegmentBox)
+#: cos(k pi / 2) for k = 0..3 (sin(k pi / 2) = cos((k + 3) pi / 2))
+_QUARTER_COS = (1.0, 0.0, -1.0, 0.0)
 
 
 @kernel
 def bend_cache(prm):
     """What the wall's velocity needs of the bending section at its angle prm[BEND_ANGLE]
     (BEND_END_*), and that angle as the one the segment table is packed at (BEND_PACKED)."""
-    prm[Param.BEND_PACKED] = prm[Param.BEND_ANGLE]
-    prm[Param.BEND_END_X], prm[Param.BEND_END_Y] = bend_end_point(prm)
-    prm[Param.BEND_END_DX], prm[Param.BEND_END_DY], _ = bend_wall_point_rate(1.0, prm)
+    theta, length = prm[Param.BEND_ANGLE], prm[Param.BEND_LENGTH]
+    c, s = math.cos(theta), math.sin(theta)
+    along, side = bend_end_offset(theta, length, c, s)
+    ds, dc = bend_shape_rates(theta, c, s)
+    t0x, t0y = prm[Param.BEND_T0X], prm[Param.BEND_T0Y]
+    prm[Param.BEND_PACKED] = theta
+    prm[Param.BEND_END_X] = prm[Param.BEND_X0] + along * t0x - side * t0y
+    prm[Param.BEND_END_Y] = prm[Param.BEND_Y0] + along * t0y + side * t0x
+    prm[Param.BEND_END_DX], prm[Param.BEND_END_DY] = length * (ds * t0x - dc * t0y), length * (ds * t0y + dc * t0x)
 
 
 @kernel
@@ -436,7 +441,8 @@ def repack_from_bend(seg_type, seg_par, prm):
         y_min, y_max = min(row[ArcPar.P0Y], y), max(row[ArcPar.P0Y], y)
         quarter = math.ceil(low / (0.5 * math.pi))
         while quarter * 0.5 * math.pi <= high:
-            qx, qy = cx + radius * math.cos(quarter * 0.5 * math.pi), cy + radius * math.sin(quarter * 0.5 * math.pi)
+            cos_q, sin_q = _QUARTER_COS[quarter % 4], _QUARTER_COS[(quarter + 3) % 4]  # exact: the box only bounds
+            qx, qy = cx + radius * cos_q, cy + radius * sin_q
             x_min, x_max, y_min, y_max = min(x_min, qx), max(x_max, qx), min(y_min, qy), max(y_max, qy)
             quarter += 1
         row[_BOX + SegmentBox.X_MIN], row[_BOX + SegmentBox.X_MAX] = x_min, x_max

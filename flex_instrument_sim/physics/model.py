@@ -318,9 +318,8 @@ class InstrumentInTube(SteerableTube, BoundKernels):
                 dx, dy, spin = K.bend_wall_point_rate(u, prm)
                 dx, dy = dx - spin * (py - cy), dy + spin * (px - cx)
             else:
-                dx, dy, spin = K.bend_wall_point_rate(1.0, prm)
-                ex, ey = K.bend_end_point(prm)
-                dx, dy, spin = dx - (py - ey), dy + (px - ex), 1.0
+                ex, ey = prm[K.Param.BEND_END_X], prm[K.Param.BEND_END_Y]
+                dx, dy, spin = prm[K.Param.BEND_END_DX] - (py - ey), prm[K.Param.BEND_END_DY] + (px - ex), 1.0
             moment += out[node, K.NodeOut.FX] * dx + out[node, K.NodeOut.FY] * dy + out[node, K.NodeOut.MZ] * spin
         return float(moment)
 

@@ -20,7 +20,7 @@ from enum import auto
 
 from ..centre_line import TAIL, ArcPar3, Closest3d as Foot, LinePar3, SegmentTail, closest_point_3d_kernel
 from ..jit import inline_kernel, kernel
-from ..kernels import bend_shape_rates
+from ..kernels import bend_end_offset, bend_shape_rates
 from ..layout import Indices
 from ..segments import SegmentKind
 from .contact import ContactOut
@@ -94,14 +94,6 @@ def _rotate(axis, angle, v):
 
 
 @inline_kernel
-def _shape(theta):
-    """(S, C) of the section's end at theta: c(1) = P0 + L_b (S t0 + C m)."""
-    if abs(theta) < 1e-8:
-        return 1.0, 0.5 * theta
-    return math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta
-
-
-@inline_kernel
 def _set3(row, at, x):
     row[at], row[at + 1], row[at + 2] = x[0], x[1], x[2]
 
@@ -164,10 +156,10 @@ def repack_bend(seg_type, seg_par, ref, bend):
         _set3(row, ArcPar3.E1X, (-sign * m[0], -sign * m[1], -sign * m[2]))
         _set3(row, ArcPar3.E2X, t0)
     _set_box(seg_type[index], row)
-    s, c = _shape(theta)
-    end = (p0[0] + length * (s * t0[0] + c * m[0]), p0[1] + length * (s * t0[1] + c * m[1]),
-           p0[2] + length * (s * t0[2] + c * m[2]))
-    ds, dc = bend_shape_rates(theta)
+    cos_t, sin_t = math.cos(theta), math.sin(theta)
+    along, side = bend_end_offset(theta, length, cos_t, sin_t)
+    end = (p0[0] + along * t0[0] + side * m[0], p0[1] + along * t0[1] + side * m[1], p0[2] + along * t0[2] + side * m[2])
+    ds, dc = bend_shape_rates(theta, cos_t, sin_t)
     end_t, end_n, end_b = _rotate(a, theta, t0), _rotate(a, theta, n0), _rotate(a, theta, b0)
     for j in range(index + 1, seg_type.shape[0]):
         local, row = ref[j], seg_par[j]
@@ -214,7 +206,8 @@ def _wall_point_rate_theta(p, foot, bend):
     if seg == index:
         sigma = u
         theta, length = bend[BendParam.ANGLE], bend[BendParam.LENGTH]
-        ds, dc = bend_shape_rates(theta * sigma)
+        phi = theta * sigma
+        ds, dc = bend_shape_rates(phi, math.cos(phi), math.sin(phi))
         t0, m = _v(bend, BendParam.T0), _v(bend, BendParam.M)
         d = (p[0] - foot[Foot.CX], p[1] - foot[Foot.CY], p[2] - foot[Foot.CZ])
         ad = _cross(a, d)
