@@ -147,7 +147,8 @@ class SpatialInstrumentInTube(SteerableTube, BoundKernels):
         self._arrays = (self._dofs, self._pos, self._quat, self._frames, self._prm, self._l0, self._seg_type,
                         self._seg_par, self._step, self._band, self._scratch, self._node_out, self._node_jac)
         self._bind_kernels()
-        self._repack_bend()
+        if self.bending is not None:
+            self._repack_bend()
         self.reset()
 
     # -- set-up ------------------------------------------------------------------------------
@@ -158,9 +159,12 @@ class SpatialInstrumentInTube(SteerableTube, BoundKernels):
         code, value, h, max_iterations = 0, 0.0, 0.0, 0
         self._drive_step = compiled_entry(K.drive_step, (*self._arrays, code, value, code, value, h, max_iterations))
         self._solve = compiled_entry(K.solve_piece, (*self._arrays, code, value, code, value, True, h, max_iterations))
-        self._repack = compiled_entry(repack_if_moved, (self._seg_type, self._seg_par, self._bend_ref, self._bend_prm))
-        self._holding_moment = compiled_entry(holding_moment, (
-            self._pos[0], self._node_out, self._seg_type, self._seg_par, self._bend_prm, *self._bend_scratch))
+        self._repack = self._holding_moment = None  # only a tube with a bending section loads them
+        if self.bending is not None:
+            self._repack = compiled_entry(repack_if_moved, (self._seg_type, self._seg_par, self._bend_ref,
+                                                            self._bend_prm))
+            self._holding_moment = compiled_entry(holding_moment, (
+                self._pos[0], self._node_out, self._seg_type, self._seg_par, self._bend_prm, *self._bend_scratch))
 
     @property
     def _bend_prm(self) -> np.ndarray:
