@@ -246,3 +246,19 @@ def test_an_offline_spatial_run_follows_the_tube_profile_and_records_the_plane(t
     series.write_csv(tmp_path / "run.csv")
     header = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
     assert {"tube_bend_rad", "bend_moment_nm", "tube_bend_plane_rad"} <= set(header)
+
+
+def test_set_bend_plane_is_refused_where_the_plane_cannot_turn():
+    """The planar model keeps its section in the XY plane: set_bend_plane to another plane (or at
+    a rate) is refused in one line and changes nothing; a model whose tube has no bending section
+    refuses set_bend and set_bend_plane."""
+    model = _scenario(-30.0).build_model()
+    model.set_bend_plane(0.0)  # its own plane: nothing to do
+    for plane_rad, rate in ((0.1, 0.0), (0.0, 0.2)):
+        with pytest.raises(ValueError, match=r"^set_bend_plane: this model bends the section in plane 0 rad only"):
+            model.set_bend_plane(plane_rad, rate)
+    assert (model.bend_plane_rad, model.bend_plane_rate_rad_s) == (0.0, 0.0)
+    fixed = load_scenario("fine_arc_settled").build_model()
+    for call in (lambda: fixed.set_bend(0.1), lambda: fixed.set_bend_plane(0.1)):
+        with pytest.raises(ValueError, match=r"^set_bend(_plane)?: this model's tube has no bending section$"):
+            call()
