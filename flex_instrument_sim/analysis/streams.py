@@ -20,13 +20,13 @@ from ..bag.reader import Recording
 from ..bag.stored_types import StoredTypes, Undecodable
 from ..core.config import ConfigError, Scenario, scenario_from_dict
 from ..interface.cdr import Decoded, LayoutMismatch
-from ..interface.table import PARAMETER_EVENTS, Direction, Port, model_ports, port_versions, relative_topic
+from ..interface.table import PARAMETER_EVENTS, Direction, Port, every_port_version, relative_topic
 from ..physics import Tube
 
 #: A generic topic with more numeric fields than this per message is not written as CSV.
 MAX_COLUMNS = 10_000
-#: Every port of either model, the planar model's version first where the spatial one differs.
-_CANDIDATES = tuple(version for p in model_ports(True) for version in port_versions(p.name))
+#: Every port of any plant, the planar model's version first where another differs.
+_CANDIDATES = every_port_version()
 
 
 @dataclass(frozen=True)

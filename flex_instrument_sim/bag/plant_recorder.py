@@ -14,7 +14,7 @@ from typing import Optional, Sequence, Union
 import yaml
 
 from ..core.config import DEFAULT_SCENARIO, DriveLimits, Scenario, load_scenario
-from ..core.plant import Plant
+from ..core.plant import Plant, bend_joints
 from ..interface.cdr import nanoseconds
 from ..interface.impairments import impaired_outputs
 from ..interface.step_record import StepRecord
@@ -51,18 +51,19 @@ class PlantRecorder:
             "command_timeout_s": repr(float(command_timeout_s)),
             **{name: repr(float(getattr(limits, name))) for name in recorded_limits(scenario.spatial)},
         }}
-        self._encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
+        spatial, bend = scenario.spatial, bend_joints(scenario)
+        self._encoder = OutputEncoder(scenario.instrument.n_nodes, spatial, bend)
         # The clock the plant follows in external mode is another node's: not recorded.
-        chosen = ports_for(time_mode, spatial=scenario.spatial, crtk=False) if plant_ports is None else plant_ports
+        chosen = ports_for(time_mode, spatial=spatial, crtk=False, bend=bend) if plant_ports is None else plant_ports
         # With sensors or a link the measured outputs are written as they reach the controller
         # (`write`), the exact ones beside them on ground_truth/... (from each step's outputs).
-        truth = ports(Direction.GROUND_TRUTH, spatial=scenario.spatial) if scenario.impaired else ()
+        truth = ports(Direction.GROUND_TRUTH, spatial=spatial, bend=bend) if scenario.impaired else ()
         recorded = [p for p in chosen if p.direction not in (Direction.CLOCK_IN, Direction.GROUND_TRUTH)] + \
             list(truth) + [PARAMETER_EVENTS]
         topics = [Topic(p.full_topic(namespace), p.type_name, (p.qos,)) for p in recorded]
         names = {r.name for r in recorded}
-        measured = {p.name for p in impaired_outputs(scenario.spatial)} if scenario.impaired else set()
-        self._outputs = [p for p in ports(Direction.OUTPUT, Direction.GROUND_TRUTH, spatial=scenario.spatial)
+        measured = {p.name for p in impaired_outputs(spatial, bend)} if scenario.impaired else set()
+        self._outputs = [p for p in ports(Direction.OUTPUT, Direction.GROUND_TRUTH, spatial=spatial, bend=bend)
                          if p.name in names and p.name not in measured]
         self.writer: Union[BagWriter, RecordingProcess]
         if ring_bytes is None:
@@ -71,9 +72,9 @@ class PlantRecorder:
             self._record = None
         else:
             self._channels = {p.name: index for index, p in enumerate(recorded)}
-            self._record = StepRecord.like(scenario.build_model().output())
+            self._record = StepRecord.like(Plant(scenario, 1.0 / physics_rate_hz).output())  # with the plant's fields
             outputs = Outputs(scenario.instrument.n_nodes, self._record,
-                              tuple((p, self._channels[p.name]) for p in self._outputs))
+                              tuple((p, self._channels[p.name]) for p in self._outputs), bend)
             self.writer = RecordingProcess(path, metadata, topics, ring_bytes, drop_when_full=time_mode == "realtime",
                                            outputs=outputs)
 

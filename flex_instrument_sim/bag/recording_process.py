@@ -66,21 +66,23 @@ OUTPUTS_CHANNEL = (1 << 32) - 1
 @dataclasses.dataclass(frozen=True)
 class Outputs:
     """What the writer serializes from a step's outputs: the plant's node count, the StepRecord
-    layout, and each output port with its channel (an index of the topics)."""
+    layout, each output port with its channel (an index of the topics), and the plant's bending
+    joints (core.plant.bend_joints)."""
 
     n_nodes: int
     record: StepRecord
     channels: tuple[tuple[Port, int], ...]
+    bend: tuple[str, ...] = ()
 
     def to_json(self) -> dict:
         return {"n_nodes": self.n_nodes, "record": self.record.to_json(),
-                "channels": [[p.name, channel] for p, channel in self.channels]}
+                "channels": [[p.name, channel] for p, channel in self.channels], "bend": list(self.bend)}
 
     @classmethod
     def from_json(cls, data: dict) -> "Outputs":
-        record = StepRecord.from_json(data["record"])
-        by_name = {p.name: p for p in model_ports(record.spatial)}
-        return cls(data["n_nodes"], record, tuple((by_name[name], channel) for name, channel in data["channels"]))
+        record, bend = StepRecord.from_json(data["record"]), tuple(data["bend"])
+        by_name = {p.name: p for p in model_ports(record.spatial, bend)}
+        return cls(data["n_nodes"], record, tuple((by_name[name], channel) for name, channel in data["channels"]), bend)
 
 
 class RecordingProcess:
@@ -174,7 +176,7 @@ class _Expander:
 
     def __init__(self, file: McapFile, channel_ids: Sequence[int], outputs: Optional[Outputs]):
         self._file, self._ids, self._outputs = file, channel_ids, outputs
-        self._encoder = None if outputs is None else OutputEncoder(outputs.n_nodes, outputs.record.spatial)
+        self._encoder = None if outputs is None else OutputEncoder(outputs.n_nodes, outputs.record.spatial, outputs.bend)
 
     def write(self, channel: int, time_ns: int, data: bytes) -> int:
         """Returns the messages written."""

@@ -24,13 +24,14 @@ from .parameter_events import recorded_parameter_changes
 from .reader import Recording, RecordingError
 
 
-def recorded_commands(source: Recording, spatial: bool = False) -> tuple[str, list[tuple[int, Port, bytes]]]:
+def recorded_commands(source: Recording, spatial: bool = False,
+                      bend: tuple[str, ...] = ()) -> tuple[str, list[tuple[int, Port, bytes]]]:
     """(the plant's namespace, every recorded command (state_command too) of a plant of the planar or
-    spatial model as (log time ns, port, serialized bytes) in time order)."""
+    spatial model with these bending joints as (log time ns, port, serialized bytes) in time order)."""
     commands: list[tuple[int, Port, bytes]] = []
     namespace = ""
     for topic in source.topics:
-        for port in ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=spatial):
+        for port in ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=spatial, bend=bend):
             found = relative_topic(topic, port)
             if found is None:
                 continue
@@ -58,14 +59,14 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     plant = Plant(scenario, 1.0 / physics_rate, float(plant_meta["command_timeout_s"]))
     # Recordings from before the rotation limits were kept have the insertion's alone.
     plant.set_limits(**{name: float(plant_meta[name]) for name in recorded_limits(scenario.spatial) if name in plant_meta})
-    namespace, commands = recorded_commands(source, scenario.spatial)
+    namespace, commands = recorded_commands(source, scenario.spatial, plant.bend_joints)
     changes = recorded_parameter_changes(source)
     end_ns = source.end_ns
     every = steps_per_output(plant.time_step_s, publish_rate)
     # A spatial recording re-simulated with a planar config drops the rotation's limits, as at the start.
     kept = recorded_limits(scenario.spatial)
     made = {name for name in RESIMULATED_PARAMETERS if name not in LIMIT_PARAMETERS or LIMIT_PARAMETERS[name] in kept}
-    recorded_ports = [p for p in ports_for("resim", spatial=scenario.spatial)
+    recorded_ports = [p for p in ports_for("resim", spatial=scenario.spatial, bend=plant.bend_joints)
                       if not p.crtk or p.full_topic(namespace) in source.topics]
     recorder = PlantRecorder(str(out), scenario, physics_rate, publish_rate, "resim", namespace,
                              plant.shaper.timeout_s, plant.limits, recorded_ports)
@@ -74,7 +75,7 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     # the measured outputs the recording has (not the CRTK ones of a plant without them)
     recorded_names = {p.name for p in recorded_ports}
     wanted = None if impairments is None else [p.name in recorded_names for p in impairments.ports]
-    encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
+    encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial, plant.bend_joints)
 
     def publish(published: bool) -> None:
         if published:

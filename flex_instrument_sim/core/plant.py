@@ -13,6 +13,7 @@ and re-simulation drive this class; it knows nothing about ROS.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, replace
 from typing import Optional
@@ -25,6 +26,7 @@ from .config import DriveLimits, Scenario
 from ..physics import (
     DriveMode, DriveSetpoint, InstrumentInTube, RotationMode, RotationSetpoint, StepFailure, StepOutput,
 )
+from ..physics.segments import BendingSection
 from ..physics.spatial.element import SpatialDof
 from ..physics.spatial.model import SpatialInstrumentInTube
 
@@ -427,6 +429,97 @@ def _described(plan: InputParameter) -> str:
     return "(on " + ", ".join(f"{name} {getattr(plan, name)!r}" for name in fields) + ")"
 
 
+class BendMode(str, enum.Enum):
+    """A command of the tube's bending section: its angle (rad) or its rate (rad/s), or the same of
+    its bending plane (the spatial model's, where it steers the plane). An effort is always refused
+    (the section is steered by angle), named so that a joint command that gives one is told why."""
+
+    POSITION = "bend position"
+    VELOCITY = "bend velocity"
+    EFFORT = "bend effort"
+    PLANE_POSITION = "bend_plane position"
+    PLANE_VELOCITY = "bend_plane velocity"
+    PLANE_EFFORT = "bend_plane effort"
+
+
+#: The bending section's joints, in joint_states' order after the drive's.
+BEND_JOINT = "bend"
+BEND_PLANE_JOINT = "bend_plane"
+
+
+def bend_joints(scenario: Scenario) -> tuple[str, ...]:
+    """The joints of the scenario's bending section that its plant steers: none without one; bend
+    where the model steers the section (its set_bend); bend and bend_plane where it also turns the
+    section's plane (set_bend_plane)."""
+    model = SpatialInstrumentInTube if scenario.spatial else InstrumentInTube
+    if scenario.bending is None or not hasattr(model, "set_bend"):
+        return ()
+    return (BEND_JOINT, BEND_PLANE_JOINT) if hasattr(model, "set_bend_plane") else (BEND_JOINT,)
+
+
+class BendShaper:
+    """One axis of the bending section's drive (its angle, or its plane's): the latest position
+    command is reached at max_rate_rad_s (a constant rate, then at rest on it); a velocity command
+    moves it at that rate until a limit (expiring after timeout_s unless held). Commands outside
+    [low_rad, high_rad] or faster than max_rate_rad_s are refused. `where` names the limits'
+    keys in refusals."""
+
+    def __init__(self, joint: str, low_rad: float, high_rad: float, max_rate_rad_s: float, angle_rad: float,
+                 timeout_s: float, where: str):
+        self.joint, self.low_rad, self.high_rad, self.max_rate_rad_s = joint, low_rad, high_rad, max_rate_rad_s
+        self.timeout_s, self.where = timeout_s, where
+        self.reset(angle_rad)
+
+    def reset(self, angle_rad: float) -> None:
+        """No command: at rest at angle_rad."""
+        self.angle_rad, self.rate_rad_s = angle_rad, 0.0
+        self.command: Optional[Command] = None
+
+    def accept(self, velocity: bool, value: float, now_s: float, expires: bool = True) -> Command:
+        """Take a position (rad) or, velocity, a rate (rad/s) command, or raise CommandRefused
+        naming the value and the limit."""
+        mode = f"{self.joint} {'velocity' if velocity else 'position'}"
+        if not math.isfinite(value):
+            raise CommandRefused(f"{mode} command {value} is not a finite number")
+        if velocity and abs(value) > self.max_rate_rad_s:
+            raise CommandRefused(f"{mode} command {value:g} rad/s exceeds the section's max rate "
+                                 f"{self.max_rate_rad_s:g} rad/s ({self.where}.max_rate_deg_s)")
+        if not velocity and not self.low_rad <= value <= self.high_rad:
+            raise CommandRefused(f"{mode} command {value:g} rad is outside the section's limits [{self.low_rad:g}, "
+                                 f"{self.high_rad:g}] rad ({self.where}.min_angle_deg, max_angle_deg)")
+        self.command = Command(DriveMode.VELOCITY if velocity else DriveMode.POSITION, value, now_s, expires)
+        return self.command
+
+    def advance(self, now_s: float, dt_s: float) -> bool:
+        """Move over the step from now_s to now_s + dt_s (angle_rad: at its end; rate_rad_s: over
+        it); whether the angle or the rate changed."""
+        command, angle = self.command, self.angle_rad
+        if command is None:
+            target = angle
+        elif command.mode is DriveMode.POSITION:
+            target = command.value
+        elif command.expires and now_s - command.received_s > self.timeout_s:
+            target = angle
+        else:
+            target = min(max(angle + command.value * dt_s, self.low_rad), self.high_rad)
+        largest = self.max_rate_rad_s * dt_s
+        new = target if abs(target - angle) <= largest else angle + math.copysign(largest, target - angle)
+        rate = (new - angle) / dt_s
+        changed = new != angle or rate != self.rate_rad_s
+        self.angle_rad, self.rate_rad_s = new, rate
+        return changed
+
+
+def bend_shapers(bending: BendingSection, joints: tuple[str, ...], timeout_s: float) -> tuple[BendShaper, ...]:
+    """The shapers of the bending section's joints (`bend_joints`): its angle within its limits, its
+    plane without limits, both at most at its max rate."""
+    where = f"tube.segments[{bending.segment_index}].bending"
+    limits = {BEND_JOINT: (bending.min_angle_rad, bending.max_angle_rad, bending.angle_rad),
+              BEND_PLANE_JOINT: (-math.inf, math.inf, bending.plane_rad)}
+    return tuple(BendShaper(joint, *limits[joint][:2], bending.max_rate_rad_s, limits[joint][2], timeout_s, where)
+                 for joint in joints)
+
+
 def steps_per_output(time_step_s: float, publish_rate_hz: float) -> int:
     """Physics steps per published output at publish_rate_hz (of simulated time; at least 1)."""
     return max(1, round(1.0 / (time_step_s * publish_rate_hz)))
@@ -439,6 +532,9 @@ class Plant:
     The spatial model has a second drive axis, the rotation about the entry tangent (X):
     `rotation_shaper` (None for the planar model) shapes its commands (RotationMode: rad, rad/s,
     N m) as `shaper` does the insertion's.
+    A tube's bending section is steered as further joints (`bend_joints`: bend, and bend_plane where
+    the model turns its plane), each by a `BendShaper` (`bend_shapers`, BendMode commands), the
+    section set to their angles before each step.
     A step that fails even with substeps leaves the last good state and sets `fault` (a message);
     the plant then stays put until reset().
     """
@@ -455,6 +551,9 @@ class Plant:
         if isinstance(self.model, SpatialInstrumentInTube):
             self.rotation_shaper = CommandShaper(scenario.limits.rotation_axis(), command_timeout_s,
                                                  self.model.rotation_rad, ROTATION)
+        #: The bending section's joints the plant steers (bend_joints), and their shapers.
+        self.bend_joints = bend_joints(scenario)
+        self.bend_shapers = bend_shapers(scenario.bending, self.bend_joints, command_timeout_s) if self.bend_joints else ()
         self.steps = 0
         self.fault: Optional[str] = None
         #: Whether the drive takes motion commands (disable() holds it and refuses them).
@@ -486,6 +585,8 @@ class Plant:
         self.shaper.timeout_s = timeout_s
         if self.rotation_shaper is not None:
             self.rotation_shaper.timeout_s = timeout_s
+        for shaper in self.bend_shapers:
+            shaper.timeout_s = timeout_s
 
     def command(self, mode: DriveMode | RotationMode, value: float, expires: bool = True, move: bool = False) -> Command:
         """Apply an insertion command (DriveMode) or a rotation command (RotationMode; the
@@ -495,12 +596,28 @@ class Plant:
         it arrives)."""
         if not self.enabled:
             raise Disabled(f"{mode.value} command {value:g} refused: the drive is disabled (enable it first)")
+        if isinstance(mode, BendMode):
+            shaper = self._bend_shaper(mode)
+            if mode in (BendMode.EFFORT, BendMode.PLANE_EFFORT):
+                raise CommandRefused(f"{mode.value} command {value:g}: the bending section is steered by its angle "
+                                     "(a position, rad) or its rate (a velocity, rad/s), not by a moment")
+            return shaper.accept(mode in (BendMode.VELOCITY, BendMode.PLANE_VELOCITY), value, self.time_s, expires)
         if isinstance(mode, RotationMode):
             if self.rotation_shaper is None:
                 raise CommandRefused(f"rotation {mode.value} command {value:g}: the planar model has no drive about "
                                      "the axis (instrument.model: spatial has)")
             return self.rotation_shaper.accept(_AS_INSERTION[mode], value, self.time_s, expires, move)
         return self.shaper.accept(mode, value, self.time_s, expires, move)
+
+    def _bend_shaper(self, mode: BendMode) -> BendShaper:
+        """The shaper of the bending section's joint that mode commands (CommandRefused if the plant has none)."""
+        joint = BEND_PLANE_JOINT if mode.value.startswith(BEND_PLANE_JOINT) else BEND_JOINT
+        if joint in self.bend_joints:
+            return self.bend_shapers[self.bend_joints.index(joint)]
+        if self.scenario.bending is None:
+            raise CommandRefused(f"{mode.value} command: the tube has no bending section (a segment bending: {{...}})")
+        raise CommandRefused(f"{mode.value} command: the {self.scenario.model.value} model does not steer its bending "
+                             "section's " + ("plane" if joint == BEND_PLANE_JOINT else "angle"))
 
     @property
     def shapers(self) -> tuple[CommandShaper, ...]:
@@ -512,6 +629,8 @@ class Plant:
         commands (Disabled) until enable()."""
         for shaper in self.shapers:
             shaper.accept(DriveMode.VELOCITY, 0.0, self.time_s, expires=False)
+        for bend in self.bend_shapers:
+            bend.accept(True, 0.0, self.time_s, expires=False)
         self.enabled = False
 
     def enable(self) -> None:
@@ -538,16 +657,36 @@ class Plant:
         except RuckigError as failure:
             self.fault = f"the drive's trajectory generator (ruckig) failed at t = {self.time_s:.6f} s: {failure}"
             return False
+        steered = [(shaper.angle_rad, shaper.rate_rad_s) for shaper in self.bend_shapers]
+        if steered and any([shaper.advance(self.time_s, self.time_step_s) for shaper in self.bend_shapers]):
+            self._steer()
         try:
             model.step(setpoint, self.time_step_s)
         except StepFailure as failure:
             self.fault = str(failure)
+            if steered:
+                for shaper, (angle, rate) in zip(self.bend_shapers, steered):
+                    shaper.angle_rad, shaper.rate_rad_s = angle, rate
+                self._steer()  # the tube where the last good state has it
             return False
         self.steps += 1
         return True
 
+    def _steer(self) -> None:
+        """Set the model's bending section to its shapers' angles: the one place that does."""
+        for joint, shaper in zip(self.bend_joints, self.bend_shapers):
+            if joint == BEND_JOINT:
+                self.model.set_bend(shaper.angle_rad, shaper.rate_rad_s)
+            else:
+                self.model.set_bend_plane(shaper.angle_rad)
+
     def reset(self) -> None:
         """Back to the configured initial state and no command; the clock keeps running forward."""
+        bending = self.scenario.bending
+        for joint, shaper in zip(self.bend_joints, self.bend_shapers):
+            shaper.reset(bending.angle_rad if joint == BEND_JOINT else bending.plane_rad)
+        if self.bend_shapers:
+            self._steer()
         self.model.reset(self.time_s)
         self.shaper.reset(self.model.insertion_m)
         if self.rotation_shaper is not None:
@@ -564,4 +703,17 @@ class Plant:
                     for shaper, effort in zip(self.shapers, efforts)]
         # set on the new, unshared output: dataclasses.replace would cost 20 us, a physics step's time
         object.__setattr__(out, "drive_setpoint", np.array(setpoint))
+        object.__setattr__(out, "bend_state", self._bend_state() if self.bend_shapers else _NO_BEND)
         return out
+
+    def _bend_state(self) -> np.ndarray:
+        """(joints, 3): each bending joint's angle (rad), rate (rad/s) and effort (N m): bend's the
+        moment holding the section at its angle (model.bend_moment_nm), bend_plane's 0 (not modelled)."""
+        return np.array([(shaper.angle_rad, shaper.rate_rad_s,
+                          self.model.bend_moment_nm() if joint == BEND_JOINT else 0.0)
+                         for joint, shaper in zip(self.bend_joints, self.bend_shapers)])
+
+
+#: StepOutput.bend_state of a plant without a bending section.
+_NO_BEND = np.zeros((0, 3))
+_NO_BEND.flags.writeable = False

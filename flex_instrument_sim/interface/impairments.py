@@ -15,23 +15,27 @@ from typing import Optional, Sequence
 
 from ..core.config import SENSED_QUANTITIES, Scenario
 from ..core.link import CommandLink, DelayLine, LinkChannel, random_stream
+from ..core.plant import bend_joints
 from ..core.sensors import Part, SensorSuite, VectorLayout
 from ..physics import StepOutput
 from .table import LINK_PARAMETERS, Direction, Port, ports
 
 
-def sensor_layouts(spatial: bool) -> tuple[dict[str, int], dict[str, VectorLayout]]:
+def sensor_layouts(spatial: bool, bend_joints: int = 0) -> tuple[dict[str, int], dict[str, VectorLayout]]:
     """(each quantity's components, the measured vector of each sensed port by name). joint_effort
     is the one sensor of joint_states' effort and proximal/wrench's force x (the same draw); the
-    wrench sensors' components: proximal's 0-2, tip's 3-5."""
+    wrench sensors' components: proximal's 0-2, tip's 3-5. The joint sensors measure the drive's
+    joints; a bending section's (bend_joints of them, after the drive's) are exact: the section is
+    where the plant sets it."""
     j = 2 if spatial else 1
+    all_ = j + bend_joints
     joints = tuple(range(j))
     widths = {"joint_position": j, "joint_velocity": j, "joint_effort": j, "tip_position": 3, "tip_orientation": 3,
               "wrench_force": 6, "wrench_torque": 6}
     layouts = {
-        "joint_states": VectorLayout(3 * j, (Part("joint_position", joints, joints),
-                                             Part("joint_velocity", tuple(range(j, 2 * j)), joints),
-                                             Part("joint_effort", tuple(range(2 * j, 3 * j)), joints))),
+        "joint_states": VectorLayout(3 * all_, (Part("joint_position", joints, joints),
+                                                Part("joint_velocity", tuple(range(all_, all_ + j)), joints),
+                                                Part("joint_effort", tuple(range(2 * all_, 2 * all_ + j)), joints))),
         "tip_pose": VectorLayout(7, (Part("tip_position", (0, 1, 2), (0, 1, 2)),), orientation_column=3),
         "proximal_wrench": VectorLayout(6, (Part("joint_effort", (0,), (0,)), Part("wrench_force", (1, 2), (1, 2)),
                                             Part("wrench_torque", (3, 4, 5), (0, 1, 2)))),
@@ -41,10 +45,10 @@ def sensor_layouts(spatial: bool) -> tuple[dict[str, int], dict[str, VectorLayou
     return widths, layouts
 
 
-def impaired_outputs(spatial: bool) -> tuple[Port, ...]:
+def impaired_outputs(spatial: bool, bend: tuple[str, ...] = ()) -> tuple[Port, ...]:
     """The periodic outputs the sensors and the output link act on: every OUTPUT but /clock (the CRTK
     ones too, whether or not the plant has them, so that the draws do not depend on crtk_interface)."""
-    return tuple(p for p in ports(Direction.OUTPUT, spatial=spatial) if p.name != "clock")
+    return tuple(p for p in ports(Direction.OUTPUT, spatial=spatial, bend=bend) if p.name != "clock")
 
 
 class Impairments:
@@ -57,8 +61,9 @@ class Impairments:
 
     def __init__(self, scenario: Scenario, time_step_s: float, publish_period_s: float):
         self.time_step_s = time_step_s
-        self.ports = impaired_outputs(scenario.spatial)
-        widths, layouts = sensor_layouts(scenario.spatial)
+        bend = bend_joints(scenario)
+        self.ports = impaired_outputs(scenario.spatial, bend)
+        widths, layouts = sensor_layouts(scenario.spatial, len(bend))
         # one measured vector per sensed output, shared by the ports that carry its values (CRTK's measured_*)
         sources = [p.values_of or p.name for p in self.ports]
         vectors: dict[str, int] = {}
@@ -77,7 +82,7 @@ class Impairments:
         seed, link = sensors.seed, scenario.link
         self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
         self.output_line = DelayLine(len(self.ports), link.outputs.reorder)
-        commands = ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=scenario.spatial)
+        commands = ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=scenario.spatial, bend=bend)
         self._command_topics = {p.name: i for i, p in enumerate(commands)}
         self.command_link = CommandLink(link.commands, seed, len(commands))
 

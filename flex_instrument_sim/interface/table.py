@@ -13,7 +13,9 @@ crtk_interface) read and write the same things under CRTK's names.
 The spatial model (`instrument.model: spatial`) has the same ports plus the rotation commands
 (`ROTATION_PORTS`), and its joint_states and joint_commands carry a second joint, `rotation`
 (`model_ports(True)`, `ports_for(..., spatial=True)`); the planar model's ports are `PORTS`,
-unchanged. Poses carry the node frames' orientations: about Z from the heading in the planar
+unchanged. A tube with a steerable bending section adds its joints after those (`bend`, and
+`bend_plane` where the model turns the section's plane: core.plant.bend_joints) and their commands
+(`BEND_PORTS`): `model_ports(spatial, bend)`, `ports_for(..., bend=...)`. Poses carry the node frames' orientations: about Z from the heading in the planar
 model, the full 3-D one in the spatial model.
 
 With `sensors:` or `link:` (interface/impairments.py) the periodic outputs are measured, delayed
@@ -24,12 +26,13 @@ their exact values beside them.
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass, replace
 from typing import Callable, Optional
 
 import numpy as np
 
-from ..core.plant import CommandRefused, Disabled, Plant
+from ..core.plant import BEND_JOINT, BEND_PLANE_JOINT, BendMode, CommandRefused, Disabled, Plant
 from ..physics import DriveMode, RotationMode, StepOutput
 from ..physics.spatial.model import SpatialStepOutput
 from ..physics.spatial.rotation import Quaternion
@@ -42,8 +45,11 @@ FRAME_ID = "tube"
 #: The joints of joint_states, in order: the planar model's, the spatial model's.
 JOINT_NAMES = ("insertion",)
 SPATIAL_JOINT_NAMES = ("insertion", "rotation")
-#: A command: an insertion mode (m, m/s, N) or a rotation mode (rad, rad/s, N m), and its value.
-AxisCommand = tuple[DriveMode | RotationMode, float]
+#: The bending section's joints, as many as a plant steers (core.plant.bend_joints), after the drive's.
+BEND_JOINT_NAMES = (BEND_JOINT, BEND_PLANE_JOINT)
+#: A command: an insertion mode (m, m/s, N), a rotation mode (rad, rad/s, N m) or a bending
+#: section's (rad, rad/s), and its value.
+AxisCommand = tuple[DriveMode | RotationMode | BendMode, float]
 
 
 class Direction(enum.Enum):
@@ -190,6 +196,20 @@ def _setpoint_js(out: StepOutput) -> np.ndarray:
     return out.drive_setpoint.T.ravel()
 
 
+def _bent_setpoint_js(out: StepOutput) -> np.ndarray:
+    """_setpoint_js with the bending section's joints after the drive's (their setpoint is where
+    the plant sets the section: bend_state)."""
+    return np.concatenate([out.drive_setpoint, out.bend_state]).T.ravel()
+
+
+def _with_bend(drive_values: Callable[[StepOutput], np.ndarray], drive_joints: int) -> Callable[[StepOutput], np.ndarray]:
+    """joint_states' values of the drive's joints followed, in each of position, velocity and
+    effort, by the bending section's (out.bend_state: rad, rad/s, N m)."""
+    def values(out: StepOutput) -> np.ndarray:
+        return np.concatenate([drive_values(out).reshape(3, drive_joints), out.bend_state.T], axis=1).ravel()
+    return values
+
+
 def _no_values(out: StepOutput) -> np.ndarray:
     return np.zeros(0)
 
@@ -208,9 +228,24 @@ def _float64_command(mode: DriveMode | RotationMode) -> Callable[[bytes], tuple[
     return command
 
 
-#: Each joint's modes for JointState's position, velocity and effort arrays.
+#: Each joint's modes for JointState's position, velocity and effort arrays (the plant refuses a
+#: bending section's effort: it is steered by angle or rate).
 _JOINT_MODES = {"insertion": (DriveMode.POSITION, DriveMode.VELOCITY, DriveMode.FORCE),
-                "rotation": (RotationMode.POSITION, RotationMode.VELOCITY, RotationMode.TORQUE)}
+                "rotation": (RotationMode.POSITION, RotationMode.VELOCITY, RotationMode.TORQUE),
+                BEND_JOINT: (BendMode.POSITION, BendMode.VELOCITY, BendMode.EFFORT),
+                BEND_PLANE_JOINT: (BendMode.PLANE_POSITION, BendMode.PLANE_VELOCITY, BendMode.PLANE_EFFORT)}
+#: Each joint's units in joint_states' columns: position, velocity, effort.
+_JOINT_UNITS = {"insertion": ("m", "m_s", "n"), "rotation": ("rad", "rad_s", "nm"), BEND_JOINT: ("rad", "rad_s", "nm"),
+                BEND_PLANE_JOINT: ("rad", "rad_s", "nm")}
+
+
+def joint_columns(joints: tuple[str, ...]) -> Columns:
+    """joint_states' CSV columns for these joints: the planar model's position_m, velocity_m_s,
+    effort_n; with more joints {joint}_{position|velocity|effort}_{unit}, positions first."""
+    if joints == JOINT_NAMES:
+        return fixed("position_m", "velocity_m_s", "effort_n")
+    return fixed(*(f"{joint}_{kind}_{_JOINT_UNITS[joint][k]}" for k, kind in enumerate(("position", "velocity", "effort"))
+                   for joint in joints))
 
 
 def joint_command(data: bytes, joints: tuple[str, ...] = JOINT_NAMES) -> tuple[AxisCommand, ...]:
@@ -369,8 +404,7 @@ _INPUTS_AND_OUTPUTS: tuple[Port, ...] = (
     Port("nodes", "instrument/nodes", "geometry_msgs/msg/PoseArray", Direction.OUTPUT, RELIABLE,
          lambda n: cdr.pose_array(n, FRAME_ID), _nodes, per_node(*POSE_COLUMNS)),
     Port("joint_states", "joint_states", "sensor_msgs/msg/JointState", Direction.OUTPUT, RELIABLE,
-         lambda n: cdr.joint_state(JOINT_NAMES, FRAME_ID), _joint_states,
-         fixed("position_m", "velocity_m_s", "effort_n")),
+         lambda n: cdr.joint_state(JOINT_NAMES, FRAME_ID), _joint_states, joint_columns(JOINT_NAMES)),
 )
 #: The outputs whose exact values are published beside the measured ones (publish_ground_truth).
 GROUND_TRUTH_OF = ("joint_states", "tip_pose", "proximal_wrench", "tip_wrench")
@@ -455,19 +489,35 @@ ROTATION_PORTS: tuple[Port, ...] = (
     _float64_port("rotation_velocity_cmd", "rotation/velocity_cmd", "velocity_rad_s", RotationMode.VELOCITY),
     _float64_port("rotation_torque_cmd", "rotation/torque_cmd", "torque_nm", RotationMode.TORQUE),
 )
-_BY_NAME = {port.name: port for port in PORTS + ROTATION_PORTS}
-#: The spatial model's versions of the ports with a second joint (same names, topics, types, QoS).
-_SPATIAL_VERSIONS = {
-    "joint_commands": replace(_BY_NAME["joint_commands"],
-                              command=lambda data: joint_command(data, SPATIAL_JOINT_NAMES)),
-    "joint_states": replace(_BY_NAME["joint_states"], layout=lambda n: cdr.joint_state(SPATIAL_JOINT_NAMES, FRAME_ID),
-                            values=_spatial_joint_states,
-                            columns=fixed("insertion_position_m", "rotation_position_rad", "insertion_velocity_m_s",
-                                          "rotation_velocity_rad_s", "insertion_effort_n", "rotation_effort_nm")),
+#: The bending section's angle commands by joint (after the drive's commands in the table).
+BEND_PORTS: dict[str, Port] = {
+    BEND_JOINT: _float64_port("bend_cmd", "tube/bend_cmd", "angle_rad", BendMode.POSITION),
+    BEND_PLANE_JOINT: _float64_port("bend_plane_cmd", "tube/bend_plane_cmd", "plane_rad", BendMode.PLANE_POSITION),
 }
-_SPATIAL_VERSIONS.update((p.name, p) for p in _crtk_ports(SPATIAL_JOINT_NAMES, {**_BY_NAME, **_SPATIAL_VERSIONS})
-                         if p.name in ("servo_jp", "servo_jv", "servo_jf", "move_jp", "measured_js", "setpoint_js"))
-_SPATIAL_VERSIONS["ground_truth_joint_states"] = ground_truth([_SPATIAL_VERSIONS["joint_states"]])[0]
+_BY_NAME = {port.name: port for port in PORTS + ROTATION_PORTS + tuple(BEND_PORTS.values())}
+#: The ports that carry one value per joint.
+_JOINT_PORTS = ("joint_commands", "joint_states", "servo_jp", "servo_jv", "servo_jf", "move_jp", "measured_js",
+                "setpoint_js", "ground_truth_joint_states")
+
+
+@functools.lru_cache(maxsize=None)
+def _joint_versions(joints: tuple[str, ...]) -> dict[str, Port]:
+    """The versions of _JOINT_PORTS for a plant with these joints (same names, topics, types, QoS)."""
+    drive = tuple(joint for joint in joints if joint not in BEND_JOINT_NAMES)
+    bent = len(drive) < len(joints)
+    drive_values = _spatial_joint_states if drive == SPATIAL_JOINT_NAMES else _joint_states
+    versions = {
+        "joint_commands": replace(_BY_NAME["joint_commands"], command=lambda data: joint_command(data, joints)),
+        "joint_states": replace(_BY_NAME["joint_states"], layout=lambda n: cdr.joint_state(joints, FRAME_ID),
+                                values=_with_bend(drive_values, len(drive)) if bent else drive_values,
+                                columns=joint_columns(joints)),
+    }
+    crtk = {p.name: p for p in _crtk_ports(joints, {**_BY_NAME, **versions})}
+    versions.update((name, crtk[name]) for name in _JOINT_PORTS if name in crtk)
+    if bent:
+        versions["setpoint_js"] = replace(versions["setpoint_js"], values=_bent_setpoint_js)
+    versions["ground_truth_joint_states"] = ground_truth([versions["joint_states"]])[0]
+    return versions
 
 
 def port(name: str) -> Port:
@@ -478,9 +528,10 @@ def port(name: str) -> Port:
         raise KeyError(f"no port {name!r}; the plant has {', '.join(_BY_NAME)}") from None
 
 
-def ports(*directions: Direction, spatial: bool = False) -> tuple[Port, ...]:
-    """The ports of the planar or spatial model with one of these directions, in table order."""
-    return tuple(p for p in model_ports(spatial) if p.direction in directions)
+def ports(*directions: Direction, spatial: bool = False, bend: tuple[str, ...] = ()) -> tuple[Port, ...]:
+    """The ports of the planar or spatial model (with these bending joints) with one of these
+    directions, in table order."""
+    return tuple(p for p in model_ports(spatial, bend) if p.direction in directions)
 
 
 def owns_clock(time_mode: str) -> bool:
@@ -488,31 +539,54 @@ def owns_clock(time_mode: str) -> bool:
     return time_mode != "external"
 
 
-def model_ports(spatial: bool) -> tuple[Port, ...]:
+@functools.lru_cache(maxsize=None)
+def model_ports(spatial: bool, bend: tuple[str, ...] = ()) -> tuple[Port, ...]:
     """Every port of the planar model (`PORTS`) or of the spatial one (the rotation commands after
-    the insertion's, joint_states and joint_commands with both joints), in table order."""
-    if not spatial:
+    the insertion's, joint_states and joint_commands with both joints), with a bending section's
+    joints (`bend`: core.plant.bend_joints) their commands after the drive's and their values after
+    the drive joints', in table order."""
+    if not spatial and not bend:
         return PORTS
+    versions = _joint_versions((SPATIAL_JOINT_NAMES if spatial else JOINT_NAMES) + tuple(bend))
     chosen: list[Port] = []
     for p in PORTS:
-        chosen.append(_SPATIAL_VERSIONS.get(p.name, p))
+        chosen.append(versions.get(p.name, p))
         if p.name == "force_cmd":
-            chosen += ROTATION_PORTS
+            chosen += (ROTATION_PORTS if spatial else ()) + tuple(BEND_PORTS[joint] for joint in bend)
     return tuple(chosen)
 
 
+#: The bending joints a plant may have: none, the angle, the angle and the plane.
+BEND_JOINT_CHOICES = ((), BEND_JOINT_NAMES[:1], BEND_JOINT_NAMES)
+
+
 def port_versions(name: str) -> tuple[Port, ...]:
-    """The planar model's port called name and, where it differs, the spatial model's."""
+    """The planar model's port called name and, where they differ, its versions for the spatial
+    model and for plants with a bending section (each once)."""
     found = port(name)
-    return (found, _SPATIAL_VERSIONS[name]) if name in _SPATIAL_VERSIONS else (found,)
+    if name not in _JOINT_PORTS:
+        return (found,)
+    versions = [found]
+    for spatial in (False, True):
+        for bend in BEND_JOINT_CHOICES[0 if spatial else 1:]:
+            version = _joint_versions((SPATIAL_JOINT_NAMES if spatial else JOINT_NAMES) + bend).get(name)
+            if version is not None and version not in versions:
+                versions.append(version)
+    return tuple(versions)
+
+
+def every_port_version() -> tuple[Port, ...]:
+    """Every version of every port of any plant, the planar model's first where they differ."""
+    return tuple(version for p in model_ports(True, BEND_JOINT_NAMES) for version in port_versions(p.name))
 
 
 def ports_for(time_mode: str, joint_states_sensor_data: bool = False, spatial: bool = False,
-              crtk: bool = True) -> tuple[Port, ...]:
-    """The ports a plant of the planar or spatial model in this time mode has: the clock either
-    out or in; joint_states with SENSOR_DATA QoS if asked; the CRTK ports unless crtk is false."""
+              crtk: bool = True, bend: tuple[str, ...] = ()) -> tuple[Port, ...]:
+    """The ports a plant of the planar or spatial model (with these bending joints) in this time
+    mode has: the clock either out or in; joint_states with SENSOR_DATA QoS if asked; the CRTK
+    ports unless crtk is false."""
     excluded = "external_clock" if owns_clock(time_mode) else "clock"
-    chosen = tuple(p for p in model_ports(spatial) if p.name != excluded and (crtk or not p.crtk))
+    chosen = tuple(p for p in model_ports(spatial, bend) if p.name != excluded and (crtk or not p.crtk))
     if joint_states_sensor_data:
         chosen = tuple(replace(p, qos=SENSOR_DATA) if p.name == "joint_states" else p for p in chosen)
     return chosen
@@ -532,10 +606,10 @@ def relative_topic(recorded: str, port_: Port) -> Optional[str]:
 
 class OutputEncoder:
     """Serializes the fixed-shape outputs of a plant of n_nodes (each port's layout built once)
-    of the planar or spatial model."""
+    of the planar or spatial model, with these bending joints."""
 
-    def __init__(self, n_nodes: int, spatial: bool = False):
-        self._layouts = {p.name: p.layout(n_nodes) for p in model_ports(spatial) if p.values is not None}
+    def __init__(self, n_nodes: int, spatial: bool = False, bend: tuple[str, ...] = ()):
+        self._layouts = {p.name: p.layout(n_nodes) for p in model_ports(spatial, bend) if p.values is not None}
 
     def encode(self, port_: Port, out: StepOutput) -> bytes:
         """port_'s message for out, stamped with out.time_s."""

@@ -162,6 +162,10 @@ class StepOutput:
     #: (axes, 3): each drive axis' setpoint (insertion, then the spatial model's rotation): position
     #: (m, rad), velocity (m/s, rad/s), effort (N, N m). Zeros from the model; core.Plant fills it.
     drive_setpoint: np.ndarray = None
+    #: (joints, 3): the tube's bending section as the plant steers it (bend, then bend_plane where
+    #: steered; none without a section): angle (rad), rate (rad/s), effort (N m: the moment holding
+    #: it). None from the model; core.Plant fills it.
+    bend_state: np.ndarray = None
 
     @property
     def tip_position_m(self) -> np.ndarray:

@@ -138,9 +138,10 @@ def _contact_arrow(node: int) -> Marker:
     return marker
 
 
-def tube_markers(tube: Tube | None) -> MarkerArray:
+def tube_markers(tube: Tube | None, time_s: float = 0.0) -> MarkerArray:
     """The centre line (grey, dashed in spirit) and the walls at a and b as line strips: the two
-    in the XY plane of a planar tube, four along the 3-D wall (+-n, +-b) of any other."""
+    in the XY plane of a planar tube, four along the 3-D wall (+-n, +-b) of any other; stamped
+    time_s (s: the tube's shape then)."""
     if tube is None:
         return MarkerArray()
     if tube.planar:
@@ -155,6 +156,7 @@ def tube_markers(tube: Tube | None) -> MarkerArray:
     for index, (name, points, colour) in enumerate(lines):
         marker = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, id=index, ns=name, color=colour)
         marker.header.frame_id = FRAME_ID
+        marker.header.stamp = stamp(time_s)
         marker.pose.orientation.w = 1.0
         marker.scale.x = 0.0005
         marker.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]) if len(p) == 3 else 0.0)

@@ -129,7 +129,7 @@ class PlantLoop:
         self._spin_s = math.inf if node.settings.spin_wait else 0.0  # of each wait between steps
         self._pacer = RealtimePacer(plant.time_step_s)
         self._stats = LoopStatistics()
-        self._encoder = OutputEncoder(node.scenario.instrument.n_nodes, node.scenario.spatial)
+        self._encoder = OutputEncoder(node.scenario.instrument.n_nodes, node.scenario.spatial, plant.bend_joints)
         self._markers = ContactMarkers(node.scenario.instrument.n_nodes)
         #: The sensors and the link (`sensors:`, `link:`), or None: exact outputs, at once.
         self.impairments = Impairments(node.scenario, plant.time_step_s, plant.time_step_s) \
@@ -137,6 +137,8 @@ class PlantLoop:
         self._measured: dict[str, tuple] = {}  # impaired: each measured output's (publisher, has a subscriber)
         self._clock_target_s: Optional[float] = None
         self._last_markers_s = -1e9
+        self._last_tube_s = -1e9
+        self._tube_shown: tuple[float, ...] = ()  # the bending section's angles tube/markers last showed
         self._last_service_s = 0.0
         self._service_period_s = FAST_SERVICE_PERIOD_S if self.time_mode == "fast" else SERVICE_PERIOD_S
         self._listeners_asked_s = -1e9
@@ -198,9 +200,7 @@ class PlantLoop:
     def start(self) -> None:
         """Publish the latched tube and the initial state, then start the thread (which also serves
         the node's services and parameters: do not add the node to another executor)."""
-        markers = self.node.tube_markers_message()
-        self.node.output_publishers[_TUBE_MARKERS.name].publish(markers)
-        self._record_message(_TUBE_MARKERS, markers, 0.0)
+        self._publish_tube()
         self._publish(markers=True)
         self._publish_operating_state(always=True)
         self._pacer.restart()
@@ -433,12 +433,24 @@ class PlantLoop:
         elif impairments is not None:
             self._send_measured()
 
+    def _publish_tube(self) -> None:
+        """Publish (latched) and record tube/markers: the tube as it is now."""
+        markers = self.node.tube_markers_message()
+        self.node.output_publishers[_TUBE_MARKERS.name].publish(markers)
+        self._record_message(_TUBE_MARKERS, markers, self.plant.time_s)
+        self._tube_shown = tuple(shaper.angle_rad for shaper in self.plant.bend_shapers)
+        self._last_tube_s = self.plant.time_s
+
     def _publish(self, markers: bool = False) -> None:
         """Publish the outputs that someone listens to (the rest cost time and reach nobody) and
         record them all (as one StepOutput record); contact/markers at most at marker_rate, or now
-        if `markers`."""
+        if `markers`; tube/markers again (latched: whoever joins later gets the latest) when the
+        bending section has moved, at most at marker_rate, or now if `markers`."""
         time_s = self.plant.time_s
         recording = self.recorder is not None
+        if self.plant.bend_shapers and (markers or time_s - self._last_tube_s >= self.marker_period_s - 1e-9) and \
+                self._tube_shown != tuple(shaper.angle_rad for shaper in self.plant.bend_shapers):
+            self._publish_tube()
         heard, markers_heard = self._listeners()
         markers = markers or time_s - self._last_markers_s >= self.marker_period_s - 1e-9
         markers_publisher = self.node.output_publishers[_CONTACT_MARKERS.name]

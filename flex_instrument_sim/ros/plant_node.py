@@ -160,7 +160,7 @@ class PlantNode(Node):
         self._declare_link_parameters()
         self.ports = self._installed(tuple(
             p for p in ports_for(self.settings.time_mode, self.settings.joint_states_sensor_data, self.scenario.spatial,
-                                 self.settings.crtk_interface)
+                                 self.settings.crtk_interface, plant.bend_joints)
             if p.direction is not Direction.GROUND_TRUTH or self.settings.publish_ground_truth))
         recorder = None
         if self.settings.record_path:
@@ -321,7 +321,8 @@ class PlantNode(Node):
                                         event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
     def tube_markers_message(self) -> MarkerArray:
-        return tube_markers(self.scenario.tube)
+        """The tube as it is now (a bending section at its current angle), stamped with plant time."""
+        return tube_markers(self.plant.model.tube, self.plant.time_s)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = True, self.loop.reset()
