@@ -1,7 +1,8 @@
 """`insertion.gif`: the instrument in the tube over a run, with the wall's contact force on every
 node as an arrow scaled and coloured by its magnitude, and the time and drive force in a corner
 (matplotlib's animation, written by Pillow). Drawn from an offline run (`series_frames`) or from a
-recording's streams (`streams_frames`) in the view plane of the other figures (`view_axes`)."""
+recording's streams (`streams_frames`) in the view plane of the other figures (`view_axes`); a tube
+whose bending section was steered is drawn at each frame's recorded angle."""
 
 from __future__ import annotations
 
@@ -17,10 +18,11 @@ import numpy as np  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 
-from ..core.simulation import TimeSeries  # noqa: E402
+from ..core.simulation import BENDING_COLUMNS, TimeSeries  # noqa: E402
 from ..physics import Tube  # noqa: E402
-from .figures import AXIS_NAMES, tube_outline, view_axes  # noqa: E402
-from .streams import PlantStreams  # noqa: E402
+from ..physics.segments import BendingSection  # noqa: E402
+from .figures import AXIS_NAMES, bent_tube, move_tube_outline, outline_points, tube_outline, view_axes  # noqa: E402
+from .streams import PlantStreams, nearest  # noqa: E402
 
 FILE_NAME = "insertion.gif"
 DEFAULT_FRAMES = 100
@@ -38,12 +40,14 @@ WIDTH_IN, DOTS_PER_IN = 7.0, 90
 class Frames:
     """What each frame draws: its time (s), the node positions (frames, nodes, 2 or 3; m, tube
     frame, proximal node first), the wall's contact force on each node (same shape; N) and the
-    axial drive force (frames; N)."""
+    axial drive force (frames; N), and the bending section's angle (frames; rad; None: the tube
+    has none, or it was not recorded)."""
 
     time_s: np.ndarray
     node_positions_m: np.ndarray
     contact_force_n: np.ndarray
     drive_force_n: np.ndarray
+    bend_rad: Optional[np.ndarray] = None
 
 
 def frame_samples(time_s: np.ndarray, count: int) -> np.ndarray:
@@ -53,22 +57,15 @@ def frame_samples(time_s: np.ndarray, count: int) -> np.ndarray:
     if not 1 <= count <= MAX_FRAMES:
         raise ValueError(f"{count} frames: an animation has 1 to {MAX_FRAMES}")
     wanted = np.linspace(time_s[0], time_s[-1], count)
-    return np.unique(_nearest(time_s, wanted))
-
-
-def _nearest(time_s: np.ndarray, wanted_s: np.ndarray) -> np.ndarray:
-    """For each wanted time, the index of the nearest of the sorted times."""
-    right = np.clip(np.searchsorted(time_s, wanted_s), 1, len(time_s) - 1)
-    left = right - 1
-    return np.where(np.abs(time_s[left] - wanted_s) <= np.abs(time_s[right] - wanted_s), left, right) \
-        if len(time_s) > 1 else np.zeros(len(wanted_s), dtype=int)
+    return np.unique(nearest(time_s, wanted))
 
 
 def series_frames(series: TimeSeries, count: int = DEFAULT_FRAMES) -> Frames:
     """The frames of an offline run."""
     chosen = frame_samples(series["time_s"], count)
+    bend = series.scalars.get(BENDING_COLUMNS[0])
     return Frames(series["time_s"][chosen], series.node_positions_m[chosen], series.contact_force_n[chosen],
-                  series["drive_force_x_n"][chosen])
+                  series["drive_force_x_n"][chosen], None if bend is None else bend[chosen])
 
 
 def streams_frames(plant: PlantStreams, count: int = DEFAULT_FRAMES) -> Frames:
@@ -77,30 +74,39 @@ def streams_frames(plant: PlantStreams, count: int = DEFAULT_FRAMES) -> Frames:
     nodes, contact, drive = plant.nodes, plant.contact_forces, plant.proximal_wrench
     chosen = frame_samples(nodes.time_s, count)
     when = nodes.time_s[chosen]
-    return Frames(when, nodes.values[chosen, :, :3], contact.values[_nearest(contact.time_s, when), :, 3:6],
-                  drive.values[_nearest(drive.time_s, when), 0])
+    return Frames(when, nodes.values[chosen, :, :3], contact.values[nearest(contact.time_s, when), :, 3:6],
+                  drive.values[nearest(drive.time_s, when), 0], plant.bend_rad_at(when))
 
 
 @dataclass(frozen=True)
 class Drawn:
     """An animation written: its file, its frame count, and its artists as the last frame left
-    them (the instrument's line, the force arrows)."""
+    them (the instrument's line, the force arrows, the tube's lines: centre line first)."""
 
     path: Path
     frames: int
     instrument: matplotlib.lines.Line2D
     arrows: matplotlib.quiver.Quiver
+    tube_lines: tuple = ()
 
 
-def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "instrument in the tube") -> Drawn:
-    """Write the frames as a GIF to path (ValueError if it came out above MAX_BYTES)."""
+def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "instrument in the tube",
+            bending: Optional[BendingSection] = None) -> Drawn:
+    """Write the frames as a GIF to path (ValueError if it came out above MAX_BYTES); with the
+    tube's bending section and the frames' angles, the tube drawn at each frame's angle."""
     first, second = (0, 1) if tube is None else view_axes(tube)
     xy = frames.node_positions_m[..., [first, second]]
     force = frames.contact_force_n[..., [first, second]]
     magnitude = np.linalg.norm(frames.contact_force_n, axis=-1)
     fig, ax = plt.subplots(figsize=(WIDTH_IN, WIDTH_IN), dpi=DOTS_PER_IN)
+    steered = tube is not None and bending is not None and frames.bend_rad is not None
+    tube_lines = ()
     if tube is not None:
-        tube_outline(ax, tube)
+        tube_lines = tuple(tube_outline(ax, bent_tube(tube, bending, frames.bend_rad[0]) if steered else tube,
+                                        view=(first, second)))
+        if steered:  # the limits hold the tube at every angle it takes
+            for angle in np.unique(frames.bend_rad):
+                ax.update_datalim(np.concatenate(outline_points(bent_tube(tube, bending, angle), (first, second))))
     _fit_limits(ax, xy)
     width, height = np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim())
     fig.set_size_inches(WIDTH_IN, float(np.clip(0.8 * WIDTH_IN * height / width + 1.2, 3.0, WIDTH_IN)))
@@ -119,6 +125,8 @@ def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "inst
     fig.tight_layout()
 
     def draw(k: int):
+        if steered:
+            move_tube_outline(tube_lines, bent_tube(tube, bending, frames.bend_rad[k]), (first, second))
         instrument.set_data(xy[k, :, 0], xy[k, :, 1])
         arrows.set_offsets(xy[k])
         arrows.set_UVC(force[k, :, 0] * scale, force[k, :, 1] * scale, magnitude[k])
@@ -133,12 +141,12 @@ def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "inst
     size = path.stat().st_size
     if size > MAX_BYTES:
         raise ValueError(f"{path} came out {size} bytes, above the {MAX_BYTES} allowed: ask for fewer frames")
-    return Drawn(path, count, instrument, arrows)
+    return Drawn(path, count, instrument, arrows, tube_lines)
 
 
 def animate_recording(plant: PlantStreams, path: Path, count: int = DEFAULT_FRAMES) -> Drawn:
     """A recording's insertion.gif (see streams_frames for the streams it needs)."""
-    return animate(streams_frames(plant, count), plant.tube, path)
+    return animate(streams_frames(plant, count), plant.tube, path, bending=plant.bending)
 
 
 def _fit_limits(ax, xy: np.ndarray) -> None:

@@ -1,13 +1,15 @@
 """The paper's figures redrawn from a run (PNG, matplotlib's Agg backend: no display needed).
 
 Shapes are drawn in the XY plane; a spatial run in a tube that leaves it is drawn in the plane of
-the two tube-frame axes along which the centre line spreads most (`view_axes`)."""
+the two tube-frame axes along which the centre line spreads most (`view_axes`). A tube with a
+steerable bending section is drawn as it was at the time a figure shows (`bent_tube`)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional, Sequence
 
 import matplotlib
 
@@ -16,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..physics import Tube  # noqa: E402
+from ..physics.segments import BendingSection  # noqa: E402
 from ..core.simulation import TimeSeries  # noqa: E402
 from .numbering import DISTAL_NODES, node_index, node_label, paper_number  # noqa: E402
 
@@ -33,19 +36,40 @@ def view_axes(tube: Tube) -> tuple[int, int]:
     return first, second
 
 
-def tube_outline(ax, tube: Tube) -> None:
-    """The centre line and the walls at a and b, in the tube's view plane (`view_axes`)."""
+def bent_tube(tube: Tube, bending: Optional[BendingSection], angle_rad: float) -> Tube:
+    """tube with its bending section at angle_rad (rad); tube itself without one."""
+    if bending is None:
+        return tube
+    return Tube(bending.segments_at(tube.segments, angle_rad), tube.inner_offset_m, tube.outer_offset_m)
+
+
+def outline_points(tube: Tube, view: tuple[int, int]) -> list[np.ndarray]:
+    """The centre line, then the walls at a, then at b, each (points, 2) in the view plane."""
     if tube.planar:
-        centre, walls = tube.centre_line(), {offset: tube.walls(offset) for offset in (tube.inner_offset_m,
-                                                                                        tube.outer_offset_m)}
-    else:
-        view = list(view_axes(tube))
-        centre = tube.centre_line_3d()[:, view]
-        walls = {offset: tube.walls_3d(offset)[..., view] for offset in (tube.inner_offset_m, tube.outer_offset_m)}
-    ax.plot(centre[:, 0], centre[:, 1], "k-.", lw=0.8, label="centre line")
-    for offset, lines in walls.items():
-        for wall in lines:
-            ax.plot(wall[:, 0], wall[:, 1], color="0.6" if offset == tube.outer_offset_m else "0.8", lw=0.6)
+        return [tube.centre_line(), *tube.walls(tube.inner_offset_m), *tube.walls(tube.outer_offset_m)]
+    axes = list(view)
+    return [tube.centre_line_3d()[:, axes], *tube.walls_3d(tube.inner_offset_m)[..., axes],
+            *tube.walls_3d(tube.outer_offset_m)[..., axes]]
+
+
+def tube_outline(ax, tube: Tube, colour: Optional[str] = None, view: Optional[tuple[int, int]] = None) -> list:
+    """The centre line and the walls at a and b, in the view plane (default the tube's
+    `view_axes`), grey or all in colour; returns the lines (centre line first) for
+    `move_tube_outline`."""
+    lines = outline_points(tube, view or view_axes(tube))
+    walls = len(lines) - 1
+    drawn = ax.plot(lines[0][:, 0], lines[0][:, 1], "-.", color=colour or "k", lw=0.8,
+                    label="centre line" if colour is None else None)
+    for index, wall in enumerate(lines[1:]):
+        grey = "0.8" if index < walls // 2 else "0.6"
+        drawn += ax.plot(wall[:, 0], wall[:, 1], color=colour or grey, lw=0.6, alpha=0.6 if colour else 1.0)
+    return drawn
+
+
+def move_tube_outline(lines: Sequence, tube: Tube, view: tuple[int, int]) -> None:
+    """Redraw tube_outline's lines for tube (the same tube moved: a bending section steered)."""
+    for line, points in zip(lines, outline_points(tube, view)):
+        line.set_data(points[:, 0], points[:, 1])
 
 
 def _label_axes(ax, tube: Tube, title: str) -> None:
@@ -53,10 +77,13 @@ def _label_axes(ax, tube: Tube, title: str) -> None:
     ax.set(xlabel=f"{AXIS_NAMES[first]}-axis, m", ylabel=f"{AXIS_NAMES[second]}-axis, m", title=title, aspect="equal")
 
 
-def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str) -> None:
-    """Figs. 7 and 9: paths of the two distal nodes with the wall force on them."""
+def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str, end_tube: Optional[Tube] = None) -> None:
+    """Figs. 7 and 9: paths of the two distal nodes with the wall force on them; end_tube: the tube
+    at the run's end where it moved (a bending section steered), drawn too, in blue."""
     fig, ax = plt.subplots(figsize=(6, 6))
     tube_outline(ax, tube)
+    if end_tube is not None:
+        tube_outline(ax, end_tube, "tab:cyan", view_axes(tube))
     view = list(view_axes(tube))
     forces = series.contact_force_n[..., view]
     scale = 0.05 / max(np.max(np.abs(forces[:, -2:])), 1e-12)

@@ -153,17 +153,22 @@ def node_forces(plant: PlantStreams, path: Path) -> None:
 
 def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = None) -> None:
     """The instrument (node positions, m) in the tube at times_s (s; default five across the
-    recording), each drawn at the recorded sample nearest to it."""
+    recording), each drawn at the recorded sample nearest to it; a steered tube (its bending
+    section's recorded angle) drawn at each of those times, in the colour of the instrument then."""
     times, nodes = plant.nodes.time_s, plant.nodes.values
     chosen = times_s if times_s else np.linspace(times[0], times[-1], 5)
     fig, ax = plt.subplots(figsize=(6, 6))
     tube = plant.tube
     first, second = (0, 1) if tube is None else view_axes(tube)
+    steered = tube is not None and plant.bending is not None and plant.bend_rad_at(times[:1]) is not None
     if tube is not None:
-        tube_outline(ax, tube)
+        tube_outline(ax, plant.tube_at(float(times[0])) if steered else tube)
     for when in chosen:
         index = int(np.argmin(np.abs(times - when)))
-        ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8, label=f"t = {times[index]:.2f} s")
+        (line,) = ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8,
+                          label=f"t = {times[index]:.2f} s")
+        if steered:
+            tube_outline(ax, plant.tube_at(float(times[index])), line.get_color(), (first, second))
     ax.set(title="instrument in the tube", xlabel=f"{AXIS_NAMES[first]}, m", ylabel=f"{AXIS_NAMES[second]}, m",
            aspect="equal")
     ax.legend(fontsize=7)

@@ -20,8 +20,9 @@ from ..bag.reader import Recording
 from ..bag.stored_types import StoredTypes, Undecodable
 from ..core.config import ConfigError, Scenario, scenario_from_dict
 from ..interface.cdr import Decoded, LayoutMismatch
-from ..interface.table import PARAMETER_EVENTS, Direction, Port, every_port_version, relative_topic
+from ..interface.table import BEND_JOINT, PARAMETER_EVENTS, Direction, Port, every_port_version, relative_topic
 from ..physics import Tube
+from ..physics.segments import BendingSection
 
 #: A generic topic with more numeric fields than this per message is not written as CSV.
 MAX_COLUMNS = 10_000
@@ -49,11 +50,13 @@ class Stream:
 
 @dataclass(frozen=True)
 class PlantStreams:
-    """The plant's outputs under one namespace (None: not in the recording) and its tube (None
-    without a readable recorded scenario). Columns as interface.table has them."""
+    """The plant's outputs under one namespace (None: not in the recording), its tube (None
+    without a readable recorded scenario; a bending section at its configured angle) and the tube's
+    bending section (None without one). Columns as interface.table has them."""
 
     namespace: str = ""
     tube: Optional[Tube] = None
+    bending: Optional[BendingSection] = None
     joint_states: Optional[Stream] = None      # position_m, velocity_m_s, effort_n (planar); spatial: both joints
     tip_pose: Optional[Stream] = None
     tip_twist: Optional[Stream] = None
@@ -70,6 +73,38 @@ class PlantStreams:
     def spatial(self) -> bool:
         """Whether joint_states has the spatial model's rotation joint."""
         return self.joint_states is not None and "rotation_position_rad" in self.joint_states.columns
+
+    def bend_rad_at(self, times_s: np.ndarray) -> Optional[np.ndarray]:
+        """The bending section's angle (rad) at each of times_s (s of simulated time), as joint
+        `bend` recorded it (the exact values where the recording has them) at the state nearest to
+        each; None where the recording has no bend joint."""
+        joints = (self.ground_truth or {}).get("joint_states") or self.joint_states
+        if joints is None or BEND_COLUMN not in joints.columns:
+            return None
+        times = joints.time_s if joints.stamp_s is None else joints.stamp_s
+        return joints.table()[nearest(times, np.asarray(times_s, dtype=float)), joints.columns.index(BEND_COLUMN)]
+
+    def tube_at(self, time_s: float) -> Optional[Tube]:
+        """The tube as it was at time_s (s): its bending section at the angle recorded then
+        (bend_rad_at); the recorded tube where there is no bend to take."""
+        angle = None if self.tube is None or self.bending is None else self.bend_rad_at(np.array([time_s]))
+        if angle is None:
+            return self.tube
+        return Tube(self.bending.segments_at(self.tube.segments, float(angle[0])), self.tube.inner_offset_m,
+                    self.tube.outer_offset_m)
+
+
+#: joint_states' column of the bending section's angle.
+BEND_COLUMN = f"{BEND_JOINT}_position_rad"
+
+
+def nearest(time_s: np.ndarray, wanted_s: np.ndarray) -> np.ndarray:
+    """For each wanted time, the index of the nearest of the sorted times."""
+    if len(time_s) == 1:
+        return np.zeros(len(wanted_s), dtype=int)
+    right = np.clip(np.searchsorted(time_s, wanted_s), 1, len(time_s) - 1)
+    left = right - 1
+    return np.where(np.abs(time_s[left] - wanted_s) <= np.abs(time_s[right] - wanted_s), left, right)
 
 
 #: The port names that PlantStreams has a field for.
@@ -120,7 +155,8 @@ def load(recording: Recording) -> Streams:
         if plant_port is not None:
             port, namespace = plant_port
             found.setdefault(namespace, {})[port.name] = stream
-    return Streams(_plant_streams(found, scenario.tube if scenario is not None else None), decoded, skipped, notes)
+    return Streams(_plant_streams(found, scenario.tube if scenario is not None else None,
+                                  scenario.bending if scenario is not None else None), decoded, skipped, notes)
 
 
 def _decode(recording: Recording, topic: str, type_name: str, types: StoredTypes,
@@ -250,11 +286,12 @@ def _field_names(message_class: type) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(message_class) if f.name != "__msgtype__")
 
 
-def _plant_streams(found: dict[str, dict[str, Stream]], tube: Optional[Tube]) -> PlantStreams:
+def _plant_streams(found: dict[str, dict[str, Stream]], tube: Optional[Tube],
+                   bending: Optional[BendingSection]) -> PlantStreams:
     """The outputs under the namespace that has the most of them (the first such, sorted)."""
     if not found:
-        return PlantStreams(tube=tube)
+        return PlantStreams(tube=tube, bending=bending)
     namespace = max(sorted(found), key=lambda ns: sum(name in PLANT_OUTPUTS for name in found[ns]))
     outputs = {name: stream for name, stream in found[namespace].items() if name in PLANT_OUTPUTS}
     truth = {name.removeprefix(_TRUTH): stream for name, stream in found[namespace].items() if name.startswith(_TRUTH)}
-    return PlantStreams(namespace, tube, **outputs, ground_truth=truth or None)
+    return PlantStreams(namespace, tube, bending, **outputs, ground_truth=truth or None)

@@ -31,10 +31,13 @@ class StepRecord:
 
     @classmethod
     def like(cls, out: StepOutput) -> "StepRecord":
-        """The layout of outputs shaped like out (the plant's first output)."""
+        """The layout of outputs shaped like out (the plant's first output); a field out leaves
+        None (one the plant fills, of a model's output) is not packed and unpacks as None."""
         arrays, scalars = [], []
         for field in dataclasses.fields(out):
             value = getattr(out, field.name)
+            if value is None:
+                continue
             if isinstance(value, np.ndarray):
                 arrays.append((field.name, value.dtype.str, tuple(value.shape)))
             else:

@@ -15,7 +15,8 @@ The spatial model (`instrument.model: spatial`) has the same ports plus the rota
 (`model_ports(True)`, `ports_for(..., spatial=True)`); the planar model's ports are `PORTS`,
 unchanged. A tube with a steerable bending section adds its joints after those (`bend`, and
 `bend_plane` where the model turns the section's plane: core.plant.bend_joints) and their commands
-(`BEND_PORTS`): `model_ports(spatial, bend)`, `ports_for(..., bend=...)`. Poses carry the node frames' orientations: about Z from the heading in the planar
+(`BEND_PORTS`): `model_ports(spatial, bend)`, `ports_for(..., bend=...)`. Poses carry the node
+frames' orientations: about Z from the heading in the planar
 model, the full 3-D one in the spatial model.
 
 With `sensors:` or `link:` (interface/impairments.py) the periodic outputs are measured, delayed
