@@ -1,0 +1,130 @@
+"""The plant's bending section as joints (no ROS): tube/bend_cmd and joint bend in joint_commands
+and the CRTK commands, refused by name outside the section's limits and max rate, held on disable,
+back at its configured angle on reset, through the command link, exact beside measured joints."""
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from flex_instrument_sim.core.config import load_scenario, merge, parse_override
+from flex_instrument_sim.core.plant import CommandRefused, Disabled, Plant
+from flex_instrument_sim.interface import cdr
+from flex_instrument_sim.interface.impairments import Impairments
+from flex_instrument_sim.interface.table import OutputEncoder, apply_command, ports_for
+
+from test_interface import _joint_state_bytes
+
+START_RAD = -0.5 * math.pi
+MAX_RATE_RAD_S = math.radians(90.0)
+
+
+def _scenario(extra: str = ""):
+    """fine_arc_settled with its arc a bending section at -90 deg, limits -120 .. 0 deg, 90 deg/s."""
+    overrides = parse_override(
+        "tube.segments=[{line: {length_m: 0.1}}, {bending: {length_m: 0.7853981633974483, angle_deg: -90, "
+        "min_angle_deg: -120, max_angle_deg: 0, max_rate_deg_s: 90}}, {line: {length_m: 0.3}}]")
+    return load_scenario("fine_arc_settled", merge(overrides, parse_override(extra)) if extra else overrides)
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return _scenario()
+
+
+def _ports(plant: Plant) -> dict:
+    return {p.name: p for p in ports_for("lockstep", bend=plant.bend_joints)}
+
+
+def _float64(value: float) -> bytes:
+    return cdr.float64().encode([value])
+
+
+def _joint_states(plant: Plant) -> cdr.JointStateFields:
+    out = plant.output()
+    encoder = OutputEncoder(plant.scenario.instrument.n_nodes, False, plant.bend_joints)
+    return cdr.read_joint_state(encoder.encode(_ports(plant)["joint_states"], out))
+
+
+@pytest.mark.parametrize("topic, message, words", [
+    ("bend_cmd", _float64(-2.2), "bend position command -2.2 rad is outside the section's limits [-2.0944, 0] rad "
+                                 "(tube.segments[1].bending.min_angle_deg, max_angle_deg)"),
+    ("bend_cmd", _float64(math.nan), "bend position command nan is not a finite number"),
+    ("joint_commands", _joint_state_bytes(["bend"], [], [2.0]),
+     "bend velocity command 2 rad/s exceeds the section's max rate 1.5708 rad/s (tube.segments[1].bending.max_rate_deg_s)"),
+    ("joint_commands", _joint_state_bytes(["bend"], [], [], [0.1]), "bend effort command 0.1: the bending section is "
+                                                                    "steered by its angle"),
+], ids=["beyond_the_limit", "not_finite", "too_fast", "an_effort"])
+def test_a_bend_command_beyond_the_section_is_refused_by_name_and_the_section_stays(scenario, topic, message, words):
+    plant = Plant(scenario, 1e-3)
+    with pytest.raises(CommandRefused, match=re.escape(words)):
+        apply_command(plant, _ports(plant)[topic], message)
+    for _ in range(10):
+        plant.step()
+    assert _joint_states(plant).position[1] == START_RAD
+
+
+def test_joint_commands_and_servo_jp_steer_the_bend_beside_the_insertion(scenario):
+    """A bend velocity on joint_commands holds (0.5 rad/s for 0.1 s: 0.05 rad); servo_jp without
+    names gives measured_js' joints, insertion and bend, in that order; setpoint_js carries the bend."""
+    plant = Plant(scenario, 1e-3)
+    ports = _ports(plant)
+    assert apply_command(plant, ports["joint_commands"], _joint_state_bytes(["bend", "insertion"], [], [0.5, 0.0])) == 2
+    for _ in range(100):
+        plant.step()
+    states = _joint_states(plant)
+    assert states.names == ("insertion", "bend")
+    assert states.position[1] == pytest.approx(START_RAD + 0.05, abs=1e-12) and states.velocity[1] == pytest.approx(0.5)
+    assert apply_command(plant, ports["servo_jp"], _joint_state_bytes([], [1.0, -1.2])) == 2
+    for _ in range(300):
+        plant.step()
+    assert _joint_states(plant).position[1] == pytest.approx(-1.2, abs=1e-12)
+    encoder = OutputEncoder(scenario.instrument.n_nodes, False, plant.bend_joints)
+    setpoint = cdr.read_joint_state(encoder.encode(ports["setpoint_js"], plant.output()))
+    assert setpoint.names == ("insertion", "bend") and setpoint.position[1] == pytest.approx(-1.2, abs=1e-12)
+
+
+def test_disable_holds_the_section_and_reset_brings_it_back_to_its_configured_angle(scenario):
+    plant = Plant(scenario, 1e-3)
+    apply_command(plant, _ports(plant)["bend_cmd"], _float64(-1.0))
+    for _ in range(100):
+        plant.step()
+    plant.disable()
+    held = _joint_states(plant).position[1]
+    with pytest.raises(Disabled):
+        apply_command(plant, _ports(plant)["bend_cmd"], _float64(-1.2))
+    for _ in range(100):
+        plant.step()
+    assert held == pytest.approx(START_RAD + 0.1 * MAX_RATE_RAD_S, abs=1e-12)
+    assert _joint_states(plant).position[1] == held
+    plant.enable()
+    plant.reset()
+    states = _joint_states(plant)
+    assert states.position[1] == START_RAD and states.velocity[1] == 0.0
+    assert plant.model.tube.segments[1].radius_m == pytest.approx(0.5, rel=1e-12)
+
+
+def test_bend_cmd_goes_through_the_command_link_and_the_joint_sensors_leave_the_bend_exact():
+    scenario = _scenario("link={commands: {delay_s: 0.05}}")
+    scenario = load_scenario("fine_arc_settled", merge(scenario.data, parse_override(
+        "sensors={seed: 2, joint_position: {noise_std: 1.0e-3}, joint_velocity: {noise_std: 1.0e-3}, "
+        "joint_effort: {noise_std: 1.0e-3}}")))
+    plant = Plant(scenario, 1e-3)
+    impairments = Impairments(scenario, 1e-3, 0.01)
+    bend_cmd = _ports(plant)["bend_cmd"]
+    assert impairments.send(0.1, bend_cmd, _float64(-1.0)) == pytest.approx(0.15, abs=1e-12)
+    out = plant.output()
+    impairments.capture(out)
+    measured = dict((p.name, np.array(v)) for p, v, _ in impairments.outputs_due(1.0))["joint_states"]
+    exact = _ports(plant)["joint_states"].values(out)
+    bend_columns = [1, 3, 5]  # position, velocity, effort of the second joint
+    assert np.array_equal(measured[bend_columns], exact[bend_columns])
+    assert np.all(measured[[0, 2, 4]] != exact[[0, 2, 4]])
+
+
+def test_a_plant_without_a_bending_section_has_no_bend_ports_and_refuses_the_bend_joint():
+    plant = Plant(load_scenario("fine_arc_settled"), 1e-3)
+    assert plant.bend_joints == () and "bend_cmd" not in _ports(plant)
+    with pytest.raises(CommandRefused, match=re.escape("names ['bend'], not the joint 'insertion'")):
+        apply_command(plant, _ports(plant)["joint_commands"], _joint_state_bytes(["bend"], [0.1]))
