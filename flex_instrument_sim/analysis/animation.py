@@ -21,7 +21,8 @@ from matplotlib.colors import Normalize  # noqa: E402
 from ..core.simulation import BENDING_COLUMNS, TimeSeries  # noqa: E402
 from ..physics import Tube  # noqa: E402
 from ..physics.segments import BendingSection  # noqa: E402
-from .figures import AXIS_NAMES, bent_tube, move_tube_outline, outline_points, tube_outline, view_axes  # noqa: E402
+from ..core.outline import SteeredOutline  # noqa: E402
+from .figures import AXIS_NAMES, move_tube_outline, outline_points, tube_outline, view_axes  # noqa: E402
 from .streams import PlantStreams, nearest  # noqa: E402
 
 FILE_NAME = "insertion.gif"
@@ -99,14 +100,15 @@ def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "inst
     force = frames.contact_force_n[..., [first, second]]
     magnitude = np.linalg.norm(frames.contact_force_n, axis=-1)
     fig, ax = plt.subplots(figsize=(WIDTH_IN, WIDTH_IN), dpi=DOTS_PER_IN)
-    steered = tube is not None and bending is not None and frames.bend_rad is not None
+    outline = SteeredOutline(tube, bending) if tube is not None and bending is not None \
+        and frames.bend_rad is not None else None
     tube_lines = ()
     if tube is not None:
-        tube_lines = tuple(tube_outline(ax, bent_tube(tube, bending, frames.bend_rad[0]) if steered else tube,
-                                        view=(first, second)))
-        if steered:  # the limits hold the tube at every angle it takes
+        tube_lines = tuple(tube_outline(ax, tube, view=(first, second),
+                                        lines=None if outline is None else outline.lines(frames.bend_rad[0])))
+        if outline is not None:  # the limits hold the tube at every angle it takes
             for angle in np.unique(frames.bend_rad):
-                ax.update_datalim(np.concatenate(outline_points(bent_tube(tube, bending, angle), (first, second))))
+                ax.update_datalim(np.concatenate(outline_points(outline.lines(angle), (first, second))))
     _fit_limits(ax, xy)
     width, height = np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim())
     fig.set_size_inches(WIDTH_IN, float(np.clip(0.8 * WIDTH_IN * height / width + 1.2, 3.0, WIDTH_IN)))
@@ -125,8 +127,8 @@ def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "inst
     fig.tight_layout()
 
     def draw(k: int):
-        if steered:
-            move_tube_outline(tube_lines, bent_tube(tube, bending, frames.bend_rad[k]), (first, second))
+        if outline is not None:
+            move_tube_outline(tube_lines, outline.lines(frames.bend_rad[k]), (first, second))
         instrument.set_data(xy[k, :, 0], xy[k, :, 1])
         arrows.set_offsets(xy[k])
         arrows.set_UVC(force[k, :, 0] * scale, force[k, :, 1] * scale, magnitude[k])

@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..core.outline import Lines, tube_lines  # noqa: E402
 from ..physics import Tube  # noqa: E402
 from ..physics.segments import BendingSection  # noqa: E402
 from ..core.simulation import TimeSeries  # noqa: E402
@@ -43,20 +44,18 @@ def bent_tube(tube: Tube, bending: Optional[BendingSection], angle_rad: float) -
     return Tube(bending.segments_at(tube.segments, angle_rad), tube.inner_offset_m, tube.outer_offset_m)
 
 
-def outline_points(tube: Tube, view: tuple[int, int]) -> list[np.ndarray]:
-    """The centre line, then the walls at a, then at b, each (points, 2) in the view plane."""
-    if tube.planar:
-        return [tube.centre_line(), *tube.walls(tube.inner_offset_m), *tube.walls(tube.outer_offset_m)]
-    axes = list(view)
-    return [tube.centre_line_3d()[:, axes], *tube.walls_3d(tube.inner_offset_m)[..., axes],
-            *tube.walls_3d(tube.outer_offset_m)[..., axes]]
+def outline_points(lines: Lines, view: tuple[int, int]) -> list[np.ndarray]:
+    """core.outline's lines (the centre line, then the walls at a, then at b), each (points, 2) in
+    the view plane."""
+    return [points[:, list(view)] for _, points in lines]
 
 
-def tube_outline(ax, tube: Tube, colour: Optional[str] = None, view: Optional[tuple[int, int]] = None) -> list:
-    """The centre line and the walls at a and b, in the view plane (default the tube's
-    `view_axes`), grey or all in colour; returns the lines (centre line first) for
-    `move_tube_outline`."""
-    lines = outline_points(tube, view or view_axes(tube))
+def tube_outline(ax, tube: Tube, colour: Optional[str] = None, view: Optional[tuple[int, int]] = None,
+                 lines: Optional[Lines] = None) -> list:
+    """The centre line and the walls at a and b (of tube, or the tube's `lines` given), in the view
+    plane (default the tube's `view_axes`), grey or all in colour; returns the lines (centre line
+    first) for `move_tube_outline`."""
+    lines = outline_points(lines or tube_lines(tube), view or view_axes(tube))
     walls = len(lines) - 1
     drawn = ax.plot(lines[0][:, 0], lines[0][:, 1], "-.", color=colour or "k", lw=0.8,
                     label="centre line" if colour is None else None)
@@ -66,9 +65,9 @@ def tube_outline(ax, tube: Tube, colour: Optional[str] = None, view: Optional[tu
     return drawn
 
 
-def move_tube_outline(lines: Sequence, tube: Tube, view: tuple[int, int]) -> None:
-    """Redraw tube_outline's lines for tube (the same tube moved: a bending section steered)."""
-    for line, points in zip(lines, outline_points(tube, view)):
+def move_tube_outline(drawn: Sequence, lines: Lines, view: tuple[int, int]) -> None:
+    """Redraw tube_outline's lines as these (the same tube moved: a bending section steered)."""
+    for line, points in zip(drawn, outline_points(lines, view)):
         line.set_data(points[:, 0], points[:, 1])
 
 

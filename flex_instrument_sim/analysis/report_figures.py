@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..core.outline import SteeredOutline  # noqa: E402
 from ..physics.spatial.model import roll_about_own_axis  # noqa: E402
 from .animation import FILE_NAME as ANIMATION_FILE, animate_recording  # noqa: E402
 from .figures import AXIS_NAMES, tube_outline, view_axes  # noqa: E402
@@ -160,15 +161,16 @@ def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = 
     fig, ax = plt.subplots(figsize=(6, 6))
     tube = plant.tube
     first, second = (0, 1) if tube is None else view_axes(tube)
-    steered = tube is not None and plant.bending is not None and plant.bend_rad_at(times[:1]) is not None
+    angles = None if tube is None or plant.bending is None else plant.bend_rad_at(times)
+    outline = None if angles is None else SteeredOutline(tube, plant.bending)
     if tube is not None:
-        tube_outline(ax, plant.tube_at(float(times[0])) if steered else tube)
+        tube_outline(ax, tube, lines=None if outline is None else outline.lines(angles[0]))
     for when in chosen:
         index = int(np.argmin(np.abs(times - when)))
         (line,) = ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8,
                           label=f"t = {times[index]:.2f} s")
-        if steered:
-            tube_outline(ax, plant.tube_at(float(times[index])), line.get_color(), (first, second))
+        if outline is not None:
+            tube_outline(ax, tube, line.get_color(), (first, second), outline.lines(angles[index]))
     ax.set(title="instrument in the tube", xlabel=f"{AXIS_NAMES[first]}, m", ylabel=f"{AXIS_NAMES[second]}, m",
            aspect="equal")
     ax.legend(fontsize=7)

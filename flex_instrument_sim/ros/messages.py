@@ -7,6 +7,8 @@ from __future__ import annotations
 import importlib
 import struct
 
+import numpy as np
+
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import ColorRGBA
@@ -16,9 +18,11 @@ from visualization_msgs.msg import Marker, MarkerArray
 from geometry_msgs.msg import Point, Vector3
 
 from ..bag.schema import SchemaError, split_type
+from ..core.outline import CENTRE_LINE, Lines, SteeredOutline, tube_lines
 from ..interface import cdr
 from ..interface.table import FRAME_ID, NODE_NAME, Qos
 from ..physics import StepOutput, Tube
+from ..physics.segments import BendingSection
 
 #: Length (m) of the contact-force arrow per newton in contact/markers.
 ARROW_M_PER_N = 2.0
@@ -139,21 +143,16 @@ def _contact_arrow(node: int) -> Marker:
 
 
 def tube_markers(tube: Tube | None, time_s: float = 0.0) -> MarkerArray:
-    """The centre line (grey, dashed in spirit) and the walls at a and b as line strips: the two
-    in the XY plane of a planar tube, four along the 3-D wall (+-n, +-b) of any other; stamped
-    time_s (s: the tube's shape then)."""
-    if tube is None:
-        return MarkerArray()
-    if tube.planar:
-        centre, walls = tube.centre_line(), tube.walls
-    else:
-        centre, walls = tube.centre_line_3d(), tube.walls_3d
-    lines = [("centre_line", centre, ColorRGBA(r=0.3, g=0.3, b=0.3, a=1.0))]
-    for label, offset in (("wall_a", tube.inner_offset_m), ("wall_b", tube.outer_offset_m)):
-        for side, wall in enumerate(walls(offset)):
-            lines.append((f"{label}_{side}", wall, ColorRGBA(r=0.6, g=0.6, b=0.8, a=0.8)))
+    """The centre line (grey, dashed in spirit) and the walls at a and b as line strips (the
+    lines of core.outline.tube_lines): the two in the XY plane of a planar tube, four along the 3-D
+    wall (+-n, +-b) of any other; stamped time_s (s: the tube's shape then)."""
+    return MarkerArray() if tube is None else _line_markers(tube_lines(tube), time_s)
+
+
+def _line_markers(lines: Lines, time_s: float) -> MarkerArray:
     markers = []
-    for index, (name, points, colour) in enumerate(lines):
+    for index, (name, points) in enumerate(lines):
+        colour = ColorRGBA(r=0.3, g=0.3, b=0.3, a=1.0) if name == CENTRE_LINE else ColorRGBA(r=0.6, g=0.6, b=0.8, a=0.8)
         marker = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, id=index, ns=name, color=colour)
         marker.header.frame_id = FRAME_ID
         marker.header.stamp = stamp(time_s)
@@ -163,6 +162,36 @@ def tube_markers(tube: Tube | None, time_s: float = 0.0) -> MarkerArray:
                          for p in points.tolist()]
         markers.append(marker)
     return MarkerArray(markers=markers)
+
+
+class SteeredTubeMarkers:
+    """tube/markers of a tube whose bending section is steered, serialized at any angle by writing
+    the stamps and points into the bytes of the message serialized once (rclpy builds and
+    serializes the some 6000 points of a 1.2 m tube in about 0.25 s: a real-time loop cannot)."""
+
+    def __init__(self, tube: Tube, bending: BendingSection):
+        self.outline = SteeredOutline(tube, bending)
+        lines = self.outline.lines(bending.angle_rad)
+        probe = _line_markers(lines, 0.0)
+        for index, marker in enumerate(probe.markers):  # values that occur nowhere else in the bytes
+            marker.header.stamp = Time(sec=0x5A5A0000 + index, nanosec=0x3C3C0000 + index)
+            marker.points[0].x = 1.0e300 * (1.0 + 1e-6 * index)
+        data = bytes(serialize_message(probe))
+        self._template = bytes(serialize_message(_line_markers(lines, 0.0)))
+        self._stamps = [data.index(_STAMP.pack(m.header.stamp.sec, m.header.stamp.nanosec)) for m in probe.markers]
+        self._points = [(data.index(struct.pack("<d", m.points[0].x)), len(m.points)) for m in probe.markers]
+
+    def serialized(self, angle_rad: float, time_s: float) -> bytes:
+        """The markers of the tube with its section at angle_rad (rad), stamped time_s (s)."""
+        data = bytearray(self._template)
+        when = _STAMP.pack(*cdr.stamp_parts(time_s))
+        for offset in self._stamps:
+            data[offset:offset + 8] = when
+        for (offset, count), (_, points) in zip(self._points, self.outline.lines(angle_rad)):
+            xyz = np.zeros((count, 3))
+            xyz[:, :points.shape[1]] = points
+            data[offset:offset + 24 * count] = xyz.astype("<f8").tobytes()
+        return bytes(data)
 
 
 def diagnostic_array(time_s: float, level: bytes, message: str, values: dict[str, object]) -> DiagnosticArray:

@@ -24,13 +24,13 @@ from rclpy.serialization import serialize_message
 
 from ..bag.parameter_events import serialize_parameter_event
 from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
-from ..core.plant import CommandRefused, Disabled, Plant, steps_per_output
+from ..core.plant import BEND_JOINT, CommandRefused, Disabled, Plant, steps_per_output
 from ..interface.cdr import nanoseconds
 from ..interface.impairments import Impairments
 from ..interface.table import (LINK_PARAMETERS, PARAMETER_EVENTS, RESIMULATED_PARAMETERS, Direction, OutputEncoder, Port,
                                apply_command, apply_state_command, operating_state, port, set_physics_parameter,
                                state_command)
-from .messages import ContactMarkers, diagnostic_array, operating_state_message, time_of
+from .messages import ContactMarkers, SteeredTubeMarkers, diagnostic_array, operating_state_message, time_of
 
 if TYPE_CHECKING:
     from .plant_node import PlantNode
@@ -139,6 +139,9 @@ class PlantLoop:
         self._last_markers_s = -1e9
         self._last_tube_s = -1e9
         self._tube_shown: tuple[float, ...] = ()  # the bending section's angles tube/markers last showed
+        # a section steered by its angle alone: its markers' bytes patched (a turned plane: built again)
+        self._steered_markers = SteeredTubeMarkers(node.scenario.tube, node.scenario.bending) \
+            if plant.bend_joints == (BEND_JOINT,) else None
         self._last_service_s = 0.0
         self._service_period_s = FAST_SERVICE_PERIOD_S if self.time_mode == "fast" else SERVICE_PERIOD_S
         self._listeners_asked_s = -1e9
@@ -435,10 +438,17 @@ class PlantLoop:
 
     def _publish_tube(self) -> None:
         """Publish (latched) and record tube/markers: the tube as it is now."""
-        markers = self.node.tube_markers_message()
-        self.node.output_publishers[_TUBE_MARKERS.name].publish(markers)
-        self._record_message(_TUBE_MARKERS, markers, self.plant.time_s)
-        self._tube_shown = tuple(shaper.angle_rad for shaper in self.plant.bend_shapers)
+        angles = tuple(shaper.angle_rad for shaper in self.plant.bend_shapers)
+        publisher = self.node.output_publishers[_TUBE_MARKERS.name]
+        if self._steered_markers is not None:
+            data = self._steered_markers.serialized(angles[0], self.plant.time_s)
+            publisher.publish(data)
+            self._record(_TUBE_MARKERS, data)
+        else:
+            markers = self.node.tube_markers_message()
+            publisher.publish(markers)
+            self._record_message(_TUBE_MARKERS, markers, self.plant.time_s)
+        self._tube_shown = angles
         self._last_tube_s = self.plant.time_s
 
     def _publish(self, markers: bool = False) -> None:

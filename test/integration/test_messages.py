@@ -1,11 +1,13 @@
-"""The plant's rclpy-built messages: the contact markers' patched bytes are rclpy's message."""
+"""The plant's rclpy-built messages: the contact markers' and a steered tube's markers' patched
+bytes are rclpy's message."""
 
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import MarkerArray
 
-from flex_instrument_sim.core.config import load_scenario
-from flex_instrument_sim.ros.messages import ContactMarkers
+from flex_instrument_sim.core.config import load_scenario, parse_override
+from flex_instrument_sim.physics import Tube
+from flex_instrument_sim.ros.messages import ContactMarkers, SteeredTubeMarkers, tube_markers
 
 
 def test_the_patched_contact_markers_are_the_message_rclpy_builds():
@@ -22,3 +24,24 @@ def test_the_patched_contact_markers_are_the_message_rclpy_builds():
         # Compared read back: rclpy leaves the CDR padding bytes as it finds them (and colours are float32).
         expected = deserialize_message(serialize_message(markers.filled(out)), MarkerArray)
         assert deserialize_message(markers.serialized(out), MarkerArray) == expected
+
+
+def test_the_patched_markers_of_a_steered_tube_are_those_of_the_tube_built_at_its_angle():
+    """At -90 (as configured), -30 and +45 deg: the same markers (namespaces, ids, stamps, colours,
+    point counts) as the tube rebuilt at that angle, every point within 1e-7 m (the rebuilt tube's
+    own sampling lies within about 2e-8 m of its exact centre line)."""
+    scenario = load_scenario("insertion_arc_mu0", parse_override(
+        "tube.segments=[{line: {length_m: 0.1}}, {bending: {length_m: 0.7853981633974483, angle_deg: -90}}, "
+        "{line: {length_m: 0.3}}]"))
+    markers = SteeredTubeMarkers(scenario.tube, scenario.bending)
+    for angle in (-0.5 * np.pi, np.radians(-30.0), np.radians(45.0)):
+        got = deserialize_message(markers.serialized(angle, 2.5), MarkerArray)
+        tube = Tube(scenario.bending.segments_at(scenario.tube.segments, angle), scenario.tube.inner_offset_m,
+                    scenario.tube.outer_offset_m)
+        expected = deserialize_message(serialize_message(tube_markers(tube, 2.5)), MarkerArray)
+        assert len(got.markers) == len(expected.markers) == 5
+        for mine, theirs in zip(got.markers, expected.markers):
+            points = [np.array([(p.x, p.y, p.z) for p in m.points]) for m in (mine, theirs)]
+            assert np.max(np.abs(points[0] - points[1])) < 1e-7, mine.ns
+            mine.points, theirs.points = [], []
+            assert mine == theirs
