@@ -79,7 +79,8 @@ def _from_recording(path: Path, tube: Tube) -> Measured:
     tip = None
     if plant.tip_pose is not None:
         tip = travel(dataclasses.replace(plant, tube=tube)).x_out_m
-    return Measured(str(path), joints.time_s - joints.time_s[0], joints.values[:, 0], joints.values[:, 2], tip)
+    return Measured(str(path), joints.time_s - joints.time_s[0], joints.values[:, 0],
+                    joints.values[:, plant.joint_column("insertion", "effort")], tip)
 
 
 def _from_csv(path: Path) -> Measured:

@@ -42,7 +42,7 @@ def travel(plant: PlantStreams) -> Travel:
     """The Travel of joint_states and tip_pose (both needed)."""
     joints, tip = plant.joint_states, plant.tip_pose
     t, x_in = joints.time_s, joints.values[:, 0]
-    v_in = joints.values[:, joints.columns.index("insertion_velocity_m_s" if plant.spatial else "velocity_m_s")]
+    v_in = joints.values[:, plant.joint_column("insertion", "velocity")]
     tip_xyz = np.column_stack([np.interp(t, tip.time_s, tip.values[:, axis]) for axis in range(3)])
     if plant.tube is not None:
         along = plant.tube.arc_lengths(tip_xyz[:, :2]) if plant.tube.planar else plant.tube.arc_lengths_3d(tip_xyz)

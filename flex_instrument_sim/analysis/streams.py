@@ -74,6 +74,13 @@ class PlantStreams:
         """Whether joint_states has the spatial model's rotation joint."""
         return self.joint_states is not None and "rotation_position_rad" in self.joint_states.columns
 
+    def joint_column(self, joint: str, kind: str) -> int:
+        """The index among joint_states' columns of a joint's position, velocity or effort (kind),
+        whatever joints the plant has (the planar model's alone: position_m, velocity_m_s, effort_n)."""
+        columns = self.joint_states.columns
+        return next(i for i, name in enumerate(columns)
+                    if name.startswith(f"{joint}_{kind}_") or (len(columns) == 3 and name.startswith(f"{kind}_")))
+
     def bend_rad_at(self, times_s: np.ndarray) -> Optional[np.ndarray]:
         """The bending section's angle (rad) at each of times_s (s of simulated time), as joint
         `bend` recorded it (the exact values where the recording has them) at the state nearest to
