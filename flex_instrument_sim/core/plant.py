@@ -588,9 +588,11 @@ class Plant:
         for shaper in self.bend_shapers:
             shaper.timeout_s = timeout_s
 
-    def command(self, mode: DriveMode | RotationMode, value: float, expires: bool = True, move: bool = False) -> Command:
-        """Apply an insertion command (DriveMode) or a rotation command (RotationMode; the
-        Command has it in the insertion's terms, a torque as FORCE) from the next step on (raises
+    def command(self, mode: DriveMode | RotationMode | BendMode, value: float, expires: bool = True,
+                move: bool = False) -> Command:
+        """Apply an insertion command (DriveMode), a rotation command (RotationMode; the Command
+        has it in the insertion's terms, a torque as FORCE) or a bending section's (BendMode: rad,
+        rad/s; a position is always reached as one move) from the next step on (raises
         CommandRefused, Disabled while disabled); expires=False: a velocity command holds until the
         next one instead of timing out; move: a position goal reached as one move (`moving` until
         it arrives)."""

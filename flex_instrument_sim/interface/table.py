@@ -16,8 +16,8 @@ The spatial model (`instrument.model: spatial`) has the same ports plus the rota
 unchanged. A tube with a steerable bending section adds its joints after those (`bend`, and
 `bend_plane` where the model turns the section's plane: core.plant.bend_joints) and their commands
 (`BEND_PORTS`): `model_ports(spatial, bend)`, `ports_for(..., bend=...)`. Poses carry the node
-frames' orientations: about Z from the heading in the planar
-model, the full 3-D one in the spatial model.
+frames' orientations: about Z from the heading in the planar model, the full 3-D one in the
+spatial model.
 
 With `sensors:` or `link:` (interface/impairments.py) the periodic outputs are measured, delayed
 and lost; the GROUND_TRUTH rows (`ground_truth/...`, copies of the measured outputs' rows) carry
@@ -220,7 +220,7 @@ def _no_values(out: StepOutput) -> np.ndarray:
 _FLOAT64 = cdr.float64()
 
 
-def _float64_command(mode: DriveMode | RotationMode) -> Callable[[bytes], tuple[AxisCommand, ...]]:
+def _float64_command(mode: DriveMode | RotationMode | BendMode) -> Callable[[bytes], tuple[AxisCommand, ...]]:
     def command(data: bytes) -> tuple[AxisCommand, ...]:
         try:
             return ((mode, _FLOAT64.values_of(data)[0]),)
@@ -360,7 +360,7 @@ WRENCH_COLUMNS = ("fx_n", "fy_n", "fz_n", "tx_nm", "ty_nm", "tz_nm")
 CONTACT_LABEL = "x,y,z,fx,fy,fz,fn,ft"
 
 
-def _float64_port(name: str, topic: str, column: str, mode: DriveMode | RotationMode) -> Port:
+def _float64_port(name: str, topic: str, column: str, mode: DriveMode | RotationMode | BendMode) -> Port:
     """A best-effort std_msgs/Float64 command of one axis' mode."""
     return Port(name, topic, "std_msgs/msg/Float64", Direction.COMMAND, BEST_EFFORT, lambda n: _FLOAT64,
                 columns=fixed(column), command=_float64_command(mode))
