@@ -128,3 +128,25 @@ def test_a_plant_without_a_bending_section_has_no_bend_ports_and_refuses_the_ben
     assert plant.bend_joints == () and "bend_cmd" not in _ports(plant)
     with pytest.raises(CommandRefused, match=re.escape("names ['bend'], not the joint 'insertion'")):
         apply_command(plant, _ports(plant)["joint_commands"], _joint_state_bytes(["bend"], [0.1]))
+
+
+def test_a_model_that_turns_the_section_s_plane_gets_joint_bend_plane_and_its_command(scenario, monkeypatch):
+    """The spatial model's plane steering is the physics' (set_bend_plane); the plant's side is
+    checked here on the planar model given a set_bend_plane that records its calls: the joint and
+    tube/bend_plane_cmd appear, the plane moves at the section's max rate to the command and each
+    step's plane reaches the model."""
+    from flex_instrument_sim.physics import InstrumentInTube
+    planes = []
+    monkeypatch.setattr(InstrumentInTube, "set_bend_plane", lambda model, plane_rad: planes.append(plane_rad),
+                        raising=False)
+    plant = Plant(scenario, 1e-3)
+    assert plant.bend_joints == ("bend", "bend_plane")
+    ports = _ports(plant)
+    apply_command(plant, ports["bend_plane_cmd"], _float64(0.1))
+    for _ in range(100):
+        plant.step()
+    assert planes[0] == pytest.approx(1e-3 * MAX_RATE_RAD_S, abs=1e-15) and planes[-1] == pytest.approx(0.1, abs=1e-12)
+    # set at each step while it moves and once as it comes to rest (its rate to 0), not after
+    assert len(planes) == math.ceil(0.1 / (1e-3 * MAX_RATE_RAD_S)) + 1
+    states = _joint_states(plant)
+    assert states.names == ("insertion", "bend", "bend_plane") and states.position[2] == pytest.approx(0.1, abs=1e-12)
