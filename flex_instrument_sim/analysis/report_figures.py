@@ -45,7 +45,13 @@ def travel(plant: PlantStreams) -> Travel:
     v_in = joints.values[:, plant.joint_column("insertion", "velocity")]
     tip_xyz = np.column_stack([np.interp(t, tip.time_s, tip.values[:, axis]) for axis in range(3)])
     if plant.tube is not None:
-        along = plant.tube.arc_lengths(tip_xyz[:, :2]) if plant.tube.planar else plant.tube.arc_lengths_3d(tip_xyz)
+        angles = None if plant.bending is None else plant.bend_rad_at(t)
+        if angles is not None and plant.tube.planar and plant.bending.plane_rad == 0.0:
+            along = SteeredOutline(plant.tube, plant.bending).arc_lengths(tip_xyz[:, :2], angles)  # the tube then
+        elif plant.tube.planar:
+            along = plant.tube.arc_lengths(tip_xyz[:, :2])
+        else:
+            along = plant.tube.arc_lengths_3d(tip_xyz)
         return Travel(t, x_in, along - along[0] + x_in[0], v_in, "tip travel along the tube (from the input's start)")
     return Travel(t, x_in, tip_xyz[:, 0] - tip_xyz[0, 0] + x_in[0], v_in, "tip x (from the input's start)")
 

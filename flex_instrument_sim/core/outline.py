@@ -85,6 +85,37 @@ class SteeredOutline:
         return tuple(lines)
 
 
+    def arc_lengths(self, points_m: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
+        """Arc length (m) along the centre line of the closest point to each of (n, 2) points, the
+        section at the angle beside each (rad): along the centre line's polyline at this outline's
+        spacing (for points within 2.5 mm of a centre line curved to 0.25 m, within 5e-6 m of the
+        closest point on the curve at 1 mm)."""
+        if not self.planar:
+            raise ValueError("SteeredOutline.arc_lengths: a planar tube whose section bends in the XY plane only")
+        points, angles = np.asarray(points_m, dtype=float), np.asarray(angles_rad, dtype=float)
+        along = np.empty(len(points))
+        for angle in np.unique(angles):
+            chosen = np.flatnonzero(angles == angle)
+            along[chosen] = polyline_arc_lengths(self.lines(float(angle))[0][1], points[chosen])
+        return along
+
+
+def polyline_arc_lengths(line: np.ndarray, points: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """Arc length (m) along a polyline ((k, 2) points) of the closest point on it to each of (n, 2) points."""
+    start, step = line[:-1], np.diff(line, axis=0)
+    length2 = np.maximum(np.einsum("ij,ij->i", step, step), 1e-300)
+    cumulative = np.concatenate([[0.0], np.cumsum(np.sqrt(length2))])
+    along = np.empty(len(points))
+    for first in range(0, len(points), chunk):
+        p = points[first:first + chunk, None, :]
+        t = np.clip(np.einsum("pij,ij->pi", p - start, step) / length2, 0.0, 1.0)
+        gap = start + t[..., None] * step - p
+        nearest = np.argmin(np.einsum("pij,pij->pi", gap, gap), axis=1)
+        rows = np.arange(len(nearest))
+        along[first:first + chunk] = cumulative[nearest] + t[rows, nearest] * np.sqrt(length2[nearest])
+    return along
+
+
 def _rotated(points: np.ndarray, angle_rad: float) -> np.ndarray:
     """(n, 2) points turned by angle_rad about the origin."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)

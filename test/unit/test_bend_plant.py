@@ -150,3 +150,22 @@ def test_a_model_that_turns_the_section_s_plane_gets_joint_bend_plane_and_its_co
     assert len(planes) == math.ceil(0.1 / (1e-3 * MAX_RATE_RAD_S)) + 1
     states = _joint_states(plant)
     assert states.names == ("insertion", "bend", "bend_plane") and states.position[2] == pytest.approx(0.1, abs=1e-12)
+
+
+def test_the_steered_outline_is_the_tube_rebuilt_at_the_angle(scenario):
+    """SteeredOutline (tube/markers, the figures, the report's tip travel) at 0 and -60 deg: its
+    lines within 1e-7 m of those of the tube rebuilt at that angle, and the arc lengths of points
+    up to 2.5 mm off its centre line within 5e-6 m of the rebuilt tube's closest points."""
+    from flex_instrument_sim.core.outline import SteeredOutline, tube_lines
+    from flex_instrument_sim.physics import Tube
+    outline = SteeredOutline(scenario.tube, scenario.bending)
+    rng = np.random.default_rng(3)
+    for angle in (0.0, math.radians(-60.0)):
+        tube = Tube(scenario.bending.segments_at(scenario.tube.segments, angle), scenario.tube.inner_offset_m,
+                    scenario.tube.outer_offset_m)
+        for (name, mine), (theirs_name, theirs) in zip(outline.lines(angle), tube_lines(tube)):
+            assert name == theirs_name and mine.shape == theirs.shape and np.max(np.abs(mine - theirs)) < 1e-7, name
+        poses = [tube.pose_at(s) for s in rng.uniform(0.0, tube.length_m, 100)]
+        offsets = rng.uniform(-2.5e-3, 2.5e-3, 100)
+        points = np.array([p + d * np.array([-math.sin(h), math.cos(h)]) for (p, h), d in zip(poses, offsets)])
+        assert np.max(np.abs(outline.arc_lengths(points, np.full(100, angle)) - tube.arc_lengths(points))) < 5e-6
