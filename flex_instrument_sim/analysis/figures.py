@@ -2,7 +2,7 @@
 
 Shapes are drawn in the XY plane; a spatial run in a tube that leaves it is drawn in the plane of
 the two tube-frame axes along which the centre line spreads most (`view_axes`). A tube with a
-steerable bending section is drawn as it was at the time a figure shows (`bent_tube`)."""
+steerable bending section is drawn as it was at the time a figure shows (core.outline's lines)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ import numpy as np  # noqa: E402
 
 from ..core.outline import Lines, tube_lines  # noqa: E402
 from ..physics import Tube  # noqa: E402
-from ..physics.segments import BendingSection  # noqa: E402
 from ..core.simulation import TimeSeries  # noqa: E402
 from .numbering import DISTAL_NODES, node_index, node_label, paper_number  # noqa: E402
 
@@ -35,13 +34,6 @@ def view_axes(tube: Tube) -> tuple[int, int]:
     spread = np.ptp(tube.centre_line_3d(), axis=0)
     first, second = sorted(int(i) for i in np.argsort(spread)[-2:])
     return first, second
-
-
-def bent_tube(tube: Tube, bending: Optional[BendingSection], angle_rad: float) -> Tube:
-    """tube with its bending section at angle_rad (rad); tube itself without one."""
-    if bending is None:
-        return tube
-    return Tube(bending.segments_at(tube.segments, angle_rad), tube.inner_offset_m, tube.outer_offset_m)
 
 
 def outline_points(lines: Lines, view: tuple[int, int]) -> list[np.ndarray]:
@@ -76,13 +68,13 @@ def _label_axes(ax, tube: Tube, title: str) -> None:
     ax.set(xlabel=f"{AXIS_NAMES[first]}-axis, m", ylabel=f"{AXIS_NAMES[second]}-axis, m", title=title, aspect="equal")
 
 
-def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str, end_tube: Optional[Tube] = None) -> None:
-    """Figs. 7 and 9: paths of the two distal nodes with the wall force on them; end_tube: the tube
-    at the run's end where it moved (a bending section steered), drawn too, in blue."""
+def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str, end_lines: Optional[Lines] = None) -> None:
+    """Figs. 7 and 9: paths of the two distal nodes with the wall force on them; end_lines: the
+    tube's lines at the run's end where it moved (a bending section steered), drawn too, in cyan."""
     fig, ax = plt.subplots(figsize=(6, 6))
     tube_outline(ax, tube)
-    if end_tube is not None:
-        tube_outline(ax, end_tube, "tab:cyan", view_axes(tube))
+    if end_lines is not None:
+        tube_outline(ax, tube, "tab:cyan", view_axes(tube), end_lines)
     view = list(view_axes(tube))
     forces = series.contact_force_n[..., view]
     scale = 0.05 / max(np.max(np.abs(forces[:, -2:])), 1e-12)
@@ -112,10 +104,11 @@ def distal_forces(series: TimeSeries, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def final_forces(series: TimeSeries, tube: Tube, path: Path, title: str) -> None:
-    """Fig. 11: the instrument's shape and the force at every node at the end of the run."""
+def final_forces(series: TimeSeries, tube: Tube, path: Path, title: str, lines: Optional[Lines] = None) -> None:
+    """Fig. 11: the instrument's shape and the force at every node at the end of the run (lines:
+    the tube's as it was then, where it moved)."""
     fig, ax = plt.subplots(figsize=(6, 6))
-    tube_outline(ax, tube)
+    tube_outline(ax, tube, lines=lines)
     view = list(view_axes(tube))
     xy, force = series.node_positions_m[-1][:, view], series.contact_force_n[-1][:, view]
     ax.plot(xy[:, 0], xy[:, 1], "o-", color="tab:green", ms=3, lw=1.0, label="instrument")

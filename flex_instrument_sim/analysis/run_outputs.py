@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.config import Scenario
-from ..physics import RotationSineProfile, SineProfile, Tube
+from ..core.outline import SteeredOutline
+from ..physics import RotationSineProfile, SineProfile
 from ..core.simulation import BENDING_COLUMNS, TimeSeries, measured_columns
 from . import figures
 from .animation import FILE_NAME as ANIMATION_FILE, animate, series_frames
@@ -119,23 +120,16 @@ def summarise(scenario: Scenario, series: TimeSeries) -> dict:
     return summary
 
 
-def run_tube(scenario: Scenario, series: TimeSeries, sample: int) -> Tube:
-    """The tube as it was at a sample of the run: its bending section at the recorded tube_bend_rad."""
-    if BENDING_COLUMNS[0] not in series.scalars:
-        return scenario.tube
-    return figures.bent_tube(scenario.tube, scenario.bending, float(series[BENDING_COLUMNS[0]][sample]))
-
-
 def draw_run_figures(scenario: Scenario, series: TimeSeries, out: Path) -> list[Path]:
-    """The run's figures as PNG in out (the tube as it was at the start and, where it moved, at
-    the end); returns their paths."""
+    """The run's figures as PNG in out (a steered tube as it was: at its start, where a run
+    starts, and at the end); returns their paths."""
     name = scenario.name
     written = [out / f"{stem}.png" for stem in ("node_paths", "distal_node_forces", "final_node_forces", "wall_force")]
-    start, end = run_tube(scenario, series, 0), run_tube(scenario, series, -1)
-    moved = BENDING_COLUMNS[0] in series.scalars and series[BENDING_COLUMNS[0]][-1] != series[BENDING_COLUMNS[0]][0]
-    figures.node_paths(series, start, written[0], f"{name}: distal node paths and forces", end if moved else None)
+    bend = series.scalars.get(BENDING_COLUMNS[0])
+    end = None if bend is None or bend[-1] == bend[0] else SteeredOutline(scenario.tube, scenario.bending).lines(bend[-1])
+    figures.node_paths(series, scenario.tube, written[0], f"{name}: distal node paths and forces", end)
     figures.distal_forces(series, written[1], f"{name}: force at the distal nodes")
-    figures.final_forces(series, end, written[2], f"{name}: forces at the end")
+    figures.final_forces(series, scenario.tube, written[2], f"{name}: forces at the end", end)
     figures.wall_force(series, written[3], f"{name}: total wall force")
     sine = sine_window(scenario, series)
     if sine is not None:
