@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from flex_instrument_sim.analysis.animation import MAX_BYTES, animate_recording, frame_samples
+from flex_instrument_sim.analysis.animation import MAX_BYTES, animate, animate_recording, frame_samples
 from flex_instrument_sim.analysis.streams import load
 from flex_instrument_sim.apps.cli import main
 from flex_instrument_sim.bag.plant_recorder import write_paper_recording
@@ -48,10 +48,30 @@ def test_the_last_frame_draws_the_recorded_final_node_positions(paper, tmp_path,
     np.testing.assert_allclose(drawn.arrows.get_offsets(), final_xy, rtol=0, atol=1e-9)
 
 
-def test_simulate_animate_writes_the_frames_asked_for(tmp_path, capsys):
+def test_simulate_animate_writes_the_frames_asked_for(tmp_path, capsys, monkeypatch):
+    """With the arc a bending section steered from -90 to -80 deg (tube_profile) over the run: each
+    frame draws the tube at that frame's tube_bend_rad, the last at -80 deg."""
+    from flex_instrument_sim.analysis import run_outputs
+    from flex_instrument_sim.core.config import load_scenario
+    from flex_instrument_sim.core.outline import SteeredOutline
+
+    drawn = []
+    monkeypatch.setattr(run_outputs, "animate", lambda *args, **kwargs: drawn.append(animate(*args, **kwargs)))
     profile = "drive.profile=[{insertion: {distance_m: 0.001, speed_m_s: 0.01, accel_m_s2: 0.1}}]"
-    assert main(["simulate", "--out", str(tmp_path), "--quiet", "--set", profile, "--animate", "--frames", "7"]) == 0
+    steered = ["--set", "tube.segments=[{line: {length_m: 0.1}}, {bending: {length_m: 0.7853981633974483, angle_deg: "
+               "-90}}, {line: {length_m: 0.3}}]",
+               "--set", "tube_profile=[{bend: {angle_deg: -80, duration_s: 0.2}}]"]
+    assert main(["simulate", "--out", str(tmp_path), "--quiet", "--set", profile, *steered, "--animate",
+                 "--frames", "7"]) == 0
     assert _frames(tmp_path / "insertion.gif") == 7
+    header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
+    last_rad = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)[-1, header.index("tube_bend_rad")]
+    assert last_rad == pytest.approx(np.radians(-80.0), abs=1e-12)
+    scenario = load_scenario("insertion_arc_mu0", {"tube": {"segments": [
+        {"line": {"length_m": 0.1}}, {"bending": {"length_m": 0.7853981633974483, "angle_deg": -90}},
+        {"line": {"length_m": 0.3}}]}})
+    expected = SteeredOutline(scenario.tube, scenario.bending).lines(last_rad)[0][1]
+    np.testing.assert_allclose(drawn[0].tube_lines[0].get_xydata(), expected, rtol=0, atol=1e-12)
 
 
 def test_frames_are_the_samples_nearest_to_even_times_ending_on_the_last():
