@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..core.outline import SteeredOutline  # noqa: E402
 from ..physics.spatial.model import roll_about_own_axis  # noqa: E402
 from .animation import FILE_NAME as ANIMATION_FILE, animate_recording  # noqa: E402
 from .figures import AXIS_NAMES, tube_outline, view_axes  # noqa: E402
@@ -41,10 +42,16 @@ def travel(plant: PlantStreams) -> Travel:
     """The Travel of joint_states and tip_pose (both needed)."""
     joints, tip = plant.joint_states, plant.tip_pose
     t, x_in = joints.time_s, joints.values[:, 0]
-    v_in = joints.values[:, joints.columns.index("insertion_velocity_m_s" if plant.spatial else "velocity_m_s")]
+    v_in = joints.values[:, plant.joint_column("insertion", "velocity")]
     tip_xyz = np.column_stack([np.interp(t, tip.time_s, tip.values[:, axis]) for axis in range(3)])
     if plant.tube is not None:
-        along = plant.tube.arc_lengths(tip_xyz[:, :2]) if plant.tube.planar else plant.tube.arc_lengths_3d(tip_xyz)
+        angles = None if plant.bending is None else plant.bend_rad_at(t)
+        if angles is not None and plant.tube.planar and plant.bending.plane_rad == 0.0:
+            along = SteeredOutline(plant.tube, plant.bending).arc_lengths(tip_xyz[:, :2], angles)  # the tube then
+        elif plant.tube.planar:
+            along = plant.tube.arc_lengths(tip_xyz[:, :2])
+        else:
+            along = plant.tube.arc_lengths_3d(tip_xyz)
         return Travel(t, x_in, along - along[0] + x_in[0], v_in, "tip travel along the tube (from the input's start)")
     return Travel(t, x_in, tip_xyz[:, 0] - tip_xyz[0, 0] + x_in[0], v_in, "tip x (from the input's start)")
 
@@ -156,17 +163,23 @@ def node_forces(plant: PlantStreams, path: Path) -> None:
 
 def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = None) -> None:
     """The instrument (node positions, m) in the tube at times_s (s; default five across the
-    recording), each drawn at the recorded sample nearest to it."""
+    recording), each drawn at the recorded sample nearest to it; a steered tube (its bending
+    section's recorded angle) drawn at each of those times, in the colour of the instrument then."""
     times, nodes = plant.nodes.time_s, plant.nodes.values
     chosen = times_s if times_s else np.linspace(times[0], times[-1], 5)
     fig, ax = plt.subplots(figsize=(6, 6))
     tube = plant.tube
     first, second = (0, 1) if tube is None else view_axes(tube)
+    angles = None if tube is None or plant.bending is None else plant.bend_rad_at(times)
+    outline = None if angles is None else SteeredOutline(tube, plant.bending)
     if tube is not None:
-        tube_outline(ax, tube)
+        tube_outline(ax, tube, lines=None if outline is None else outline.lines(angles[0]))
     for when in chosen:
         index = int(np.argmin(np.abs(times - when)))
-        ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8, label=f"t = {times[index]:.2f} s")
+        (line,) = ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8,
+                          label=f"t = {times[index]:.2f} s")
+        if outline is not None:
+            tube_outline(ax, tube, line.get_color(), (first, second), outline.lines(angles[index]))
     ax.set(title="instrument in the tube", xlabel=f"{AXIS_NAMES[first]}, m", ylabel=f"{AXIS_NAMES[second]}, m",
            aspect="equal")
     ax.legend(fontsize=7)

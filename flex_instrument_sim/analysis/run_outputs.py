@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from ..core.config import Scenario
+from ..core.outline import SteeredOutline
 from ..physics import RotationSineProfile, SineProfile
-from ..core.simulation import TimeSeries, measured_columns
+from ..core.simulation import BENDING_COLUMNS, TimeSeries, measured_columns
 from . import figures
 from .animation import FILE_NAME as ANIMATION_FILE, animate, series_frames
 from .metrics import Hysteresis, hysteresis, peak
@@ -120,12 +121,15 @@ def summarise(scenario: Scenario, series: TimeSeries) -> dict:
 
 
 def draw_run_figures(scenario: Scenario, series: TimeSeries, out: Path) -> list[Path]:
-    """The run's figures as PNG in out; returns their paths."""
+    """The run's figures as PNG in out (a steered tube as it was: at its start, where a run
+    starts, and at the end); returns their paths."""
     name = scenario.name
     written = [out / f"{stem}.png" for stem in ("node_paths", "distal_node_forces", "final_node_forces", "wall_force")]
-    figures.node_paths(series, scenario.tube, written[0], f"{name}: distal node paths and forces")
+    bend = series.scalars.get(BENDING_COLUMNS[0])
+    end = None if bend is None or bend[-1] == bend[0] else SteeredOutline(scenario.tube, scenario.bending).lines(bend[-1])
+    figures.node_paths(series, scenario.tube, written[0], f"{name}: distal node paths and forces", end)
     figures.distal_forces(series, written[1], f"{name}: force at the distal nodes")
-    figures.final_forces(series, scenario.tube, written[2], f"{name}: forces at the end")
+    figures.final_forces(series, scenario.tube, written[2], f"{name}: forces at the end", end)
     figures.wall_force(series, written[3], f"{name}: total wall force")
     sine = sine_window(scenario, series)
     if sine is not None:
@@ -152,7 +156,7 @@ def write_run(scenario: Scenario, series: TimeSeries, out: Path, extra: dict | N
     draw_run_figures(scenario, series, out)
     if animation_frames is not None:
         animate(series_frames(series, animation_frames), scenario.tube, out / ANIMATION_FILE,
-                f"{scenario.name}: instrument in the tube")
+                f"{scenario.name}: instrument in the tube", scenario.bending)
     partial = out / "summary.json.partial"
     partial.write_text(json.dumps(summary, indent=2) + "\n")
     partial.replace(out / "summary.json")

@@ -31,6 +31,11 @@ class SteerableTube:
     #: (None: the section keeps the plane it is given in, as in the planar model)
     BEND_SLOTS: tuple[int, int, Optional[int], Optional[int]] = (-1, -1, None, None)
 
+    @classmethod
+    def turns_bend_plane(cls) -> bool:
+        """Whether the model turns its section's plane at run time (set_bend_plane to other planes)."""
+        return cls.BEND_SLOTS[2] is not None
+
     def _init_steering(self, tube: Optional[Tube], bending: Optional[BendingSection]) -> None:
         self._tube = tube
         #: the tube's steerable bending section (segment bending.segment_index of tube), if it has one
