@@ -73,7 +73,8 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
     impairments = Impairments(scenario, plant.time_step_s, every * plant.time_step_s) if scenario.impaired else None
     # the measured outputs the recording has (not the CRTK ones of a plant without them)
     recorded_names = {p.name for p in recorded_ports}
-    wanted = None if impairments is None else [p.name in recorded_names for p in impairments.ports]
+    if impairments is not None:
+        impairments.set_wanted([p.name in recorded_names for p in impairments.ports])
     encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
 
     def publish(published: bool) -> None:
@@ -81,7 +82,7 @@ def resimulate(source: Recording, out: Path, config: Optional[str] = None, overr
             output = plant.output()
             recorder.outputs(output)
             if impairments is not None:
-                impairments.capture(output, wanted)
+                impairments.capture(output)
         if impairments is not None:
             for port_, values, stamp_s in impairments.outputs_due(plant.time_s):
                 recorder.write(port_, encoder.encode_values(port_, values, stamp_s), plant.time_s)

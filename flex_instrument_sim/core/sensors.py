@@ -6,7 +6,8 @@ drift_std per square root of a second (0 at the first period), saturation to ran
 multiples of quantization; tip_orientation a small random rotation (a rotation vector of normal
 components of noise_std, rad) applied in the body frame. The draws are made in blocks of
 link.BLOCK_DRAWS periods and assembled into the offsets of one flat array of every measured vector
-(a port's values), so that a period costs an index and one compiled call for all of them.
+(a port's values, one after the other), so that a period costs an index and one compiled call for
+all of them.
 
 A vector's latency is the largest latency_s of the quantities it carries: its values describe the
 state at the period's time (its stamp) and reach the controller latency_s later (the output link
@@ -20,6 +21,8 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
+
+from numba.core import types
 
 from ..physics.jit import compiled_entry, kernel
 from .config import SensorSpec, Sensors
@@ -98,11 +101,12 @@ class VectorLayout:
 
 class SensorSuite:
     """The sensors of several vectors (see module doc): `advance()` once a publish period, then
-    `measure(values)` of all of them at once. widths: each quantity's components.
+    `measure(values)` of all of them at once (or `measure_into` a flat array of `width`).
+    widths: each quantity's components.
 
-    The vectors are measured as one flat array (their values one after the other), in one compiled
-    call a period (a numpy call on a handful of values costs about a microsecond, the whole
-    measurement in Python floats several)."""
+    The vectors are measured into one flat array, in one compiled call a period that also gathers
+    them (a numpy call on a handful of values, a concatenation say, costs about a microsecond;
+    the whole measurement in Python floats several)."""
 
     def __init__(self, sensors: Sensors, widths: dict[str, int], layouts: Sequence[VectorLayout], period_s: float):
         self.layouts = tuple(layouts)
@@ -136,8 +140,12 @@ class SensorSuite:
         self._limit_columns = np.array([c for c, _, _, _ in limits], dtype=np.int64)
         self._limit_values = np.array([limit[1:] for limit in limits]).reshape(-1, 3)  # low, high, step
         self._orientation_at = np.array(self._orientation_columns, dtype=np.int64)
-        self._kernel = compiled_entry(_measured, (np.zeros(start), self._offsets, 0, self._limit_columns,
-                                                  self._limit_values, self._orientation_at, self._rotations))
+        #: The flat array's length: every vector's values.
+        self.width = start
+        vectors = types.UniTuple(types.Array(types.float64, 1, "A"), len(self.layouts))
+        self._kernel = compiled_entry(_measured, (vectors, types.Array(types.float64, 1, "A"), self._offsets, 0,
+                                                  self._limit_columns, self._limit_values, self._orientation_at,
+                                                  self._rotations))
         self._next = BLOCK_DRAWS
 
     def set_period(self, period_s: float) -> None:
@@ -171,20 +179,35 @@ class SensorSuite:
 
     def measure(self, values: Sequence[np.ndarray]) -> list[np.ndarray]:
         """The measured values of every vector this period, given their true ones (in layouts'
-        order): views of one flat array. Saturated, then rounded, then the orientation turned."""
-        flat = np.concatenate(values, dtype=float)  # a new array, of the kernel's type
-        self._kernel(flat, self._offsets, self._next, self._limit_columns, self._limit_values, self._orientation_at,
-                     self._rotations)
+        order): views of one new flat array. Saturated, then rounded, then the orientation turned."""
+        flat = np.empty(self.width)
+        self.measure_into(tuple(np.asarray(v, dtype=float) for v in values), flat)
         return [flat[first:last] for first, last in self._bounds]
+
+    def measure_into(self, values: tuple[np.ndarray, ...], flat: np.ndarray) -> None:
+        """measure's values written into flat (float64, `width`), given a tuple of the true
+        ones (float64, as layouts); ValueError if their lengths are not the layouts'."""
+        if not self._kernel(values, flat, self._offsets, self._next, self._limit_columns, self._limit_values,
+                            self._orientation_at, self._rotations):
+            raise ValueError(f"values of {[len(v) for v in values]} for vectors of "
+                             f"{[layout.width for layout in self.layouts]} and a flat array of {len(flat)}")
 
 
 @kernel
-def _measured(flat, offsets, period, limit_columns, limits, orientation_columns, rotations):  # pragma: no cover
-    """flat (in place) measured: plus the period's offsets, saturated and rounded at limit_columns
-    (low, high, step of each; step 0: not rounded), the orientation at each orientation column
-    turned in its own frame by the period's rotation d (q d, quaternions x, y, z, w)."""
-    for i in range(flat.size):
-        flat[i] += offsets[period, i]
+def _measured(values, flat, offsets, period, limit_columns, limits, orientation_columns, rotations):  # pragma: no cover
+    """Whether values (a tuple of arrays) fill flat exactly; if so flat holds them measured: plus
+    the period's offsets, saturated and rounded at limit_columns (low, high, step of each; step 0:
+    not rounded), the orientation at each orientation column turned in its own frame by the
+    period's rotation d (q d, quaternions x, y, z, w)."""
+    filled = 0
+    for vector in values:
+        if filled + vector.size > flat.size:
+            return False
+        for j in range(vector.size):
+            flat[filled + j] = vector[j] + offsets[period, filled + j]
+        filled += vector.size
+    if filled != flat.size:
+        return False
     for j in range(limit_columns.size):
         column = limit_columns[j]
         value = min(max(flat[column], limits[j, 0]), limits[j, 1])
@@ -197,6 +220,7 @@ def _measured(flat, offsets, period, limit_columns, limits, orientation_columns,
         flat[column + 1] = qw * dy - qx * dz + qy * dw + qz * dx
         flat[column + 2] = qw * dz + qx * dy - qy * dx + qz * dw
         flat[column + 3] = qw * dw - qx * dx - qy * dy - qz * dz
+    return True
 
 
 def small_rotations(vectors: np.ndarray) -> np.ndarray:

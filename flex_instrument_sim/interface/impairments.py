@@ -12,9 +12,10 @@ from __future__ import annotations
 
 from typing import Optional, Sequence
 
+import numpy as np
 
 from ..core.config import SENSED_QUANTITIES, Scenario
-from ..core.link import CommandLink, DelayLine, LinkChannel, random_stream
+from ..core.link import CommandLink, LinkChannel, OutputLine, random_stream
 from ..core.sensors import Part, SensorSuite, VectorLayout
 from ..physics import StepOutput
 from .table import LINK_PARAMETERS, Direction, Port, ports
@@ -50,9 +51,9 @@ def impaired_outputs(spatial: bool) -> tuple[Port, ...]:
 class Impairments:
     """The sensors and both directions of the link of a scenario's plant (see module doc).
 
-    Outputs: `capture(out, wanted)` once a publish period (every draw is made whatever is wanted),
-    then `outputs_due(now_s)` at every step. Commands: `send(time_s, port, data)` as each arrives,
-    then `commands_due(now_s)` before every step.
+    Outputs: `capture(out)` once a publish period (every draw is made, whichever messages are
+    built: `set_wanted`), then `outputs_due(now_s)` at every step. Commands: `send(time_s, port,
+    data)` as each arrives, then `commands_due(now_s)` before every step.
     """
 
     def __init__(self, scenario: Scenario, time_step_s: float, publish_period_s: float):
@@ -69,14 +70,20 @@ class Impairments:
         #: Per port: its index among the suite's vectors (None: not measured) and its latency (s).
         self._vector: list[Optional[int]] = [vectors.get(source) for source in sources]
         self.latencies_s = [0.0 if vector is None else self.sensors.latencies_s[vector] for vector in self._vector]
-        #: Per measured vector, the first port that carries its values (the suite measures each once a period).
-        self._sensed = [sources.index(source) for source in vectors]
+        self._latencies_s = np.array(self.latencies_s)
+        #: Per measured vector, the values of the first port that carries them (the suite measures each once a period).
+        self._true_values = tuple(self.ports[sources.index(source)].values for source in vectors)
+        bounds = np.cumsum([0] + [layout.width for layout in self.sensors.layouts])
+        #: Per port: where its measured values are in a period's flat array (None: not measured).
+        self._spans = [None if vector is None else slice(int(bounds[vector]), int(bounds[vector + 1]))
+                       for vector in self._vector]
         sensors = scenario.sensors
         self._sensors_on = [name for name in SENSED_QUANTITIES if getattr(sensors, name).on] + \
             (["wrench"] if sensors.wrench.on else [])
         seed, link = sensors.seed, scenario.link
         self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
-        self.output_line = DelayLine(len(self.ports), link.outputs.reorder)
+        self.output_line = OutputLine(len(self.ports), self.sensors.width, link.outputs.reorder)
+        self.set_wanted(None)
         commands = ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=scenario.spatial)
         self._command_topics = {p.name: i for i, p in enumerate(commands)}
         self.command_link = CommandLink(link.commands, seed, len(commands))
@@ -90,31 +97,40 @@ class Impairments:
         channel = self.command_link if direction == "commands" else self.output_link
         channel.set(**{field: value})
 
-    def capture(self, out: StepOutput, wanted: Optional[Sequence[bool]] = None) -> None:
-        """One publish period's outputs at out.time_s: measured, and put in flight unless lost;
-        wanted: which ports' messages to build (default all; the draws are the same either way)."""
-        sensors = self.sensors
-        sensors.advance()
-        delays, lost = self.output_link.draw()
-        time_s = out.time_s
-        ports, vectors, latencies_s = self.ports, self._vector, self.latencies_s
-        built = [not gone and (wanted is None or wanted[i]) for i, gone in enumerate(lost)]
-        measured = sensors.measure([ports[i].values(out) for i in self._sensed]) \
-            if any(is_built and vector is not None for is_built, vector in zip(built, vectors)) else ()
-        put = self.output_line.put
-        for i, port in enumerate(ports):
-            if built[i]:
-                vector = vectors[i]
-                put(time_s + latencies_s[i] + delays[i], i, (port, port.values(out) if vector is None else measured[vector],
-                                                             time_s))
+    def set_wanted(self, wanted: Optional[Sequence[bool]]) -> None:
+        """Which ports' messages `capture` builds from now on (None: all), in `ports`' order; the
+        draws and every due time are the same whichever."""
+        wanted = [True] * len(self.ports) if wanted is None else [bool(w) for w in wanted]
+        if wanted == getattr(self, "_wanted_list", None):
+            return  # the loop asks at every publish period
+        self._wanted_list = wanted
+        self._wanted = np.array(wanted, dtype=bool)
+        self._measure = any(self._wanted[i] for i, span in enumerate(self._spans) if span is not None)
 
-    def outputs_due(self, now_s: float) -> list[tuple[Port, Sequence[float], float]]:
+    def capture(self, out: StepOutput) -> None:
+        """One publish period's outputs at out.time_s: put in flight unless lost or not wanted, and
+        measured (the values of the other ports are made when they are due)."""
+        self.sensors.advance()
+        link = self.output_link
+        row = link.advance()
+        line = self.output_line
+        slot = line.put(out.time_s, self._latencies_s, link.block_delays_s, link.block_lost, row, self._wanted, out)
+        if self._measure:
+            self.sensors.measure_into(tuple([values(out) for values in self._true_values]), line.rows[slot])
+
+    def outputs_due(self, now_s: float) -> list[tuple[Port, np.ndarray, float]]:
         """The outputs that reach the controller at the step that ends at now_s: (port, values,
-        stamp s), in order."""
+        stamp s), in order. Measured values are views, good until the next capture."""
         line = self.output_line
         if line.next_due_s > now_s + 1e-3 * self.time_step_s:
             return []
-        return line.take(now_s, self.time_step_s)
+        streams, items, rows, ports, spans = line.streams, line.items, line.rows, self.ports, self._spans
+        due = []
+        for taken in line.take(now_s, self.time_step_s):
+            slot, stream = divmod(taken, streams)
+            port, span, out = ports[stream], spans[stream], items[slot]
+            due.append((port, port.values(out) if span is None else rows[slot][span], out.time_s))
+        return due
 
     def send(self, time_s: float, command: Port, data: bytes) -> Optional[float]:
         """A command on port `command` that arrived at time_s (s): when it acts, or None if the link

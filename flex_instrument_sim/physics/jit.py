@@ -21,6 +21,7 @@ the constant offsets of a literal_unroll (and the negative-index checks on them)
 from typing import Callable, Sequence
 
 from numba import njit, typeof
+from numba.core import types
 from numba.core.dispatcher import Dispatcher
 
 kernel = njit(cache=True, error_model="numpy", _nrt=False)
@@ -31,8 +32,9 @@ def compiled_entry(dispatcher: Dispatcher, args: Sequence[object]) -> Callable:
     """The compiled function of a kernel for the numba types of args, called without numba's
     dispatch, which looks up the type of every argument on every call (about 1 us for the 16
     arguments of a step). Call it only with arguments of exactly those types (a model's own
-    arrays, Python ints and floats where args had them)."""
-    return dispatcher.compile(tuple(typeof(arg) for arg in args))
+    arrays, Python ints and floats where args had them). An arg may be a numba type itself (for
+    an array of any layout, types.Array(types.float64, 1, "A"))."""
+    return dispatcher.compile(tuple(arg if isinstance(arg, types.Type) else typeof(arg) for arg in args))
 
 
 class BoundKernels:

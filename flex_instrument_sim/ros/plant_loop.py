@@ -449,10 +449,7 @@ class PlantLoop:
         out = self.plant.output()
         self._burst_outputs += 1
         if impairments is not None:
-            # every period's draws, whoever listens; the messages built for those who do or the recording
-            measured = self._measured  # the node's measured outputs (not the CRTK ones with crtk_interface false)
-            impairments.capture(out, [p.name in measured and (recording or measured[p.name][1])
-                                      for p in impairments.ports])
+            impairments.capture(out)  # every period's draws, whoever listens (_listeners sets who does)
             self._send_measured()
         for output, publisher, listened in heard:
             if listened and (impairments is None or output.name not in self._measured):
@@ -504,8 +501,13 @@ class PlantLoop:
                            for p in self.node.outputs]
             if self.impairments is not None:
                 impaired = {p.name for p in self.impairments.ports}
-                self._measured = {p.name: (publisher, listened) for p, publisher, listened in self._heard
-                                  if p.name in impaired}
+                measured = self._measured = {p.name: (publisher, listened) for p, publisher, listened in self._heard
+                                             if p.name in impaired}
+                # the messages built for those who listen or the recording, of the node's measured outputs
+                # (not the CRTK ones with crtk_interface false)
+                recording = self.recorder is not None
+                self.impairments.set_wanted([p.name in measured and (recording or measured[p.name][1])
+                                             for p in self.impairments.ports])
             self._markers_heard = publishers[_CONTACT_MARKERS.name].get_subscription_count() > 0
             self._listeners_asked_s = now
         return self._heard, self._markers_heard

@@ -274,10 +274,11 @@ def test_the_crtk_ports_compose_with_the_sensors_and_both_links(spatial):
     # a plant without the CRTK topics (crtk_interface false) builds none of them, and its own outputs
     # get the same measurements and delays
     with_crtk, without = Impairments(scenario, 1e-3, 0.01), Impairments(scenario, 1e-3, 0.01)
+    without.set_wanted([not p.crtk for p in without.ports])
     for period in range(3):
         later = replace(out, time_s=0.01 * period)
         with_crtk.capture(later)
-        without.capture(later, [not p.crtk for p in without.ports])
+        without.capture(later)
 
     def arrivals(impairments_, crtk: bool) -> list:
         return [(step, p.name, list(v), stamp) for step in range(100)
