@@ -279,6 +279,11 @@ def bench(args: argparse.Namespace) -> int:
 
         return run_gym(args.seconds or 5.0)
     seconds = args.seconds or 5.0
+    only = args.only.split(",") if args.only else list(BENCH_LINES)
+    unknown = [name for name in only if name not in BENCH_LINES]
+    if unknown:
+        raise BenchError(f"bench --only: no line {', '.join(unknown)}; the lines are {', '.join(BENCH_LINES)} "
+                         "(with --ros: the parts of `bench --ros`)")
 
     def timed(label: str, model_name: str, n_elements: int, overrides: Optional[dict] = None) -> None:
         step_us, rtf, mean_step_us, mean_rtf = _time_steps(model_name, n_elements, seconds, overrides)
@@ -286,24 +291,33 @@ def bench(args: argparse.Namespace) -> int:
               f"mean_rtf={mean_rtf:.1f}", flush=True)
 
     for model_name, sizes in (("planar", args.elements), ("spatial", args.spatial_elements)):
-        for n_elements in sizes:
-            timed("" if model_name == "planar" else f"model={model_name} ", model_name, n_elements)
+        if model_name in only:
+            for n_elements in sizes:
+                timed("" if model_name == "planar" else f"model={model_name} ", model_name, n_elements)
     # Beside the first planar size's line (10 elements by default): the same with the friction varying along
     # the tube (mu 0.4 in the exit straight, which the timed insertion does not reach, so that the motion is
     # the same): the cost of the lookup; and with the arc a bending section steered (+-10 deg at 0.5 Hz about
     # -90 deg) while timed: the cost of a steerable section against the fixed tube.
-    if args.elements:
+    if args.elements and "friction_along" in only:
         timed("friction=along ", "planar", args.elements[0], nest("tube.segments[2].line.friction.mu", 0.4))
+    if args.elements and "tube_steered" in only:
         steered = {"tube": {"segments": [{"line": {"length_m": 0.1}},
                                          {"bending": {"length_m": 0.25 * math.pi, "angle_deg": -90.0}},
                                          {"line": {"length_m": 0.3}}]},
                    "tube_profile": [{"hold": {"duration_s": 25.0}},
                                     {"bend_sine": {"amplitude_deg": 10.0, "frequency_hz": 0.5, "cycles": 1000}}]}
         timed("tube=steered ", "planar", args.elements[0], steered)
-    off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * seconds)))
-    print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
-          f"added_spread_us={spread_us:.2f}", flush=True)
+    if "sensors_and_link" in only:
+        off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * seconds)))
+        print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
+              f"added_spread_us={spread_us:.2f}", flush=True)
     return 0
+
+
+#: The lines of the offline `bench`, for --only: the planar model's step at each --elements, the
+#: spatial model's at each --spatial-elements, the first planar size with friction along the tube
+#: and with a steered section, and the cost of the sensors and the link.
+BENCH_LINES = ("planar", "spatial", "friction_along", "tube_steered", "sensors_and_link")
 
 
 #: bench's sensors_and_link line: every sensor and both directions of the link on (the values of
@@ -558,8 +572,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "command latency, fast-mode real-time factor")
     timing.add_argument("--gym", action="store_true", help="env-steps per second of the learning environments: one "
                         "env, SyncVectorEnv of 16, batched 16 and 64 (--seconds of wall time each, default 5)")
-    timing.add_argument("--only", metavar="NAME[,NAME]", help="with --ros, only these parts (e.g. "
-                        "realtime,realtime_recording,pacing_baseline; a wrong name is answered with the list)")
+    timing.add_argument("--only", metavar="NAME[,NAME]", help="only these lines (planar, spatial, friction_along, "
+                        "tube_steered, sensors_and_link), or with --ros these parts (e.g. "
+                        "realtime,realtime_recording,pacing_baseline); a wrong name is answered with the list")
     timing.add_argument("--soak", type=float, metavar="MINUTES", help="run the plant in realtime at 1 kHz with "
                         "recording and a 1 kHz controller for MINUTES: its memory and step time each minute, and "
                         "their growth per hour")

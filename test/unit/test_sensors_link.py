@@ -10,7 +10,8 @@ import pytest
 from scipy import stats
 
 from flex_instrument_sim.core.config import BurstLoss, LinkDirection, SensorSpec, Sensors, WrenchSensor
-from flex_instrument_sim.core.link import CommandLink, DelayLine, LinkChannel, gilbert_elliott, random_stream
+from flex_instrument_sim.core.link import (CommandLink, DelayLine, LinkChannel, OutputLine, gilbert_elliott,
+                                           random_stream)
 from flex_instrument_sim.core.sensors import Part, QuantitySensor, SensorSuite, VectorLayout
 
 PERIOD_S = 0.01
@@ -83,6 +84,64 @@ def test_delay_and_jitter_never_below_zero_and_no_overtaking():
         reordered.put(0.001 * k + d, 0, k)
     taken = reordered.take(10.0, 0.001)
     assert sorted(taken) == list(range(N)) and taken != list(range(N))
+
+
+def test_a_lost_message_still_holds_back_the_next_on_its_stream():
+    """Without reorder a message waits for the one drawn before it on its stream, even a lost one
+    (or, for an output, one not built), so that every due time follows from the draws alone."""
+    line = DelayLine(2)
+    assert line.put(0.05, 0, "lost", lost=True) is None and len(line) == 0
+    assert line.put(0.02, 0, "next") == 0.05  # held back by the lost one
+    assert line.put(0.01, 1, "other stream") == 0.01
+    assert line.take(1.0, 0.001) == ["other stream", "next"]
+    # the output line: two streams, periods at 0 and 10 ms; stream 0's first message lost, stream 1's not built
+    outputs = OutputLine(2, payload_width=1)
+    latencies_s, wanted = np.zeros(2), np.array([True, True])
+    delays_s = np.array([[0.05, 0.04], [0.0, 0.0]])
+    lost = np.array([[True, False], [False, False]])
+    assert outputs.put(0.0, latencies_s, delays_s, lost, 0, np.array([True, False]), "first") == 0
+    assert outputs.next_due_s == math.inf and len(outputs) == 0  # nothing of it in flight
+    assert outputs.put(0.01, latencies_s, delays_s, lost, 1, wanted, "second") == 1
+    assert outputs.next_due_s == 0.04 and len(outputs) == 2  # both held back to their stream's last due time
+    assert outputs.take(0.0389, 0.001) == [] and outputs.next_due_s == 0.04
+    assert outputs.take(0.04, 0.001) == [1 * 2 + 1] and outputs.next_due_s == 0.05  # slot 1, stream 1
+    assert outputs.take(0.05, 0.001) == [1 * 2 + 0]
+    assert outputs.items[1] == "second" and outputs.next_due_s == math.inf and len(outputs) == 0
+    reordered = OutputLine(2, payload_width=1, reorder=True)
+    reordered.put(0.0, latencies_s, delays_s, lost, 0, wanted, "first")
+    reordered.put(0.01, latencies_s, delays_s, lost, 1, wanted, "second")
+    assert reordered.take(0.02, 0.001) == [2, 3] and reordered.take(0.04, 0.001) == [1]  # overtaken
+
+
+def test_the_output_line_gives_what_a_heap_gives_and_grows_only_with_what_is_in_flight():
+    """The array line against DelayLine (a heap) over 3000 periods of 5 streams with jitter, loss,
+    latencies and messages not built: the same messages at the same steps in the same order; the
+    ring grows to hold a 0.7 s delay at 100 Hz and no further when nothing is in flight."""
+    rng = np.random.default_rng(11)
+    streams, periods, step_s = 5, 3000, 0.001
+    latencies_s = np.array([0.0, 0.002, 0.03, 0.0, 0.0])
+    delays_s = np.maximum(0.02 + 0.01 * rng.standard_normal((periods, streams)), 0.0)
+    delays_s[1000:1100] += 0.7  # a long delay for a while: 80 periods in flight and more
+    lost, wanted = rng.random((periods, streams)) < 0.1, rng.random((periods, streams)) < 0.8
+    for reorder in (False, True):
+        line, heap = OutputLine(streams, 1, reorder), DelayLine(streams, reorder)
+        arrays, heaped = [], []
+        for k in range(periods + 1000):
+            now_s = round(k * step_s * 10, 9)  # one period of 10 ms a step, here
+            if k < periods:
+                slot = line.put(now_s, latencies_s, delays_s, lost, k, wanted[k], k)
+                line.rows[slot][0] = k
+                for i in range(streams):
+                    heap.put(now_s + latencies_s[i] + delays_s[k, i], i, (k, i), lost[k, i] or not wanted[k, i])
+            arrays += [(k, line.items[slot], stream, line.rows[slot][0])
+                       for slot, stream in (divmod(taken, streams) for taken in line.take(now_s, step_s))]
+            heaped += [(k, period, stream, period) for period, stream in heap.take(now_s, step_s)]
+        assert len(arrays) == np.count_nonzero(~lost & wanted) and arrays == heaped
+        assert len(line.items) == 128 and len(line) == 0
+    idle = OutputLine(streams, 1)
+    for k in range(1000):
+        idle.put(0.01 * k, latencies_s, delays_s, lost, k % periods, np.zeros(streams, dtype=bool), k)
+    assert len(idle.items) == 64 and idle.next_due_s == math.inf
 
 
 def test_a_command_arrives_at_the_first_step_at_or_after_its_delay():
@@ -257,6 +316,10 @@ def test_the_crtk_ports_compose_with_the_sensors_and_both_links(spatial):
         assert np.array_equal(values[crtk_name], values[own]), crtk_name
         assert not np.allclose(values[own], impairments.ports[[p.name for p in impairments.ports].index(own)].values(out),
                                rtol=0.0, atol=1e-9), own  # measured, not exact
+    # the compiled measurement reads the true values as float64 vectors, as every sensed port gives them
+    from flex_instrument_sim.interface.impairments import sensor_layouts
+    sensed = [p.values(out) for p in impairments.ports if (p.values_of or p.name) in sensor_layouts(spatial)[1]]
+    assert len(sensed) == 7 and all(v.dtype == np.float64 and v.ndim == 1 for v in sensed)
     setpoint_js = next(p for p in impairments.ports if p.name == "setpoint_js")
     assert np.array_equal(values["setpoint_js"], setpoint_js.values(out))  # no sensor
     # the output link: each CRTK output its own delay draw (jitter 4 ms: no two equal)
@@ -286,3 +349,33 @@ def test_the_crtk_ports_compose_with_the_sensors_and_both_links(spatial):
 
     own = arrivals(with_crtk, False)
     assert len(own) == 3 * 8 and own == arrivals(without, False) and not arrivals(without, True)
+
+
+def test_what_arrives_and_when_does_not_depend_on_who_subscribes():
+    """Two plants of one seed, a jitter larger than the publish period (so that the order rule acts):
+    one builds every message, the other only those of subscribers that come and go; every message
+    the second builds reaches it at the same step with the same values and stamp as the first's."""
+    from flex_instrument_sim.core.config import DEFAULT_SCENARIO, load_scenario
+    from flex_instrument_sim.core.plant import Plant
+    from flex_instrument_sim.interface.impairments import Impairments
+    scenario = load_scenario(DEFAULT_SCENARIO, {"sensors": {"seed": 2, "joint_effort": {"noise_std": 1e-3},
+                                                            "tip_position": {"noise_std": 1e-3, "latency_s": 0.003}},
+                                                "link": {"outputs": {"delay_s": 0.02, "jitter_s": 0.02, "loss": 0.2}}})
+    out = Plant(scenario, 1e-3).output()
+    everyone, some = Impairments(scenario, 1e-3, 0.002), Impairments(scenario, 1e-3, 0.002)
+    rng = np.random.default_rng(5)
+    arrived: tuple[list, list] = ([], [])
+    for step in range(1200):
+        now_s = round(0.001 * step, 9)
+        if step % 2 == 0 and step < 1000:
+            if step % 14 == 0:
+                some.set_wanted(rng.random(len(some.ports)) < 0.5)
+            later = replace(out, time_s=now_s)
+            everyone.capture(later)
+            some.capture(later)
+        for impairments, messages in zip((everyone, some), arrived):
+            messages += [(step, p.name, v.tolist(), stamp_s) for p, v, stamp_s in impairments.outputs_due(now_s)]
+    built = {(name, stamp_s) for _, name, _, stamp_s in arrived[1]}
+    assert 0.3 * len(arrived[0]) < len(built) < 0.7 * len(arrived[0])
+    assert [m for m in arrived[0] if (m[1], m[3]) in built] == arrived[1]
+    assert everyone.output_link.lost == some.output_link.lost > 0  # the same draws
