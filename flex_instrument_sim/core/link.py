@@ -21,6 +21,7 @@ from dataclasses import replace
 from typing import Any, Optional
 
 import numpy as np
+from numba.core import types
 
 from ..physics.jit import compiled_entry, kernel
 from .config import LinkDirection
@@ -184,8 +185,8 @@ class OutputLine:
     due times (s; inf: not in flight), a payload row of `payload_width` floats (`rows[slot]`, the
     measured values) and an item (`items[slot]`, the period's outputs); a slot is reused once
     nothing of its period is in flight, and the ring doubles when full. A period costs one compiled
-    call, a step at which something is due another (one Python call per message otherwise, a heap
-    push and pop, cost more than the rest of the link)."""
+    call, a step at which something is due another (a heap push and pop per message, as DelayLine
+    makes them, cost several times as much)."""
 
     def __init__(self, streams: int, payload_width: int, reorder: bool = False, periods: int = 64):
         self.streams = streams
@@ -197,8 +198,10 @@ class OutputLine:
         #: When the next message is due (s; inf: none in flight).
         self.next_due_s = math.inf
         self._allocate(periods)
+        floats, bools = types.Array(types.float64, 1, "A"), types.Array(types.boolean, 1, "A")
         self._put = compiled_entry(_put_period, (self._due, self._slot_due, self._head, self._last_due, reorder, 0, 0.0,
-                                                 self._last_due, self._due, self._due < 0.0, 0, self._due[0] < 0.0))
+                                                 floats, types.Array(types.float64, 2, "A"),
+                                                 types.Array(types.boolean, 2, "A"), 0, bools))
         self._take = compiled_entry(_take_due, (self._due, self._slot_due, self._head, 0, 0.0, self._taken,
                                                 self._taken_due))
 

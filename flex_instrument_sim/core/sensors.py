@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
-
 from numba.core import types
 
 from ..physics.jit import compiled_entry, kernel
