@@ -74,6 +74,17 @@ def test_a_short_soak_prints_a_sample_per_period_and_the_slopes():
     assert summary["samples"] == "3"
 
 
+def test_the_step_bench_runs_only_the_lines_asked_and_names_them_when_one_does_not_exist(capsys):
+    from flex_instrument_sim.apps.cli import BENCH_LINES, main
+    assert main(["bench", "--only", "planar,nope"]) == 2
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == (f"flex-instrument-sim: bench --only: no line nope; the lines are "
+                                                 f"{', '.join(BENCH_LINES)} (with --ros: the parts of `bench --ros`)\n")
+    assert main(["bench", "--only", "sensors_and_link", "--seconds", "0.25"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sensors_and_link outputs_off_us=")
+
+
 def test_the_step_bench_prints_the_fastest_block_beside_the_mean_for_each_model():
     run = _bench("--elements", "3", "--spatial-elements", "3", "--seconds", "1")
     assert run.returncode == 0, run.stderr
