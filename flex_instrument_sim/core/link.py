@@ -18,7 +18,7 @@ import heapq
 import itertools
 import math
 from dataclasses import replace
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 from numba.core import types
@@ -182,15 +182,17 @@ class DelayLine:
 class OutputLine:
     """The periodic outputs in flight, as arrays: `put` once a publish period the message of each
     of `streams` streams (an output topic each), `take(now_s)` the due ones. A period holds a row of
-    due times (s; inf: not in flight), a payload row of `payload_width` floats (`rows[slot]`, the
-    measured values) and an item (`items[slot]`, the period's outputs); a slot is reused once
-    nothing of its period is in flight, and the ring doubles when full. A period costs one compiled
-    call, a step at which something is due another (a heap push and pop per message, as DelayLine
-    makes them, cost several times as much)."""
+    due times (s; inf: not in flight), a payload row of floats (`rows[slot]`: the measured values;
+    `parts[slot]`: views of its parts of `payload_widths`) and an item (`items[slot]`, the period's
+    outputs); a slot is reused once nothing of its period is in flight, and the ring doubles when
+    full. A period costs one compiled call, a step at which something is due another (a heap push
+    and pop per message, as DelayLine makes them, cost several times as much)."""
 
-    def __init__(self, streams: int, payload_width: int, reorder: bool = False, periods: int = 64):
+    def __init__(self, streams: int, payload_widths: Sequence[int], reorder: bool = False, periods: int = 64):
         self.streams = streams
-        self.payload_width = payload_width
+        bounds = np.cumsum([0, *payload_widths]).tolist()
+        self._part_bounds = list(zip(bounds[:-1], bounds[1:]))
+        self.payload_width = bounds[-1]
         self.reorder = reorder
         self._last_due = np.full(streams, -math.inf)  # each stream's last due time, lost or built or not
         self._head = np.zeros(1, dtype=np.int64)  # the oldest period that may still have a message in flight
@@ -202,18 +204,22 @@ class OutputLine:
         self._put = compiled_entry(_put_period, (self._due, self._slot_due, self._head, self._last_due, reorder, 0, 0.0,
                                                  floats, types.Array(types.float64, 2, "A"),
                                                  types.Array(types.boolean, 2, "A"), 0, bools))
-        self._take = compiled_entry(_take_due, (self._due, self._slot_due, self._head, 0, 0.0, self._taken,
-                                                self._taken_due))
+        self._take = compiled_entry(_take_due, (self._due, self._slot_due, self._head, 0, 0.0, self._taken_slots,
+                                                self._taken_streams, self._taken_due))
 
     def _allocate(self, periods: int) -> None:
         self._due = np.full((periods, self.streams), math.inf)
         self._slot_due = np.full(periods, math.inf)  # the earliest due time of each slot's messages
         self._payload = np.zeros((periods, self.payload_width))
-        #: Each slot's payload row and item.
+        #: Each slot's payload row, its parts (views made once: a view costs as much as the rest of a message) and item.
         self.rows = list(self._payload)
+        self.parts = [tuple(row[first:last] for first, last in self._part_bounds) for row in self.rows]
         self.items: list[Any] = [None] * periods
-        self._taken = np.zeros(periods * self.streams, dtype=np.int64)  # take's answer: slot * streams + stream
+        self._taken_slots = np.zeros(periods * self.streams, dtype=np.int64)  # take's answer
+        self._taken_streams = np.zeros(periods * self.streams, dtype=np.int64)
         self._taken_due = np.zeros(periods * self.streams)
+        # memoryviews of the answer: slicing one and reading its ints costs half what numpy's slice and tolist do
+        self._taken_views = memoryview(self._taken_slots), memoryview(self._taken_streams)
 
     def _grow(self) -> None:
         """Twice the slots, the periods in flight moved to their new ones."""
@@ -242,12 +248,14 @@ class OutputLine:
             self.next_due_s = first_due_s
         return slot
 
-    def take(self, now_s: float, time_step_s: float) -> list[int]:
+    def take(self, now_s: float, time_step_s: float) -> tuple[Sequence[int], Sequence[int]]:
         """The messages due by the step starting at now_s (`due`), in order of due time (then of
-        putting), and out of flight: each as slot * streams + stream."""
+        putting), and out of flight: (their slots, their streams), good until the next take."""
         taken, self.next_due_s = self._take(self._due, self._slot_due, self._head, self._tail,
-                                            now_s + 1e-3 * time_step_s, self._taken, self._taken_due)  # as `due`
-        return self._taken[:taken].tolist()
+                                            now_s + 1e-3 * time_step_s,  # as `due`
+                                            self._taken_slots, self._taken_streams, self._taken_due)
+        slots, streams = self._taken_views
+        return slots[:taken], streams[:taken]
 
     def __len__(self) -> int:
         return int(np.count_nonzero(self._due < math.inf))
@@ -289,10 +297,10 @@ def _put_period(due, slot_due, head, last_due, reorder, tail, time_s, latencies_
 
 
 @kernel
-def _take_due(due, slot_due, head, tail, by_s, taken, taken_due):  # pragma: no cover
-    """OutputLine.take: the messages of the periods from head to tail due by by_s into taken
-    (slot * streams + stream) in order of due time, then of putting (an insertion sort, stable),
-    marked out of flight; head past the periods with nothing left. (how many, the next due time)."""
+def _take_due(due, slot_due, head, tail, by_s, taken_slots, taken_streams, taken_due):  # pragma: no cover
+    """OutputLine.take: the messages of the periods from head to tail due by by_s into taken_slots
+    and taken_streams in order of due time, then of putting (an insertion sort, stable), marked out
+    of flight; head past the periods with nothing left. (how many, the next due time)."""
     slots, streams = due.shape
     count = 0
     next_due = np.inf
@@ -308,10 +316,12 @@ def _take_due(due, slot_due, head, tail, by_s, taken, taken_due):  # pragma: no 
                 j = count
                 while j > 0 and taken_due[j - 1] > due_s:
                     taken_due[j] = taken_due[j - 1]
-                    taken[j] = taken[j - 1]
+                    taken_slots[j] = taken_slots[j - 1]
+                    taken_streams[j] = taken_streams[j - 1]
                     j -= 1
                 taken_due[j] = due_s
-                taken[j] = slot * streams + i
+                taken_slots[j] = slot
+                taken_streams[j] = i
                 count += 1
                 due[slot, i] = np.inf
             else:

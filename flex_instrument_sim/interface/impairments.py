@@ -73,16 +73,14 @@ class Impairments:
         self._latencies_s = np.array(self.latencies_s)
         #: Per measured vector, the values of the first port that carries them (the suite measures each once a period).
         self._true_values = tuple(self.ports[sources.index(source)].values for source in vectors)
-        bounds = np.cumsum([0] + [layout.width for layout in self.sensors.layouts])
-        #: Per port: where its measured values are in a period's flat array (None: not measured).
-        self._spans = [None if vector is None else slice(int(bounds[vector]), int(bounds[vector + 1]))
-                       for vector in self._vector]
+        self._port_vectors = list(zip(self.ports, self._vector))
         sensors = scenario.sensors
         self._sensors_on = [name for name in SENSED_QUANTITIES if getattr(sensors, name).on] + \
             (["wrench"] if sensors.wrench.on else [])
         seed, link = sensors.seed, scenario.link
         self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
-        self.output_line = OutputLine(len(self.ports), self.sensors.width, link.outputs.reorder)
+        self.output_line = OutputLine(len(self.ports), [layout.width for layout in self.sensors.layouts],
+                                      link.outputs.reorder)
         self.set_wanted(None)
         commands = ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=scenario.spatial)
         self._command_topics = {p.name: i for i, p in enumerate(commands)}
@@ -105,7 +103,7 @@ class Impairments:
             return  # the loop asks at every publish period
         self._wanted_list = wanted
         self._wanted = np.array(wanted, dtype=bool)
-        self._measure = any(self._wanted[i] for i, span in enumerate(self._spans) if span is not None)
+        self._measure = any(want and vector is not None for want, vector in zip(wanted, self._vector))
 
     def capture(self, out: StepOutput) -> None:
         """One publish period's outputs at out.time_s: put in flight unless lost or not wanted, and
@@ -124,12 +122,13 @@ class Impairments:
         line = self.output_line
         if line.next_due_s > now_s + 1e-3 * self.time_step_s:
             return []
-        streams, items, rows, ports, spans = line.streams, line.items, line.rows, self.ports, self._spans
+        items, parts, port_vectors = line.items, line.parts, self._port_vectors
         due = []
-        for taken in line.take(now_s, self.time_step_s):
-            slot, stream = divmod(taken, streams)
-            port, span, out = ports[stream], spans[stream], items[slot]
-            due.append((port, port.values(out) if span is None else rows[slot][span], out.time_s))
+        append = due.append
+        for slot, stream in zip(*line.take(now_s, self.time_step_s)):
+            port, vector = port_vectors[stream]
+            out = items[slot]
+            append((port, port.values(out) if vector is None else parts[slot][vector], out.time_s))
         return due
 
     def send(self, time_s: float, command: Port, data: bytes) -> Optional[float]:

@@ -95,7 +95,7 @@ def test_a_lost_message_still_holds_back_the_next_on_its_stream():
     assert line.put(0.01, 1, "other stream") == 0.01
     assert line.take(1.0, 0.001) == ["other stream", "next"]
     # the output line: two streams, periods at 0 and 10 ms; stream 0's first message lost, stream 1's not built
-    outputs = OutputLine(2, payload_width=1)
+    outputs = OutputLine(2, [1])
     latencies_s, wanted = np.zeros(2), np.array([True, True])
     delays_s = np.array([[0.05, 0.04], [0.0, 0.0]])
     lost = np.array([[True, False], [False, False]])
@@ -103,14 +103,19 @@ def test_a_lost_message_still_holds_back_the_next_on_its_stream():
     assert outputs.next_due_s == math.inf and len(outputs) == 0  # nothing of it in flight
     assert outputs.put(0.01, latencies_s, delays_s, lost, 1, wanted, "second") == 1
     assert outputs.next_due_s == 0.04 and len(outputs) == 2  # both held back to their stream's last due time
-    assert outputs.take(0.0389, 0.001) == [] and outputs.next_due_s == 0.04
-    assert outputs.take(0.04, 0.001) == [1 * 2 + 1] and outputs.next_due_s == 0.05  # slot 1, stream 1
-    assert outputs.take(0.05, 0.001) == [1 * 2 + 0]
+
+    def take(line: OutputLine, now_s: float) -> tuple[list[int], ...]:
+        """(slots, streams) due by now_s at 1 ms steps."""
+        return tuple(list(taken) for taken in line.take(now_s, 0.001))
+
+    assert take(outputs, 0.0389) == ([], []) and outputs.next_due_s == 0.04
+    assert take(outputs, 0.04) == ([1], [1]) and outputs.next_due_s == 0.05  # slot 1, stream 1
+    assert take(outputs, 0.05) == ([1], [0])
     assert outputs.items[1] == "second" and outputs.next_due_s == math.inf and len(outputs) == 0
-    reordered = OutputLine(2, payload_width=1, reorder=True)
+    reordered = OutputLine(2, [1], reorder=True)
     reordered.put(0.0, latencies_s, delays_s, lost, 0, wanted, "first")
     reordered.put(0.01, latencies_s, delays_s, lost, 1, wanted, "second")
-    assert reordered.take(0.02, 0.001) == [2, 3] and reordered.take(0.04, 0.001) == [1]  # overtaken
+    assert take(reordered, 0.02) == ([1, 1], [0, 1]) and take(reordered, 0.04) == ([0], [1])  # overtaken
 
 
 def test_the_output_line_gives_what_a_heap_gives_and_grows_only_with_what_is_in_flight():
@@ -124,7 +129,7 @@ def test_the_output_line_gives_what_a_heap_gives_and_grows_only_with_what_is_in_
     delays_s[1000:1100] += 0.7  # a long delay for a while: 80 periods in flight and more
     lost, wanted = rng.random((periods, streams)) < 0.1, rng.random((periods, streams)) < 0.8
     for reorder in (False, True):
-        line, heap = OutputLine(streams, 1, reorder), DelayLine(streams, reorder)
+        line, heap = OutputLine(streams, [1], reorder), DelayLine(streams, reorder)
         arrays, heaped = [], []
         for k in range(periods + 1000):
             now_s = round(k * step_s * 10, 9)  # one period of 10 ms a step, here
@@ -133,12 +138,12 @@ def test_the_output_line_gives_what_a_heap_gives_and_grows_only_with_what_is_in_
                 line.rows[slot][0] = k
                 for i in range(streams):
                     heap.put(now_s + latencies_s[i] + delays_s[k, i], i, (k, i), lost[k, i] or not wanted[k, i])
-            arrays += [(k, line.items[slot], stream, line.rows[slot][0])
-                       for slot, stream in (divmod(taken, streams) for taken in line.take(now_s, step_s))]
+            arrays += [(k, line.items[slot], stream, line.parts[slot][0][0])
+                       for slot, stream in zip(*line.take(now_s, step_s))]
             heaped += [(k, period, stream, period) for period, stream in heap.take(now_s, step_s)]
         assert len(arrays) == np.count_nonzero(~lost & wanted) and arrays == heaped
         assert len(line.items) == 128 and len(line) == 0
-    idle = OutputLine(streams, 1)
+    idle = OutputLine(streams, [1])
     for k in range(1000):
         idle.put(0.01 * k, latencies_s, delays_s, lost, k % periods, np.zeros(streams, dtype=bool), k)
     assert len(idle.items) == 64 and idle.next_due_s == math.inf
