@@ -122,19 +122,22 @@ class LinkChannel:
 def gilbert_elliott(changes: np.ndarray, bad: np.ndarray, enter: float, leave: float) -> np.ndarray:
     """The states (True: bad) of a Gilbert-Elliott channel over rows of uniform draws `changes`
     (draws, streams), from the states `bad` before the first row: a good stream turns bad where its
-    draw < enter, a bad one good where its draw >= leave. Without a loop over the draws: a draw that
-    gives the same state from either state resets the chain, one that gives the other state from
-    either flips it, and the rest hold it."""
-    if_good, if_bad = changes < enter, changes >= leave
-    resets, flips = if_good == if_bad, if_good & ~if_bad
-    flipped = np.cumsum(flips, axis=0)
-    rows = np.arange(len(changes))[:, None]
-    last_reset = np.maximum.accumulate(np.where(resets, rows, -1), axis=0)
-    since = np.maximum(last_reset, 0)
-    columns = np.arange(changes.shape[1])
-    start = np.where(last_reset >= 0, if_good[since, columns], bad)
-    flips_since = flipped - np.where(last_reset >= 0, flipped[since, columns], 0)
-    return start ^ (flips_since % 2 == 1)
+    draw < enter, a bad one good where its draw >= leave."""
+    states = np.empty(changes.shape, dtype=bool)
+    _walk_gilbert_elliott(changes, np.asarray(bad, dtype=bool), enter, leave, states)
+    return states
+
+
+@kernel
+def _walk_gilbert_elliott(changes, bad, enter, leave, states):  # pragma: no cover
+    """gilbert_elliott's chain walked draw by draw into states (compiled: the dozen numpy passes
+    over the block that avoid a Python loop cost three times as much)."""
+    draws, streams = changes.shape
+    for i in range(streams):
+        state = bad[i]
+        for k in range(draws):
+            state = changes[k, i] >= leave if state else changes[k, i] < enter
+            states[k, i] = state
 
 
 class DelayLine:

@@ -60,8 +60,8 @@ def test_burst_lengths_average_one_over_exit():
 
 
 @pytest.mark.parametrize("enter, leave", [(0.01, 0.5), (0.3, 0.2), (0.9, 0.95), (0.5, 0.5)])
-def test_the_burst_channel_without_a_loop_is_the_chain_step_by_step(enter, leave):
-    """gilbert_elliott against the chain walked one draw at a time (the states exactly equal)."""
+def test_the_burst_channel_is_the_chain_step_by_step(enter, leave):
+    """gilbert_elliott against the chain walked one draw at a time in Python (the states exactly equal)."""
     rng = np.random.default_rng(3)
     changes, bad = rng.random((300, 6)), rng.random(6) < 0.5
     state, expected = bad.tolist(), []
