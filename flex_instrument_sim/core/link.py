@@ -131,7 +131,7 @@ def gilbert_elliott(changes: np.ndarray, bad: np.ndarray, enter: float, leave: f
 @kernel
 def _walk_gilbert_elliott(changes, bad, enter, leave, states):  # pragma: no cover
     """gilbert_elliott's chain walked draw by draw into states (compiled: the dozen numpy passes
-    over the block that avoid a Python loop cost three times as much)."""
+    over the block that avoid a Python loop cost more than the rest of a block's draws)."""
     draws, streams = changes.shape
     for i in range(streams):
         state = bad[i]
