@@ -308,9 +308,9 @@ def bench(args: argparse.Namespace) -> int:
                                     {"bend_sine": {"amplitude_deg": 10.0, "frequency_hz": 0.5, "cycles": 1000}}]}
         timed("tube=steered ", "planar", args.elements[0], steered)
     if "sensors_and_link" in only:
-        off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * seconds)))
+        off_us, on_us, added_us, spread_us, lossless_us = _time_impairments(max(10, round(40 * seconds)))
         print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
-              f"added_spread_us={spread_us:.2f}", flush=True)
+              f"added_spread_us={spread_us:.2f} added_lossless_us={lossless_us:.2f}", flush=True)
     return 0
 
 
@@ -334,13 +334,19 @@ BENCH_IMPAIRMENTS = {
 }
 
 
-def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, float, float, float]:
+#: The link's losses taken out of BENCH_IMPAIRMENTS (sensors_and_link's added_lossless_us): the
+#: cost of the sensors and the link when every message arrives (a lost output is not serialized).
+BENCH_LOSSLESS = {"link": {direction: {"loss": 0.0, "burst_loss": {"enter": 0.0}} for direction in ("commands", "outputs")}}
+
+
+def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, float, float, float, float]:
     """(us per published step of its outputs with everything off, with every sensor and both
-    directions of the link on, the median of the paired differences, and their interquartile
-    range): `pairs` alternating blocks of `periods` publish periods (100 Hz) each, in this
-    process. Off: every periodic output serialized from the step's outputs, as the loop does when
-    each has a subscriber; on: the same outputs measured, put in flight and serialized when they
-    arrive, and one command sent through the command link and taken when due."""
+    directions of the link on, the median of the paired differences, their interquartile range,
+    and the median of the paired differences with nothing lost): `pairs` alternating blocks of
+    `periods` publish periods (100 Hz) each (off, on, on without losses), in this process. Off:
+    every periodic output serialized from the step's outputs, as the loop does when each has a
+    subscriber; on: the same outputs measured, put in flight and serialized when they arrive, and
+    one command sent through the command link and taken when due."""
     from dataclasses import replace
 
     from ..interface.impairments import Impairments, impaired_outputs
@@ -353,7 +359,8 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
     command = velocity_cmd.layout(0).encode([0.01])
     encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
     period_s = 0.01
-    impairments = Impairments(scenario, 1e-3, period_s)
+    impaired = Impairments(scenario, 1e-3, period_s)
+    lossless = Impairments(load_scenario(DEFAULT_SCENARIO, merge(BENCH_IMPAIRMENTS, BENCH_LOSSLESS)), 1e-3, period_s)
     first = model.output()
     outs = [replace(first, time_s=k * period_s) for k in range(pairs * periods + 1)]
 
@@ -364,7 +371,7 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
                 encoder.encode(output, out)
         return time.perf_counter() - started
 
-    def on(block: int) -> float:
+    def on(block: int, impairments: Impairments) -> float:
         started = time.perf_counter()
         for out in outs[block * periods:(block + 1) * periods]:
             now_s = out.time_s
@@ -375,11 +382,12 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
                 encoder.encode_values(output, values, stamp_s)
         return time.perf_counter() - started
 
-    off(0), on(0)  # warm up
-    timings = np.array([(off(block), on(block)) for block in range(pairs)]) / periods * 1e6
+    off(0), on(0, impaired), on(0, lossless)  # warm up
+    timings = np.array([(off(block), on(block, impaired), on(block, lossless)) for block in range(pairs)]) / periods * 1e6
     added = timings[:, 1] - timings[:, 0]
     low, high = np.percentile(added, [25, 75])
-    return float(np.median(timings[:, 0])), float(np.median(timings[:, 1])), float(np.median(added)), float(high - low)
+    return (float(np.median(timings[:, 0])), float(np.median(timings[:, 1])), float(np.median(added)), float(high - low),
+            float(np.median(timings[:, 2] - timings[:, 0])))
 
 
 #: Simulated seconds per timed block of `_time_steps`.

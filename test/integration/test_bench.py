@@ -95,7 +95,7 @@ def test_the_step_bench_prints_the_fastest_block_beside_the_mean_for_each_model(
     # the cost of the sensors and the link: paired timings of a published step's outputs, off and on
     assert impairments.startswith("sensors_and_link ")
     costs = {key: float(value) for key, value in re.findall(r"(\w+)=([-\d.]+)", impairments)}
-    assert set(costs) == {"outputs_off_us", "outputs_on_us", "added_us", "added_spread_us"}
+    assert set(costs) == {"outputs_off_us", "outputs_on_us", "added_us", "added_spread_us", "added_lossless_us"}
     assert costs["outputs_off_us"] > 0.0 and costs["outputs_on_us"] > 0.0 and costs["added_spread_us"] >= 0.0
     for line in lines:
         figures = {key: float(value) for key, value in re.findall(r"(\w+)=([\d.]+)", line)}
