@@ -81,6 +81,7 @@ class Impairments:
         self.output_link = LinkChannel(link.outputs, len(self.ports), random_stream(seed, "outputs"))
         self.output_line = OutputLine(len(self.ports), [layout.width for layout in self.sensors.layouts],
                                       link.outputs.reorder)
+        self._wanted_list: Optional[list[bool]] = None
         self.set_wanted(None)
         commands = ports(Direction.COMMAND, Direction.STATE_COMMAND, spatial=scenario.spatial)
         self._command_topics = {p.name: i for i, p in enumerate(commands)}
@@ -99,7 +100,7 @@ class Impairments:
         """Which ports' messages `capture` builds from now on (None: all), in `ports`' order; the
         draws and every due time are the same whichever."""
         wanted = [True] * len(self.ports) if wanted is None else [bool(w) for w in wanted]
-        if wanted == getattr(self, "_wanted_list", None):
+        if wanted == self._wanted_list:
             return  # the loop asks at every publish period
         self._wanted_list = wanted
         self._wanted = np.array(wanted, dtype=bool)
