@@ -279,6 +279,11 @@ def bench(args: argparse.Namespace) -> int:
 
         return run_gym(args.seconds or 5.0)
     seconds = args.seconds or 5.0
+    only = args.only.split(",") if args.only else list(BENCH_LINES)
+    unknown = [name for name in only if name not in BENCH_LINES]
+    if unknown:
+        raise BenchError(f"bench --only: no line {', '.join(unknown)}; the lines are {', '.join(BENCH_LINES)} "
+                         "(with --ros: the parts of `bench --ros`)")
 
     def timed(label: str, model_name: str, n_elements: int, overrides: Optional[dict] = None) -> None:
         step_us, rtf, mean_step_us, mean_rtf = _time_steps(model_name, n_elements, seconds, overrides)
@@ -286,24 +291,33 @@ def bench(args: argparse.Namespace) -> int:
               f"mean_rtf={mean_rtf:.1f}", flush=True)
 
     for model_name, sizes in (("planar", args.elements), ("spatial", args.spatial_elements)):
-        for n_elements in sizes:
-            timed("" if model_name == "planar" else f"model={model_name} ", model_name, n_elements)
+        if model_name in only:
+            for n_elements in sizes:
+                timed("" if model_name == "planar" else f"model={model_name} ", model_name, n_elements)
     # Beside the first planar size's line (10 elements by default): the same with the friction varying along
     # the tube (mu 0.4 in the exit straight, which the timed insertion does not reach, so that the motion is
     # the same): the cost of the lookup; and with the arc a bending section steered (+-10 deg at 0.5 Hz about
     # -90 deg) while timed: the cost of a steerable section against the fixed tube, timed in blocks
     # alternating with the fixed tube's (added_pct: the median of the pairs' ratios).
-    if args.elements:
+    if args.elements and "friction_along" in only:
         timed("friction=along ", "planar", args.elements[0], nest("tube.segments[2].line.friction.mu", 0.4))
+    if args.elements and "tube_steered" in only:
         n_elements = args.elements[0]
         steered, fixed = _time_steps("planar", n_elements, seconds, STEERED_BENCH, paired_with={})
         print(f"tube=steered elements={n_elements} step_us={steered[0]:.1f} rtf={steered[1]:.1f} "
               f"mean_step_us={steered[2]:.1f} mean_rtf={steered[3]:.1f} fixed_step_us={fixed[0]:.1f} "
               f"added_pct={fixed[4]:.1f}", flush=True)
-    off_us, on_us, added_us, spread_us = _time_impairments(max(10, round(40 * seconds)))
-    print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
-          f"added_spread_us={spread_us:.2f}", flush=True)
+    if "sensors_and_link" in only:
+        off_us, on_us, added_us, spread_us, lossless_us = _time_impairments(max(10, round(40 * seconds)))
+        print(f"sensors_and_link outputs_off_us={off_us:.1f} outputs_on_us={on_us:.1f} added_us={added_us:.2f} "
+              f"added_spread_us={spread_us:.2f} added_lossless_us={lossless_us:.2f}", flush=True)
     return 0
+
+
+#: The lines of the offline `bench`, for --only: the planar model's step at each --elements, the
+#: spatial model's at each --spatial-elements, the first planar size with friction along the tube
+#: and with a steered section, and the cost of the sensors and the link.
+BENCH_LINES = ("planar", "spatial", "friction_along", "tube_steered", "sensors_and_link")
 
 
 #: bench's sensors_and_link line: every sensor and both directions of the link on (the values of
@@ -320,13 +334,19 @@ BENCH_IMPAIRMENTS = {
 }
 
 
-def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, float, float, float]:
+#: The link's losses taken out of BENCH_IMPAIRMENTS (sensors_and_link's added_lossless_us): the
+#: cost of the sensors and the link when every message arrives (a lost output is not serialized).
+BENCH_LOSSLESS = {"link": {direction: {"loss": 0.0, "burst_loss": {"enter": 0.0}} for direction in ("commands", "outputs")}}
+
+
+def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, float, float, float, float]:
     """(us per published step of its outputs with everything off, with every sensor and both
-    directions of the link on, the median of the paired differences, and their interquartile
-    range): `pairs` alternating blocks of `periods` publish periods (100 Hz) each, in this
-    process. Off: every periodic output serialized from the step's outputs, as the loop does when
-    each has a subscriber; on: the same outputs measured, put in flight and serialized when they
-    arrive, and one command sent through the command link and taken when due."""
+    directions of the link on, the median of the paired differences, their interquartile range,
+    and the median of the paired differences with nothing lost): `pairs` alternating blocks of
+    `periods` publish periods (100 Hz) each (off, on, on without losses), in this process. Off:
+    every periodic output serialized from the step's outputs, as the loop does when each has a
+    subscriber; on: the same outputs measured, put in flight and serialized when they arrive, and
+    one command sent through the command link and taken when due."""
     from dataclasses import replace
 
     from ..interface.impairments import Impairments, impaired_outputs
@@ -339,7 +359,8 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
     command = velocity_cmd.layout(0).encode([0.01])
     encoder = OutputEncoder(scenario.instrument.n_nodes, scenario.spatial)
     period_s = 0.01
-    impairments = Impairments(scenario, 1e-3, period_s)
+    impaired = Impairments(scenario, 1e-3, period_s)
+    lossless = Impairments(load_scenario(DEFAULT_SCENARIO, merge(BENCH_IMPAIRMENTS, BENCH_LOSSLESS)), 1e-3, period_s)
     first = model.output()
     outs = [replace(first, time_s=k * period_s) for k in range(pairs * periods + 1)]
 
@@ -350,7 +371,7 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
                 encoder.encode(output, out)
         return time.perf_counter() - started
 
-    def on(block: int) -> float:
+    def on(block: int, impairments: Impairments) -> float:
         started = time.perf_counter()
         for out in outs[block * periods:(block + 1) * periods]:
             now_s = out.time_s
@@ -361,11 +382,12 @@ def _time_impairments(pairs: int = 200, periods: int = 100) -> tuple[float, floa
                 encoder.encode_values(output, values, stamp_s)
         return time.perf_counter() - started
 
-    off(0), on(0)  # warm up
-    timings = np.array([(off(block), on(block)) for block in range(pairs)]) / periods * 1e6
+    off(0), on(0, impaired), on(0, lossless)  # warm up
+    timings = np.array([(off(block), on(block, impaired), on(block, lossless)) for block in range(pairs)]) / periods * 1e6
     added = timings[:, 1] - timings[:, 0]
     low, high = np.percentile(added, [25, 75])
-    return float(np.median(timings[:, 0])), float(np.median(timings[:, 1])), float(np.median(added)), float(high - low)
+    return (float(np.median(timings[:, 0])), float(np.median(timings[:, 1])), float(np.median(added)), float(high - low),
+            float(np.median(timings[:, 2] - timings[:, 0])))
 
 
 #: Simulated seconds per timed block of `_time_steps`.
@@ -593,8 +615,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "command latency, fast-mode real-time factor")
     timing.add_argument("--gym", action="store_true", help="env-steps per second of the learning environments: one "
                         "env, SyncVectorEnv of 16, batched 16 and 64 (--seconds of wall time each, default 5)")
-    timing.add_argument("--only", metavar="NAME[,NAME]", help="with --ros, only these parts (e.g. "
-                        "realtime,realtime_recording,pacing_baseline; a wrong name is answered with the list)")
+    timing.add_argument("--only", metavar="NAME[,NAME]", help="only these lines (planar, spatial, friction_along, "
+                        "tube_steered, sensors_and_link), or with --ros these parts (e.g. "
+                        "realtime,realtime_recording,pacing_baseline); a wrong name is answered with the list")
     timing.add_argument("--soak", type=float, metavar="MINUTES", help="run the plant in realtime at 1 kHz with "
                         "recording and a 1 kHz controller for MINUTES: its memory and step time each minute, and "
                         "their growth per hour")
