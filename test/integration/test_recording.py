@@ -3,6 +3,7 @@ interruption and recovery, and reports."""
 
 import importlib.util
 import json
+import math
 import os
 import re
 import signal
@@ -297,9 +298,10 @@ def test_record_takes_topics_of_a_running_graph_and_finishes_on_sigint(tmp_path)
     assert recorded_all.channel_metadata["/tube/markers"]["offered_qos_profiles"].count("transient_local") == 1
 
 
-def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tuple[list, list[float]]:
-    """The messages a replay publishes and the times it sent them (s): send times measure the
-    replay's pacing, not how late this process's executor got round to each message."""
+def _replay_and_listen(recording: Path, rate: float, domain_offset: int, start_s: float = 0.0) -> tuple[list, list[float]]:
+    """The messages a replay publishes (from start_s after the recording's start) and the times it
+    sent them (s): send times measure the replay's pacing, not how late this process's executor
+    got round to each message."""
     # A domain of its own per replay: a new replay could otherwise match a previous one's
     # subscriber that discovery has not forgotten yet, and start before this one is matched.
     domain = offset_domain_id(domain_offset)
@@ -308,18 +310,27 @@ def _replay_and_listen(recording: Path, rate: float, domain_offset: int) -> tupl
         log = client.subscribe("/joint_states", JointState, wait_matched=False)
         env = {**os.environ, **isolate_ros_traffic(domain)}
         run = subprocess.run([sys.executable, "-m", "flex_instrument_sim.apps.cli", "replay", str(recording), "--topics",
-                              "/joint_states", "--rate", str(rate), "--wait-for-subscribers", "30"],
+                              "/joint_states", "--rate", str(rate), "--start", str(start_s), "--wait-for-subscribers", "30"],
                              env=env, capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, run.stderr
-        log.wait_for_count(open_recording(recording).counts["/joint_states"], timeout_s=10.0)
+        played = open_recording(recording)
+        times_s, _ = played.payloads("/joint_states")
+        log.wait_for_count(int(np.sum(times_s >= played.start_ns * 1e-9 + start_s)), timeout_s=10.0)
         return log.messages, log.sent_s
     finally:
         client.close()
 
 
+@pytest.mark.wall_clock  # the replay's pacing within 10 %: a loaded machine moves it (17.3 ms gaps for 20 seen)
 def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(plant_recording):
-    recorded = [deserialize_message(p, JointState) for p in open_recording(plant_recording).payloads("/joint_states")[1]]
-    messages, sent = _replay_and_listen(plant_recording, 1.0, 41)
+    """The recording's last 2 to 3 s (where the drive moves): --start whole seconds after its start."""
+    recording = open_recording(plant_recording)
+    start_s = float(max(0, math.floor((recording.end_ns - recording.start_ns) * 1e-9 - 2.0)))
+    times_s, payloads = recording.payloads("/joint_states")
+    recorded = [deserialize_message(p, JointState) for t, p in zip(times_s, payloads)
+                if t >= recording.start_ns * 1e-9 + start_s]
+    assert len(recorded) > 40
+    messages, sent = _replay_and_listen(plant_recording, 1.0, 41, start_s)
     assert [repr(m) for m in messages] == [repr(m) for m in recorded]
     stamps = np.array([time_of(m.header.stamp) for m in recorded])
     # Timing over the second half: the first messages may arrive together while discovery settles.
@@ -328,7 +339,7 @@ def test_replay_publishes_the_same_messages_in_order_with_the_recorded_timing(pl
     assert slope == pytest.approx(1.0, rel=0.10)                      # wall seconds per recorded second
     gaps = np.diff(sent[half:])
     assert np.median(gaps) == pytest.approx(np.median(np.diff(stamps[half:])), rel=0.10)
-    _, fast = _replay_and_listen(plant_recording, 2.0, 42)
+    _, fast = _replay_and_listen(plant_recording, 2.0, 42, start_s)
     assert np.polyfit(stamps[half:], np.array(fast[half:]), 1)[0] == pytest.approx(0.5, rel=0.10)   # --rate 2
 
 
