@@ -2,9 +2,10 @@
 stepped under velocity commands and read out, with each task's targets, reward and end of episode
 as numpy over the instruments. The single environment is this with n = 1, the batched one with n.
 
-Observation (`OBSERVATION`, all SI): measured insertion (m), drive velocity (m/s, the proximal
-node's), drive force (N, the axial force the drive applies), tip travel (m, arc length along the
-tube's centre line of the tip's closest point) and target travel minus tip travel (m).
+Observation (`Obs`, all SI), as measured (the scenario's sensors where configured, `sensing`):
+insertion (m), drive velocity (m/s, the proximal node's), drive force (N, the axial force the
+drive applies), tip travel (m, arc length along the tube's centre line of the tip's closest point)
+and target travel minus tip travel (m).
 """
 
 from __future__ import annotations
@@ -20,8 +21,9 @@ from gymnasium import spaces
 
 from ..core.config import load_scenario, merge, nest
 from ..physics import StepFailure
-from ..physics.batch import InstrumentBatch, follower_limits
+from ..physics.batch import N_READINGS, InstrumentBatch, Reading, follower_limits
 from ..physics.layout import Indices
+from .sensing import EpisodeSensors, observes_noise
 
 #: The packaged scenario of both tasks: the paper's Bezier tube, mu = 0.5.
 DEFAULT_SCENARIO = "fine_bezier_mu05"
@@ -79,7 +81,9 @@ DEFAULT_SETTINGS = TaskSettings()
 
 class Instruments:
     """n instruments of a scenario under one task ("reach" or "track"), with one random generator
-    each (gymnasium's np_random of each environment, handed in at reset)."""
+    each (gymnasium's np_random of each environment, handed in at reset). The observations are
+    measured (the scenario's sensors, `sensing`, where configured), the reward and the end of an
+    episode use the true values."""
 
     def __init__(self, task: str, n: int, scenario: Union[str, Path] = DEFAULT_SCENARIO,
                  overrides: Optional[Mapping[str, Any]] = None, control_period_s: float = DEFAULT_CONTROL_PERIOD_S,
@@ -110,7 +114,7 @@ class Instruments:
         self.tube = self.scenario.tube
         self.batch = InstrumentBatch(self.scenario.build_model(), n, follower_limits(
             limits.max_speed_m_s, limits.max_accel_m_s2, limits.max_jerk_m_s3, limits.min_insertion_m,
-            limits.max_insertion_m))
+            limits.max_insertion_m), dt, steps)
         margin = 0.1  # m of travel beyond the insertion range: the tip lags or leads the drive
         travel_low, travel_high = limits.min_insertion_m - margin, limits.max_insertion_m + margin
         span = travel_high - travel_low
@@ -128,11 +132,18 @@ class Instruments:
         self.tip_travel_m = np.zeros(n)
         self._hold_periods = math.ceil(settings.reach_hold_s / self.control_period_s - 1e-9)
         self._held_periods = np.zeros(n, dtype=np.int64)
+        #: what the sensors give (Reading columns; the true readings where no sensor is configured)
+        #: and the tip travel of the measured tip position (m)
+        self._measured = np.zeros((n, N_READINGS))
+        self._measured_travel_m = np.zeros(n)
+        self._sensors: Optional[list[Optional[EpisodeSensors]]] = \
+            [None] * n if observes_noise(self.scenario.sensors) else None
 
     # -- episodes ----------------------------------------------------------------------------
 
     def reset(self, i: int, rng: np.random.Generator) -> None:
-        """A new episode of instrument i, everything random drawn from rng."""
+        """A new episode of instrument i, everything random drawn from rng (the start, the target,
+        then the seed of its sensors' streams)."""
         settings = self.settings
         start = float(rng.uniform(*settings.start_insertion_m))
         for attempt in range(PLACING_ATTEMPTS):
@@ -142,28 +153,33 @@ class Instruments:
             except StepFailure:
                 if attempt == PLACING_ATTEMPTS - 1:
                     raise
-        travel = float(self.tube.arc_lengths(self.batch.tip_xy_m[i : i + 1])[0])
+        tip = self.batch.readings[i : i + 1, Reading.TIP_X : Reading.TIP_Y + 1]
+        travel = float(self.tube.arc_lengths(tip)[0])
         self.start_travel_m[i] = self.tip_travel_m[i] = travel
         offset = float(rng.uniform(-settings.target_offset_m, settings.target_offset_m)) if self.task == "reach" else 0.0
         self.target_travel_m[i] = travel + offset
         self.episode_time_s[i] = 0.0
         self._held_periods[i] = 0
+        if self._sensors is not None:
+            self._sensors[i] = EpisodeSensors(self.scenario.sensors, int(rng.integers(2**63)), self.control_period_s)
+        self._measure(np.array([i]))
 
     def advance(self, actions: np.ndarray, skip: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One control period of every instrument but those where skip, under actions (n, 1) in
         [-1, 1] (shares of max_speed). Returns (reward, terminated, failed) over the instruments
         (the skipped ones' meaningless)."""
-        command = np.clip(np.asarray(actions, dtype=float).reshape(self.n), -1.0, 1.0) * self.max_speed_m_s
-        self.batch.advance(command, self.time_step_s, self.steps_per_period, skip)
+        batch = self.batch
+        batch.advance(np.clip(np.reshape(actions, self.n), -1.0, 1.0) * self.max_speed_m_s, skip)
         moved = ~skip
         self.episode_time_s[moved] += self.control_period_s
         if self.task == "track":
             settings = self.settings
             self.target_travel_m[:] = self.start_travel_m + settings.sine_amplitude_m * np.sin(
                 2.0 * math.pi * settings.sine_frequency_hz * self.episode_time_s)
-        self.tip_travel_m[:] = self.tube.arc_lengths(self.batch.tip_xy_m)
+        readings = batch.readings
+        self.tip_travel_m[:] = self.tube.arc_lengths(readings[:, Reading.TIP_X : Reading.TIP_Y + 1])
         error = np.abs(self.target_travel_m - self.tip_travel_m)
-        excess = np.maximum(np.abs(self.batch.drive_force_n) - self.force_limit_n, 0.0)
+        excess = np.maximum(np.abs(readings[:, Reading.DRIVE_FORCE]) - self.force_limit_n, 0.0)
         reward = -error - self.settings.force_penalty_per_n * excess
         if self.task == "reach":
             near = error < self.settings.reach_tolerance_m
@@ -171,29 +187,48 @@ class Instruments:
             terminated = self._held_periods >= self._hold_periods
         else:
             terminated = np.zeros(self.n, dtype=bool)
-        return reward, terminated, self.batch.failed.copy()
+        self._measure(np.flatnonzero(moved) if self._sensors is not None else None)
+        return reward, terminated, batch.failed.copy()
+
+    def _measure(self, chosen: Optional[np.ndarray]) -> None:
+        """The measured readings of the chosen instruments (None: all, with no sensor configured)."""
+        readings = self.batch.readings
+        if self._sensors is None:
+            if chosen is None:
+                self._measured[:] = readings
+                self._measured_travel_m[:] = self.tip_travel_m
+            else:
+                self._measured[chosen] = readings[chosen]
+                self._measured_travel_m[chosen] = self.tip_travel_m[chosen]
+            return
+        joints = slice(Reading.INSERTION, Reading.DRIVE_FORCE + 1)
+        tips = slice(Reading.TIP_X, Reading.TIP_Y + 1)
+        for i in chosen:
+            self._measured[i, joints], self._measured[i, tips] = self._sensors[i].measure(readings[i, joints],
+                                                                                           readings[i, tips])
+        self._measured_travel_m[chosen] = self.tube.arc_lengths(self._measured[chosen, tips])
 
     # -- readings ----------------------------------------------------------------------------
 
     def observations(self) -> np.ndarray:
-        """(n, N_OBS) observations, clipped to the observation space."""
+        """(n, N_OBS) observations of the measured readings, clipped to the observation space."""
         obs = np.empty((self.n, N_OBS))
-        batch = self.batch
-        obs[:, Obs.INSERTION] = batch.insertion_m
-        obs[:, Obs.DRIVE_VELOCITY] = batch.drive_speed_m_s
-        obs[:, Obs.DRIVE_FORCE] = batch.drive_force_n
-        obs[:, Obs.TIP_TRAVEL] = self.tip_travel_m
-        obs[:, Obs.ERROR] = self.target_travel_m - self.tip_travel_m
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+        measured = self._measured
+        obs[:, Obs.INSERTION] = measured[:, Reading.INSERTION]
+        obs[:, Obs.DRIVE_VELOCITY] = measured[:, Reading.DRIVE_VELOCITY]
+        obs[:, Obs.DRIVE_FORCE] = measured[:, Reading.DRIVE_FORCE]
+        obs[:, Obs.TIP_TRAVEL] = self._measured_travel_m
+        obs[:, Obs.ERROR] = self.target_travel_m - self._measured_travel_m
+        return np.clip(obs, self.observation_space.low, self.observation_space.high, out=obs)
 
     def true_values(self) -> dict[str, np.ndarray]:
         """The true values over the instruments (unclipped), for `info`."""
-        batch = self.batch
+        readings = self.batch.readings
         return {
             "time_s": self.episode_time_s.copy(),
-            "insertion_m": batch.insertion_m,
-            "drive_velocity_m_s": batch.drive_speed_m_s,
-            "drive_force_n": batch.drive_force_n,
+            "insertion_m": readings[:, Reading.INSERTION].copy(),
+            "drive_velocity_m_s": readings[:, Reading.DRIVE_VELOCITY].copy(),
+            "drive_force_n": readings[:, Reading.DRIVE_FORCE].copy(),
             "tip_travel_m": self.tip_travel_m.copy(),
             "target_travel_m": self.target_travel_m.copy(),
             "error_m": self.target_travel_m - self.tip_travel_m,

@@ -28,7 +28,7 @@ from numba import njit, prange
 
 from . import kernels as K
 from .beam import DOFS_PER_NODE, NodeDof
-from .jit import inline_kernel, kernel
+from .jit import compiled_entry, inline_kernel, kernel
 from .layout import Indices
 from .drive import DriveMode
 from .model import InitialShape, InstrumentInTube
@@ -121,104 +121,123 @@ def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_
     return iterations
 
 
+class Reading(Indices):
+    """Entries of an instrument's readings after a call (`InstrumentBatch.readings`): insertion
+    (m), drive velocity (m/s, the proximal node's), drive force (N, the axial force the drive
+    applies), tip position x and y (m, tube frame)."""
+
+    INSERTION = auto()
+    DRIVE_VELOCITY = auto()
+    DRIVE_FORCE = auto()
+    TIP_X = auto()
+    TIP_Y = auto()
+
+
+N_READINGS = len(Reading)
+
+
+@inline_kernel
+def _read(dofs, step, readings, tip):
+    """An instrument's Reading entries from its dofs table and step settings; tip: the tip's
+    first dof."""
+    readings[Reading.INSERTION] = dofs[K._STATE + K.StateRow.Q, K.DRIVE_DOF] - step[K.StepSetting.DRIVE_ORIGIN]
+    readings[Reading.DRIVE_VELOCITY] = dofs[K._STATE + K.StateRow.V, K.DRIVE_DOF]
+    readings[Reading.DRIVE_FORCE] = dofs[K._REACTION, K.DRIVE_DOF]
+    readings[Reading.TIP_X] = dofs[K._STATE + K.StateRow.Q, tip + NodeDof.X]
+    readings[Reading.TIP_Y] = dofs[K._STATE + K.StateRow.Q, tip + NodeDof.Y]
+
+
 @inline_kernel
 def _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
-                     reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings):
+                     reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations, max_halvings):
     """step_batch's work on instrument i."""
     failed[i] = False
-    if skip[i]:
-        return
-    for _ in range(steps):
-        follow_velocity(reference[i], command_m_s[i], limits, h)
-        drive_x = step[i, K.StepSetting.DRIVE_ORIGIN] + reference[i, Reference.X]
-        if _advance(dofs[i], fixed, prm, l0, seg_type, seg_par, step[i], band[i], scratch[i], node_out[i],
-                    node_trig[i], node_jac[i], h, drive_x, max_iterations, max_halvings) < 0:
-            failed[i] = True
-            return
+    if not skip[i]:
+        for _ in range(steps):
+            follow_velocity(reference[i], command_m_s[i], limits, h)
+            drive_x = step[i, K.StepSetting.DRIVE_ORIGIN] + reference[i, Reference.X]
+            if _advance(dofs[i], fixed, prm, l0, seg_type, seg_par, step[i], band[i], scratch[i], node_out[i],
+                        node_trig[i], node_jac[i], h, drive_x, max_iterations, max_halvings) < 0:
+                failed[i] = True
+                break
+    _read(dofs[i], step[i], readings[i], dofs.shape[2] - DOFS_PER_NODE)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, parallel=True)
 def step_batch(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
-               reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings):
+               reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations, max_halvings):
     """Advance every instrument i but those where skip[i] by steps physics steps of h (s), its drive
     following command_m_s[i] (m/s; follow_velocity) and held at the reference's position at the
-    end of each step. The per-instrument arrays have the instrument first; fixed, prm, l0 and the
-    tube are shared. failed[i]: whether a step did not converge even in the smallest pieces (the
-    instrument then stopped part way)."""
+    end of each step, then fill readings[i] (Reading) of every instrument. The per-instrument
+    arrays have the instrument first; fixed, prm, l0 and the tube are shared. failed[i]: whether a
+    step did not converge even in the smallest pieces (the instrument then stopped part way)."""
     for i in prange(dofs.shape[0]):
         _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
-                         node_jac, reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings)
+                         node_jac, reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations,
+                         max_halvings)
 
 
 @kernel
 def step_each(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
-              reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings):
+              reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations, max_halvings):
     """step_batch in one thread: for a single instrument, which gains nothing from the threads and
     would wait for them at every call."""
     for i in range(dofs.shape[0]):
         _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
-                         node_jac, reference, limits, command_m_s, skip, failed, h, steps, max_iterations, max_halvings)
+                         node_jac, reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations,
+                         max_halvings)
 
 
 class InstrumentBatch:
     """n instruments like `template` (a planar InstrumentInTube in a tube), each placed by `place`
-    and stepped together by `advance`. Readings are arrays over the instruments: insertion_m,
-    drive_speed_m_s (the proximal node's), drive_force_n (the axial force the drive applies),
-    tip_xy_m."""
+    and stepped together by `advance`, under the drive limits (FollowerLimit), with physics steps
+    of h (s) and `steps` of them per call. After each, `readings` (n, Reading) holds every
+    instrument's readings and `failed` which did not complete the call's steps."""
 
-    def __init__(self, template: InstrumentInTube, n: int, limits: np.ndarray):
+    def __init__(self, template: InstrumentInTube, n: int, limits: np.ndarray, h: float, steps: int):
         if template.tube is None:
             raise ValueError("an InstrumentBatch needs a tube")
         self.template = template
         self.n = n
         self.limits = np.ascontiguousarray(limits, dtype=float)
-        ws = template._ws
+        arrays = template.kernel_arrays(DriveMode.POSITION)  # the drive holds x at the reference
         stacked = lambda array: np.repeat(array[None], n, axis=0)  # noqa: E731
-        self.dofs, self.band, self.scratch = stacked(ws.dofs), stacked(ws.band), stacked(ws.scratch)
-        self.node_out, self.node_trig, self.node_jac = stacked(ws.node_out), stacked(ws.node_trig), stacked(ws.node_jac)
-        self.step_settings = stacked(template._step)
+        self.dofs = stacked(arrays.dofs)
+        self.step_settings = stacked(arrays.step_settings)
         self.reference = np.zeros((n, N_REFERENCE))
         self.failed = np.zeros(n, dtype=np.bool_)
-        self._fixed = template._fixed_masks[DriveMode.POSITION]  # the drive holds x at the reference
-        self._tip = DOFS_PER_NODE * template.instrument.n_elements
+        self.readings = np.zeros((n, N_READINGS))
+        #: the speed commands (m/s) of the next call, written by `advance`
+        self.command_m_s = np.zeros(n)
+        solver = template.solver
+        # every argument of the compiled call but the skip mask, in its order
+        self._arguments = (
+            self.dofs, arrays.fixed, arrays.parameters, arrays.element_lengths_m, arrays.segment_types,
+            arrays.segment_params, self.step_settings, stacked(arrays.band), stacked(arrays.scratch),
+            stacked(arrays.node_out), stacked(arrays.node_trig), stacked(arrays.node_jac), self.reference,
+            self.limits, self.command_m_s)
+        self._settings = (self.failed, self.readings, float(h), int(steps), int(solver.max_iterations),
+                          int(solver.max_substep_halvings))
+        skip = np.zeros(n, dtype=np.bool_)
+        self._step = compiled_entry(step_each if n == 1 else step_batch, (*self._arguments, skip, *self._settings))
 
     def place(self, i: int, insertion_m: float) -> None:
         """Instrument i at rest on the centre line with its tip at arc length insertion_m (m),
-        settled to static equilibrium, its drive holding there."""
+        settled to static equilibrium, its drive holding there (its readings updated)."""
         model = self.template
         model.initial = replace(model.initial, shape=InitialShape.CENTRE_LINE, insertion_m=float(insertion_m))
         model.reset()
-        self.dofs[i] = model._ws.dofs
-        self.step_settings[i] = model._step
+        arrays = model.kernel_arrays()
+        self.dofs[i] = arrays.dofs
+        self.step_settings[i] = arrays.step_settings
         self.reference[i] = (insertion_m, 0.0, 0.0)
+        _read(self.dofs[i], self.step_settings[i], self.readings[i], self.dofs.shape[2] - DOFS_PER_NODE)
 
-    def advance(self, command_m_s: np.ndarray, h: float, steps: int, skip: np.ndarray) -> None:
-        """steps physics steps of h (s) of every instrument but those where skip, under its speed
-        command (m/s); `failed` tells which did not complete them."""
-        model = self.template
-        solver = model.solver
-        advance = step_each if self.n == 1 else step_batch
-        advance(self.dofs, self._fixed, model._prm, model._l0, model._seg_type, model._seg_par, self.step_settings,
-                self.band, self.scratch, self.node_out, self.node_trig, self.node_jac, self.reference, self.limits,
-                np.ascontiguousarray(command_m_s, dtype=float), skip, self.failed, float(h), int(steps),
-                int(solver.max_iterations), int(solver.max_substep_halvings))
-
-    @property
-    def insertion_m(self) -> np.ndarray:
-        return self.dofs[:, K._STATE + K.StateRow.Q, K.DRIVE_DOF] - self.step_settings[:, K.StepSetting.DRIVE_ORIGIN]
-
-    @property
-    def drive_speed_m_s(self) -> np.ndarray:
-        return self.dofs[:, K._STATE + K.StateRow.V, K.DRIVE_DOF].copy()
-
-    @property
-    def drive_force_n(self) -> np.ndarray:
-        return self.dofs[:, K._REACTION, K.DRIVE_DOF].copy()
-
-    @property
-    def tip_xy_m(self) -> np.ndarray:
-        q = self.dofs[:, K._STATE + K.StateRow.Q]
-        return np.column_stack([q[:, self._tip + NodeDof.X], q[:, self._tip + NodeDof.Y]])
+    def advance(self, command_m_s: np.ndarray, skip: np.ndarray) -> None:
+        """The call's physics steps of every instrument but those where skip (a bool array), under
+        its speed command (m/s); then `readings` and `failed`."""
+        self.command_m_s[:] = command_m_s
+        self._step(*self._arguments, np.ascontiguousarray(skip, dtype=np.bool_), *self._settings)
 
     def node_xy_m(self, i: int) -> np.ndarray:
         """(n_nodes, 2) node positions (m) of instrument i."""

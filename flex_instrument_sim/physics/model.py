@@ -180,6 +180,33 @@ class StepOutput:
         return float(self.drive_force_n[0])
 
 
+@dataclass(frozen=True)
+class KernelArrays:
+    """The arrays a model's compiled step (`kernels.dynamic_step`) takes, in its argument order:
+    the model's own (writing them changes the model), for code that steps copies of its state in
+    compiled loops of its own (`batch.InstrumentBatch`).
+
+    Per state (copy them to step another state): dofs, the per-dof table (`kernels.DOF_ROWS`:
+    state, trial state, mass, reactions, residual, update; m, rad and their rates); step_settings
+    (`kernels.StepSetting`, with the drive's origin, m); and the workspace band, scratch, node_out,
+    node_trig, node_jac (`kernels.Workspace`). Shared by every state of the model: fixed (the dofs
+    the guide holds under a drive mode), parameters (`kernels.Param`), element_lengths_m and the
+    tube's packed segment_types and segment_params."""
+
+    dofs: np.ndarray
+    fixed: np.ndarray
+    parameters: np.ndarray
+    element_lengths_m: np.ndarray
+    segment_types: np.ndarray
+    segment_params: np.ndarray
+    step_settings: np.ndarray
+    band: np.ndarray
+    scratch: np.ndarray
+    node_out: np.ndarray
+    node_trig: np.ndarray
+    node_jac: np.ndarray
+
+
 class InstrumentInTube(BoundKernels):
     """The planar flexible instrument driven into a rigid tube (tube=None: free space)."""
 
@@ -397,6 +424,12 @@ class InstrumentInTube(BoundKernels):
                 "entrance straight, out of its guide (y = 0, phi = 0)"
             )
         return q
+
+    def kernel_arrays(self, mode: DriveMode = DriveMode.POSITION) -> KernelArrays:
+        """The arrays of the compiled step under a drive mode (KernelArrays), the model's own."""
+        ws = self._ws
+        return KernelArrays(ws.dofs, self._fixed_masks[mode], self._prm, self._l0, self._seg_type, self._seg_par,
+                            self._step, ws.band, ws.scratch, ws.node_out, ws.node_trig, ws.node_jac)
 
     @property
     def newton_iterations(self) -> int:

@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode
 import flex_instrument_sim.gym as fgym
 from flex_instrument_sim.core.config import load_scenario, nest
 from flex_instrument_sim.physics import DriveSetpoint
-from flex_instrument_sim.physics.batch import InstrumentBatch, Reference, follow_velocity, follower_limits
+from flex_instrument_sim.physics.batch import InstrumentBatch, Reading, Reference, follow_velocity, follower_limits
 
 REACH, TRACK = fgym.TASKS
 #: A short TimeLimit for the tests that need episodes to end (control periods).
@@ -57,7 +57,7 @@ def _batch_beside_model(scenario, periods: int = 20):
     model = scenario.build_model()
     batch = InstrumentBatch(scenario.build_model(), 2, follower_limits(
         limits.max_speed_m_s, limits.max_accel_m_s2, limits.max_jerk_m_s3, limits.min_insertion_m,
-        limits.max_insertion_m))
+        limits.max_insertion_m), 1e-3, 5)
     batch.place(0, 0.45)
     batch.place(1, 0.5)
     model.initial = batch.template.initial  # the same placing: centre line, tip at 0.5 m, settled
@@ -69,7 +69,7 @@ def _batch_beside_model(scenario, periods: int = 20):
         for _ in range(5):
             follow_velocity(reference, commands[1], batch.limits, 1e-3)
             positions.append(reference[Reference.X])
-        batch.advance(commands, 1e-3, 5, np.zeros(2, dtype=np.bool_))
+        batch.advance(commands, np.zeros(2, dtype=np.bool_))
         halved = 0
         for position in positions:
             model.step(DriveSetpoint.position(position), 1e-3)
@@ -84,12 +84,17 @@ def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings
         halved += halved_now
         # Not bit for bit where halved: the pieces' targets are interpolated in absolute x here, in
         # insertion there (1 ulp apart), and Newton stops elsewhere within its tolerance (1e-9 N).
-        state, expected = batch.dofs[1], model._ws.dofs
+        state, expected = batch.dofs[1], model.kernel_arrays().dofs
         np.testing.assert_allclose(state[0], expected[0], rtol=0, atol=1e-12)  # coordinates, m and rad
         np.testing.assert_allclose(state[1], expected[1], rtol=0, atol=1e-9)  # velocities
         # accelerations: 1 ulp of x over h^2 is about 1e-10 m/s^2
         np.testing.assert_allclose(state[2:4], expected[2:4], rtol=1e-6, atol=1e-7)
-        assert batch.drive_force_n[1] == pytest.approx(model.drive_axial_force_n, rel=1e-9, abs=1e-12)
+        readings = batch.readings[1]
+        assert readings[Reading.DRIVE_FORCE] == pytest.approx(model.drive_axial_force_n, rel=1e-9, abs=1e-12)
+        assert readings[Reading.INSERTION] == pytest.approx(model.insertion_m, abs=1e-12)
+        assert readings[Reading.DRIVE_VELOCITY] == pytest.approx(model.v[0], abs=1e-9)
+        np.testing.assert_allclose(readings[[Reading.TIP_X, Reading.TIP_Y]], model.output().tip_position_m[:2],
+                                   rtol=0, atol=1e-12)
     assert halved > 0
 
 
@@ -100,9 +105,9 @@ def test_batched_step_takes_the_friction_along_the_tube_bit_for_bit():
     assert along.friction.varies_along
     for batch, model, halved in _batch_beside_model(along):
         assert halved == 0
-        np.testing.assert_array_equal(batch.dofs[1], model._ws.dofs)
+        np.testing.assert_array_equal(batch.dofs[1], model.kernel_arrays().dofs)
     *_, (_, uniform_model, _) = _batch_beside_model(load_scenario("fine_bezier_mu05"))
-    assert np.abs(model._ws.dofs[0] - uniform_model._ws.dofs[0]).max() > 1e-5  # about 0.1 mm apart
+    assert np.abs(model.kernel_arrays().dofs[0] - uniform_model.kernel_arrays().dofs[0]).max() > 1e-5  # about 0.1 mm apart
 
 
 @pytest.mark.parametrize("env_id", fgym.TASKS)
