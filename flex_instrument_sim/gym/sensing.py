@@ -41,7 +41,7 @@ class EpisodeSensors:
         """This period's measured (insertion m, drive velocity m/s, drive force N) and tip (x, y)
         (m), given the true ones; call once a period, from the episode's first observation on."""
         self._suite.advance()
-        true = (joint, np.concatenate([tip_xy_m, [0.0], _NO_TURN]))
+        true = (np.array(joint, dtype=float), np.concatenate([tip_xy_m, [0.0], _NO_TURN]))  # copies: kept
         for history, values in zip(self._history, true):
             history.append(values)
         measured_joint, measured_tip = self._suite.measure([history[0] for history in self._history])

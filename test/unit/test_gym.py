@@ -233,3 +233,50 @@ def test_gym_example_refuses_no_episodes_in_one_line(capsys):
 
     assert main(["gym-example", "--episodes", "0"]) == 2
     assert capsys.readouterr().err == "flex-instrument-sim: --episodes 0: must be at least 1\n"
+
+
+#: Sensors on the observations: insertion noise, a drive-force bias, a velocity sensor two control
+#: periods late (joint_states is one message: its three values come as late) and a noisy tip tracker.
+SENSED = {"sensors.joint_position.noise_std": 2e-4, "sensors.joint_effort.bias": 0.05,
+          "sensors.joint_velocity.latency_s": 0.02, "sensors.tip_position.noise_std": 1e-4}
+
+
+def _sensed_run(env, seed, actions):
+    """(observations, infos) of a reset with seed and the steps under actions ((periods, n, 1))."""
+    obs, info = env.reset(seed=seed)
+    observations, infos = [obs], [info]
+    for action in actions:
+        obs, *_, info = env.step(action)
+        observations.append(obs)
+        infos.append(info)
+    return np.array(observations), infos
+
+
+def test_sensors_measure_the_observations_seeded_by_reset_and_batched_as_single_envs():
+    from scipy.stats import chi2
+
+    n, periods, seed = 3, 70, 21
+    actions = np.random.default_rng(4).uniform(-1, 1, (periods, n, 1)).astype(np.float32)
+    vector = gymnasium.make_vec(REACH, num_envs=n, vectorization_mode="vector_entry_point", overrides=SENSED)
+    measured, infos = _sensed_run(vector, seed, actions)
+    true = {key: np.array([info[key] for info in infos]) for key in ("insertion_m", "drive_velocity_m_s",
+                                                                     "drive_force_n", "tip_travel_m")}
+    Obs = fgym.Obs
+    # two periods late, the episode's first value held before
+    late = {key: np.concatenate([values[[0, 0]], values[:-2]]) for key, values in true.items()}
+    np.testing.assert_array_equal(measured[..., Obs.DRIVE_VELOCITY], late["drive_velocity_m_s"])
+    noise = (measured[..., Obs.INSERTION] - late["insertion_m"]).ravel()
+    samples = noise.size  # the mean is known (0): the chi-square of samples degrees of freedom
+    low, high = chi2.ppf([0.0005, 0.9995], samples) / samples
+    assert low < np.mean(noise**2) / 2e-4**2 < high
+    np.testing.assert_allclose(measured[..., Obs.DRIVE_FORCE] - late["drive_force_n"], 0.05, rtol=0, atol=1e-12)
+    travel_noise = (measured[..., Obs.TIP_TRAVEL] - true["tip_travel_m"]).ravel()
+    assert 0.5e-4 < np.std(travel_noise) < 2e-4  # the tracker's noise along the tube (about 1e-4)
+    single = gymnasium.make(REACH, overrides=SENSED)
+    for i in range(n):  # each instrument as a single environment of seed + i (reset(seed) reseeds it all)
+        alone, _ = _sensed_run(single, seed + i, actions[:, i])
+        np.testing.assert_allclose(measured[:, i], alone, rtol=0, atol=1e-9)
+    again, _ = _sensed_run(vector, seed, actions)
+    np.testing.assert_array_equal(again, measured)
+    other, _ = _sensed_run(vector, seed + n, actions)
+    assert np.all(other[..., Obs.INSERTION] != measured[..., Obs.INSERTION])
