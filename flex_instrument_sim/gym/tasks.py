@@ -132,10 +132,9 @@ class Instruments:
         self.tip_travel_m = np.zeros(n)
         self._hold_periods = math.ceil(settings.reach_hold_s / self.control_period_s - 1e-9)
         self._held_periods = np.zeros(n, dtype=np.int64)
-        #: what the sensors give (Reading columns; the true readings where no sensor is configured)
-        #: and the tip travel of the measured tip position (m)
+        #: what the sensors give (Reading columns: the tip travel of the measured tip position; the
+        #: true readings where no sensor is configured)
         self._measured = np.zeros((n, N_READINGS))
-        self._measured_travel_m = np.zeros(n)
         self._sensors: Optional[list[Optional[EpisodeSensors]]] = \
             [None] * n if observes_noise(self.scenario.sensors) else None
 
@@ -153,8 +152,7 @@ class Instruments:
             except StepFailure:
                 if attempt == PLACING_ATTEMPTS - 1:
                     raise
-        tip = self.batch.readings[i : i + 1, Reading.TIP_X : Reading.TIP_Y + 1]
-        travel = float(self.tube.arc_lengths(tip)[0])
+        travel = float(self.batch.readings[i, Reading.TIP_TRAVEL])
         self.start_travel_m[i] = self.tip_travel_m[i] = travel
         offset = float(rng.uniform(-settings.target_offset_m, settings.target_offset_m)) if self.task == "reach" else 0.0
         self.target_travel_m[i] = travel + offset
@@ -177,7 +175,7 @@ class Instruments:
             self.target_travel_m[:] = self.start_travel_m + settings.sine_amplitude_m * np.sin(
                 2.0 * math.pi * settings.sine_frequency_hz * self.episode_time_s)
         readings = batch.readings
-        self.tip_travel_m[:] = self.tube.arc_lengths(readings[:, Reading.TIP_X : Reading.TIP_Y + 1])
+        self.tip_travel_m[:] = readings[:, Reading.TIP_TRAVEL]
         error = np.abs(self.target_travel_m - self.tip_travel_m)
         excess = np.maximum(np.abs(readings[:, Reading.DRIVE_FORCE]) - self.force_limit_n, 0.0)
         reward = -error - self.settings.force_penalty_per_n * excess
@@ -194,19 +192,15 @@ class Instruments:
         """The measured readings of the chosen instruments (None: all, with no sensor configured)."""
         readings = self.batch.readings
         if self._sensors is None:
-            if chosen is None:
-                self._measured[:] = readings
-                self._measured_travel_m[:] = self.tip_travel_m
-            else:
-                self._measured[chosen] = readings[chosen]
-                self._measured_travel_m[chosen] = self.tip_travel_m[chosen]
+            rows = slice(None) if chosen is None else chosen
+            self._measured[rows] = readings[rows]
             return
         joints = slice(Reading.INSERTION, Reading.DRIVE_FORCE + 1)
         tips = slice(Reading.TIP_X, Reading.TIP_Y + 1)
         for i in chosen:
             self._measured[i, joints], self._measured[i, tips] = self._sensors[i].measure(readings[i, joints],
                                                                                            readings[i, tips])
-        self._measured_travel_m[chosen] = self.tube.arc_lengths(self._measured[chosen, tips])
+        self._measured[chosen, Reading.TIP_TRAVEL] = self.tube.arc_lengths(self._measured[chosen, tips])
 
     # -- readings ----------------------------------------------------------------------------
 
@@ -217,8 +211,8 @@ class Instruments:
         obs[:, Obs.INSERTION] = measured[:, Reading.INSERTION]
         obs[:, Obs.DRIVE_VELOCITY] = measured[:, Reading.DRIVE_VELOCITY]
         obs[:, Obs.DRIVE_FORCE] = measured[:, Reading.DRIVE_FORCE]
-        obs[:, Obs.TIP_TRAVEL] = self._measured_travel_m
-        obs[:, Obs.ERROR] = self.target_travel_m - self._measured_travel_m
+        obs[:, Obs.TIP_TRAVEL] = measured[:, Reading.TIP_TRAVEL]
+        obs[:, Obs.ERROR] = self.target_travel_m - measured[:, Reading.TIP_TRAVEL]
         return np.clip(obs, self.observation_space.low, self.observation_space.high, out=obs)
 
     def true_values(self) -> dict[str, np.ndarray]:

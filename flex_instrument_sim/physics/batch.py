@@ -32,6 +32,7 @@ from .jit import compiled_entry, inline_kernel, kernel
 from .layout import Indices
 from .drive import DriveMode
 from .model import InitialShape, InstrumentInTube
+from .tube import QUINTIC_COEFFS, closest_point_kernel, foot_arc_length
 
 
 class Reference(Indices):
@@ -124,32 +125,41 @@ def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_
 class Reading(Indices):
     """Entries of an instrument's readings after a call (`InstrumentBatch.readings`): insertion
     (m), drive velocity (m/s, the proximal node's), drive force (N, the axial force the drive
-    applies), tip position x and y (m, tube frame)."""
+    applies), tip position x and y (m, tube frame) and tip travel (m: the arc length along the
+    centre line of the tip's closest point, `tube.foot_arc_length`)."""
 
     INSERTION = auto()
     DRIVE_VELOCITY = auto()
     DRIVE_FORCE = auto()
     TIP_X = auto()
     TIP_Y = auto()
+    TIP_TRAVEL = auto()
 
 
 N_READINGS = len(Reading)
 
 
 @inline_kernel
-def _read(dofs, step, readings, tip):
-    """An instrument's Reading entries from its dofs table and step settings; tip: the tip's
-    first dof."""
-    readings[Reading.INSERTION] = dofs[K._STATE + K.StateRow.Q, K.DRIVE_DOF] - step[K.StepSetting.DRIVE_ORIGIN]
+def _read(dofs, step, scratch, seg_type, seg_par, arc_starts, arc_u, arc_length, readings):
+    """An instrument's Reading entries from its dofs table and step settings (scratch: its
+    workspace's, for the closest point; the arc_* tables: `Tube.arc_length_tables`)."""
+    tip = dofs.shape[1] - DOFS_PER_NODE
+    q = dofs[K._STATE + K.StateRow.Q]
+    readings[Reading.INSERTION] = q[K.DRIVE_DOF] - step[K.StepSetting.DRIVE_ORIGIN]
     readings[Reading.DRIVE_VELOCITY] = dofs[K._STATE + K.StateRow.V, K.DRIVE_DOF]
     readings[Reading.DRIVE_FORCE] = dofs[K._REACTION, K.DRIVE_DOF]
-    readings[Reading.TIP_X] = dofs[K._STATE + K.StateRow.Q, tip + NodeDof.X]
-    readings[Reading.TIP_Y] = dofs[K._STATE + K.StateRow.Q, tip + NodeDof.Y]
+    px, py = q[tip + NodeDof.X], q[tip + NodeDof.Y]
+    readings[Reading.TIP_X], readings[Reading.TIP_Y] = px, py
+    _, cx, cy, tx, ty, _, segment, u = closest_point_kernel(px, py, seg_type, seg_par,
+                                                            scratch[K._QUINTIC : K._QUINTIC + QUINTIC_COEFFS])
+    readings[Reading.TIP_TRAVEL] = foot_arc_length(segment, u, (px - cx) * tx + (py - cy) * ty, seg_type.shape[0] - 1,
+                                                   arc_starts, arc_u, arc_length)
 
 
 @inline_kernel
 def _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
-                     reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations, max_halvings):
+                     reference, limits, command_m_s, arc_starts, arc_u, arc_length, skip, failed, readings, h, steps,
+                     max_iterations, max_halvings):
     """step_batch's work on instrument i."""
     failed[i] = False
     if not skip[i]:
@@ -160,12 +170,13 @@ def _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scr
                         node_trig[i], node_jac[i], h, drive_x, max_iterations, max_halvings) < 0:
                 failed[i] = True
                 break
-    _read(dofs[i], step[i], readings[i], dofs.shape[2] - DOFS_PER_NODE)
+    _read(dofs[i], step[i], scratch[i], seg_type, seg_par, arc_starts, arc_u, arc_length, readings[i])
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, parallel=True)
 def step_batch(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
-               reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations, max_halvings):
+               reference, limits, command_m_s, arc_starts, arc_u, arc_length, skip, failed, readings, h, steps,
+              max_iterations, max_halvings):
     """Advance every instrument i but those where skip[i] by steps physics steps of h (s), its drive
     following command_m_s[i] (m/s; follow_velocity) and held at the reference's position at the
     end of each step, then fill readings[i] (Reading) of every instrument. The per-instrument
@@ -173,19 +184,20 @@ def step_batch(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, nod
     step did not converge even in the smallest pieces (the instrument then stopped part way)."""
     for i in prange(dofs.shape[0]):
         _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
-                         node_jac, reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations,
-                         max_halvings)
+                         node_jac, reference, limits, command_m_s, arc_starts, arc_u, arc_length, skip, failed, readings, h,
+                         steps, max_iterations, max_halvings)
 
 
 @kernel
 def step_each(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
-              reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations, max_halvings):
+              reference, limits, command_m_s, arc_starts, arc_u, arc_length, skip, failed, readings, h, steps,
+              max_iterations, max_halvings):
     """step_batch in one thread: for a single instrument, which gains nothing from the threads and
     would wait for them at every call."""
     for i in range(dofs.shape[0]):
         _step_instrument(i, dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
-                         node_jac, reference, limits, command_m_s, skip, failed, readings, h, steps, max_iterations,
-                         max_halvings)
+                         node_jac, reference, limits, command_m_s, arc_starts, arc_u, arc_length, skip, failed, readings, h,
+                         steps, max_iterations, max_halvings)
 
 
 class InstrumentBatch:
@@ -209,13 +221,16 @@ class InstrumentBatch:
         self.readings = np.zeros((n, N_READINGS))
         #: the speed commands (m/s) of the next call, written by `advance`
         self.command_m_s = np.zeros(n)
+        self._scratch = stacked(arrays.scratch)
+        #: what the readings take beside an instrument's own arrays: the tube, packed
+        self._tube = (arrays.segment_types, arrays.segment_params, *template.tube.arc_length_tables())
         solver = template.solver
         # every argument of the compiled call but the skip mask, in its order
         self._arguments = (
             self.dofs, arrays.fixed, arrays.parameters, arrays.element_lengths_m, arrays.segment_types,
-            arrays.segment_params, self.step_settings, stacked(arrays.band), stacked(arrays.scratch),
-            stacked(arrays.node_out), stacked(arrays.node_trig), stacked(arrays.node_jac), self.reference,
-            self.limits, self.command_m_s)
+            arrays.segment_params, self.step_settings, stacked(arrays.band), self._scratch, stacked(arrays.node_out),
+            stacked(arrays.node_trig), stacked(arrays.node_jac), self.reference, self.limits, self.command_m_s,
+            *self._tube[2:])
         self._settings = (self.failed, self.readings, float(h), int(steps), int(solver.max_iterations),
                           int(solver.max_substep_halvings))
         skip = np.zeros(n, dtype=np.bool_)
@@ -231,7 +246,7 @@ class InstrumentBatch:
         self.dofs[i] = arrays.dofs
         self.step_settings[i] = arrays.step_settings
         self.reference[i] = (insertion_m, 0.0, 0.0)
-        _read(self.dofs[i], self.step_settings[i], self.readings[i], self.dofs.shape[2] - DOFS_PER_NODE)
+        _read(self.dofs[i], self.step_settings[i], self._scratch[i], *self._tube, self.readings[i])
 
     def advance(self, command_m_s: np.ndarray, skip: np.ndarray) -> None:
         """The call's physics steps of every instrument but those where skip (a bool array), under

@@ -86,15 +86,6 @@ _BOX = max(len(LinePar), len(ArcPar), len(BezierPar))
 SEGMENT_PARAMS = _BOX + len(SegmentBox)
 
 
-class _Foot(Indices):
-    """Columns of the table `_closest_parameters` fills: segment, parameter u, distance (m) along
-    the tangent."""
-
-    SEGMENT = auto()
-    U = auto()
-    ALONG = auto()
-
-
 #: Margin of the closest-point kernel's distance bounds (`_cannot_be_closer`), relative to the size
 #: of the coordinates: far above their round-off (about 1e-16 of it), far below any clearance.
 _BOUND_MARGIN = 1e-12
@@ -156,7 +147,7 @@ class Tube:
             self._segment_types, self._segment_params = self._pack()
             self._arc_table = self._build_arc_length_table()
             self.length_m = float(self._arc_table[0][-1])
-            self._segment_arc_tables = self._split_arc_length_table()
+            self._arc_length_tables = self._split_arc_length_table()
         else:
             self.length_m = self.chain.length_m
         self.min_radius_of_curvature_m = self._check_curvature()
@@ -205,15 +196,23 @@ class Tube:
             total = float(cumulative[-1])
         return np.array(lengths), np.array(segs), np.array(params)
 
-    def _split_arc_length_table(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The arc length table of each segment: (parameters from 0, arc lengths), once, since
+    def _split_arc_length_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The arc length table of each segment, packed (see `arc_length_tables`), once, since
         finding a segment's rows in the whole table costs most of an arc length query."""
         lengths, segs, params = self._arc_table
-        tables = []
+        starts, us, arcs = [0], [], []
         for segment in range(len(self.segments)):
             rows = np.flatnonzero(segs == segment)
-            tables.append((np.concatenate([[0.0], params[rows]]), lengths[np.concatenate([[rows[0] - 1], rows])]))
-        return tables
+            us.append(np.concatenate([[0.0], params[rows]]))
+            arcs.append(lengths[np.concatenate([[rows[0] - 1], rows])])
+            starts.append(starts[-1] + len(rows) + 1)
+        return np.array(starts, dtype=np.int64), np.concatenate(us), np.concatenate(arcs)
+
+    def arc_length_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The arc length along the centre line as a function of each segment's parameter u, as
+        `foot_arc_length` takes it: (starts, u, arc length m), segment k's rows starts[k] to
+        starts[k + 1] (exclusive), u from 0 to 1."""
+        return self._arc_length_tables
 
     def _check_curvature(self) -> float:
         smallest = math.inf
@@ -243,31 +242,16 @@ class Tube:
         offset = math.hypot(px - cx, py - cy)
         normal = np.array([px - cx, py - cy]) / offset if offset > 0.0 else np.array([-ty, tx])
         return ClosestPoint(bool(inside), np.array([cx, cy]), np.array([tx, ty]), normal, offset, kappa,
-                            self._arc_length(seg, u, (px - cx) * tx + (py - cy) * ty))
-
-    def _arc_length(self, segment: int, u: float, along_m: float) -> float:
-        return float(self._arc_lengths(np.array([segment]), np.array([u]), np.array([along_m]))[0])
-
-    def _arc_lengths(self, segments: np.ndarray, us: np.ndarray, alongs_m: np.ndarray) -> np.ndarray:
-        """Arc length (m) of closest points given as (segment, parameter u, distance along the
-        tangent); behind the entrance u is the (negative) distance itself."""
-        result = np.empty(len(us))
-        for segment in np.unique(segments):
-            chosen = segments == segment
-            result[chosen] = np.interp(us[chosen], *self._segment_arc_tables[segment])
-            if segment == len(self.segments) - 1:
-                beyond = chosen & (us == 1.0)
-                result[beyond] += np.maximum(alongs_m[beyond], 0.0)
-        behind = (segments == 0) & (us < 0.0)
-        result[behind] = us[behind]
-        return result
+                            foot_arc_length(seg, u, (px - cx) * tx + (py - cy) * ty, len(self.segments) - 1,
+                                            *self._arc_length_tables))
 
     def arc_lengths(self, points_m: np.ndarray) -> np.ndarray:
         """Arc length (m) along the centre line of the closest point to each of (n, 2) points."""
         points = np.ascontiguousarray(points_m, dtype=float).reshape(-1, 2)
-        found = np.empty((len(points), len(_Foot)))
-        _closest_parameters(points, self.segment_types, self.segment_params, np.empty(QUINTIC_COEFFS), found)
-        return self._arc_lengths(found[:, _Foot.SEGMENT].astype(np.int64), found[:, _Foot.U], found[:, _Foot.ALONG])
+        result = np.empty(len(points))
+        _arc_lengths(points, self.segment_types, self.segment_params, np.empty(QUINTIC_COEFFS),
+                     *self._arc_length_tables, result)
+        return result
 
     def pose_at(self, arc_length_m: float) -> tuple[np.ndarray, float]:
         """Point (m) and heading (rad) at a distance along the centre line; before the entrance
@@ -479,15 +463,45 @@ def closest_point_kernel(px, py, seg_type, seg_par, coeffs):
     return not (at_end and along > 0.0), bx, by, btx, bty, bk, best_seg, best_u
 
 
+@inline_kernel
+def foot_arc_length(segment, u, along_m, last_segment, starts, table_u, table_arc):
+    """Arc length (m) along the centre line of a closest point given as (segment, parameter u,
+    distance along the tangent, m), from the tables of `Tube.arc_length_tables` interpolated as
+    np.interp does; behind the entrance (segment 0, u < 0) u is that distance itself, beyond the
+    exit (the last segment at u = 1) the distance along is added."""
+    if segment == 0 and u < 0.0:
+        return u
+    first, last = starts[segment], starts[segment + 1] - 1
+    if u <= table_u[first]:
+        arc = table_arc[first]
+    elif u >= table_u[last]:
+        arc = table_arc[last]
+    else:
+        low, high = first, last  # table_u[low] < u < table_u[high]
+        while high - low > 1:
+            middle = (low + high) // 2
+            if table_u[middle] <= u:
+                low = middle
+            else:
+                high = middle
+        if table_u[low] == u:
+            arc = table_arc[low]
+        else:
+            slope = (table_arc[low + 1] - table_arc[low]) / (table_u[low + 1] - table_u[low])
+            arc = slope * (u - table_u[low]) + table_arc[low]
+    if segment == last_segment and u == 1.0:
+        arc += max(along_m, 0.0)
+    return arc
+
+
 @kernel
-def _closest_parameters(points, seg_type, seg_par, coeffs, out):
-    """out[i] = (segment, u, distance along the tangent) of the closest point to points[i];
+def _arc_lengths(points, seg_type, seg_par, coeffs, starts, table_u, table_arc, out):
+    """out[i] = the arc length (m) of the closest centre-line point to points[i] (foot_arc_length);
     coeffs: scratch for the Bezier quintic (QUINTIC_COEFFS)."""
     for i in range(points.shape[0]):
         _, cx, cy, tx, ty, _, segment, u = closest_point_kernel(points[i, 0], points[i, 1], seg_type, seg_par, coeffs)
-        out[i, _Foot.SEGMENT] = segment
-        out[i, _Foot.U] = u
-        out[i, _Foot.ALONG] = (points[i, 0] - cx) * tx + (points[i, 1] - cy) * ty
+        along = (points[i, 0] - cx) * tx + (points[i, 1] - cy) * ty
+        out[i] = foot_arc_length(segment, u, along, seg_type.shape[0] - 1, starts, table_u, table_arc)
 
 
 def pack_planar(segments: Sequence[Segment]) -> tuple[np.ndarray, np.ndarray]:

@@ -93,8 +93,9 @@ def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings
         assert readings[Reading.DRIVE_FORCE] == pytest.approx(model.drive_axial_force_n, rel=1e-9, abs=1e-12)
         assert readings[Reading.INSERTION] == pytest.approx(model.insertion_m, abs=1e-12)
         assert readings[Reading.DRIVE_VELOCITY] == pytest.approx(model.v[0], abs=1e-9)
-        np.testing.assert_allclose(readings[[Reading.TIP_X, Reading.TIP_Y]], model.output().tip_position_m[:2],
-                                   rtol=0, atol=1e-12)
+        tip = readings[[Reading.TIP_X, Reading.TIP_Y]]
+        np.testing.assert_allclose(tip, model.output().tip_position_m[:2], rtol=0, atol=1e-12)
+        assert readings[Reading.TIP_TRAVEL] == scenario.tube.arc_lengths(tip[None])[0]
     assert halved > 0
 
 
