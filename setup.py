@@ -48,6 +48,12 @@ setup(
         # (Stable-Baselines3, CleanRL, TorchRL, RLlib) take, with its env checker and vector API;
         # writing a look-alike here would fit none of them
         "gymnasium>=1.0,<2",
+        # numba's threading layer for the batched environment's prange (numba takes TBB first when it
+        # is installed): TBB's work stealing lets the calling thread take over the work of a thread
+        # that another process holds off its core, where numba's OpenMP and workqueue layers split
+        # the instruments in fixed halves and wait for both (several times slower than one thread
+        # on a loaded machine)
+        "tbb>=2021.6,<2024",
     ],
     extras_require={
         "ros": [*ROS, *VIEW],

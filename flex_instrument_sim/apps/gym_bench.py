@@ -13,9 +13,10 @@ import numpy as np
 from ..gym import TASKS
 
 REACH = next(iter(TASKS))
-#: Control periods per timed block; the rate is that of the fastest block (as `bench`'s step time:
-#: this machine runs the same code at two speeds for seconds at a time), and the mean.
-BLOCK_PERIODS = 20
+#: Env-steps per timed block (20 control periods of 64 instruments), the same in every case so that
+#: each case's blocks last about as long; the rate is that of the fastest block (as `bench`'s step
+#: time: this machine runs the same code at two speeds for seconds at a time), and the mean.
+BLOCK_ENV_STEPS = 1280
 
 
 def _single() -> tuple[Callable[[np.ndarray], None], int, Callable[[np.random.Generator], np.ndarray]]:
@@ -42,14 +43,15 @@ def env_steps_per_s(make, seconds: float) -> tuple[float, float]:
     rng = np.random.default_rng(0)
     for _ in range(3):  # warm: the kernels loaded
         step(actions(rng))
+    periods = max(BLOCK_ENV_STEPS // num_envs, 1)
     blocks, started = [], time.perf_counter()
     while time.perf_counter() - started < seconds:
-        drawn = [actions(rng) for _ in range(BLOCK_PERIODS)]
+        drawn = [actions(rng) for _ in range(periods)]
         began = time.perf_counter()
         for action in drawn:
             step(action)
         blocks.append(time.perf_counter() - began)
-    per_block = BLOCK_PERIODS * num_envs
+    per_block = periods * num_envs
     return per_block / min(blocks), per_block * len(blocks) / sum(blocks)
 
 

@@ -62,7 +62,7 @@ class InstrumentEnv(gymnasium.Env):
 
 class InstrumentVectorEnv(VectorEnv):
     """num_envs instruments under a task, stepped together (`physics.batch.step_batch`: one compiled
-    call per control period, parallel over the instruments). Sub-environment i is seeded seed + i
+    call per control period, parallel over the instruments, which also reads them out). Sub-environment i is seeded seed + i
     at reset(seed); autoreset NEXT_STEP: the step after an episode ends resets that instrument
     (reward 0, neither terminated nor truncated). Episodes are truncated after max_episode_steps."""
 
@@ -115,8 +115,9 @@ class InstrumentVectorEnv(VectorEnv):
     def _info(self, failed: np.ndarray) -> dict:
         info: dict[str, Any] = dict(self.instruments.true_values())
         info["step_failed"] = failed
+        every = np.ones(self.num_envs, dtype=np.bool_)  # gymnasium's masks: every value is set
         for key in list(info):
-            info[f"_{key}"] = np.ones(self.num_envs, dtype=np.bool_)
+            info[f"_{key}"] = every
         return info
 
     def render(self):

@@ -1,12 +1,13 @@
 """Many planar instruments in the same tube stepped at once: one compiled call advances all of
-them by a number of physics steps, in parallel over the instruments (numba prange), each under its
-own velocity command followed by a jerk-limited drive.
+them by a number of physics steps (a control period), in parallel over the instruments (numba
+prange), each under its own velocity command followed by a jerk-limited drive, and then reads each
+out (`Reading`: insertion, drive velocity and force, tip position and its travel along the tube).
 
 The learning environments (`flex_instrument_sim.gym`) use it for one instrument as for many, so a
 single environment and a batch of them step with the same arithmetic. Each instrument's arrays are
-those of `kernels.Workspace`, stacked along a first axis; the step is `kernels.dynamic_step`, the
-same as `InstrumentInTube.step`'s, with the same halving of a step that does not converge
-(`model.advance_in_halves`), written as a loop in the kernel.
+those of the model's compiled step (`InstrumentInTube.kernel_arrays`), stacked along a first axis;
+the step is `kernels.dynamic_step`, the same as `InstrumentInTube.step`'s, with the same halving of
+a step that does not converge (`model.advance_in_halves`), written as a loop in the kernel.
 
 The drive (`follow_velocity`) is the motor drive of a velocity command as a compiled follower,
 not the Python command shaper of the plant (`core.plant.CommandShaper`): its reference speed
@@ -14,7 +15,9 @@ ramps to the command, the acceleration changing at most at max_jerk up to max_ac
 off so as to meet the command exactly, without overshoot; near the ends of the insertion range it
 slows down as it could still stop there at max_accel (the position is then held inside the range).
 One instrument is stepped in one thread (`step_each`), many in parallel (`step_batch`): the same
-compiled work per instrument (`_step_instrument`).
+compiled work per instrument (`_step_instrument`). The threads are numba's threading layer's: TBB
+where it is installed (a dependency of this package), whose work stealing lets the calling thread
+finish what a thread held off its core by other processes has not started.
 """
 
 from __future__ import annotations

@@ -6,6 +6,7 @@ import math
 import warnings
 
 import gymnasium
+import numba
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -190,6 +191,7 @@ def test_batched_env_equals_single_envs_with_the_same_seeds_through_autoreset():
             assert (reward[i], terminated[i], truncated[i]) == pytest.approx(expected[1:], abs=1e-9)
         done = terminated | truncated
     assert resets == 2 * n
+    assert numba.threading_layer() == "tbb"  # the work-stealing layer the batch's threads run on
 
 
 def test_bad_arguments_are_refused_in_one_line():
