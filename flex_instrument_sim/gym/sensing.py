@@ -25,7 +25,7 @@ _VECTORS = (_LAYOUTS["joint_states"], _LAYOUTS["tip_pose"])
 _NO_TURN = np.array([0.0, 0.0, 0.0, 1.0])
 
 
-def observes_noise(sensors: Sensors) -> bool:
+def changes_observations(sensors: Sensors) -> bool:
     """Whether a sensor of the observed quantities is configured."""
     return any(getattr(sensors, quantity).on for quantity in OBSERVED_QUANTITIES)
 

@@ -23,7 +23,7 @@ from ..core.config import load_scenario, merge, nest
 from ..physics import StepFailure
 from ..physics.batch import N_READINGS, InstrumentBatch, Reading, follower_limits
 from ..physics.layout import Indices
-from .sensing import EpisodeSensors, observes_noise
+from .sensing import EpisodeSensors, changes_observations
 
 #: The packaged scenario of both tasks: the paper's Bezier tube, mu = 0.5.
 DEFAULT_SCENARIO = "fine_bezier_mu05"
@@ -136,7 +136,7 @@ class Instruments:
         #: true readings where no sensor is configured)
         self._measured = np.zeros((n, N_READINGS))
         self._sensors: Optional[list[Optional[EpisodeSensors]]] = \
-            [None] * n if observes_noise(self.scenario.sensors) else None
+            [None] * n if changes_observations(self.scenario.sensors) else None
 
     # -- episodes ----------------------------------------------------------------------------
 
