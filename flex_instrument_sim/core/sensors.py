@@ -21,7 +21,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ..physics.jit import compiled_entry, kernel
+from ..physics.jit import BoundKernels, compiled_entry, kernel
 from .config import SensorSpec, Sensors
 from .link import BLOCK_DRAWS, random_stream
 
@@ -96,13 +96,15 @@ class VectorLayout:
     orientation_column: Optional[int] = None
 
 
-class SensorSuite:
+class SensorSuite(BoundKernels):
     """The sensors of several vectors (see module doc): `advance()` once a publish period, then
     `measure(values)` of all of them at once. widths: each quantity's components.
 
     The vectors are measured as one flat array (their values one after the other), in one compiled
     call a period (a numpy call on a handful of values costs about a microsecond, the whole
     measurement in Python floats several)."""
+
+    COMPILED = ("_kernel",)
 
     def __init__(self, sensors: Sensors, widths: dict[str, int], layouts: Sequence[VectorLayout], period_s: float):
         self.layouts = tuple(layouts)
@@ -136,9 +138,13 @@ class SensorSuite:
         self._limit_columns = np.array([c for c, _, _, _ in limits], dtype=np.int64)
         self._limit_values = np.array([limit[1:] for limit in limits]).reshape(-1, 3)  # low, high, step
         self._orientation_at = np.array(self._orientation_columns, dtype=np.int64)
-        self._kernel = compiled_entry(_measured, (np.zeros(start), self._offsets, 0, self._limit_columns,
-                                                  self._limit_values, self._orientation_at, self._rotations))
+        self._bind_kernels()
         self._next = BLOCK_DRAWS
+
+    def _bind_kernels(self) -> None:
+        self._kernel = compiled_entry(_measured, (np.zeros(self._offsets.shape[1]), self._offsets, 0,
+                                                  self._limit_columns, self._limit_values, self._orientation_at,
+                                                  self._rotations))
 
     def set_period(self, period_s: float) -> None:
         """A new publish period (s), from the next period on (the drift's steps scale with it)."""

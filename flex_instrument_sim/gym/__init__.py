@@ -12,6 +12,8 @@ vectorization_mode="vector_entry_point")` gives the batched `InstrumentVectorEnv
 
 from __future__ import annotations
 
+from functools import partial
+
 from gymnasium.envs.registration import register, registry
 
 from .envs import InstrumentEnv, InstrumentVectorEnv
@@ -24,17 +26,11 @@ TASKS = {f"{NAMESPACE}/ReachTip-v0": "reach", f"{NAMESPACE}/TrackTip-v0": "track
 MAX_EPISODE_STEPS = round(EPISODE_S / DEFAULT_CONTROL_PERIOD_S)
 
 
-def _single(task: str):
-    return lambda **kwargs: InstrumentEnv(task, **kwargs)
-
-
-def _vector(task: str):
-    return lambda num_envs, **kwargs: InstrumentVectorEnv(task, num_envs, **kwargs)
-
-
+# entry points as partials of the classes, not lambdas: an environment's spec, and so the
+# environment, then pickles
 for _id, _task in TASKS.items():
     if _id not in registry:
-        register(id=_id, entry_point=_single(_task), vector_entry_point=_vector(_task),
+        register(id=_id, entry_point=partial(InstrumentEnv, _task), vector_entry_point=partial(InstrumentVectorEnv, _task),
                  max_episode_steps=MAX_EPISODE_STEPS)
 
 __all__ = ["InstrumentEnv", "InstrumentVectorEnv", "MAX_EPISODE_STEPS", "Obs", "TASKS", "TaskSettings"]

@@ -31,7 +31,7 @@ from numba import njit, prange
 
 from . import kernels as K
 from .beam import DOFS_PER_NODE, NodeDof
-from .jit import compiled_entry, inline_kernel, kernel
+from .jit import BoundKernels, compiled_entry, inline_kernel, kernel
 from .layout import Indices
 from .drive import DriveMode
 from .model import InitialShape, InstrumentInTube
@@ -203,11 +203,13 @@ def step_each(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node
                          steps, max_iterations, max_halvings)
 
 
-class InstrumentBatch:
+class InstrumentBatch(BoundKernels):
     """n instruments like `template` (a planar InstrumentInTube in a tube), each placed by `place`
     and stepped together by `advance`, under the drive limits (FollowerLimit), with physics steps
     of h (s) and `steps` of them per call. After each, `readings` (n, Reading) holds every
     instrument's readings and `failed` which did not complete the call's steps."""
+
+    COMPILED = ("_step",)
 
     def __init__(self, template: InstrumentInTube, n: int, limits: np.ndarray, h: float, steps: int):
         if template.tube is None:
@@ -236,8 +238,11 @@ class InstrumentBatch:
             *self._tube[2:])
         self._settings = (self.failed, self.readings, float(h), int(steps), int(solver.max_iterations),
                           int(solver.max_substep_halvings))
-        skip = np.zeros(n, dtype=np.bool_)
-        self._step = compiled_entry(step_each if n == 1 else step_batch, (*self._arguments, skip, *self._settings))
+        self._bind_kernels()
+
+    def _bind_kernels(self) -> None:
+        skip = np.zeros(self.n, dtype=np.bool_)
+        self._step = compiled_entry(step_each if self.n == 1 else step_batch, (*self._arguments, skip, *self._settings))
 
     def place(self, i: int, insertion_m: float) -> None:
         """Instrument i at rest on the centre line with its tip at arc length insertion_m (m),

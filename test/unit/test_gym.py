@@ -3,6 +3,7 @@ Gymnasium contract (env_checker without warnings), seeding, reward and terminati
 environment against single ones, and the frame."""
 
 import math
+import pickle
 import warnings
 
 import gymnasium
@@ -281,5 +282,7 @@ def test_sensors_measure_the_observations_seeded_by_reset_and_batched_as_single_
         np.testing.assert_allclose(measured[:, i], alone, rtol=0, atol=1e-9)
     again, _ = _sensed_run(vector, seed, actions)
     np.testing.assert_array_equal(again, measured)
+    copied = pickle.loads(pickle.dumps(vector))  # a copy goes on as the original, noise included
+    np.testing.assert_array_equal(copied.step(actions[0])[0], vector.step(actions[0])[0])
     other, _ = _sensed_run(vector, seed + n, actions)
     assert np.all(other[..., Obs.INSERTION] != measured[..., Obs.INSERTION])
