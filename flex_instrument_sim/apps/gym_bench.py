@@ -1,6 +1,8 @@
 """`flex-instrument-sim bench --gym`: env-steps per second of the learning environments, one
 instrument, gymnasium's SyncVectorEnv of 16 and the batched environment of 16 and 64, from one
-run, under a random policy (autoreset included)."""
+run, under a random policy (autoreset included); and of the physics alone (one instrument's
+compiled call per control period, no Python around it), which bounds what the batched
+environment can gain on the threads it has."""
 
 from __future__ import annotations
 
@@ -8,9 +10,10 @@ import time
 from typing import Callable
 
 import gymnasium
+import numba
 import numpy as np
 
-from ..gym import TASKS
+from ..gym import MAX_EPISODE_STEPS, TASKS
 
 REACH = next(iter(TASKS))
 #: Env-steps per timed block (20 control periods of 64 instruments), the same in every case so that
@@ -29,6 +32,24 @@ def _single() -> tuple[Callable[[np.ndarray], None], int, Callable[[np.random.Ge
             env.reset()
 
     return step, 1, lambda rng: rng.uniform(-1.0, 1.0, 1).astype(np.float32)
+
+
+def _physics():
+    """One instrument's control period as the single env's compiled call alone (its episodes
+    restarted as the TimeLimit would)."""
+    env = gymnasium.make(REACH)
+    env.reset(seed=0)
+    instruments = env.unwrapped.instruments
+    skip, periods, rng = np.zeros(1, dtype=np.bool_), [0], np.random.default_rng(0)
+
+    def step(command_share: np.ndarray) -> None:
+        instruments.batch.advance(command_share * instruments.max_speed_m_s, skip)
+        periods[0] += 1
+        if periods[0] == MAX_EPISODE_STEPS:
+            instruments.reset(0, rng)
+            periods[0] = 0
+
+    return step, 1, lambda rng: rng.uniform(-1.0, 1.0, 1)
 
 
 def _vector(num_envs: int, mode: str):
@@ -56,16 +77,21 @@ def env_steps_per_s(make, seconds: float) -> tuple[float, float]:
 
 
 def run(seconds: float) -> int:
-    """Print one line per environment and the two ratios the goals are stated in."""
+    """Print one line per case, the two ratios the goals are stated in, and their bounds: the
+    physics alone on every thread of numba's layer, over one env and over SyncVectorEnv of 16."""
     cases = (("single", 1, _single), ("sync_vector", 16, lambda: _vector(16, "sync")),
              ("batched", 16, lambda: _vector(16, "vector_entry_point")),
-             ("batched", 64, lambda: _vector(64, "vector_entry_point")))
+             ("batched", 64, lambda: _vector(64, "vector_entry_point")), ("physics_only", 1, _physics))
     rates = {}
     for name, num_envs, make in cases:
         fastest, mean = env_steps_per_s(make, seconds)
         rates[name, num_envs] = fastest
         print(f"gym env={name} num_envs={num_envs} env_steps_per_s={fastest:.0f} mean_env_steps_per_s={mean:.0f}",
               flush=True)
+    threads = numba.get_num_threads()
+    ceiling = threads * rates["physics_only", 1]
     print(f"gym batched16_over_sync16={rates['batched', 16] / rates['sync_vector', 16]:.2f} "
           f"batched64_over_single={rates['batched', 64] / rates['single', 1]:.2f}", flush=True)
+    print(f"gym threads={threads} bound_batched16_over_sync16={ceiling / rates['sync_vector', 16]:.2f} "
+          f"bound_batched64_over_single={ceiling / rates['single', 1]:.2f}", flush=True)
     return 0
