@@ -58,33 +58,40 @@ def _vector(num_envs: int, mode: str):
     return env.step, num_envs, lambda rng: rng.uniform(-1.0, 1.0, (num_envs, 1)).astype(np.float32)
 
 
-def env_steps_per_s(make, seconds: float) -> tuple[float, float]:
-    """(fastest block's, mean) env-steps per second of an environment over `seconds` of wall time."""
-    step, num_envs, actions = make()
+def env_steps_per_s(cases: dict, seconds: float) -> dict:
+    """(fastest block's, mean) env-steps per second of each case (key: its maker) over `seconds` of
+    wall time each, the cases' blocks taken in turn, so that a machine that changes speed or load
+    as they run slows them alike."""
+    prepared = {key: make() for key, make in cases.items()}
     rng = np.random.default_rng(0)
-    for _ in range(3):  # warm: the kernels loaded
-        step(actions(rng))
-    periods = max(BLOCK_ENV_STEPS // num_envs, 1)
-    blocks, started = [], time.perf_counter()
-    while time.perf_counter() - started < seconds:
-        drawn = [actions(rng) for _ in range(periods)]
-        began = time.perf_counter()
-        for action in drawn:
-            step(action)
-        blocks.append(time.perf_counter() - began)
-    per_block = periods * num_envs
-    return per_block / min(blocks), per_block * len(blocks) / sum(blocks)
+    for step, _, actions in prepared.values():
+        for _ in range(3):  # warm: the kernels loaded
+            step(actions(rng))
+    blocks: dict = {key: [] for key in prepared}
+    started = time.perf_counter()
+    while time.perf_counter() - started < seconds * len(prepared):
+        for key, (step, num_envs, actions) in prepared.items():
+            drawn = [actions(rng) for _ in range(max(BLOCK_ENV_STEPS // num_envs, 1))]
+            began = time.perf_counter()
+            for action in drawn:
+                step(action)
+            blocks[key].append(time.perf_counter() - began)
+    rates = {}
+    for key, (_, num_envs, _) in prepared.items():
+        per_block = max(BLOCK_ENV_STEPS // num_envs, 1) * num_envs
+        rates[key] = (per_block / min(blocks[key]), per_block * len(blocks[key]) / sum(blocks[key]))
+    return rates
 
 
 def run(seconds: float) -> int:
     """Print one line per case, the two ratios the goals are stated in, and their bounds: the
     physics alone on every thread of numba's layer, over one env and over SyncVectorEnv of 16."""
-    cases = (("single", 1, _single), ("sync_vector", 16, lambda: _vector(16, "sync")),
-             ("batched", 16, lambda: _vector(16, "vector_entry_point")),
-             ("batched", 64, lambda: _vector(64, "vector_entry_point")), ("physics_only", 1, _physics))
+    cases = {("single", 1): _single, ("sync_vector", 16): lambda: _vector(16, "sync"),
+             ("batched", 16): lambda: _vector(16, "vector_entry_point"),
+             ("batched", 64): lambda: _vector(64, "vector_entry_point"), ("physics_only", 1): _physics}
+    print(f"gym timing {len(cases)} cases for {seconds:g} s each, their blocks in turn", flush=True)
     rates = {}
-    for name, num_envs, make in cases:
-        fastest, mean = env_steps_per_s(make, seconds)
+    for (name, num_envs), (fastest, mean) in env_steps_per_s(cases, seconds).items():
         rates[name, num_envs] = fastest
         print(f"gym env={name} num_envs={num_envs} env_steps_per_s={fastest:.0f} mean_env_steps_per_s={mean:.0f}",
               flush=True)
