@@ -167,7 +167,7 @@ class Instruments:
         [-1, 1] (shares of max_speed). Returns (reward, terminated, failed) over the instruments
         (the skipped ones' meaningless)."""
         batch = self.batch
-        batch.advance(np.clip(np.reshape(actions, self.n), -1.0, 1.0) * self.max_speed_m_s, skip)
+        batch.advance(np.clip(np.asarray(actions, dtype=float).reshape(self.n), -1.0, 1.0) * self.max_speed_m_s, skip)
         moved = ~skip
         self.episode_time_s[moved] += self.control_period_s
         if self.task == "track":

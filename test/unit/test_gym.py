@@ -134,6 +134,8 @@ def test_the_same_seed_gives_the_same_episode_bit_for_bit_and_another_seed_anoth
     first = (env.reset(seed=7)[0], _steps(env, actions))
     again = (env.reset(seed=7)[0], _steps(env, actions))
     other = (env.reset(seed=8)[0], _steps(env, actions))
+    # the command of the last action, scaled in float64 (not rounded to float32 on the way)
+    assert env.unwrapped.instruments.batch.command_m_s[0] == float(actions[-1, 0]) * 0.1
     np.testing.assert_array_equal(first[0], again[0])
     for a, b in zip(first[1], again[1]):
         np.testing.assert_array_equal(a[0], b[0])
