@@ -288,3 +288,19 @@ def test_sensors_measure_the_observations_seeded_by_reset_and_batched_as_single_
     np.testing.assert_array_equal(copied.step(actions[0])[0], vector.step(actions[0])[0])
     other, _ = _sensed_run(vector, seed + n, actions)
     assert np.all(other[..., Obs.INSERTION] != measured[..., Obs.INSERTION])
+
+
+def test_the_gym_bench_times_whole_blocks_of_each_case_in_turn():
+    from flex_instrument_sim.apps.gym_bench import BLOCK_ENV_STEPS, env_steps_per_s
+
+    calls = []
+
+    def case(name, num_envs):
+        return lambda: (lambda action: calls.append(name), num_envs, lambda rng: None)
+
+    rates = env_steps_per_s({"one": case("one", 1), "many": case("many", 64)}, 0.01)
+    timed = calls[6:]  # after 3 warming steps of each
+    block = ["one"] * BLOCK_ENV_STEPS + ["many"] * (BLOCK_ENV_STEPS // 64)
+    rounds = len(timed) // len(block)
+    assert rounds >= 1 and timed == block * rounds
+    assert set(rates) == {"one", "many"} and all(fastest >= mean > 0 for fastest, mean in rates.values())
