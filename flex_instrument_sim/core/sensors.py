@@ -23,7 +23,7 @@ from typing import Optional, Sequence
 import numpy as np
 from numba.core import types
 
-from ..physics.jit import compiled_entry, kernel
+from ..physics.jit import BoundKernels, compiled_entry, kernel
 from .config import SensorSpec, Sensors
 from .link import BLOCK_DRAWS, random_stream
 
@@ -98,7 +98,7 @@ class VectorLayout:
     orientation_column: Optional[int] = None
 
 
-class SensorSuite:
+class SensorSuite(BoundKernels):
     """The sensors of several vectors (see module doc): `advance()` once a publish period, then
     `measure(values)` of all of them at once (or `measure_into` a flat array of `width`).
     widths: each quantity's components.
@@ -106,6 +106,8 @@ class SensorSuite:
     The vectors are measured into one flat array, in one compiled call a period that also gathers
     them (a numpy call on a handful of values, a concatenation say, costs about a microsecond;
     the whole measurement in Python floats several)."""
+
+    COMPILED = ("_kernel",)
 
     def __init__(self, sensors: Sensors, widths: dict[str, int], layouts: Sequence[VectorLayout], period_s: float):
         self.layouts = tuple(layouts)
@@ -141,11 +143,14 @@ class SensorSuite:
         self._orientation_at = np.array(self._orientation_columns, dtype=np.int64)
         #: The flat array's length: every vector's values.
         self.width = start
+        self._bind_kernels()
+        self._next = BLOCK_DRAWS
+
+    def _bind_kernels(self) -> None:
         vectors = types.UniTuple(types.Array(types.float64, 1, "A"), len(self.layouts))
         self._kernel = compiled_entry(_measured, (vectors, types.Array(types.float64, 1, "A"), self._offsets, 0,
                                                   self._limit_columns, self._limit_values, self._orientation_at,
                                                   self._rotations))
-        self._next = BLOCK_DRAWS
 
     def set_period(self, period_s: float) -> None:
         """A new publish period (s), from the next period on (the drift's steps scale with it)."""

@@ -3,9 +3,11 @@ Gymnasium contract (env_checker without warnings), seeding, reward and terminati
 environment against single ones, and the frame."""
 
 import math
+import pickle
 import warnings
 
 import gymnasium
+import numba
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -14,7 +16,7 @@ from gymnasium.vector import AutoresetMode
 import flex_instrument_sim.gym as fgym
 from flex_instrument_sim.core.config import load_scenario, nest
 from flex_instrument_sim.physics import DriveSetpoint
-from flex_instrument_sim.physics.batch import InstrumentBatch, Reference, follow_velocity, follower_limits
+from flex_instrument_sim.physics.batch import InstrumentBatch, Reading, Reference, follow_velocity, follower_limits
 
 REACH, TRACK = fgym.TASKS
 #: A short TimeLimit for the tests that need episodes to end (control periods).
@@ -57,7 +59,7 @@ def _batch_beside_model(scenario, periods: int = 20):
     model = scenario.build_model()
     batch = InstrumentBatch(scenario.build_model(), 2, follower_limits(
         limits.max_speed_m_s, limits.max_accel_m_s2, limits.max_jerk_m_s3, limits.min_insertion_m,
-        limits.max_insertion_m))
+        limits.max_insertion_m), 1e-3, 5)
     batch.place(0, 0.45)
     batch.place(1, 0.5)
     model.initial = batch.template.initial  # the same placing: centre line, tip at 0.5 m, settled
@@ -69,7 +71,7 @@ def _batch_beside_model(scenario, periods: int = 20):
         for _ in range(5):
             follow_velocity(reference, commands[1], batch.limits, 1e-3)
             positions.append(reference[Reference.X])
-        batch.advance(commands, 1e-3, 5, np.zeros(2, dtype=np.bool_))
+        batch.advance(commands, np.zeros(2, dtype=np.bool_))
         halved = 0
         for position in positions:
             model.step(DriveSetpoint.position(position), 1e-3)
@@ -84,12 +86,18 @@ def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings
         halved += halved_now
         # Not bit for bit where halved: the pieces' targets are interpolated in absolute x here, in
         # insertion there (1 ulp apart), and Newton stops elsewhere within its tolerance (1e-9 N).
-        state, expected = batch.dofs[1], model._ws.dofs
+        state, expected = batch.dofs[1], model.kernel_arrays().dofs
         np.testing.assert_allclose(state[0], expected[0], rtol=0, atol=1e-12)  # coordinates, m and rad
         np.testing.assert_allclose(state[1], expected[1], rtol=0, atol=1e-9)  # velocities
         # accelerations: 1 ulp of x over h^2 is about 1e-10 m/s^2
         np.testing.assert_allclose(state[2:4], expected[2:4], rtol=1e-6, atol=1e-7)
-        assert batch.drive_force_n[1] == pytest.approx(model.drive_axial_force_n, rel=1e-9, abs=1e-12)
+        readings = batch.readings[1]
+        assert readings[Reading.DRIVE_FORCE] == pytest.approx(model.drive_axial_force_n, rel=1e-9, abs=1e-12)
+        assert readings[Reading.INSERTION] == pytest.approx(model.insertion_m, abs=1e-12)
+        assert readings[Reading.DRIVE_VELOCITY] == pytest.approx(model.v[0], abs=1e-9)
+        tip = readings[[Reading.TIP_X, Reading.TIP_Y]]
+        np.testing.assert_allclose(tip, model.output().tip_position_m[:2], rtol=0, atol=1e-12)
+        assert readings[Reading.TIP_TRAVEL] == scenario.tube.arc_lengths(tip[None])[0]
     assert halved > 0
 
 
@@ -100,9 +108,9 @@ def test_batched_step_takes_the_friction_along_the_tube_bit_for_bit():
     assert along.friction.varies_along
     for batch, model, halved in _batch_beside_model(along):
         assert halved == 0
-        np.testing.assert_array_equal(batch.dofs[1], model._ws.dofs)
+        np.testing.assert_array_equal(batch.dofs[1], model.kernel_arrays().dofs)
     *_, (_, uniform_model, _) = _batch_beside_model(load_scenario("fine_bezier_mu05"))
-    assert np.abs(model._ws.dofs[0] - uniform_model._ws.dofs[0]).max() > 1e-5  # about 0.1 mm apart
+    assert np.abs(model.kernel_arrays().dofs[0] - uniform_model.kernel_arrays().dofs[0]).max() > 1e-5  # about 0.1 mm apart
 
 
 @pytest.mark.parametrize("env_id", fgym.TASKS)
@@ -126,6 +134,8 @@ def test_the_same_seed_gives_the_same_episode_bit_for_bit_and_another_seed_anoth
     first = (env.reset(seed=7)[0], _steps(env, actions))
     again = (env.reset(seed=7)[0], _steps(env, actions))
     other = (env.reset(seed=8)[0], _steps(env, actions))
+    # the command of the last action, scaled in float64 (not rounded to float32 on the way)
+    assert env.unwrapped.instruments.batch.command_m_s[0] == float(actions[-1, 0]) * 0.1
     np.testing.assert_array_equal(first[0], again[0])
     for a, b in zip(first[1], again[1]):
         np.testing.assert_array_equal(a[0], b[0])
@@ -184,6 +194,7 @@ def test_batched_env_equals_single_envs_with_the_same_seeds_through_autoreset():
             assert (reward[i], terminated[i], truncated[i]) == pytest.approx(expected[1:], abs=1e-9)
         done = terminated | truncated
     assert resets == 2 * n
+    assert numba.threading_layer() == "tbb"  # the work-stealing layer the batch's threads run on
 
 
 def test_bad_arguments_are_refused_in_one_line():
@@ -228,3 +239,68 @@ def test_gym_example_refuses_no_episodes_in_one_line(capsys):
 
     assert main(["gym-example", "--episodes", "0"]) == 2
     assert capsys.readouterr().err == "flex-instrument-sim: --episodes 0: must be at least 1\n"
+
+
+#: Sensors on the observations: insertion noise, a drive-force bias, a velocity sensor two control
+#: periods late (joint_states is one message: its three values come as late) and a noisy tip tracker.
+SENSED = {"sensors.joint_position.noise_std": 2e-4, "sensors.joint_effort.bias": 0.05,
+          "sensors.joint_velocity.latency_s": 0.02, "sensors.tip_position.noise_std": 1e-4}
+
+
+def _sensed_run(env, seed, actions):
+    """(observations, infos) of a reset with seed and the steps under actions ((periods, n, 1))."""
+    obs, info = env.reset(seed=seed)
+    observations, infos = [obs], [info]
+    for action in actions:
+        obs, *_, info = env.step(action)
+        observations.append(obs)
+        infos.append(info)
+    return np.array(observations), infos
+
+
+def test_sensors_measure_the_observations_seeded_by_reset_and_batched_as_single_envs():
+    from scipy.stats import chi2
+
+    n, periods, seed = 3, 70, 21
+    actions = np.random.default_rng(4).uniform(-1, 1, (periods, n, 1)).astype(np.float32)
+    vector = gymnasium.make_vec(REACH, num_envs=n, vectorization_mode="vector_entry_point", overrides=SENSED)
+    measured, infos = _sensed_run(vector, seed, actions)
+    true = {key: np.array([info[key] for info in infos]) for key in ("insertion_m", "drive_velocity_m_s",
+                                                                     "drive_force_n", "tip_travel_m")}
+    Obs = fgym.Obs
+    # two periods late, the episode's first value held before
+    late = {key: np.concatenate([values[[0, 0]], values[:-2]]) for key, values in true.items()}
+    np.testing.assert_array_equal(measured[..., Obs.DRIVE_VELOCITY], late["drive_velocity_m_s"])
+    noise = (measured[..., Obs.INSERTION] - late["insertion_m"]).ravel()
+    samples = noise.size  # the mean is known (0): the chi-square of samples degrees of freedom
+    low, high = chi2.ppf([0.0005, 0.9995], samples) / samples
+    assert low < np.mean(noise**2) / 2e-4**2 < high
+    np.testing.assert_allclose(measured[..., Obs.DRIVE_FORCE] - late["drive_force_n"], 0.05, rtol=0, atol=1e-12)
+    travel_noise = (measured[..., Obs.TIP_TRAVEL] - true["tip_travel_m"]).ravel()
+    assert 0.5e-4 < np.std(travel_noise) < 2e-4  # the tracker's noise along the tube (about 1e-4)
+    single = gymnasium.make(REACH, overrides=SENSED)
+    for i in range(n):  # each instrument as a single environment of seed + i (reset(seed) reseeds it all)
+        alone, _ = _sensed_run(single, seed + i, actions[:, i])
+        np.testing.assert_allclose(measured[:, i], alone, rtol=0, atol=1e-9)
+    again, _ = _sensed_run(vector, seed, actions)
+    np.testing.assert_array_equal(again, measured)
+    copied = pickle.loads(pickle.dumps(vector))  # a copy goes on as the original, noise included
+    np.testing.assert_array_equal(copied.step(actions[0])[0], vector.step(actions[0])[0])
+    other, _ = _sensed_run(vector, seed + n, actions)
+    assert np.all(other[..., Obs.INSERTION] != measured[..., Obs.INSERTION])
+
+
+def test_the_gym_bench_times_whole_blocks_of_each_case_in_turn():
+    from flex_instrument_sim.apps.gym_bench import BLOCK_ENV_STEPS, env_steps_per_s
+
+    calls = []
+
+    def case(name, num_envs):
+        return lambda: (lambda action: calls.append(name), num_envs, lambda rng: None)
+
+    rates = env_steps_per_s({"one": case("one", 1), "many": case("many", 64)}, 0.01)
+    timed = calls[6:]  # after 3 warming steps of each
+    block = ["one"] * BLOCK_ENV_STEPS + ["many"] * (BLOCK_ENV_STEPS // 64)
+    rounds = len(timed) // len(block)
+    assert rounds >= 1 and timed == block * rounds
+    assert set(rates) == {"one", "many"} and all(fastest >= mean > 0 for fastest, mean in rates.values())
