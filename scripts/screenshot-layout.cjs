@@ -1,7 +1,10 @@
 // Opens a recording with the packaged Foxglove layout in a Lichtblick web app in headless
 // Chromium and screenshots it, once the picture has stopped changing. Run by
 // scripts/screenshot-layout.sh, which builds the app and passes the arguments:
-//   --app DIR --layout JSON --recording MCAP --time SECONDS --out PNG --chromium PATH
+//   --app DIR --layout JSON --recording MCAP --time SECONDS --look-at X,Y --out PNG --chromium PATH
+// The 3D panel's camera is the layout's, but looking at X, Y (m, frame tube) from closer
+// (zoomedDistanceM): at the layout's own view of the whole tube, the tube's walls and the wall
+// force arrows, millimetres across, are a pixel or less.
 "use strict";
 const fs = require("fs");
 const http = require("http");
@@ -13,8 +16,10 @@ for (let i = 2; i < process.argv.length; i += 2) {
   args[process.argv[i].replace(/^--/, "")] = process.argv[i + 1];
 }
 const viewport = { width: 1600, height: 900 };
+const zoomedDistanceM = 0.2;
 const loadTimeoutMs = 600_000;
-const settleTimeoutMs = 300_000;
+const settleMs = 15_000;
+const pollMs = 2500;
 
 const contentTypes = {
   ".html": "text/html",
@@ -36,11 +41,12 @@ function serve(request, response) {
   if (urlPath === "/recording.mcap") {
     file = args.recording;
   } else if (urlPath === "/flex_instrument.json") {
-    file = args.layout;
+    response.writeHead(200, { "Content-Type": "application/json" }).end(zoomedLayout());
+    return;
   } else {
     file = path.join(args.app, urlPath === "/" ? "index.html" : path.normalize(urlPath));
   }
-  if (!file.startsWith(args.app) && file !== args.recording && file !== args.layout) {
+  if (!file.startsWith(args.app) && file !== args.recording) {
     response.writeHead(403).end();
     return;
   }
@@ -74,6 +80,19 @@ function serve(request, response) {
   });
 }
 
+/** The layout with its 3D panel looking at --look-at from zoomedDistanceM. */
+function zoomedLayout() {
+  const layout = JSON.parse(fs.readFileSync(args.layout, "utf8"));
+  const [x, y] = args["look-at"].split(",").map(Number);
+  for (const [id, config] of Object.entries(layout.configById)) {
+    if (id.startsWith("3D!")) {
+      config.cameraState.targetOffset = [x, y, 0];
+      config.cameraState.distance = zoomedDistanceM;
+    }
+  }
+  return JSON.stringify(layout);
+}
+
 async function main() {
   const server = http.createServer(serve);
   await new Promise((resolve) => server.listen(0, "127.0.0.1", resolve));
@@ -99,7 +118,7 @@ async function main() {
   });
   try {
     const page = context.pages()[0] ?? (await context.newPage());
-    // The development build loads 250 MB of scripts: slow on a busy machine.
+    // A busy machine takes minutes to read a recording of 100 s.
     page.setDefaultTimeout(loadTimeoutMs);
     page.on("pageerror", (error) => console.error(`screenshot-layout: page error: ${error.message}`));
     const query = new URLSearchParams({
@@ -112,35 +131,24 @@ async function main() {
     await page.waitForSelector("canvas");
     // The picture is of the panels: close the sidebar the app opens on a first start.
     await page.locator("[data-testid=sidebar-close-left]").click();
-    // The playback bar's grey range spans the whole recording once every panel's messages are
-    // loaded (the plots' included); its striped indicator shows while loading goes on.
-    await page.waitForFunction(
-      () =>
-        document.querySelector("[data-testid=progress-plot]") == undefined &&
-        [...document.querySelectorAll("div[class*='ProgressPlot-range']")].some(
-          (range) => range.style.left === "0%" && range.style.width === "100%",
-        ),
-      undefined,
-      { polling: 1000 },
-    );
-    // The 3D panel and the plots draw after that: take the picture when two screenshots two
-    // seconds apart are the same.
-    const deadline = Date.now() + settleTimeoutMs;
+    // The plots fill in as the app reads the whole recording, the 3D panel draws the messages
+    // at --time: take the picture once the page has stayed the same for settleMs.
+    const deadline = Date.now() + loadTimeoutMs;
     let previous = await page.screenshot();
-    for (;;) {
-      await page.waitForTimeout(2000);
+    let sameSince = Date.now();
+    while (Date.now() - sameSince < settleMs) {
+      await page.waitForTimeout(pollMs);
       const current = await page.screenshot();
-      if (current.equals(previous)) {
-        break;
+      if (!current.equals(previous)) {
+        sameSince = Date.now();
+        previous = current;
       }
       if (Date.now() > deadline) {
         console.error("screenshot-layout: the page kept changing; taking the last picture");
         break;
       }
-      previous = current;
     }
     await page.screenshot({ path: args.out });
-    console.log(`screenshot-layout: wrote ${args.out}`);
   } finally {
     await context.close();
     server.close();

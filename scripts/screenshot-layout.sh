@@ -1,21 +1,24 @@
 #!/usr/bin/env bash
 # Screenshot of the packaged Foxglove layout (config/foxglove/flex_instrument.json) showing a
 # recording of the plant, taken in Lichtblick (the open-source fork of Foxglove Studio) built as
-# a web app and opened in headless Chromium. Writes doc/watching/layout.png by default.
+# a web app and opened in headless Chromium: writes DIR/layout.png.
 #
-#   scripts/screenshot-layout.sh [RUN.mcap] [OUT.png]
+#   scripts/screenshot-layout.sh --out DIR [RUN.mcap]
 #
 # RUN.mcap: a recording of the plant (default: doc/demo/run.mcap, made first by
 # `flex-instrument-sim demo --out doc/demo` when it is missing).
 #
 # Needs git, Node.js >= 20 with npm and corepack, and Chromium (/usr/bin/chromium, or set
-# CHROMIUM). The first run builds Lichtblick (about 1.5 GiB of packages, minutes of CPU) into
-# ~/.cache/flex_instrument_sim/lichtblick/ and keeps it there; later runs take seconds.
+# CHROMIUM). The first run builds Lichtblick into ~/.cache/flex_instrument_sim/lichtblick/ (1.5 GiB
+# of packages, 10 min and 3.5 GiB of memory on 2 busy cores) and keeps the app (42 MB) there;
+# later runs take a few minutes, most of it the app reading the recording.
 # LICHTBLICK_GIT: where to clone Lichtblick from (default: its GitHub repository).
 set -euo pipefail
+usage="usage: scripts/screenshot-layout.sh --out DIR [RUN.mcap]"
+[ "${1:-}" = --out ] && [ -n "${2:-}" ] && [ $# -le 3 ] || { echo "$usage" >&2; exit 2; }
 repo="$(cd "$(dirname "$0")/.." && pwd)"
-recording="$(realpath -m "${1:-$repo/doc/demo/run.mcap}")"
-out="$(realpath -m "${2:-$repo/doc/watching/layout.png}")"
+out="$(realpath -m "$2")/layout.png"
+recording="$(realpath -m "${3:-$repo/doc/demo/run.mcap}")"
 layout="$repo/config/foxglove/flex_instrument.json"
 chromium="${CHROMIUM:-/usr/bin/chromium}"
 
@@ -40,9 +43,10 @@ if [ ! -f "$app/index.html" ]; then
     git -C "$src" checkout --quiet --force "$lichtblick_commit"
     (
         cd "$src"
-        # Five of its pinned packages are not on every npm mirror: take the versions before their
-        # last bump (only the type check, lint, ROS 2 .db3 and flatbuffer decoding use them, none
-        # of which the picture needs), and build without the type check.
+        # Five of its pinned packages are not on every npm mirror (not on this project's): take the
+        # versions before their last bump. Their users are the lint, the reading of ROS 2 .db3 and
+        # flatbuffer messages (none of which the picture needs) and the TypeScript settings (fixed
+        # below); the type check, which the older versions would fail, is left out of the build.
         node -e '
             const fs = require("fs");
             const pkg = JSON.parse(fs.readFileSync("package.json"));
@@ -61,7 +65,9 @@ if [ ! -f "$app/index.html" ]; then
         # differs from it in exactly this.
         sed -i 's/"moduleResolution": "node"/"moduleResolution": "bundler"/' \
             node_modules/@lichtblick/tsconfig/base.json
-        nice -n 19 corepack yarn web:build:dev
+        # No source maps: a third of the build's time and most of its size.
+        sed -i 's/prodSourceMap: "source-map"/prodSourceMap: false/' web/webpack.config.ts
+        nice -n 19 corepack yarn web:build:prod
     )
     rm -rf "$app.tmp" && cp -r "$src/web/.webpack" "$app.tmp" && mv "$app.tmp" "$app"
 fi
@@ -73,17 +79,33 @@ if [ ! -f "$driver/node_modules/playwright-core/package.json" ]; then
 fi
 
 if [ ! -f "$recording" ]; then
-    if [ -n "${1:-}" ]; then echo "screenshot-layout: no recording $recording" >&2; exit 2; fi
+    if [ -n "${3:-}" ]; then echo "screenshot-layout: no recording $recording" >&2; exit 2; fi
     "$repo/.venv/bin/flex-instrument-sim" demo --out "$repo/doc/demo"
 fi
 
-# The picture shows the run's last instant (the plots show all of it).
-end_s="$("$repo/.venv/bin/python" -c '
+# The 3D panel shows the instant of the run's largest wall force on a node, looking at that node
+# (the plots show all of the run, with that instant marked).
+echo "screenshot-layout: finding the largest wall force in $recording" >&2
+read -r shown_s look_at < <("$repo/.venv/bin/python" -c '
 import sys
-from mcap.reader import make_reader
-with open(sys.argv[1], "rb") as f:
-    print(f"{make_reader(f).get_summary().statistics.message_end_time / 1e9:.9f}")' "$recording")"
+import numpy as np
+from flex_instrument_sim.analysis.streams import load
+from flex_instrument_sim.bag.reader import open_recording
+forces = load(open_recording(sys.argv[1])).plant.contact_forces
+if forces is None:
+    sys.exit(f"screenshot-layout: {sys.argv[1]} has no contact/forces")
+magnitude_n = np.linalg.norm(forces.values[:, :, 3:6], axis=2)
+sample, node = np.unravel_index(magnitude_n.argmax(), magnitude_n.shape)
+x, y = forces.values[sample, node, :2]
+print(f"{forces.time_s[sample]:.9f} {x:.4f},{y:.4f}")' "$recording")
 
 mkdir -p "$(dirname "$out")"
 NODE_PATH="$driver/node_modules" node "$repo/scripts/screenshot-layout.cjs" --app "$app" \
-    --layout "$layout" --recording "$recording" --time "$end_s" --out "$out" --chromium "$chromium"
+    --layout "$layout" --recording "$recording" --time "$shown_s" --look-at "$look_at" \
+    --out "$out" --chromium "$chromium"
+# A palette of 256 colours keeps the picture small.
+"$repo/.venv/bin/python" -c '
+import sys
+from PIL import Image
+Image.open(sys.argv[1]).convert("RGB").quantize(256).save(sys.argv[1], optimize=True)' "$out"
+echo "screenshot-layout: wrote $out" >&2
