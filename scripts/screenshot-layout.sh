@@ -9,9 +9,9 @@
 # `flex-instrument-sim demo --out doc/demo` when it is missing).
 #
 # Needs git, Node.js >= 20 with npm and corepack, and Chromium (/usr/bin/chromium, or set
-# CHROMIUM). The first run builds Lichtblick into ~/.cache/flex_instrument_sim/lichtblick/ (1.5 GiB
-# of packages, 10 min and 3.5 GiB of memory on 2 busy cores) and keeps the app (42 MB) there;
-# later runs take a few minutes, most of it the app reading the recording.
+# CHROMIUM). The first run builds Lichtblick into ~/.cache/flex_instrument_sim/lichtblick/ (1.7 GiB
+# there; 5 min on 2 cores, 15 when they are busy; webpack peaks at 3.4 GiB of memory) and keeps the
+# app (42 MB) there; later runs take 2 to 4 min, most of it the app reading the recording.
 # LICHTBLICK_GIT: where to clone Lichtblick from (default: its GitHub repository).
 set -euo pipefail
 usage="usage: scripts/screenshot-layout.sh --out DIR [RUN.mcap]"
