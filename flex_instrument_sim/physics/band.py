@@ -112,3 +112,85 @@ def make_band_solver(kl: int, ku: int):
         return True
 
     return band_solve
+
+
+def block_band_width(block: int) -> int:
+    """Columns of the storage of make_block_band_lu: a block-tridiagonal matrix of block x block
+    blocks is banded with 2 block - 1 sub- and super-diagonals, and its factors stay in that band."""
+    return 2 * (2 * block - 1) + 1
+
+
+def make_block_band_lu(block: int):
+    """(band_factor, band_lu_solve) kernels for a block-tridiagonal matrix of block x block blocks
+    (each unknown couples only to those of its own block and the two neighbouring ones), A[i, j]
+    stored at band[i, j - i + kl] with kl = 2 block - 1, rows of block_band_width(block).
+
+    band_factor(band, pivots) factors A = P L U in place (L's multipliers where A's entries below
+    the diagonal were, as LINPACK's dgbfa keeps them; pivots[k] the row swapped with row k), with
+    the pivot chosen among the rows of column k's own block only: the factors then keep the
+    block-tridiagonal reach (row k of U ends, and column k of L ends, with the next block), so
+    that column k's elimination touches (2 block - 1 - k % block)^2 entries instead of the full
+    band's kl (kl + ku), about a third. A diagonal block that is singular where the whole matrix is
+    not would need a swap across blocks; the Jacobians of a chain of beams with lumped masses have
+    nonsingular diagonal blocks (each is a node's own stiffness and mass). Returns False if a
+    pivot is zero or not finite. band_lu_solve(band, pivots, rhs, x): x = A^-1 rhs from the
+    factors (rhs is destroyed), as often as needed for one factorization."""
+    kl = 2 * block - 1
+
+    @kernel
+    def band_factor(band, pivots):
+        """Factor the band in place (see make_block_band_lu); False if a pivot is zero or not finite."""
+        n = band.shape[0]
+        for k in range(n):
+            first = k - k % block
+            own_end = min(first + block, n)  # the rows of k's block
+            reach = min(first + 2 * block, n)  # the rows and columns that column and row k reach
+            pivot = k
+            big = abs(band[k, kl])
+            for r in range(k + 1, own_end):
+                val = abs(band[r, kl + k - r])
+                if val > big:
+                    big, pivot = val, r
+            if big == 0.0 or not np.isfinite(big):
+                return False
+            pivots[k] = pivot
+            row_k = band[k]
+            if pivot != k:
+                row_p = band[pivot]
+                shift = k - pivot
+                for c in range(reach - k):
+                    tmp = row_k[kl + c]
+                    row_k[kl + c] = row_p[kl + shift + c]
+                    row_p[kl + shift + c] = tmp
+            diag = row_k[kl]
+            for d in range(1, reach - k):
+                row = band[k + d]
+                factor = row[kl - d] / diag
+                row[kl - d] = factor
+                for c in range(1, reach - k):
+                    row[kl - d + c] -= factor * row_k[kl + c]
+        return True
+
+    @kernel
+    def band_lu_solve(band, pivots, rhs, x):
+        """x = A^-1 rhs from band_factor's factors (rhs is destroyed)."""
+        n = band.shape[0]
+        for k in range(n):
+            pivot = int(pivots[k])
+            if pivot != k:
+                tmp = rhs[k]
+                rhs[k] = rhs[pivot]
+                rhs[pivot] = tmp
+            reach = min(k - k % block + 2 * block, n)
+            value = rhs[k]
+            for d in range(1, reach - k):
+                rhs[k + d] -= band[k + d, kl - d] * value
+        for i in range(n - 1, -1, -1):
+            row = band[i]
+            acc = rhs[i]
+            reach = min(i - i % block + 2 * block, n)
+            for c in range(1, reach - i):
+                acc -= row[kl + c] * x[i + c]
+            x[i] = acc / row[kl]
+
+    return band_factor, band_lu_solve

@@ -287,3 +287,200 @@ def stress_force_tangent(l0, stiffness, D, H, s, SD, f, K):
         K[rot + 0, rot + 2] -= 0.5 * my
         K[rot + 1, rot + 2] += 0.5 * mx
         K[rot + 2, rot + 1] -= 0.5 * mx
+
+
+# -- the Hessians contracted, without forming them (the Newton Jacobian's hot path) --------------------
+#
+# Each bending row's Hessian couples its node's rotations with the chord (element_deformation's
+# _chord_bending), the twist row's only the rotations, through the four frame products; the
+# elongation's is its bending pairs' (outer products of their D rows and their Hessians scaled by
+# its gradient) plus that of |chord|. So sum_i s_i H_i and H_i v reduce to a few 3-vectors and 3x3
+# blocks: about a tenth of the operations of forming H (6 x 12 x 12) and contracting it.
+
+#: The frame products of the twist (element_deformation): (u of node p's frame, v of node q's, the
+#: product's sign in a = 2 sin psi (0: in b = 2 cos psi)). Columns of Axis.
+_TWIST_PRODUCTS = ((int(Axis.Z), int(Axis.Y), 1.0), (int(Axis.Y), int(Axis.Z), -1.0),
+                   (int(Axis.Y), int(Axis.Y), 0.0), (int(Axis.Z), int(Axis.Z), 0.0))
+#: Each bending row with its node (0: p, 1: q), frame column and sign (element_deformation).
+_BENDING_ROWS = ((int(Deformation.BEND_Z_P), 0, int(Axis.Y), -1.0), (int(Deformation.BEND_Z_Q), 1, int(Axis.Y), 1.0),
+                 (int(Deformation.BEND_Y_P), 0, int(Axis.Z), 1.0), (int(Deformation.BEND_Y_Q), 1, int(Axis.Z), -1.0))
+#: The bending pairs, as element_deformation's elongation takes them.
+_PAIRS = ((int(Deformation.BEND_Z_P), int(Deformation.BEND_Z_Q)), (int(Deformation.BEND_Y_P), int(Deformation.BEND_Y_Q)))
+
+
+@inline_kernel
+def _twist_terms(Rp, Rq, M):
+    """For the twist psi = atan2(a, b): M (3, 3) = sum_k alpha_k u_k v_k^T and returns tau = sum_k
+    alpha_k u_k . v_k with alpha = (b, -b, -a, -a) / r^2 over _TWIST_PRODUCTS (so that the twist's
+    Hessian's own-rotation blocks are (M + M^T) / 2 - tau I, its p-q block tau I - M^T, less the
+    rank-2 term of dlnr), and dlnr = d ln r / d theta_p (r^2 = a^2 + b^2; its theta_q part is the
+    negative)."""
+    a = 0.0
+    b = 0.0
+    for col_u, col_v, sign in _TWIST_PRODUCTS:
+        uv = Rp[0, col_u] * Rq[0, col_v] + Rp[1, col_u] * Rq[1, col_v] + Rp[2, col_u] * Rq[2, col_v]
+        if sign != 0.0:
+            a += sign * uv
+        else:
+            b += uv
+    inv_r2 = 1.0 / (a * a + b * b)
+    tau = 0.0
+    dl0 = dl1 = dl2 = 0.0
+    for col_u, col_v, sign in _TWIST_PRODUCTS:
+        alpha = (sign * b if sign != 0.0 else -a) * inv_r2
+        # the product's gradient in theta_p is u x v; d ln r collects a da + b db
+        weight = (sign * a if sign != 0.0 else b) * inv_r2
+        u0, u1, u2 = Rp[0, col_u], Rp[1, col_u], Rp[2, col_u]
+        v0, v1, v2 = Rq[0, col_v], Rq[1, col_v], Rq[2, col_v]
+        tau += alpha * (u0 * v0 + u1 * v1 + u2 * v2)
+        dl0 += weight * (u1 * v2 - u2 * v1)
+        dl1 += weight * (u2 * v0 - u0 * v2)
+        dl2 += weight * (u0 * v1 - u1 * v0)
+        for i, ui in ((0, u0), (1, u1), (2, u2)):
+            M[i, 0] += alpha * ui * v0
+            M[i, 1] += alpha * ui * v1
+            M[i, 2] += alpha * ui * v2
+    return tau, dl0, dl1, dl2
+
+
+@kernel
+def add_stress_hessian(xp, Rp, xq, Rq, l0, e, D, s, K, M):
+    """K (12, 12) += sum_i s_i d2e_i/dq2 for the element of element_deformation (e, D from it) at
+    the stresses s (6,), without forming the Hessians. M: a (3, 3) scratch."""
+    chord = (xq[0] - xp[0], xq[1] - xp[1], xq[2] - xp[2])
+    length = math.sqrt(chord[0] * chord[0] + chord[1] * chord[1] + chord[2] * chord[2])
+    n = Deformation.ELONGATION
+    s_n = s[n]
+    c30 = s_n / (30.0 * l0)
+    # The elongation's bending pairs: s_n c30 [D_f; D_s]^T [[4, 1], [1, 4]] [D_f; D_s].
+    for first, second in _PAIRS:
+        for i in range(ELEMENT_DOFS):
+            fi, si = D[first, i], D[second, i]
+            if fi == 0.0 and si == 0.0:
+                continue
+            for j in range(ELEMENT_DOFS):
+                fj, sj = D[first, j], D[second, j]
+                K[i, j] += c30 * (4.0 * fi * fj + fi * sj + si * fj + 4.0 * si * sj)
+    # Each bending row's Hessian, scaled by its stress and the elongation's gradient in it
+    # (sigma_i = s_i + s_n de_n/de_i): per node w = sum sign sigma c over its two rows; the node's
+    # rotations against the chord (skew(w)) and against themselves.
+    inv30 = 1.0 / (30.0 * l0)
+    zp, zq, yp, yq = Deformation.BEND_Z_P, Deformation.BEND_Z_Q, Deformation.BEND_Y_P, Deformation.BEND_Y_Q
+    sig_zp = -(s[zp] + s_n * (4.0 * e[zp] + e[zq]) * inv30)  # e_y^p, sign -1
+    sig_zq = s[zq] + s_n * (e[zp] + 4.0 * e[zq]) * inv30  # e_y^q, sign +1
+    sig_yp = s[yp] + s_n * (4.0 * e[yp] + e[yq]) * inv30  # e_z^p, sign +1
+    sig_yq = -(s[yq] + s_n * (e[yp] + 4.0 * e[yq]) * inv30)  # e_z^q, sign -1
+    for node in range(2):
+        R = Rp if node == 0 else Rq
+        sy, sz = (sig_zp, sig_yp) if node == 0 else (sig_zq, sig_yq)
+        w0 = sy * R[0, Axis.Y] + sz * R[0, Axis.Z]
+        w1 = sy * R[1, Axis.Y] + sz * R[1, Axis.Z]
+        w2 = sy * R[2, Axis.Y] + sz * R[2, Axis.Z]
+        rot = P_ROT if node == 0 else Q_ROT
+        skew = ((0.0, -w2, w1), (w2, 0.0, -w0), (-w1, w0, 0.0))
+        w = (w0, w1, w2)
+        wl = w0 * chord[0] + w1 * chord[1] + w2 * chord[2]
+        for i in range(3):
+            for j in range(3):
+                value = skew[i][j]
+                K[rot + i, Q_POS + j] += value
+                K[Q_POS + j, rot + i] += value
+                K[rot + i, P_POS + j] -= value
+                K[P_POS + j, rot + i] -= value
+                K[rot + i, rot + j] += 0.5 * (chord[i] * w[j] + chord[j] * w[i]) - (wl if i == j else 0.0)
+    # |chord|'s Hessian: (I - u u^T) / |chord| with the signs of chord = x_q - x_p.
+    for k in range(3):
+        for m in range(3):
+            h = s_n * ((1.0 if k == m else 0.0) - chord[k] * chord[m] / (length * length)) / length
+            K[Q_POS + k, Q_POS + m] += h
+            K[P_POS + k, P_POS + m] += h
+            K[Q_POS + k, P_POS + m] -= h
+            K[P_POS + k, Q_POS + m] -= h
+    # The twist: s_t ((M + M^T)/2 - tau I) on each node's rotations, s_t (tau I - M^T) from p to q,
+    # and -s_t (dpsi dlnr^T + dlnr dpsi^T).
+    t = Deformation.TWIST
+    s_t = s[t]
+    M[:, :] = 0.0
+    tau, dl0, dl1, dl2 = _twist_terms(Rp, Rq, M)
+    dl = (dl0, dl1, dl2)
+    for i in range(3):
+        for j in range(3):
+            own = s_t * (0.5 * (M[i, j] + M[j, i]) - (tau if i == j else 0.0))
+            across = s_t * ((tau if i == j else 0.0) - M[j, i])
+            K[P_ROT + i, P_ROT + j] += own
+            K[Q_ROT + i, Q_ROT + j] += own
+            K[P_ROT + i, Q_ROT + j] += across
+            K[Q_ROT + j, P_ROT + i] += across
+            # dpsi and dlnr are opposite on q's rotations
+            rank2 = s_t * (D[t, P_ROT + i] * dl[j] + dl[i] * D[t, P_ROT + j])
+            K[P_ROT + i, P_ROT + j] -= rank2
+            K[Q_ROT + i, Q_ROT + j] -= rank2
+            K[P_ROT + i, Q_ROT + j] += rank2
+            K[Q_ROT + i, P_ROT + j] += rank2
+
+
+@kernel
+def hessian_times_rates(xp, Rp, xq, Rq, l0, e, D, v, base, G, M):
+    """G (6, 12) = H v: each row i is d2e_i/dq2 times the element's rates v[base:base + 12]
+    (velocities, angular velocities), for the element of element_deformation (e, D from it),
+    without forming the Hessians. M: a (3, 3) scratch."""
+    chord = (xq[0] - xp[0], xq[1] - xp[1], xq[2] - xp[2])
+    length = math.sqrt(chord[0] * chord[0] + chord[1] * chord[1] + chord[2] * chord[2])
+    G[:, :] = 0.0
+    dv = (v[base + Q_POS] - v[base + P_POS], v[base + Q_POS + 1] - v[base + P_POS + 1],
+          v[base + Q_POS + 2] - v[base + P_POS + 2])
+    for row, node, col, sign in _BENDING_ROWS:
+        c = Rp if node == 0 else Rq
+        rot = P_ROT if node == 0 else Q_ROT
+        c0, c1, c2 = c[0, col], c[1, col], c[2, col]
+        w0, w1, w2 = v[base + rot], v[base + rot + 1], v[base + rot + 2]
+        cw = c0 * w0 + c1 * w1 + c2 * w2
+        lw = chord[0] * w0 + chord[1] * w1 + chord[2] * w2
+        cl = c0 * chord[0] + c1 * chord[1] + c2 * chord[2]
+        # the rotation's row: sign (c x dv + (chord (c . w) + c (chord . w)) / 2 - (c . chord) w)
+        G[row, rot + 0] = sign * (c1 * dv[2] - c2 * dv[1] + 0.5 * (chord[0] * cw + c0 * lw) - cl * w0)
+        G[row, rot + 1] = sign * (c2 * dv[0] - c0 * dv[2] + 0.5 * (chord[1] * cw + c1 * lw) - cl * w1)
+        G[row, rot + 2] = sign * (c0 * dv[1] - c1 * dv[0] + 0.5 * (chord[2] * cw + c2 * lw) - cl * w2)
+        # the positions' rows: sign (w x c) at q, the negative at p
+        wc = (w1 * c2 - w2 * c1, w2 * c0 - w0 * c2, w0 * c1 - w1 * c0)
+        for k in range(3):
+            G[row, Q_POS + k] = sign * wc[k]
+            G[row, P_POS + k] = -sign * wc[k]
+    n = Deformation.ELONGATION
+    inv30 = 1.0 / (30.0 * l0)
+    for first, second in _PAIRS:
+        rf = rs = 0.0
+        for j in range(ELEMENT_DOFS):
+            rf += D[first, j] * v[base + j]
+            rs += D[second, j] * v[base + j]
+        ep, eq = e[first], e[second]
+        gp, gq = (4.0 * ep + eq) * inv30, (ep + 4.0 * eq) * inv30
+        cf, cs = (4.0 * rf + rs) * inv30, (rf + 4.0 * rs) * inv30
+        for j in range(ELEMENT_DOFS):
+            G[n, j] += cf * D[first, j] + cs * D[second, j] + gp * G[first, j] + gq * G[second, j]
+    ud = (chord[0] * dv[0] + chord[1] * dv[1] + chord[2] * dv[2]) / (length * length)
+    for k in range(3):
+        h = (dv[k] - chord[k] * ud) / length
+        G[n, Q_POS + k] += h
+        G[n, P_POS + k] -= h
+    t = Deformation.TWIST
+    M[:, :] = 0.0
+    tau, dl0, dl1, dl2 = _twist_terms(Rp, Rq, M)
+    wp = (v[base + P_ROT], v[base + P_ROT + 1], v[base + P_ROT + 2])
+    wq = (v[base + Q_ROT], v[base + Q_ROT + 1], v[base + Q_ROT + 2])
+    rate_t = 0.0
+    for j in range(3):
+        rate_t += D[t, P_ROT + j] * (wp[j] - wq[j])
+    rate_l = dl0 * (wp[0] - wq[0]) + dl1 * (wp[1] - wq[1]) + dl2 * (wp[2] - wq[2])
+    dl = (dl0, dl1, dl2)
+    for i in range(3):
+        own_p = own_q = across_p = across_q = 0.0
+        for j in range(3):
+            own = 0.5 * (M[i, j] + M[j, i]) - (tau if i == j else 0.0)
+            own_p += own * wp[j]
+            own_q += own * wq[j]
+            across_p += ((tau if i == j else 0.0) - M[j, i]) * wq[j]  # p's row, q's columns
+            across_q += ((tau if i == j else 0.0) - M[i, j]) * wp[j]  # q's row, p's columns
+        rank2 = D[t, P_ROT + i] * rate_l + dl[i] * rate_t
+        G[t, P_ROT + i] = own_p + across_p - rank2
+        G[t, Q_ROT + i] = own_q + across_q + rank2

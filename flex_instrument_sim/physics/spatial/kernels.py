@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from enum import auto
 
-from ..band import band_width, make_band_solver
+from ..band import block_band_width, make_block_band_lu
 from ..jit import inline_kernel, kernel
 from ..layout import Indices, pack_blocks
 from ..centre_line import CLOSEST_3D, closest_point_3d_kernel
@@ -34,7 +34,7 @@ from .contact import (
 )
 from .element import (
     DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, N_SECTION_STIFFNESS, P_POS, P_ROT, Q_POS, Q_ROT, Deformation, SpatialDof,
-    element_deformation, element_stresses, stress_force_tangent,
+    add_stress_hessian, element_deformation, element_stresses, hessian_times_rates, section_times,
 )
 from .rotation import left_jacobian, quaternion_to_matrix, rotate_quaternion
 
@@ -84,7 +84,8 @@ _WALL_LAST = _WALL_FIRST + N_WALL_PARAMS
 class StepSetting(Indices):
     """Entries of the step-settings vector: time step (s), generalised-alpha coefficients, residual
     tolerances (N, N m), the drive's insertion target (x of node 0, m) and rotation target (rad)
-    at the end of the step, the drive's accumulated rotation at t_n (rad), the x of zero insertion."""
+    at the end of the step, the drive's accumulated rotation at t_n (rad), the x of zero insertion,
+    and the time step (s) of the dynamic Jacobian whose factors the band keeps (0: none)."""
 
     H = auto()
     ALPHA_M = auto()
@@ -97,6 +98,7 @@ class StepSetting(Indices):
     DRIVE_ANGLE = auto()
     ANGLE = auto()
     DRIVE_ORIGIN = auto()
+    FACTOR_H = auto()
 
 
 N_STEP = len(StepSetting)
@@ -112,8 +114,9 @@ class DriveCode(Indices):
 
 class Row(Indices):
     """Rows of the per-dof table: the state at t_n (V, A, ABAR), the trial state, the step
-    increment Delta, the lumped mass, the support reactions, the residual, the Newton update and
-    whether the dof is held (1.0) or free (0.0)."""
+    increment Delta, the lumped mass, the support reactions, the residual, the Newton update,
+    whether the dof is held (1.0) or free (0.0), and the row swaps of the factorized Jacobian in
+    the band (band_factor's pivots)."""
 
     V = auto()
     A = auto()
@@ -127,6 +130,7 @@ class Row(Indices):
     RESIDUAL = auto()
     DELTA = auto()
     FIXED = auto()
+    PIVOT = auto()
 
 
 N_ROWS = len(Row)
@@ -137,40 +141,40 @@ ROTATION_DOF = int(SpatialDof.RX)
 GUIDED_DOFS = (int(SpatialDof.Y), int(SpatialDof.Z), int(SpatialDof.RY), int(SpatialDof.RZ))
 
 KL = KU = ELEMENT_DOFS - 1
-BAND_WIDTH = band_width(KL, KU)
-band_solve = make_band_solver(KL, KU)
+BAND_WIDTH = block_band_width(DOFS_PER_NODE)
+band_factor, band_lu_solve = make_block_band_lu(DOFS_PER_NODE)
 
-#: The blocks of one flat scratch array (shapes): one element's e, damped strain, s, D, H, S D,
-#: f, K and G = d(D v)/dq; the contact scratch; the closest centre-line point and Bezier quintic; J_l of its nodes.
+#: The blocks of one flat scratch array (shapes): one element's e, damped strain, s, D, H (none:
+#: the hot path contracts the Hessians without forming them, element.add_stress_hessian), S D, W (the
+#: Jacobian's D^T W), K and G = d(D v)/dq; the contact scratch; the closest centre-line point and
+#: Bezier quintic; J_l of the element's nodes; a 3 x 3 scratch of the twist's Hessian.
 SCRATCH = pack_blocks((
     ("e", (N_DEFORMATIONS,)), ("strain", (N_DEFORMATIONS,)), ("s", (N_DEFORMATIONS,)),
-    ("D", (N_DEFORMATIONS, ELEMENT_DOFS)), ("H", (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)),
-    ("SD", (N_DEFORMATIONS, ELEMENT_DOFS)), ("f", (ELEMENT_DOFS,)), ("K", (ELEMENT_DOFS, ELEMENT_DOFS)),
+    ("D", (N_DEFORMATIONS, ELEMENT_DOFS)), ("H", (0, ELEMENT_DOFS, ELEMENT_DOFS)),
+    ("SD", (N_DEFORMATIONS, ELEMENT_DOFS)), ("W", (N_DEFORMATIONS, ELEMENT_DOFS)), ("K", (ELEMENT_DOFS, ELEMENT_DOFS)),
     ("G", (N_DEFORMATIONS, ELEMENT_DOFS)), ("contact", (N_CONTACT_WORK, N_CONTACT_WRT)), ("foot", (CLOSEST_3D,)),
-    ("quintic", (QUINTIC_COEFFS,)), ("J", (2, 3, 3)),
+    ("quintic", (QUINTIC_COEFFS,)), ("J", (2, 3, 3)), ("M", (3, 3)),
 ))
 _OFF = SCRATCH.offsets
-_E, _STRAIN, _S, _D, _H, _SD, _F, _K, _G, _CW, _FOOT, _QUINTIC, _J = (
-    _OFF[name] for name in ("e", "strain", "s", "D", "H", "SD", "f", "K", "G", "contact", "foot", "quintic", "J"))
+_E, _STRAIN, _S, _D, _H, _SD, _W, _K, _G, _CW, _FOOT, _QUINTIC, _J, _M = (
+    _OFF[name] for name in ("e", "strain", "s", "D", "H", "SD", "W", "K", "G", "contact", "foot", "quintic", "J", "M"))
 SCRATCH_SIZE = SCRATCH.size
 _D_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS)
-_H_SHAPE = (N_DEFORMATIONS, ELEMENT_DOFS, ELEMENT_DOFS)
+_H_SHAPE = (0, ELEMENT_DOFS, ELEMENT_DOFS)
 _K_SHAPE = (ELEMENT_DOFS, ELEMENT_DOFS)
-#: Each bending row (element.Deformation) with the element dof of its node's rotation.
-_BENDING_ROTATIONS = ((int(Deformation.BEND_Z_P), P_ROT), (int(Deformation.BEND_Z_Q), Q_ROT),
-                      (int(Deformation.BEND_Y_P), P_ROT), (int(Deformation.BEND_Y_Q), Q_ROT))
 _CW_SHAPE = (N_CONTACT_WORK, N_CONTACT_WRT)
 
 
 @kernel
 def scratch_views(scratch):
-    """The scratch blocks as arrays of their shapes: e, strain, s, D, H, SD, f, K, G, contact,
-    foot, quintic, J."""
+    """The scratch blocks as arrays of their shapes: e, strain, s, D, H, SD, W, K, G, contact,
+    foot, quintic, J, M."""
     return (
         scratch[_E:_STRAIN], scratch[_STRAIN:_S], scratch[_S:_D], scratch[_D:_H].reshape(_D_SHAPE),
-        scratch[_H:_SD].reshape(_H_SHAPE), scratch[_SD:_F].reshape(_D_SHAPE), scratch[_F:_K],
+        scratch[_H:_SD].reshape(_H_SHAPE), scratch[_SD:_W].reshape(_D_SHAPE), scratch[_W:_K].reshape(_D_SHAPE),
         scratch[_K:_G].reshape(_K_SHAPE), scratch[_G:_CW].reshape(_D_SHAPE), scratch[_CW:_FOOT].reshape(_CW_SHAPE),
-        scratch[_FOOT:_QUINTIC], scratch[_QUINTIC:_J], scratch[_J:SCRATCH_SIZE].reshape((2, 3, 3)),
+        scratch[_FOOT:_QUINTIC], scratch[_QUINTIC:_J], scratch[_J:_M].reshape((2, 3, 3)),
+        scratch[_M:SCRATCH_SIZE].reshape((3, 3)),
     )
 
 
@@ -207,7 +211,7 @@ def _element_strain(v, base, damping, e, D, strain):
 def assemble_residual(dofs, pos, frames, prm, l0, seg_type, seg_par, views, node_out, node_jac):
     """Row RESIDUAL = f_int - f_ext (N, N m; no inertia) at the trial nodes (pos[1], frames) and
     velocities (row TRIAL_V); node_out (ContactOut) and node_jac the contact at each node."""
-    e, strain, s, D, H, _, _, _, _, cwork, foot, quintic, _ = views
+    e, strain, s, D, H, _, _, _, _, cwork, foot, quintic, _, _ = views
     residual, v = dofs[Row.RESIDUAL], dofs[Row.TRIAL_V]
     n_nodes = pos.shape[1]
     residual[:] = 0.0
@@ -256,55 +260,11 @@ def _rotation_columns(dofs, node, J):
     left_jacobian(dofs[Row.INCREMENT, base : base + 3], J)
 
 
-@inline_kernel
-def _hessian_rows_times(H, v, base, r, G, rows, columns):
-    """G[r, j] = sum_m H[r, j, m] v[base + m] for j in range(*rows) and m in range(*columns) (ascending)."""
-    for j in range(rows[0], rows[1]):
-        acc = 0.0
-        for m in range(columns[0], columns[1]):
-            acc += H[r, j, m] * v[base + m]
-        G[r, j] = acc
-
-
-@inline_kernel
-def _hessian_times_rates(H, v, base, G):
-    """G = H v (v from v[base]) over the entries of H that element_deformation can make non-zero:
-    a bending row couples its node's rotations with the positions and themselves, the twist row
-    the rotations alone, the elongation row everything. The products it leaves out are exact zeros,
-    and the sums keep their order, so G is what the full product gives."""
-    G[:, :] = 0.0
-    _hessian_rows_times(H, v, base, Deformation.ELONGATION, G, (0, ELEMENT_DOFS), (0, ELEMENT_DOFS))
-    for r, rot in _BENDING_ROTATIONS:
-        for j in range(3):  # the positions' rows: the node's rotation columns alone
-            for pos in (P_POS, Q_POS):
-                _hessian_rows_times(H, v, base, r, G, (pos + j, pos + j + 1), (rot, rot + 3))
-        for j in range(rot, rot + 3):  # the rotation's rows: the positions (both nodes) and the rotation
-            acc = 0.0
-            for m in range(3):
-                acc += H[r, j, P_POS + m] * v[base + P_POS + m]
-            if rot == P_ROT:
-                for m in range(3):
-                    acc += H[r, j, P_ROT + m] * v[base + P_ROT + m]
-            for m in range(3):
-                acc += H[r, j, Q_POS + m] * v[base + Q_POS + m]
-            if rot == Q_ROT:
-                for m in range(3):
-                    acc += H[r, j, Q_ROT + m] * v[base + Q_ROT + m]
-            G[r, j] = acc
-    for rot_j in (P_ROT, Q_ROT):
-        for j in range(rot_j, rot_j + 3):
-            acc = 0.0
-            for rot_m in (P_ROT, Q_ROT):
-                for m in range(rot_m, rot_m + 3):
-                    acc += H[Deformation.TWIST, j, m] * v[base + m]
-            G[Deformation.TWIST, j] = acc
-
-
 @kernel
 def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node_jac):
     """band += d(residual)/d(Delta) with the velocities' share scaled by coef_c = d v / d Delta
     (0 in a static solve), at the state of the last assemble_residual."""
-    e, strain, s, D, H, SD, f, K, G, _, _, _, J = views
+    e, strain, s, D, H, SD, W, K, G, _, _, _, J, M = views
     v = dofs[Row.TRIAL_V]
     n_nodes = pos.shape[1]
     stiffness = prm[_STIFFNESS]
@@ -313,14 +273,31 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
     for el in range(n_nodes - 1):
         base = DOFS_PER_NODE * el
         l0e = l0[el]
-        element_deformation(x[el], frames[el], x[el + 1], frames[el + 1], l0e, e, D, H)
+        xp, Rp, xq, Rq = x[el], frames[el], x[el + 1], frames[el + 1]
+        element_deformation(xp, Rp, xq, Rq, l0e, e, D, H, False)
         _element_strain(v, base, damping, e, D, strain)
         element_stresses(strain, l0e, stiffness, s)
-        stress_force_tangent(l0e, stiffness, D, H, s, SD, f, K)
+        # K = D^T W + sum_i s_i H_i - 1/2 [f_theta]x (element.stress_force_tangent's tangent at
+        # the damped stresses s), with W = S D + c S G for the damping force D^T S c D v through
+        # D(q): G = d(D v)/d delta = H v + the composition term 1/2 (D_rot x omega) on each node's
+        # rotations. The Hessians are contracted without being formed (element.add_stress_hessian).
+        K[:, :] = 0.0
+        add_stress_hessian(xp, Rp, xq, Rq, l0e, e, D, s, K, M)
+        for rot in (P_ROT, Q_ROT):
+            mx = my = mz = 0.0
+            for r in range(N_DEFORMATIONS):
+                mx += D[r, rot] * s[r]
+                my += D[r, rot + 1] * s[r]
+                mz += D[r, rot + 2] * s[r]
+            K[rot + 0, rot + 1] += 0.5 * mz
+            K[rot + 1, rot + 0] -= 0.5 * mz
+            K[rot + 2, rot + 0] += 0.5 * my
+            K[rot + 0, rot + 2] -= 0.5 * my
+            K[rot + 1, rot + 2] += 0.5 * mx
+            K[rot + 2, rot + 1] -= 0.5 * mx
+        section_times(D, l0e, stiffness, SD)
         if damping != 0.0:
-            # The damping force D^T S c D v through D(q): G = d(D v)/d delta = H v + the composition
-            # term 1/2 (D_rot x omega) on each node's rotations; K += c (S D)^T G.
-            _hessian_times_rates(H, v, base, G)
+            hessian_times_rates(xp, Rp, xq, Rq, l0e, e, D, v, base, G, M)
             for r in range(N_DEFORMATIONS):
                 for rot in (P_ROT, Q_ROT):
                     d0, d1, d2 = D[r, rot], D[r, rot + 1], D[r, rot + 2]
@@ -328,11 +305,16 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
                     G[r, rot] += 0.5 * (d1 * w2 - d2 * w1)
                     G[r, rot + 1] += 0.5 * (d2 * w0 - d0 * w2)
                     G[r, rot + 2] += 0.5 * (d0 * w1 - d1 * w0)
-                for i in range(ELEMENT_DOFS):
-                    sdi = damping * SD[r, i]
-                    for j in range(ELEMENT_DOFS):
-                        K[i, j] += sdi * G[r, j]
-        # The rotation columns turn with the increment: K[:, rot] J_l(Delta_rot) at each node.
+            section_times(G, l0e, stiffness, W)
+            for r in range(N_DEFORMATIONS):
+                for j in range(ELEMENT_DOFS):
+                    W[r, j] = SD[r, j] + damping * W[r, j]
+        else:
+            for r in range(N_DEFORMATIONS):
+                for j in range(ELEMENT_DOFS):
+                    W[r, j] = SD[r, j]
+        # The rotation columns turn with the increment: [:, rot] J_l(Delta_rot) at each node, for
+        # K's and W's (so for D^T W).
         _rotation_columns(dofs, el, J[0])
         _rotation_columns(dofs, el + 1, J[1])
         for end, rot in ((0, P_ROT), (1, Q_ROT)):
@@ -340,17 +322,22 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
                 k0, k1, k2 = K[i, rot], K[i, rot + 1], K[i, rot + 2]
                 for c in range(3):
                     K[i, rot + c] = k0 * J[end, 0, c] + k1 * J[end, 1, c] + k2 * J[end, 2, c]
+            for r in range(N_DEFORMATIONS):
+                w0, w1, w2 = W[r, rot], W[r, rot + 1], W[r, rot + 2]
+                for c in range(3):
+                    W[r, rot + c] = w0 * J[end, 0, c] + w1 * J[end, 1, c] + w2 * J[end, 2, c]
         if damping != 0.0 and coef_c != 0.0:
             # The damping force's velocity share: c (S D)^T D, times d v / d Delta.
             c = coef_c * damping
-            for i in range(ELEMENT_DOFS):
-                for j in range(i, ELEMENT_DOFS):  # symmetric
-                    acc = 0.0
-                    for r in range(N_DEFORMATIONS):
-                        acc += SD[r, i] * D[r, j]
-                    K[i, j] += c * acc
-                    if j != i:
-                        K[j, i] += c * acc
+            for r in range(N_DEFORMATIONS):
+                for j in range(ELEMENT_DOFS):
+                    W[r, j] += c * SD[r, j]
+        for i in range(ELEMENT_DOFS):
+            for j in range(ELEMENT_DOFS):
+                acc = 0.0
+                for r in range(N_DEFORMATIONS):
+                    acc += D[r, i] * W[r, j]
+                K[i, j] += acc
         for i in range(ELEMENT_DOFS):
             row = band[base + i]
             for j in range(ELEMENT_DOFS):
@@ -490,6 +477,14 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
     target step[DRIVE_ANGLE] (from step[ANGLE] at t_n).
     Returns the Newton iterations, or -1 if it did not converge. On success the row REACTION holds
     the residual at the held dofs (what the supports apply), node_out the contact forces.
+
+    Modified Newton across steps: a dynamic solve of the same h and held dofs as the last one
+    first takes one update with the Jacobian factorized then (kept in band, FACTOR_H); if that
+    does not converge, Newton goes on from there with a fresh Jacobian at each iteration, as a
+    solve without a kept factorization does from the start (max_iterations counts those). A
+    kept Jacobian ages by the motion of a step (about 1e-5 of its entries a step in the arc), so
+    one update of it mostly reaches the tolerances; the converged state satisfies the same
+    residual tolerances either way.
     """
     views = scratch_views(scratch)
     n = dofs.shape[1]
@@ -512,7 +507,11 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
     max_turn = 0.5
     tiny_move, tiny_turn = 1e-14, 1e-13
     settled = False
-    for iteration in range(max_iterations + 1):
+    kept = dynamic and step[StepSetting.FACTOR_H] == h  # the band holds the factors of this h's Jacobian
+    pivots = dofs[Row.PIVOT]
+    fresh = 0
+    iteration = 0
+    while True:
         evaluate(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dynamic, views, node_out, node_jac)
         converged = True
         for i in range(n):
@@ -525,16 +524,25 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
                     converged = False
         if converged or settled:
             return iteration
-        if iteration == max_iterations:
-            return -1
-        jacobian(dofs, pos, frames, prm, l0, step, dynamic, band, views, node_out, node_jac)
+        if iteration > 0:
+            kept = False  # the kept Jacobian's update did not converge: fresh ones from here
+        if not kept:
+            if fresh == max_iterations:
+                step[StepSetting.FACTOR_H] = 0.0
+                return -1
+            jacobian(dofs, pos, frames, prm, l0, step, dynamic, band, views, node_out, node_jac)
+            for i in range(n):
+                if fixed[i] != 0.0:
+                    band[i, :] = 0.0
+                    band[i, KL] = 1.0
+            if not band_factor(band, pivots):
+                step[StepSetting.FACTOR_H] = 0.0
+                return -1
+            step[StepSetting.FACTOR_H] = h if dynamic else 0.0
+            fresh += 1
         for i in range(n):
-            if fixed[i] != 0.0:
-                band[i, :] = 0.0
-                band[i, KL] = 1.0
             residual[i] = -residual[i]
-        if not band_solve(band, residual, delta):
-            return -1
+        band_lu_solve(band, pivots, residual, delta)
         largest_move = largest_turn = 0.0
         for i in range(n):
             if fixed[i] == 0.0:
@@ -548,8 +556,9 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
         for i in range(n):
             if fixed[i] == 0.0:
                 inc[i] += scale * delta[i]
-        settled = largest_move <= tiny_move * (1.0 + abs(pos[1, 0, 0])) and largest_turn <= tiny_turn
-    return -1
+        # As good as round-off allows (with a fresh Jacobian: a kept one's small update may be slow convergence).
+        settled = not kept and largest_move <= tiny_move * (1.0 + abs(pos[1, 0, 0])) and largest_turn <= tiny_turn
+        iteration += 1
 
 
 @kernel
@@ -567,13 +576,19 @@ def accept_trial(dofs, pos, quat, step):
 
 
 @kernel
-def _hold_axes(dofs, insertion_code, rotation_code):
+def _hold_axes(dofs, step, insertion_code, rotation_code):
+    """Row FIXED for the axes' codes (the guided dofs always held); a change drops the kept
+    Jacobian (its held rows are unit rows)."""
     fixed = dofs[Row.FIXED]
+    drive = 0.0 if insertion_code == DriveCode.LOAD else 1.0
+    rotation = 0.0 if rotation_code == DriveCode.LOAD else 1.0
+    if fixed[DRIVE_DOF] != drive or fixed[ROTATION_DOF] != rotation:
+        step[StepSetting.FACTOR_H] = 0.0
     fixed[:] = 0.0
     for dof in GUIDED_DOFS:
         fixed[dof] = 1.0
-    fixed[DRIVE_DOF] = 0.0 if insertion_code == DriveCode.LOAD else 1.0
-    fixed[ROTATION_DOF] = 0.0 if rotation_code == DriveCode.LOAD else 1.0
+    fixed[DRIVE_DOF] = drive
+    fixed[ROTATION_DOF] = rotation
 
 
 @kernel
@@ -593,7 +608,7 @@ def solve_piece(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, band,
     """One solve of h (s) to the absolute drive targets drive_x (m, node 0's x) and drive_angle
     (rad), the axes held as the codes say; on success the trial state becomes the state.
     Returns the Newton iterations, or -1 (the state unchanged)."""
-    _hold_axes(dofs, insertion_code, rotation_code)
+    _hold_axes(dofs, step, insertion_code, rotation_code)
     step[StepSetting.H] = h
     step[StepSetting.DRIVE_X] = drive_x
     step[StepSetting.DRIVE_ANGLE] = drive_angle

@@ -276,6 +276,7 @@ class SpatialInstrumentInTube(BoundKernels):
         self._quat[:] = orientations
         self._step[K.StepSetting.DRIVE_ORIGIN] = positions[0, 0] - self.initial.insertion_m
         self._step[K.StepSetting.ANGLE] = 0.0
+        self._step[K.StepSetting.FACTOR_H] = 0.0  # no kept Jacobian: the same steps from here as a new model's
         self.time_s = time_s
         self._modes = _HOLD
         self._insertion_mode = DriveMode.POSITION
@@ -334,6 +335,7 @@ class SpatialInstrumentInTube(BoundKernels):
                     lambda: self.time_s, h, targets, self.solver)
             except StepFailure:
                 self._dofs[:], self._pos[:], self._quat[:], self._step[:], self.time_s = saved
+                self._step[K.StepSetting.FACTOR_H] = 0.0  # the band holds a failed substep's Jacobian
                 raise
         self._modes = modes
         self._loads = tuple(value if mode == K.DriveCode.LOAD else 0.0 for mode, value in zip(modes, values))
