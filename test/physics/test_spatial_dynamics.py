@@ -8,13 +8,15 @@ in an arc bending toward +Z, and the torque to spin a tensioned wire lying in an
 
 from __future__ import annotations
 
+import copy
+import itertools
 import math
 
 import numpy as np
 import pytest
 
 from flex_instrument_sim.analysis.run_outputs import summarise
-from flex_instrument_sim.core.config import load_scenario, merge, packaged_config_dir
+from flex_instrument_sim.core.config import DEFAULT_SCENARIO, load_scenario, merge, packaged_config_dir
 from flex_instrument_sim.core.simulation import run_scenario
 from flex_instrument_sim.physics import (
     PAPER_MATERIALS, Arc, ContactLaw, DriveSetpoint, FrictionLaw, FrictionModel, InitialShape, InitialState, Instrument,
@@ -23,7 +25,7 @@ from flex_instrument_sim.physics import (
 from flex_instrument_sim.physics.drive import DriveMode, RotationSetpoint
 from flex_instrument_sim.physics.spatial import SpatialCantilever, SpatialTipLoad
 from flex_instrument_sim.physics.spatial.element import DOFS_PER_NODE, SpatialDof
-from flex_instrument_sim.physics.spatial.kernels import Row
+from flex_instrument_sim.physics.spatial.kernels import Row, StepSetting
 from flex_instrument_sim.physics.model import StepFailure
 from flex_instrument_sim.physics.spatial.model import SpatialInstrumentInTube
 
@@ -233,6 +235,50 @@ def test_torque_to_spin_a_tensioned_wire_lying_in_an_arc():
 
 
 # -- substeps ---------------------------------------------------------------------------------------
+
+
+def _bench_case(seconds: float):
+    """bench's spatial case (the default scenario, 10 elements, mu = 0.5) inserted for `seconds`,
+    and the setpoints of the steps from there."""
+    scenario = load_scenario(DEFAULT_SCENARIO, {"instrument": {"elements": 10, "model": "spatial"}, "friction": {"mu": 0.5}})
+    model, dt = scenario.build_model(), scenario.solver.time_step_s
+    steps = round(seconds / dt)
+    for k in range(1, steps + 1):
+        model.step(scenario.drive.setpoint(k * dt), dt)
+    return model, (scenario.drive.setpoint(k * dt) for k in itertools.count(steps + 1))
+
+
+def test_a_step_with_the_kept_jacobian_lands_where_a_fresh_newton_step_does():
+    """Modified Newton across steps (kernels.newton_solve), in bench's case with the tip in the
+    bend (25 s): each of 60 steps from the kept factorization ends within 1e-12 m and 1e-12
+    (quaternion components) of the same step solved from the same state with a fresh Jacobian (both
+    meet the residual tolerances), and most take the kept Jacobian's one update alone."""
+    model, setpoints = _bench_case(25.0)
+    kept_only = 0
+    for setpoint in itertools.islice(setpoints, 60):
+        fresh = copy.deepcopy(model)
+        fresh._step[StepSetting.FACTOR_H] = 0.0
+        fresh.step(setpoint)
+        kept = model._step[StepSetting.FACTOR_H] != 0.0
+        model.step(setpoint)
+        assert np.max(np.abs(model.positions_m - fresh.positions_m)) < 1e-12
+        assert np.max(np.abs(model.orientations - fresh.orientations)) < 1e-12
+        kept_only += kept and model.newton_iterations == 1  # a kept update that does not converge makes two
+    assert kept_only >= 40
+
+
+def test_after_reset_a_model_steps_as_a_new_one_bit_for_bit():
+    """reset() drops the kept Jacobian: the steps after it are those of a model just made."""
+    used, _ = _bench_case(0.3)
+    used.reset()
+    new, _ = _bench_case(0.0)
+    for model in (used, new):
+        setpoints = _bench_case(0.0)[1]
+        for setpoint in itertools.islice(setpoints, 300):
+            model.step(setpoint)
+    np.testing.assert_array_equal(used.positions_m, new.positions_m)
+    np.testing.assert_array_equal(used.orientations, new.orientations)
+    np.testing.assert_array_equal(used.v, new.v)
 
 
 def test_a_step_that_does_not_converge_is_retried_in_substeps_and_never_accepted():

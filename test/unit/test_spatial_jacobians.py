@@ -17,7 +17,8 @@ import pytest
 
 from flex_instrument_sim.physics.spatial import SpatialCantilever, SpatialSection
 from flex_instrument_sim.physics.spatial.element import (
-    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, P_POS, P_ROT, Q_POS, Q_ROT, element_force,
+    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, P_POS, P_ROT, Q_POS, Q_ROT, add_stress_hessian, element_force,
+    hessian_times_rates,
 )
 from flex_instrument_sim.physics.spatial.rotation import IDENTITY, quaternion_to_matrix, rotate_quaternion
 
@@ -153,6 +154,25 @@ def test_tangent_is_the_derivative_of_the_internal_force(element):
     numeric = central_difference(lambda dq: element(dq)["f"], STEPS)
     for blocks, error in block_errors(K, numeric).items():
         assert error < TOL, (blocks, error)
+
+
+@pytest.mark.parametrize("element", [c for _, c in CONFIGURATIONS], ids=IDS)
+def test_the_contracted_hessians_are_the_formed_ones(element):
+    """What the Newton Jacobian takes instead of H: add_stress_hessian's K + D^T W is sum_i s_i H_i
+    and hessian_times_rates' G is H v, for stresses and rates with every entry non-zero, within
+    1e-13 of the largest entry (round-off: the same terms summed in another order)."""
+    at_zero = element(np.zeros(ELEMENT_DOFS))
+    rng = np.random.default_rng(11)
+    stresses, rates = rng.normal(size=N_DEFORMATIONS), rng.normal(size=ELEMENT_DOFS + DOFS_PER_NODE)
+    args = (element.xp, element.Rp, element.xq, element.Rq, L0, at_zero["e"], at_zero["D"])
+    K, W, G, scratch = (np.zeros((ELEMENT_DOFS, ELEMENT_DOFS)), np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)),
+                        np.zeros((N_DEFORMATIONS, ELEMENT_DOFS)), np.zeros((3, 3)))
+    add_stress_hessian(*args, stresses, K, W, scratch)
+    hessian_times_rates(*args, rates, DOFS_PER_NODE, G, scratch)  # the element's rates from an offset
+    formed = np.einsum("r,rij->ij", stresses, at_zero["H"])
+    assert np.max(np.abs(K + at_zero["D"].T @ W - formed)) < 1e-13 * np.max(np.abs(formed))
+    times = np.einsum("rij,j->ri", at_zero["H"], rates[DOFS_PER_NODE:])
+    assert np.max(np.abs(G - times)) < 1e-13 * np.max(np.abs(times))
 
 
 def test_the_tangent_check_fails_for_a_tangent_wrong_by_little():

@@ -344,9 +344,11 @@ def _twist_terms(Rp, Rq, M):
 
 
 @kernel
-def add_stress_hessian(xp, Rp, xq, Rq, l0, e, D, s, K, M):
-    """K (12, 12) += sum_i s_i d2e_i/dq2 for the element of element_deformation (e, D from it) at
-    the stresses s (6,), without forming the Hessians. M: a (3, 3) scratch."""
+def add_stress_hessian(xp, Rp, xq, Rq, l0, e, D, s, K, W, M):
+    """Add sum_i s_i d2e_i/dq2 to K (12, 12) + D^T W for the element of element_deformation (e, D
+    from it) at the stresses s (6,), without forming the Hessians: the elongation's outer products
+    of its bending pairs' D rows are D^T Q D, added to W (6, 12) as Q D; the rest goes into K.
+    M: a (3, 3) scratch."""
     chord = (xq[0] - xp[0], xq[1] - xp[1], xq[2] - xp[2])
     length = math.sqrt(chord[0] * chord[0] + chord[1] * chord[1] + chord[2] * chord[2])
     n = Deformation.ELONGATION
@@ -354,13 +356,10 @@ def add_stress_hessian(xp, Rp, xq, Rq, l0, e, D, s, K, M):
     c30 = s_n / (30.0 * l0)
     # The elongation's bending pairs: s_n c30 [D_f; D_s]^T [[4, 1], [1, 4]] [D_f; D_s].
     for first, second in _PAIRS:
-        for i in range(ELEMENT_DOFS):
-            fi, si = D[first, i], D[second, i]
-            if fi == 0.0 and si == 0.0:
-                continue
-            for j in range(ELEMENT_DOFS):
-                fj, sj = D[first, j], D[second, j]
-                K[i, j] += c30 * (4.0 * fi * fj + fi * sj + si * fj + 4.0 * si * sj)
+        for j in range(ELEMENT_DOFS):
+            fj, sj = D[first, j], D[second, j]
+            W[first, j] += c30 * (4.0 * fj + sj)
+            W[second, j] += c30 * (fj + 4.0 * sj)
     # Each bending row's Hessian, scaled by its stress and the elongation's gradient in it
     # (sigma_i = s_i + s_n de_n/de_i): per node w = sum sign sigma c over its two rows; the node's
     # rotations against the chord (skew(w)) and against themselves.

@@ -33,7 +33,7 @@ from .contact import (
     N_CONTACT_ROWS, N_CONTACT_WORK, N_CONTACT_WRT, N_WALL_PARAMS, ContactOut, ContactWrt, node_contact,
 )
 from .element import (
-    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, N_SECTION_STIFFNESS, P_POS, P_ROT, Q_POS, Q_ROT, Deformation, SpatialDof,
+    DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, N_SECTION_STIFFNESS, P_ROT, Q_ROT, SpatialDof,
     add_stress_hessian, element_deformation, element_stresses, hessian_times_rates, section_times,
 )
 from .rotation import left_jacobian, quaternion_to_matrix, rotate_quaternion
@@ -277,24 +277,10 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
         element_deformation(xp, Rp, xq, Rq, l0e, e, D, H, False)
         _element_strain(v, base, damping, e, D, strain)
         element_stresses(strain, l0e, stiffness, s)
-        # K = D^T W + sum_i s_i H_i - 1/2 [f_theta]x (element.stress_force_tangent's tangent at
-        # the damped stresses s), with W = S D + c S G for the damping force D^T S c D v through
+        # K + D^T W = D^T S D + sum_i s_i H_i - 1/2 [f_theta]x (element.stress_force_tangent's
+        # tangent at the damped stresses s) + c D^T S G for the damping force D^T S c D v through
         # D(q): G = d(D v)/d delta = H v + the composition term 1/2 (D_rot x omega) on each node's
         # rotations. The Hessians are contracted without being formed (element.add_stress_hessian).
-        K[:, :] = 0.0
-        add_stress_hessian(xp, Rp, xq, Rq, l0e, e, D, s, K, M)
-        for rot in (P_ROT, Q_ROT):
-            mx = my = mz = 0.0
-            for r in range(N_DEFORMATIONS):
-                mx += D[r, rot] * s[r]
-                my += D[r, rot + 1] * s[r]
-                mz += D[r, rot + 2] * s[r]
-            K[rot + 0, rot + 1] += 0.5 * mz
-            K[rot + 1, rot + 0] -= 0.5 * mz
-            K[rot + 2, rot + 0] += 0.5 * my
-            K[rot + 0, rot + 2] -= 0.5 * my
-            K[rot + 1, rot + 2] += 0.5 * mx
-            K[rot + 2, rot + 1] -= 0.5 * mx
         section_times(D, l0e, stiffness, SD)
         if damping != 0.0:
             hessian_times_rates(xp, Rp, xq, Rq, l0e, e, D, v, base, G, M)
@@ -313,6 +299,20 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
             for r in range(N_DEFORMATIONS):
                 for j in range(ELEMENT_DOFS):
                     W[r, j] = SD[r, j]
+        K[:, :] = 0.0
+        add_stress_hessian(xp, Rp, xq, Rq, l0e, e, D, s, K, W, M)
+        for rot in (P_ROT, Q_ROT):
+            mx = my = mz = 0.0
+            for r in range(N_DEFORMATIONS):
+                mx += D[r, rot] * s[r]
+                my += D[r, rot + 1] * s[r]
+                mz += D[r, rot + 2] * s[r]
+            K[rot + 0, rot + 1] += 0.5 * mz
+            K[rot + 1, rot + 0] -= 0.5 * mz
+            K[rot + 2, rot + 0] += 0.5 * my
+            K[rot + 0, rot + 2] -= 0.5 * my
+            K[rot + 1, rot + 2] += 0.5 * mx
+            K[rot + 2, rot + 1] -= 0.5 * mx
         # The rotation columns turn with the increment: [:, rot] J_l(Delta_rot) at each node, for
         # K's and W's (so for D^T W).
         _rotation_columns(dofs, el, J[0])
