@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from enum import auto
 
-from ..band import block_band_width, make_block_band_lu
+from ..band import band_width, make_band_lu
 from ..jit import inline_kernel, kernel
 from ..layout import Indices, pack_blocks
 from ..centre_line import CLOSEST_3D, closest_point_3d_kernel
@@ -141,8 +141,8 @@ ROTATION_DOF = int(SpatialDof.RX)
 GUIDED_DOFS = (int(SpatialDof.Y), int(SpatialDof.Z), int(SpatialDof.RY), int(SpatialDof.RZ))
 
 KL = KU = ELEMENT_DOFS - 1
-BAND_WIDTH = block_band_width(DOFS_PER_NODE)
-band_factor, band_lu_solve = make_block_band_lu(DOFS_PER_NODE)
+BAND_WIDTH = band_width(KL, KU)
+band_factor, band_lu_solve = make_band_lu(KL, KU)
 
 #: The blocks of one flat scratch array (shapes): one element's e, damped strain, s, D, H (none:
 #: the hot path contracts the Hessians without forming them, element.add_stress_hessian), S D, W (the
@@ -465,6 +465,70 @@ def jacobian_scratch(dofs, pos, frames, prm, l0, step, dynamic, band, scratch, n
     jacobian(dofs, pos, frames, prm, l0, step, dynamic, band, scratch_views(scratch), node_out, node_jac)
 
 
+@inline_kernel
+def _predict(dofs, pos, step, dynamic):
+    """Row INCREMENT: the predictor Delta = h v + h^2 a / 2 (dynamic; else 0), the held dofs at
+    their prescribed increments."""
+    inc, fixed, v, a = dofs[Row.INCREMENT], dofs[Row.FIXED], dofs[Row.V], dofs[Row.A]
+    h = step[StepSetting.H]
+    if dynamic:
+        for i in range(inc.shape[0]):
+            inc[i] = h * v[i] + 0.5 * h * h * a[i]
+    else:
+        inc[:] = 0.0
+    for dof in GUIDED_DOFS:
+        inc[dof] = 0.0
+    if fixed[DRIVE_DOF] != 0.0:
+        inc[DRIVE_DOF] = step[StepSetting.DRIVE_X] - pos[0, 0, 0]
+    if fixed[ROTATION_DOF] != 0.0:
+        inc[ROTATION_DOF] = step[StepSetting.DRIVE_ANGLE] - step[StepSetting.ANGLE]
+
+
+@inline_kernel
+def _converged(dofs, step):
+    """Whether the residual is within the tolerances at the free dofs; the held dofs' residual
+    moves to row REACTION (what the supports apply) and is zeroed."""
+    residual, fixed, reaction = dofs[Row.RESIDUAL], dofs[Row.FIXED], dofs[Row.REACTION]
+    converged = True
+    for i in range(residual.shape[0]):
+        if fixed[i] != 0.0:
+            reaction[i] = residual[i]
+            residual[i] = 0.0
+        else:
+            tol = step[StepSetting.MOMENT_TOL] if i % DOFS_PER_NODE >= P_ROT else step[StepSetting.FORCE_TOL]
+            if not abs(residual[i]) <= tol:
+                converged = False
+    return converged
+
+
+@inline_kernel
+def _update(dofs, band, prm):
+    """The Newton update from the factorized band: INCREMENT += scale DELTA, DELTA = -A^-1 RESIDUAL,
+    scaled so that no node moves more than half the wall's transition nor turns more than 0.5 rad.
+    Returns the largest move (m) and turn (rad) of DELTA at the free dofs."""
+    residual, delta, fixed, inc = dofs[Row.RESIDUAL], dofs[Row.DELTA], dofs[Row.FIXED], dofs[Row.INCREMENT]
+    n = residual.shape[0]
+    for i in range(n):
+        residual[i] = -residual[i]
+    band_lu_solve(band, dofs[Row.PIVOT], residual, delta)
+    largest_move = largest_turn = 0.0
+    for i in range(n):
+        if fixed[i] == 0.0:
+            if i % DOFS_PER_NODE >= P_ROT:
+                largest_turn = max(largest_turn, abs(delta[i]))
+            else:
+                largest_move = max(largest_move, abs(delta[i]))
+    max_move = 0.5 * (prm[Param.WALL_B] - prm[Param.WALL_A])
+    max_turn = 0.5
+    scale = min(1.0, max_move / largest_move) if largest_move > 0.0 else 1.0
+    if largest_turn * scale > max_turn:
+        scale = max_turn / largest_turn
+    for i in range(n):
+        if fixed[i] == 0.0:
+            inc[i] += scale * delta[i]
+    return largest_move, largest_turn
+
+
 @kernel
 def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dynamic, max_iterations,
                  band, scratch, node_out, node_jac):
@@ -478,87 +542,51 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
     Returns the Newton iterations, or -1 if it did not converge. On success the row REACTION holds
     the residual at the held dofs (what the supports apply), node_out the contact forces.
 
-    Modified Newton across steps: a dynamic solve of the same h and held dofs as the last one
-    first takes one update with the Jacobian factorized then (kept in band, FACTOR_H); if that
-    does not converge, Newton goes on from there with a fresh Jacobian at each iteration, as a
-    solve without a kept factorization does from the start (max_iterations counts those). A
-    kept Jacobian ages by the motion of a step (about 1e-5 of its entries a step in the arc), so
-    one update of it mostly reaches the tolerances; the converged state satisfies the same
-    residual tolerances either way.
+    Modified Newton across steps: a dynamic solve of the same h and held dofs as the one whose
+    Jacobian the band keeps factorized (FACTOR_H) first takes one update with that Jacobian from
+    the predictor. A kept Jacobian ages by the motion of the steps since (in bench's arc about 1e-5
+    of its entries a step), and one update of it mostly reaches the tolerances. If it does not, the
+    solve starts again from the predictor with a fresh Jacobian at every iteration (max_iterations
+    of them), the same iterates as without a kept Jacobian: a hard step (stick-slip, a jump) takes
+    the path it always took, which its substeps, and so the motion after it, depend on.
     """
     views = scratch_views(scratch)
-    n = dofs.shape[1]
-    v, a = dofs[Row.V], dofs[Row.A]
-    inc, reaction = dofs[Row.INCREMENT], dofs[Row.REACTION]
-    residual, delta, fixed = dofs[Row.RESIDUAL], dofs[Row.DELTA], dofs[Row.FIXED]
     h = step[StepSetting.H]
-    if dynamic:
-        for i in range(n):
-            inc[i] = h * v[i] + 0.5 * h * h * a[i]
-    else:
-        inc[:] = 0.0
-    for dof in GUIDED_DOFS:
-        inc[dof] = 0.0
-    if fixed[DRIVE_DOF] != 0.0:
-        inc[DRIVE_DOF] = step[StepSetting.DRIVE_X] - pos[0, 0, 0]
-    if fixed[ROTATION_DOF] != 0.0:
-        inc[ROTATION_DOF] = step[StepSetting.DRIVE_ANGLE] - step[StepSetting.ANGLE]
-    max_move = 0.5 * (prm[Param.WALL_B] - prm[Param.WALL_A])
-    max_turn = 0.5
+    tried_kept = 0
+    if dynamic and step[StepSetting.FACTOR_H] == h:
+        _predict(dofs, pos, step, dynamic)
+        evaluate(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dynamic, views, node_out, node_jac)
+        if _converged(dofs, step):
+            return 0
+        _update(dofs, band, prm)
+        evaluate(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dynamic, views, node_out, node_jac)
+        if _converged(dofs, step):
+            return 1
+        tried_kept = 1
+    fixed = dofs[Row.FIXED]
+    n = dofs.shape[1]
+    _predict(dofs, pos, step, dynamic)
     tiny_move, tiny_turn = 1e-14, 1e-13
     settled = False
-    kept = dynamic and step[StepSetting.FACTOR_H] == h  # the band holds the factors of this h's Jacobian
-    pivots = dofs[Row.PIVOT]
-    fresh = 0
-    iteration = 0
-    while True:
+    for iteration in range(max_iterations + 1):
         evaluate(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dynamic, views, node_out, node_jac)
-        converged = True
+        if _converged(dofs, step) or settled:
+            return iteration + tried_kept
+        if iteration == max_iterations:
+            break
+        jacobian(dofs, pos, frames, prm, l0, step, dynamic, band, views, node_out, node_jac)
         for i in range(n):
             if fixed[i] != 0.0:
-                reaction[i] = residual[i]
-                residual[i] = 0.0
-            else:
-                tol = step[StepSetting.MOMENT_TOL] if i % DOFS_PER_NODE >= P_ROT else step[StepSetting.FORCE_TOL]
-                if not abs(residual[i]) <= tol:
-                    converged = False
-        if converged or settled:
-            return iteration
-        if iteration > 0:
-            kept = False  # the kept Jacobian's update did not converge: fresh ones from here
-        if not kept:
-            if fresh == max_iterations:
-                step[StepSetting.FACTOR_H] = 0.0
-                return -1
-            jacobian(dofs, pos, frames, prm, l0, step, dynamic, band, views, node_out, node_jac)
-            for i in range(n):
-                if fixed[i] != 0.0:
-                    band[i, :] = 0.0
-                    band[i, KL] = 1.0
-            if not band_factor(band, pivots):
-                step[StepSetting.FACTOR_H] = 0.0
-                return -1
-            step[StepSetting.FACTOR_H] = h if dynamic else 0.0
-            fresh += 1
-        for i in range(n):
-            residual[i] = -residual[i]
-        band_lu_solve(band, pivots, residual, delta)
-        largest_move = largest_turn = 0.0
-        for i in range(n):
-            if fixed[i] == 0.0:
-                if i % DOFS_PER_NODE >= P_ROT:
-                    largest_turn = max(largest_turn, abs(delta[i]))
-                else:
-                    largest_move = max(largest_move, abs(delta[i]))
-        scale = min(1.0, max_move / largest_move) if largest_move > 0.0 else 1.0
-        if largest_turn * scale > max_turn:
-            scale = max_turn / largest_turn
-        for i in range(n):
-            if fixed[i] == 0.0:
-                inc[i] += scale * delta[i]
-        # As good as round-off allows (with a fresh Jacobian: a kept one's small update may be slow convergence).
-        settled = not kept and largest_move <= tiny_move * (1.0 + abs(pos[1, 0, 0])) and largest_turn <= tiny_turn
-        iteration += 1
+                band[i, :] = 0.0
+                band[i, KL] = 1.0
+        if not band_factor(band, dofs[Row.PIVOT]):
+            break
+        step[StepSetting.FACTOR_H] = h if dynamic else 0.0
+        largest_move, largest_turn = _update(dofs, band, prm)
+        # The solution is as good as round-off allows: accept it after one more evaluation.
+        settled = largest_move <= tiny_move * (1.0 + abs(pos[1, 0, 0])) and largest_turn <= tiny_turn
+    step[StepSetting.FACTOR_H] = 0.0
+    return -1
 
 
 @kernel
