@@ -40,6 +40,7 @@ _INSERTION_AXIS = {DriveMode.POSITION: int(K.DriveCode.POSITION), DriveMode.VELO
 _ROTATION_AXIS = {RotationMode.POSITION: int(K.DriveCode.POSITION), RotationMode.VELOCITY: int(K.DriveCode.VELOCITY),
                   RotationMode.TORQUE: int(K.DriveCode.LOAD)}
 _HOLD = (int(K.DriveCode.POSITION), int(K.DriveCode.POSITION))
+_LOAD = int(K.DriveCode.LOAD)
 
 DEFAULT_SOLVER, DEFAULT_INITIAL = SolverSettings(), InitialState()
 
@@ -338,7 +339,7 @@ class SpatialInstrumentInTube(BoundKernels):
                 self._step[K.StepSetting.FACTOR_H] = 0.0  # the band holds a failed substep's Jacobian
                 raise
         self._modes = modes
-        self._loads = tuple(value if mode == K.DriveCode.LOAD else 0.0 for mode, value in zip(modes, values))
+        self._loads = (values[0] if modes[0] == _LOAD else 0.0, values[1] if modes[1] == _LOAD else 0.0)
         self._insertion_mode = setpoint.mode
 
     def load_kernels(self, dt_s: float) -> None:
