@@ -150,8 +150,10 @@ def test_elastica_bent_toward_z_settled_by_the_dynamics():
 #: The packaged paper cases (every packaged scenario but the spatial model's own examples).
 PAPER_CASES = sorted(path.name for path in packaged_config_dir().glob("*.yaml") if not path.name.startswith("spatial_"))
 #: Chaotic under the fine sine: the planar model's own backlash moves 1.8 % when the wall
-#: stiffness changes by 1e-9 (relative), and with friction on the contact point's velocity the
-#: spatial model's peak wall force is 23 % below the planar's.
+#: stiffness changes by 1e-9 (relative), and the spatial model's peak wall force lands anywhere
+#: from 23 % below to 10 % above the planar's (wall stiffness 1e6 N/m and 1e6 (1 +- 1e-9) N/m),
+#: or within 0.2 % of it after a change of the Jacobian's round-off: whether this case passes
+#: the 2 % check is chance, so its expected failure is not strict.
 CHAOTIC = {"fine_nylon_mu05.yaml"}
 
 
@@ -166,7 +168,7 @@ def _settled(data: dict) -> dict:
             "drive": {"profile": [{"sine": {**sine, "cycles": 2}}]}, "output": {"every_n_steps": 1}}
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="chaotic stick-slip"))
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.xfail(strict=False, reason="chaotic stick-slip"))
                                   if c in CHAOTIC else c for c in PAPER_CASES])
 def test_planar_reduction_of_each_paper_case(case):
     """Each packaged paper case with instrument.model: spatial: peak drive force, peak wall force
