@@ -7,6 +7,8 @@ constant, so the compiler sees constant loop counts (and unrolls them) for each 
 the planar model's (3 dofs per node) and the spatial model's (6). Its helpers are inlined by
 numba (jit.inline_kernel), and the rows below a pivot unrolled into constants (literal_unroll):
 together about a quarter less time than calls with loops of constant counts.
+`make_band_lu(kl, ku)` splits the same elimination into a factorization and solves, for a matrix
+factored once and solved with many times (the spatial model's Jacobian kept across steps).
 """
 
 from __future__ import annotations
