@@ -332,12 +332,14 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
             for r in range(N_DEFORMATIONS):
                 for j in range(ELEMENT_DOFS):
                     W[r, j] += c * SD[r, j]
-        for i in range(ELEMENT_DOFS):
-            for j in range(ELEMENT_DOFS):
-                acc = 0.0
-                for r in range(N_DEFORMATIONS):
-                    acc += D[r, i] * W[r, j]
-                K[i, j] += acc
+        # K += D^T W row by row of D (W's rows are contiguous); D's zeros (the twist's positions,
+        # each bending row's other node's rotation) skipped.
+        for r in range(N_DEFORMATIONS):
+            for i in range(ELEMENT_DOFS):
+                d = D[r, i]
+                if d != 0.0:
+                    for j in range(ELEMENT_DOFS):
+                        K[i, j] += d * W[r, j]
         for i in range(ELEMENT_DOFS):
             row = band[base + i]
             for j in range(ELEMENT_DOFS):
