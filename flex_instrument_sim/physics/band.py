@@ -7,6 +7,8 @@ constant, so the compiler sees constant loop counts (and unrolls them) for each 
 the planar model's (3 dofs per node) and the spatial model's (6). Its helpers are inlined by
 numba (jit.inline_kernel), and the rows below a pivot unrolled into constants (literal_unroll):
 together about a quarter less time than calls with loops of constant counts.
+`make_band_lu(kl, ku)` splits the same elimination into a factorization and solves, for a matrix
+factored once and solved with many times (the spatial model's Jacobian kept across steps).
 """
 
 from __future__ import annotations
@@ -22,11 +24,7 @@ def band_width(kl: int, ku: int) -> int:
     return 2 * kl + ku + 1
 
 
-def make_band_solver(kl: int, ku: int):
-    """The band_solve kernel for kl sub- and ku super-diagonals."""
-    u_span = kl + ku
-    below = tuple(range(1, kl + 1))  # the offsets of the rows below a pivot, for literal_unroll
-
+def _pivot_search(kl: int):
     @inline_kernel
     def _pivot_row(band, k, rows):
         """The row among k .. k + rows with the largest |A[i, k]| (the first of equals), and that value."""
@@ -37,6 +35,15 @@ def make_band_solver(kl: int, ku: int):
             if val > big:
                 big, pivot = val, k + d
         return pivot, big
+
+    return _pivot_row
+
+
+def make_band_solver(kl: int, ku: int):
+    """The band_solve kernel for kl sub- and ku super-diagonals."""
+    u_span = kl + ku
+    below = tuple(range(1, kl + 1))  # the offsets of the rows below a pivot, for literal_unroll
+    _pivot_row = _pivot_search(kl)
 
     @inline_kernel
     def _swap_rows(band, rhs, k, pivot, cols):
@@ -112,3 +119,98 @@ def make_band_solver(kl: int, ku: int):
         return True
 
     return band_solve
+
+
+
+def make_band_lu(kl: int, ku: int):
+    """(band_factor, band_lu_solve) kernels: band_solve's elimination split so that one
+    factorization serves many right-hand sides. band_factor(band, pivots) factors in place
+    (band_solve's row swaps and eliminations, each multiplier kept where the entry it eliminated
+    was, as LINPACK's dgbfa keeps L; pivots[k] the row swapped with row k); False if a pivot is
+    zero or not finite. band_lu_solve(band, pivots, rhs, x): x = A^-1 rhs (rhs is destroyed),
+    with the operations band_solve does on rhs in its order, so that x is band_solve's bit for bit."""
+    u_span = kl + ku
+    below = tuple(range(1, kl + 1))
+    _pivot_row = _pivot_search(kl)
+
+    @inline_kernel
+    def _eliminate_band_keeping(band, k):
+        """band_solve's _eliminate_band without the right-hand side, each multiplier kept."""
+        row_k = band[k]
+        diag = row_k[kl]
+        for d in literal_unroll(below):
+            row = band[k + d]
+            factor = row[kl - d] / diag
+            row[kl - d] = factor
+            for c in range(1, u_span + 1):
+                row[kl - d + c] -= factor * row_k[kl + c]
+
+    @inline_kernel
+    def _forward_band(band, rhs, k):
+        """The right-hand side's share of _eliminate_band_keeping at column k."""
+        value = rhs[k]
+        for d in literal_unroll(below):
+            rhs[k + d] -= band[k + d, kl - d] * value
+
+    @kernel
+    def band_factor(band, pivots):
+        """Factor the band in place (see make_band_lu); False if a pivot is zero or not finite."""
+        n = band.shape[0]
+        for k in range(n):
+            interior = k + u_span < n
+            rows = kl if interior else min(n - 1 - k, kl)
+            cols = u_span if interior else n - 1 - k
+            pivot, big = _pivot_row(band, k, rows)
+            if big == 0.0 or not np.isfinite(big):
+                return False
+            pivots[k] = pivot
+            row_k = band[k]
+            if pivot != k:
+                row_p = band[pivot]
+                shift = k - pivot
+                for c in range(cols + 1):
+                    tmp = row_k[kl + c]
+                    row_k[kl + c] = row_p[kl + shift + c]
+                    row_p[kl + shift + c] = tmp
+            if interior:
+                _eliminate_band_keeping(band, k)
+            else:
+                diag = row_k[kl]
+                for d in range(1, rows + 1):
+                    row = band[k + d]
+                    factor = row[kl - d] / diag
+                    row[kl - d] = factor
+                    if factor != 0.0:
+                        for c in range(1, cols + 1):
+                            row[kl - d + c] -= factor * row_k[kl + c]
+        return True
+
+    @kernel
+    def band_lu_solve(band, pivots, rhs, x):
+        """x = A^-1 rhs from band_factor's factors (rhs is destroyed)."""
+        n = rhs.shape[0]
+        for k in range(n):
+            pivot = int(pivots[k])
+            if pivot != k:
+                tmp = rhs[k]
+                rhs[k] = rhs[pivot]
+                rhs[pivot] = tmp
+            if k + u_span < n:
+                _forward_band(band, rhs, k)
+            else:
+                for d in range(1, min(n - 1 - k, kl) + 1):
+                    factor = band[k + d, kl - d]
+                    if factor != 0.0:
+                        rhs[k + d] -= factor * rhs[k]
+        for i in range(n - 1, -1, -1):
+            row = band[i]
+            acc = rhs[i]
+            if i + u_span < n:
+                for c in range(1, u_span + 1):
+                    acc -= row[kl + c] * x[i + c]
+            else:
+                for c in range(1, n - i):
+                    acc -= row[kl + c] * x[i + c]
+            x[i] = acc / row[kl]
+
+    return band_factor, band_lu_solve

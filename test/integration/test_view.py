@@ -18,6 +18,7 @@ from std_msgs.msg import Float64
 from flex_instrument_sim.apps.foxglove_client import FoxgloveClient, ViewProcess
 from flex_instrument_sim.bag.schema import message_definition
 from flex_instrument_sim.interface.table import port
+from flex_instrument_sim.core.process import wait_until
 from flex_instrument_sim.ros.graph import RosClient, SubprocessPlant, fresh_domain_id
 from flex_instrument_sim.ros.view import viewed_ports
 
@@ -91,7 +92,15 @@ def test_view_serves_the_plant_to_two_clients_survives_one_vanishing_and_follows
         plant_joints = ros.subscribe(joints, JointState)  # what the plant published, over ROS
 
         target_m = 0.01
-        ros.publisher(port("position_cmd").full_topic(""), Float64).publish(Float64(data=target_m))
+        command = ros.publisher(port("position_cmd").full_topic(""), Float64)
+
+        def commanded() -> bool:
+            """Sent again until the plant moves: matched on this side, a reader may not yet know
+            the writer (a command lost so beside a loaded machine's suite)."""
+            command.publish(Float64(data=target_m))
+            return bool(plant_joints.messages) and plant_joints.messages[-1].position[0] > 1e-5
+
+        wait_until(commanded, 30.0, "the plant moving to the commanded insertion", poll_s=0.2)
         for client in (first, second):
             client.wait(lambda c=client: abs(_insertion_m(c) - target_m) < 1e-6,
                         f"joint_states decoded to the commanded insertion of {target_m} m")

@@ -8,13 +8,15 @@ in an arc bending toward +Z, and the torque to spin a tensioned wire lying in an
 
 from __future__ import annotations
 
+import copy
+import itertools
 import math
 
 import numpy as np
 import pytest
 
 from flex_instrument_sim.analysis.run_outputs import summarise
-from flex_instrument_sim.core.config import load_scenario, merge, packaged_config_dir
+from flex_instrument_sim.core.config import DEFAULT_SCENARIO, load_scenario, merge, packaged_config_dir
 from flex_instrument_sim.core.simulation import run_scenario
 from flex_instrument_sim.physics import (
     PAPER_MATERIALS, Arc, ContactLaw, DriveSetpoint, FrictionLaw, FrictionModel, InitialShape, InitialState, Instrument,
@@ -23,7 +25,7 @@ from flex_instrument_sim.physics import (
 from flex_instrument_sim.physics.drive import DriveMode, RotationSetpoint
 from flex_instrument_sim.physics.spatial import SpatialCantilever, SpatialTipLoad
 from flex_instrument_sim.physics.spatial.element import DOFS_PER_NODE, SpatialDof
-from flex_instrument_sim.physics.spatial.kernels import Row
+from flex_instrument_sim.physics.spatial.kernels import Row, StepSetting
 from flex_instrument_sim.physics.model import StepFailure
 from flex_instrument_sim.physics.spatial.model import SpatialInstrumentInTube
 
@@ -148,8 +150,10 @@ def test_elastica_bent_toward_z_settled_by_the_dynamics():
 #: The packaged paper cases (every packaged scenario but the spatial model's own examples).
 PAPER_CASES = sorted(path.name for path in packaged_config_dir().glob("*.yaml") if not path.name.startswith("spatial_"))
 #: Chaotic under the fine sine: the planar model's own backlash moves 1.8 % when the wall
-#: stiffness changes by 1e-9 (relative), and with friction on the contact point's velocity the
-#: spatial model's peak wall force is 23 % below the planar's.
+#: stiffness changes by 1e-9 (relative), and the spatial model's peak wall force lands anywhere
+#: from 23 % below to 10 % above the planar's (wall stiffness 1e6 N/m and 1e6 (1 +- 1e-9) N/m),
+#: or within 0.2 % of it after a change of the Jacobian's round-off: whether this case passes
+#: the 2 % check is chance, so it is not checked (an xfail of it, strict or not, proves nothing).
 CHAOTIC = {"fine_nylon_mu05.yaml"}
 
 
@@ -164,8 +168,7 @@ def _settled(data: dict) -> dict:
             "drive": {"profile": [{"sine": {**sine, "cycles": 2}}]}, "output": {"every_n_steps": 1}}
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="chaotic stick-slip"))
-                                  if c in CHAOTIC else c for c in PAPER_CASES])
+@pytest.mark.parametrize("case", [c for c in PAPER_CASES if c not in CHAOTIC])
 def test_planar_reduction_of_each_paper_case(case):
     """Each packaged paper case with instrument.model: spatial: peak drive force, peak wall force
     and (under a sine) backlash within 2 % of the planar model's. Insertion cases run as packaged;
@@ -233,6 +236,50 @@ def test_torque_to_spin_a_tensioned_wire_lying_in_an_arc():
 
 
 # -- substeps ---------------------------------------------------------------------------------------
+
+
+def _bench_case(seconds: float):
+    """bench's spatial case (the default scenario, 10 elements, mu = 0.5) inserted for `seconds`,
+    and the setpoints of the steps from there."""
+    scenario = load_scenario(DEFAULT_SCENARIO, {"instrument": {"elements": 10, "model": "spatial"}, "friction": {"mu": 0.5}})
+    model, dt = scenario.build_model(), scenario.solver.time_step_s
+    steps = round(seconds / dt)
+    for k in range(1, steps + 1):
+        model.step(scenario.drive.setpoint(k * dt), dt)
+    return model, (scenario.drive.setpoint(k * dt) for k in itertools.count(steps + 1))
+
+
+def test_a_step_with_the_kept_jacobian_lands_where_a_fresh_newton_step_does():
+    """Modified Newton across steps (kernels.newton_solve), in bench's case with the tip in the
+    bend (25 s): each of 60 steps from the kept factorization ends within 1e-12 m and 1e-12
+    (quaternion components) of the same step solved from the same state with a fresh Jacobian (both
+    meet the residual tolerances), and most take the kept Jacobian's one update alone."""
+    model, setpoints = _bench_case(25.0)
+    kept_only = 0
+    for setpoint in itertools.islice(setpoints, 60):
+        fresh = copy.deepcopy(model)
+        fresh._step[StepSetting.FACTOR_H] = 0.0
+        fresh.step(setpoint)
+        kept = model._step[StepSetting.FACTOR_H] != 0.0
+        model.step(setpoint)
+        assert np.max(np.abs(model.positions_m - fresh.positions_m)) < 1e-12
+        assert np.max(np.abs(model.orientations - fresh.orientations)) < 1e-12
+        kept_only += kept and model.newton_iterations == 1  # a kept update that does not converge makes two
+    assert kept_only >= 40
+
+
+def test_after_reset_a_model_steps_as_a_new_one_bit_for_bit():
+    """reset() drops the kept Jacobian: the steps after it are those of a model just made."""
+    used, _ = _bench_case(0.3)
+    used.reset()
+    new, _ = _bench_case(0.0)
+    for model in (used, new):
+        setpoints = _bench_case(0.0)[1]
+        for setpoint in itertools.islice(setpoints, 300):
+            model.step(setpoint)
+    np.testing.assert_array_equal(used.positions_m, new.positions_m)
+    np.testing.assert_array_equal(used.orientations, new.orientations)
+    np.testing.assert_array_equal(used.v, new.v)
 
 
 def test_a_step_that_does_not_converge_is_retried_in_substeps_and_never_accepted():

@@ -44,6 +44,7 @@ _INSERTION_AXIS = {DriveMode.POSITION: int(K.DriveCode.POSITION), DriveMode.VELO
 _ROTATION_AXIS = {RotationMode.POSITION: int(K.DriveCode.POSITION), RotationMode.VELOCITY: int(K.DriveCode.VELOCITY),
                   RotationMode.TORQUE: int(K.DriveCode.LOAD)}
 _HOLD = (int(K.DriveCode.POSITION), int(K.DriveCode.POSITION))
+_LOAD = int(K.DriveCode.LOAD)
 
 DEFAULT_SOLVER, DEFAULT_INITIAL = SolverSettings(), InitialState()
 
@@ -361,6 +362,7 @@ class SpatialInstrumentInTube(SteerableTube, BoundKernels):
         self._quat[:] = orientations
         self._step[K.StepSetting.DRIVE_ORIGIN] = positions[0, 0] - self.initial.insertion_m
         self._step[K.StepSetting.ANGLE] = 0.0
+        self._step[K.StepSetting.FACTOR_H] = 0.0  # no kept Jacobian: the same steps from here as a new model's
         self.time_s = time_s
         self._modes = _HOLD
         self._insertion_mode = DriveMode.POSITION
@@ -419,9 +421,10 @@ class SpatialInstrumentInTube(SteerableTube, BoundKernels):
                     lambda: self.time_s, h, targets, self.solver)
             except StepFailure:
                 self._dofs[:], self._pos[:], self._quat[:], self._step[:], self.time_s = saved
+                self._step[K.StepSetting.FACTOR_H] = 0.0  # the band holds a failed substep's Jacobian
                 raise
         self._modes = modes
-        self._loads = tuple(value if mode == K.DriveCode.LOAD else 0.0 for mode, value in zip(modes, values))
+        self._loads = (values[0] if modes[0] == _LOAD else 0.0, values[1] if modes[1] == _LOAD else 0.0)
         self._insertion_mode = setpoint.mode
 
     def load_kernels(self, dt_s: float) -> None:
