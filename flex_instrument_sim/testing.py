@@ -82,6 +82,16 @@ class PlantSession:
         """The plant node (in-process sessions only)."""
         return self.plant.node
 
+    def wait_for_listeners(self, output: str, count: int, timeout_s: float = 10.0) -> None:
+        """Wait until the plant's publisher of an output (a port name: "joint_states", "clock", ...)
+        has matched count subscriptions (in-process sessions only). A lockstep controller waits
+        for this before its first command: what the plant publishes before its side has matched
+        the controller's subscription never reaches it, and the plant then waits lockstep_timeout
+        for an answer."""
+        publisher = self.node.output_publishers[output]
+        wait_until(lambda: publisher.get_subscription_count() >= count, timeout_s,
+                   f"{count} subscriptions matched by the plant's {output} publisher")
+
     def command(self, topic: str, message: Any, timeout_s: float = 10.0) -> None:
         """Publish one message on a command topic of an in-process plant once the plant's own
         subscription has matched the publisher (a best-effort subscription drops what arrives

@@ -37,24 +37,23 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
 
 
 def _domain_block() -> tuple[int, int]:
-    """The first ROS domain id this process may use and how many: all of 1..100, or under
-    pytest-xdist its worker's share, so that two workers never meet in one domain."""
+    """The first ROS domain id this process may use and how many: 100 from $FLEX_SIM_TEST_DOMAIN_ID
+    (else from 1), or under pytest-xdist its worker's share of them, so that two workers never
+    meet in one domain."""
+    base = int(os.environ.get(DOMAIN_ENV) or 1)
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")       # gw0, gw1, ...
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     if not worker.startswith("gw") or workers <= 1:
-        return 1, 100
+        return base, 100
     size = 100 // workers
-    return 1 + int(worker[2:]) % workers * size, size
+    return base + int(worker[2:]) % workers * size, size
 
 
 def isolated_domain_id() -> int:
-    """A ROS domain id for this test process: $FLEX_SIM_TEST_DOMAIN_ID, or one from the pid (in
-    1..100, in this pytest-xdist worker's share of them)."""
-    given = os.environ.get(DOMAIN_ENV)
-    if given:
-        return int(given)
+    """A ROS domain id for this test process: the first of its block if $FLEX_SIM_TEST_DOMAIN_ID
+    is set, else one from the pid (in its block: 1..100, or this pytest-xdist worker's share)."""
     first, size = _domain_block()
-    return first + os.getpid() % size
+    return first if os.environ.get(DOMAIN_ENV) else first + os.getpid() % size
 
 
 def offset_domain_id(offset: int) -> int:

@@ -95,8 +95,7 @@ def test_a_200_hz_servo_jp_sine_is_followed_within_0_2_mm_and_resim_gives_the_cr
         session.client.subscribe("setpoint_js", JointState, qos=CRTK_QOS)  # crtk.utils' add_setpoint_js
         session.client.node.create_subscription(
             JointState, "measured_js", lambda m: crtk.servo_jp([sine(time_of(m.header.stamp) + 1.0 / rate_hz)]), CRTK_QOS)
-        wait_until(lambda: session.node.output_publishers["measured_js"].get_subscription_count() >= 2, 10.0,
-                   "the answering subscription")
+        session.wait_for_listeners("measured_js", 2)
         crtk.servo_jp([sine(1.0 / rate_hz)])  # answers the initial outputs
         measured.wait_for(lambda m: time_of(m.header.stamp) >= 2.0, timeout_s=120.0)
         assert session.node.loop.lockstep_timeouts == 0
@@ -288,8 +287,7 @@ def test_servo_jp_through_a_delayed_command_link_acts_after_the_delay_and_measur
         clock = session.client.subscribe("/clock", Clock)
         session.client.node.create_subscription(Clock, "/clock", lambda m: crtk.servo_jp([target_m(time_of(m.clock))]),
                                                 CRTK_QOS)
-        wait_until(lambda: session.node.output_publishers["clock"].get_subscription_count() >= 2, 10.0,
-                   "the answering subscription")
+        session.wait_for_listeners("clock", 2)
         crtk.servo_jp([start_m])  # answers the initial outputs
         clock.wait_for(lambda m: time_of(m.clock) >= 0.25, timeout_s=120.0)
         assert session.node.loop.lockstep_timeouts == 0 and session.node.loop.refused_commands == 0

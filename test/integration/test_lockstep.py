@@ -41,6 +41,7 @@ def _closed_loop_run() -> list[tuple]:
         client = session.client
         joints = client.subscribe("joint_states", JointState)
         loop = VelocityLoop(client.node)
+        session.wait_for_listeners("joint_states", 2)
         session.command("insertion/velocity_cmd", Float64(data=0.0))  # answers the initial outputs
         joints.wait_for(lambda m: time_of(m.header.stamp) >= 1.0, timeout_s=60.0)
         del loop
@@ -99,6 +100,7 @@ def test_resim_of_a_closed_loop_lockstep_recording_gives_its_outputs_bit_for_bit
         joints = client.subscribe("joint_states", JointState)
         markers = client.subscribe("tube/markers", MarkerArray, qos=LATCHED)
         VelocityLoop(client.node, target_m=0.99)
+        session.wait_for_listeners("joint_states", 2)
         session.command("insertion/velocity_cmd", Float64(data=0.0))
         joints.wait_for(lambda m: time_of(m.header.stamp) >= 0.1, timeout_s=60.0)
         session.command("tube/bend_cmd", Float64(data=-4.0))  # beyond min_angle_deg -180
@@ -163,6 +165,7 @@ def test_a_controller_slower_than_the_outputs_answers_every_nth_and_the_plant_wa
                 command.publish(Float64(data=0.01))
 
         client.node.create_subscription(JointState, "joint_states", answer, 10)
+        session.wait_for_listeners("joint_states", 2)
         session.command("insertion/velocity_cmd", Float64(data=0.01))
         # The output after t = 0.3 s comes only once the answer to t = 0.3 s has arrived: waiting
         # for t = 0.3 s itself raced the answering callback (29 answers seen).

@@ -32,13 +32,16 @@ def _config(tmp_path: Path, text: str) -> str:
 
 class ClockedCommands:
     """A controller clocked on /clock (not on joint_states, which may be late or lost): at each
-    clock tick t it sends velocity(t) (m/s)."""
+    clock tick t it sends velocity(t) (m/s). Its first command, once the plant's /clock reaches
+    this controller and the test's own subscription, answers the outputs published before."""
 
-    def __init__(self, client, velocity):
+    def __init__(self, session, velocity):
+        client = session.client
         self.velocity = velocity
-        self.command = client.publisher("insertion/velocity_cmd", Float64)  # matched: the first command arrives
+        self.command = client.publisher("insertion/velocity_cmd", Float64)
         client.node.create_subscription(Clock, "/clock", self._on_clock, 10)
-        self.command.publish(Float64(data=velocity(0.0)))  # answers the outputs published before we listened
+        session.wait_for_listeners("clock", 2)
+        session.command("insertion/velocity_cmd", Float64(data=velocity(0.0)))
 
     def _on_clock(self, message: Clock) -> None:
         self.command.publish(Float64(data=self.velocity(time_of(message.clock))))
@@ -50,7 +53,7 @@ def _run(config: str, record: Path, publish_rate_hz: float, until_s: float, velo
                         "lockstep_timeout": 30.0, "record_path": str(record)}) as session:
         client = session.client
         clock = client.subscribe("/clock", Clock)
-        ClockedCommands(client, velocity)
+        ClockedCommands(session, velocity)
         clock.wait_for(lambda m: time_of(m.clock) >= until_s, timeout_s=120.0)
         loop = session.node.loop
         assert loop.lockstep_timeouts == 0
@@ -233,7 +236,7 @@ def test_a_runtime_change_of_the_link_acts_from_the_next_period_and_resim_makes_
                         "record_path": str(record)}) as session:
         client = session.client
         clock = client.subscribe("/clock", Clock)
-        ClockedCommands(client, _velocity)
+        ClockedCommands(session, _velocity)
         clock.wait_for(lambda m: time_of(m.clock) >= 0.2, timeout_s=60.0)
         (result,) = client.set_parameters(NODE_NAME, {"link_output_delay": 0.03})
         assert result.successful

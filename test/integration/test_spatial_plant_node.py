@@ -51,6 +51,7 @@ def test_a_rotation_loop_in_lockstep_is_recorded_resimulated_bit_for_bit_and_rep
         poses = client.subscribe("tip/pose", PoseStamped)
         tube = client.subscribe("tube/markers", MarkerArray, LATCHED)
         RollLoop(client.node)
+        session.wait_for_listeners("joint_states", 2)
         session.command("rotation/velocity_cmd", Float64(data=0.0))  # answers the initial outputs
         last = joints.wait_for(lambda m: time_of(m.header.stamp) >= 1.0, timeout_s=120.0)
         tip = poses.wait_for(lambda m: time_of(m.header.stamp) >= 1.0, timeout_s=10.0)
