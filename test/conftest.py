@@ -80,22 +80,20 @@ def pytest_configure(config: pytest.Config) -> None:
         _compile_kernels()
 
 
-#: A plant of each model: making one compiles (or loads from numba's cache) every kernel it steps with.
-_PLANTS = ("insertion_arc_mu0", "spatial_arc_rotation_mu05")
-
-
 def _compile_kernels() -> None:
     """Before the xdist workers start, fill numba's cache with the kernels of both models and of the
-    learning environments' batched step, one process each, side by side (about 30 s, 70 s and 20 s on
-    a clean clone). Otherwise both workers, and the plants and benches they start as processes,
-    compile the same kernels at the same time."""
-    code = ("import sys; from flex_instrument_sim.core.config import load_scenario; "
-            "from flex_instrument_sim.core.plant import Plant; s = load_scenario(sys.argv[1]); "
-            "Plant(s, s.solver.time_step_s)")
-    compiling = [subprocess.Popen([sys.executable, "-c", code, name]) for name in _PLANTS]
-    compiling.append(subprocess.Popen([sys.executable, "-c", "import gymnasium; e = gymnasium.make("
-                                       "'flex_instrument_sim.gym:flex_instrument_sim/ReachTip-v0'); e.reset(seed=0); "
-                                       "e.step(e.action_space.sample())"]))
+    learning environments' batched step, in two processes side by side: a spatial plant (about 46 s
+    on a clean clone), and a planar plant then a learning environment (about as long). Otherwise
+    both workers, and the plants and benches they start as processes, compile the same kernels at
+    the same time. (Three processes, one each, took 57 s: the spatial one, the longest, then shared
+    a core.)"""
+    plant = ("import sys; from flex_instrument_sim.core.config import load_scenario; "
+             "from flex_instrument_sim.core.plant import Plant; s = load_scenario(sys.argv[1]); "
+             "Plant(s, s.solver.time_step_s)")
+    environment = ("import gymnasium; e = gymnasium.make('flex_instrument_sim.gym:flex_instrument_sim/ReachTip-v0'); "
+                   "e.reset(seed=0); e.step(e.action_space.sample())")
+    compiling = [subprocess.Popen([sys.executable, "-c", plant, "spatial_arc_rotation_mu05"]),
+                 subprocess.Popen([sys.executable, "-c", f"{plant}; {environment}", "insertion_arc_mu0"])]
     for process in compiling:
         process.wait()  # a failure shows again, with its message, in the tests that make that plant
 
