@@ -9,9 +9,11 @@ The writer reads what to write (path, metadata, topics) as one JSON line on stdi
 `ready` (or `error ...`) on stdout. It then drains the ring every POLL_S until its stdin ends:
 when the recorder closes it, or when the recording process dies (a SIGKILL too), so the file is
 finished either way and the writer never outlives its parent for longer than the last drain.
-Beside a realtime loop it runs at SCHED_IDLE, so that it never preempts the loop, and at the
-normal policy (niceness WRITER_NICENESS) while it catches up with a ring filled beyond
-CATCH_UP_FILL; beside a loop that waits for room (the other time modes) at the normal policy, since
+Beside a realtime loop it runs at SCHED_IDLE, so that it never preempts the loop, and while it
+catches up with a ring filled beyond CATCH_UP_FILL at SCHED_FIFO CATCH_UP_PRIORITY, below the loop
+and above everything at the normal policy (or, where the OS refuses that, at the normal policy,
+niceness WRITER_NICENESS), moved there by the recorder's side as the ring crosses it, since a
+SCHED_IDLE writer on a busy machine does not run to see it; beside a loop that waits for room (the other time modes) at the normal policy, since
 its pace is then the loop's. Once the plant has closed it, at niceness 0 (where permitted), so that
 a stopped plant's file is finished promptly on a busy machine. It ignores SIGINT
 and SIGTERM (a terminal's Ctrl-C reaches the whole process group: the plant closes the recording
@@ -97,6 +99,9 @@ class RecordingProcess:
         self.outputs = outputs
         self.closed = False
         self.ring = Ring.create(ring_bytes)
+        self._catch_up_bytes = CATCH_UP_FILL * ring_bytes
+        self._over_catch_up = False  # the ring fuller than CATCH_UP_FILL at the last write
+        self._may_promote = drop_when_full  # until the OS refuses it
         self.process = subprocess.Popen([sys.executable, "-m", __name__, str(self.ring.fd), str(ring_bytes)],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(self.ring.fd,),
                                         text=True)
@@ -139,6 +144,21 @@ class RecordingProcess:
             while not self.ring.has_room(len(data)) and self.process.poll() is None:
                 time.sleep(ROOM_WAIT_S)
         self.ring.put(channel_id, time_ns, data, messages)
+        if self._may_promote:
+            over = self.ring.used() > self._catch_up_bytes
+            if over and not self._over_catch_up:
+                self._promote_writer()
+            self._over_catch_up = over
+
+    def _promote_writer(self) -> None:
+        """The writer to catch up (catch_up), from this side: a SCHED_IDLE writer beside a
+        CPU-bound process does not run at all, not even to see its ring filling (the soak beside one
+        such process dropped 5967 messages in its first second; at the normal policy and niceness
+        WRITER_NICENESS it still dropped 31 790 in one run of four). It goes back to SCHED_IDLE
+        itself once it has emptied the ring. Where the OS refuses (CAP_SYS_NICE), the writer's own
+        catch-up is all there is."""
+        if not catch_up(self.pid) and self.running:
+            self._may_promote = False
 
     def write_outputs(self, time_ns: int, data: bytes) -> None:
         """A step's outputs as StepRecord bytes (the writer serializes each output port)."""
@@ -189,10 +209,33 @@ class _Expander:
         return len(self._outputs.channels)
 
 
+#: The writer's SCHED_FIFO priority while it catches up, where the OS permits: below the loop's
+#: (which preempts it), above every process at the normal policy (a busy machine's CPU-bound
+#: processes, the controllers), so that a ring filled on an oversubscribed machine is emptied.
+CATCH_UP_PRIORITY = 1
+
+
+def catch_up(pid: int = 0) -> bool:
+    """The writer (pid; 0: this process) to catch up: SCHED_FIFO at CATCH_UP_PRIORITY, or where
+    the OS refuses that, the normal policy at its niceness. False if it refuses both (it stays
+    where it is) or the process is gone."""
+    for policy, priority in ((os.SCHED_FIFO, CATCH_UP_PRIORITY), (os.SCHED_OTHER, 0)):
+        try:
+            os.sched_setscheduler(pid, policy, os.sched_param(priority))
+            return True
+        except PermissionError:
+            continue
+        except ProcessLookupError:
+            return False
+    return False
+
+
 def _catch_up(urgent: bool) -> None:
-    """SCHED_IDLE (the loop and everything else first), or, urgent, the normal policy at the
-    writer's niceness."""
-    os.sched_setscheduler(0, os.SCHED_OTHER if urgent else os.SCHED_IDLE, os.sched_param(0))
+    """SCHED_IDLE (the loop and everything else first), or, urgent, catch_up."""
+    if urgent:
+        catch_up()
+    else:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
 
 
 def finish_promptly(pid: int = 0) -> None:

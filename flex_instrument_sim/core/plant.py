@@ -680,7 +680,7 @@ class Plant:
             if joint == BEND_JOINT:
                 self.model.set_bend(shaper.angle_rad, shaper.rate_rad_s)
             else:
-                self.model.set_bend_plane(shaper.angle_rad)
+                self.model.set_bend_plane(shaper.angle_rad, shaper.rate_rad_s)
 
     def reset(self) -> None:
         """Back to the configured initial state and no command; the clock keeps running forward."""

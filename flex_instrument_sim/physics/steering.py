@@ -81,8 +81,10 @@ class SteerableTube:
         """Steer the bending section: the tube at angle_rad (rad) at the end of the next step,
         its wall moving at rate_rad_s (rad/s) over it (contact damping and friction act on the
         velocity relative to the wall). TubeError if the section's radius would not exceed b."""
-        if not abs(angle_rad) < self._fast_bend_limit_rad:
+        if not abs(angle_rad) < self._fast_bend_limit_rad:  # also NaN
             self._check_bend(angle_rad)
+        if not math.isfinite(rate_rad_s):
+            raise ValueError(f"set_bend: the rate must be finite (rad/s), got {rate_rad_s}")
         self._bend = bend = (float(angle_rad), float(rate_rad_s))
         prm, slots = self._prm, self.BEND_SLOTS
         prm[slots[0]], prm[slots[1]] = bend
@@ -93,8 +95,9 @@ class SteerableTube:
         segment after it turn about that tangent."""
         if self.bending is None:
             raise ValueError("set_bend_plane: this model's tube has no bending section")
-        if not math.isfinite(plane_rad):
-            raise ValueError(f"set_bend_plane: the plane must be a finite angle, got {plane_rad}")
+        if not (math.isfinite(plane_rad) and math.isfinite(rate_rad_s)):
+            raise ValueError(f"set_bend_plane: the plane and its rate must be finite (rad, rad/s), got {plane_rad}, "
+                             f"{rate_rad_s}")
         slots = self.BEND_SLOTS
         if slots[2] is None:
             if plane_rad == self._bend_plane[0] and rate_rad_s == 0.0:
@@ -109,6 +112,8 @@ class SteerableTube:
         radius would not exceed b."""
         if self.bending is None:
             raise ValueError("set_bend: this model's tube has no bending section")
+        if not math.isfinite(angle_rad):
+            raise ValueError(f"set_bend: the angle must be finite (rad), got {angle_rad}")
         radius = self.bending.length_m / abs(angle_rad) if angle_rad else math.inf
         if not radius > self._tube.outer_offset_m:
             raise TubeError(f"bending section: at {angle_rad:g} rad its radius {radius:g} m does not exceed the outer "

@@ -168,13 +168,15 @@ def test_parameters_out_of_range_or_fixed_are_refused_with_a_reason_and_runtime_
 
 @pytest.mark.wall_clock
 def test_realtime_mode_follows_the_wall_clock_times_the_factor():
-    with plant_session({"time_mode": "realtime", "real_time_factor": 2.0}) as session:
+    """The plant in a process of its own (in this one its loop would wait for the GIL of the test's
+    threads, which a busy machine holds up), its pace taken from the publish times of its outputs
+    (the middleware's source timestamps), not from when this process got round to taking them."""
+    with plant_session({"time_mode": "realtime", "real_time_factor": 2.0}, in_process=False) as session:
         joints = session.client.subscribe("joint_states", JointState)
         first = joints.wait_for()
         count = len(joints)
         last = joints.wait_for(lambda m: time_of(m.header.stamp) >= time_of(first.header.stamp) + 1.0, after=count)
-        index = joints.messages.index(last)
-        wall = joints.arrivals_s[index] - joints.arrivals_s[joints.messages.index(first)]
+        wall = joints.sent_s[joints.messages.index(last)] - joints.sent_s[joints.messages.index(first)]
         simulated = time_of(last.header.stamp) - time_of(first.header.stamp)
         assert simulated / wall == pytest.approx(2.0, rel=0.15)
 

@@ -262,3 +262,16 @@ def test_set_bend_plane_is_refused_where_the_plane_cannot_turn():
     for call in (lambda: fixed.set_bend(0.1), lambda: fixed.set_bend_plane(0.1)):
         with pytest.raises(ValueError, match=r"^set_bend(_plane)?: this model's tube has no bending section$"):
             call()
+
+
+def test_a_bend_or_plane_that_is_not_finite_is_refused_by_name():
+    """set_bend and set_bend_plane name a NaN or infinite angle or rate (not as a radius), and the
+    section stays where it was."""
+    model = _scenario(-30.0).build_model()
+    before = (model.bend_angle_rad, model.bend_rate_rad_s)
+    for angle, rate, message in ((math.nan, 0.0, "the angle must be finite"), (0.1, math.inf, "the rate must be finite")):
+        with pytest.raises(ValueError, match=rf"^set_bend: {message} \(rad"):
+            model.set_bend(angle, rate)
+    assert (model.bend_angle_rad, model.bend_rate_rad_s) == before
+    with pytest.raises(ValueError, match=r"^set_bend_plane: the plane and its rate must be finite .* nan$"):
+        model.set_bend_plane(0.0, math.nan)

@@ -134,10 +134,11 @@ def test_a_model_that_turns_the_section_s_plane_gets_joint_bend_plane_and_its_co
     """The spatial model's plane steering is the physics' (set_bend_plane); the plant's side is
     checked here on the planar model made to turn it, with a set_bend_plane that records its calls: the joint and
     tube/bend_plane_cmd appear, the plane moves at the section's max rate to the command and each
-    step's plane reaches the model."""
+    step's plane and its rate reach the model."""
     from flex_instrument_sim.physics import InstrumentInTube
     planes = []
-    monkeypatch.setattr(InstrumentInTube, "set_bend_plane", lambda model, plane_rad: planes.append(plane_rad))
+    monkeypatch.setattr(InstrumentInTube, "set_bend_plane",
+                        lambda model, plane_rad, rate_rad_s: planes.append((plane_rad, rate_rad_s)))
     monkeypatch.setattr(InstrumentInTube, "turns_bend_plane", classmethod(lambda cls: True))
     plant = Plant(scenario, 1e-3)
     assert plant.bend_joints == ("bend", "bend_plane")
@@ -145,7 +146,9 @@ def test_a_model_that_turns_the_section_s_plane_gets_joint_bend_plane_and_its_co
     apply_command(plant, ports["bend_plane_cmd"], _float64(0.1))
     for _ in range(100):
         plant.step()
-    assert planes[0] == pytest.approx(1e-3 * MAX_RATE_RAD_S, abs=1e-15) and planes[-1] == pytest.approx(0.1, abs=1e-12)
+    assert planes[0][0] == pytest.approx(1e-3 * MAX_RATE_RAD_S, abs=1e-15) and planes[-1][0] == pytest.approx(0.1, abs=1e-12)
+    # the wall turns at the shaper's rate while the plane moves (the contact's wall velocity), at rest after
+    assert planes[0][1] == pytest.approx(MAX_RATE_RAD_S, rel=1e-12) and planes[-1][1] == 0.0
     # set at each step while it moves and once as it comes to rest (its rate to 0), not after
     assert len(planes) == math.ceil(0.1 / (1e-3 * MAX_RATE_RAD_S)) + 1
     states = _joint_states(plant)

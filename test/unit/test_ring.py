@@ -80,6 +80,38 @@ def test_the_writer_process_writes_every_message_and_counts_the_drops_in_the_fil
     assert all(payload == _float64(round(t * 1e6)) for t, payload in zip(times, payloads))
 
 
+def test_the_recorder_moves_a_stalled_writer_to_catch_up_as_the_ring_crosses_its_catch_up_fill(tmp_path):
+    """A SCHED_IDLE writer on a busy machine does not run to see its ring filling (here: stopped):
+    the recorder's side moves it to SCHED_FIFO 1 (below the loop, above every normal process)
+    once the ring is fuller than CATCH_UP_FILL,
+    and the writer, running again, empties the ring and goes back to SCHED_IDLE itself."""
+    import signal
+    import time
+
+    from flex_instrument_sim.bag.recording_process import CATCH_UP_FILL
+
+    if os.geteuid() != 0:
+        pytest.skip("SCHED_FIFO for another process needs CAP_SYS_NICE (root here)")
+    writer = RecordingProcess(tmp_path / "stalled.mcap", {}, [Topic("/a", "std_msgs/msg/Float64")], 10_000)
+    os.kill(writer.pid, signal.SIGSTOP)
+    try:
+        record = RECORD.size + len(_float64(0.0))
+        below = int(CATCH_UP_FILL * 10_000) // record
+        for n in range(below):
+            writer.write(0, n, _float64(n))
+        assert os.sched_getscheduler(writer.pid) == os.SCHED_IDLE  # at the fill, not over it
+        writer.write(0, below, _float64(below))
+        assert os.sched_getscheduler(writer.pid) == os.SCHED_FIFO
+    finally:
+        os.kill(writer.pid, signal.SIGCONT)
+    deadline = time.monotonic() + 10.0
+    while (writer.ring.used() or os.sched_getscheduler(writer.pid) != os.SCHED_IDLE) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert writer.ring.used() == 0 and os.sched_getscheduler(writer.pid) == os.SCHED_IDLE
+    writer.close()
+    assert (writer.messages_written, writer.messages_dropped) == (below + 1, 0)
+
+
 def test_a_writer_that_waits_for_room_loses_nothing(tmp_path):
     path = tmp_path / "waited.mcap"
     writer = RecordingProcess(path, {}, [Topic("/a", "std_msgs/msg/Float64")], 1000, drop_when_full=False)
