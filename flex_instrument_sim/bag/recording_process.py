@@ -13,12 +13,13 @@ Beside a realtime loop it runs at SCHED_IDLE, so that it never preempts the loop
 catches up with a ring filled beyond CATCH_UP_FILL at SCHED_FIFO CATCH_UP_PRIORITY, below the loop
 and above everything at the normal policy (or, where the OS refuses that, at the normal policy,
 niceness WRITER_NICENESS), moved there by the recorder's side as the ring crosses it, since a
-SCHED_IDLE writer on a busy machine does not run to see it; beside a loop that waits for room (the other time modes) at the normal policy, since
-its pace is then the loop's. Once the plant has closed it, at niceness 0 (where permitted), so that
-a stopped plant's file is finished promptly on a busy machine. It ignores SIGINT
-and SIGTERM (a terminal's Ctrl-C reaches the whole process group: the plant closes the recording
-in order). At the end it adds a `flex_instrument_sim_recording` metadata record
-with the messages written and dropped, and answers `done`.
+SCHED_IDLE writer on a busy machine does not run to see it. Beside a loop that waits for room (the
+other time modes) it runs at the normal policy, since its pace is then the loop's. Once the plant
+has closed it, at niceness 0 (where permitted), so that a stopped plant's file is finished promptly
+on a busy machine. It ignores SIGINT and SIGTERM (a terminal's Ctrl-C reaches the whole process
+group: the plant closes the recording in order). At the end it adds a
+`flex_instrument_sim_recording` metadata record with the messages written and dropped, and answers
+`done`.
 
 A step's fixed-shape outputs go into the ring as one record, the StepOutput's bytes
 (interface/step_record.py) on channel OUTPUTS_CHANNEL, and the writer serializes each output from
