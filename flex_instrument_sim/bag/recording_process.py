@@ -9,10 +9,11 @@ The writer reads what to write (path, metadata, topics) as one JSON line on stdi
 `ready` (or `error ...`) on stdout. It then drains the ring every POLL_S until its stdin ends:
 when the recorder closes it, or when the recording process dies (a SIGKILL too), so the file is
 finished either way and the writer never outlives its parent for longer than the last drain.
-Beside a realtime loop it runs at SCHED_IDLE, so that it never preempts the loop, and while it
-catches up with a ring filled beyond CATCH_UP_FILL at SCHED_FIFO CATCH_UP_PRIORITY, below the loop
-and above everything at the normal policy (or, where the OS refuses that, at the normal policy,
-niceness WRITER_NICENESS), moved there by the recorder's side as the ring crosses it, since a
+Beside a realtime loop it runs at SCHED_IDLE, so that it never preempts the loop. While it catches
+up with a ring filled beyond CATCH_UP_FILL it runs, beside a loop under SCHED_FIFO, at SCHED_FIFO
+CATCH_UP_PRIORITY (below the loop, above everything at the normal policy), and beside a loop at the
+normal policy, or where the OS refuses that, at the normal policy, niceness WRITER_NICENESS; the
+recorder's side moves it there as the ring crosses that fill, since a
 SCHED_IDLE writer on a busy machine does not run to see it. Beside a loop that waits for room (the
 other time modes) it runs at the normal policy, since its pace is then the loop's. Once the plant
 has closed it, at niceness 0 (where permitted), so that a stopped plant's file is finished promptly
@@ -152,13 +153,14 @@ class RecordingProcess:
             self._over_catch_up = over
 
     def _promote_writer(self) -> None:
-        """The writer to catch up (catch_up), from this side: a SCHED_IDLE writer beside a
+        """The writer to catch up (catch_up; at SCHED_FIFO if the calling thread, the loop, is
+        under it), from this side: a SCHED_IDLE writer beside a
         CPU-bound process does not run at all, not even to see its ring filling (the soak beside one
         such process dropped 5967 messages in its first second; at the normal policy and niceness
         WRITER_NICENESS it still dropped 31 790 in one run of four). It goes back to SCHED_IDLE
         itself once it has emptied the ring. Where the OS refuses (CAP_SYS_NICE), the writer's own
         catch-up is all there is."""
-        if not catch_up(self.pid) and self.running:
+        if not catch_up(self.pid, real_time=os.sched_getscheduler(0) == os.SCHED_FIFO) and self.running:
             self._may_promote = False
 
     def write_outputs(self, time_ns: int, data: bytes) -> None:
@@ -210,17 +212,18 @@ class _Expander:
         return len(self._outputs.channels)
 
 
-#: The writer's SCHED_FIFO priority while it catches up, where the OS permits: below the loop's
-#: (which preempts it), above every process at the normal policy (a busy machine's CPU-bound
-#: processes, the controllers), so that a ring filled on an oversubscribed machine is emptied.
+#: The writer's SCHED_FIFO priority while it catches up beside a loop under SCHED_FIFO, where the OS
+#: permits: below the loop's (which preempts it), above every process at the normal policy (a busy
+#: machine's CPU-bound processes, the controllers), so that a ring filled on an oversubscribed
+#: machine is emptied.
 CATCH_UP_PRIORITY = 1
 
 
-def catch_up(pid: int = 0) -> bool:
-    """The writer (pid; 0: this process) to catch up: SCHED_FIFO at CATCH_UP_PRIORITY, or where
-    the OS refuses that, the normal policy at its niceness. False if it refuses both (it stays
-    where it is) or the process is gone."""
-    for policy, priority in ((os.SCHED_FIFO, CATCH_UP_PRIORITY), (os.SCHED_OTHER, 0)):
+def catch_up(pid: int = 0, real_time: bool = False) -> bool:
+    """The writer (pid; 0: this process) to catch up: if real_time (the loop is under SCHED_FIFO)
+    SCHED_FIFO at CATCH_UP_PRIORITY, else or where the OS refuses that, the normal policy at its
+    niceness. False if the OS refuses both (it stays where it is) or the process is gone."""
+    for policy, priority in ((os.SCHED_FIFO, CATCH_UP_PRIORITY), (os.SCHED_OTHER, 0))[0 if real_time else 1:]:
         try:
             os.sched_setscheduler(pid, policy, os.sched_param(priority))
             return True
@@ -232,11 +235,12 @@ def catch_up(pid: int = 0) -> bool:
 
 
 def _catch_up(urgent: bool) -> None:
-    """SCHED_IDLE (the loop and everything else first), or, urgent, catch_up."""
-    if urgent:
-        catch_up()
-    else:
+    """SCHED_IDLE (the loop and everything else first), or, urgent, the normal policy (kept at
+    SCHED_FIFO where the recorder's side has put it there)."""
+    if not urgent:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    elif os.sched_getscheduler(0) != os.SCHED_FIFO:
+        catch_up()
 
 
 def finish_promptly(pid: int = 0) -> None:

@@ -80,30 +80,43 @@ def test_the_writer_process_writes_every_message_and_counts_the_drops_in_the_fil
     assert all(payload == _float64(round(t * 1e6)) for t, payload in zip(times, payloads))
 
 
-def test_the_recorder_moves_a_stalled_writer_to_catch_up_as_the_ring_crosses_its_catch_up_fill(tmp_path):
+@pytest.mark.parametrize("loop_policy, catching_up", [(os.SCHED_FIFO, os.SCHED_FIFO), (os.SCHED_OTHER, os.SCHED_OTHER)])
+def test_the_recorder_moves_a_stalled_writer_to_catch_up_as_the_ring_crosses_its_catch_up_fill(
+        tmp_path, loop_policy, catching_up):
     """A SCHED_IDLE writer on a busy machine does not run to see its ring filling (here: stopped):
-    the recorder's side moves it to SCHED_FIFO 1 (below the loop, above every normal process)
-    once the ring is fuller than CATCH_UP_FILL,
-    and the writer, running again, empties the ring and goes back to SCHED_IDLE itself."""
+    the recorder's side moves it to catch up once the ring is fuller than CATCH_UP_FILL, at
+    SCHED_FIFO 1 (below the loop, above every normal process) where the writing thread, the loop,
+    is under SCHED_FIFO, else at the normal policy (a real-time writer would preempt that loop);
+    the writer, running again, empties the ring and goes back to SCHED_IDLE itself."""
     import signal
+    import threading
     import time
 
     from flex_instrument_sim.bag.recording_process import CATCH_UP_FILL
 
     if os.geteuid() != 0:
-        pytest.skip("SCHED_FIFO for another process needs CAP_SYS_NICE (root here)")
+        pytest.skip("SCHED_FIFO and leaving SCHED_IDLE for another process need CAP_SYS_NICE (root here)")
     writer = RecordingProcess(tmp_path / "stalled.mcap", {}, [Topic("/a", "std_msgs/msg/Float64")], 10_000)
-    os.kill(writer.pid, signal.SIGSTOP)
-    try:
-        record = RECORD.size + len(_float64(0.0))
-        below = int(CATCH_UP_FILL * 10_000) // record
+    record = RECORD.size + len(_float64(0.0))
+    below = int(CATCH_UP_FILL * 10_000) // record
+    seen = []
+
+    def loop() -> None:  # the plant's loop thread, under its policy
+        os.sched_setscheduler(0, loop_policy, os.sched_param(10 if loop_policy == os.SCHED_FIFO else 0))
         for n in range(below):
             writer.write(0, n, _float64(n))
-        assert os.sched_getscheduler(writer.pid) == os.SCHED_IDLE  # at the fill, not over it
+        seen.append(os.sched_getscheduler(writer.pid))  # at the fill, not over it
         writer.write(0, below, _float64(below))
-        assert os.sched_getscheduler(writer.pid) == os.SCHED_FIFO
+        seen.append(os.sched_getscheduler(writer.pid))
+
+    os.kill(writer.pid, signal.SIGSTOP)
+    try:
+        thread = threading.Thread(target=loop)
+        thread.start()
+        thread.join()
     finally:
         os.kill(writer.pid, signal.SIGCONT)
+    assert seen == [os.SCHED_IDLE, catching_up]
     deadline = time.monotonic() + 10.0
     while (writer.ring.used() or os.sched_getscheduler(writer.pid) != os.SCHED_IDLE) and time.monotonic() < deadline:
         time.sleep(0.01)
