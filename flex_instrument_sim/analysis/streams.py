@@ -79,8 +79,10 @@ class PlantStreams:
         """The index among joint_states' columns of a joint's position, velocity or effort (kind),
         whatever joints the plant has (the planar model's alone: position_m, velocity_m_s, effort_n)."""
         columns = self.joint_states.columns
-        return next(i for i, name in enumerate(columns)
-                    if name.startswith(f"{joint}_{kind}_") or (len(columns) == 3 and name.startswith(f"{kind}_")))
+        for i, name in enumerate(columns):
+            if name.startswith(f"{joint}_{kind}_") or (len(columns) == 3 and name.startswith(f"{kind}_")):
+                return i
+        raise KeyError(f"joint_states has no {kind} of joint {joint!r}: its columns are {', '.join(columns)}")
 
     def bend_rad_at(self, times_s: np.ndarray) -> Optional[np.ndarray]:
         """The bending section's angle (rad) at each of times_s (s of simulated time), as joint

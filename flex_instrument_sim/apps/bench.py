@@ -36,6 +36,7 @@ Each part starts the plant as a separate process (as users run it) in an isolate
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import random
@@ -502,19 +503,29 @@ class SineResult:
                 f"(offline {self.offline_peak_drive_force_n:.4f}) outputs_lost={self.outputs_lost}")
 
 
-def streamed_sine(time_mode: str) -> SineResult:
-    """fine_bezier_mu05's sine streamed at 100 Hz (stream_positions) against offline simulate."""
-    import yaml
-
-    from ..analysis.metrics import hysteresis, peak
+@functools.cache
+def _offline_sine() -> tuple[float, float]:
+    """(backlash m, peak drive force N after SINE_START_S) of the streamed sine simulated offline:
+    deterministic, so simulated once per process however many streamed runs compare with it."""
+    from ..analysis.metrics import peak
     from ..analysis.run_outputs import summarise
     from ..core.config import load_scenario
     from ..core.simulation import run_scenario
 
     scenario = load_scenario("fine_bezier_mu05", SINE_OVERRIDES)
     series = run_scenario(scenario)
-    offline_backlash_m = summarise(scenario, series)["backlash_m"]
-    offline_peak_n = peak(series["drive_force_x_n"][series["time_s"] >= SINE_START_S])
+    return summarise(scenario, series)["backlash_m"], peak(series["drive_force_x_n"][series["time_s"] >= SINE_START_S])
+
+
+def streamed_sine(time_mode: str) -> SineResult:
+    """fine_bezier_mu05's sine streamed at 100 Hz (stream_positions) against offline simulate."""
+    import yaml
+
+    from ..analysis.metrics import hysteresis, peak
+    from ..core.config import load_scenario
+
+    scenario = load_scenario("fine_bezier_mu05", SINE_OVERRIDES)
+    offline_backlash_m, offline_peak_n = _offline_sine()
     scenario_yaml = yaml.safe_dump({"extends": "fine_bezier_mu05.yaml", "name": "streamed_sine", **SINE_OVERRIDES})
     publish_rate_hz = 1000.0
     run = stream_positions(scenario_yaml, time_mode, 100.0, ProfileTarget("fine_bezier_mu05", SINE_OVERRIDES),

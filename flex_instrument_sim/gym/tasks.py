@@ -103,7 +103,7 @@ class Instruments:
             raise ValueError(f"control_period_s = {control_period_s!r} must be a whole number of the scenario's "
                              f"time steps (solver.time_step_s = {dt:g} s)")
         self.task, self.n, self.settings = task, n, settings
-        self.time_step_s, self.steps_per_period, self.control_period_s = dt, steps, steps * dt
+        self.control_period_s = steps * dt
         limits = self.scenario.limits
         self.max_speed_m_s = limits.max_speed_m_s
         self.force_limit_n = limits.max_force_n if settings.force_limit_n is None else settings.force_limit_n

@@ -1,9 +1,10 @@
 """The steerable bending section as a model holds it (MODEL.md §10), shared by the planar and the
 spatial model: its angle and bending plane (rad) and their rates (rad/s), the checks of a new
 angle, and the Tube at the current angle and plane, built only when asked for. Steering writes the
-angle, plane and rates into the model's parameter vector (slots of the model's kernels); the
-kernels repack the segment table at the start of the next solve, only where the angle or the
-plane changed since it was packed: a set_bend is a few scalar writes.
+angle, plane and rates into the model's parameter vector (slots of the model's kernels). The
+planar model's kernels repack the segment table at the start of the next solve, only where the
+angle changed since it was packed (a set_bend is a few scalar writes); the spatial model repacks
+it at once in set_bend and set_bend_plane.
 """
 
 from __future__ import annotations

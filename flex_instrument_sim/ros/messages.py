@@ -167,7 +167,7 @@ def _line_markers(lines: Lines, time_s: float) -> MarkerArray:
 class SteeredTubeMarkers:
     """tube/markers of a tube whose bending section is steered, serialized at any angle by writing
     the stamps and points into the bytes of the message serialized once (rclpy builds and
-    serializes the some 6000 points of a 1.2 m tube in about 0.25 s: a real-time loop cannot)."""
+    serializes the 6000 or so points of a 1.2 m tube in about 0.25 s: a real-time loop cannot)."""
 
     def __init__(self, tube: Tube, bending: BendingSection):
         self.outline = SteeredOutline(tube, bending)

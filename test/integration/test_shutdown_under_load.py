@@ -24,11 +24,21 @@ pytestmark = pytest.mark.wall_clock
 UNDER_LOAD_S = 5.0
 
 
+class BusyProcesses:
+    """CPU-bound processes, started by `start` and killed at the end of the test."""
+
+    def __init__(self):
+        self.processes: list[subprocess.Popen] = []
+
+    def start(self, count: int) -> None:
+        self.processes += [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+
+
 @pytest.fixture
-def three_busy_processes():
-    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(3)]
-    yield
-    for process in busy:
+def busy():
+    processes = BusyProcesses()
+    yield processes
+    for process in processes.processes:
         process.kill()
         process.wait()
 
@@ -39,7 +49,9 @@ def three_busy_processes():
     ("lockstep", 100.0, signal.SIGINT),    # as the demo runs it
 ])
 def test_a_recording_plant_beside_three_busy_processes_ends_within_5_s_with_a_complete_file(
-        tmp_path, three_busy_processes, time_mode, publish_rate_hz, signum):
+        tmp_path, busy, time_mode, publish_rate_hz, signum):
+    """The load starts once the plant publishes (its start-up beside it only took the test longer)
+    and runs for the 1.5 s of simulated time before the signal and through the stop."""
     record, domain = tmp_path / "run.mcap", fresh_domain_id()
     plant = SubprocessPlant({"time_mode": time_mode, "publish_rate": publish_rate_hz, "record_path": str(record)},
                             domain)
@@ -49,8 +61,10 @@ def test_a_recording_plant_beside_three_busy_processes_ends_within_5_s_with_a_co
                               stderr=subprocess.DEVNULL) if time_mode == "lockstep" else None
     client = RosClient(domain)
     try:
-        client.subscribe("joint_states", JointState, timeout_s=120.0).wait_for(
-            lambda m: time_of(m.header.stamp) > 1.5, timeout_s=120.0)
+        joints = client.subscribe("joint_states", JointState, timeout_s=120.0)
+        started_s = time_of(joints.wait_for(timeout_s=120.0).header.stamp)
+        busy.start(3)
+        joints.wait_for(lambda m: time_of(m.header.stamp) > started_s + 1.5, timeout_s=120.0)
     finally:
         client.close()
         started = time.monotonic()

@@ -1,5 +1,8 @@
-"""`pip install .` without the ros extra: report, doctor and resim work on a plant recording in a
-virtual environment where rclpy cannot be imported."""
+"""The package without the ros extra: report, doctor and resim work on a plant recording in a
+virtual environment where rclpy cannot be imported. The install is editable (`pip install -e .`),
+so that its compiled kernels are the ones numba has cached beside these sources: a copy installed
+elsewhere compiles them all again (about 25 s of this test's 35). That the installed package holds
+its data files is what the colcon test checks."""
 
 import json
 import os
@@ -16,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def ros_free_cli(tmp_path_factory) -> Path:
-    """flex-instrument-sim from a fresh venv with `pip install .` only."""
+    """flex-instrument-sim from a fresh venv with `pip install -e .` only."""
     venv = tmp_path_factory.mktemp("without_ros") / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
     python = str(venv / "bin" / "python")
@@ -24,7 +27,7 @@ def ros_free_cli(tmp_path_factory) -> Path:
     has_uv = subprocess.run([sys.executable, "-m", "uv", "--version"], capture_output=True).returncode == 0
     installer = [sys.executable, "-m", "uv", "pip", "install", "--python", python] if has_uv else \
         [python, "-m", "pip", "install"]
-    subprocess.run([*installer, "--quiet", str(ROOT)], check=True, timeout=900)
+    subprocess.run([*installer, "--quiet", "-e", str(ROOT)], check=True, timeout=900)
     probe = subprocess.run([str(venv / "bin" / "python"), "-c", "import rclpy"], capture_output=True)
     assert probe.returncode != 0, "rclpy is importable: the venv is not ROS-free"
     return venv / "bin" / "flex-instrument-sim"

@@ -194,7 +194,15 @@ def test_batched_env_equals_single_envs_with_the_same_seeds_through_autoreset():
             assert (reward[i], terminated[i], truncated[i]) == pytest.approx(expected[1:], abs=1e-9)
         done = terminated | truncated
     assert resets == 2 * n
-    assert numba.threading_layer() == "tbb"  # the work-stealing layer the batch's threads run on
+
+
+def test_the_batched_step_runs_on_tbb():
+    """The threads of the batched step are TBB's (a dependency): work stealing, where numba's OpenMP
+    layer splits the instruments into fixed halves that a core held by other work delays."""
+    vector = gymnasium.make_vec(REACH, num_envs=2, vectorization_mode="vector_entry_point")
+    vector.reset(seed=0)
+    vector.step(np.zeros((2, 1), dtype=np.float32))
+    assert numba.threading_layer() == "tbb"
 
 
 def test_bad_arguments_are_refused_in_one_line():
