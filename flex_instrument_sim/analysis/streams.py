@@ -100,8 +100,7 @@ class PlantStreams:
         angle = None if self.tube is None or self.bending is None else self.bend_rad_at(np.array([time_s]))
         if angle is None:
             return self.tube
-        return Tube(self.bending.segments_at(self.tube.segments, float(angle[0])), self.tube.inner_offset_m,
-                    self.tube.outer_offset_m)
+        return self.tube.bent(self.bending, float(angle[0]))
 
 
 #: joint_states' column of the bending section's angle.

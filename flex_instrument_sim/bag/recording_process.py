@@ -154,11 +154,11 @@ class RecordingProcess:
 
     def _promote_writer(self) -> None:
         """The writer to catch up (catch_up; at SCHED_FIFO if the calling thread, the loop, is
-        under it), from this side: a SCHED_IDLE writer beside a
-        CPU-bound process does not run at all, not even to see its ring filling (the soak beside one
-        such process dropped 5967 messages in its first second; at the normal policy and niceness
-        WRITER_NICENESS it still dropped 31 790 in one run of four). It goes back to SCHED_IDLE
-        itself once it has emptied the ring. Where the OS refuses (CAP_SYS_NICE), the writer's own
+        under it), from this side: a SCHED_IDLE writer beside a CPU-bound process does not run at
+        all, not even to see its ring filling (the soak beside one such process dropped 5967
+        messages in its first second; catching up at the normal policy and niceness
+        WRITER_NICENESS, it still dropped 31 790 beside three). It goes back to SCHED_IDLE itself
+        once it has emptied the ring. Where the OS refuses (CAP_SYS_NICE), the writer's own
         catch-up is all there is."""
         if not catch_up(self.pid, real_time=os.sched_getscheduler(0) == os.SCHED_FIFO) and self.running:
             self._may_promote = False

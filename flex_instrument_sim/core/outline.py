@@ -69,8 +69,7 @@ class SteeredOutline:
         """tube_lines with the bending section at angle_rad (rad)."""
         bending, tube = self.bending, self.tube
         if not self.planar:
-            return tube_lines(Tube(bending.segments_at(tube.segments, angle_rad), tube.inner_offset_m,
-                                   tube.outer_offset_m), self.spacing_m)
+            return tube_lines(tube.bent(bending, angle_rad), self.spacing_m)
         heading0 = self._start[1]
         inside, end_heading = self._section(angle_rad, self._u)
         end, _ = self._section(angle_rad, np.array([bending.length_m]))

@@ -53,8 +53,7 @@ class SteerableTube:
         """The tube, at the bending section's current angle and plane."""
         shape = (self._bend[0], self._bend_plane[0])
         if self.bending is not None and shape != self._tube_shape:
-            self._tube = Tube(self.bending.segments_at(self._tube.segments, *shape), self._tube.inner_offset_m,
-                              self._tube.outer_offset_m)
+            self._tube = self._tube.bent(self.bending, *shape)
             self._tube_shape = shape
         return self._tube
 

@@ -21,7 +21,7 @@ from .jit import inline_kernel, kernel
 from .centre_line import TAIL, SegmentTail
 from .chain import CentreLine, ClosestPoint3d
 from .layout import Indices
-from .segments import Arc, Helix, Line, Segment, SegmentKind, TubeError, planar_violation, segment_name
+from .segments import Arc, BendingSection, Helix, Line, Segment, SegmentKind, TubeError, planar_violation, segment_name
 from .segments import Bezier as Bezier  # re-exported: the segments are imported from here
 
 
@@ -151,6 +151,11 @@ class Tube:
         else:
             self.length_m = self.chain.length_m
         self.min_radius_of_curvature_m = self._check_curvature()
+
+    def bent(self, bending: BendingSection, angle_rad: float, plane_rad: float | None = None) -> Tube:
+        """This tube with its bending section at angle_rad and plane_rad (rad; None: the
+        section's configured plane), the same clearance offsets."""
+        return Tube(bending.segments_at(self.segments, angle_rad, plane_rad), self.inner_offset_m, self.outer_offset_m)
 
     @property
     def segment_lengths_m(self) -> np.ndarray:
