@@ -39,11 +39,32 @@ def _pivot_search(kl: int):
     return _pivot_row
 
 
+def _back_substitution(kl: int, u_span: int):
+    @inline_kernel
+    def _back_substitute(band, rhs, x):
+        """x from the upper triangle U (rows of u_span entries right of the diagonal, cut at the
+        matrix edge) and the eliminated rhs: U x = rhs."""
+        n = rhs.shape[0]
+        for i in range(n - 1, -1, -1):
+            row = band[i]
+            acc = rhs[i]
+            if i + u_span < n:
+                for c in range(1, u_span + 1):
+                    acc -= row[kl + c] * x[i + c]
+            else:
+                for c in range(1, n - i):
+                    acc -= row[kl + c] * x[i + c]
+            x[i] = acc / row[kl]
+
+    return _back_substitute
+
+
 def make_band_solver(kl: int, ku: int):
     """The band_solve kernel for kl sub- and ku super-diagonals."""
     u_span = kl + ku
     below = tuple(range(1, kl + 1))  # the offsets of the rows below a pivot, for literal_unroll
     _pivot_row = _pivot_search(kl)
+    _back_substitute = _back_substitution(kl, u_span)
 
     @inline_kernel
     def _swap_rows(band, rhs, k, pivot, cols):
@@ -106,16 +127,7 @@ def make_band_solver(kl: int, ku: int):
                 _eliminate_band(band, rhs, k)
             else:
                 _eliminate_below(band, rhs, k, rows, cols)
-        for i in range(n - 1, -1, -1):
-            row = band[i]
-            acc = rhs[i]
-            if i + u_span < n:
-                for c in range(1, u_span + 1):
-                    acc -= row[kl + c] * x[i + c]
-            else:
-                for c in range(1, n - i):
-                    acc -= row[kl + c] * x[i + c]
-            x[i] = acc / row[kl]
+        _back_substitute(band, rhs, x)
         return True
 
     return band_solve
@@ -132,6 +144,7 @@ def make_band_lu(kl: int, ku: int):
     u_span = kl + ku
     below = tuple(range(1, kl + 1))
     _pivot_row = _pivot_search(kl)
+    _back_substitute = _back_substitution(kl, u_span)
 
     @inline_kernel
     def _eliminate_band_keeping(band, k):
@@ -202,15 +215,6 @@ def make_band_lu(kl: int, ku: int):
                     factor = band[k + d, kl - d]
                     if factor != 0.0:
                         rhs[k + d] -= factor * rhs[k]
-        for i in range(n - 1, -1, -1):
-            row = band[i]
-            acc = rhs[i]
-            if i + u_span < n:
-                for c in range(1, u_span + 1):
-                    acc -= row[kl + c] * x[i + c]
-            else:
-                for c in range(1, n - i):
-                    acc -= row[kl + c] * x[i + c]
-            x[i] = acc / row[kl]
+        _back_substitute(band, rhs, x)
 
     return band_factor, band_lu_solve

@@ -259,6 +259,18 @@ def section_times(D, l0, stiffness, SD):
         SD[Deformation.TWIST, j] = gj * D[Deformation.TWIST, j]
 
 
+@inline_kernel
+def add_half_moment_cross(K, rot, mx, my, mz):
+    """K's rotation block at dofs rot .. rot + 2 minus 1/2 [m]x (the moment m = (mx, my, mz), N m):
+    the rotations' composition term of the tangent."""
+    K[rot + 0, rot + 1] += 0.5 * mz
+    K[rot + 1, rot + 0] -= 0.5 * mz
+    K[rot + 2, rot + 0] += 0.5 * my
+    K[rot + 0, rot + 2] -= 0.5 * my
+    K[rot + 1, rot + 2] += 0.5 * mx
+    K[rot + 2, rot + 1] -= 0.5 * mx
+
+
 @kernel
 def stress_force_tangent(l0, stiffness, D, H, s, SD, f, K):
     """f = D^T s and K = D^T S D + sum_i s_i H_i - 1/2 [f_theta]x (each node's rotation block) for
@@ -280,13 +292,7 @@ def stress_force_tangent(l0, stiffness, D, H, s, SD, f, K):
         for j in range(i):
             K[i, j] = K[j, i]
     for rot in (P_ROT, Q_ROT):
-        mx, my, mz = f[rot], f[rot + 1], f[rot + 2]
-        K[rot + 0, rot + 1] += 0.5 * mz
-        K[rot + 1, rot + 0] -= 0.5 * mz
-        K[rot + 2, rot + 0] += 0.5 * my
-        K[rot + 0, rot + 2] -= 0.5 * my
-        K[rot + 1, rot + 2] += 0.5 * mx
-        K[rot + 2, rot + 1] -= 0.5 * mx
+        add_half_moment_cross(K, rot, f[rot], f[rot + 1], f[rot + 2])
 
 
 # -- the Hessians contracted, without forming them (the Newton Jacobian's hot path) --------------------

@@ -34,7 +34,7 @@ from .contact import (
 )
 from .element import (
     DOFS_PER_NODE, ELEMENT_DOFS, N_DEFORMATIONS, N_SECTION_STIFFNESS, P_ROT, Q_ROT, SpatialDof,
-    add_stress_hessian, element_deformation, element_stresses, hessian_times_rates, section_times,
+    add_half_moment_cross, add_stress_hessian, element_deformation, element_stresses, hessian_times_rates, section_times,
 )
 from .bending import N_BEND_PARAMS, wall_velocity
 from .rotation import left_jacobian, quaternion_to_matrix, rotate_quaternion
@@ -322,12 +322,7 @@ def add_jacobian(dofs, pos, frames, prm, l0, coef_c, band, views, node_out, node
                 mx += D[r, rot] * s[r]
                 my += D[r, rot + 1] * s[r]
                 mz += D[r, rot + 2] * s[r]
-            K[rot + 0, rot + 1] += 0.5 * mz
-            K[rot + 1, rot + 0] -= 0.5 * mz
-            K[rot + 2, rot + 0] += 0.5 * my
-            K[rot + 0, rot + 2] -= 0.5 * my
-            K[rot + 1, rot + 2] += 0.5 * mx
-            K[rot + 2, rot + 1] -= 0.5 * mx
+            add_half_moment_cross(K, rot, mx, my, mz)
         # The rotation columns turn with the increment: [:, rot] J_l(Delta_rot) at each node, for
         # K's and W's (so for D^T W).
         _rotation_columns(dofs, el, J[0])
