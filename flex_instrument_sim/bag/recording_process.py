@@ -11,10 +11,10 @@ when the recorder closes it, or when the recording process dies (a SIGKILL too),
 finished either way and the writer never outlives its parent for longer than the last drain.
 Beside a realtime loop it runs at SCHED_IDLE, so that it never preempts the loop. While it catches
 up with a ring filled beyond CATCH_UP_FILL it runs, beside a loop under SCHED_FIFO, at SCHED_FIFO
-CATCH_UP_PRIORITY (below the loop, above everything at the normal policy), and beside a loop at the
-normal policy, or where the OS refuses that, at the normal policy, niceness WRITER_NICENESS; the
-recorder's side moves it there as the ring crosses that fill, since a
-SCHED_IDLE writer on a busy machine does not run to see it. Beside a loop that waits for room (the
+CATCH_UP_PRIORITY (below the loop, above everything at the normal policy), moved there by the
+recorder's side as the ring crosses that fill, since a SCHED_IDLE writer on a busy machine does not
+run to see it; beside a loop at the normal policy, or where the OS refuses that, at the normal
+policy, niceness WRITER_NICENESS, when it sees the fill itself. Beside a loop that waits for room (the
 other time modes) it runs at the normal policy, since its pace is then the loop's. Once the plant
 has closed it, at niceness 0 (where permitted), so that a stopped plant's file is finished promptly
 on a busy machine. It ignores SIGINT and SIGTERM (a terminal's Ctrl-C reaches the whole process
@@ -153,14 +153,18 @@ class RecordingProcess:
             self._over_catch_up = over
 
     def _promote_writer(self) -> None:
-        """The writer to catch up (catch_up; at SCHED_FIFO if the calling thread, the loop, is
-        under it), from this side: a SCHED_IDLE writer beside a CPU-bound process does not run at
-        all, not even to see its ring filling (the soak beside one such process dropped 5967
-        messages in its first second; catching up at the normal policy and niceness
+        """The writer to catch up at SCHED_FIFO (catch_up) from this side, where the calling
+        thread, the loop, is under SCHED_FIFO: a SCHED_IDLE writer beside a CPU-bound process does
+        not run at all, not even to see its ring filling (the soak beside one such process dropped
+        5967 messages in its first second; catching up at the normal policy and niceness
         WRITER_NICENESS, it still dropped 31 790 beside three). It goes back to SCHED_IDLE itself
-        once it has emptied the ring. Where the OS refuses (CAP_SYS_NICE), the writer's own
-        catch-up is all there is."""
-        if not catch_up(self.pid, real_time=os.sched_getscheduler(0) == os.SCHED_FIFO) and self.running:
+        once it has emptied the ring. Beside a loop at the normal policy the writer's own catch-up
+        is all there is: moved up from here it took that loop's core (8.8 % deadline misses in
+        `bench --ros`'s realtime_recording_normal, against about 1 % and dropped messages without);
+        likewise where the OS refuses (CAP_SYS_NICE)."""
+        if os.sched_getscheduler(0) != os.SCHED_FIFO:
+            return
+        if not catch_up(self.pid, real_time=True) and self.running:
             self._may_promote = False
 
     def write_outputs(self, time_ns: int, data: bytes) -> None:

@@ -80,14 +80,15 @@ def test_the_writer_process_writes_every_message_and_counts_the_drops_in_the_fil
     assert all(payload == _float64(round(t * 1e6)) for t, payload in zip(times, payloads))
 
 
-@pytest.mark.parametrize("loop_policy, catching_up", [(os.SCHED_FIFO, os.SCHED_FIFO), (os.SCHED_OTHER, os.SCHED_OTHER)])
+@pytest.mark.parametrize("loop_policy, catching_up", [(os.SCHED_FIFO, os.SCHED_FIFO), (os.SCHED_OTHER, os.SCHED_IDLE)])
 def test_the_recorder_moves_a_stalled_writer_to_catch_up_as_the_ring_crosses_its_catch_up_fill(
         tmp_path, loop_policy, catching_up):
     """A SCHED_IDLE writer on a busy machine does not run to see its ring filling (here: stopped):
     the recorder's side moves it to catch up once the ring is fuller than CATCH_UP_FILL, at
     SCHED_FIFO 1 (below the loop, above every normal process) where the writing thread, the loop,
-    is under SCHED_FIFO, else at the normal policy (a real-time writer would preempt that loop);
-    the writer, running again, empties the ring and goes back to SCHED_IDLE itself."""
+    is under SCHED_FIFO; beside a loop at the normal policy it is left to catch up by itself (moved
+    up from there it would take that loop's core); the writer, running again, empties the ring and
+    is at SCHED_IDLE after."""
     import signal
     import threading
     import time
