@@ -62,11 +62,12 @@ def _cli(*args: str, env=None, timeout=120) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def plant_recording(tmp_path_factory) -> Path:
-    """A plant recording (realtime at 5x): max_speed set to SLOW_M_S, a 5 mm position command,
+    """A plant recording (realtime at 2x): max_speed set to SLOW_M_S, a 5 mm position command,
     max_speed set to FASTER_M_S while the drive moves and publish_rate to SLOWER_PUBLISH_RATE_HZ,
-    then 2 s more."""
+    then 2 s more. (At 5x the slow move lasted 0.5 s of wall time, and beside the other worker the
+    parameter call came after it had ended in about one run in three.)"""
     path = tmp_path_factory.mktemp("rec") / "plant.mcap"
-    with plant_session({"time_mode": "realtime", "real_time_factor": 5.0, "record_path": str(path)}) as session:
+    with plant_session({"time_mode": "realtime", "real_time_factor": 2.0, "record_path": str(path)}) as session:
         joints = session.client.subscribe("joint_states", JointState)
         (set_slow,) = session.client.set_parameters(NODE_NAME, {"max_speed": SLOW_M_S})
         assert set_slow.successful
