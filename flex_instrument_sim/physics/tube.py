@@ -282,15 +282,6 @@ class Tube:
         count = max(2, int(math.ceil(self.length_m / spacing_m)) + 1)
         return np.array([self.pose_at(s)[0] for s in np.linspace(0.0, self.length_m, count)])
 
-    def walls(self, offset_m: float, spacing_m: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
-        """Left and right curves (n, 2) at the given offset from the centre line."""
-        count = max(2, int(math.ceil(self.length_m / spacing_m)) + 1)
-        poses = [self.pose_at(s) for s in np.linspace(0.0, self.length_m, count)]
-        points = np.array([p for p, _ in poses])
-        normals = np.array([_rot(h + 0.5 * math.pi) for _, h in poses])
-        return points + offset_m * normals, points - offset_m * normals
-
-
     # -- 3-D queries (any tube; `chain.CentreLine`) -------------------------------------------------
 
     def closest_point_3d(self, point_m: Sequence[float]) -> ClosestPoint3d:
@@ -309,17 +300,6 @@ class Tube:
     def centre_line_3d(self, spacing_m: float = 1e-3) -> np.ndarray:
         """Points (n, 3) along the 3-D centre line, for plots and markers."""
         return self.chain.points(spacing_m)
-
-    def walls_3d(self, offset_m: float, spacing_m: float = 1e-3) -> np.ndarray:
-        """(4, n, 3) lines along the wall at the given offset (m) from the 3-D centre line, toward
-        +n, -n, +b and -b of the carried frame, for plots and markers (in a planar tube the first
-        two are `walls`)."""
-        count = max(2, int(math.ceil(self.length_m / spacing_m)) + 1)
-        poses = [self.pose_at_3d(s) for s in np.linspace(0.0, self.length_m, count)]
-        points = np.array([p for p, _ in poses])
-        normals, binormals = np.array([f[:, 1] for _, f in poses]), np.array([f[:, 2] for _, f in poses])
-        return np.stack([points + offset_m * normals, points - offset_m * normals,
-                         points + offset_m * binormals, points - offset_m * binormals])
 
 
 def _segment_extremes(kind: int, par: np.ndarray) -> np.ndarray:

@@ -142,11 +142,12 @@ def _contact_arrow(node: int) -> Marker:
     return marker
 
 
-def tube_markers(tube: Tube | None, time_s: float = 0.0) -> MarkerArray:
+def tube_markers(tube: Tube | None, time_s: float = 0.0, spatial: bool = False) -> MarkerArray:
     """The centre line (grey, dashed in spirit) and the walls at a and b as line strips (the
     lines of core.outline.tube_lines): the two in the XY plane of a planar tube, four along the 3-D
-    wall (+-n, +-b) of any other; stamped time_s (s: the tube's shape then)."""
-    return MarkerArray() if tube is None else _line_markers(tube_lines(tube), time_s)
+    wall (+-n, +-b) of any other or where spatial (the spatial model's); stamped time_s (s: the
+    tube's shape then)."""
+    return MarkerArray() if tube is None else _line_markers(tube_lines(tube, spatial=spatial), time_s)
 
 
 def _line_markers(lines: Lines, time_s: float) -> MarkerArray:
@@ -165,12 +166,13 @@ def _line_markers(lines: Lines, time_s: float) -> MarkerArray:
 
 
 class SteeredTubeMarkers:
-    """tube/markers of a tube whose bending section is steered, serialized at any angle by writing
-    the stamps and points into the bytes of the message serialized once (rclpy builds and
-    serializes the 6000 or so points of a 1.2 m tube in about 0.25 s: a real-time loop cannot)."""
+    """tube/markers of a tube whose bending section is steered, serialized at any angle and plane
+    by writing the stamps and points into the bytes of the message serialized once (rclpy builds
+    and serializes the 6000 to 11 000 points of a 1.2 m tube in 0.2 to 0.5 s: a real-time loop
+    cannot). Its lines are those of tube_markers(tube, spatial=spatial) with the section moved."""
 
-    def __init__(self, tube: Tube, bending: BendingSection):
-        self.outline = SteeredOutline(tube, bending)
+    def __init__(self, tube: Tube, bending: BendingSection, spatial: bool = False):
+        self.outline = SteeredOutline(tube, bending, spatial=spatial)
         lines = self.outline.lines(bending.angle_rad)
         probe = _line_markers(lines, 0.0)
         for index, marker in enumerate(probe.markers):  # values that occur nowhere else in the bytes
@@ -181,13 +183,14 @@ class SteeredTubeMarkers:
         self._stamps = [data.index(_STAMP.pack(m.header.stamp.sec, m.header.stamp.nanosec)) for m in probe.markers]
         self._points = [(data.index(struct.pack("<d", m.points[0].x)), len(m.points)) for m in probe.markers]
 
-    def serialized(self, angle_rad: float, time_s: float) -> bytes:
-        """The markers of the tube with its section at angle_rad (rad), stamped time_s (s)."""
+    def serialized(self, angle_rad: float, time_s: float, plane_rad: float | None = None) -> bytes:
+        """The markers of the tube with its section at angle_rad in plane_rad (rad; None: its
+        configured plane), stamped time_s (s)."""
         data = bytearray(self._template)
         when = _STAMP.pack(*cdr.stamp_parts(time_s))
         for offset in self._stamps:
             data[offset:offset + 8] = when
-        for (offset, count), (_, points) in zip(self._points, self.outline.lines(angle_rad)):
+        for (offset, count), (_, points) in zip(self._points, self.outline.lines(angle_rad, plane_rad)):
             xyz = np.zeros((count, 3))
             xyz[:, :points.shape[1]] = points
             data[offset:offset + 24 * count] = xyz.astype("<f8").tobytes()

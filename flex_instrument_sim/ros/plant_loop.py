@@ -24,7 +24,7 @@ from rclpy.serialization import serialize_message
 
 from ..bag.parameter_events import serialize_parameter_event
 from ..core.pacing import FIFO_SPIN_S, RealtimePacer, use_fifo_scheduling
-from ..core.plant import BEND_JOINT, CommandRefused, Disabled, Plant, steps_per_output
+from ..core.plant import CommandRefused, Disabled, Plant, steps_per_output
 from ..interface.cdr import nanoseconds
 from ..interface.impairments import Impairments
 from ..interface.table import (LINK_PARAMETERS, PARAMETER_EVENTS, RESIMULATED_PARAMETERS, Direction, OutputEncoder, Port,
@@ -139,9 +139,9 @@ class PlantLoop:
         self._last_markers_s = -1e9
         self._last_tube_s = -1e9
         self._tube_shown: tuple[float, ...] = ()  # the bending section's angles tube/markers last showed
-        # a section steered by its angle alone: its markers' bytes patched (a turned plane: built again)
-        self._steered_markers = SteeredTubeMarkers(node.scenario.tube, node.scenario.bending) \
-            if plant.bend_joints == (BEND_JOINT,) else None
+        # a steered section: its markers' bytes patched at each angle and plane
+        self._steered_markers = SteeredTubeMarkers(node.scenario.tube, node.scenario.bending, node.scenario.spatial) \
+            if plant.bend_joints else None
         self._last_service_s = 0.0
         self._service_period_s = FAST_SERVICE_PERIOD_S if self.time_mode == "fast" else SERVICE_PERIOD_S
         self._listeners_asked_s = -1e9
@@ -441,7 +441,7 @@ class PlantLoop:
         angles = tuple(shaper.angle_rad for shaper in self.plant.bend_shapers)
         publisher = self.node.output_publishers[_TUBE_MARKERS.name]
         if self._steered_markers is not None:
-            data = self._steered_markers.serialized(angles[0], self.plant.time_s)
+            data = self._steered_markers.serialized(angles[0], self.plant.time_s, *angles[1:])
             publisher.publish(data)
             self._record(_TUBE_MARKERS, data)
         else:

@@ -322,7 +322,7 @@ class PlantNode(Node):
 
     def tube_markers_message(self) -> MarkerArray:
         """The tube as it is now (a bending section at its current angle), stamped with plant time."""
-        return tube_markers(self.plant.model.tube, self.plant.time_s)
+        return tube_markers(self.plant.model.tube, self.plant.time_s, self.scenario.spatial)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = True, self.loop.reset()

@@ -81,3 +81,45 @@ def test_a_rotation_loop_in_lockstep_is_recorded_resimulated_bit_for_bit_and_rep
     low, high = done.summary["rotation_range_deg"]
     assert low == 0.0 and np.degrees(TARGET_RAD) * 0.98 < high < np.degrees(TARGET_RAD) * 1.02
     assert abs(done.summary["tip_roll_range_deg"][1] - high) < 0.5
+
+
+#: fine_arc_settled in the spatial model, 5 elements, its 90 deg arc a steerable bending section at
+#: -90 deg (the same arc), steered at up to 90 deg/s: the wire lies through it from the start.
+STEERED_CONFIG = f"""extends: fine_arc_settled
+instrument: {{model: spatial, elements: 5}}
+tube:
+  segments:
+    - line: {{length_m: 0.1}}
+    - bending: {{length_m: {0.25 * math.pi!r}, angle_deg: -90, max_rate_deg_s: 90}}
+    - line: {{length_m: 0.3}}
+"""
+TURNED_PLANE_RAD = -0.3
+
+
+def test_a_spatial_plant_s_tube_markers_follow_its_turned_bending_plane(tmp_path):
+    """tube/bend_plane_cmd turns the section's plane by -0.3 rad: tube/markers, republished as it
+    turns, show the wall as nine lines (the centre line, +-n and +-b at a
+    and at b) throughout, and its last message is the tube rebuilt at that plane within 1e-7 m."""
+    from flex_instrument_sim.core.outline import tube_lines
+    from flex_instrument_sim.core.config import load_scenario
+    config = tmp_path / "steered.yaml"
+    config.write_text(STEERED_CONFIG)
+    parameters = {"time_mode": "lockstep", "publish_rate": 100.0, "lockstep_timeout": 30.0, "config": str(config)}
+    with plant_session(parameters) as session:
+        client = session.client
+        joints = client.subscribe("joint_states", JointState)
+        tube = client.subscribe("tube/markers", MarkerArray, LATCHED)
+        RollLoop(client.node, max_speed_rad_s=0.0)  # answers each output, holding the rotation
+        session.wait_for_listeners("joint_states", 2)
+        session.command("tube/bend_plane_cmd", Float64(data=TURNED_PLANE_RAD))
+        session.command("rotation/velocity_cmd", Float64(data=0.0))  # answers the initial outputs
+        joints.wait_for(lambda m: m.position[m.name.index("bend_plane")] == TURNED_PLANE_RAD, timeout_s=120.0)
+        # the plane there after 0.3 rad / (90 deg/s), 0.191 s; republished at most at 30 Hz
+        last = tube.wait_for(lambda m: time_of(m.markers[0].header.stamp) >= 0.191, timeout_s=30.0)
+    assert len(tube.messages) >= 3 and all(len(m.markers) == 9 for m in tube.messages)
+    scenario = load_scenario(config)
+    expected = tube_lines(scenario.tube.bent(scenario.bending, scenario.bending.angle_rad, TURNED_PLANE_RAD),
+                          spatial=True)
+    for marker, (name, points) in zip(last.markers, expected):
+        got = np.array([(p.x, p.y, p.z) for p in marker.points])
+        assert marker.ns == name and got.shape == points.shape and np.max(np.abs(got - points)) < 1e-7, name

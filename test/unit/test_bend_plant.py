@@ -155,6 +155,25 @@ def test_a_model_that_turns_the_section_s_plane_gets_joint_bend_plane_and_its_co
     assert states.names == ("insertion", "bend", "bend_plane") and states.position[2] == pytest.approx(0.1, abs=1e-12)
 
 
+def test_the_spatial_steered_outline_is_the_tube_rebuilt_at_the_angle_and_plane(scenario):
+    """SteeredOutline with spatial (the spatial plant's tube/markers) at three angles (0 among them)
+    and three planes: nine lines along the 3-D wall, each within 1e-7 m of those of the tube
+    rebuilt at that angle and plane (the rebuilt tube's own sampling lies within about 2e-8 m of
+    its exact centre line); a planar outline refuses another plane by name."""
+    from flex_instrument_sim.core.outline import SteeredOutline, tube_lines
+    outline = SteeredOutline(scenario.tube, scenario.bending, spatial=True)
+    for angle in (0.0, math.radians(-60.0), math.radians(30.0)):
+        for plane in (0.0, 0.4, -1.2):
+            rebuilt = tube_lines(scenario.tube.bent(scenario.bending, angle, plane), spatial=True)
+            mine = outline.lines(angle, plane)
+            assert len(mine) == len(rebuilt) == 9
+            for (name, points), (their_name, theirs) in zip(mine, rebuilt):
+                assert name == their_name and points.shape == theirs.shape == (theirs.shape[0], 3), name
+                assert np.max(np.abs(points - theirs)) < 1e-7, (name, angle, plane)
+    with pytest.raises(ValueError, match="plane 0.4 rad leaves the XY plane"):
+        SteeredOutline(scenario.tube, scenario.bending).lines(0.0, 0.4)
+
+
 def test_the_steered_outline_is_the_tube_rebuilt_at_the_angle(scenario):
     """SteeredOutline (tube/markers, the figures, the report's tip travel) at 0 and -60 deg: its
     lines within 1e-7 m of those of the tube rebuilt at that angle, and the arc lengths of points
