@@ -7,7 +7,8 @@ The learning environments (`flex_instrument_sim.gym`) use it for one instrument 
 single environment and a batch of them step with the same arithmetic. Each instrument's arrays are
 those of the model's compiled step (`InstrumentInTube.kernel_arrays`), stacked along a first axis;
 the step is `kernels.dynamic_step`, the same as `InstrumentInTube.step`'s, with the same halving of
-a step that does not converge (`model.advance_in_halves`), written as a loop in the kernel.
+a step that does not converge (`model.advance_in_halves`) and the same last resort where even that
+fails (`model.advance_backtracking`), written as loops in the kernel.
 
 The drive (`follow_velocity`) is the motor drive of a velocity command as a compiled follower,
 not the Python command shaper of the plant (`core.plant.CommandShaper`): its reference speed
@@ -97,15 +98,13 @@ def follow_velocity(reference, command_m_s, limits, h):
 
 
 @inline_kernel
-def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
-             h, drive_x, max_iterations, max_halvings):
-    """dynamic_step of h (s) to the drive position drive_x (m); if it does not converge, in halves
-    as model.advance_in_halves does (a failed piece halved again, the targets interpolated) down
-    to h / 2^max_halvings. Returns the Newton iterations, or -1 (the step not completed)."""
-    done = K.dynamic_step(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
-                          node_jac, h, drive_x, max_iterations)
-    if done >= 0:
-        return done
+def _in_halves(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+               h, drive_x, max_iterations, max_halvings):
+    """A step of h (s) to the drive position drive_x (m) that did not converge whole, in halves as
+    model.advance_in_halves does (a failed piece halved again, the targets interpolated) down to
+    h / 2^max_halvings. Returns the Newton iterations, or -1 (the state then part way)."""
+    if max_halvings == 0:
+        return -1
     ticks = 1 << max_halvings  # the step in the smallest pieces
     start = dofs[K._STATE + K.StateRow.Q, K.DRIVE_DOF]
     at, size, iterations = 0, ticks // 2, 0
@@ -123,6 +122,37 @@ def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_
         while 2 * size < ticks and at % (2 * size) == 0:  # both halves of a piece done: back to its size
             size *= 2
     return iterations
+
+
+@inline_kernel
+def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+             h, drive_x, max_iterations, max_halvings):
+    """dynamic_step of h (s) to the drive position drive_x (m); if it does not converge, in halves
+    (_in_halves); if not even so, from its start again with Newton backtracking, whole and then in
+    halves: the tiers of the model's step (model.advance_backtracking). Returns the Newton
+    iterations, or -1 (the step not completed; the state part way)."""
+    done = K.dynamic_step(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
+                          node_jac, h, drive_x, max_iterations)
+    if done >= 0:
+        return done
+    for r in range(K.N_STATE_ROWS):
+        for i in range(dofs.shape[1]):
+            dofs[K._SAVED + r, i] = dofs[K._STATE + r, i]
+    done = _in_halves(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
+                      h, drive_x, max_iterations, max_halvings)
+    if done >= 0:
+        return done
+    for r in range(K.N_STATE_ROWS):
+        for i in range(dofs.shape[1]):
+            dofs[K._STATE + r, i] = dofs[K._SAVED + r, i]
+    step[K.StepSetting.BACKTRACK] = 1.0
+    done = K.dynamic_step(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
+                          node_jac, h, drive_x, max_iterations)
+    if done < 0:
+        done = _in_halves(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
+                          node_jac, h, drive_x, max_iterations, max_halvings)
+    step[K.StepSetting.BACKTRACK] = 0.0
+    return done
 
 
 class Reading(Indices):

@@ -86,8 +86,9 @@ class TipType(Indices):
 
 class StepSetting(Indices):
     """Entries of the step-settings vector: time step (s), generalised-alpha coefficients,
-    residual tolerances (N, N m), the drive position at the end of the step (m) and the drive
-    position of zero insertion (m)."""
+    residual tolerances (N, N m), the drive position at the end of the step (m), the drive
+    position of zero insertion (m) and whether Newton backtracks (1: the last resort of a step
+    that fails even in its smallest substeps, see newton_solve)."""
 
     H = auto()
     ALPHA_M = auto()
@@ -98,6 +99,7 @@ class StepSetting(Indices):
     MOMENT_TOL = auto()
     DRIVE_X = auto()
     DRIVE_ORIGIN = auto()
+    BACKTRACK = auto()  #: 1: newton_solve backs along an update that leaves the residual no smaller
 
 
 N_STEP = len(StepSetting)
@@ -208,15 +210,15 @@ def scratch_size(n_elements: int) -> int:
 
 
 #: Rows of the per-dof table: the state at t_n and the trial state at t_n + h (each a block of
-#: StateRow rows), the lumped mass, the support reactions (at the fixed dofs), the residual and
-#: the Newton update.
+#: StateRow rows), the lumped mass, the support reactions (at the fixed dofs), the residual, the
+#: Newton update, and the state a step started from (where a compiled loop may start it again).
 N_STATE_ROWS = len(StateRow)
 DOF_ROWS = pack_blocks((
     ("state", (N_STATE_ROWS,)), ("trial", (N_STATE_ROWS,)), ("mass", (1,)), ("reaction", (1,)),
-    ("residual", (1,)), ("delta", (1,)),
+    ("residual", (1,)), ("delta", (1,)), ("saved", (N_STATE_ROWS,)),
 ))
-_STATE, _TRIAL, _MASS, _REACTION, _RESIDUAL, _DELTA = (
-    DOF_ROWS.offsets[name] for name in ("state", "trial", "mass", "reaction", "residual", "delta"))
+_STATE, _TRIAL, _MASS, _REACTION, _RESIDUAL, _DELTA, _SAVED = (
+    DOF_ROWS.offsets[name] for name in ("state", "trial", "mass", "reaction", "residual", "delta", "saved"))
 N_DOF_ROWS = DOF_ROWS.size
 
 
@@ -676,6 +678,22 @@ def element_deformations(q, l0, scratch, node_trig, out):
             out[el, i] = e[i]
 
 
+@inline_kernel
+def _merit(residual, step):
+    """The sum of the residual's squares over their tolerances (forces and moments; the held dofs'
+    entries are 0)."""
+    merit = 0.0
+    for i in range(residual.shape[0]):
+        tol = step[StepSetting.MOMENT_TOL] if i % DOFS_PER_NODE == NodeDof.PHI else step[StepSetting.FORCE_TOL]
+        merit += (residual[i] / tol) ** 2
+    return merit
+
+
+#: The least share of a Newton update that backtracking keeps (halving from 1: at most six
+#: evaluations back along one update), below which the iterate stays where it got to.
+MIN_UPDATE_SHARE = 1.0 / 64.0
+
+
 @kernel
 def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_iterations,
                  band, scratch, node_out, node_trig, node_jac):
@@ -690,6 +708,11 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
     On success the trial rows hold the new state, the reaction row the residual at the fixed dofs
     (the force the supports apply), and node_out the contact forces at the new coordinates.
     A bending section steered since the last solve is repacked first (repack_if_bent).
+    Where step[StepSetting.BACKTRACK] is set (the last resort of a step, model.advance_backtracking),
+    an update that leaves the residual no smaller, by the sum of its squares over the tolerances,
+    is halved back along itself, down to MIN_UPDATE_SHARE of it, each a residual without a new
+    Jacobian and not counted as an iteration: where contact regions or stick and slip change within
+    a step, the full updates can cycle between them without end.
     """
     repack_if_bent(seg_type, seg_par, prm)
     state, trial = dofs[_STATE:_TRIAL], dofs[_TRIAL:_MASS]
@@ -720,7 +743,11 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
     max_move = 0.5 * (prm[Param.WALL_B] - prm[Param.WALL_A])
     tiny_move, tiny_turn = 1e-14, 1e-13
     settled = False
-    for iteration in range(max_iterations + 1):
+    backtrack = step[StepSetting.BACKTRACK] != 0.0
+    merit_before = math.inf  # the scaled residual's square where the last update started
+    taken = share = 0.0  # the multiple of delta that update moved, and the share of it kept since
+    iteration = 0
+    while True:
         if dynamic:
             for i in range(n):
                 abar_new[i] = (q_new[i] - q[i] - h * v[i] - h * h * (0.5 - beta) * abar[i]) * c_acc
@@ -743,6 +770,18 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
                     converged = False
         if converged or settled:
             return iteration
+        if backtrack:
+            merit = _merit(residual, step)
+            if not merit < merit_before and share * taken > MIN_UPDATE_SHARE:
+                # The update left the residual no smaller (it crossed into or out of contact, or
+                # stick and slip): back along it to half the share and evaluate there, with no new
+                # Jacobian.
+                share *= 0.5
+                for i in range(n):
+                    if not fixed[i]:
+                        q_new[i] -= share * taken * delta[i]
+                continue
+            merit_before = merit
         if iteration == max_iterations:
             return -1
         # The Jacobian only when there is an update to solve for: not at the converged evaluation.
@@ -765,13 +804,14 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
                     largest_turn = max(largest_turn, abs(delta[i]))
                 else:
                     largest_move = max(largest_move, abs(delta[i]))
-        scale = min(1.0, max_move / largest_move) if largest_move > 0.0 else 1.0
+        taken = min(1.0, max_move / largest_move) if largest_move > 0.0 else 1.0
+        share = 1.0
         for i in range(n):
             if not fixed[i]:
-                q_new[i] += scale * delta[i]
+                q_new[i] += taken * delta[i]
+        iteration += 1
         # The solution is as good as round-off allows: accept it after one more evaluation.
         settled = largest_move <= tiny_move * (1.0 + abs(q_new[DRIVE_DOF])) and largest_turn <= tiny_turn
-    return -1
 
 
 @kernel

@@ -66,6 +66,23 @@ def advance_in_halves(solve: Callable[[float, tuple[float, ...]], int], position
     return iterations, substeps
 
 
+def advance_backtracking(backtrack: Callable[[bool], None], solve: Callable[[float, tuple[float, ...]], int],
+                         position: Callable[[], tuple[float, ...]], now: Callable[[], float], h: float,
+                         targets: tuple[float, ...], solver: "SolverSettings") -> tuple[int, int]:
+    """The last resort of a step of h (s) that did not converge even in its smallest substeps, from
+    its start again: whole, then in halves (advance_in_halves), with Newton backtracking along each
+    update that leaves the residual no smaller (backtrack(True) meanwhile: the kernels' switch).
+    Where contact regions or stick and slip change within a step, plain Newton can cycle between
+    them at any step size; the first tiers leave every step they converge bit for bit as it was.
+    Returns (Newton iterations, substeps); raises StepFailure."""
+    backtrack(True)
+    try:
+        done = solve(h, targets)
+        return (done, 1) if done >= 0 else advance_in_halves(solve, position, now, h, targets, solver)
+    finally:
+        backtrack(False)
+
+
 def ramp_load(solve_at: Callable[[float], int], load_steps: int) -> int:
     """Load stepping: solve_at(level) for levels up to 1 in load_steps equal increments, each halved
     where Newton fails (solve_at returns its iterations, or -1 with nothing changed). Returns the
@@ -508,8 +525,14 @@ class InstrumentInTube(SteerableTube, BoundKernels):
                 self._iterations, self._substeps = self._advance(h, target, fixed)
             except StepFailure:
                 self._state[:], self.time_s = saved
-                self._evaluate()
-                raise
+                try:
+                    self._iterations, self._substeps = advance_backtracking(
+                        self._backtrack, lambda piece_h, targets: self._solve_dynamic(piece_h, targets[0], fixed),
+                        lambda: (self.insertion_m,), lambda: self.time_s, h, (target,), self.solver)
+                except StepFailure:
+                    self._state[:], self.time_s = saved
+                    self._evaluate()
+                    raise
         self.drive_mode = mode
         self._drive_force_n = float(setpoint.value) if mode is DriveMode.FORCE else 0.0
 
@@ -521,6 +544,10 @@ class InstrumentInTube(SteerableTube, BoundKernels):
         self._solve_dynamic(0.5 * dt_s, self.insertion_m, self._fixed_masks[DriveMode.POSITION])
         self.output()
         self.reset()
+
+    def _backtrack(self, on: bool) -> None:
+        """Switch the Newton solves' backtracking (advance_backtracking)."""
+        self._step[K.StepSetting.BACKTRACK] = 1.0 if on else 0.0
 
     def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> tuple[int, int]:
         """A step that did not converge whole, in halves (advance_in_halves)."""

@@ -11,6 +11,8 @@ import pytest
 from flex_instrument_sim.core.config import load_scenario, merge, parse_override
 from flex_instrument_sim.core.simulation import run_scenario
 from flex_instrument_sim.physics import DriveSetpoint
+from flex_instrument_sim.physics import model as model_module
+from flex_instrument_sim.physics.model import StepFailure
 
 PAPER_SECTION_M = 0.5 * math.pi / 2  #: the paper's 90 deg arc of radius 0.5 m, as a bending section
 
@@ -275,3 +277,45 @@ def test_a_bend_or_plane_that_is_not_finite_is_refused_by_name():
     assert (model.bend_angle_rad, model.bend_rate_rad_s) == before
     with pytest.raises(ValueError, match=r"^set_bend_plane: the plane and its rate must be finite .* nan$"):
         model.set_bend_plane(0.0, math.nan)
+
+
+def _fast_steer(model, h: float, end_rad: float, duration_s: float) -> None:
+    """Steer at 90 deg/s (a bending section's max rate here) from the model's angle toward end_rad,
+    then hold it there, the drive held, in steps of h (s) for duration_s."""
+    rate, angle, held = math.radians(90.0), model.bend_angle_rad, model.insertion_m
+    for _ in range(int(round(duration_s / h))):
+        target = min(angle + rate * h, end_rad)
+        model.set_bend(target, (target - angle) / h)
+        angle = target
+        model.step(DriveSetpoint.position(held), h)
+
+
+def test_steering_fast_with_much_friction_converges_by_backtracking(monkeypatch):
+    """fine_arc_settled with its arc a bending section at -90 deg, mu = 0.5, straightened toward
+    -60 deg at 90 deg/s, the drive held, in steps of 0.1 ms: plain Newton cycles between free and
+    contact at the tip at every substep of some steps (the first at 73.8 ms; without the last
+    resort, advance_backtracking, the run fails there); with it the run completes, every node ends inside the tube at -60
+    deg (within b = 2.5 mm of its centre line, plus 0.1 mm of wall compression), and the tip ends
+    within 1 mm of a run in steps of 1 ms (which plain Newton converges; its error is about first
+    order in the step: 0.4 mm between them)."""
+    overrides = merge(parse_override(
+        f"tube.segments=[{{line: {{length_m: 0.1}}}}, {{bending: {{length_m: {PAPER_SECTION_M!r}, angle_deg: -90}}}}, "
+        "{line: {length_m: 0.3}}]"), parse_override("friction.mu=0.5"))
+    scenario = load_scenario("fine_arc_settled", overrides)
+    end_rad = math.radians(-60.0)
+    with monkeypatch.context() as without:  # the tiers before the last resort alone
+        def give_up(*args, **kwargs):
+            raise StepFailure("no last resort")
+        without.setattr(model_module, "advance_backtracking", give_up)
+        with pytest.raises(StepFailure, match="no last resort"):
+            _fast_steer(scenario.build_model(), 1e-4, end_rad, 0.5)
+    tips = []
+    for h in (1e-4, 1e-3):
+        model = scenario.build_model()
+        _fast_steer(model, h, end_rad, 0.5)
+        assert model.bend_angle_rad == pytest.approx(end_rad, abs=1e-12)
+        tube = scenario.tube.bent(scenario.bending, end_rad)
+        nodes = model.output().node_positions_m
+        assert max(tube.closest_point(p).offset_m for p in nodes) < tube.outer_offset_m + 1e-4
+        tips.append(nodes[-1])
+    assert np.linalg.norm(tips[0] - tips[1]) < 1e-3

@@ -101,6 +101,38 @@ def test_batched_step_is_the_models_step_under_the_same_drive_positions_halvings
     assert halved > 0
 
 
+def test_batched_step_is_the_models_through_the_last_resort_of_backtracking(monkeypatch):
+    """fine_arc_settled with its arc a bending section at -90 deg, mu = 0.5, straightened at 90
+    deg/s in steps of 0.1 ms, the drive held (the batch's template steered: its tube and parameters
+    are the batch's): steps that plain Newton cannot converge at any substep take the last resort
+    (model.advance_backtracking, counted) in the model and in the kernel alike, and the batch's
+    instrument stays the model's within 1e-12 m in every coordinate at every step."""
+    from flex_instrument_sim.physics import model as model_module
+    scenario = load_scenario("fine_arc_settled", nest("friction.mu", 0.5) | {"tube": {"segments": [
+        {"line": {"length_m": 0.1}}, {"bending": {"length_m": 0.25 * math.pi, "angle_deg": -90}},
+        {"line": {"length_m": 0.3}}]}})
+    last_resorts = []
+    real = model_module.advance_backtracking
+    monkeypatch.setattr(model_module, "advance_backtracking", lambda *args: last_resorts.append(1) or real(*args))
+    limits = scenario.limits
+    model = scenario.build_model()
+    batch = InstrumentBatch(scenario.build_model(), 1, follower_limits(
+        limits.max_speed_m_s, limits.max_accel_m_s2, limits.max_jerk_m_s3, limits.min_insertion_m,
+        limits.max_insertion_m), 1e-4, 1)
+    batch.place(0, model.insertion_m)
+    held, angle, rate = model.insertion_m, -0.5 * math.pi, math.radians(90.0)
+    for _ in range(1200):  # the first last resort comes at 73.8 ms, three more by 120 ms
+        target = min(angle + rate * 1e-4, math.radians(-60.0))
+        for steered in (model, batch.template):
+            steered.set_bend(target, (target - angle) / 1e-4)
+        angle = target
+        model.step(DriveSetpoint.position(held), 1e-4)
+        batch.advance(np.zeros(1), np.zeros(1, dtype=np.bool_))
+        assert not batch.failed.any()
+        np.testing.assert_allclose(batch.dofs[0, 0], model.kernel_arrays().dofs[0], rtol=0, atol=1e-12)
+    assert len(last_resorts) > 0
+
+
 def test_batched_step_takes_the_friction_along_the_tube_bit_for_bit():
     """The first bend's mu 0.8 beside 0.5 elsewhere, no step halved: the batch's state is the
     model's bit for bit, and differs from the uniform tube's (so the batch read the coefficients)."""

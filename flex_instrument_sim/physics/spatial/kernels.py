@@ -22,10 +22,12 @@ rotation about x prescribed by the drive unless it applies a force or a torque a
 
 from __future__ import annotations
 
+import math
 from enum import auto
 
 from ..band import band_width, make_band_lu
 from ..jit import inline_kernel, kernel
+from ..kernels import MIN_UPDATE_SHARE
 from ..layout import Indices, pack_blocks
 from ..centre_line import CLOSEST_3D, closest_point_3d_kernel
 from ..tube import QUINTIC_COEFFS
@@ -89,7 +91,8 @@ class StepSetting(Indices):
     """Entries of the step-settings vector: time step (s), generalised-alpha coefficients, residual
     tolerances (N, N m), the drive's insertion target (x of node 0, m) and rotation target (rad)
     at the end of the step, the drive's accumulated rotation at t_n (rad), the x of zero insertion,
-    and the time step (s) of the dynamic Jacobian whose factors the band keeps (0: none)."""
+    the time step (s) of the dynamic Jacobian whose factors the band keeps (0: none) and whether
+    Newton backtracks (1: the last resort of a step that fails even in its smallest substeps)."""
 
     H = auto()
     ALPHA_M = auto()
@@ -103,6 +106,7 @@ class StepSetting(Indices):
     ANGLE = auto()
     DRIVE_ORIGIN = auto()
     FACTOR_H = auto()
+    BACKTRACK = auto()  #: 1: newton_solve backs along an update that leaves the residual no smaller
 
 
 N_STEP = len(StepSetting)
@@ -514,10 +518,22 @@ def _converged(dofs, step):
 
 
 @inline_kernel
+def _merit(dofs, step):
+    """The sum of the residual's squares over their tolerances (after _converged: the held dofs'
+    entries are 0)."""
+    residual = dofs[Row.RESIDUAL]
+    merit = 0.0
+    for i in range(residual.shape[0]):
+        tol = step[StepSetting.MOMENT_TOL] if i % DOFS_PER_NODE >= P_ROT else step[StepSetting.FORCE_TOL]
+        merit += (residual[i] / tol) ** 2
+    return merit
+
+
+@inline_kernel
 def _update(dofs, band, prm):
     """The Newton update from the factorized band: INCREMENT += scale DELTA, DELTA = -A^-1 RESIDUAL,
     scaled so that no node moves more than half the wall's transition nor turns more than 0.5 rad.
-    Returns the largest move (m) and turn (rad) of DELTA at the free dofs."""
+    Returns the largest move (m) and turn (rad) of DELTA at the free dofs, and the scale."""
     residual, delta, fixed, inc = dofs[Row.RESIDUAL], dofs[Row.DELTA], dofs[Row.FIXED], dofs[Row.INCREMENT]
     n = residual.shape[0]
     for i in range(n):
@@ -538,7 +554,7 @@ def _update(dofs, band, prm):
     for i in range(n):
         if fixed[i] == 0.0:
             inc[i] += scale * delta[i]
-    return largest_move, largest_turn
+    return largest_move, largest_turn, scale
 
 
 @kernel
@@ -563,6 +579,8 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
     solve starts again from the predictor with a fresh Jacobian at every iteration (max_iterations
     of them), the same iterates as without a kept Jacobian: a hard step (stick-slip, a jump) takes
     the path it always took, which its substeps, and so the motion after it, depend on.
+    Where step[StepSetting.BACKTRACK] is set, an update that leaves the residual no smaller is
+    halved back along itself, as in the planar newton_solve.
     """
     views = scratch_views(scratch)
     h = step[StepSetting.H]
@@ -577,15 +595,30 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
         if _converged(dofs, step):
             return 1
         tried_kept = 1
-    fixed = dofs[Row.FIXED]
+    fixed, inc, delta = dofs[Row.FIXED], dofs[Row.INCREMENT], dofs[Row.DELTA]
     n = dofs.shape[1]
     _predict(dofs, pos, step, dynamic)
     tiny_move, tiny_turn = 1e-14, 1e-13
     settled = False
-    for iteration in range(max_iterations + 1):
+    backtrack = step[StepSetting.BACKTRACK] != 0.0
+    merit_before = math.inf  # the scaled residual's square where the last update started
+    taken = share = 0.0  # the multiple of DELTA that update moved, and the share of it kept since
+    iteration = 0
+    while True:
         evaluate(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dynamic, views, node_out, node_jac)
         if _converged(dofs, step) or settled:
             return iteration + tried_kept
+        if backtrack:
+            merit = _merit(dofs, step)
+            if not merit < merit_before and share * taken > MIN_UPDATE_SHARE:
+                # The update left the residual no smaller: back along it to half the share (as the
+                # planar newton_solve) and evaluate there, with no new Jacobian.
+                share *= 0.5
+                for i in range(n):
+                    if fixed[i] == 0.0:
+                        inc[i] -= share * taken * delta[i]
+                continue
+            merit_before = merit
         if iteration == max_iterations:
             break
         jacobian(dofs, pos, frames, prm, l0, step, dynamic, band, views, node_out, node_jac)
@@ -596,7 +629,9 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
         if not band_factor(band, dofs[Row.PIVOT]):
             break
         step[StepSetting.FACTOR_H] = h if dynamic else 0.0
-        largest_move, largest_turn = _update(dofs, band, prm)
+        largest_move, largest_turn, taken = _update(dofs, band, prm)
+        share = 1.0
+        iteration += 1
         # The solution is as good as round-off allows: accept it after one more evaluation.
         settled = largest_move <= tiny_move * (1.0 + abs(pos[1, 0, 0])) and largest_turn <= tiny_turn
     step[StepSetting.FACTOR_H] = 0.0
