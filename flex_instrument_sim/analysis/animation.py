@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from ..core.simulation import BENDING_COLUMNS, TimeSeries  # noqa: E402
+from ..core.simulation import BENDING_COLUMNS, SPATIAL_BENDING_COLUMNS, TimeSeries  # noqa: E402
 from ..physics import Tube  # noqa: E402
 from ..physics.segments import BendingSection  # noqa: E402
 from ..core.outline import SteeredOutline  # noqa: E402
@@ -43,13 +43,18 @@ class Frames:
     """What each frame draws: its time (s), the node positions (frames, nodes, 2 or 3; m, tube
     frame, proximal node first), the wall's contact force on each node (same shape; N) and the
     axial drive force (frames; N), and the bending section's angle (frames; rad; None: the tube
-    has none, or it was not recorded)."""
+    has none, or it was not recorded) and its plane (the spatial model's; None: not turned)."""
 
     time_s: np.ndarray
     node_positions_m: np.ndarray
     contact_force_n: np.ndarray
     drive_force_n: np.ndarray
     bend_rad: Optional[np.ndarray] = None
+    bend_plane_rad: Optional[np.ndarray] = None
+
+    def bend_at(self, k: int) -> tuple[float, Optional[float]]:
+        """The section's angle and plane (rad; plane None: its configured one) at frame k."""
+        return self.bend_rad[k], None if self.bend_plane_rad is None else self.bend_plane_rad[k]
 
 
 def frame_samples(time_s: np.ndarray, count: int) -> np.ndarray:
@@ -65,9 +70,10 @@ def frame_samples(time_s: np.ndarray, count: int) -> np.ndarray:
 def series_frames(series: TimeSeries, count: int = DEFAULT_FRAMES) -> Frames:
     """The frames of an offline run."""
     chosen = frame_samples(series["time_s"], count)
-    bend = series.scalars.get(BENDING_COLUMNS[0])
+    bend, plane = series.scalars.get(BENDING_COLUMNS[0]), series.scalars.get(SPATIAL_BENDING_COLUMNS[0])
     return Frames(series["time_s"][chosen], series.node_positions_m[chosen], series.contact_force_n[chosen],
-                  series["drive_force_x_n"][chosen], None if bend is None else bend[chosen])
+                  series["drive_force_x_n"][chosen], None if bend is None else bend[chosen],
+                  None if plane is None else plane[chosen])
 
 
 def streams_frames(plant: PlantStreams, count: int = DEFAULT_FRAMES) -> Frames:
@@ -77,7 +83,7 @@ def streams_frames(plant: PlantStreams, count: int = DEFAULT_FRAMES) -> Frames:
     chosen = frame_samples(nodes.time_s, count)
     when = nodes.time_s[chosen]
     return Frames(when, nodes.values[chosen, :, :3], contact.values[nearest(contact.time_s, when), :, 3:6],
-                  drive.values[nearest(drive.time_s, when), 0], plant.bend_rad_at(when))
+                  drive.values[nearest(drive.time_s, when), 0], plant.bend_rad_at(when), plant.bend_plane_rad_at(when))
 
 
 @dataclass(frozen=True)
@@ -101,15 +107,17 @@ def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "inst
     force = frames.contact_force_n[..., [first, second]]
     magnitude = np.linalg.norm(frames.contact_force_n, axis=-1)
     fig, ax = plt.subplots(figsize=(WIDTH_IN, WIDTH_IN), dpi=DOTS_PER_IN)
-    outline = SteeredOutline(tube, bending) if tube is not None and bending is not None \
-        and frames.bend_rad is not None else None
+    outline = SteeredOutline(tube, bending, spatial=frames.bend_plane_rad is not None) \
+        if tube is not None and bending is not None and frames.bend_rad is not None else None
     tube_lines = ()
     if tube is not None:
         tube_lines = tuple(tube_outline(ax, tube, view=(first, second),
-                                        lines=None if outline is None else outline.lines(frames.bend_rad[0])))
-        if outline is not None:  # the limits hold the tube at every angle it takes
-            for angle in np.unique(frames.bend_rad):
-                ax.update_datalim(np.concatenate(outline_points(outline.lines(angle), (first, second))))
+                                        lines=None if outline is None else outline.lines(*frames.bend_at(0))))
+        if outline is not None:  # the limits hold the tube at every shape it takes
+            planes = np.full(len(frames.bend_rad), bending.plane_rad) if frames.bend_plane_rad is None \
+                else frames.bend_plane_rad
+            for angle, plane in np.unique(np.column_stack([frames.bend_rad, planes]), axis=0):
+                ax.update_datalim(np.concatenate(outline_points(outline.lines(angle, plane), (first, second))))
     _fit_limits(ax, xy)
     width, height = np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim())
     fig.set_size_inches(WIDTH_IN, float(np.clip(0.8 * WIDTH_IN * height / width + 1.2, 3.0, WIDTH_IN)))
@@ -129,7 +137,7 @@ def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "inst
 
     def draw(k: int):
         if outline is not None:
-            move_tube_outline(tube_lines, outline.lines(frames.bend_rad[k]), (first, second))
+            move_tube_outline(tube_lines, outline.lines(*frames.bend_at(k)), (first, second))
         instrument.set_data(xy[k, :, 0], xy[k, :, 1])
         arrows.set_offsets(xy[k])
         arrows.set_UVC(force[k, :, 0] * scale, force[k, :, 1] * scale, magnitude[k])

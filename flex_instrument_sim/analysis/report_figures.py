@@ -46,8 +46,9 @@ def travel(plant: PlantStreams) -> Travel:
     tip_xyz = np.column_stack([np.interp(t, tip.time_s, tip.values[:, axis]) for axis in range(3)])
     if plant.tube is not None:
         angles = None if plant.bending is None else plant.bend_rad_at(t)
-        if angles is not None and plant.tube.planar and plant.bending.plane_rad == 0.0:
-            along = SteeredOutline(plant.tube, plant.bending).arc_lengths(tip_xyz[:, :2], angles)  # the tube then
+        if angles is not None:  # along the tube as it was then
+            outline = SteeredOutline(plant.tube, plant.bending, spatial=plant.spatial)
+            along = outline.arc_lengths(tip_xyz[:, :2] if outline.planar else tip_xyz, angles, plant.bend_plane_rad_at(t))
         elif plant.tube.planar:
             along = plant.tube.arc_lengths(tip_xyz[:, :2])
         else:
@@ -164,22 +165,29 @@ def node_forces(plant: PlantStreams, path: Path) -> None:
 def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = None) -> None:
     """The instrument (node positions, m) in the tube at times_s (s; default five across the
     recording), each drawn at the recorded sample nearest to it; a steered tube (its bending
-    section's recorded angle) drawn at each of those times, in the colour of the instrument then."""
+    section's recorded angle and plane) drawn at each of those times, in the colour of the
+    instrument then."""
     times, nodes = plant.nodes.time_s, plant.nodes.values
     chosen = times_s if times_s else np.linspace(times[0], times[-1], 5)
     fig, ax = plt.subplots(figsize=(6, 6))
     tube = plant.tube
     first, second = (0, 1) if tube is None else view_axes(tube)
     angles = None if tube is None or plant.bending is None else plant.bend_rad_at(times)
-    outline = None if angles is None else SteeredOutline(tube, plant.bending)
+    planes = None if angles is None else plant.bend_plane_rad_at(times)
+    outline = None if angles is None else SteeredOutline(tube, plant.bending, spatial=plant.spatial)
+
+    def tube_then(index: int):
+        """The tube's lines at sample index (its section's angle and plane then)."""
+        return outline.lines(angles[index], None if planes is None else planes[index])
+
     if tube is not None:
-        tube_outline(ax, tube, lines=None if outline is None else outline.lines(angles[0]))
+        tube_outline(ax, tube, lines=None if outline is None else tube_then(0))
     for when in chosen:
         index = int(np.argmin(np.abs(times - when)))
         (line,) = ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8,
                           label=f"t = {times[index]:.2f} s")
         if outline is not None:
-            tube_outline(ax, tube, line.get_color(), (first, second), outline.lines(angles[index]))
+            tube_outline(ax, tube, line.get_color(), (first, second), tube_then(index))
     ax.set(title="instrument in the tube", xlabel=f"{AXIS_NAMES[first]}, m", ylabel=f"{AXIS_NAMES[second]}, m",
            aspect="equal")
     ax.legend(fontsize=7)

@@ -12,7 +12,7 @@ import numpy as np
 from ..core.config import Scenario
 from ..core.outline import SteeredOutline
 from ..physics import RotationSineProfile, SineProfile
-from ..core.simulation import BENDING_COLUMNS, TimeSeries, measured_columns
+from ..core.simulation import BENDING_COLUMNS, SPATIAL_BENDING_COLUMNS, TimeSeries, measured_columns
 from . import figures
 from .animation import FILE_NAME as ANIMATION_FILE, animate, series_frames
 from .metrics import Hysteresis, hysteresis, peak
@@ -125,8 +125,10 @@ def draw_run_figures(scenario: Scenario, series: TimeSeries, out: Path) -> list[
     starts, and at the end); returns their paths."""
     name = scenario.name
     written = [out / f"{stem}.png" for stem in ("node_paths", "distal_node_forces", "final_node_forces", "wall_force")]
-    bend = series.scalars.get(BENDING_COLUMNS[0])
-    end = None if bend is None or bend[-1] == bend[0] else SteeredOutline(scenario.tube, scenario.bending).lines(bend[-1])
+    bend, plane = series.scalars.get(BENDING_COLUMNS[0]), series.scalars.get(SPATIAL_BENDING_COLUMNS[0])
+    moved = bend is not None and (bend[-1] != bend[0] or plane is not None and plane[-1] != plane[0])
+    end = SteeredOutline(scenario.tube, scenario.bending, spatial=plane is not None).lines(
+        bend[-1], None if plane is None else plane[-1]) if moved else None
     figures.node_paths(series, scenario.tube, written[0], f"{name}: distal node paths and forces", end)
     figures.distal_forces(series, written[1], f"{name}: force at the distal nodes")
     figures.final_forces(series, scenario.tube, written[2], f"{name}: forces at the end", end)

@@ -20,7 +20,7 @@ from ..bag.reader import Recording
 from ..bag.stored_types import StoredTypes, Undecodable
 from ..core.config import ConfigError, Scenario, scenario_from_dict
 from ..interface.cdr import Decoded, LayoutMismatch
-from ..interface.table import BEND_JOINT, PARAMETER_EVENTS, Direction, Port, every_port_version, relative_topic
+from ..interface.table import BEND_JOINT, BEND_PLANE_JOINT, PARAMETER_EVENTS, Direction, Port, every_port_version, relative_topic
 from ..physics import Tube
 from ..physics.segments import BendingSection
 
@@ -88,23 +88,34 @@ class PlantStreams:
         """The bending section's angle (rad) at each of times_s (s of simulated time), as joint
         `bend` recorded it (the exact values where the recording has them) at the state nearest to
         each; None where the recording has no bend joint."""
+        return self._joint_at(BEND_COLUMN, times_s)
+
+    def bend_plane_rad_at(self, times_s: np.ndarray) -> Optional[np.ndarray]:
+        """The plane the bending section bent in (rad) at each of times_s (s), as joint
+        `bend_plane` recorded it (the spatial model's), like bend_rad_at; None without it."""
+        return self._joint_at(BEND_PLANE_COLUMN, times_s)
+
+    def _joint_at(self, column: str, times_s: np.ndarray) -> Optional[np.ndarray]:
         joints = (self.ground_truth or {}).get("joint_states") or self.joint_states
-        if joints is None or BEND_COLUMN not in joints.columns:
+        if joints is None or column not in joints.columns:
             return None
         times = joints.time_s if joints.stamp_s is None else joints.stamp_s
-        return joints.table()[nearest(times, np.asarray(times_s, dtype=float)), joints.columns.index(BEND_COLUMN)]
+        return joints.table()[nearest(times, np.asarray(times_s, dtype=float)), joints.columns.index(column)]
 
     def tube_at(self, time_s: float) -> Optional[Tube]:
-        """The tube as it was at time_s (s): its bending section at the angle recorded then
-        (bend_rad_at); the recorded tube where there is no bend to take."""
-        angle = None if self.tube is None or self.bending is None else self.bend_rad_at(np.array([time_s]))
+        """The tube as it was at time_s (s): its bending section at the angle (and plane) recorded
+        then (bend_rad_at, bend_plane_rad_at); the recorded tube where there is no bend to take."""
+        when = np.array([time_s])
+        angle = None if self.tube is None or self.bending is None else self.bend_rad_at(when)
         if angle is None:
             return self.tube
-        return self.tube.bent(self.bending, float(angle[0]))
+        plane = self.bend_plane_rad_at(when)
+        return self.tube.bent(self.bending, float(angle[0]), None if plane is None else float(plane[0]))
 
 
-#: joint_states' column of the bending section's angle.
+#: joint_states' columns of the bending section's angle and of its plane (the spatial model's).
 BEND_COLUMN = f"{BEND_JOINT}_position_rad"
+BEND_PLANE_COLUMN = f"{BEND_PLANE_JOINT}_position_rad"
 
 
 def nearest(time_s: np.ndarray, wanted_s: np.ndarray) -> np.ndarray:

@@ -78,23 +78,25 @@ class SteeredOutline:
         frames = np.concatenate([self._before[1], inside_frames, np.matmul(end_frame[0], local_frames)])
         return _lines(points, frames, self.tube, self.planar)
 
-    def arc_lengths(self, points_m: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
-        """Arc length (m) along the centre line of the closest point to each of (n, 2) points, the
-        section at the angle beside each (rad): along the centre line's polyline at this outline's
-        spacing (for points within 2.5 mm of a centre line curved to 0.25 m, within 5e-6 m of the
-        closest point on the curve at 1 mm)."""
-        if not self.planar:
-            raise ValueError("SteeredOutline.arc_lengths: a planar tube whose section bends in the XY plane only")
+    def arc_lengths(self, points_m: np.ndarray, angles_rad: np.ndarray,
+                    planes_rad: np.ndarray | None = None) -> np.ndarray:
+        """Arc length (m) along the centre line of the closest point to each of the points ((n, 2)
+        where the lines are in the XY plane, else (n, 3)), the section at the angle and plane
+        beside each (rad; planes None: its configured plane): along the centre line's polyline at
+        this outline's spacing (for points within 2.5 mm of a centre line curved to 0.25 m, within
+        5e-6 m of the closest point on the curve at 1 mm)."""
         points, angles = np.asarray(points_m, dtype=float), np.asarray(angles_rad, dtype=float)
+        planes = np.full(len(angles), self.bending.plane_rad) if planes_rad is None else np.asarray(planes_rad, dtype=float)
+        shapes = np.column_stack([angles, planes])
         along = np.empty(len(points))
-        for angle in np.unique(angles):
-            chosen = np.flatnonzero(angles == angle)
-            along[chosen] = polyline_arc_lengths(self.lines(float(angle))[0][1], points[chosen])
+        for angle, plane in np.unique(shapes, axis=0):
+            chosen = np.flatnonzero((shapes == (angle, plane)).all(axis=1))
+            along[chosen] = polyline_arc_lengths(self.lines(float(angle), float(plane))[0][1], points[chosen])
         return along
 
 
 def polyline_arc_lengths(line: np.ndarray, points: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """Arc length (m) along a polyline ((k, 2) points) of the closest point on it to each of (n, 2) points."""
+    """Arc length (m) along a polyline ((k, d) points) of the closest point on it to each of (n, d) points."""
     start, step = line[:-1], np.diff(line, axis=0)
     length2 = np.maximum(np.einsum("ij,ij->i", step, step), 1e-300)
     cumulative = np.concatenate([[0.0], np.cumsum(np.sqrt(length2))])

@@ -4,6 +4,7 @@ joint_states, 3-D tip pose and markers, the recording re-simulated bit for bit, 
 import math
 
 import numpy as np
+import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from visualization_msgs.msg import MarkerArray
@@ -98,13 +99,18 @@ TURNED_PLANE_RAD = -0.3
 
 def test_a_spatial_plant_s_tube_markers_follow_its_turned_bending_plane(tmp_path):
     """tube/bend_plane_cmd turns the section's plane by -0.3 rad: tube/markers, republished as it
-    turns, show the wall as nine lines (the centre line, +-n and +-b at a
-    and at b) throughout, and its last message is the tube rebuilt at that plane within 1e-7 m."""
+    turns, show the wall as nine lines (the centre line, +-n and +-b at a and at b) throughout, and
+    its last message is the tube rebuilt at that plane within 1e-7 m; the recording's tube at the
+    end is that tube, and insertion.gif's last frame draws its centre line there (1e-9 m)."""
+    from flex_instrument_sim.analysis.animation import animate_recording
+    from flex_instrument_sim.analysis.figures import view_axes
+    from flex_instrument_sim.analysis.streams import load
     from flex_instrument_sim.core.outline import tube_lines
     from flex_instrument_sim.core.config import load_scenario
-    config = tmp_path / "steered.yaml"
+    config, recorded = tmp_path / "steered.yaml", tmp_path / "turned.mcap"
     config.write_text(STEERED_CONFIG)
-    parameters = {"time_mode": "lockstep", "publish_rate": 100.0, "lockstep_timeout": 30.0, "config": str(config)}
+    parameters = {"time_mode": "lockstep", "publish_rate": 100.0, "lockstep_timeout": 30.0, "config": str(config),
+                  "record_path": str(recorded)}
     with plant_session(parameters) as session:
         client = session.client
         joints = client.subscribe("joint_states", JointState)
@@ -123,3 +129,11 @@ def test_a_spatial_plant_s_tube_markers_follow_its_turned_bending_plane(tmp_path
     for marker, (name, points) in zip(last.markers, expected):
         got = np.array([(p.x, p.y, p.z) for p in marker.points])
         assert marker.ns == name and got.shape == points.shape and np.max(np.abs(got - points)) < 1e-7, name
+    streams = load(open_recording(recorded)).plant
+    end_s = streams.nodes.time_s[-1]
+    assert streams.tube_at(end_s).segments == scenario.bending.segments_at(
+        scenario.tube.segments, scenario.bending.angle_rad, TURNED_PLANE_RAD)
+    drawn = animate_recording(streams, tmp_path / "insertion.gif", count=2)
+    first, second = view_axes(scenario.tube)
+    centre_end = expected[0][1][-1]
+    assert drawn.tube_lines[0].get_xydata()[-1] == pytest.approx(centre_end[[first, second]], abs=1e-9)

@@ -159,7 +159,8 @@ def test_the_spatial_steered_outline_is_the_tube_rebuilt_at_the_angle_and_plane(
     """SteeredOutline with spatial (the spatial plant's tube/markers) at three angles (0 among them)
     and three planes: nine lines along the 3-D wall, each within 1e-7 m of those of the tube
     rebuilt at that angle and plane (the rebuilt tube's own sampling lies within about 2e-8 m of
-    its exact centre line); a planar outline refuses another plane by name."""
+    its exact centre line); arc lengths along it within 5e-6 m of the rebuilt tube's; a planar
+    outline refuses another plane by name."""
     from flex_instrument_sim.core.outline import SteeredOutline, tube_lines
     outline = SteeredOutline(scenario.tube, scenario.bending, spatial=True)
     for angle in (0.0, math.radians(-60.0), math.radians(30.0)):
@@ -170,6 +171,11 @@ def test_the_spatial_steered_outline_is_the_tube_rebuilt_at_the_angle_and_plane(
             for (name, points), (their_name, theirs) in zip(mine, rebuilt):
                 assert name == their_name and points.shape == theirs.shape == (theirs.shape[0], 3), name
                 assert np.max(np.abs(points - theirs)) < 1e-7, (name, angle, plane)
+    # arc lengths along it (the report's tip travel) of points on the rebuilt tube's centre line
+    rebuilt = scenario.tube.bent(scenario.bending, math.radians(-60.0), 0.4)
+    points = np.array([rebuilt.pose_at_3d(s)[0] for s in np.linspace(0.05, rebuilt.length_m - 0.05, 40)])
+    along = outline.arc_lengths(points, np.full(40, math.radians(-60.0)), np.full(40, 0.4))
+    assert np.max(np.abs(along - rebuilt.arc_lengths_3d(points))) < 5e-6
     with pytest.raises(ValueError, match="plane 0.4 rad leaves the XY plane"):
         SteeredOutline(scenario.tube, scenario.bending).lines(0.0, 0.4)
 
