@@ -359,24 +359,60 @@ def bend_wall_point_rate(sigma, prm):
 
 
 @inline_kernel
+def _wall_at_rest(seg, u, prm):
+    """Whether the wall's material points at a foot at parameter u of segment seg stay put when
+    the bending section moves: no section, or the foot before it."""
+    bend = int(prm[Param.BEND_SEGMENT])
+    return bend < 0 or seg < bend or u < 0.0
+
+
+@inline_kernel
+def _wall_rate_per_angle(px, py, cx, cy, seg, u, prm):
+    """(dx/dtheta (m/rad), dy/dtheta (m/rad), dheading/dtheta) of the wall's material point at the
+    node (px, py), whose foot (cx, cy) at parameter u of segment seg is not _wall_at_rest: in the
+    bending section (sigma = u) dc/dtheta + sigma z x (p - c); after it, rigidly with its end E,
+    dE/dtheta + z x (p - E)."""
+    if seg == int(prm[Param.BEND_SEGMENT]):
+        dcx, dcy, spin = bend_wall_point_rate(u, prm)
+        return dcx - spin * (py - cy), dcy + spin * (px - cx), spin
+    ex, ey = prm[Param.BEND_END_X], prm[Param.BEND_END_Y]
+    return prm[Param.BEND_END_DX] - (py - ey), prm[Param.BEND_END_DY] + (px - ex), 1.0
+
+
+@inline_kernel
 def _wall_velocity(px, py, cx, cy, tx, ty, kappa, w, seg, u, prm):
     """Velocity (m/s) of the wall's material point at the node (px, py), whose foot is (cx, cy) at
-    parameter u of segment seg, and its gradient d(vw)/d(px, py) (j00, j01, j10, j11). In the
-    bending section (sigma = u): theta' (dc/dtheta + sigma z x (p - c)); after it, rigidly with its
-    end E: theta' (dE/dtheta + z x (p - E)); before it, at rest."""
-    bend = int(prm[Param.BEND_SEGMENT])
+    parameter u of segment seg, and its gradient d(vw)/d(px, py) (j00, j01, j10, j11): theta' times
+    _wall_rate_per_angle; at rest before the bending section."""
     rate = prm[Param.BEND_RATE]
-    if bend < 0 or seg < bend or u < 0.0 or rate == 0.0:
+    if rate == 0.0 or _wall_at_rest(seg, u, prm):
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    if seg == bend:
-        dcx, dcy, spin = bend_wall_point_rate(u, prm)
+    dx, dy, spin = _wall_rate_per_angle(px, py, cx, cy, seg, u, prm)
+    if seg == int(prm[Param.BEND_SEGMENT]):
         # d sigma / dp = t / (L_b (1 - kappa w)); z x (p - c) = -w t; the dc/dsigma terms cancel.
         per = -w / (prm[Param.BEND_LENGTH] * (1.0 - kappa * w))
-        return (rate * (dcx - spin * (py - cy)), rate * (dcy + spin * (px - cx)),
+        return (rate * dx, rate * dy,
                 rate * per * tx * tx, rate * (per * tx * ty - spin), rate * (per * ty * tx + spin), rate * per * ty * ty)
-    ex, ey = prm[Param.BEND_END_X], prm[Param.BEND_END_Y]
-    return (rate * (prm[Param.BEND_END_DX] - (py - ey)), rate * (prm[Param.BEND_END_DY] + (px - ex)),
-            0.0, -rate, rate, 0.0)
+    return rate * dx, rate * dy, 0.0, -rate, rate, 0.0
+
+
+@kernel
+def holding_moment(q, node_out, seg_type, seg_par, prm, quintic):
+    """The moment (N m) the bending section's drive applies to hold it at its angle against the
+    wall's forces and moments of node_out (NodeOut FX, FY, MZ) on the nodes at q, by virtual work:
+    their sum times _wall_rate_per_angle at each node. quintic: scratch (QUINTIC_COEFFS)."""
+    total = 0.0
+    for node in range(node_out.shape[0]):
+        if node_out[node, NodeOut.FN] == 0.0:
+            continue
+        base = DOFS_PER_NODE * node
+        px, py = q[base + NodeDof.X], q[base + NodeDof.Y]
+        _, cx, cy, _, _, _, seg, u = closest_point_kernel(px, py, seg_type, seg_par, quintic)
+        if _wall_at_rest(seg, u, prm):
+            continue
+        dx, dy, spin = _wall_rate_per_angle(px, py, cx, cy, seg, u, prm)
+        total += node_out[node, NodeOut.FX] * dx + node_out[node, NodeOut.FY] * dy + node_out[node, NodeOut.MZ] * spin
+    return total
 
 
 _BOX = SEGMENT_PARAMS - len(SegmentBox)

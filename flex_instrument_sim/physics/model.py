@@ -215,7 +215,7 @@ class KernelArrays:
 class InstrumentInTube(SteerableTube, BoundKernels):
     """The planar flexible instrument driven into a rigid tube (tube=None: free space)."""
 
-    COMPILED = ("_drive_step", "_fill_outputs", "_repack")
+    COMPILED = ("_drive_step", "_fill_outputs", "_repack", "_holding_moment")
     BEND_SLOTS = (int(K.Param.BEND_ANGLE), int(K.Param.BEND_RATE), None, None)
 
     def __init__(
@@ -241,6 +241,7 @@ class InstrumentInTube(SteerableTube, BoundKernels):
         self.scheme = GeneralizedAlpha.from_spectral_radius(solver.spectral_radius)
         self._l0 = np.full(instrument.n_elements, instrument.element_length_m)
         self._ws = ws = K.Workspace(instrument.n_dofs)
+        self._bend_quintic = np.zeros(QUINTIC_COEFFS)  # bend_moment_nm's scratch
         self._mass[:] = instrument.lumped_mass()
         if tube is None:
             self._seg_type, self._seg_par = np.zeros(0, dtype=np.int64), np.zeros((0, SEGMENT_PARAMS + N_ALONG))
@@ -278,6 +279,10 @@ class InstrumentInTube(SteerableTube, BoundKernels):
         self._fill_outputs = compiled_entry(fill_outputs, (
             ws.state, ws.node_out, self._l0, ws.scratch, ws.node_trig, np.zeros((len(NodeVector), n, 3)),
             np.zeros((len(NodeScalar), n)), np.zeros((len(Total), 3))))
+        self._holding_moment = None  # only a tube with a bending section loads it
+        if self.bending is not None:
+            self._holding_moment = compiled_entry(K.holding_moment, (
+                self.q, ws.node_out, self._seg_type, self._seg_par, self._prm, self._bend_quintic))
 
     def _pack_parameters(self) -> np.ndarray:
         prm, P = np.zeros(K.N_PARAMS), K.Param
@@ -333,26 +338,8 @@ class InstrumentInTube(SteerableTube, BoundKernels):
         if self.bending is None:
             return 0.0
         self._repack(self._seg_type, self._seg_par, self._prm)
-        prm, out = self._prm, self._ws.node_out
-        quintic = np.empty(QUINTIC_COEFFS)
-        moment = 0.0
-        for node in range(self.instrument.n_nodes):
-            if out[node, K.NodeOut.FN] == 0.0:
-                continue
-            base = DOFS_PER_NODE * node
-            px, py = self.q[base + NodeDof.X], self.q[base + NodeDof.Y]
-            _, cx, cy, _, _, _, seg, u = K.closest_point_kernel(px, py, self._seg_type, self._seg_par, quintic)
-            index = self.bending.segment_index
-            if seg < index or u < 0.0:
-                continue
-            if seg == index:
-                dx, dy, spin = K.bend_wall_point_rate(u, prm)
-                dx, dy = dx - spin * (py - cy), dy + spin * (px - cx)
-            else:
-                ex, ey = prm[K.Param.BEND_END_X], prm[K.Param.BEND_END_Y]
-                dx, dy, spin = prm[K.Param.BEND_END_DX] - (py - ey), prm[K.Param.BEND_END_DY] + (px - ex), 1.0
-            moment += out[node, K.NodeOut.FX] * dx + out[node, K.NodeOut.FY] * dy + out[node, K.NodeOut.MZ] * spin
-        return float(moment)
+        return float(self._holding_moment(self.q, self._ws.node_out, self._seg_type, self._seg_par, self._prm,
+                                          self._bend_quintic))
 
     def set_tip_load(self, tip_load: TipLoad) -> None:
         """Change the load on the tip (takes effect from the next step)."""
