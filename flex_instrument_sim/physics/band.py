@@ -8,7 +8,9 @@ the planar model's (3 dofs per node) and the spatial model's (6). Its helpers ar
 numba (jit.inline_kernel), and the rows below a pivot unrolled into constants (literal_unroll):
 together about a quarter less time than calls with loops of constant counts.
 `make_band_lu(kl, ku)` splits the same elimination into a factorization and solves, for a matrix
-factored once and solved with many times (the spatial model's Jacobian kept across steps).
+factored once and solved with many times (the spatial model's Jacobian kept across steps). Both
+are built of the same steps: one column of the elimination on the band and on a right-hand side
+(_elimination), and the back substitution.
 """
 
 from __future__ import annotations
@@ -59,96 +61,32 @@ def _back_substitution(kl: int, u_span: int):
     return _back_substitute
 
 
-def make_band_solver(kl: int, ku: int):
-    """The band_solve kernel for kl sub- and ku super-diagonals."""
-    u_span = kl + ku
+def _elimination(kl: int, u_span: int):
+    """(_factor_column, _forward_column): one column of the elimination, on the band and on a
+    right-hand side.
+
+    Away from the last rows a column has kl rows below it and the pivot row u_span entries right
+    of it: there the loops get constant counts, the row offsets are unrolled into constants
+    (literal_unroll, which wants its loop alone in a function) and the multiplier is not tested
+    (a zero one subtracts zeros, which changes no value, and a branch per row cost more than the
+    row); the last rows take the same steps with the counts cut at the matrix edge."""
     below = tuple(range(1, kl + 1))  # the offsets of the rows below a pivot, for literal_unroll
     _pivot_row = _pivot_search(kl)
-    _back_substitute = _back_substitution(kl, u_span)
 
     @inline_kernel
-    def _swap_rows(band, rhs, k, pivot, cols):
-        """Swap rows k and pivot (> k) of A from column k to k + cols, and of rhs."""
+    def _swap_rows(band, k, pivot, cols):
+        """Swap rows k and pivot (> k) of A from column k to k + cols."""
         row_k, row_p = band[k], band[pivot]
         shift = k - pivot
         for c in range(cols + 1):
             tmp = row_k[kl + c]
             row_k[kl + c] = row_p[kl + shift + c]
             row_p[kl + shift + c] = tmp
-        tmp = rhs[k]
-        rhs[k] = rhs[pivot]
-        rhs[pivot] = tmp
 
     @inline_kernel
-    def _eliminate_below(band, rhs, k, rows, cols):
-        """Subtract multiples of row k (columns k + 1 .. k + cols) from the rows k + 1 .. k + rows."""
-        row_k = band[k]
-        diag = row_k[kl]
-        for d in range(1, rows + 1):
-            row = band[k + d]
-            factor = row[kl - d] / diag
-            if factor != 0.0:
-                for c in range(1, cols + 1):
-                    row[kl - d + c] -= factor * row_k[kl + c]
-                rhs[k + d] -= factor * rhs[k]
-
-    @inline_kernel
-    def _eliminate_band(band, rhs, k):
-        """_eliminate_below away from the last rows (kl rows, u_span columns), the row offsets
-        unrolled into constants and no test of the factor: a zero factor subtracts zeros, which
-        changes no value (and a branch per row cost more than the row)."""
-        row_k = band[k]
-        diag = row_k[kl]
-        for d in literal_unroll(below):
-            row = band[k + d]
-            factor = row[kl - d] / diag
-            for c in range(1, u_span + 1):
-                row[kl - d + c] -= factor * row_k[kl + c]
-            rhs[k + d] -= factor * rhs[k]
-
-    @kernel
-    def band_solve(band, rhs, x):
-        """Solve A x = rhs in place (band and rhs are destroyed); returns False if singular.
-
-        Away from the last rows every column has kl rows below it and the pivot row kl + ku entries
-        right of it: there the loops get constant counts; the last rows take the same steps with
-        the counts cut at the matrix edge."""
-        n = rhs.shape[0]
-        for k in range(n):
-            interior = k + u_span < n
-            rows = kl if interior else min(n - 1 - k, kl)
-            cols = u_span if interior else n - 1 - k
-            pivot, big = _pivot_row(band, k, rows)
-            if big == 0.0 or not np.isfinite(big):
-                return False
-            if pivot != k:
-                _swap_rows(band, rhs, k, pivot, cols)
-            if interior:
-                _eliminate_band(band, rhs, k)
-            else:
-                _eliminate_below(band, rhs, k, rows, cols)
-        _back_substitute(band, rhs, x)
-        return True
-
-    return band_solve
-
-
-
-def make_band_lu(kl: int, ku: int):
-    """(band_factor, band_lu_solve) kernels: band_solve's elimination split so that one
-    factorization serves many right-hand sides. band_factor(band, pivots) factors in place
-    (band_solve's row swaps and eliminations, each multiplier kept where the entry it eliminated
-    was, as LINPACK's dgbfa keeps L; pivots[k] the row swapped with row k); False if a pivot is
-    zero or not finite. band_lu_solve(band, pivots, rhs, x): x = A^-1 rhs (rhs is destroyed),
-    with the operations band_solve does on rhs in its order, so that x is band_solve's bit for bit."""
-    u_span = kl + ku
-    below = tuple(range(1, kl + 1))
-    _pivot_row = _pivot_search(kl)
-    _back_substitute = _back_substitution(kl, u_span)
-
-    @inline_kernel
-    def _eliminate_band_keeping(band, k):
-        """band_solve's _eliminate_band without the right-hand side, each multiplier kept."""
+    def _eliminate_band(band, k):
+        """Subtract multiples of row k from the kl rows below it (u_span columns), each multiplier
+        kept where the entry it eliminated was."""
         row_k = band[k]
         diag = row_k[kl]
         for d in literal_unroll(below):
@@ -159,62 +97,110 @@ def make_band_lu(kl: int, ku: int):
                 row[kl - d + c] -= factor * row_k[kl + c]
 
     @inline_kernel
+    def _eliminate_below(band, k, rows, cols):
+        """_eliminate_band at the edge: rows k + 1 .. k + rows, columns k + 1 .. k + cols."""
+        row_k = band[k]
+        diag = row_k[kl]
+        for d in range(1, rows + 1):
+            row = band[k + d]
+            factor = row[kl - d] / diag
+            row[kl - d] = factor
+            if factor != 0.0:
+                for c in range(1, cols + 1):
+                    row[kl - d + c] -= factor * row_k[kl + c]
+
+    @inline_kernel
+    def _factor_column(band, k):
+        """Column k of the factorization in place: the pivot row swapped with row k (from column
+        k on), the rows below eliminated, the multipliers kept in L's place (as LINPACK's dgbfa
+        keeps them). Returns the pivot row, -1 if the pivot is zero or not finite."""
+        n = band.shape[0]
+        interior = k + u_span < n
+        rows = kl if interior else min(n - 1 - k, kl)
+        cols = u_span if interior else n - 1 - k
+        pivot, big = _pivot_row(band, k, rows)
+        if big == 0.0 or not np.isfinite(big):
+            return -1
+        if pivot != k:
+            _swap_rows(band, k, pivot, cols)
+        if interior:
+            _eliminate_band(band, k)
+        else:
+            _eliminate_below(band, k, rows, cols)
+        return pivot
+
+    @inline_kernel
     def _forward_band(band, rhs, k):
-        """The right-hand side's share of _eliminate_band_keeping at column k."""
+        """The right-hand side's share of _eliminate_band at column k."""
         value = rhs[k]
         for d in literal_unroll(below):
             rhs[k + d] -= band[k + d, kl - d] * value
 
+    @inline_kernel
+    def _forward_column(band, rhs, k, pivot):
+        """Column k of the elimination on rhs, with _factor_column's pivot row and multipliers."""
+        if pivot != k:
+            tmp = rhs[k]
+            rhs[k] = rhs[pivot]
+            rhs[pivot] = tmp
+        n = rhs.shape[0]
+        if k + u_span < n:
+            _forward_band(band, rhs, k)
+        else:
+            for d in range(1, min(n - 1 - k, kl) + 1):
+                factor = band[k + d, kl - d]
+                if factor != 0.0:
+                    rhs[k + d] -= factor * rhs[k]
+
+    return _factor_column, _forward_column
+
+
+def make_band_solver(kl: int, ku: int):
+    """The band_solve kernel for kl sub- and ku super-diagonals."""
+    u_span = kl + ku
+    _factor_column, _forward_column = _elimination(kl, u_span)
+    _back_substitute = _back_substitution(kl, u_span)
+
+    @kernel
+    def band_solve(band, rhs, x):
+        """Solve A x = rhs in place (band and rhs are destroyed); returns False if singular. Each
+        column is eliminated in the band, then in rhs."""
+        for k in range(rhs.shape[0]):
+            pivot = _factor_column(band, k)
+            if pivot < 0:
+                return False
+            _forward_column(band, rhs, k, pivot)
+        _back_substitute(band, rhs, x)
+        return True
+
+    return band_solve
+
+
+def make_band_lu(kl: int, ku: int):
+    """(band_factor, band_lu_solve) kernels: band_solve's elimination split so that one
+    factorization serves many right-hand sides. band_factor(band, pivots) factors in place
+    (band_solve's steps on the band; pivots[k] the row swapped with row k); False if a pivot is
+    zero or not finite. band_lu_solve(band, pivots, rhs, x): x = A^-1 rhs (rhs is destroyed),
+    with band_solve's steps on rhs, so that x is band_solve's bit for bit."""
+    u_span = kl + ku
+    _factor_column, _forward_column = _elimination(kl, u_span)
+    _back_substitute = _back_substitution(kl, u_span)
+
     @kernel
     def band_factor(band, pivots):
         """Factor the band in place (see make_band_lu); False if a pivot is zero or not finite."""
-        n = band.shape[0]
-        for k in range(n):
-            interior = k + u_span < n
-            rows = kl if interior else min(n - 1 - k, kl)
-            cols = u_span if interior else n - 1 - k
-            pivot, big = _pivot_row(band, k, rows)
-            if big == 0.0 or not np.isfinite(big):
+        for k in range(band.shape[0]):
+            pivot = _factor_column(band, k)
+            if pivot < 0:
                 return False
             pivots[k] = pivot
-            row_k = band[k]
-            if pivot != k:
-                row_p = band[pivot]
-                shift = k - pivot
-                for c in range(cols + 1):
-                    tmp = row_k[kl + c]
-                    row_k[kl + c] = row_p[kl + shift + c]
-                    row_p[kl + shift + c] = tmp
-            if interior:
-                _eliminate_band_keeping(band, k)
-            else:
-                diag = row_k[kl]
-                for d in range(1, rows + 1):
-                    row = band[k + d]
-                    factor = row[kl - d] / diag
-                    row[kl - d] = factor
-                    if factor != 0.0:
-                        for c in range(1, cols + 1):
-                            row[kl - d + c] -= factor * row_k[kl + c]
         return True
 
     @kernel
     def band_lu_solve(band, pivots, rhs, x):
         """x = A^-1 rhs from band_factor's factors (rhs is destroyed)."""
-        n = rhs.shape[0]
-        for k in range(n):
-            pivot = int(pivots[k])
-            if pivot != k:
-                tmp = rhs[k]
-                rhs[k] = rhs[pivot]
-                rhs[pivot] = tmp
-            if k + u_span < n:
-                _forward_band(band, rhs, k)
-            else:
-                for d in range(1, min(n - 1 - k, kl) + 1):
-                    factor = band[k + d, kl - d]
-                    if factor != 0.0:
-                        rhs[k + d] -= factor * rhs[k]
+        for k in range(rhs.shape[0]):
+            _forward_column(band, rhs, k, int(pivots[k]))
         _back_substitute(band, rhs, x)
 
     return band_factor, band_lu_solve
