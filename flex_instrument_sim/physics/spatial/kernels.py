@@ -148,8 +148,9 @@ KL = KU = ELEMENT_DOFS - 1
 BAND_WIDTH = band_width(KL, KU)
 band_factor, band_lu_solve = make_band_lu(KL, KU)
 
-#: The blocks of one flat scratch array (shapes): one element's e, damped strain, s, D, H (none:
-#: the hot path contracts the Hessians without forming them, element.add_stress_hessian), S D, W (the
+#: The blocks of one flat scratch array (shapes): one element's e, damped strain, s, D, H (empty:
+#: the hot path contracts the Hessians without forming them, element.add_stress_hessian; the block
+#: is the typed array element_deformation takes for H, untouched with hessian=False), S D, W (the
 #: Jacobian's D^T W), K and G = d(D v)/dq; the contact scratch; the closest centre-line point and
 #: Bezier quintic; J_l of the element's nodes; a 3 x 3 scratch of the twist's Hessian.
 SCRATCH = pack_blocks((
