@@ -9,11 +9,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum, auto
 import math
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
 from .jit import inline_kernel
 from .layout import Indices
+
+if TYPE_CHECKING:
+    from .tube import Tube
 
 
 class FrictionModel(IntEnum):
@@ -105,6 +109,27 @@ def update_friction_along(table: np.ndarray, friction: FrictionLaw, segment_leng
     along[:, AlongColumn.LENGTH] = lengths
     pairs = friction.segment_coefficients or ((friction.kinetic_coefficient, friction.static_coefficient),) * lengths.size
     along[:, AlongColumn.MU_C], along[:, AlongColumn.MU_S] = np.asarray(pairs, dtype=float).T
+
+
+def pack_wall_parameters(prm: np.ndarray, slots: type[Indices], tube: Optional[Tube], contact: ContactLaw,
+                         friction: FrictionLaw, wire_radius_m: float) -> None:
+    """Write the wall's entries of a model's parameter vector prm, at the slots of its kernels'
+    Param (WALL_A, WALL_B, WALL_K, WALL_C, FRICTION_MODEL, MU_C, MU_S, V_S, C_V, FRICTION_ALONG,
+    FRICTION_BLEND_M, WIRE_RADIUS): the tube's contact offsets a, b (m; inf without a tube), the
+    contact law, the friction law and the wire's radius (m), the friction force's lever arm."""
+    P = slots
+    prm[P.WALL_A] = tube.inner_offset_m if tube else math.inf
+    prm[P.WALL_B] = tube.outer_offset_m if tube else math.inf
+    prm[P.WALL_K] = contact.stiffness_n_m
+    prm[P.WALL_C] = contact.damping_n_s_m
+    prm[P.FRICTION_MODEL] = int(friction.model)
+    prm[P.MU_C] = friction.kinetic_coefficient
+    prm[P.MU_S] = friction.static_coefficient
+    prm[P.V_S] = friction.stribeck_speed_m_s
+    prm[P.C_V] = friction.regularisation_s_m
+    prm[P.FRICTION_ALONG] = float(tube is not None and friction.varies_along)
+    prm[P.FRICTION_BLEND_M] = friction.blend_m
+    prm[P.WIRE_RADIUS] = wire_radius_m
 
 
 @inline_kernel

@@ -19,7 +19,9 @@ from . import kernels as K
 from .jit import BoundKernels, compiled_entry
 from .outputs import NodeScalar, NodeVector, Total, fill_outputs
 from .beam import DOFS_PER_NODE, Instrument, NodeDof
-from .contact import N_ALONG, AlongColumn, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
+from .contact import (
+    N_ALONG, AlongColumn, ContactLaw, FrictionLaw, pack_wall_parameters, update_friction_along, with_friction_along,
+)
 from .drive import ConstantTipForce, DriveMode, DriveSetpoint, TipLoad, TipSpring
 from .segments import BendingSection
 from .steering import SteerableTube
@@ -290,18 +292,7 @@ class InstrumentInTube(SteerableTube, BoundKernels):
         prm[P.EA] = section.axial_stiffness_n
         prm[P.EI] = section.bending_stiffness_nm2
         prm[P.DAMPING_S] = self.material_damping_s
-        prm[P.WALL_A] = self.tube.inner_offset_m if self.tube else math.inf
-        prm[P.WALL_B] = self.tube.outer_offset_m if self.tube else math.inf
-        prm[P.WALL_K] = self.contact.stiffness_n_m
-        prm[P.WALL_C] = self.contact.damping_n_s_m
-        prm[P.FRICTION_MODEL] = int(self.friction.model)
-        prm[P.MU_C] = self.friction.kinetic_coefficient
-        prm[P.MU_S] = self.friction.static_coefficient
-        prm[P.V_S] = self.friction.stribeck_speed_m_s
-        prm[P.C_V] = self.friction.regularisation_s_m
-        prm[P.FRICTION_ALONG] = float(self.tube is not None and self.friction.varies_along)
-        prm[P.FRICTION_BLEND_M] = self.friction.blend_m
-        prm[P.WIRE_RADIUS] = section.radius_m
+        pack_wall_parameters(prm, P, self.tube, self.contact, self.friction, section.radius_m)
         prm[P.BEND_SEGMENT] = -1.0
         if self.bending is not None and self.tube is not None:
             index = self.bending.segment_index

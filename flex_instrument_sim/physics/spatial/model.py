@@ -15,7 +15,7 @@ from typing import Optional
 import numpy as np
 
 from ..beam import Instrument
-from ..contact import N_ALONG, ContactLaw, FrictionLaw, update_friction_along, with_friction_along
+from ..contact import N_ALONG, ContactLaw, FrictionLaw, pack_wall_parameters, update_friction_along, with_friction_along
 from ..drive import ConstantTipForce, DriveMode, DriveSetpoint, RotationMode, RotationSetpoint, TipLoad, TipSpring
 from ..model import (
     DEFAULT_MATERIAL_DAMPING_S, STATIC_MAX_ITERATIONS, GeneralizedAlpha, InitialShape, InitialState, SolverSettings,
@@ -246,18 +246,7 @@ class SpatialInstrumentInTube(SteerableTube, BoundKernels):
         prm, P = self._prm, K.Param
         stiffness = self.section.packed()
         prm[P.EA : P.EA + len(stiffness)] = stiffness
-        prm[P.WALL_A] = self.tube.inner_offset_m if self.tube else math.inf
-        prm[P.WALL_B] = self.tube.outer_offset_m if self.tube else math.inf
-        prm[P.WALL_K] = self.contact.stiffness_n_m
-        prm[P.WALL_C] = self.contact.damping_n_s_m
-        prm[P.FRICTION_MODEL] = int(self.friction.model)
-        prm[P.MU_C] = self.friction.kinetic_coefficient
-        prm[P.MU_S] = self.friction.static_coefficient
-        prm[P.V_S] = self.friction.stribeck_speed_m_s
-        prm[P.C_V] = self.friction.regularisation_s_m
-        prm[P.FRICTION_ALONG] = float(self.tube is not None and self.friction.varies_along)
-        prm[P.FRICTION_BLEND_M] = self.friction.blend_m
-        prm[P.WIRE_RADIUS] = self.instrument.section.radius_m
+        pack_wall_parameters(prm, P, self.tube, self.contact, self.friction, self.instrument.section.radius_m)
         prm[P.DAMPING_S] = self.material_damping_s
         prm[P.POLAR_EXTRA] = ROUND_POLAR_RATIO - 1.0
 
