@@ -15,6 +15,8 @@ are built of the same steps: one column of the elimination on the band and on a 
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 from numba import literal_unroll
 
@@ -24,6 +26,17 @@ from .jit import inline_kernel, kernel
 def band_width(kl: int, ku: int) -> int:
     """Columns of the pivoting band storage."""
     return 2 * kl + ku + 1
+
+
+def _band_kernel(function: Callable, kl: int, ku: int) -> Callable:
+    """function compiled (jit.kernel) under a name that carries its band, name_kl_ku. Numba names
+    compiled code by qualified name and a per-process counter, so one factory's kernels for two
+    bands could get the same name, and a caller loaded from the cache would then call the other
+    band's kernel (seen: a kl = 11 band_solve compiled in the process that then loaded the planar
+    step from the cache, whose steps failed)."""
+    function.__name__ = f"{function.__name__}_{kl}_{ku}"
+    function.__qualname__ = f"{function.__qualname__}_{kl}_{ku}"
+    return kernel(function)
 
 
 def _pivot_search(kl: int):
@@ -161,7 +174,6 @@ def make_band_solver(kl: int, ku: int):
     _factor_column, _forward_column = _elimination(kl, u_span)
     _back_substitute = _back_substitution(kl, u_span)
 
-    @kernel
     def band_solve(band, rhs, x):
         """Solve A x = rhs in place (band and rhs are destroyed); returns False if singular. Each
         column is eliminated in the band, then in rhs."""
@@ -173,7 +185,7 @@ def make_band_solver(kl: int, ku: int):
         _back_substitute(band, rhs, x)
         return True
 
-    return band_solve
+    return _band_kernel(band_solve, kl, ku)
 
 
 def make_band_lu(kl: int, ku: int):
@@ -186,7 +198,6 @@ def make_band_lu(kl: int, ku: int):
     _factor_column, _forward_column = _elimination(kl, u_span)
     _back_substitute = _back_substitution(kl, u_span)
 
-    @kernel
     def band_factor(band, pivots):
         """Factor the band in place (see make_band_lu); False if a pivot is zero or not finite."""
         for k in range(band.shape[0]):
@@ -196,11 +207,10 @@ def make_band_lu(kl: int, ku: int):
             pivots[k] = pivot
         return True
 
-    @kernel
     def band_lu_solve(band, pivots, rhs, x):
         """x = A^-1 rhs from band_factor's factors (rhs is destroyed)."""
         for k in range(rhs.shape[0]):
             _forward_column(band, rhs, k, int(pivots[k]))
         _back_substitute(band, rhs, x)
 
-    return band_factor, band_lu_solve
+    return _band_kernel(band_factor, kl, ku), _band_kernel(band_lu_solve, kl, ku)
