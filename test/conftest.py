@@ -81,9 +81,11 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def _compile_kernels() -> None:
-    """Before the xdist workers start, fill numba's cache with the kernels of both models and of the
-    learning environments' batched step, in two processes side by side: a spatial plant (about 46 s
-    on a clean clone), and a planar plant then a learning environment (about as long). Otherwise
+    """Before the xdist workers start, fill numba's cache with the kernels of both models and of a
+    learning environment's step, in two processes side by side: a spatial plant (about 46 s on a
+    clean clone), and a planar plant then a single learning environment (about as long). The batched
+    environment's parallel step (22 s more) is left to the first test that makes one: here it would
+    run with the other core idle, there beside the other worker's tests. Otherwise
     both workers, and the plants and benches they start as processes, compile the same kernels at
     the same time. (Three processes, one each, took 57 s: the spatial one, the longest, then shared
     a core.)"""
