@@ -728,6 +728,8 @@ def _merit(residual, step):
 #: The least share of a Newton update that backtracking keeps (halving from 1: at most six
 #: evaluations back along one update), below which the iterate stays where it got to.
 MIN_UPDATE_SHARE = 1.0 / 64.0
+#: A backtracking solve's Newton iterations, in multiples of the solver's max_iterations.
+BACKTRACK_ITERATIONS = 2
 
 
 @kernel
@@ -747,8 +749,9 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
     Where step[StepSetting.BACKTRACK] is set (the last resort of a step, model.advance_backtracking),
     an update that leaves the residual no smaller, by the sum of its squares over the tolerances,
     is halved back along itself, down to MIN_UPDATE_SHARE of it, each a residual without a new
-    Jacobian and not counted as an iteration: where contact regions or stick and slip change within
-    a step, the full updates can cycle between them without end.
+    Jacobian and not counted as an iteration, and the solve may take BACKTRACK_ITERATIONS times
+    max_iterations: where contact regions or stick and slip change within a step, the full updates
+    can cycle between them without end.
     """
     repack_if_bent(seg_type, seg_par, prm)
     state, trial = dofs[_STATE:_TRIAL], dofs[_TRIAL:_MASS]
@@ -818,7 +821,7 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
                         q_new[i] -= share * taken * delta[i]
                 continue
             merit_before = merit
-        if iteration == max_iterations:
+        if iteration == (BACKTRACK_ITERATIONS * max_iterations if backtrack else max_iterations):
             return -1
         # The Jacobian only when there is an update to solve for: not at the converged evaluation.
         band[:, :] = 0.0

@@ -73,7 +73,8 @@ def advance_backtracking(backtrack: Callable[[bool], None], solve: Callable[[flo
                          targets: tuple[float, ...], solver: "SolverSettings") -> tuple[int, int]:
     """The last resort of a step of h (s) that did not converge even in its smallest substeps, from
     its start again: whole, then in halves (advance_in_halves), with Newton backtracking along each
-    update that leaves the residual no smaller (backtrack(True) meanwhile: the kernels' switch).
+    update that leaves the residual no smaller and twice the iterations (backtrack(True) meanwhile:
+    the kernels' switch, kernels.BACKTRACK_ITERATIONS).
     Where contact regions or stick and slip change within a step, plain Newton can cycle between
     them at any step size; the first tiers leave every step they converge bit for bit as it was.
     Returns (Newton iterations, substeps); raises StepFailure."""

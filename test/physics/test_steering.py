@@ -319,3 +319,27 @@ def test_steering_fast_with_much_friction_converges_by_backtracking(monkeypatch)
         assert max(tube.closest_point(p).offset_m for p in nodes) < tube.outer_offset_m + 1e-4
         tips.append(nodes[-1])
     assert np.linalg.norm(tips[0] - tips[1]) < 1e-3
+
+
+def test_spatial_plane_turned_fast_with_much_friction_converges_by_backtracking():
+    """spatial_arc_rotation_mu05 (mu = 0.5) at 5 elements, fully inserted, its arc a bending
+    section at 90 deg in the plane 90 deg (toward +Z: the same arc), the plane turned by -0.3 rad
+    at 90 deg/s in steps of 1 ms, the drive held: it failed at 5 ms without the last resort and at
+    106 ms with it at the solver's own 25 iterations; with twice those it completes, the plane
+    there, every node inside the tube as turned (within b = 2.5 mm of its centre line, plus 0.1 mm)."""
+    scenario = load_scenario("spatial_arc_rotation_mu05", merge(parse_override(
+        f"tube.segments=[{{line: {{length_m: 0.1}}}}, {{bending: {{length_m: {PAPER_SECTION_M!r}, angle_deg: 90, "
+        "plane_deg: 90}}, {line: {length_m: 0.3}}]"),
+        {"instrument": {"elements": 5}, "initial": {"shape": "centre_line", "insertion_m": 1.0},
+         "drive": {"profile": [{"hold": {"duration_s": 0.1}}]}}))
+    model = scenario.build_model()
+    rate, plane, goal, held = math.radians(90.0), model.bend_plane_rad, model.bend_plane_rad - 0.3, model.insertion_m
+    for _ in range(300):
+        target = max(plane - rate * 1e-3, goal)
+        model.set_bend_plane(target, (target - plane) / 1e-3)
+        plane = target
+        model.step(DriveSetpoint.position(held), 1e-3)
+    assert model.bend_plane_rad == goal
+    tube = scenario.tube.bent(scenario.bending, scenario.bending.angle_rad, goal)
+    offsets = [np.linalg.norm(tube.closest_point_3d(p).offset_m) for p in model.output().node_positions_m]
+    assert max(offsets) < tube.outer_offset_m + 1e-4

@@ -27,7 +27,7 @@ from enum import auto
 
 from ..band import band_width, make_band_lu
 from ..jit import inline_kernel, kernel
-from ..kernels import MIN_UPDATE_SHARE
+from ..kernels import BACKTRACK_ITERATIONS, MIN_UPDATE_SHARE
 from ..layout import Indices, pack_blocks
 from ..centre_line import CLOSEST_3D, closest_point_3d_kernel
 from ..tube import QUINTIC_COEFFS
@@ -581,7 +581,8 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
     of them), the same iterates as without a kept Jacobian: a hard step (stick-slip, a jump) takes
     the path it always took, which its substeps, and so the motion after it, depend on.
     Where step[StepSetting.BACKTRACK] is set, an update that leaves the residual no smaller is
-    halved back along itself, as in the planar newton_solve.
+    halved back along itself, and the solve may take BACKTRACK_ITERATIONS times max_iterations, as
+    in the planar newton_solve.
     """
     views = scratch_views(scratch)
     h = step[StepSetting.H]
@@ -620,7 +621,7 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
                         inc[i] -= share * taken * delta[i]
                 continue
             merit_before = merit
-        if iteration == max_iterations:
+        if iteration == (BACKTRACK_ITERATIONS * max_iterations if backtrack else max_iterations):
             break
         jacobian(dofs, pos, frames, prm, l0, step, dynamic, band, views, node_out, node_jac)
         for i in range(n):
