@@ -102,22 +102,25 @@ def animate(frames: Frames, tube: Optional[Tube], path: Path, title: str = "inst
             bending: Optional[BendingSection] = None) -> Drawn:
     """Write the frames as a GIF to path (ValueError if it came out above MAX_BYTES); with the
     tube's bending section and the frames' angles, the tube drawn at each frame's angle."""
-    first, second = (0, 1) if tube is None else view_axes(tube)
+    outline = SteeredOutline(tube, bending, spatial=frames.bend_plane_rad is not None) \
+        if tube is not None and bending is not None and frames.bend_rad is not None else None
+    shapes = []  # the tube's lines at each shape it takes
+    if outline is not None:
+        planes = np.full(len(frames.bend_rad), bending.plane_rad) if frames.bend_plane_rad is None \
+            else frames.bend_plane_rad
+        shapes = [outline.lines(angle, plane) for angle, plane in np.unique(np.column_stack([frames.bend_rad, planes]),
+                                                                             axis=0)]
+    first, second = (0, 1) if tube is None else view_axes(tube, shapes)
     xy = frames.node_positions_m[..., [first, second]]
     force = frames.contact_force_n[..., [first, second]]
     magnitude = np.linalg.norm(frames.contact_force_n, axis=-1)
     fig, ax = plt.subplots(figsize=(WIDTH_IN, WIDTH_IN), dpi=DOTS_PER_IN)
-    outline = SteeredOutline(tube, bending, spatial=frames.bend_plane_rad is not None) \
-        if tube is not None and bending is not None and frames.bend_rad is not None else None
     tube_lines = ()
     if tube is not None:
         tube_lines = tuple(tube_outline(ax, tube, view=(first, second),
                                         lines=None if outline is None else outline.lines(*frames.bend_at(0))))
-        if outline is not None:  # the limits hold the tube at every shape it takes
-            planes = np.full(len(frames.bend_rad), bending.plane_rad) if frames.bend_plane_rad is None \
-                else frames.bend_plane_rad
-            for angle, plane in np.unique(np.column_stack([frames.bend_rad, planes]), axis=0):
-                ax.update_datalim(np.concatenate(outline_points(outline.lines(angle, plane), (first, second))))
+        for lines in shapes:  # the limits hold the tube at every shape it takes
+            ax.update_datalim(np.concatenate(outline_points(lines, (first, second))))
     _fit_limits(ax, xy)
     width, height = np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim())
     fig.set_size_inches(WIDTH_IN, float(np.clip(0.8 * WIDTH_IN * height / width + 1.2, 3.0, WIDTH_IN)))

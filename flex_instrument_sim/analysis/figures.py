@@ -26,20 +26,23 @@ from .numbering import DISTAL_NODES, node_index, node_label, paper_number  # noq
 AXIS_NAMES = "xyz"
 
 
-def view_axes(tube: Tube) -> tuple[int, int]:
-    """The tube-frame axes (indices) a figure draws: x, y for a planar tube, else the two along
-    which the 3-D centre line spreads most, in order."""
-    if tube.planar:
+def view_axes(tube: Tube, shapes: Sequence[Optional[Lines]] = ()) -> tuple[int, int]:
+    """The tube-frame axes (indices) a figure draws: x, y for a planar tube (whose other shapes
+    drawn, core.outline's lines of it as a bending section moved it, are in the XY plane too), else
+    the two along which the 3-D centre lines of the tube and of those shapes spread most, in order."""
+    centres = [lines[0][1] for lines in shapes if lines is not None]
+    if tube.planar and all(centre.shape[1] == 2 or not np.any(centre[:, 2]) for centre in centres):
         return 0, 1
-    spread = np.ptp(tube.centre_line_3d(), axis=0)
+    points = np.concatenate([tube.centre_line_3d()] + [np.pad(c, ((0, 0), (0, 3 - c.shape[1]))) for c in centres])
+    spread = np.ptp(points, axis=0)
     first, second = sorted(int(i) for i in np.argsort(spread)[-2:])
     return first, second
 
 
 def outline_points(lines: Lines, view: tuple[int, int]) -> list[np.ndarray]:
     """core.outline's lines (the centre line, then the walls at a, then at b), each (points, 2) in
-    the view plane."""
-    return [points[:, list(view)] for _, points in lines]
+    the view plane (lines in the XY plane at z = 0)."""
+    return [np.pad(points, ((0, 0), (0, 3 - points.shape[1])))[:, list(view)] for _, points in lines]
 
 
 def tube_outline(ax, tube: Tube, colour: Optional[str] = None, view: Optional[tuple[int, int]] = None,
@@ -63,8 +66,8 @@ def move_tube_outline(drawn: Sequence, lines: Lines, view: tuple[int, int]) -> N
         line.set_data(points[:, 0], points[:, 1])
 
 
-def _label_axes(ax, tube: Tube, title: str) -> None:
-    first, second = view_axes(tube)
+def _label_axes(ax, view: tuple[int, int], title: str) -> None:
+    first, second = view
     ax.set(xlabel=f"{AXIS_NAMES[first]}-axis, m", ylabel=f"{AXIS_NAMES[second]}-axis, m", title=title, aspect="equal")
 
 
@@ -72,10 +75,11 @@ def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str, end_lines
     """Figs. 7 and 9: paths of the two distal nodes with the wall force on them; end_lines: the
     tube's lines at the run's end where it moved (a bending section steered), drawn too, in cyan."""
     fig, ax = plt.subplots(figsize=(6, 6))
-    tube_outline(ax, tube)
+    view = view_axes(tube, (end_lines,))
+    tube_outline(ax, tube, view=view)
     if end_lines is not None:
-        tube_outline(ax, tube, "tab:cyan", view_axes(tube), end_lines)
-    view = list(view_axes(tube))
+        tube_outline(ax, tube, "tab:cyan", view, end_lines)
+    view = list(view)
     forces = series.contact_force_n[..., view]
     scale = 0.05 / max(np.max(np.abs(forces[:, -2:])), 1e-12)
     every = max(1, len(series) // 40)
@@ -86,7 +90,7 @@ def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str, end_lines
         ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.0, label=f"X{number} path")
         ax.quiver(xy[::every, 0], xy[::every, 1], forces[::every, node, 0] * scale, forces[::every, node, 1] * scale,
                   color=colour, angles="xy", scale_units="xy", scale=1, width=0.003, label=f"F{number}")
-    _label_axes(ax, tube, title)
+    _label_axes(ax, tuple(view), title)
     ax.legend(loc="best", fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -108,8 +112,9 @@ def final_forces(series: TimeSeries, tube: Tube, path: Path, title: str, lines: 
     """Fig. 11: the instrument's shape and the force at every node at the end of the run (lines:
     the tube's as it was then, where it moved)."""
     fig, ax = plt.subplots(figsize=(6, 6))
-    tube_outline(ax, tube, lines=lines)
-    view = list(view_axes(tube))
+    view = view_axes(tube, (lines,))
+    tube_outline(ax, tube, view=view, lines=lines)
+    view = list(view)
     xy, force = series.node_positions_m[-1][:, view], series.contact_force_n[-1][:, view]
     ax.plot(xy[:, 0], xy[:, 1], "o-", color="tab:green", ms=3, lw=1.0, label="instrument")
     scale = 0.05 / max(np.max(np.abs(force)), 1e-12)
@@ -117,7 +122,7 @@ def final_forces(series: TimeSeries, tube: Tube, path: Path, title: str, lines: 
               scale_units="xy", scale=1, width=0.004, label="wall force")
     for index in range(len(xy)):
         ax.annotate(str(paper_number(index, len(xy))), xy[index], fontsize=7, xytext=(3, 3), textcoords="offset points")
-    _label_axes(ax, tube, title)
+    _label_axes(ax, tuple(view), title)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

@@ -171,7 +171,6 @@ def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = 
     chosen = times_s if times_s else np.linspace(times[0], times[-1], 5)
     fig, ax = plt.subplots(figsize=(6, 6))
     tube = plant.tube
-    first, second = (0, 1) if tube is None else view_axes(tube)
     angles = None if tube is None or plant.bending is None else plant.bend_rad_at(times)
     planes = None if angles is None else plant.bend_plane_rad_at(times)
     outline = None if angles is None else SteeredOutline(tube, plant.bending, spatial=plant.spatial)
@@ -180,10 +179,12 @@ def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = 
         """The tube's lines at sample index (its section's angle and plane then)."""
         return outline.lines(angles[index], None if planes is None else planes[index])
 
+    indices = [int(np.argmin(np.abs(times - when))) for when in chosen]
+    first, second = (0, 1) if tube is None else \
+        view_axes(tube, () if outline is None else [tube_then(index) for index in indices])
     if tube is not None:
-        tube_outline(ax, tube, lines=None if outline is None else tube_then(0))
-    for when in chosen:
-        index = int(np.argmin(np.abs(times - when)))
+        tube_outline(ax, tube, view=(first, second), lines=None if outline is None else tube_then(0))
+    for index in indices:
         (line,) = ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8,
                           label=f"t = {times[index]:.2f} s")
         if outline is not None:

@@ -160,7 +160,7 @@ def test_the_spatial_steered_outline_is_the_tube_rebuilt_at_the_angle_and_plane(
     and three planes: nine lines along the 3-D wall, each within 1e-7 m of those of the tube
     rebuilt at that angle and plane (the rebuilt tube's own sampling lies within about 2e-8 m of
     its exact centre line); arc lengths along it within 5e-6 m of the rebuilt tube's; a planar
-    outline refuses another plane by name."""
+    outline refuses another plane by name; the figures draw the plane its shapes span."""
     from flex_instrument_sim.core.outline import SteeredOutline, tube_lines
     outline = SteeredOutline(scenario.tube, scenario.bending, spatial=True)
     for angle in (0.0, math.radians(-60.0), math.radians(30.0)):
@@ -178,6 +178,10 @@ def test_the_spatial_steered_outline_is_the_tube_rebuilt_at_the_angle_and_plane(
     assert np.max(np.abs(along - rebuilt.arc_lengths_3d(points))) < 5e-6
     with pytest.raises(ValueError, match="plane 0.4 rad leaves the XY plane"):
         SteeredOutline(scenario.tube, scenario.bending).lines(0.0, 0.4)
+    # the figures' view: the planar tube's XY, and with a shape turned toward -Z, the XZ plane
+    from flex_instrument_sim.analysis.figures import view_axes
+    assert view_axes(scenario.tube, [outline.lines(math.radians(-60.0), 0.0)]) == (0, 1)
+    assert view_axes(scenario.tube, [outline.lines(math.radians(-60.0), 0.5 * math.pi)]) == (0, 2)
 
 
 def test_the_steered_outline_is_the_tube_rebuilt_at_the_angle(scenario):
