@@ -178,10 +178,13 @@ def test_the_spatial_steered_outline_is_the_tube_rebuilt_at_the_angle_and_plane(
     assert np.max(np.abs(along - rebuilt.arc_lengths_3d(points))) < 5e-6
     with pytest.raises(ValueError, match="plane 0.4 rad leaves the XY plane"):
         SteeredOutline(scenario.tube, scenario.bending).lines(0.0, 0.4)
-    # the figures' view: the planar tube's XY, and with a shape turned toward -Z, the XZ plane
+    # the figures' view: the tube straight as configured, with a shape bent in the XY plane XY, with
+    # one turned toward -Z the XZ plane
     from flex_instrument_sim.analysis.figures import view_axes
-    assert view_axes(scenario.tube, [outline.lines(math.radians(-60.0), 0.0)]) == (0, 1)
-    assert view_axes(scenario.tube, [outline.lines(math.radians(-60.0), 0.5 * math.pi)]) == (0, 2)
+    straight = _scenario("tube.segments[1].bending.angle_deg=0")
+    steered = SteeredOutline(straight.tube, straight.bending, spatial=True)
+    assert view_axes(straight.tube, [steered.lines(math.radians(-60.0), 0.0)]) == (0, 1)
+    assert view_axes(straight.tube, [steered.lines(math.radians(-60.0), 0.5 * math.pi)]) == (0, 2)
 
 
 def test_the_steered_outline_is_the_tube_rebuilt_at_the_angle(scenario):
