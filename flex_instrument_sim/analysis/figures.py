@@ -30,10 +30,10 @@ def view_axes(tube: Tube, shapes: Sequence[Optional[Lines]] = ()) -> tuple[int, 
     """The tube-frame axes (indices) a figure draws: x, y for a planar tube (whose other shapes
     drawn, core.outline's lines of it as a bending section moved it, are in the XY plane too), else
     the two along which the 3-D centre lines of the tube and of those shapes spread most, in order."""
-    centres = [lines[0][1] for lines in shapes if lines is not None]
-    if tube.planar and all(centre.shape[1] == 2 or not np.any(centre[:, 2]) for centre in centres):
+    centres = [_xyz(lines[0][1]) for lines in shapes if lines is not None]
+    if tube.planar and not any(np.any(centre[:, 2]) for centre in centres):
         return 0, 1
-    points = np.concatenate([tube.centre_line_3d()] + [np.pad(c, ((0, 0), (0, 3 - c.shape[1]))) for c in centres])
+    points = np.concatenate([tube.centre_line_3d(), *centres])
     spread = np.ptp(points, axis=0)
     first, second = sorted(int(i) for i in np.argsort(spread)[-2:])
     return first, second
@@ -42,7 +42,12 @@ def view_axes(tube: Tube, shapes: Sequence[Optional[Lines]] = ()) -> tuple[int, 
 def outline_points(lines: Lines, view: tuple[int, int]) -> list[np.ndarray]:
     """core.outline's lines (the centre line, then the walls at a, then at b), each (points, 2) in
     the view plane (lines in the XY plane at z = 0)."""
-    return [np.pad(points, ((0, 0), (0, 3 - points.shape[1])))[:, list(view)] for _, points in lines]
+    return [_xyz(points)[:, list(view)] for _, points in lines]
+
+
+def _xyz(points: np.ndarray) -> np.ndarray:
+    """(n, 3) points: (n, 2) ones in the XY plane at z = 0."""
+    return np.pad(points, ((0, 0), (0, 3 - points.shape[1])))
 
 
 def tube_outline(ax, tube: Tube, colour: Optional[str] = None, view: Optional[tuple[int, int]] = None,
@@ -79,18 +84,17 @@ def node_paths(series: TimeSeries, tube: Tube, path: Path, title: str, end_lines
     tube_outline(ax, tube, view=view)
     if end_lines is not None:
         tube_outline(ax, tube, "tab:cyan", view, end_lines)
-    view = list(view)
-    forces = series.contact_force_n[..., view]
+    forces = series.contact_force_n[..., list(view)]
     scale = 0.05 / max(np.max(np.abs(forces[:, -2:])), 1e-12)
     every = max(1, len(series) // 40)
     n_nodes = forces.shape[1]
     for number, colour in zip(DISTAL_NODES[:2], ("tab:blue", "tab:red")):
         node = node_index(number, n_nodes)
-        xy = series.node_positions_m[:, node][:, view]
+        xy = series.node_positions_m[:, node][:, list(view)]
         ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.0, label=f"X{number} path")
         ax.quiver(xy[::every, 0], xy[::every, 1], forces[::every, node, 0] * scale, forces[::every, node, 1] * scale,
                   color=colour, angles="xy", scale_units="xy", scale=1, width=0.003, label=f"F{number}")
-    _label_axes(ax, tuple(view), title)
+    _label_axes(ax, view, title)
     ax.legend(loc="best", fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -114,15 +118,14 @@ def final_forces(series: TimeSeries, tube: Tube, path: Path, title: str, lines: 
     fig, ax = plt.subplots(figsize=(6, 6))
     view = view_axes(tube, (lines,))
     tube_outline(ax, tube, view=view, lines=lines)
-    view = list(view)
-    xy, force = series.node_positions_m[-1][:, view], series.contact_force_n[-1][:, view]
+    xy, force = series.node_positions_m[-1][:, list(view)], series.contact_force_n[-1][:, list(view)]
     ax.plot(xy[:, 0], xy[:, 1], "o-", color="tab:green", ms=3, lw=1.0, label="instrument")
     scale = 0.05 / max(np.max(np.abs(force)), 1e-12)
     ax.quiver(xy[:, 0], xy[:, 1], force[:, 0] * scale, force[:, 1] * scale, color="tab:red", angles="xy",
               scale_units="xy", scale=1, width=0.004, label="wall force")
     for index in range(len(xy)):
         ax.annotate(str(paper_number(index, len(xy))), xy[index], fontsize=7, xytext=(3, 3), textcoords="offset points")
-    _label_axes(ax, tuple(view), title)
+    _label_axes(ax, view, title)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

@@ -180,15 +180,15 @@ def shape(plant: PlantStreams, path: Path, times_s: Optional[Sequence[float]] = 
         return outline.lines(angles[index], None if planes is None else planes[index])
 
     indices = [int(np.argmin(np.abs(times - when))) for when in chosen]
-    first, second = (0, 1) if tube is None else \
-        view_axes(tube, () if outline is None else [tube_then(index) for index in indices])
+    shapes = [None] * len(indices) if outline is None else [tube_then(index) for index in indices]
+    first, second = (0, 1) if tube is None else view_axes(tube, shapes)
     if tube is not None:
         tube_outline(ax, tube, view=(first, second), lines=None if outline is None else tube_then(0))
-    for index in indices:
+    for index, lines in zip(indices, shapes):
         (line,) = ax.plot(nodes[index, :, first], nodes[index, :, second], "o-", ms=2, lw=0.8,
                           label=f"t = {times[index]:.2f} s")
-        if outline is not None:
-            tube_outline(ax, tube, line.get_color(), (first, second), tube_then(index))
+        if lines is not None:
+            tube_outline(ax, tube, line.get_color(), (first, second), lines)
     ax.set(title="instrument in the tube", xlabel=f"{AXIS_NAMES[first]}, m", ylabel=f"{AXIS_NAMES[second]}, m",
            aspect="equal")
     ax.legend(fontsize=7)

@@ -125,6 +125,14 @@ def _in_halves(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, nod
 
 
 @inline_kernel
+def _copy_state(dofs, to_row, from_row):
+    """The block of StateRow rows of the dofs table at from_row copied to the one at to_row."""
+    for r in range(K.N_STATE_ROWS):
+        for i in range(dofs.shape[1]):
+            dofs[to_row + r, i] = dofs[from_row + r, i]
+
+
+@inline_kernel
 def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
              h, drive_x, max_iterations, max_halvings):
     """dynamic_step of h (s) to the drive position drive_x (m); if it does not converge, in halves
@@ -135,16 +143,12 @@ def _advance(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_
                           node_jac, h, drive_x, max_iterations)
     if done >= 0:
         return done
-    for r in range(K.N_STATE_ROWS):
-        for i in range(dofs.shape[1]):
-            dofs[K._SAVED + r, i] = dofs[K._STATE + r, i]
+    _copy_state(dofs, K._SAVED, K._STATE)
     done = _in_halves(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig, node_jac,
                       h, drive_x, max_iterations, max_halvings)
     if done >= 0:
         return done
-    for r in range(K.N_STATE_ROWS):
-        for i in range(dofs.shape[1]):
-            dofs[K._STATE + r, i] = dofs[K._SAVED + r, i]
+    _copy_state(dofs, K._STATE, K._SAVED)
     step[K.StepSetting.BACKTRACK] = 1.0
     done = K.dynamic_step(dofs, fixed, prm, l0, seg_type, seg_par, step, band, scratch, node_out, node_trig,
                           node_jac, h, drive_x, max_iterations)

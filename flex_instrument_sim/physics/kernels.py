@@ -783,6 +783,7 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
     tiny_move, tiny_turn = 1e-14, 1e-13
     settled = False
     backtrack = step[StepSetting.BACKTRACK] != 0.0
+    most_iterations = BACKTRACK_ITERATIONS * max_iterations if backtrack else max_iterations
     merit_before = math.inf  # the scaled residual's square where the last update started
     taken = share = 0.0  # the multiple of delta that update moved, and the share of it kept since
     iteration = 0
@@ -821,7 +822,7 @@ def newton_solve(dofs, fixed, prm, l0, seg_type, seg_par, step, dynamic, max_ite
                         q_new[i] -= share * taken * delta[i]
                 continue
             merit_before = merit
-        if iteration == (BACKTRACK_ITERATIONS * max_iterations if backtrack else max_iterations):
+        if iteration == most_iterations:
             return -1
         # The Jacobian only when there is an update to solve for: not at the converged evaluation.
         band[:, :] = 0.0

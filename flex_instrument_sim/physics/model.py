@@ -68,22 +68,37 @@ def advance_in_halves(solve: Callable[[float, tuple[float, ...]], int], position
     return iterations, substeps
 
 
-def advance_backtracking(backtrack: Callable[[bool], None], solve: Callable[[float, tuple[float, ...]], int],
-                         position: Callable[[], tuple[float, ...]], now: Callable[[], float], h: float,
-                         targets: tuple[float, ...], solver: "SolverSettings") -> tuple[int, int]:
+def advance_backtracking(step_settings: np.ndarray, backtrack_slot: int,
+                         solve: Callable[[float, tuple[float, ...]], int], position: Callable[[], tuple[float, ...]],
+                         now: Callable[[], float], h: float, targets: tuple[float, ...],
+                         solver: "SolverSettings") -> tuple[int, int]:
     """The last resort of a step of h (s) that did not converge even in its smallest substeps, from
     its start again: whole, then in halves (advance_in_halves), with Newton backtracking along each
-    update that leaves the residual no smaller and twice the iterations (backtrack(True) meanwhile:
-    the kernels' switch, kernels.BACKTRACK_ITERATIONS).
+    update that leaves the residual no smaller and twice the iterations (step_settings[backtrack_slot]
+    = 1 meanwhile: the kernels' switch, kernels.BACKTRACK_ITERATIONS).
     Where contact regions or stick and slip change within a step, plain Newton can cycle between
     them at any step size; the first tiers leave every step they converge bit for bit as it was.
     Returns (Newton iterations, substeps); raises StepFailure."""
-    backtrack(True)
+    step_settings[backtrack_slot] = 1.0
     try:
         done = solve(h, targets)
         return (done, 1) if done >= 0 else advance_in_halves(solve, position, now, h, targets, solver)
     finally:
-        backtrack(False)
+        step_settings[backtrack_slot] = 0.0
+
+
+def advance_in_tiers(solve: Callable[[float, tuple[float, ...]], int], position: Callable[[], tuple[float, ...]],
+                     now: Callable[[], float], h: float, targets: tuple[float, ...], solver: "SolverSettings",
+                     restore: Callable[[], None], step_settings: np.ndarray, backtrack_slot: int) -> tuple[int, int]:
+    """A step of h (s) that did not converge whole, as both models take it: in halves
+    (advance_in_halves); failing that, from its start again (restore(): the state saved before
+    it) as the last resort (advance_backtracking). Returns (Newton iterations, substeps); raises
+    StepFailure (the state then part way: the caller restores it)."""
+    try:
+        return advance_in_halves(solve, position, now, h, targets, solver)
+    except StepFailure:
+        restore()
+        return advance_backtracking(step_settings, backtrack_slot, solve, position, now, h, targets, solver)
 
 
 def ramp_load(solve_at: Callable[[float], int], load_steps: int) -> int:
@@ -500,18 +515,19 @@ class InstrumentInTube(SteerableTube, BoundKernels):
                 target = start
             fixed = self._fixed_masks[mode]
             saved = (self._state.copy(), self.time_s)
-            try:
-                self._iterations, self._substeps = self._advance(h, target, fixed)
-            except StepFailure:
+
+            def restore() -> None:
                 self._state[:], self.time_s = saved
-                try:
-                    self._iterations, self._substeps = advance_backtracking(
-                        self._backtrack, lambda piece_h, targets: self._solve_dynamic(piece_h, targets[0], fixed),
-                        lambda: (self.insertion_m,), lambda: self.time_s, h, (target,), self.solver)
-                except StepFailure:
-                    self._state[:], self.time_s = saved
-                    self._evaluate()
-                    raise
+
+            try:
+                self._iterations, self._substeps = advance_in_tiers(
+                    lambda piece_h, targets: self._solve_dynamic(piece_h, targets[0], fixed),
+                    lambda: (self.insertion_m,), lambda: self.time_s, h, (target,), self.solver, restore, self._step,
+                    K.StepSetting.BACKTRACK)
+            except StepFailure:
+                restore()
+                self._evaluate()
+                raise
         self.drive_mode = mode
         self._drive_force_n = float(setpoint.value) if mode is DriveMode.FORCE else 0.0
 
@@ -523,15 +539,6 @@ class InstrumentInTube(SteerableTube, BoundKernels):
         self._solve_dynamic(0.5 * dt_s, self.insertion_m, self._fixed_masks[DriveMode.POSITION])
         self.output()
         self.reset()
-
-    def _backtrack(self, on: bool) -> None:
-        """Switch the Newton solves' backtracking (advance_backtracking)."""
-        self._step[K.StepSetting.BACKTRACK] = 1.0 if on else 0.0
-
-    def _advance(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> tuple[int, int]:
-        """A step that did not converge whole, in halves (advance_in_halves)."""
-        return advance_in_halves(lambda piece_h, targets: self._solve_dynamic(piece_h, targets[0], fixed),
-                                 lambda: (self.insertion_m,), lambda: self.time_s, h, (target_insertion_m,), self.solver)
 
     def _solve_dynamic(self, h: float, target_insertion_m: float, fixed: np.ndarray) -> int:
         ws = self._ws

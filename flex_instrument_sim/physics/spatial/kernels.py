@@ -603,6 +603,7 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
     tiny_move, tiny_turn = 1e-14, 1e-13
     settled = False
     backtrack = step[StepSetting.BACKTRACK] != 0.0
+    most_iterations = BACKTRACK_ITERATIONS * max_iterations if backtrack else max_iterations
     merit_before = math.inf  # the scaled residual's square where the last update started
     taken = share = 0.0  # the multiple of DELTA that update moved, and the share of it kept since
     iteration = 0
@@ -621,7 +622,7 @@ def newton_solve(dofs, pos, quat, frames, prm, l0, seg_type, seg_par, step, dyna
                         inc[i] -= share * taken * delta[i]
                 continue
             merit_before = merit
-        if iteration == (BACKTRACK_ITERATIONS * max_iterations if backtrack else max_iterations):
+        if iteration == most_iterations:
             break
         jacobian(dofs, pos, frames, prm, l0, step, dynamic, band, views, node_out, node_jac)
         for i in range(n):

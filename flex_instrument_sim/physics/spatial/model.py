@@ -19,7 +19,7 @@ from ..contact import N_ALONG, ContactLaw, FrictionLaw, pack_wall_parameters, up
 from ..drive import ConstantTipForce, DriveMode, DriveSetpoint, RotationMode, RotationSetpoint, TipLoad, TipSpring
 from ..model import (
     DEFAULT_MATERIAL_DAMPING_S, STATIC_MAX_ITERATIONS, GeneralizedAlpha, InitialShape, InitialState, SolverSettings,
-    StepFailure, StepOutput, advance_backtracking, advance_in_halves, ramp_load,
+    StepFailure, StepOutput, advance_in_tiers, ramp_load,
 )
 from ..centre_line import CLOSEST_3D, SEGMENT_PARAMS_3D, TAIL, ArcPar3, Closest3d, LinePar3, SegmentTail
 from ..centre_line import closest_point_3d_kernel
@@ -404,15 +404,11 @@ class SpatialInstrumentInTube(SteerableTube, BoundKernels):
             targets = tuple(value if mode == K.DriveCode.POSITION else start + value * h
                             if mode == K.DriveCode.VELOCITY else start for mode, value, start in zip(modes, values, starts))
             saved = (self._dofs.copy(), self._pos.copy(), self._quat.copy(), self._step.copy(), self.time_s)
-            solve = lambda piece_h, piece: self._solve_dynamic(modes, piece, piece_h)  # noqa: E731
             try:
-                try:
-                    self._iterations, self._substeps = advance_in_halves(
-                        solve, self._drive_position, lambda: self.time_s, h, targets, self.solver)
-                except StepFailure:
-                    self._restore(saved)
-                    self._iterations, self._substeps = advance_backtracking(
-                        self._backtrack, solve, self._drive_position, lambda: self.time_s, h, targets, self.solver)
+                self._iterations, self._substeps = advance_in_tiers(
+                    lambda piece_h, piece: self._solve_dynamic(modes, piece, piece_h), self._drive_position,
+                    lambda: self.time_s, h, targets, self.solver, lambda: self._restore(saved), self._step,
+                    K.StepSetting.BACKTRACK)
             except StepFailure:
                 self._restore(saved)
                 raise
@@ -424,10 +420,6 @@ class SpatialInstrumentInTube(SteerableTube, BoundKernels):
         """The state saved before a step (dofs, positions, quaternions, step settings, time)."""
         self._dofs[:], self._pos[:], self._quat[:], self._step[:], self.time_s = saved
         self._step[K.StepSetting.FACTOR_H] = 0.0  # the band holds a failed substep's Jacobian
-
-    def _backtrack(self, on: bool) -> None:
-        """Switch the Newton solves' backtracking (advance_backtracking)."""
-        self._step[K.StepSetting.BACKTRACK] = 1.0 if on else 0.0
 
     def load_kernels(self, dt_s: float) -> None:
         """Call every compiled kernel that stepping and output may call (a whole step, the solve of a
